@@ -1,0 +1,141 @@
+"""Vehicle parameters the controller needs: mass, gravity, inertia, actuator limits.
+
+The paper's simulation set-up is the named preset :meth:`VehicleParams.paper`.
+Parameters load from and save to TOML::
+
+    mass_kg = 0.625
+    gravity_mps2 = 9.8
+    inertia_kgm2 = [0.0019005, 0.0019536, 0.0036894]
+    thrust_min_n = -100.0
+    thrust_max_n = 100.0
+    torque_max_nm = [0.5, 0.5, 0.5]
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import tomli_w
+
+from ucfas_mav.types import Vec3, vec3
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+
+class ParamsError(ValueError):
+    """Raised for vehicle parameters that are missing, malformed or non-physical."""
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParams:
+    """Rigid-body and actuator parameters of a quadrotor.
+
+    Attributes:
+        mass_kg: total mass [kg].
+        gravity_mps2: gravitational acceleration [m/s^2], positive.
+        inertia_kgm2: principal moments of inertia (Jx, Jy, Jz) about FRD axes [kg m^2].
+        thrust_min_n, thrust_max_n: collective thrust limits [N]. The paper allows
+            negative thrust (-100 N); a real vehicle's minimum is >= 0.
+        torque_max_nm: symmetric torque limits about FRD x, y, z [N m].
+    """
+
+    mass_kg: float
+    gravity_mps2: float
+    inertia_kgm2: Vec3
+    thrust_min_n: float
+    thrust_max_n: float
+    torque_max_nm: Vec3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inertia_kgm2", vec3(self.inertia_kgm2))
+        object.__setattr__(self, "torque_max_nm", vec3(self.torque_max_nm))
+        for name in ("mass_kg", "gravity_mps2", "thrust_min_n", "thrust_max_n"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParamsError(f"{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.mass_kg <= 0:
+            raise ParamsError(f"mass_kg must be > 0, got {self.mass_kg}")
+        if self.gravity_mps2 <= 0:
+            raise ParamsError(f"gravity_mps2 must be > 0, got {self.gravity_mps2}")
+        if any(not math.isfinite(j) or j <= 0 for j in self.inertia_kgm2):
+            raise ParamsError(f"inertia_kgm2 must be three positive numbers, got {self.inertia_kgm2}")
+        if any(not math.isfinite(t) or t <= 0 for t in self.torque_max_nm):
+            raise ParamsError(f"torque_max_nm must be three positive numbers, got {self.torque_max_nm}")
+        if not self.thrust_max_n > self.thrust_min_n:
+            raise ParamsError(
+                f"thrust_max_n ({self.thrust_max_n}) must exceed thrust_min_n ({self.thrust_min_n})"
+            )
+        if self.thrust_max_n <= self.mass_kg * self.gravity_mps2:
+            raise ParamsError(
+                f"thrust_max_n ({self.thrust_max_n} N) cannot lift the vehicle's weight "
+                f"({self.mass_kg * self.gravity_mps2:.3f} N)"
+            )
+
+    @classmethod
+    def paper(cls) -> VehicleParams:
+        """The seed paper's simulation set-up (m = 0.625 kg, T in [-100, 100] N, |tau| <= 0.5 N m)."""
+        return cls(
+            mass_kg=0.625,
+            gravity_mps2=9.8,
+            inertia_kgm2=(0.0019005, 0.0019536, 0.0036894),
+            thrust_min_n=-100.0,
+            thrust_max_n=100.0,
+            torque_max_nm=(0.5, 0.5, 0.5),
+        )
+
+    @property
+    def weight_n(self) -> float:
+        """m g [N]."""
+        return self.mass_kg * self.gravity_mps2
+
+    def with_(self, **changes: object) -> VehicleParams:
+        """A copy with some fields replaced (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-data form (lists for vectors), as written to TOML and to log metadata."""
+        d = asdict(self)
+        d["inertia_kgm2"] = list(self.inertia_kgm2)
+        d["torque_max_nm"] = list(self.torque_max_nm)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> VehicleParams:
+        """Build from a plain mapping; unknown or missing keys are a :class:`ParamsError`."""
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise ParamsError(f"unknown vehicle parameter(s): {', '.join(sorted(unknown))}")
+        missing = known - set(data)
+        if missing:
+            raise ParamsError(f"missing vehicle parameter(s): {', '.join(sorted(missing))}")
+        try:
+            return cls(**data)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, ParamsError):
+                raise
+            raise ParamsError(f"malformed vehicle parameters: {exc}") from exc
+
+    def save_toml(self, path: str | Path) -> None:
+        """Write the parameters as a TOML file."""
+        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+
+    @classmethod
+    def load_toml(cls, path: str | Path) -> VehicleParams:
+        """Read parameters from a TOML file (top level, or a ``[vehicle]`` table)."""
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError as exc:
+            raise ParamsError(f"no such parameter file: {path}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ParamsError(f"{path}: not valid TOML: {exc}") from exc
+        if "vehicle" in data and isinstance(data["vehicle"], dict):
+            data = data["vehicle"]
+        return cls.from_dict(data)
