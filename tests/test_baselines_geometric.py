@@ -1,0 +1,329 @@
+"""Geometric SE(3) controller (Lee et al. 2010) in NED/FRD: signs, feed-forward, poles, guards."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from ucfas_mav.baselines.geometric import (
+    AttitudeSingularityError,
+    GeometricController,
+    GeometricGains,
+    commanded_attitude,
+    rotation_from_euler_zyx,
+)
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+
+PARAMS = VehicleParams.paper()
+
+
+def _mat(cols) -> np.ndarray:
+    return np.column_stack([np.asarray(c, dtype=float) for c in cols])
+
+
+def _vee(s: np.ndarray) -> np.ndarray:
+    return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
+
+
+def _euler_from_matrix(r: np.ndarray) -> tuple[float, float, float]:
+    return (
+        math.atan2(r[2, 1], r[2, 2]),
+        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
+        math.atan2(r[1, 0], r[0, 0]),
+    )
+
+
+def _hover_state(pos=(0.0, 0.0, -1.5), euler=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
+    return VehicleState(0.0, pos, vel, euler, rates)
+
+
+# --- signs ---------------------------------------------------------------------------
+
+
+def test_hover_on_reference_gives_weight_and_zero_torque() -> None:
+    ctl = GeometricController(PARAMS)
+    out = ctl.compute(
+        _hover_state(euler=(0.0, 0.0, 0.4)), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=0.4)
+    )
+    assert out.limits == Limit.NONE
+    assert out.command.thrust_n == pytest.approx(PARAMS.weight_n, rel=1e-12)
+    assert max(abs(t) for t in out.command.torque_frd_nm) < 1e-12
+
+
+def test_signs_of_position_and_yaw_errors() -> None:
+    ctl = GeometricController(PARAMS)
+    ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
+    # Below the reference (z down larger): more thrust than the weight.
+    assert ctl.compute(_hover_state(pos=(0.0, 0.0, -1.0)), ref).command.thrust_n > PARAMS.weight_n
+    # Above: less.
+    assert ctl.compute(_hover_state(pos=(0.0, 0.0, -2.0)), ref).command.thrust_n < PARAMS.weight_n
+    # North of the reference: must accelerate south = pitch nose up = positive pitch torque (FRD y).
+    tq = ctl.compute(_hover_state(pos=(0.5, 0.0, -1.5)), ref).command.torque_frd_nm
+    assert tq[1] > 0.0 and abs(tq[0]) < 1e-9
+    # East of the reference: must accelerate west = roll left = negative roll torque (FRD x).
+    tq = ctl.compute(_hover_state(pos=(0.0, 0.5, -1.5)), ref).command.torque_frd_nm
+    assert tq[0] < 0.0 and abs(tq[1]) < 1e-9
+    # Yaw short of the reference: positive yaw torque (FRD z, clockwise seen from above).
+    tq = ctl.compute(
+        _hover_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=0.3)
+    ).command.torque_frd_nm
+    assert tq[2] > 0.0
+
+
+def test_commanded_yaw_is_reference_yaw_exactly() -> None:
+    rng = random.Random(3)
+    for _ in range(50):
+        force = (rng.uniform(-3, 3), rng.uniform(-3, 3), -rng.uniform(2, 10))
+        yaw = rng.uniform(-3.0, 3.0)
+        cmd = commanded_attitude(force, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw, 0.0, 0.0)
+        r = _mat(cmd.rotation)
+        assert np.allclose(r.T @ r, np.eye(3), atol=1e-12) and np.linalg.det(r) == pytest.approx(1.0)
+        assert _euler_from_matrix(r)[2] == pytest.approx(yaw, abs=1e-12)
+        assert np.allclose(r[:, 2], -np.asarray(force) / np.linalg.norm(force), atol=1e-12)
+
+
+def test_rotation_from_euler_matches_frames_quaternion() -> None:
+    from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate
+
+    e = (0.3, -0.2, 1.1)
+    q = euler_zyx_to_quat(*e)
+    cols = rotation_from_euler_zyx(e)
+    for i, col in enumerate(cols):
+        basis = [0.0, 0.0, 0.0]
+        basis[i] = 1.0
+        assert np.allclose(col, quat_rotate(q, tuple(basis)), atol=1e-14)
+
+
+# --- feed-forward closed forms against finite differences ------------------------------
+
+
+def _force_signal(t: float):
+    """A smooth desired force A(t) [N] and its two derivatives (NED, mostly upward)."""
+    a = np.array([1.2 * math.sin(1.3 * t), -0.8 * math.cos(0.7 * t), -6.0 + 1.5 * math.sin(0.9 * t)])
+    ad = np.array(
+        [1.2 * 1.3 * math.cos(1.3 * t), 0.8 * 0.7 * math.sin(0.7 * t), 1.5 * 0.9 * math.cos(0.9 * t)]
+    )
+    add = np.array(
+        [-1.2 * 1.69 * math.sin(1.3 * t), 0.8 * 0.49 * math.cos(0.7 * t), -1.5 * 0.81 * math.sin(0.9 * t)]
+    )
+    yaw = 0.7 * math.sin(0.5 * t) + 0.2 * t
+    yaw_d = 0.35 * math.cos(0.5 * t) + 0.2
+    yaw_dd = -0.175 * math.sin(0.5 * t)
+    return tuple(a), tuple(ad), tuple(add), yaw, yaw_d, yaw_dd
+
+
+@pytest.mark.parametrize("t", [0.0, 0.7, 2.3, 5.1])
+def test_commanded_rates_match_finite_differences_of_rotation(t: float) -> None:
+    h = 1e-5
+
+    def at(tt: float):
+        return commanded_attitude(*_force_signal(tt))
+
+    c0, cp, cm = at(t), at(t + h), at(t - h)
+    r0, rp, rm = _mat(c0.rotation), _mat(cp.rotation), _mat(cm.rotation)
+    rdot_fd = (rp - rm) / (2 * h)
+    rddot_fd = (rp - 2 * r0 + rm) / (h * h)
+    assert np.allclose(_mat(c0.rotation_dot), rdot_fd, atol=1e-8)
+    assert np.allclose(_mat(c0.rotation_ddot), rddot_fd, atol=1e-4)
+    omega_fd = _vee(r0.T @ rdot_fd)
+    assert np.allclose(c0.rates_frd_radps, omega_fd, atol=1e-8)
+    omegadot_fd = (np.asarray(cp.rates_frd_radps) - np.asarray(cm.rates_frd_radps)) / (2 * h)
+    assert np.allclose(c0.rates_dot_frd_radps2, omegadot_fd, atol=1e-7)
+    # R' = R W^ exactly (not only its antisymmetric part).
+    w = np.asarray(c0.rates_frd_radps)
+    what = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    assert np.allclose(_mat(c0.rotation_dot), r0 @ what, atol=1e-12)
+
+
+def test_commanded_attitude_singularities_raise() -> None:
+    with pytest.raises(AttitudeSingularityError):
+        commanded_attitude((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+    # Thrust axis along the heading's y axis (yaw 0: y_c = east).
+    with pytest.raises(AttitudeSingularityError):
+        commanded_attitude((0.0, -5.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+
+
+def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> None:
+    """Along the flown closed loop (with tracking errors), W_c and W_c' are d/dt of R_c."""
+    from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+    from ucfas_mav.frames import quat_to_euler_zyx
+
+    ctl = GeometricController(PARAMS)
+    w_, r_ = 0.8, 1.0
+
+    def ref(t: float) -> ReferenceSample:
+        c, s = math.cos(w_ * t), math.sin(w_ * t)
+        return ReferenceSample(
+            t,
+            (r_ * c, r_ * s, -1.5),
+            (-r_ * w_ * s, r_ * w_ * c, 0.0),
+            (-r_ * w_**2 * c, -r_ * w_**2 * s, 0.0),
+            (r_ * w_**3 * s, -r_ * w_**3 * c, 0.0),
+            (r_ * w_**4 * c, r_ * w_**4 * s, 0.0),
+            yaw_rad=0.5 * t,
+            yaw_rate_radps=0.5,
+        )
+
+    rb = RigidBody(
+        PARAMS.mass_kg,
+        PARAMS.inertia_kgm2,
+        PARAMS.gravity_mps2,
+        RigidBodyState((0.4, -0.3, -1.0), (0.2, 0.0, 0.1), (1.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.05)),
+    )
+    dt = 1.0 / 4000.0
+    rot, rates, rates_dot = [], [], []
+    for k in range(600):
+        st = rb.state
+        vs = VehicleState(
+            k * dt,
+            st.position_ned_m,
+            st.velocity_ned_mps,
+            quat_to_euler_zyx(st.quat_frd_to_ned),
+            st.rates_frd_radps,
+        )
+        out = ctl.compute(vs, ref(k * dt))
+        assert out.limits == Limit.NONE
+        d = out.diagnostics
+        rot.append(_mat(d.commanded_rotation))
+        rates.append(np.asarray(d.commanded_rates_frd_radps))
+        rates_dot.append(np.asarray(d.commanded_rates_dot_frd_radps2))
+        rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
+    for k in (100, 300, 500):
+        omega_fd = _vee(rot[k].T @ (rot[k + 1] - rot[k - 1]) / (2 * dt))
+        assert np.linalg.norm(omega_fd - rates[k]) < 2e-3 * max(1.0, np.linalg.norm(rates[k]))
+        wdot_fd = (rates[k + 1] - rates[k - 1]) / (2 * dt)
+        assert np.linalg.norm(wdot_fd - rates_dot[k]) < 2e-2 * max(1.0, np.linalg.norm(rates_dot[k]))
+    # The errors were not trivially zero: the check saw a real transient.
+    assert np.linalg.norm(rates[100]) > 0.1
+
+
+# --- gains and the linearised closed-loop poles --------------------------------------------
+
+
+def _expm_hat(d: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(d))
+    k = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+    if th < 1e-15:
+        return np.eye(3) + k
+    return np.eye(3) + math.sin(th) / th * k + (1 - math.cos(th)) / th**2 * k @ k
+
+
+def closed_loop_jacobian(
+    controller, ref: ReferenceSample, params: VehicleParams, eps: float = 1e-6
+) -> np.ndarray:
+    """Jacobian of the closed loop at hover: state (position, velocity, body rotation vector, rates)."""
+    m, g = params.mass_kg, params.gravity_mps2
+    jv = np.asarray(params.inertia_kgm2)
+    r0 = _mat(rotation_from_euler_zyx((0.0, 0.0, ref.yaw_rad)))
+    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(9)])
+
+    def f(x: np.ndarray) -> np.ndarray:
+        r = r0 @ _expm_hat(x[6:9])
+        om = x[9:12]
+        st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
+        out = controller.compute(st, ref)
+        thrust, tq = out.command.thrust_n, np.asarray(out.command.torque_frd_nm)
+        acc = np.array([0.0, 0.0, g]) - thrust * r[:, 2] / m
+        om_dot = (tq - np.cross(om, jv * om)) / jv
+        return np.concatenate([x[3:6], acc, om, om_dot])
+
+    jac = np.zeros((12, 12))
+    for i in range(12):
+        dx = np.zeros(12)
+        dx[i] = eps
+        jac[:, i] = (f(x0 + dx) - f(x0 - dx)) / (2 * eps)
+    return jac
+
+
+def test_matched_gains_place_uc_fas_poles_on_the_linearised_closed_loop() -> None:
+    ctl = GeometricController(PARAMS)
+    jac = closed_loop_jacobian(ctl, ReferenceSample(0.0, (0.3, -0.2, -1.5), yaw_rad=0.6), PARAMS)
+    poles = np.sort_complex(np.linalg.eigvals(jac))
+    # UC-FAS: X and Y {-5,-6,-7,-8} each, z {-4,-5}, yaw {-4,-5}.
+    expected = np.sort_complex(np.array([-5, -6, -7, -8] * 2 + [-4, -5] * 2, dtype=complex))
+    print("geometric linearised closed-loop poles:", np.round(poles.real, 6))
+    assert np.allclose(poles, expected, atol=1e-4)
+    eig = ctl.gains.eigenvalues(PARAMS)
+    assert sorted(z.real for z in eig["north"] + eig["pitch"]) == pytest.approx([-8, -7, -6, -5])
+    assert sorted(z.real for z in eig["down"]) == pytest.approx([-5, -4])
+
+
+def test_gains_from_poles_validation_and_round_trip() -> None:
+    g = GeometricGains.from_poles(PARAMS, xy=(-2.0, -3.0))
+    assert g.position_npm[0] == pytest.approx(6.0 * PARAMS.mass_kg)
+    assert g.velocity_nspm[0] == pytest.approx(5.0 * PARAMS.mass_kg)
+    assert GeometricGains.from_dict(g.to_dict()) == g
+    with pytest.raises(ValueError):
+        GeometricGains.from_poles(PARAMS, z=(1.0, -2.0))
+    with pytest.raises(ValueError):
+        GeometricGains((1.0, 1.0, float("nan")), (1, 1, 1), (1, 1, 1), (1, 1, 1))
+    ctl = GeometricController(PARAMS, g)
+    again = GeometricController.from_config(ctl.to_config())
+    assert again.gains == g and again.params == PARAMS
+
+
+# --- saturation and guards ---------------------------------------------------------------
+
+
+def test_saturation_clamps_and_flags() -> None:
+    params = PARAMS.with_(thrust_min_n=0.0, thrust_max_n=8.0, torque_max_nm=(0.05, 0.05, 0.02))
+    ctl = GeometricController(params)
+    out = ctl.compute(_hover_state(pos=(3.0, -3.0, 2.0)), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=2.0))
+    c = out.command
+    assert c.thrust_n == 8.0 and out.limits & Limit.THRUST_HIGH
+    assert all(abs(t) <= m for t, m in zip(c.torque_frd_nm, params.torque_max_nm))
+    assert out.limits & Limit.TORQUE_Z
+    assert out.diagnostics.thrust_unsat_n > 8.0
+    # Above the reference and falling is fine; far above commands the thrust floor.
+    out = ctl.compute(_hover_state(pos=(0.0, 0.0, -30.0)), ReferenceSample(0.0, (0.0, 0.0, -1.5)))
+    assert out.command.thrust_n == 0.0 and out.limits & Limit.THRUST_LOW
+
+
+def test_non_finite_input_gives_bounded_fallback_with_guard_flag() -> None:
+    ctl = GeometricController(PARAMS)
+    nan, inf = float("nan"), float("inf")
+    ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
+    for st in (
+        _hover_state(pos=(nan, 0.0, -1.0)),
+        _hover_state(rates=(inf, 0.0, 0.0)),
+        VehicleState(nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    ):
+        out = ctl.compute(st, ref)
+        assert out.limits & Limit.GUARD_NONFINITE
+        assert all(math.isfinite(v) for v in (out.command.thrust_n, *out.command.torque_frd_nm))
+    out = ctl.compute(_hover_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), snap_ned_mps4=(nan, 0.0, 0.0)))
+    assert out.limits & Limit.GUARD_NONFINITE and out.command.thrust_n == pytest.approx(PARAMS.weight_n)
+
+
+def test_singular_commanded_attitude_falls_back_with_guard() -> None:
+    ctl = GeometricController(PARAMS)
+    # Reference acceleration = gravity exactly and no error: A = 0, free fall commanded.
+    out = ctl.compute(
+        _hover_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), acceleration_ned_mps2=(0.0, 0.0, 9.8))
+    )
+    assert out.limits & Limit.GUARD_U0
+    assert all(math.isfinite(v) for v in (out.command.thrust_n, *out.command.torque_frd_nm))
+
+
+def test_random_and_extreme_inputs_never_give_non_finite_or_unbounded_commands() -> None:
+    params = PARAMS.with_(thrust_min_n=0.0, thrust_max_n=15.0)
+    ctl = GeometricController(params)
+    rng = random.Random(11)
+
+    def v(scale: float):
+        return tuple(rng.choice([rng.uniform(-scale, scale), 1e300, -1e300, 0.0]) for _ in range(3))
+
+    for _ in range(2000):
+        st = VehicleState(
+            0.0, v(100), v(50), (rng.uniform(-4, 4), rng.uniform(-1.6, 1.6), rng.uniform(-9, 9)), v(30)
+        )
+        ref = ReferenceSample(
+            0.0, v(100), v(20), v(20), v(50), v(100), rng.uniform(-50, 50), rng.uniform(-5, 5)
+        )
+        c = ctl.compute(st, ref).command
+        assert math.isfinite(c.thrust_n) and params.thrust_min_n <= c.thrust_n <= params.thrust_max_n
+        assert all(math.isfinite(t) and abs(t) <= m for t, m in zip(c.torque_frd_nm, params.torque_max_nm))

@@ -1,0 +1,11 @@
+"""Baseline controllers for comparison with UC-FAS, behind the same ``types.Controller`` interface.
+
+* :class:`GeometricController`: Lee, Leok and McClamroch's SE(3) tracking law (2010)
+  with full feed-forward, NED/FRD.
+* :class:`CascadeController`: PX4-style cascade (position P, velocity PID, quaternion
+  attitude P, rate PID).
+"""
+
+from ucfas_mav.baselines.geometric import GeometricController, GeometricDiagnostics, GeometricGains
+
+__all__ = ["GeometricController", "GeometricDiagnostics", "GeometricGains"]
