@@ -1,0 +1,707 @@
+"""The UC-FAS tracking controller of the seed paper, at MAVLink frames on its boundary.
+
+Boundary (``types.Controller``): a :class:`~ucfas_mav.types.VehicleState` (NED position
+and velocity, Z-Y-X Euler angles of the FRD body, FRD body rates) and a
+:class:`~ucfas_mav.types.ReferenceSample` (NED position and derivatives 1-4, yaw and
+derivatives 1-2) in; a :class:`~ucfas_mav.types.Command` (collective thrust [N], FRD
+body torques [N m]) out. Inside, everything is in the paper's z-up model frame
+(:mod:`ucfas_mav.frames`: ``y_m = -y_E, z_m = -z_D, theta_m = -theta, psi_m = -psi,
+q_m = -q, r_m = -r``; torque back to FRD ``(tau_x, -tau_y, -tau_z)``).
+
+Tracking law (paper eq. "tracking controller"), errors ``e = state - reference``::
+
+    u0 = -A0 [zbar, zbar'] + g + z*''                      [m/s^2]
+    u0' = -A0 [zbar', zbar''] + z*''',  zbar'' = u0 - g - z*''        (analytic, from z'' = u0 - g)
+    u0'' = -A0 [zbar'', zbar'''] + z*'''', zbar''' = u0' - z*'''
+    x'' = u0 f_x,  x''' = u0' f_x + u0 Gamma_x Phi'            (model, not measured)
+    u1 = -A1 [psibar, psibar'] + psi*''   (psibar wrapped to [-pi, pi))  [rad/s^2]
+    u2 = -G_X^-1 (A2 Xbar^(0..3) + g_X - X*^(4))               [rad/s^2]
+    ubar = (u2_1, u2_2, u1)  ->  torques by the inverse input transformation
+    T = m u0 / (cos(phi) cos(theta))
+
+With the exact model and full state the errors obey the designed linear ODEs
+(``UCFASGains``). With :class:`IntegralAction` the three loops gain an integral state
+each (z and yaw 3rd order, x and y 5th order), still linear with assignable poles.
+
+Domain guard (``compute`` never raises and never returns a non-finite command):
+
+* ``Limit.GUARD_NONFINITE``: any non-finite number in the state, the reference, or an
+  intermediate result (including overflow of absurd magnitudes, about 1e300).
+* ``Limit.GUARD_ATTITUDE``: ``|roll|`` or ``|pitch|`` (wrapped to [-pi, pi)) above
+  ``attitude_limit_rad`` (default 85 deg): M and G_X are singular at 90 deg.
+* ``Limit.GUARD_U0``: the law's ``u0 <= u0_floor_mps2`` (default 0.05 g): G_X is singular
+  at u0 = 0 and the vehicle cannot pull down.
+
+Fallback command (bounded, documented): thrust = the weight ``m g`` clipped to the
+thrust limits (for ``GUARD_U0``: ``m u0_floor / (cos(phi) cos(theta))`` clipped, so
+the vehicle keeps descending towards the reference at nearly free fall), and a levelling
+PD torque in FRD ``tau = -J (kp (roll, pitch, 0) + kd (p, q, r))`` (``kp =
+fallback_kp_radps2``, ``kd = fallback_kd_radps``), clipped to the torque limits; an axis
+whose PD value is not finite gets 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ucfas_mav.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
+from ucfas_mav.kinematics import CONVENTIONS
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.types import Command, ControlOutput, Limit, ReferenceSample, Vec2, Vec3, VehicleState
+
+__all__ = [
+    "ControllerConfigError",
+    "IntegralAction",
+    "UCFASController",
+    "UCFASDiagnostics",
+]
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_isfinite = math.isfinite
+_sin = math.sin
+_cos = math.cos
+
+_T_LO = int(Limit.THRUST_LOW)
+_T_HI = int(Limit.THRUST_HIGH)
+_Q_X = int(Limit.TORQUE_X)
+_Q_Y = int(Limit.TORQUE_Y)
+_Q_Z = int(Limit.TORQUE_Z)
+#: Limit members for every saturation combination, indexed by the int value (IntFlag() is slow).
+_SAT_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range((_T_LO | _T_HI | _Q_X | _Q_Y | _Q_Z) + 1))
+
+CONFIG_TYPE = "UCFASController"
+CONFIG_VERSION = 1
+
+
+class ControllerConfigError(ValueError):
+    """A controller configuration (``from_config`` input or constructor argument) is invalid."""
+
+
+def _row(name: str, values: object, length: int) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in values)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as exc:
+        raise GainDesignError(f"{name} must be {length} numbers, got {values!r}") from exc
+    if len(out) != length or not all(math.isfinite(v) for v in out):
+        raise GainDesignError(
+            f"{name} must be {length} finite numbers [a0 ... a{length - 1}], got {values!r}"
+        )
+    if not hurwitz(out):
+        raise GainDesignError(f"{name} gains {out} are not Hurwitz: the closed loop would be unstable")
+    return out
+
+
+def _poly_times_root(row: tuple[float, ...], pole: float) -> tuple[float, ...]:
+    """Paper-order row of ``(s - pole) * (s^m + a_{m-1} s^(m-1) + ... + a0)``."""
+    coeffs = np.polymul([1.0, -pole], [1.0, *reversed(row)])  # highest power first
+    return tuple(float(c) for c in reversed(coeffs[1:]))
+
+
+@dataclass(frozen=True, slots=True)
+class IntegralAction:
+    """Integral action for the three UC-FAS loops (option of :class:`UCFASController`).
+
+    Each loop gains the integral ``xi`` of its error; the closed loops become
+
+        z:   xi''' + b2 xi'' + b1 xi' + b0 xi = 0         (xi' = zbar; row z = [b0, b1, b2])
+        yaw: same with psibar (wrapped)                    (row yaw)
+        x, y: xi^(5) + c4 xi^(4) + ... + c0 xi = 0          (xi' = xbar; rows x, y, 5 entries)
+
+    so a constant model mismatch (mass, thrust scale, a constant force) leaves no steady
+    error. The rows here replace the matching rows of :class:`UCFASGains`. Defaults: the
+    paper's poles plus one integral pole at -2 1/s (``IntegralAction.augment``).
+
+    Integration: once per ``compute`` call, trapezoidal, over ``dt = state.time_s -
+    previous time_s``. First call: dt = 0. Time going backwards: dt = 0 and the time
+    base restarts. Gaps longer than ``max_dt_s`` are clamped to ``max_dt_s``.
+    Anti-windup: no integration on a step after one whose command was saturated or
+    guarded, and each integral is clamped so its steady contribution stays within a
+    limit (z: ``|b0 xi| <= z_limit_mps2``; yaw: ``|b0 xi| <= yaw_limit_radps2``;
+    x, y: ``|c0 xi / c3| <= xy_limit_mps2``, the acceleration offset it stands for).
+
+    Attributes:
+        z, yaw: 3-entry rows [1/s^3, 1/s^2, 1/s].
+        x, y: 5-entry rows.
+        max_dt_s: longest integration step [s].
+        z_limit_mps2, yaw_limit_radps2, xy_limit_mps2: anti-windup limits (see above).
+    """
+
+    z: tuple[float, float, float] = (40.0, 38.0, 11.0)
+    yaw: tuple[float, float, float] = (40.0, 38.0, 11.0)
+    x: tuple[float, float, float, float, float] = (3360.0, 3812.0, 1568.0, 303.0, 28.0)
+    y: tuple[float, float, float, float, float] = (3360.0, 3812.0, 1568.0, 303.0, 28.0)
+    max_dt_s: float = 0.05
+    z_limit_mps2: float = 3.0
+    yaw_limit_radps2: float = 3.0
+    xy_limit_mps2: float = 3.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "z", _row("integral z", self.z, 3))
+        object.__setattr__(self, "yaw", _row("integral yaw", self.yaw, 3))
+        object.__setattr__(self, "x", _row("integral x", self.x, 5))
+        object.__setattr__(self, "y", _row("integral y", self.y, 5))
+        for name in ("max_dt_s", "z_limit_mps2", "yaw_limit_radps2", "xy_limit_mps2"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+                raise GainDesignError(f"IntegralAction.{name} must be a positive finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    @classmethod
+    def augment(cls, gains: UCFASGains, pole: float = -2.0, **limits: float) -> IntegralAction:
+        """Keep ``gains``' poles and add one real integral pole ``pole`` [1/s] (< 0) to each loop."""
+        if not (math.isfinite(pole) and pole < 0):
+            raise GainDesignError(f"integral pole must be negative and finite, got {pole!r}")
+        return cls(
+            z=_poly_times_root(gains.z, pole),  # type: ignore[arg-type]
+            yaw=_poly_times_root(gains.yaw, pole),  # type: ignore[arg-type]
+            x=_poly_times_root(gains.x, pole),  # type: ignore[arg-type]
+            y=_poly_times_root(gains.y, pole),  # type: ignore[arg-type]
+            **limits,
+        )
+
+    @classmethod
+    def from_poles(
+        cls, *, z: list[complex], yaw: list[complex], x: list[complex], y: list[complex] | None = None,
+        **limits: float,
+    ) -> IntegralAction:
+        """Rows placing the augmented loops' poles [1/s]: 3 for z and yaw, 5 for x and y (lemma)."""
+        y = x if y is None else y
+        for name, poles, n in (("z", z, 3), ("yaw", yaw, 3), ("x", x, 5), ("y", y, 5)):
+            if len(poles) != n:
+                raise GainDesignError(f"integral {name} needs {n} poles, got {len(poles)}")
+        return cls(
+            z=gains_from_poles(z).row,  # type: ignore[arg-type]
+            yaw=gains_from_poles(yaw).row,  # type: ignore[arg-type]
+            x=gains_from_poles(x).row,  # type: ignore[arg-type]
+            y=gains_from_poles(y).row,  # type: ignore[arg-type]
+            **limits,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe plain form."""
+        return {
+            "z": list(self.z), "yaw": list(self.yaw), "x": list(self.x), "y": list(self.y),
+            "max_dt_s": self.max_dt_s, "z_limit_mps2": self.z_limit_mps2,
+            "yaw_limit_radps2": self.yaw_limit_radps2, "xy_limit_mps2": self.xy_limit_mps2,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> IntegralAction:
+        """Inverse of :meth:`to_dict` (unknown keys are an error)."""
+        if not isinstance(data, dict):
+            raise ControllerConfigError(f"integral must be a mapping, got {type(data).__name__}")
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ControllerConfigError(f"unknown integral key(s): {', '.join(sorted(unknown))}")
+        return cls(**data)
+
+
+@dataclass(slots=True)
+class UCFASDiagnostics:
+    """Internals of one UC-FAS step (model frame: world z up, body z along thrust). Read-only by convention.
+
+    Attributes:
+        u0, u0_dot, u0_ddot: virtual input ``u0 = (T/m) cos(phi) cos(theta)`` and its
+            analytic derivatives [m/s^2, m/s^3, m/s^4].
+        u1: yaw virtual input ``psi''`` [rad/s^2].
+        u2: roll/pitch virtual inputs ``(phi'', theta'')`` [rad/s^2].
+        det_gx: ``det G_X = u0^2 / (cos^3(theta) cos^2(phi))`` [m^2/(s^4 rad^2)].
+        thrust_unsat_n: thrust before saturation [N].
+        torque_unsat_frd_nm: FRD torques before saturation [N m].
+        accel_model_mps2: model-predicted ``(x'', y'')`` [m/s^2] (model frame).
+        jerk_model_mps3: model-predicted ``(x''', y''')`` [m/s^3] (model frame).
+        integral_z_m_s, integral_yaw_rad_s: integral states (0 without integral action).
+        integral_xy_m_s: x, y integral states, model frame [m s].
+        dt_s: integration step used this call [s] (0 without integral action).
+
+    In a fallback (guard flag set) the UC-FAS terms are 0 and the ``*_unsat`` fields hold
+    the fallback command before clipping; every field is always finite.
+    """
+
+    u0: float
+    u0_dot: float
+    u0_ddot: float
+    u1: float
+    u2: Vec2
+    det_gx: float
+    thrust_unsat_n: float
+    torque_unsat_frd_nm: Vec3
+    accel_model_mps2: Vec2 = (0.0, 0.0)
+    jerk_model_mps3: Vec2 = (0.0, 0.0)
+    integral_z_m_s: float = 0.0
+    integral_yaw_rad_s: float = 0.0
+    integral_xy_m_s: Vec2 = (0.0, 0.0)
+    dt_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe plain form (lists for vectors)."""
+        return {
+            "u0": self.u0, "u0_dot": self.u0_dot, "u0_ddot": self.u0_ddot, "u1": self.u1,
+            "u2": list(self.u2), "det_gx": self.det_gx, "thrust_unsat_n": self.thrust_unsat_n,
+            "torque_unsat_frd_nm": list(self.torque_unsat_frd_nm),
+            "accel_model_mps2": list(self.accel_model_mps2), "jerk_model_mps3": list(self.jerk_model_mps3),
+            "integral_z_m_s": self.integral_z_m_s, "integral_yaw_rad_s": self.integral_yaw_rad_s,
+            "integral_xy_m_s": list(self.integral_xy_m_s), "dt_s": self.dt_s,
+        }
+
+
+def _positive(name: str, value: object) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or value <= 0:  # type: ignore[arg-type]
+        raise ControllerConfigError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass
+class _IntegralState:
+    t_prev: float | None = None
+    freeze: bool = False
+    e_prev: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])  # z, yaw, x, y
+    xi: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+
+
+class UCFASController:
+    """The paper's UC-FAS tracking controller (implements ``types.Controller``).
+
+    Args:
+        params: vehicle parameters (mass, gravity, inertia, thrust and torque limits).
+        gains: gain rows of the z, yaw, x, y loops (default: the paper's).
+        kinematics: Euler-rate convention: ``"zyx"`` (physical, default) or
+            ``"as-printed"`` (the paper's printed (a2) matrix; only for reproducing the
+            paper's equations, not for a physical vehicle).
+        integral: optional :class:`IntegralAction` (its rows replace the gains' rows).
+        attitude_limit_rad: roll/pitch magnitude beyond which the attitude guard takes
+            over [rad], in (0, pi/2); default 85 deg.
+        u0_floor_mps2: smallest ``u0`` the law may use [m/s^2] (> 0); default 0.05 g.
+        fallback_kp_radps2, fallback_kd_radps: levelling PD of the fallback command
+            [1/s^2, 1/s] (default 36, 12: natural frequency 6 rad/s, critically damped).
+
+    Raises:
+        ControllerConfigError / GainDesignError: invalid arguments or non-Hurwitz gains.
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams,
+        gains: UCFASGains = UCFASGains.paper(),  # noqa: B008 - immutable
+        *,
+        kinematics: Literal["zyx", "as-printed"] = "zyx",
+        integral: IntegralAction | None = None,
+        attitude_limit_rad: float = math.radians(85.0),
+        u0_floor_mps2: float | None = None,
+        fallback_kp_radps2: float = 36.0,
+        fallback_kd_radps: float = 12.0,
+    ) -> None:
+        if not isinstance(params, VehicleParams):
+            raise ControllerConfigError(f"params must be a VehicleParams, got {type(params).__name__}")
+        if not isinstance(gains, UCFASGains):
+            raise ControllerConfigError(f"gains must be a UCFASGains, got {type(gains).__name__}")
+        if kinematics not in CONVENTIONS:
+            raise ControllerConfigError(f"kinematics must be 'zyx' or 'as-printed', got {kinematics!r}")
+        if integral is not None and not isinstance(integral, IntegralAction):
+            raise ControllerConfigError(
+                f"integral must be an IntegralAction or None, got {type(integral).__name__}"
+            )
+        if integral is None and not gains.is_stable():
+            raise GainDesignError(f"gains {gains} are not Hurwitz: the closed loop would be unstable")
+        lim = _positive("attitude_limit_rad", attitude_limit_rad)
+        if lim >= 0.5 * math.pi:
+            raise ControllerConfigError(f"attitude_limit_rad must be below pi/2, got {lim!r}")
+        floor = 0.05 * params.gravity_mps2 if u0_floor_mps2 is None else u0_floor_mps2
+        self.params = params
+        self.gains = gains
+        self.kinematics = kinematics
+        self.integral = integral
+        self.attitude_limit_rad = lim
+        self.u0_floor_mps2 = _positive("u0_floor_mps2", floor)
+        self.fallback_kp_radps2 = _positive("fallback_kp_radps2", fallback_kp_radps2)
+        self.fallback_kd_radps = _positive("fallback_kd_radps", fallback_kd_radps)
+        self.name = "ucfas" if integral is None else "ucfas-i"
+        # Hot-path constants.
+        self._m = params.mass_kg
+        self._g = params.gravity_mps2
+        self._jx, self._jy, self._jz = params.inertia_kgm2
+        self._tmin, self._tmax = params.thrust_min_n, params.thrust_max_n
+        self._qx, self._qy, self._qz = params.torque_max_nm
+        self._printed = kinematics == "as-printed"
+        self._kz = gains.z
+        self._kpsi = gains.yaw
+        self._kx = gains.x
+        self._ky = gains.y
+        if integral is not None:
+            self._xi_max = (
+                integral.z_limit_mps2 / integral.z[0],
+                integral.yaw_limit_radps2 / integral.yaw[0],
+                integral.xy_limit_mps2 * integral.x[3] / integral.x[0],
+                integral.xy_limit_mps2 * integral.y[3] / integral.y[0],
+            )
+        self._ist = _IntegralState()
+
+    # --- types.Controller ----------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget the integral states and the time base."""
+        self._ist = _IntegralState()
+
+    def compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
+        """Thrust [N] and FRD torques [N m] for ``state`` tracking ``reference``; never raises."""
+        try:
+            return self._compute(state, reference)
+        except Exception:  # compute() must never raise: bounded fallback instead
+            return self._fallback_safe(state, Limit.GUARD_NONFINITE)
+
+    # --- configuration ------------------------------------------------------------------
+
+    def to_config(self) -> dict[str, Any]:
+        """JSON-safe configuration; ``from_config(json.loads(json.dumps(c)))`` rebuilds it bit-identically."""
+        return {
+            "type": CONFIG_TYPE,
+            "version": CONFIG_VERSION,
+            "params": self.params.to_dict(),
+            "gains": self.gains.to_dict(),
+            "kinematics": self.kinematics,
+            "integral": None if self.integral is None else self.integral.to_dict(),
+            "attitude_limit_rad": self.attitude_limit_rad,
+            "u0_floor_mps2": self.u0_floor_mps2,
+            "fallback_kp_radps2": self.fallback_kp_radps2,
+            "fallback_kd_radps": self.fallback_kd_radps,
+        }
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> UCFASController:
+        """Rebuild a controller from :meth:`to_config` output (bad config: :class:`ControllerConfigError`)."""
+        if not isinstance(config, dict):
+            raise ControllerConfigError(f"controller config must be a mapping, got {type(config).__name__}")
+        if config.get("type") != CONFIG_TYPE:
+            raise ControllerConfigError(f"not a {CONFIG_TYPE} config (type={config.get('type')!r})")
+        if config.get("version") != CONFIG_VERSION:
+            raise ControllerConfigError(f"unsupported {CONFIG_TYPE} config version {config.get('version')!r}")
+        known = {"type", "version", "params", "gains", "kinematics", "integral", "attitude_limit_rad",
+                 "u0_floor_mps2", "fallback_kp_radps2", "fallback_kd_radps"}
+        unknown = set(config) - known
+        if unknown:
+            raise ControllerConfigError(f"unknown controller config key(s): {', '.join(sorted(unknown))}")
+        missing = known - set(config)
+        if missing:
+            raise ControllerConfigError(f"missing controller config key(s): {', '.join(sorted(missing))}")
+        try:
+            params = VehicleParams.from_dict(config["params"])
+            gains = UCFASGains.from_dict(config["gains"])
+            integral = None if config["integral"] is None else IntegralAction.from_dict(config["integral"])
+            return cls(
+                params, gains, kinematics=config["kinematics"], integral=integral,
+                attitude_limit_rad=config["attitude_limit_rad"],
+                u0_floor_mps2=config["u0_floor_mps2"],
+                fallback_kp_radps2=config["fallback_kp_radps2"],
+                fallback_kd_radps=config["fallback_kd_radps"],
+            )
+        except ControllerConfigError:
+            raise
+        except (ValueError, TypeError) as exc:
+            raise ControllerConfigError(f"invalid controller config: {exc}") from exc
+
+    # --- the control law ----------------------------------------------------------------
+
+    def _compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
+        # ---- unpack (NED/FRD) and check finiteness of every input number
+        t = state.time_s
+        px, py, pz = state.position_ned_m
+        vx, vy, vz = state.velocity_ned_mps
+        phi, th, psi = state.euler_rad
+        p, q, r = state.rates_frd_radps
+        rx, ry, rz = reference.position_ned_m
+        rvx, rvy, rvz = reference.velocity_ned_mps
+        rax, ray, raz = reference.acceleration_ned_mps2
+        rjx, rjy, rjz = reference.jerk_ned_mps3
+        rsx, rsy, rsz = reference.snap_ned_mps4
+        ryaw, ryawd, ryawdd = reference.yaw_rad, reference.yaw_rate_radps, reference.yaw_accel_radps2
+        if not _isfinite(t + px + py + pz + vx + vy + vz + phi + th + psi + p + q + r):
+            return self._fallback(state, Limit.GUARD_NONFINITE)
+        if not _isfinite(
+            rx + ry + rz + rvx + rvy + rvz + rax + ray + raz + rjx + rjy + rjz + rsx + rsy + rsz
+            + ryaw + ryawd + ryawdd + reference.time_s
+        ):
+            return self._fallback(state, Limit.GUARD_NONFINITE)
+        # ---- to the model frame (z up): y, z, theta, psi, q, r change sign
+        phi = (phi + _PI) % _TWO_PI - _PI
+        th = (-th + _PI) % _TWO_PI - _PI
+        lim = self.attitude_limit_rad
+        if phi > lim or phi < -lim or th > lim or th < -lim:
+            return self._fallback(state, Limit.GUARD_ATTITUDE)
+        psi = -psi
+        q = -q
+        r = -r
+        g = self._g
+        sp, cp = _sin(phi), _cos(phi)
+        st, ct = _sin(th), _cos(th)
+        ss, cs = _sin(psi), _cos(psi)
+        sec_t = 1.0 / ct
+        tt = st * sec_t
+        sec_p = 1.0 / cp
+        tp = sp * sec_p
+        # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi')
+        if self._printed:
+            phid = p + tt * (sp * q - cp * r)
+            thd = cp * q + sp * r
+            psid = (cp * r - sp * q) * sec_t
+            md1 = phid * tt * thd - thd * sec_t * psid
+            md2 = phid * ct * psid
+            md3 = -phid * thd * sec_t + thd * tt * psid
+        else:
+            phid = p + tt * (sp * q + cp * r)
+            thd = cp * q - sp * r
+            psid = (sp * q + cp * r) * sec_t
+            md1 = phid * tt * thd + thd * sec_t * psid
+            md2 = -phid * ct * psid
+            md3 = phid * thd * sec_t + thd * tt * psid
+        # ---- errors in the model frame
+        ex = px - rx
+        ey = ry - py
+        ez = rz - pz
+        exd = vx - rvx
+        eyd = rvy - vy
+        ezd = rvz - vz
+        epsi = (psi + ryaw + _PI) % _TWO_PI - _PI  # psi_m - psi*_m, psi*_m = -yaw_ned
+        epsid = psid + ryawd
+        # ---- integral action: update the integral states
+        integ = self.integral
+        if integ is not None:
+            ist = self._ist
+            tp_ = ist.t_prev
+            if tp_ is None:
+                dt = 0.0
+            else:
+                dt = t - tp_
+                if dt < 0.0:
+                    dt = 0.0
+                elif dt > integ.max_dt_s:
+                    dt = integ.max_dt_s
+            ist.t_prev = t
+            xi = ist.xi
+            ep = ist.e_prev
+            if dt > 0.0 and not ist.freeze:
+                xm = self._xi_max
+                h = 0.5 * dt
+                v = xi[0] + h * (ep[0] + ez)
+                xi[0] = xm[0] if v > xm[0] else (-xm[0] if v < -xm[0] else v)
+                v = xi[1] + h * (ep[1] + epsi)
+                xi[1] = xm[1] if v > xm[1] else (-xm[1] if v < -xm[1] else v)
+                v = xi[2] + h * (ep[2] + ex)
+                xi[2] = xm[2] if v > xm[2] else (-xm[2] if v < -xm[2] else v)
+                v = xi[3] + h * (ep[3] + ey)
+                xi[3] = xm[3] if v > xm[3] else (-xm[3] if v < -xm[3] else v)
+            else:
+                dt = 0.0
+            ep[0] = ez
+            ep[1] = epsi
+            ep[2] = ex
+            ep[3] = ey
+            b0, b1, b2 = integ.z
+            c0, c1, c2 = integ.yaw
+            xiz, xipsi, xix, xiy = xi
+            # z loop, 3rd order in xi_z
+            u0 = -(b0 * xiz + b1 * ez + b2 * ezd) + g - raz
+            ezdd = u0 - g + raz
+            u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) - rjz
+            ezddd = u0d + rjz
+            u0dd = -(b0 * ezd + b1 * ezdd + b2 * ezddd) - rsz
+            u1 = -(c0 * xipsi + c1 * epsi + c2 * epsid) - ryawdd
+        else:
+            dt = 0.0
+            xiz = xipsi = xix = xiy = 0.0
+            a0, a1 = self._kz
+            u0 = -(a0 * ez + a1 * ezd) + g - raz
+            ezdd = u0 - g + raz
+            u0d = -(a0 * ezd + a1 * ezdd) - rjz
+            ezddd = u0d + rjz
+            u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
+            c0, c1 = self._kpsi
+            u1 = -(c0 * epsi + c1 * epsid) - ryawdd
+        if not u0 > self.u0_floor_mps2:  # also catches NaN
+            return self._fallback(state, Limit.GUARD_U0 if _isfinite(u0) else Limit.GUARD_NONFINITE)
+        # ---- translational terms: f, Gamma, Phi'^T Hessian Phi'
+        sec_p2 = sec_p * sec_p
+        sec_t2 = sec_t * sec_t
+        tps = tp * sec_t  # tan(phi) sec(theta)
+        fx = tt * cs + tps * ss
+        fy = tt * ss - tps * cs
+        gx1 = sec_p2 * sec_t * ss
+        gx2 = sec_t2 * cs + tps * tt * ss
+        gx3 = -fy
+        gy1 = -sec_p2 * sec_t * cs
+        gy2 = sec_t2 * ss - tps * tt * cs
+        gy3 = fx
+        k_tt = tps * (tt * tt + sec_t2)
+        hx_pp = 2.0 * tp * gx1
+        hx_pt = gx1 * tt
+        hx_ps = -gy1
+        hx_tt = 2.0 * sec_t2 * tt * cs + k_tt * ss
+        hx_ts = -sec_t2 * ss + tps * tt * cs
+        hy_pp = 2.0 * tp * gy1
+        hy_pt = gy1 * tt
+        hy_ps = gx1
+        hy_tt = 2.0 * sec_t2 * tt * ss - k_tt * cs
+        hy_ts = sec_t2 * cs + tps * tt * ss
+        a, b, c = phid, thd, psid
+        qx = (hx_pp * a * a + hx_tt * b * b - fx * c * c
+              + 2.0 * (hx_pt * a * b + hx_ps * a * c + hx_ts * b * c))
+        qy = (hy_pp * a * a + hy_tt * b * b - fy * c * c
+              + 2.0 * (hy_pt * a * b + hy_ps * a * c + hy_ts * b * c))
+        gdx = gx1 * a + gx2 * b + gx3 * c
+        gdy = gy1 * a + gy2 * b + gy3 * c
+        xdd = u0 * fx
+        ydd = u0 * fy
+        xddd = u0d * fx + u0 * gdx
+        yddd = u0d * fy + u0 * gdy
+        drift_x = u0dd * fx + 2.0 * u0d * gdx + u0 * qx + u0 * gx3 * u1
+        drift_y = u0dd * fy + 2.0 * u0d * gdy + u0 * qy + u0 * gy3 * u1
+        exdd = xdd - rax
+        eydd = ydd + ray
+        exddd = xddd - rjx
+        eyddd = yddd + rjy
+        if integ is not None:
+            d0, d1, d2, d3, d4 = integ.x
+            e0, e1, e2, e3, e4 = integ.y
+            wx = -(d0 * xix + d1 * ex + d2 * exd + d3 * exdd + d4 * exddd) - drift_x + rsx
+            wy = -(e0 * xiy + e1 * ey + e2 * eyd + e3 * eydd + e4 * eyddd) - drift_y - rsy
+        else:
+            d0, d1, d2, d3 = self._kx
+            e0, e1, e2, e3 = self._ky
+            wx = -(d0 * ex + d1 * exd + d2 * exdd + d3 * exddd) - drift_x + rsx
+            wy = -(e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd) - drift_y - rsy
+        # ---- u2 = G_X^-1 w,  G_X = u0 [[gx1, gx2], [gy1, gy2]]
+        det_gam = gx1 * gy2 - gx2 * gy1  # = sec^2(phi) sec^3(theta)
+        inv = 1.0 / (u0 * det_gam)
+        u2a = (gy2 * wx - gx2 * wy) * inv
+        u2b = (gx1 * wy - gy1 * wx) * inv
+        # ---- inverse input transformation: tau = J (M^-1 (ubar - Mdot Lambda) - Lring)
+        w1 = u2a - md1
+        w2 = u2b - md2
+        w3 = u1 - md3
+        if self._printed:
+            acc1 = w1 + st * w3
+            acc2 = cp * w2 - sp * ct * w3
+            acc3 = sp * w2 + cp * ct * w3
+        else:
+            acc1 = w1 - st * w3
+            acc2 = cp * w2 + sp * ct * w3
+            acc3 = cp * ct * w3 - sp * w2
+        jx, jy, jz = self._jx, self._jy, self._jz
+        tau_x = jx * acc1 - (jy - jz) * q * r
+        tau_y = jy * acc2 - (jz - jx) * p * r
+        tau_z = jz * acc3 - (jx - jy) * p * q
+        thrust = self._m * u0 / (cp * ct)
+        # ---- back to FRD and saturate
+        tfx = tau_x
+        tfy = -tau_y
+        tfz = -tau_z
+        if not _isfinite(thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b):
+            return self._fallback(state, Limit.GUARD_NONFINITE)
+        limits = 0
+        tc = thrust
+        if tc > self._tmax:
+            tc = self._tmax
+            limits |= _T_HI
+        elif tc < self._tmin:
+            tc = self._tmin
+            limits |= _T_LO
+        cx, cy, cz = tfx, tfy, tfz
+        qm = self._qx
+        if cx > qm:
+            cx = qm
+            limits |= _Q_X
+        elif cx < -qm:
+            cx = -qm
+            limits |= _Q_X
+        qm = self._qy
+        if cy > qm:
+            cy = qm
+            limits |= _Q_Y
+        elif cy < -qm:
+            cy = -qm
+            limits |= _Q_Y
+        qm = self._qz
+        if cz > qm:
+            cz = qm
+            limits |= _Q_Z
+        elif cz < -qm:
+            cz = -qm
+            limits |= _Q_Z
+        if integ is not None:
+            self._ist.freeze = limits != 0
+        diag = UCFASDiagnostics(
+            u0, u0d, u0dd, u1, (u2a, u2b), u0 * u0 * det_gam, thrust, (tfx, tfy, tfz),
+            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt,
+        )
+        return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
+
+    # --- fallback ---------------------------------------------------------------------
+
+    def _fallback_safe(self, state: object, flag: Limit) -> ControlOutput:
+        try:
+            return self._fallback(state, flag)
+        except Exception:  # last resort: hover-weight thrust, zero torque
+            t = min(max(self._m * self._g, self._tmin), self._tmax)
+            diag = UCFASDiagnostics(0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, t, (0.0, 0.0, 0.0))
+            return ControlOutput(Command(t, (0.0, 0.0, 0.0)), Limit.GUARD_NONFINITE, diag)
+
+    def _fallback(self, state: object, flag: Limit) -> ControlOutput:
+        """Bounded fallback: hover-weight (or u0-floor) thrust and a levelling PD torque (see module doc)."""
+        if self.integral is not None:
+            self._ist.freeze = True
+            t = getattr(state, "time_s", None)
+            if isinstance(t, (int, float)) and _isfinite(t):
+                self._ist.t_prev = t
+        try:
+            roll, pitch, _ = (float(v) for v in state.euler_rad)  # type: ignore[attr-defined]
+        except Exception:
+            roll = pitch = math.nan
+        try:
+            p, q, r = (float(v) for v in state.rates_frd_radps)  # type: ignore[attr-defined]
+        except Exception:
+            p = q = r = math.nan
+        roll = (roll + _PI) % _TWO_PI - _PI if _isfinite(roll) else math.nan
+        pitch = (pitch + _PI) % _TWO_PI - _PI if _isfinite(pitch) else math.nan
+        kp, kd = self.fallback_kp_radps2, self.fallback_kd_radps
+        raw = (
+            -self._jx * (kp * roll + kd * p),
+            -self._jy * (kp * pitch + kd * q),
+            -self._jz * (kd * r),
+        )
+        unsat = tuple(v if _isfinite(v) else 0.0 for v in raw)
+        limits = flag
+        out = []
+        bits = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
+        for v, qm, bit in zip(unsat, (self._qx, self._qy, self._qz), bits):
+            if v > qm:
+                v = qm
+                limits |= bit
+            elif v < -qm:
+                v = -qm
+                limits |= bit
+            out.append(v)
+        thrust = self._m * self._g
+        if flag == Limit.GUARD_U0:
+            cc = math.cos(roll) * math.cos(pitch)
+            if _isfinite(cc) and cc > 0.0:
+                thrust = self._m * self.u0_floor_mps2 / cc
+        thrust_unsat = thrust if _isfinite(thrust) else self._m * self._g
+        tc = thrust_unsat
+        if tc > self._tmax:
+            tc = self._tmax
+            limits |= Limit.THRUST_HIGH
+        elif tc < self._tmin:
+            tc = self._tmin
+            limits |= Limit.THRUST_LOW
+        diag = UCFASDiagnostics(
+            0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, thrust_unsat, (unsat[0], unsat[1], unsat[2]),
+            integral_z_m_s=self._ist.xi[0], integral_yaw_rad_s=self._ist.xi[1],
+            integral_xy_m_s=(self._ist.xi[2], self._ist.xi[3]),
+        )
+        return ControlOutput(Command(tc, (out[0], out[1], out[2])), limits, diag)
