@@ -1,0 +1,937 @@
+"""Crash-safe MCAP recording of every MAVLink exchange and every control step.
+
+One :class:`Recorder` per run. The caller's methods (:meth:`Recorder.frame`,
+:meth:`Recorder.step`, :meth:`Recorder.log`) only append a tuple to a bounded queue
+(well under a microsecond, never blocking, safe from any thread); one writer thread
+decodes, encodes JSON and writes zstd chunks with the ``mcap`` Writer. The open chunk is
+closed and written out (``Writer.flush()``) about once a second, so a process killed by
+SIGKILL loses at most the last ~1 s (recover the rest with ``ucfas-mav log recover``).
+The file is finished (summary, indexes, footer) by :meth:`Recorder.close`, by the context
+manager, at interpreter exit (atexit) and, when ``install_signal_handlers=True``, on
+SIGINT/SIGTERM (the previous handlers are chained afterwards). If the disk stalls and the
+queue fills up, new items are dropped and counted; the count is in the
+:class:`RecorderSummary`, in a ``foxglove.Log`` warning and in the ``summary`` metadata.
+
+Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host time [ns]):
+
+* ``/mavlink/raw``: every frame byte-exact (``frame_b64``) with ``dir`` rx/tx and its header.
+* ``/mavlink/rx/<NAME>``, ``/mavlink/tx/<NAME>``: the decoded fields (+ ``_sysid``,
+  ``_compid``, ``_seq``), schema generated from the MAVLink definition (:mod:`ucfas_mav.schemas`).
+* ``/ucfas/step``: one :class:`ucfas_mav.types.StepRecord` per control step (:func:`step_to_dict`).
+* ``/foxglove/tf`` (``foxglove.FrameTransform`` ``enu`` -> ``base_link``, FLU body),
+  ``/foxglove/setpoint`` (``foxglove.PoseInFrame``: reference position and yaw),
+  ``/foxglove/path_flown``, ``/foxglove/path_reference`` (``foxglove.PosesInFrame``, ENU),
+  ``/foxglove/log`` (``foxglove.Log``).
+* Metadata ``run`` (:class:`RunMetadata`) at the start, ``summary`` at the end; the
+  configuration TOML, if given, as attachment ``config.toml``.
+
+Each channel's log time is made non-decreasing (a frame stamped by another thread a few
+microseconds earlier than the previous one is logged at the previous time); the caller's
+exact host time is always kept as the message's publish time.
+"""
+
+from __future__ import annotations
+
+import atexit
+import base64
+import contextlib
+import dataclasses
+import enum
+import importlib
+import json
+import math
+import os
+import re
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from ucfas_mav import frames, schemas
+from ucfas_mav.types import (
+    Command,
+    ControlOutput,
+    FlightPhase,
+    Limit,
+    ReferenceSample,
+    StepRecord,
+    VehicleState,
+)
+
+PROFILE = "ucfas-mav"
+
+TOPIC_RAW = "/mavlink/raw"
+TOPIC_STEP = "/ucfas/step"
+TOPIC_TF = "/foxglove/tf"
+TOPIC_SETPOINT = "/foxglove/setpoint"
+TOPIC_PATH_FLOWN = "/foxglove/path_flown"
+TOPIC_PATH_REFERENCE = "/foxglove/path_reference"
+TOPIC_LOG = "/foxglove/log"
+WORLD_FRAME = "enu"
+BODY_FRAME = "base_link"
+
+
+class RecorderError(RuntimeError):
+    """The recorder cannot start (file exists, directory not writable, wrong thread)."""
+
+
+class Direction(enum.Enum):
+    """Direction of a MAVLink frame as seen from the recording host."""
+
+    RX = "rx"
+    TX = "tx"
+
+
+class LogLevel(enum.IntEnum):
+    """Levels of ``foxglove.Log``."""
+
+    UNKNOWN = 0
+    DEBUG = 1
+    INFO = 2
+    WARNING = 3
+    ERROR = 4
+    FATAL = 5
+
+
+def _log_level(level: LogLevel | int | str) -> int:
+    if isinstance(level, str):
+        name = level.strip().upper()
+        name = {"WARN": "WARNING", "CRITICAL": "FATAL"}.get(name, name)
+        try:
+            return int(LogLevel[name])
+        except KeyError:
+            return int(LogLevel.UNKNOWN)
+    level = int(level)
+    if level >= 10:  # Python logging levels 10..50
+        return max(1, min(5, level // 10))
+    return level if 0 <= level <= 5 else int(LogLevel.UNKNOWN)
+
+
+# --- run metadata -------------------------------------------------------------------
+
+
+def _package_version(name: str) -> str:
+    try:
+        return importlib_metadata.version(name)
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def collect_versions() -> dict[str, str]:
+    """Versions of Python and of the packages a log depends on."""
+    from ucfas_mav import __version__
+
+    return {
+        "python": sys.version.split()[0],
+        "ucfas-mav": __version__,
+        "pymavlink": _package_version("pymavlink"),
+        "numpy": _package_version("numpy"),
+        "mcap": _package_version("mcap"),
+        "zstandard": _package_version("zstandard"),
+    }
+
+
+def _json_keys() -> tuple[str, ...]:
+    return ("trajectory", "controller_config", "vehicle_params", "command_line", "versions", "extra")
+
+
+@dataclass
+class RunMetadata:
+    """What a run was (MCAP metadata record ``run``; every value a string, JSON for trees).
+
+    Attributes:
+        vehicle: vehicle name used in the file name (e.g. ``sim``, ``px4``).
+        connection: MAVLink connection string (e.g. ``udpin:0.0.0.0:14540``).
+        autopilot: detected autopilot (``bundled``, ``px4``, ``ardupilot``, ...).
+        output_mode: setpoint kind (``thrust-torque``, ``rates-thrust``).
+        rate_hz: control rate [Hz], or None.
+        trajectory: trajectory spec (name and options), or None.
+        seed: random seed, or None.
+        controller_class: ``module:QualName`` of the controller, for replay.
+        controller_config: the controller's ``to_config()`` (JSON-safe dict), or None.
+        vehicle_params: vehicle parameters (``VehicleParams.to_dict()``), or None.
+        command_line: the process's argv.
+        config_toml: the configuration file's text (written as attachment ``config.toml``).
+        extra: further string key/values.
+        versions: Python and package versions (filled in automatically).
+        start_time_ns: host time the recording started [ns since epoch].
+    """
+
+    vehicle: str = "unknown"
+    connection: str = ""
+    autopilot: str = ""
+    output_mode: str = ""
+    rate_hz: float | None = None
+    trajectory: Mapping[str, Any] | None = None
+    seed: int | None = None
+    controller_class: str = ""
+    controller_config: Mapping[str, Any] | None = None
+    vehicle_params: Mapping[str, Any] | None = None
+    command_line: list[str] = field(default_factory=lambda: list(sys.argv))
+    config_toml: str | None = None
+    extra: dict[str, str] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=collect_versions)
+    start_time_ns: int = field(default_factory=time.time_ns)
+
+    def to_record(self) -> dict[str, str]:
+        """The ``run`` metadata record (str -> str; trees as exact JSON)."""
+        out: dict[str, str] = {
+            "vehicle": self.vehicle,
+            "connection": self.connection,
+            "autopilot": self.autopilot,
+            "output_mode": self.output_mode,
+            "rate_hz": "" if self.rate_hz is None else repr(float(self.rate_hz)),
+            "seed": "" if self.seed is None else str(int(self.seed)),
+            "controller_class": self.controller_class,
+            "start_time_ns": str(int(self.start_time_ns)),
+            "config_toml_attached": "true" if self.config_toml is not None else "false",
+        }
+        for key in _json_keys():
+            value = getattr(self, key)
+            out[key] = "null" if value is None else schemas.dumps(_jsonable(value)).decode()
+        return out
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, str], config_toml: str | None = None) -> RunMetadata:
+        """Inverse of :meth:`to_record` (unknown keys are kept in ``extra``)."""
+        data = dict(record)
+
+        def tree(key: str) -> Any:
+            text = data.pop(key, "null")
+            try:
+                return json.loads(text)
+            except ValueError:
+                return text
+
+        trees = {key: tree(key) for key in _json_keys()}
+        rate = data.pop("rate_hz", "")
+        seed = data.pop("seed", "")
+        start = data.pop("start_time_ns", "0")
+        data.pop("config_toml_attached", None)
+        extra = dict(trees["extra"] or {})
+        known = {"vehicle", "connection", "autopilot", "output_mode", "controller_class"}
+        for key in list(data):
+            if key not in known:
+                extra[key] = data.pop(key)
+        return cls(
+            vehicle=data.get("vehicle", "unknown"),
+            connection=data.get("connection", ""),
+            autopilot=data.get("autopilot", ""),
+            output_mode=data.get("output_mode", ""),
+            rate_hz=float(rate) if rate else None,
+            trajectory=trees["trajectory"],
+            seed=int(seed) if seed else None,
+            controller_class=data.get("controller_class", ""),
+            controller_config=trees["controller_config"],
+            vehicle_params=trees["vehicle_params"],
+            command_line=list(trees["command_line"] or []),
+            config_toml=config_toml,
+            extra={str(k): str(v) for k, v in extra.items()},
+            versions={str(k): str(v) for k, v in (trees["versions"] or {}).items()},
+            start_time_ns=int(start) if start.isdigit() else 0,
+        )
+
+
+def default_log_path(logs_dir: str | Path, vehicle: str) -> Path:
+    """``<logs_dir>/YYYYmmdd-HHMMSS_<vehicle>.mcap`` (UTC), not yet existing.
+
+    The vehicle name is reduced to ``[A-Za-z0-9_.-]``; if the name is taken (two runs in
+    the same second) ``-2``, ``-3``, ... is appended.
+    """
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", vehicle).strip("-.") or "vehicle"
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    base = Path(logs_dir) / f"{stamp}_{safe}"
+    path = base.with_name(base.name + ".mcap")
+    n = 2
+    while path.exists():
+        path = base.with_name(f"{base.name}-{n}.mcap")
+        n += 1
+    return path
+
+
+# --- StepRecord <-> JSON ------------------------------------------------------------
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON tree of a value (dataclass, mapping, sequence, numpy, enum, scalar)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, enum.Enum):
+        return value.value if isinstance(value.value, (int, float, str)) else value.name
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    tolist = getattr(value, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist):
+        return _jsonable(tolist())
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+@lru_cache(maxsize=1024)
+def limit_names(limits: int) -> tuple[str, ...]:
+    """Names of the :class:`ucfas_mav.types.Limit` flags set in ``limits``."""
+    return tuple(flag.name for flag in Limit if flag.value and (limits & flag.value) == flag.value)
+
+
+def _wrap_pi(angle: float) -> float:
+    return frames.wrap_pi(angle) if math.isfinite(angle) else angle
+
+
+def step_to_dict(record: StepRecord) -> dict[str, Any]:
+    """The ``/ucfas/step`` JSON tree of one step (floats exact; NaN left for ``schemas.dumps``).
+
+    ``error`` is state minus reference: ``position_ned_m`` [m] and ``yaw_rad`` wrapped to
+    [-pi, pi) [rad].
+    """
+    s = record.state
+    r = record.reference
+    out = record.output
+    c = out.command
+    p, pr = s.position_ned_m, r.position_ned_m
+    diagnostics = out.diagnostics
+    if diagnostics is None:
+        diag_json, diag_type = None, None
+    else:
+        diag_json = _jsonable(diagnostics)
+        if not isinstance(diag_json, dict):
+            diag_json = {"value": diag_json}
+        cls = type(diagnostics)
+        diag_type = None if isinstance(diagnostics, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+    limits = int(out.limits)
+    return {
+        "step": record.step,
+        "phase": record.phase.value,
+        "time_s": s.time_s,
+        "state": {
+            "time_s": s.time_s,
+            "position_ned_m": list(s.position_ned_m),
+            "velocity_ned_mps": list(s.velocity_ned_mps),
+            "euler_rad": list(s.euler_rad),
+            "rates_frd_radps": list(s.rates_frd_radps),
+        },
+        "reference": {
+            "time_s": r.time_s,
+            "position_ned_m": list(r.position_ned_m),
+            "velocity_ned_mps": list(r.velocity_ned_mps),
+            "acceleration_ned_mps2": list(r.acceleration_ned_mps2),
+            "jerk_ned_mps3": list(r.jerk_ned_mps3),
+            "snap_ned_mps4": list(r.snap_ned_mps4),
+            "yaw_rad": r.yaw_rad,
+            "yaw_rate_radps": r.yaw_rate_radps,
+            "yaw_accel_radps2": r.yaw_accel_radps2,
+        },
+        "command": {"thrust_n": c.thrust_n, "torque_frd_nm": list(c.torque_frd_nm)},
+        "limits": limits,
+        "limit_names": list(limit_names(limits)),
+        "diagnostics": diag_json,
+        "diagnostics_type": diag_type,
+        "error": {
+            "position_ned_m": [p[0] - pr[0], p[1] - pr[1], p[2] - pr[2]],
+            "yaw_rad": _wrap_pi(s.euler_rad[2] - r.yaw_rad),
+        },
+        "timing": {
+            "state_received_ns": record.state_received_ns,
+            "setpoint_sent_ns": record.setpoint_sent_ns,
+            "latency_s": record.latency_s,
+            "compute_s": record.compute_s,
+            "state_age_s": record.state_age_s,
+        },
+    }
+
+
+def _v3(values: Any) -> tuple[float, float, float]:
+    a, b, c = values
+    f = schemas.decode_float
+    return (f(a), f(b), f(c))
+
+
+def _from_json_tree(value: Any) -> Any:
+    if isinstance(value, list):
+        return tuple(_from_json_tree(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _from_json_tree(v) for k, v in value.items()}
+    if isinstance(value, str) and value in (schemas.NAN_STR, schemas.INF_STR, schemas.NEG_INF_STR):
+        return schemas.decode_float(value)
+    return value
+
+
+_DIAGNOSTICS_MODULES = ("ucfas_mav.", "sim_vehicle.")
+
+
+@lru_cache(maxsize=64)
+def _diagnostics_class(type_name: str) -> type | None:
+    module_name, _, qualname = type_name.partition(":")
+    if not module_name.startswith(_DIAGNOSTICS_MODULES) or not qualname:
+        return None  # never import arbitrary modules named in a log file
+    try:
+        obj: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        return None
+    return obj if isinstance(obj, type) and dataclasses.is_dataclass(obj) else None
+
+
+def _diagnostics_from_json(tree: Any, type_name: str | None) -> object | None:
+    if tree is None:
+        return None
+    value = _from_json_tree(tree)
+    if type_name:
+        cls = _diagnostics_class(type_name)
+        if cls is not None:
+            names = {f.name for f in dataclasses.fields(cls) if f.init}
+            try:
+                return cls(**{k: v for k, v in value.items() if k in names})
+            except (TypeError, ValueError):
+                pass
+    return value
+
+
+def step_from_dict(data: Mapping[str, Any]) -> StepRecord:
+    """Inverse of :func:`step_to_dict` (after a JSON round trip: exact for finite floats,
+    non-finite ones from their strings).
+
+    Diagnostics come back as their dataclass when its type is a ``ucfas_mav``/``sim_vehicle``
+    dataclass that can be imported (lists become tuples), else as a dict.
+
+    Raises:
+        KeyError, ValueError, TypeError: ``data`` is not a step record.
+    """
+    f = schemas.decode_float
+    st = data["state"]
+    rf = data["reference"]
+    cmd = data["command"]
+    timing = data["timing"]
+    state = VehicleState(
+        time_s=f(st["time_s"]),
+        position_ned_m=_v3(st["position_ned_m"]),
+        velocity_ned_mps=_v3(st["velocity_ned_mps"]),
+        euler_rad=_v3(st["euler_rad"]),
+        rates_frd_radps=_v3(st["rates_frd_radps"]),
+    )
+    reference = ReferenceSample(
+        time_s=f(rf["time_s"]),
+        position_ned_m=_v3(rf["position_ned_m"]),
+        velocity_ned_mps=_v3(rf["velocity_ned_mps"]),
+        acceleration_ned_mps2=_v3(rf["acceleration_ned_mps2"]),
+        jerk_ned_mps3=_v3(rf["jerk_ned_mps3"]),
+        snap_ned_mps4=_v3(rf["snap_ned_mps4"]),
+        yaw_rad=f(rf["yaw_rad"]),
+        yaw_rate_radps=f(rf["yaw_rate_radps"]),
+        yaw_accel_radps2=f(rf["yaw_accel_radps2"]),
+    )
+    output = ControlOutput(
+        command=Command(thrust_n=f(cmd["thrust_n"]), torque_frd_nm=_v3(cmd["torque_frd_nm"])),
+        limits=Limit(int(data["limits"])),
+        diagnostics=_diagnostics_from_json(data.get("diagnostics"), data.get("diagnostics_type")),
+    )
+    return StepRecord(
+        step=int(data["step"]),
+        phase=FlightPhase(data["phase"]),
+        state=state,
+        reference=reference,
+        output=output,
+        state_received_ns=int(timing["state_received_ns"]),
+        setpoint_sent_ns=int(timing["setpoint_sent_ns"]),
+        compute_s=f(timing["compute_s"]),
+        state_age_s=f(timing["state_age_s"]),
+    )
+
+
+# --- the recorder -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RecorderSummary:
+    """What a finished recording holds.
+
+    Attributes:
+        path: the MCAP file.
+        messages: messages written per topic.
+        dropped: items dropped because the queue was full (disk stall) or after a write error.
+        undecodable_frames: frames written raw only (not one whole frame of a known message).
+        error: the write error that stopped the writer, or "".
+        duration_s: first to last log time [s].
+        finished: the file was finished (summary, indexes, footer written).
+    """
+
+    path: Path
+    messages: dict[str, int]
+    dropped: int
+    undecodable_frames: int
+    error: str
+    duration_s: float
+    finished: bool
+
+    @property
+    def total_messages(self) -> int:
+        return sum(self.messages.values())
+
+    def describe(self) -> str:
+        """One human line."""
+        state = "finished" if self.finished else "NOT finished"
+        text = (
+            f"{self.path}: {self.total_messages} messages on {len(self.messages)} topics over "
+            f"{self.duration_s:.1f} s, {state}"
+        )
+        if self.dropped:
+            text += f", {self.dropped} dropped"
+        if self.error:
+            text += f", error: {self.error}"
+        return text
+
+
+_FRAME = 0
+_STEP = 1
+_LOG = 2
+
+
+def _time_json(t_ns: int) -> dict[str, int]:
+    sec, nsec = divmod(max(0, int(t_ns)), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
+    x, y, z = frames.ned_to_enu(position_ned_m)
+    qw, qx, qy, qz = frames.quat_frd_ned_to_flu_enu(frames.euler_zyx_to_quat(*euler_rad))
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
+
+
+class Recorder:
+    """Record MAVLink frames, control steps and log lines to one MCAP file.
+
+    Args:
+        path: the MCAP file to create (must not exist; parent directories are created).
+        metadata: the run's metadata (written first, as record ``run``).
+        install_signal_handlers: finish the file on SIGINT/SIGTERM, then chain to the
+            previous handlers (main thread only).
+        flush_interval_s: close and write the open chunk this often [s] (crash window).
+        max_queue: queue bound [items]; beyond it new items are dropped and counted.
+        foxglove_rate_hz: rate of ``/foxglove/tf`` and ``/foxglove/setpoint`` [Hz] (0: off).
+        path_sample_hz: sampling of the flown / reference paths [Hz].
+        path_publish_interval_s: how often the paths are published [s].
+        path_max_poses: most recent poses kept in a published path.
+
+    Raises:
+        RecorderError: the file exists or cannot be created, or signal handlers were
+            asked for outside the main thread.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: RunMetadata | None = None,
+        *,
+        install_signal_handlers: bool = False,
+        flush_interval_s: float = 1.0,
+        max_queue: int = 200_000,
+        foxglove_rate_hz: float = 50.0,
+        path_sample_hz: float = 10.0,
+        path_publish_interval_s: float = 1.0,
+        path_max_poses: int = 3000,
+    ) -> None:
+        self.path = Path(path)
+        self.metadata = metadata if metadata is not None else RunMetadata()
+        self._flush_interval_s = float(flush_interval_s)
+        self._max_queue = int(max_queue)
+        self._fox_period_ns = int(1e9 / foxglove_rate_hz) if foxglove_rate_hz > 0 else 0
+        self._path_period_ns = int(1e9 / path_sample_hz) if path_sample_hz > 0 else 0
+        self._path_publish_ns = int(path_publish_interval_s * 1e9)
+        self._path_max = int(path_max_poses)
+
+        self._queue: deque[tuple] = deque()
+        self._dropped = 0
+        self._drop_lock = threading.Lock()
+        self._closed = False
+        self._failed = False
+        self._close_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._summary: RecorderSummary | None = None
+
+        # writer-thread state
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._last_log_time: dict[int, int] = {}
+        self._counts: dict[str, int] = {}
+        self._undecodable = 0
+        self._error = ""
+        self._first_ns: int | None = None
+        self._last_ns = 0
+        self._next_fox_ns = 0
+        self._next_path_sample_ns = 0
+        self._next_path_publish_ns = 0
+        self._path_flown: deque[dict[str, Any]] = deque(maxlen=self._path_max)
+        self._path_reference: deque[dict[str, Any]] = deque(maxlen=self._path_max)
+        self._paths_dirty = False
+
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._stream = open(self.path, "xb")  # noqa: SIM115 - closed in _finish
+        except FileExistsError:
+            raise RecorderError(f"log file already exists: {self.path}") from None
+        except OSError as exc:
+            raise RecorderError(f"cannot create log file {self.path}: {exc.strerror or exc}") from exc
+        try:
+            self._writer = Writer(self._stream, chunk_size=8 * 1024 * 1024, compression=CompressionType.ZSTD)
+            self._writer.start(
+                profile=PROFILE, library=f"ucfas-mav {self.metadata.versions.get('ucfas-mav')}"
+            )
+            self._writer.add_metadata("run", self.metadata.to_record())
+            if self.metadata.config_toml is not None:
+                t = self.metadata.start_time_ns
+                self._writer.add_attachment(
+                    t, t, "config.toml", "application/toml", self.metadata.config_toml.encode()
+                )
+            self._writer.flush()
+        except Exception:
+            self._stream.close()
+            raise
+
+        self._previous_handlers: dict[int, Any] = {}
+        if install_signal_handlers:
+            if threading.current_thread() is not threading.main_thread():
+                self._abort_open()
+                raise RecorderError("signal handlers can only be installed from the main thread")
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous_handlers[signum] = signal.signal(signum, self._on_signal)
+        atexit.register(self._atexit)
+        self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
+        self._thread.start()
+
+    # --- caller side (any thread, cheap, non-blocking) -----------------------------
+
+    def frame(self, direction: Direction, raw: bytes, host_time_ns: int, msg: object | None = None) -> None:
+        """Queue one MAVLink frame.
+
+        Args:
+            direction: RX (received by this host) or TX (sent by it).
+            raw: the whole frame, byte-exact (header, payload, CRC, signature).
+            host_time_ns: host wall time of the send/receive [ns since epoch] (log time).
+            msg: the pymavlink message, used for the decoded topic only when ``raw`` is not
+                one whole frame of a known message (the decoded topic is otherwise always
+                decoded from ``raw``, so it equals what a reader re-decodes).
+        """
+        if self._closed or len(self._queue) >= self._max_queue:
+            self._drop()
+            return
+        if type(raw) is not bytes:
+            raw = bytes(raw)
+        self._queue.append((_FRAME, direction, raw, host_time_ns, msg))
+
+    def step(self, record: StepRecord) -> None:
+        """Queue one control step (log time: ``setpoint_sent_ns``, else ``state_received_ns``)."""
+        if self._closed or len(self._queue) >= self._max_queue:
+            self._drop()
+            return
+        t = record.setpoint_sent_ns or record.state_received_ns or time.time_ns()
+        self._queue.append((_STEP, record, t))
+
+    def log(self, level: LogLevel | int | str, text: str, host_time_ns: int | None = None) -> None:
+        """Queue a log line (``foxglove.Log``; level a LogLevel, 0-5, a Python logging level
+        or a name such as ``"warning"``)."""
+        if self._closed or len(self._queue) >= self._max_queue:
+            self._drop()
+            return
+        t = time.time_ns() if host_time_ns is None else host_time_ns
+        self._queue.append((_LOG, _log_level(level), str(text), t))
+
+    def _drop(self) -> None:
+        with self._drop_lock:  # only on the rare drop path
+            self._dropped += 1
+
+    @property
+    def dropped(self) -> int:
+        """Items dropped so far (queue full, closed, or writer failed)."""
+        return self._dropped
+
+    @property
+    def queued(self) -> int:
+        """Items waiting for the writer thread."""
+        return len(self._queue)
+
+    def close(self, timeout_s: float = 30.0) -> RecorderSummary:
+        """Write everything queued, finish the file and return the summary (idempotent)."""
+        with self._close_lock:
+            if self._summary is not None:
+                return self._summary
+            self._closed = True
+            self._stop.set()
+            self._thread.join(timeout_s)
+            finished = not self._thread.is_alive() and not self._failed
+            if self._thread.is_alive():
+                self._error = self._error or f"writer did not finish within {timeout_s} s"
+            self._restore_signal_handlers()
+            with contextlib.suppress(Exception):
+                atexit.unregister(self._atexit)
+            first = self._first_ns if self._first_ns is not None else self._last_ns
+            self._summary = RecorderSummary(
+                path=self.path,
+                messages=dict(self._counts),
+                dropped=self._dropped,
+                undecodable_frames=self._undecodable,
+                error=self._error,
+                duration_s=(self._last_ns - first) * 1e-9,
+                finished=finished and getattr(self, "_finished_ok", False),
+            )
+            return self._summary
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- shutdown paths -------------------------------------------------------------
+
+    def _atexit(self) -> None:
+        with contextlib.suppress(Exception):
+            self.close()
+
+    def _on_signal(self, signum: int, frame_: Any) -> None:
+        self.close()
+        previous = self._previous_handlers.get(signum, signal.SIG_DFL)
+        if callable(previous):
+            previous(signum, frame_)
+        elif previous == signal.SIG_DFL:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        # SIG_IGN: nothing more
+
+    def _restore_signal_handlers(self) -> None:
+        if not self._previous_handlers or threading.current_thread() is not threading.main_thread():
+            return
+        for signum, previous in self._previous_handlers.items():
+            with contextlib.suppress(Exception):
+                if signal.getsignal(signum) == self._on_signal:
+                    signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
+
+    def _abort_open(self) -> None:
+        with contextlib.suppress(Exception):
+            self._writer.finish()
+        with contextlib.suppress(Exception):
+            self._stream.close()
+
+    # --- writer thread --------------------------------------------------------------
+
+    def _run(self) -> None:
+        queue = self._queue
+        popleft = queue.popleft
+        last_flush = time.monotonic()
+        dirty = False
+        try:
+            while True:
+                if not queue:
+                    if self._stop.is_set():
+                        break
+                    now = time.monotonic()
+                    if dirty and now - last_flush >= self._flush_interval_s:
+                        self._writer.flush()
+                        last_flush, dirty = now, False
+                    self._stop.wait(0.005)
+                    continue
+                for _ in range(256):
+                    try:
+                        item = popleft()
+                    except IndexError:
+                        break
+                    kind = item[0]
+                    if kind == _FRAME:
+                        self._write_frame(item[1], item[2], item[3], item[4])
+                    elif kind == _STEP:
+                        self._write_step(item[1], item[2])
+                    else:
+                        self._write_log(item[1], item[2], item[3])
+                dirty = True
+                now = time.monotonic()
+                if now - last_flush >= self._flush_interval_s:
+                    self._writer.flush()
+                    last_flush, dirty = now, False
+                time.sleep(0)  # let the control loop have the GIL between batches
+            self._write_final()
+            self._writer.finish()
+            self._finished_ok = True
+        except Exception as exc:  # disk full, I/O error: stop writing, count the rest as dropped
+            self._failed = True
+            self._closed = True
+            self._error = f"{type(exc).__name__}: {exc}"
+            while queue:
+                queue.popleft()
+                self._drop()
+        finally:
+            with contextlib.suppress(Exception):
+                self._stream.close()
+
+    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None) -> int:
+        schema_id = self._schemas.get(schema_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                schema_name, "jsonschema", schemas.schema_bytes(schema or {})
+            )
+            self._schemas[schema_name] = schema_id
+        cid = self._writer.register_channel(topic, "json", schema_id)
+        self._channels[topic] = cid
+        return cid
+
+    def _add(self, topic: str, cid: int, t_ns: int, data: bytes) -> None:
+        last = self._last_log_time.get(cid, 0)
+        log_time = t_ns if t_ns >= last else last
+        self._last_log_time[cid] = log_time
+        self._writer.add_message(cid, log_time, data, t_ns)
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+        if self._first_ns is None:
+            self._first_ns = log_time
+        if log_time > self._last_ns:
+            self._last_ns = log_time
+
+    def _write_frame(self, direction: Direction, raw: bytes, t_ns: int, msg: Any) -> None:
+        dir_s = direction.value if isinstance(direction, Direction) else str(direction)
+        decoded = None
+        try:
+            decoded = schemas.decode_frame(raw)
+            header = decoded.header
+            name = decoded.name
+        except schemas.FrameDecodeError:
+            self._undecodable += 1
+            try:
+                header = schemas.parse_header(raw)
+            except schemas.FrameDecodeError:
+                header = None
+            name = ""
+        payload = {
+            "dir": dir_s,
+            "msgid": header.msgid if header else -1,
+            "name": name,
+            "sysid": header.sysid if header else 0,
+            "compid": header.compid if header else 0,
+            "seq": header.seq if header else 0,
+            "len": header.payload_len if header else 0,
+            "frame_b64": base64.b64encode(raw).decode("ascii"),
+        }
+        if header is None:
+            payload["msgid"] = 0
+        cid = self._channels.get(TOPIC_RAW)
+        if cid is None:
+            cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
+        self._add(TOPIC_RAW, cid, t_ns, schemas.dumps(payload))
+
+        fields = None
+        if decoded is not None:
+            fields = decoded.fields
+        elif msg is not None:
+            try:
+                fields = schemas.fields_of_message(msg)
+                name = msg.get_type()
+            except Exception:
+                fields = None
+        if fields is None or not name:
+            return
+        topic = f"/mavlink/{dir_s}/{name}"
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, f"mavlink.{name}", schemas.message_schema(name))
+        self._add(topic, cid, t_ns, schemas.dumps(fields))
+
+    def _write_step(self, record: StepRecord, t_ns: int) -> None:
+        cid = self._channels.get(TOPIC_STEP)
+        if cid is None:
+            cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
+        self._add(TOPIC_STEP, cid, t_ns, schemas.dumps(step_to_dict(record)))
+        state, ref = record.state, record.reference
+        if not (state.is_finite() and all(math.isfinite(v) for v in ref.position_ned_m)):
+            return
+        if self._fox_period_ns and t_ns >= self._next_fox_ns:
+            self._next_fox_ns = t_ns + self._fox_period_ns
+            stamp = _time_json(t_ns)
+            body = _pose_json(state.position_ned_m, state.euler_rad)
+            tf = {
+                "timestamp": stamp,
+                "parent_frame_id": WORLD_FRAME,
+                "child_frame_id": BODY_FRAME,
+                "translation": body["position"],
+                "rotation": body["orientation"],
+            }
+            self._add_fixed(TOPIC_TF, "foxglove.FrameTransform", schemas.FOXGLOVE_FRAME_TRANSFORM, t_ns, tf)
+            yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
+            setpoint = {
+                "timestamp": stamp,
+                "frame_id": WORLD_FRAME,
+                "pose": _pose_json(ref.position_ned_m, (0.0, 0.0, yaw)),
+            }
+            self._add_fixed(
+                TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
+            )
+        if self._path_period_ns and t_ns >= self._next_path_sample_ns:
+            self._next_path_sample_ns = t_ns + self._path_period_ns
+            self._path_flown.append(_pose_json(state.position_ned_m, state.euler_rad))
+            yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
+            self._path_reference.append(_pose_json(ref.position_ned_m, (0.0, 0.0, yaw)))
+            self._paths_dirty = True
+        if self._paths_dirty and t_ns >= self._next_path_publish_ns:
+            self._next_path_publish_ns = t_ns + self._path_publish_ns
+            self._publish_paths(t_ns)
+
+    def _publish_paths(self, t_ns: int) -> None:
+        self._paths_dirty = False
+        stamp = _time_json(t_ns)
+        for topic, poses in (
+            (TOPIC_PATH_FLOWN, self._path_flown),
+            (TOPIC_PATH_REFERENCE, self._path_reference),
+        ):
+            message = {"timestamp": stamp, "frame_id": WORLD_FRAME, "poses": list(poses)}
+            self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
+
+    def _add_fixed(
+        self, topic: str, schema_name: str, schema: dict[str, Any], t_ns: int, message: Any
+    ) -> None:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, schema_name, schema)
+        self._add(topic, cid, t_ns, schemas.dumps(message))
+
+    def _write_log(self, level: int, text: str, t_ns: int) -> None:
+        message = {
+            "timestamp": _time_json(t_ns),
+            "level": level,
+            "message": text,
+            "name": "ucfas-mav",
+            "file": "",
+            "line": 0,
+        }
+        self._add_fixed(TOPIC_LOG, "foxglove.Log", schemas.FOXGLOVE_LOG, t_ns, message)
+
+    def _write_final(self) -> None:
+        t_end = max(self._last_ns, 0) or time.time_ns()
+        if self._paths_dirty:
+            self._publish_paths(self._last_ns)
+        dropped = self._dropped
+        if dropped:
+            self._write_log(
+                int(LogLevel.WARNING),
+                f"recorder dropped {dropped} items (queue full: disk too slow)",
+                self._last_ns,
+            )
+        first = self._first_ns if self._first_ns is not None else t_end
+        summary = {
+            "messages": schemas.dumps(self._counts).decode(),
+            "total_messages": str(sum(self._counts.values())),
+            "dropped": str(dropped),
+            "undecodable_frames": str(self._undecodable),
+            "first_log_time_ns": str(first),
+            "last_log_time_ns": str(self._last_ns),
+            "end_time_ns": str(time.time_ns()),
+        }
+        self._writer.add_metadata("summary", summary)

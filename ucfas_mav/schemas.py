@@ -1,0 +1,607 @@
+"""JSON schemas and JSON encodings of everything the recorder writes to MCAP.
+
+* MAVLink messages: :func:`message_schema` builds a ``jsonschema`` (draft 2020-12) for any
+  message of the dialect pymavlink's ``mavutil`` uses, from the message class's
+  definition (``fieldnames``, ``fieldtypes``, ``array_lengths``, ``fieldunits_by_name``,
+  ``fieldenums_by_name``). :func:`decode_frame` turns one raw frame (MAVLink 1 or 2,
+  signed or not) into its header and a JSON-ready field dict, with the same values
+  pymavlink's own ``MAVLink.decode`` gives (verified for every message type by the
+  tests) but without its pure-Python CRC; :func:`frame_crc_ok` checks the CRC.
+* JSON conventions (all topics): ``char[N]`` arrays are strings (cut at the first NUL,
+  ASCII with replacement, exactly as pymavlink); ``uint8_t[N]`` and every other array are
+  arrays of numbers; 64-bit integers are exact JSON integers; floats are written with
+  ``repr`` (exact round trip). JSON has no NaN or infinity, so a non-finite float is
+  written as one of the strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"``
+  (:func:`encode_float` / :func:`decode_float`); float fields' schemas therefore allow
+  ``number`` or one of these strings.
+* Foxglove well-known schemas, by exact name: ``foxglove.FrameTransform``,
+  ``foxglove.PoseInFrame``, ``foxglove.PosesInFrame``, ``foxglove.Log``.
+* The ``/ucfas/step`` schema (:data:`STEP_SCHEMA`) and the raw-frame schema
+  (:data:`RAW_FRAME_SCHEMA`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+from pymavlink.generator import mavcrc
+
+mavlink = mavutil.mavlink
+
+#: Strings standing for non-finite floats in JSON.
+NAN_STR = "NaN"
+INF_STR = "Infinity"
+NEG_INF_STR = "-Infinity"
+_NONFINITE_STRINGS = {NAN_STR: math.nan, INF_STR: math.inf, NEG_INF_STR: -math.inf}
+
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+
+class FrameDecodeError(ValueError):
+    """A byte string that is not one whole MAVLink frame of a known message."""
+
+
+# --- non-finite floats --------------------------------------------------------------
+
+
+def encode_float(value: float) -> float | str:
+    """A float for JSON: itself when finite, else ``"NaN"``, ``"Infinity"`` or ``"-Infinity"``."""
+    if math.isfinite(value):
+        return value
+    if math.isnan(value):
+        return NAN_STR
+    return INF_STR if value > 0 else NEG_INF_STR
+
+
+def decode_float(value: float | int | str) -> float:
+    """Inverse of :func:`encode_float` (ints are widened to float)."""
+    if isinstance(value, str):
+        try:
+            return _NONFINITE_STRINGS[value]
+        except KeyError:
+            raise ValueError(f"not a number: {value!r}") from None
+    return float(value)
+
+
+def json_safe(value: Any) -> Any:
+    """A deep copy of ``value`` (dicts, lists, tuples, scalars) with non-finite floats encoded."""
+    if isinstance(value, float):
+        return encode_float(value)
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def dumps(value: Any) -> bytes:
+    """Compact JSON bytes of a dict/list tree; non-finite floats encoded (see module doc)."""
+    try:
+        return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:  # a NaN or infinity somewhere: encode and retry (rare path)
+        return json.dumps(json_safe(value), separators=(",", ":"), allow_nan=False).encode()
+
+
+#: Schema fragment of a float that may be non-finite.
+FLOAT_SCHEMA: dict[str, Any] = {
+    "anyOf": [{"type": "number"}, {"enum": [NAN_STR, INF_STR, NEG_INF_STR]}],
+}
+
+
+# --- MAVLink message definitions ----------------------------------------------------
+
+_INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+_FLOAT_TYPES = ("float", "double")
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSpec:
+    """One field of a MAVLink message.
+
+    Attributes:
+        name: field name (pymavlink attribute).
+        mavtype: MAVLink base type (``uint8_t``, ``float``, ``char``, ...).
+        array_length: 0 for a scalar, else the array length.
+        unit: MAVLink unit string (``""`` when none).
+        enum: enum name the field takes values from (``""`` when none).
+        display: ``"bitmask"`` when the field is a bitmask of ``enum``.
+    """
+
+    name: str
+    mavtype: str
+    array_length: int
+    unit: str
+    enum: str
+    display: str
+
+    @property
+    def is_float(self) -> bool:
+        return self.mavtype in _FLOAT_TYPES
+
+    @property
+    def is_string(self) -> bool:
+        return self.mavtype == "char"
+
+
+@dataclass(frozen=True, slots=True)
+class MessageSpec:
+    """A MAVLink message definition, with what :func:`decode_frame` needs precomputed."""
+
+    msgid: int
+    name: str
+    crc_extra: int
+    fields: tuple[FieldSpec, ...]
+    unpacker: struct.Struct
+    # per field (in ``fields`` order): (index into the unpacked tuple, element count, kind)
+    # kind: 0 scalar number, 1 string, 2 array
+    layout: tuple[tuple[int, int, int], ...]
+    has_float: bool
+
+
+def _mavlink_map() -> dict[int, Any]:
+    return mavlink.mavlink_map
+
+
+@cache
+def message_spec(msgid: int) -> MessageSpec | None:
+    """The definition of message ``msgid`` in pymavlink's dialect, or None if unknown."""
+    cls = _mavlink_map().get(msgid)
+    if cls is None:
+        return None
+    ordered = list(cls.ordered_fieldnames)
+    array_by_name = dict(zip(ordered, cls.array_lengths))
+    units = getattr(cls, "fieldunits_by_name", {}) or {}
+    enums = getattr(cls, "fieldenums_by_name", {}) or {}
+    displays = getattr(cls, "fielddisplays_by_name", {}) or {}
+    fields = tuple(
+        FieldSpec(
+            name=name,
+            mavtype=mavtype,
+            array_length=int(array_by_name.get(name, 0)),
+            unit=units.get(name, ""),
+            enum=enums.get(name, ""),
+            display=displays.get(name, ""),
+        )
+        for name, mavtype in zip(cls.fieldnames, cls.fieldtypes)
+    )
+    # The unpacker yields elements in wire order (ordered_fieldnames); cls.orders maps the
+    # i-th field of ``fieldnames`` to its wire position, cls.lengths gives element counts.
+    lengths = list(cls.lengths)
+    layout = []
+    for i, spec in enumerate(fields):
+        order = cls.orders[i]
+        start = sum(lengths[:order])
+        if spec.is_string:
+            kind = 1
+        elif spec.array_length > 0:
+            kind = 2
+        else:
+            kind = 0
+        layout.append((start, lengths[order], kind))
+    return MessageSpec(
+        msgid=msgid,
+        name=cls.msgname,
+        crc_extra=cls.crc_extra,
+        fields=fields,
+        unpacker=cls.unpacker,
+        layout=tuple(layout),
+        has_float=any(f.is_float for f in fields),
+    )
+
+
+@cache
+def _name_to_msgid() -> dict[str, int]:
+    return {cls.msgname: msgid for msgid, cls in _mavlink_map().items()}
+
+
+def message_spec_by_name(name: str) -> MessageSpec | None:
+    """The definition of message ``name`` (e.g. ``"ATTITUDE"``), or None if unknown."""
+    msgid = _name_to_msgid().get(name)
+    return None if msgid is None else message_spec(msgid)
+
+
+def _field_schema(spec: FieldSpec) -> dict[str, Any]:
+    if spec.is_string:
+        out: dict[str, Any] = {"type": "string", "maxLength": spec.array_length or 1}
+    else:
+        if spec.is_float:
+            element: dict[str, Any] = dict(FLOAT_SCHEMA)
+        else:
+            lo, hi = _INT_RANGES[spec.mavtype]
+            element = {"type": "integer", "minimum": lo, "maximum": hi}
+        if spec.array_length > 0:
+            out = {
+                "type": "array",
+                "items": element,
+                "minItems": spec.array_length,
+                "maxItems": spec.array_length,
+            }
+        else:
+            out = element
+    description = [spec.mavtype + (f"[{spec.array_length}]" if spec.array_length else "")]
+    if spec.unit:
+        description.append(f"unit {spec.unit}")
+        out["x-unit"] = spec.unit
+    if spec.enum:
+        description.append(f"{'bitmask' if spec.display == 'bitmask' else 'enum'} {spec.enum}")
+        out["x-mavlink-enum"] = spec.enum
+    out["description"] = ", ".join(description)
+    return out
+
+
+@cache
+def message_schema(name: str) -> dict[str, Any]:
+    """JSON schema of the decoded-message topic ``/mavlink/{rx,tx}/<name>``.
+
+    Raises:
+        KeyError: ``name`` is not a message of pymavlink's dialect.
+    """
+    spec = message_spec_by_name(name)
+    if spec is None:
+        raise KeyError(f"unknown MAVLink message {name!r}")
+    properties: dict[str, Any] = {f.name: _field_schema(f) for f in spec.fields}
+    properties["_sysid"] = {"type": "integer", "minimum": 0, "maximum": 255, "description": "source system"}
+    properties["_compid"] = {
+        "type": "integer",
+        "minimum": 0,
+        "maximum": 255,
+        "description": "source component",
+    }
+    properties["_seq"] = {"type": "integer", "minimum": 0, "maximum": 255, "description": "sequence number"}
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": f"mavlink.{spec.name}",
+        "description": f"MAVLink message {spec.name} (id {spec.msgid}), decoded",
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+    }
+
+
+# --- frame decoding -----------------------------------------------------------------
+
+_V1 = 0xFE
+_V2 = 0xFD
+_SIGNED = 0x01
+
+
+@dataclass(frozen=True, slots=True)
+class FrameHeader:
+    """Header of one MAVLink frame.
+
+    Attributes:
+        version: 1 or 2.
+        msgid, sysid, compid, seq: header fields.
+        payload_len: payload length on the wire [bytes] (MAVLink 2 may truncate zeros).
+        signed: MAVLink 2 signature present.
+        crc: CRC on the wire.
+    """
+
+    version: int
+    msgid: int
+    sysid: int
+    compid: int
+    seq: int
+    payload_len: int
+    signed: bool
+    crc: int
+
+
+def parse_header(raw: bytes) -> FrameHeader:
+    """Header of one whole frame; :class:`FrameDecodeError` if the length does not match."""
+    n = len(raw)
+    if n < 8:
+        raise FrameDecodeError(f"frame too short ({n} bytes)")
+    magic = raw[0]
+    if magic == _V2:
+        if n < 12:
+            raise FrameDecodeError(f"MAVLink 2 frame too short ({n} bytes)")
+        mlen, incompat, _compat, seq, sysid, compid = raw[1], raw[2], raw[3], raw[4], raw[5], raw[6]
+        msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16)
+        signed = bool(incompat & _SIGNED)
+        expected = 10 + mlen + 2 + (13 if signed else 0)
+        header_len = 10
+        version = 2
+    elif magic == _V1:
+        mlen, seq, sysid, compid, msgid = raw[1], raw[2], raw[3], raw[4], raw[5]
+        signed = False
+        expected = 6 + mlen + 2
+        header_len = 6
+        version = 1
+    else:
+        raise FrameDecodeError(f"bad MAVLink start byte 0x{magic:02x}")
+    if n != expected:
+        raise FrameDecodeError(f"frame length {n} does not match its header ({expected})")
+    crc = raw[header_len + mlen] | (raw[header_len + mlen + 1] << 8)
+    return FrameHeader(version, msgid, sysid, compid, seq, mlen, signed, crc)
+
+
+def frame_crc_ok(raw: bytes) -> bool:
+    """True when the frame's CRC (with the message's CRC_EXTRA) is right; False if unknown."""
+    try:
+        header = parse_header(raw)
+    except FrameDecodeError:
+        return False
+    spec = message_spec(header.msgid)
+    if spec is None:
+        return False
+    header_len = 10 if header.version == 2 else 6
+    buf = bytearray(raw[1 : header_len + header.payload_len])
+    buf.append(spec.crc_extra)
+    return mavcrc.x25crc(buf).crc == header.crc
+
+
+def _decode_fields(spec: MessageSpec, payload: bytes) -> dict[str, Any]:
+    size = spec.unpacker.size
+    if len(payload) < size:
+        payload = payload + bytes(size - len(payload))
+    elif len(payload) > size:
+        payload = payload[:size]
+    t = spec.unpacker.unpack(payload)
+    out: dict[str, Any] = {}
+    for field, (start, count, kind) in zip(spec.fields, spec.layout):
+        if kind == 0:
+            out[field.name] = t[start]
+        elif kind == 1:
+            value = t[start]
+            out[field.name] = value.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        else:
+            out[field.name] = list(t[start : start + count])
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class DecodedFrame:
+    """One decoded frame: its header, message name and JSON-ready fields.
+
+    ``fields`` holds the message fields (non-finite floats are left as floats; encode with
+    :func:`dumps`) plus ``_sysid``, ``_compid``, ``_seq``.
+    """
+
+    header: FrameHeader
+    name: str
+    fields: dict[str, Any]
+
+
+def decode_frame(raw: bytes) -> DecodedFrame:
+    """Decode one whole frame (no CRC or signature check: see :func:`frame_crc_ok`).
+
+    Raises:
+        FrameDecodeError: not one whole frame, or a message id unknown to the dialect.
+    """
+    header = parse_header(raw)
+    spec = message_spec(header.msgid)
+    if spec is None:
+        raise FrameDecodeError(f"unknown MAVLink message id {header.msgid}")
+    header_len = 10 if header.version == 2 else 6
+    fields = _decode_fields(spec, raw[header_len : header_len + header.payload_len])
+    fields["_sysid"] = header.sysid
+    fields["_compid"] = header.compid
+    fields["_seq"] = header.seq
+    return DecodedFrame(header, spec.name, fields)
+
+
+def fields_of_message(msg: Any) -> dict[str, Any]:
+    """The JSON-ready fields of a pymavlink message object (as :func:`decode_frame` gives)."""
+    spec = message_spec(msg.get_msgId())
+    if spec is None:
+        raise FrameDecodeError(f"unknown MAVLink message id {msg.get_msgId()}")
+    out: dict[str, Any] = {}
+    for field in spec.fields:
+        value = getattr(msg, field.name)
+        if field.is_string and isinstance(value, bytes):
+            value = value.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        elif isinstance(value, (list, tuple, bytes, bytearray)):
+            value = list(value)
+        out[field.name] = value
+    out["_sysid"] = msg.get_srcSystem()
+    out["_compid"] = msg.get_srcComponent()
+    out["_seq"] = msg.get_seq()
+    return out
+
+
+def normalize_fields(fields: dict[str, Any]) -> dict[str, Any]:
+    """Fields as they read back from JSON (non-finite floats as strings) for comparisons."""
+    return json.loads(dumps(fields))
+
+
+# --- fixed schemas ------------------------------------------------------------------
+
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+_VECTOR3 = {
+    "title": "foxglove.Vector3",
+    "type": "object",
+    "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}},
+}
+_QUATERNION = {
+    "title": "foxglove.Quaternion",
+    "type": "object",
+    "properties": {
+        "x": {"type": "number"},
+        "y": {"type": "number"},
+        "z": {"type": "number"},
+        "w": {"type": "number"},
+    },
+}
+_POSE = {
+    "title": "foxglove.Pose",
+    "type": "object",
+    "properties": {"position": _VECTOR3, "orientation": _QUATERNION},
+}
+
+FOXGLOVE_FRAME_TRANSFORM: dict[str, Any] = {
+    "title": "foxglove.FrameTransform",
+    "description": "A transform between two reference frames in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": _VECTOR3,
+        "rotation": _QUATERNION,
+    },
+}
+FOXGLOVE_POSE_IN_FRAME: dict[str, Any] = {
+    "title": "foxglove.PoseInFrame",
+    "description": "A timestamped pose for an object or reference frame in 3D space",
+    "type": "object",
+    "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
+}
+FOXGLOVE_POSES_IN_FRAME: dict[str, Any] = {
+    "title": "foxglove.PosesInFrame",
+    "description": "An array of timestamped poses for an object or reference frame in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "poses": {"type": "array", "items": _POSE},
+    },
+}
+FOXGLOVE_LOG: dict[str, Any] = {
+    "title": "foxglove.Log",
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "level": {
+            "oneOf": [
+                {"title": title, "const": value}
+                for value, title in enumerate(("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"))
+            ]
+        },
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer", "minimum": 0},
+    },
+}
+
+RAW_FRAME_SCHEMA: dict[str, Any] = {
+    "$schema": JSON_SCHEMA_DIALECT,
+    "title": "ucfas.MavlinkRawFrame",
+    "description": "One MAVLink frame, byte-exact, as sent (tx) or received (rx) by this host",
+    "type": "object",
+    "properties": {
+        "dir": {"enum": ["rx", "tx"]},
+        "msgid": {"type": "integer", "minimum": 0},
+        "name": {"type": "string", "description": "message name, '' if unknown to the dialect"},
+        "sysid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "compid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "seq": {"type": "integer", "minimum": 0, "maximum": 255},
+        "len": {"type": "integer", "minimum": 0, "description": "payload length on the wire [bytes]"},
+        "frame_b64": {"type": "string", "contentEncoding": "base64"},
+    },
+    "required": ["dir", "msgid", "name", "sysid", "compid", "seq", "len", "frame_b64"],
+}
+
+
+def _vec3(description: str) -> dict[str, Any]:
+    return {"type": "array", "items": FLOAT_SCHEMA, "minItems": 3, "maxItems": 3, "description": description}
+
+
+_STATE_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "time_s": {**FLOAT_SCHEMA, "description": "vehicle time [s]"},
+        "position_ned_m": _vec3("position NED [m]"),
+        "velocity_ned_mps": _vec3("velocity NED [m/s]"),
+        "euler_rad": _vec3("Z-Y-X roll, pitch, yaw of FRD in NED [rad]"),
+        "rates_frd_radps": _vec3("body rates FRD [rad/s]"),
+    },
+}
+_REFERENCE_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "time_s": {**FLOAT_SCHEMA, "description": "reference time [s]"},
+        "position_ned_m": _vec3("NED [m]"),
+        "velocity_ned_mps": _vec3("NED [m/s]"),
+        "acceleration_ned_mps2": _vec3("NED [m/s^2]"),
+        "jerk_ned_mps3": _vec3("NED [m/s^3]"),
+        "snap_ned_mps4": _vec3("NED [m/s^4]"),
+        "yaw_rad": {**FLOAT_SCHEMA, "description": "[rad]"},
+        "yaw_rate_radps": {**FLOAT_SCHEMA, "description": "[rad/s]"},
+        "yaw_accel_radps2": {**FLOAT_SCHEMA, "description": "[rad/s^2]"},
+    },
+}
+
+STEP_SCHEMA: dict[str, Any] = {
+    "$schema": JSON_SCHEMA_DIALECT,
+    "title": "ucfas.Step",
+    "description": "One control step of the bridge: state, reference, command, internals, timing",
+    "type": "object",
+    "properties": {
+        "step": {"type": "integer", "minimum": 0},
+        "phase": {"type": "string"},
+        "time_s": {**FLOAT_SCHEMA, "description": "vehicle time of the state [s]"},
+        "state": _STATE_SCHEMA,
+        "reference": _REFERENCE_SCHEMA,
+        "command": {
+            "type": "object",
+            "properties": {
+                "thrust_n": {**FLOAT_SCHEMA, "description": "collective thrust [N]"},
+                "torque_frd_nm": _vec3("body torque FRD [N m]"),
+            },
+        },
+        "limits": {"type": "integer", "minimum": 0, "description": "ucfas_mav.types.Limit bit set"},
+        "limit_names": {"type": "array", "items": {"type": "string"}},
+        "diagnostics": {
+            "anyOf": [{"type": "object"}, {"type": "null"}],
+            "description": "controller internals (u0, u0_dot, u0_ddot, u1, u2, ...) or null",
+        },
+        "diagnostics_type": {"anyOf": [{"type": "string"}, {"type": "null"}]},
+        "error": {
+            "type": "object",
+            "properties": {
+                "position_ned_m": _vec3("state minus reference, NED [m]"),
+                "yaw_rad": {**FLOAT_SCHEMA, "description": "state minus reference yaw, wrapped [rad]"},
+            },
+        },
+        "timing": {
+            "type": "object",
+            "properties": {
+                "state_received_ns": {"type": "integer", "description": "host time [ns since epoch]"},
+                "setpoint_sent_ns": {"type": "integer", "description": "host time [ns since epoch]"},
+                "latency_s": {**FLOAT_SCHEMA, "description": "state received to setpoint sent [s]"},
+                "compute_s": {**FLOAT_SCHEMA, "description": "controller compute time [s]"},
+                "state_age_s": {**FLOAT_SCHEMA, "description": "age of the state when used [s]"},
+            },
+        },
+    },
+    "required": ["step", "phase", "time_s", "state", "reference", "command", "limits", "timing"],
+}
+
+
+def schema_bytes(schema: dict[str, Any]) -> bytes:
+    """Schema serialized for an MCAP Schema record."""
+    return json.dumps(schema, separators=(",", ":"), sort_keys=False).encode()
+
+
+def message_names() -> Iterable[str]:
+    """Names of every message of pymavlink's dialect."""
+    return sorted(_name_to_msgid())
