@@ -1,0 +1,350 @@
+"""The simulated quadrotor: rigid body + Quad-X rotors + drag + wind + ground contact + sensors.
+
+One :meth:`Plant.step` advances the physics by ``dt_s`` (default rate 1 kHz; the caller
+substeps a control period) with a (thrust [N], torque FRD [N m]) command held over the step:
+
+1. Non-finite commands are replaced by zero thrust and torque and counted
+   (:attr:`Plant.nonfinite_commands`).
+2. The rotors allocate the command (priority thrust, roll/pitch, yaw; speed limits), their
+   speeds follow with the motor lag, and the produced wrench (:attr:`produced_thrust_n`,
+   :attr:`produced_torque_frd_nm`) drives the body.
+3. Wind (mean + Dryden gusts) advances; linear drag force_ned = -c (v_ned - wind_ned).
+4. Ground (z_ned = 0 is the ground surface, altitude is -z): while resting, the vehicle stays
+   put, level and still, as long as the net vertical force (weight, thrust, drag) does not
+   lift it; it takes off as soon as it does. Airborne, the RK4 rigid body integrates; a step
+   that ends at or below the ground is a touchdown: z clamped to 0, velocity zeroed (downward
+   velocity killed, friction stops sliding), attitude levelled keeping yaw, rates zeroed.
+5. Numerical guards: body rates are clamped to +-``MAX_RATE_RADPS`` (counted); a step that
+   would leave a non-finite state is undone and counted. The state is never NaN.
+
+The true state is read from the properties (``position_ned_m``, ``euler_rad``, ...) or as a
+:class:`PlantState` snapshot from :meth:`state`; :meth:`measured` adds the seeded sensor
+noise and never touches the truth.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+from sim_vehicle.config import VehicleConfig
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+from sim_vehicle.rotors import QuadXRotors
+from sim_vehicle.sensors import PlantState, Sensors
+from sim_vehicle.wind import Wind
+from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+__all__ = ["MAX_RATE_RADPS", "Plant", "PlantState"]
+
+#: Numerical guard on each body rate [rad/s] (about 32 rev/s; no quadrotor gets there).
+MAX_RATE_RADPS = 200.0
+
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+_isfinite = math.isfinite
+
+
+def _level_quat(q: Quat) -> Quat:
+    """The yaw-only quaternion with the same Z-Y-X yaw as ``q``."""
+    w, x, y, z = q
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+class Plant:
+    """The bundled vehicle's physics.
+
+    Args:
+        config: vehicle configuration (default: the paper's ideal vehicle).
+        seed: seed of the wind and sensor streams (default: ``config.seed``).
+    """
+
+    __slots__ = (
+        "_body",
+        "_c_drag",
+        "_force_ned",
+        "_g",
+        "_m",
+        "_on_ground",
+        "_seed",
+        "_thrust",
+        "_time_s",
+        "_torque",
+        "config",
+        "nonfinite_commands",
+        "nonfinite_state_resets",
+        "rate_clamps",
+        "rotors",
+        "sensors",
+        "step_count",
+        "wind",
+    )
+
+    def __init__(self, config: VehicleConfig | None = None, seed: int | None = None) -> None:
+        self.config = config if config is not None else VehicleConfig()
+        cfg = self.config
+        self._m = cfg.mass_kg
+        self._g = cfg.gravity_mps2
+        self._c_drag = cfg.drag_coeff_nspm
+        self._body = RigidBody(cfg.mass_kg, cfg.inertia_kgm2, cfg.gravity_mps2)
+        self.rotors = QuadXRotors(cfg)
+        self._seed = cfg.seed if seed is None else int(seed)
+        wind_seed, sensor_seed = self._sub_seeds(self._seed)
+        self.wind = Wind(cfg, wind_seed)
+        self.sensors = Sensors(cfg, sensor_seed)
+        self.reset()
+
+    @staticmethod
+    def _sub_seeds(seed: int) -> tuple[int, int]:
+        r = random.Random(seed)
+        return r.getrandbits(63), r.getrandbits(63)
+
+    # --- set-up ----------------------------------------------------------------------
+
+    def reset(
+        self,
+        position_ned_m: Vec3 = _ZERO,
+        yaw_rad: float = 0.0,
+        *,
+        velocity_ned_mps: Vec3 = _ZERO,
+        quat_frd_to_ned: Quat | None = None,
+        rates_frd_radps: Vec3 = _ZERO,
+        seed: int | None = None,
+    ) -> None:
+        """Restart at time 0 (rotors at minimum speed, counters cleared, streams re-seeded).
+
+        Args:
+            position_ned_m: initial position [m]; z >= 0 puts the vehicle on the ground.
+            yaw_rad: initial Z-Y-X yaw [rad] (ignored when ``quat_frd_to_ned`` is given).
+            velocity_ned_mps, rates_frd_radps: initial velocity [m/s] and body rates [rad/s]
+                (zeroed on the ground).
+            quat_frd_to_ned: initial attitude (normalized; levelled on the ground).
+            seed: new seed for the wind and sensor streams (default: the current one).
+        """
+        vals = (*position_ned_m, yaw_rad, *velocity_ned_mps, *rates_frd_radps, *(quat_frd_to_ned or ()))
+        if not all(_isfinite(float(v)) for v in vals):
+            raise ValueError(f"Plant.reset: non-finite initial state {vals}")
+        if seed is not None:
+            self._seed = int(seed)
+        if quat_frd_to_ned is None:
+            q = euler_zyx_to_quat(0.0, 0.0, float(yaw_rad))
+        else:
+            w, x, y, z = (float(v) for v in quat_frd_to_ned)
+            n = math.sqrt(w * w + x * x + y * y + z * z)
+            if n < 1e-9:
+                raise ValueError("Plant.reset: zero quaternion")
+            q = (w / n, x / n, y / n, z / n)
+        px, py, pz = (float(v) for v in position_ned_m)
+        vel = tuple(float(v) for v in velocity_ned_mps)
+        rates = tuple(float(v) for v in rates_frd_radps)
+        self._on_ground = pz >= 0.0
+        if self._on_ground:
+            pz = 0.0
+            q = _level_quat(q)
+            vel = _ZERO
+            rates = _ZERO
+        self._body.state = RigidBodyState((px, py, pz), vel, q, rates)  # type: ignore[arg-type]
+        self._time_s = 0.0
+        self.step_count = 0
+        self.nonfinite_commands = 0
+        self.nonfinite_state_resets = 0
+        self.rate_clamps = 0
+        self.rotors.reset()
+        wind_seed, sensor_seed = self._sub_seeds(self._seed)
+        self.wind.reset(wind_seed)
+        self.sensors.reset(sensor_seed)
+        self._thrust, t1, t2, t3 = self.rotors.produced()
+        self._torque = (t1, t2, t3)
+        self._force_ned = _ZERO
+
+    # --- dynamics ----------------------------------------------------------------------
+
+    def step(self, dt_s: float, thrust_cmd_n: float, torque_cmd_frd_nm: Vec3) -> None:
+        """Advance the physics by ``dt_s`` [s] with thrust [N] and FRD torque [N m] held.
+
+        Raises:
+            ValueError: ``dt_s`` not a finite positive number (a caller bug, not bad input).
+        """
+        if not (dt_s > 0.0 and dt_s < 1.0):
+            raise ValueError(f"Plant.step: dt_s must be in (0, 1) s, got {dt_s!r}")
+        tx, ty, tz = torque_cmd_frd_nm
+        thrust = thrust_cmd_n
+        if not (_isfinite(thrust) and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
+            self.nonfinite_commands += 1
+            thrust = tx = ty = tz = 0.0
+        T, px, py, pz = self.rotors.step(dt_s, thrust, tx, ty, tz)
+        self._thrust = T
+        self._torque = torque = (px, py, pz)
+        wn, we, wd = self.wind.step(dt_s)
+        body = self._body
+        st = body.state
+        c = self._c_drag
+        self._time_s += dt_s
+        self.step_count += 1
+        if self._on_ground:
+            # At rest, level: drag from the wind only; lift off when the net force points up.
+            fx, fy, fz = c * wn, c * we, c * wd
+            if fz - T + self._m * self._g >= 0.0:
+                self._force_ned = (fx, fy, fz)
+                return
+            self._on_ground = False
+            self._force_ned = force = (fx, fy, fz)
+        else:
+            vx, vy, vz = st.velocity_ned_mps
+            self._force_ned = force = (-c * (vx - wn), -c * (vy - we), -c * (vz - wd))
+        new = body.step(dt_s, T, torque, force)
+        nx, ny, nz = new.position_ned_m
+        vx, vy, vz = new.velocity_ned_mps
+        p, q, r = new.rates_frd_radps
+        qw = new.quat_frd_to_ned[0]
+        if not _isfinite(nx + ny + nz + vx + vy + vz + p + q + r + qw):
+            # Undo: keep the previous (finite) pose, stop the motion.
+            self.nonfinite_state_resets += 1
+            body.state = RigidBodyState(st.position_ned_m, _ZERO, st.quat_frd_to_ned, _ZERO)
+            return
+        lim = MAX_RATE_RADPS
+        if p > lim or p < -lim or q > lim or q < -lim or r > lim or r < -lim:
+            self.rate_clamps += 1
+            new.rates_frd_radps = (max(-lim, min(lim, p)), max(-lim, min(lim, q)), max(-lim, min(lim, r)))
+        if nz >= 0.0:
+            # Touchdown: on the floor, at rest, level (yaw kept).
+            body.state = RigidBodyState((nx, ny, 0.0), _ZERO, _level_quat(new.quat_frd_to_ned), _ZERO)
+            self._on_ground = True
+            self._force_ned = (c * wn, c * we, c * wd)
+
+    # --- true state ----------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        """Plant time since reset [s]."""
+        return self._time_s
+
+    @property
+    def on_ground(self) -> bool:
+        """True while the vehicle rests on the ground."""
+        return self._on_ground
+
+    @property
+    def position_ned_m(self) -> Vec3:
+        """True position in NED [m]."""
+        return self._body.state.position_ned_m
+
+    @property
+    def velocity_ned_mps(self) -> Vec3:
+        """True velocity in NED [m/s]."""
+        return self._body.state.velocity_ned_mps
+
+    @property
+    def quat_frd_to_ned(self) -> Quat:
+        """True attitude quaternion (w, x, y, z), FRD to NED."""
+        return self._body.state.quat_frd_to_ned
+
+    @property
+    def euler_rad(self) -> Vec3:
+        """True Z-Y-X Euler angles (roll, pitch, yaw) [rad]."""
+        return quat_to_euler_zyx(self._body.state.quat_frd_to_ned)
+
+    @property
+    def rates_frd_radps(self) -> Vec3:
+        """True body rates in FRD [rad/s]."""
+        return self._body.state.rates_frd_radps
+
+    @property
+    def acceleration_ned_mps2(self) -> Vec3:
+        """Acceleration of the centre of mass in NED [m/s^2] under the last step's inputs."""
+        if self._on_ground:
+            return _ZERO
+        w, x, y, z = self._body.state.quat_frd_to_ned
+        inv_m = 1.0 / self._m
+        T = self._thrust
+        fx, fy, fz = self._force_ned
+        return (
+            (-T * 2.0 * (x * z + w * y) + fx) * inv_m,
+            (-T * 2.0 * (y * z - w * x) + fy) * inv_m,
+            (-T * (1.0 - 2.0 * (x * x + y * y)) + fz) * inv_m + self._g,
+        )
+
+    @property
+    def specific_force_frd_mps2(self) -> Vec3:
+        """Accelerometer reading, R^T (a - g e_z), in FRD [m/s^2]; (0, 0, -g) at rest, level."""
+        ax, ay, az = self.acceleration_ned_mps2
+        az -= self._g
+        w, x, y, z = self._body.state.quat_frd_to_ned
+        # Rotate NED -> FRD with the conjugate quaternion.
+        tx = 2.0 * (-y * az + z * ay)
+        ty = 2.0 * (-z * ax + x * az)
+        tz = 2.0 * (-x * ay + y * ax)
+        return (
+            ax + w * tx + (-y * tz + z * ty),
+            ay + w * ty + (-z * tx + x * tz),
+            az + w * tz + (-x * ty + y * tx),
+        )
+
+    @property
+    def rotor_speeds_radps(self) -> tuple[float, float, float, float]:
+        """Rotor speeds [rad/s], PX4 Quad-X order (1 FR, 2 RL, 3 FL, 4 RR)."""
+        return self.rotors.rotor_speeds_radps
+
+    @property
+    def rotor_speed_cmd_radps(self) -> tuple[float, float, float, float]:
+        """Rotor speed commands after allocation and limits [rad/s]."""
+        return self.rotors.rotor_speed_cmd_radps
+
+    @property
+    def rotor_outputs_normalized(self) -> tuple[float, float, float, float]:
+        """Rotor speeds normalized to [0, 1] over [w_min, w_max] (ACTUATOR_OUTPUT_STATUS)."""
+        lo, hi = self.rotors.wmin, self.rotors.wmax
+        k = 1.0 / (hi - lo)
+        return tuple((w - lo) * k for w in self.rotors.rotor_speeds_radps)  # type: ignore[return-value]
+
+    @property
+    def saturation(self) -> int:
+        """Allocation saturation bits of the last step (rotors.SAT_THRUST | SAT_ROLL_PITCH | SAT_YAW)."""
+        return self.rotors.last_saturation
+
+    @property
+    def produced_thrust_n(self) -> float:
+        """Collective thrust the rotors produced over the last step [N]."""
+        return self._thrust
+
+    @property
+    def produced_torque_frd_nm(self) -> Vec3:
+        """Torque the rotors produced over the last step, FRD [N m]."""
+        return self._torque
+
+    @property
+    def wind_ned_mps(self) -> Vec3:
+        """Current wind (mean + gust) in NED [m/s]."""
+        return self.wind.wind_ned_mps
+
+    def angular_momentum_ned(self) -> Vec3:
+        """Angular momentum R J w in NED [kg m^2/s]."""
+        return self._body.angular_momentum_ned()
+
+    def kinetic_energy_j(self) -> float:
+        """Translational plus rotational kinetic energy [J]."""
+        vx, vy, vz = self._body.state.velocity_ned_mps
+        p, q, r = self._body.state.rates_frd_radps
+        jx, jy, jz = self.config.inertia_kgm2
+        return 0.5 * self._m * (vx * vx + vy * vy + vz * vz) + 0.5 * (jx * p * p + jy * q * q + jz * r * r)
+
+    def state(self) -> PlantState:
+        """Snapshot of the true state."""
+        st = self._body.state
+        return PlantState(
+            time_s=self._time_s,
+            position_ned_m=st.position_ned_m,
+            velocity_ned_mps=st.velocity_ned_mps,
+            quat_frd_to_ned=st.quat_frd_to_ned,
+            euler_rad=quat_to_euler_zyx(st.quat_frd_to_ned),
+            rates_frd_radps=st.rates_frd_radps,
+            acceleration_ned_mps2=self.acceleration_ned_mps2,
+            specific_force_frd_mps2=self.specific_force_frd_mps2,
+            on_ground=self._on_ground,
+        )
+
+    def measured(self) -> PlantState:
+        """Snapshot as the sensors see it (seeded noise; the true state when noise is off)."""
+        return self.sensors.measure(self.state())
