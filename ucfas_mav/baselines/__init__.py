@@ -6,6 +6,14 @@
   attitude P, rate PID).
 """
 
+from ucfas_mav.baselines.cascade import CascadeController, CascadeDiagnostics, CascadeGains
 from ucfas_mav.baselines.geometric import GeometricController, GeometricDiagnostics, GeometricGains
 
-__all__ = ["GeometricController", "GeometricDiagnostics", "GeometricGains"]
+__all__ = [
+    "CascadeController",
+    "CascadeDiagnostics",
+    "CascadeGains",
+    "GeometricController",
+    "GeometricDiagnostics",
+    "GeometricGains",
+]

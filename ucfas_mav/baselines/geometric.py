@@ -42,8 +42,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ucfas_mav.baselines._common import clamp_command, hover_thrust_n, reference_is_finite
 from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Command, ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
 
 Mat3 = tuple[Vec3, Vec3, Vec3]  # three column vectors (b1, b2, b3)
 
@@ -325,42 +326,24 @@ class GeometricController:
 
     # -- helpers ------------------------------------------------------------------------
 
-    def _clamp(self, thrust_n: float, torque: Vec3) -> tuple[Command, Limit]:
-        p = self.params
-        limits = Limit.NONE
-        if thrust_n > p.thrust_max_n:
-            thrust_n, limits = p.thrust_max_n, limits | Limit.THRUST_HIGH
-        elif thrust_n < p.thrust_min_n:
-            thrust_n, limits = p.thrust_min_n, limits | Limit.THRUST_LOW
-        out = []
-        for value, tmax, flag in zip(
-            torque, p.torque_max_nm, (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
-        ):
-            if value > tmax:
-                value, limits = tmax, limits | flag
-            elif value < -tmax:
-                value, limits = -tmax, limits | flag
-            out.append(value)
-        return Command(thrust_n, (out[0], out[1], out[2])), limits
-
     def _fallback(self, state: VehicleState, guard: Limit) -> ControlOutput:
         """Bounded command when the law cannot be evaluated: hover thrust, rate damping."""
         p = self.params
-        hover = min(max(p.weight_n, max(p.thrust_min_n, 0.0)), p.thrust_max_n)
+        hover = hover_thrust_n(p)
         rates = state.rates_frd_radps
         if all(math.isfinite(w) for w in rates):
             kw = self.gains.rate_nmsprad
             torque = (-kw[0] * rates[0], -kw[1] * rates[1], -kw[2] * rates[2])
         else:
             torque = _ZERO
-        command, limits = self._clamp(hover, torque)
+        command, limits = clamp_command(self.params, hover, torque)
         return ControlOutput(command, limits | guard, None)
 
     # -- the control law ----------------------------------------------------------------
 
     def compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
         """Thrust [N] and FRD torque [N m] for one state (NED/FRD) and reference sample (NED)."""
-        if not state.is_finite() or not _reference_finite(reference):
+        if not state.is_finite() or not reference_is_finite(reference):
             return self._fallback(state, Limit.GUARD_NONFINITE)
         p, k = self.params, self.gains
         m, g = p.mass_kg, p.gravity_mps2
@@ -402,7 +385,7 @@ class GeometricController:
         except AttitudeSingularityError:
             guard = Limit.GUARD_U0 if _dot(force, force) < 1e-18 else Limit.GUARD_ATTITUDE
             out = self._fallback(state, guard)
-            command, limits = self._clamp(thrust_unsat, out.command.torque_frd_nm)
+            command, limits = clamp_command(self.params, thrust_unsat, out.command.torque_frd_nm)
             return ControlOutput(command, limits | guard, None)
         c1, c2, c3 = cmd.rotation
         wc, wcd = cmd.rates_frd_radps, cmd.rates_dot_frd_radps2
@@ -424,7 +407,7 @@ class GeometricController:
         torque = (torque[0], torque[1], torque[2])
         if not (math.isfinite(thrust_unsat) and all(math.isfinite(t) for t in torque)):
             return self._fallback(state, Limit.GUARD_NONFINITE)
-        command, limits = self._clamp(thrust_unsat, torque)
+        command, limits = clamp_command(self.params, thrust_unsat, torque)
         diag = GeometricDiagnostics(
             force_ned_n=force,  # type: ignore[arg-type]
             thrust_unsat_n=thrust_unsat,
@@ -436,23 +419,3 @@ class GeometricController:
             commanded_rotation=cmd.rotation,
         )
         return ControlOutput(command, limits, diag)
-
-
-def _reference_finite(r: ReferenceSample) -> bool:
-    isf = math.isfinite
-    return (
-        isf(r.yaw_rad)
-        and isf(r.yaw_rate_radps)
-        and isf(r.yaw_accel_radps2)
-        and all(
-            isf(c)
-            for v in (
-                r.position_ned_m,
-                r.velocity_ned_mps,
-                r.acceleration_ned_mps2,
-                r.jerk_ned_mps3,
-                r.snap_ned_mps4,
-            )
-            for c in v
-        )
-    )

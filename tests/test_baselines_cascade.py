@@ -1,0 +1,234 @@
+"""PX4-style cascade baseline: signs, pole placement on the linearised closed loop, limits, guards."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.baselines.cascade import CascadeController, CascadeGains
+from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+
+PARAMS = VehicleParams.paper()
+
+
+def _state(t=0.0, pos=(0.0, 0.0, -1.5), vel=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
+    return VehicleState(t, pos, vel, euler, rates)
+
+
+def test_hover_on_reference_gives_weight_and_zero_torque() -> None:
+    ctl = CascadeController(PARAMS)
+    out = ctl.compute(_state(euler=(0.0, 0.0, -0.7)), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=-0.7))
+    assert out.limits == Limit.NONE
+    assert out.command.thrust_n == pytest.approx(PARAMS.weight_n, rel=1e-12)
+    assert max(abs(t) for t in out.command.torque_frd_nm) < 1e-12
+
+
+def test_signs_of_position_and_yaw_errors() -> None:
+    ctl = CascadeController(PARAMS)
+    ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
+    assert ctl.compute(_state(pos=(0.0, 0.0, -1.0)), ref).command.thrust_n > PARAMS.weight_n
+    assert ctl.compute(_state(pos=(0.0, 0.0, -2.0)), ref).command.thrust_n < PARAMS.weight_n
+    tq = ctl.compute(_state(pos=(0.5, 0.0, -1.5)), ref).command.torque_frd_nm  # north of ref: pitch up
+    assert tq[1] > 0.0 and abs(tq[0]) < 1e-12
+    tq = ctl.compute(_state(pos=(0.0, 0.5, -1.5)), ref).command.torque_frd_nm  # east of ref: roll left
+    assert tq[0] < 0.0 and abs(tq[1]) < 1e-12
+    tq = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=0.3)).command.torque_frd_nm
+    assert tq[2] > 0.0
+    # Velocity and acceleration feed-forward act even with zero position error.
+    ff = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), velocity_ned_mps=(1.0, 0.0, 0.0)))
+    assert ff.diagnostics.acceleration_setpoint_ned_mps2[0] > 0.0
+    ff = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), acceleration_ned_mps2=(0.0, 0.0, -1.0)))
+    assert ff.command.thrust_n == pytest.approx(PARAMS.mass_kg * (PARAMS.gravity_mps2 + 1.0))
+
+
+def test_gains_realise_the_requested_characteristic_polynomials() -> None:
+    g = CascadeGains.matched()
+    eig = g.eigenvalues()
+    assert np.allclose(np.sort(eig["north"].real), [-8, -7, -6, -5, -0.5], atol=1e-9)
+    assert np.allclose(np.abs(eig["north"].imag), 0.0, atol=1e-6)
+    assert np.allclose(np.sort(eig["down"].real), [-5, -4, -0.5], atol=1e-9)
+    assert np.allclose(np.sort(eig["yaw"].real), [-5, -4], atol=1e-12)
+    no_i = CascadeGains.from_poles(integrator_pole=0.0)
+    assert no_i.velocity_i == (0.0, 0.0, 0.0)
+    assert np.allclose(np.sort(no_i.eigenvalues()["north"].real), [-8, -7, -6, -5])
+    with pytest.raises(ValueError, match="no real"):
+        CascadeGains.from_poles(integrator_pole=-2.0)
+    with pytest.raises(ValueError):
+        CascadeGains.from_poles(z=(-4.0, 1.0))
+    assert CascadeGains.from_dict(g.to_dict()) == g
+    again = CascadeController.from_config(CascadeController(PARAMS, g).to_config())
+    assert again.gains == g
+
+
+def _expm_hat(d: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(d))
+    k = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+    if th < 1e-15:
+        return np.eye(3) + k
+    return np.eye(3) + math.sin(th) / th * k + (1 - math.cos(th)) / th**2 * k @ k
+
+
+def _euler_from_matrix(r: np.ndarray) -> tuple[float, float, float]:
+    return (
+        math.atan2(r[2, 1], r[2, 2]),
+        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
+        math.atan2(r[1, 0], r[0, 0]),
+    )
+
+
+def _closed_loop_jacobian(ctl: CascadeController, ref: ReferenceSample, eps: float = 1e-6) -> np.ndarray:
+    """Continuous-time closed-loop Jacobian at hover.
+
+    State: position, velocity, body rotation vector, rates (the plant), then the velocity
+    integrator, whose derivative is K_vi (v_sp - v) with v_sp from the diagnostics.
+    """
+    m, g = PARAMS.mass_kg, PARAMS.gravity_mps2
+    jv = np.asarray(PARAMS.inertia_kgm2)
+    ki = np.asarray(ctl.gains.velocity_i)
+    q0 = euler_zyx_to_quat(0.0, 0.0, ref.yaw_rad)
+    r0 = np.column_stack([quat_rotate(q0, tuple(e)) for e in np.eye(3)])
+
+    def f(x: np.ndarray) -> np.ndarray:
+        r = r0 @ _expm_hat(x[6:9])
+        om = x[9:12]
+        ctl.reset()  # dt = 0 on the first call: the integrator is read, not advanced
+        ctl._vel_int = list(x[12:15])
+        st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
+        out = ctl.compute(st, ref)
+        assert out.limits == Limit.NONE
+        thrust, tq = out.command.thrust_n, np.asarray(out.command.torque_frd_nm)
+        acc = np.array([0.0, 0.0, g]) - thrust * r[:, 2] / m
+        om_dot = (tq - np.cross(om, jv * om)) / jv
+        i_dot = ki * (np.asarray(out.diagnostics.velocity_setpoint_ned_mps) - x[3:6])
+        return np.concatenate([x[3:6], acc, om, om_dot, i_dot])
+
+    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(12)])
+    jac = np.zeros((15, 15))
+    for i in range(15):
+        dx = np.zeros(15)
+        dx[i] = eps
+        jac[:, i] = (f(x0 + dx) - f(x0 - dx)) / (2 * eps)
+    return jac
+
+
+def test_linearised_closed_loop_poles_match_uc_fas_design() -> None:
+    ctl = CascadeController(PARAMS)
+    jac = _closed_loop_jacobian(ctl, ReferenceSample(0.0, (0.2, 0.1, -1.5), yaw_rad=0.5))
+    poles = np.sort_complex(np.linalg.eigvals(jac))
+    print("cascade linearised closed-loop poles:", np.round(poles.real, 6))
+    # UC-FAS's X, Y {-5..-8}, z {-4, -5}, yaw {-4, -5}, plus the velocity integrators at -0.5.
+    expected = np.sort_complex(
+        np.array([-8, -7, -6, -5, -0.5] * 2 + [-5, -4, -0.5] + [-5, -4], dtype=complex)
+    )
+    assert np.allclose(poles, expected, atol=1e-4)
+
+
+def _spiral_ref(t: float) -> ReferenceSample:
+    r, w = 1.0, 0.5
+    c, s = math.cos(w * t), math.sin(w * t)
+    return ReferenceSample(
+        t,
+        (r * c, r * s, -1.5 - 0.05 * t),
+        (-r * w * s, r * w * c, -0.05),
+        (-r * w * w * c, -r * w * w * s, 0.0),
+        (r * w**3 * s, -r * w**3 * c, 0.0),
+        (r * w**4 * c, r * w**4 * s, 0.0),
+        yaw_rad=0.5 * math.sin(0.3 * t),
+        yaw_rate_radps=0.15 * math.cos(0.3 * t),
+        yaw_accel_radps2=-0.045 * math.sin(0.3 * t),
+    )
+
+
+def _fly(ctl, params_plant: VehicleParams, seconds: float, rate_hz: float = 250.0):
+    rb = RigidBody(
+        params_plant.mass_kg,
+        params_plant.inertia_kgm2,
+        params_plant.gravity_mps2,
+        RigidBodyState((1.0, 0.0, -1.5), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    )
+    dt = 1.0 / rate_hz
+    errs = []
+    for k in range(int(seconds * rate_hz)):
+        t = k * dt
+        s = rb.state
+        st = VehicleState(
+            t, s.position_ned_m, s.velocity_ned_mps, quat_to_euler_zyx(s.quat_frd_to_ned), s.rates_frd_radps
+        )
+        ref = _spiral_ref(t)
+        out = ctl.compute(st, ref)
+        rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
+        errs.append(np.subtract(s.position_ned_m, ref.position_ned_m))
+    return np.asarray(errs)
+
+
+def test_velocity_integrator_removes_steady_error_under_mass_mismatch() -> None:
+    ctl = CascadeController(PARAMS)
+    heavy = PARAMS.with_(mass_kg=PARAMS.mass_kg * 1.1)
+    errs = _fly(ctl, heavy, 40.0)
+    no_i = CascadeController(PARAMS, CascadeGains.from_poles(integrator_pole=0.0))
+    errs_no_i = _fly(no_i, heavy, 40.0)
+    late = slice(-250 * 5, None)
+    # Without the integrator the vehicle sags (z down positive): about g dm/m / (K_v K_p).
+    assert np.mean(errs_no_i[late, 2]) > 0.03
+    assert abs(np.mean(errs[late, 2])) < 0.1 * np.mean(errs_no_i[late, 2])
+
+
+def test_integrators_reset_and_do_not_advance_over_time_gaps() -> None:
+    ctl = CascadeController(PARAMS)
+    ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
+    ctl.compute(_state(t=0.0, pos=(0.0, 0.0, -1.0)), ref)
+    ctl.compute(_state(t=0.004, pos=(0.0, 0.0, -1.0)), ref)
+    moved = ctl.compute(_state(t=0.008, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
+    assert moved[2] < 0.0  # below the reference: integral asks for upward acceleration (NED -z)
+    gap = ctl.compute(_state(t=5.0, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
+    assert gap == moved
+    back = ctl.compute(_state(t=1.0, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
+    assert back == moved  # time going backwards advances nothing
+    ctl.reset()
+    assert ctl.compute(_state(t=0.0), ref).diagnostics.velocity_integral_ned_mps2 == (0.0, 0.0, 0.0)
+
+
+def test_limits_tilt_velocity_rates_and_saturation_flags() -> None:
+    params = PARAMS.with_(thrust_min_n=0.0, thrust_max_n=9.0, torque_max_nm=(0.02, 0.02, 0.01))
+    ctl = CascadeController(params)
+    out = ctl.compute(_state(pos=(50.0, -40.0, 20.0)), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=3.0))
+    d = out.diagnostics
+    assert math.hypot(*d.velocity_setpoint_ned_mps[:2]) == pytest.approx(12.0)
+    assert d.velocity_setpoint_ned_mps[2] == pytest.approx(-3.0)
+    a = d.acceleration_setpoint_ned_mps2
+    tilt = math.atan2(math.hypot(a[0], a[1]), PARAMS.gravity_mps2 - a[2])
+    assert tilt <= math.radians(45.0) + 1e-9
+    assert all(abs(w) <= math.radians(220.0) + 1e-12 for w in d.rates_setpoint_frd_radps)
+    assert out.limits & Limit.THRUST_HIGH and out.command.thrust_n == 9.0
+    assert all(abs(t) <= m for t, m in zip(out.command.torque_frd_nm, params.torque_max_nm))
+
+
+def test_non_finite_and_extreme_inputs_give_bounded_commands() -> None:
+    params = PARAMS.with_(thrust_min_n=0.0, thrust_max_n=15.0)
+    ctl = CascadeController(params)
+    nan = float("nan")
+    out = ctl.compute(_state(pos=(nan, 0.0, 0.0)), ReferenceSample(0.0, (0.0, 0.0, -1.5)))
+    assert out.limits & Limit.GUARD_NONFINITE
+    out = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rate_radps=float("inf")))
+    assert out.limits & Limit.GUARD_NONFINITE
+    rng = random.Random(5)
+
+    def v(scale: float):
+        return tuple(rng.choice([rng.uniform(-scale, scale), 1e300, -1e300, 0.0]) for _ in range(3))
+
+    for k in range(2000):
+        st = VehicleState(
+            k * 0.004, v(100), v(50), (rng.uniform(-4, 4), rng.uniform(-1.6, 1.6), rng.uniform(-9, 9)), v(30)
+        )
+        ref = ReferenceSample(
+            0.0, v(100), v(20), v(20), v(50), v(100), rng.uniform(-50, 50), rng.uniform(-5, 5)
+        )
+        c = ctl.compute(st, ref).command
+        assert math.isfinite(c.thrust_n) and params.thrust_min_n <= c.thrust_n <= params.thrust_max_n
+        assert all(math.isfinite(t) and abs(t) <= m for t, m in zip(c.torque_frd_nm, params.torque_max_nm))
