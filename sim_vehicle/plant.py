@@ -171,7 +171,8 @@ class Plant:
             raise ValueError(f"Plant.step: dt_s must be in (0, 1) s, got {dt_s!r}")
         tx, ty, tz = torque_cmd_frd_nm
         thrust = thrust_cmd_n
-        if not (_isfinite(thrust) and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
+        chk = thrust + tx + ty + tz
+        if chk - chk != 0.0 and not (_isfinite(thrust) and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
             self.nonfinite_commands += 1
             thrust = tx = ty = tz = 0.0
         T, px, py, pz = self.rotors.step(dt_s, thrust, tx, ty, tz)
@@ -185,22 +186,21 @@ class Plant:
         self.step_count += 1
         if self._on_ground:
             # At rest, level: drag from the wind only; lift off when the net force points up.
-            fx, fy, fz = c * wn, c * we, c * wd
-            if fz - T + self._m * self._g >= 0.0:
-                self._force_ned = (fx, fy, fz)
+            force = (c * wn, c * we, c * wd)
+            self._force_ned = force
+            if force[2] - T + self._m * self._g >= 0.0:
                 return
             self._on_ground = False
-            self._force_ned = force = (fx, fy, fz)
         else:
             vx, vy, vz = st.velocity_ned_mps
             self._force_ned = force = (-c * (vx - wn), -c * (vy - we), -c * (vz - wd))
         new = body.step(dt_s, T, torque, force)
         nx, ny, nz = new.position_ned_m
-        vx, vy, vz = new.velocity_ned_mps
         p, q, r = new.rates_frd_radps
-        qw = new.quat_frd_to_ned[0]
-        if not _isfinite(nx + ny + nz + vx + vy + vz + p + q + r + qw):
-            # Undo: keep the previous (finite) pose, stop the motion.
+        chk = nx + ny + nz + p + q + r + new.velocity_ned_mps[0] + new.velocity_ned_mps[1] \
+            + new.velocity_ned_mps[2] + new.quat_frd_to_ned[0]
+        if chk - chk != 0.0:
+            # Non-finite (or overflowing) state: undo, keep the previous pose, stop the motion.
             self.nonfinite_state_resets += 1
             body.state = RigidBodyState(st.position_ned_m, _ZERO, st.quat_frd_to_ned, _ZERO)
             return

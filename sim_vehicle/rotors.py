@@ -50,6 +50,8 @@ SAT_THRUST = 1
 SAT_ROLL_PITCH = 2
 SAT_YAW = 4
 
+_isfinite = math.isfinite
+
 
 class QuadXRotors:
     """Four rotors in PX4 Quad-X order with allocation, speed limits and motor lag.
@@ -61,6 +63,8 @@ class QuadXRotors:
     __slots__ = (
         "_alpha",
         "_alpha_dt",
+        "_cache_cmd",
+        "_cache_wrench",
         "_fmax",
         "_fmin",
         "_inv_4a",
@@ -101,6 +105,8 @@ class QuadXRotors:
         self.rotor_speed_cmd_radps: Rotor4 = self.rotor_speeds_radps
         self.rotor_thrust_cmd_n: Rotor4 = tuple(self._kf * s * s for s in self.rotor_speeds_radps)  # type: ignore[assignment]
         self.last_saturation = 0
+        self._cache_cmd: tuple[float, float, float, float] | None = None
+        self._cache_wrench = (0.0, 0.0, 0.0, 0.0)
 
     # --- pure maps -----------------------------------------------------------------
 
@@ -118,11 +124,14 @@ class QuadXRotors:
     def allocate(self, thrust_n: float, tx: float, ty: float, tz: float) -> Rotor4:
         """Rotor thrusts [N] for a (thrust [N], FRD torque [N m]) command, saturated by priority.
 
-        Sets :attr:`last_saturation` (SAT_THRUST | SAT_ROLL_PITCH | SAT_YAW bits).
+        Sets :attr:`last_saturation` (SAT_THRUST | SAT_ROLL_PITCH | SAT_YAW bits). A
+        non-finite command is treated as zero thrust and torque.
         """
         fmin = self._fmin
         fmax = self._fmax
         sat = 0
+        if not (_isfinite(thrust_n) and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
+            thrust_n = tx = ty = tz = 0.0  # never let a NaN reach the rotors
         t = 0.25 * thrust_n
         if t > fmax:
             t = fmax
@@ -176,14 +185,22 @@ class QuadXRotors:
         Returns the produced (thrust [N], tau_x, tau_y, tau_z [N m] FRD) at the end of the
         step (held over the next physics step by the plant).
         """
-        f = self.allocate(thrust_n, tx, ty, tz)
-        self.rotor_thrust_cmd_n = f
-        ik = self._inv_kf
-        c1 = math.sqrt(f[0] * ik)
-        c2 = math.sqrt(f[1] * ik)
-        c3 = math.sqrt(f[2] * ik)
-        c4 = math.sqrt(f[3] * ik)
-        self.rotor_speed_cmd_radps = (c1, c2, c3, c4)
+        cmd = (thrust_n, tx, ty, tz)
+        if cmd == self._cache_cmd:
+            # Same command as the last step (substeps of one control period): same allocation.
+            if self._tau <= 0.0:
+                return self._cache_wrench
+            c1, c2, c3, c4 = self.rotor_speed_cmd_radps
+        else:
+            f = self.allocate(thrust_n, tx, ty, tz)
+            self.rotor_thrust_cmd_n = f
+            ik = self._inv_kf
+            c1 = math.sqrt(f[0] * ik)
+            c2 = math.sqrt(f[1] * ik)
+            c3 = math.sqrt(f[2] * ik)
+            c4 = math.sqrt(f[3] * ik)
+            self.rotor_speed_cmd_radps = (c1, c2, c3, c4)
+            self._cache_cmd = cmd
         if self._tau > 0.0:
             if dt_s != self._alpha_dt:
                 self._alpha_dt = dt_s
@@ -199,7 +216,8 @@ class QuadXRotors:
             return self.wrench((kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4))
         self.rotor_speeds_radps = (c1, c2, c3, c4)
         # Without lag the produced thrusts are the allocated ones (no sqrt/square round trip).
-        return self.wrench(f)
+        self._cache_wrench = w = self.wrench(self.rotor_thrust_cmd_n)
+        return w
 
     def produced(self) -> tuple[float, float, float, float]:
         """(thrust [N], tau_x, tau_y, tau_z [N m] FRD) at the current rotor speeds."""

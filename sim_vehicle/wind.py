@@ -19,7 +19,10 @@ variance sigma^2 and autocorrelation, for lag tau and T = L / V:
 
     R_u(tau) = sigma_u^2 e^(-tau/T),   R_v,w(tau) = sigma^2 (1 - tau / (2T)) e^(-tau/T)
 
-whatever the step. The filter states start from their stationary distribution. Drag (applied
+whatever the step. The filter states start from their stationary distribution. The gusts
+are advanced every ``GUST_UPDATE_PERIOD_S`` (10 ms, by the exact transition over the elapsed
+time) and held in between: their bandwidth (V / L, well under 1 Hz at low altitude) is
+far below 100 Hz, and it keeps the 1 kHz physics step cheap. Drag (applied
 by the plant) is linear: force_ned = -c (v_ned - wind_ned).
 """
 
@@ -34,6 +37,8 @@ Vec3 = tuple[float, float, float]
 
 FT_M = 0.3048
 _SQRT3 = math.sqrt(3.0)
+#: Period at which the gust filters are advanced [s] (held in between).
+GUST_UPDATE_PERIOD_S = 0.01
 
 
 def dryden_parameters(altitude_m: float, w20_mps: float) -> tuple[float, float, float, float]:
@@ -137,6 +142,7 @@ class Wind:
         "_cos",
         "_dt_u",
         "_gusts",
+        "_pending_s",
         "_rng",
         "_sigma_u",
         "_sin",
@@ -174,6 +180,7 @@ class Wind:
         self._b_u_dt = 0.0
         self._rng = random.Random(seed)
         self._u = 0.0
+        self._pending_s = 0.0
         self.reset(seed)
 
     @property
@@ -190,6 +197,7 @@ class Wind:
         """Restart the gust stream (same seed -> same gusts); filters start stationary."""
         if seed is not None:
             self._rng = random.Random(seed)
+        self._pending_s = 0.0
         if self._gusts:
             self._u = self._rng.gauss(0.0, self._sigma_u)
             self._v.start(self._rng)
@@ -213,7 +221,21 @@ class Wind:
         return (self._u, self._v.output(), self._w.output())
 
     def step(self, dt_s: float) -> Vec3:
-        """Advance the gusts by ``dt_s`` [s]; returns the wind in NED [m/s]."""
+        """Advance time by ``dt_s`` [s]; returns the wind in NED [m/s].
+
+        The gust filters move every :data:`GUST_UPDATE_PERIOD_S` of accumulated time.
+        """
+        if not self._gusts:
+            return self.wind_ned_mps
+        pending = self._pending_s + dt_s
+        if pending < GUST_UPDATE_PERIOD_S - 1e-12:
+            self._pending_s = pending
+            return self.wind_ned_mps
+        self._pending_s = 0.0
+        return self.advance(pending)
+
+    def advance(self, dt_s: float) -> Vec3:
+        """Advance the gust filters by exactly ``dt_s`` [s] now; returns the wind in NED [m/s]."""
         if not self._gusts:
             return self.wind_ned_mps
         if dt_s != self._dt_u:
