@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.baselines.cascade import CascadeController, CascadeGains
+from ucfas_mav.baselines.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
 from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
 from ucfas_mav.params import VehicleParams
 from ucfas_mav.types import Limit, ReferenceSample, VehicleState
@@ -31,39 +31,46 @@ def test_hover_on_reference_gives_weight_and_zero_torque() -> None:
 
 def test_signs_of_position_and_yaw_errors() -> None:
     ctl = CascadeController(PARAMS)
+
+    def fresh(state, reference):
+        ctl.reset()
+        return ctl.compute(state, reference)
+
     ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
-    assert ctl.compute(_state(pos=(0.0, 0.0, -1.0)), ref).command.thrust_n > PARAMS.weight_n
-    assert ctl.compute(_state(pos=(0.0, 0.0, -2.0)), ref).command.thrust_n < PARAMS.weight_n
-    tq = ctl.compute(_state(pos=(0.5, 0.0, -1.5)), ref).command.torque_frd_nm  # north of ref: pitch up
+    assert fresh(_state(pos=(0.0, 0.0, -1.0)), ref).command.thrust_n > PARAMS.weight_n
+    assert fresh(_state(pos=(0.0, 0.0, -2.0)), ref).command.thrust_n < PARAMS.weight_n
+    tq = fresh(_state(pos=(0.5, 0.0, -1.5)), ref).command.torque_frd_nm  # north of ref: pitch up
     assert tq[1] > 0.0 and abs(tq[0]) < 1e-12
-    tq = ctl.compute(_state(pos=(0.0, 0.5, -1.5)), ref).command.torque_frd_nm  # east of ref: roll left
+    tq = fresh(_state(pos=(0.0, 0.5, -1.5)), ref).command.torque_frd_nm  # east of ref: roll left
     assert tq[0] < 0.0 and abs(tq[1]) < 1e-12
-    tq = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=0.3)).command.torque_frd_nm
+    tq = fresh(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=0.3)).command.torque_frd_nm
     assert tq[2] > 0.0
     # Velocity and acceleration feed-forward act even with zero position error.
-    ff = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), velocity_ned_mps=(1.0, 0.0, 0.0)))
+    ff = fresh(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), velocity_ned_mps=(1.0, 0.0, 0.0)))
     assert ff.diagnostics.acceleration_setpoint_ned_mps2[0] > 0.0
-    ff = ctl.compute(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), acceleration_ned_mps2=(0.0, 0.0, -1.0)))
+    ff = fresh(_state(), ReferenceSample(0.0, (0.0, 0.0, -1.5), acceleration_ned_mps2=(0.0, 0.0, -1.0)))
     assert ff.command.thrust_n == pytest.approx(PARAMS.mass_kg * (PARAMS.gravity_mps2 + 1.0))
 
 
 def test_gains_realise_the_requested_characteristic_polynomials() -> None:
-    g = CascadeGains.matched()
-    eig = g.eigenvalues()
+    g = matched_gains(PARAMS)
+    eig = eigenvalues(g)
     assert np.allclose(np.sort(eig["north"].real), [-8, -7, -6, -5, -0.5], atol=1e-9)
     assert np.allclose(np.abs(eig["north"].imag), 0.0, atol=1e-6)
+    assert np.allclose(np.sort(eig["east"].real), [-8, -7, -6, -5, -0.5], atol=1e-9)
     assert np.allclose(np.sort(eig["down"].real), [-5, -4, -0.5], atol=1e-9)
     assert np.allclose(np.sort(eig["yaw"].real), [-5, -4], atol=1e-12)
-    no_i = CascadeGains.from_poles(integrator_pole=0.0)
-    assert no_i.velocity_i == (0.0, 0.0, 0.0)
-    assert np.allclose(np.sort(no_i.eigenvalues()["north"].real), [-8, -7, -6, -5])
+    assert g.rate.i == (0.0, 0.0, 0.0) and g.rate.d == (0.0, 0.0, 0.0) and g.position.vel_d_xy == 0.0
+    no_i = gains_from_poles(PARAMS, integrator_pole=0.0)
+    assert no_i.position.vel_i_xy == 0.0 and no_i.position.vel_i_z == 0.0
+    assert np.allclose(np.sort(eigenvalues(no_i)["north"].real), [-8, -7, -6, -5])
     with pytest.raises(ValueError, match="no real"):
-        CascadeGains.from_poles(integrator_pole=-2.0)
+        gains_from_poles(PARAMS, integrator_pole=-2.0)
     with pytest.raises(ValueError):
-        CascadeGains.from_poles(z=(-4.0, 1.0))
-    assert CascadeGains.from_dict(g.to_dict()) == g
-    again = CascadeController.from_config(CascadeController(PARAMS, g).to_config())
-    assert again.gains == g
+        gains_from_poles(PARAMS, z=(-4.0, 1.0))
+    ctl = CascadeController(PARAMS, g)
+    again = CascadeController.from_config(ctl.to_config())
+    assert again.gains == g and again.params == PARAMS
 
 
 def _expm_hat(d: np.ndarray) -> np.ndarray:
@@ -90,15 +97,16 @@ def _closed_loop_jacobian(ctl: CascadeController, ref: ReferenceSample, eps: flo
     """
     m, g = PARAMS.mass_kg, PARAMS.gravity_mps2
     jv = np.asarray(PARAMS.inertia_kgm2)
-    ki = np.asarray(ctl.gains.velocity_i)
+    pg = ctl.gains.position
+    ki = np.array([pg.vel_i_xy, pg.vel_i_xy, pg.vel_i_z])
     q0 = euler_zyx_to_quat(0.0, 0.0, ref.yaw_rad)
     r0 = np.column_stack([quat_rotate(q0, tuple(e)) for e in np.eye(3)])
 
     def f(x: np.ndarray) -> np.ndarray:
         r = r0 @ _expm_hat(x[6:9])
         om = x[9:12]
-        ctl.reset()  # dt = 0 on the first call: the integrator is read, not advanced
-        ctl._vel_int = list(x[12:15])
+        ctl.reset()  # the command uses the integrator as set (it is advanced after use)
+        ctl.position.vel_integral_mps2 = list(x[12:15])
         st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
         out = ctl.compute(st, ref)
         assert out.limits == Limit.NONE
@@ -170,26 +178,28 @@ def _fly(ctl, params_plant: VehicleParams, seconds: float, rate_hz: float = 250.
 def test_velocity_integrator_removes_steady_error_under_mass_mismatch() -> None:
     ctl = CascadeController(PARAMS)
     heavy = PARAMS.with_(mass_kg=PARAMS.mass_kg * 1.1)
-    errs = _fly(ctl, heavy, 40.0)
-    no_i = CascadeController(PARAMS, CascadeGains.from_poles(integrator_pole=0.0))
-    errs_no_i = _fly(no_i, heavy, 40.0)
+    errs = _fly(ctl, heavy, 25.0)
+    no_i = CascadeController(PARAMS, gains_from_poles(PARAMS, integrator_pole=0.0))
+    errs_no_i = _fly(no_i, heavy, 25.0)
     late = slice(-250 * 5, None)
     # Without the integrator the vehicle sags (z down positive): about g dm/m / (K_v K_p).
     assert np.mean(errs_no_i[late, 2]) > 0.03
     assert abs(np.mean(errs[late, 2])) < 0.1 * np.mean(errs_no_i[late, 2])
 
 
-def test_integrators_reset_and_do_not_advance_over_time_gaps() -> None:
+def test_time_steps_gaps_and_time_going_backwards() -> None:
     ctl = CascadeController(PARAMS)
     ref = ReferenceSample(0.0, (0.0, 0.0, -1.5))
-    ctl.compute(_state(t=0.0, pos=(0.0, 0.0, -1.0)), ref)
-    ctl.compute(_state(t=0.004, pos=(0.0, 0.0, -1.0)), ref)
-    moved = ctl.compute(_state(t=0.008, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
-    assert moved[2] < 0.0  # below the reference: integral asks for upward acceleration (NED -z)
-    gap = ctl.compute(_state(t=5.0, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
-    assert gap == moved
-    back = ctl.compute(_state(t=1.0, pos=(0.0, 0.0, -1.0)), ref).diagnostics.velocity_integral_ned_mps2
-    assert back == moved  # time going backwards advances nothing
+    below = (0.0, 0.0, -1.0)
+    first = ctl.compute(_state(t=0.0, pos=below), ref).diagnostics
+    assert first.dt_s == 0.004  # no previous sample: the nominal control period
+    d = ctl.compute(_state(t=0.01, pos=below), ref).diagnostics
+    assert d.dt_s == pytest.approx(0.01)
+    assert d.velocity_integral_ned_mps2[2] < first.velocity_integral_ned_mps2[2] < 0.0  # asks to climb
+    gap = ctl.compute(_state(t=5.0, pos=below), ref).diagnostics
+    assert gap.dt_s == 0.004  # a 5 s gap is not integrated as one step
+    back = ctl.compute(_state(t=1.0, pos=below), ref).diagnostics
+    assert back.velocity_integral_ned_mps2 == first.velocity_integral_ned_mps2  # reset, one nominal step
     ctl.reset()
     assert ctl.compute(_state(t=0.0), ref).diagnostics.velocity_integral_ned_mps2 == (0.0, 0.0, 0.0)
 
@@ -199,14 +209,15 @@ def test_limits_tilt_velocity_rates_and_saturation_flags() -> None:
     ctl = CascadeController(params)
     out = ctl.compute(_state(pos=(50.0, -40.0, 20.0)), ReferenceSample(0.0, (0.0, 0.0, -1.5), yaw_rad=3.0))
     d = out.diagnostics
-    assert math.hypot(*d.velocity_setpoint_ned_mps[:2]) == pytest.approx(12.0)
-    assert d.velocity_setpoint_ned_mps[2] == pytest.approx(-3.0)
-    a = d.acceleration_setpoint_ned_mps2
-    tilt = math.atan2(math.hypot(a[0], a[1]), PARAMS.gravity_mps2 - a[2])
-    assert tilt <= math.radians(45.0) + 1e-9
-    assert all(abs(w) <= math.radians(220.0) + 1e-12 for w in d.rates_setpoint_frd_radps)
+    pg = ctl.gains.position
+    assert math.hypot(*d.velocity_setpoint_ned_mps[:2]) == pytest.approx(pg.vel_max_xy_mps)
+    assert d.velocity_setpoint_ned_mps[2] == pytest.approx(-pg.vel_max_up_mps)
+    _, x, y, _ = d.attitude_setpoint_quat
+    assert 1.0 - 2.0 * (x * x + y * y) >= math.cos(pg.tilt_max_rad) - 1e-9
+    assert all(abs(r) <= math.radians(220.0) + 1e-12 for r in d.rates_setpoint_frd_radps)
     assert out.limits & Limit.THRUST_HIGH and out.command.thrust_n == 9.0
     assert all(abs(t) <= m for t, m in zip(out.command.torque_frd_nm, params.torque_max_nm))
+    assert out.limits & (Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z)
 
 
 def test_non_finite_and_extreme_inputs_give_bounded_commands() -> None:
