@@ -150,6 +150,8 @@ class RunMetadata:
 
     Attributes:
         vehicle: vehicle name used in the file name (e.g. ``sim``, ``px4``).
+        side: who recorded: ``"bridge"`` (the offboard controller: vehicle frames are RX)
+            or ``"vehicle"`` (``sim-vehicle --record``: vehicle frames are TX).
         connection: MAVLink connection string (e.g. ``udpin:0.0.0.0:14540``).
         autopilot: detected autopilot (``bundled``, ``px4``, ``ardupilot``, ...).
         output_mode: setpoint kind (``thrust-torque``, ``rates-thrust``).
@@ -167,6 +169,7 @@ class RunMetadata:
     """
 
     vehicle: str = "unknown"
+    side: str = "bridge"
     connection: str = ""
     autopilot: str = ""
     output_mode: str = ""
@@ -186,6 +189,7 @@ class RunMetadata:
         """The ``run`` metadata record (str -> str; trees as exact JSON)."""
         out: dict[str, str] = {
             "vehicle": self.vehicle,
+            "side": self.side,
             "connection": self.connection,
             "autopilot": self.autopilot,
             "output_mode": self.output_mode,
@@ -218,12 +222,13 @@ class RunMetadata:
         start = data.pop("start_time_ns", "0")
         data.pop("config_toml_attached", None)
         extra = dict(trees["extra"] or {})
-        known = {"vehicle", "connection", "autopilot", "output_mode", "controller_class"}
+        known = {"vehicle", "side", "connection", "autopilot", "output_mode", "controller_class"}
         for key in list(data):
             if key not in known:
                 extra[key] = data.pop(key)
         return cls(
             vehicle=data.get("vehicle", "unknown"),
+            side=data.get("side", "bridge"),
             connection=data.get("connection", ""),
             autopilot=data.get("autopilot", ""),
             output_mode=data.get("output_mode", ""),

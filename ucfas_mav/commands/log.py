@@ -1,0 +1,177 @@
+"""``ucfas-mav log info|validate|recover|export``: inspect, check, repair and convert MCAP logs.
+
+* ``info LOG [--json] [--gap S]``: topics, counts, rates, duration, link gaps, MAVLink
+  message types, run metadata. Exit 1 (after printing what is readable) for an
+  unfinished file.
+* ``validate LOG [--json]``: structural and content checks; exit 0 valid, 1 invalid.
+* ``recover LOG [-o OUT] [--force]``: a finished copy (default ``<stem>.recovered.mcap``)
+  of a truncated or killed recording, with what was recovered and lost.
+* ``export LOG [--csv DIR] [--tlog FILE] [--direction rx|tx]``: CSV per message type and
+  for the steps (default ``<stem>_csv/``), and/or a ``.tlog`` (default ``<stem>.tlog``);
+  with neither option, both.
+
+Errors (missing, empty, not MCAP, truncated, corrupt): one ``error: ...`` line on stderr
+and exit 1, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ucfas_mav.logfile import LogError, open_log
+from ucfas_mav.recorder import Direction
+
+EXIT_OK = 0
+EXIT_FAIL = 1
+
+
+def _gap(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "log",
+        help="inspect, validate, recover and export MCAP logs",
+        description="Inspect, validate, recover and export the MCAP logs written by ucfas-mav.",
+    )
+    sub = p.add_subparsers(dest="log_command", metavar="ACTION")
+
+    q = sub.add_parser("info", help="topics, counts, rates, duration, gaps, metadata")
+    q.add_argument("log", type=Path, help="MCAP log file")
+    q.add_argument("--json", action="store_true", help="print one JSON object")
+    q.add_argument(
+        "--gap", type=_gap, default=0.5, metavar="S", help="report link gaps longer than S s (0.5)"
+    )
+    q.set_defaults(func=_run_info)
+
+    q = sub.add_parser("validate", help="structural and content checks (exit 1 if invalid)")
+    q.add_argument("log", type=Path, help="MCAP log file")
+    q.add_argument("--json", action="store_true", help="print one JSON object")
+    q.set_defaults(func=_run_validate)
+
+    q = sub.add_parser("recover", help="a finished, readable copy of a truncated or killed recording")
+    q.add_argument("log", type=Path, help="damaged MCAP log file")
+    q.add_argument("-o", "--output", type=Path, help="output file (default <stem>.recovered.mcap)")
+    q.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+    q.set_defaults(func=_run_recover)
+
+    q = sub.add_parser("export", help="CSV per message type and steps, and/or .tlog")
+    q.add_argument("log", type=Path, help="MCAP log file")
+    q.add_argument("--csv", type=Path, metavar="DIR", help="write CSV files into DIR")
+    q.add_argument("--tlog", type=Path, metavar="FILE", help="write a MAVLink .tlog")
+    q.add_argument(
+        "--direction", choices=("rx", "tx"), help="only frames of this direction in the .tlog (default both)"
+    )
+    q.set_defaults(func=_run_export)
+
+    p.set_defaults(func=lambda args: _usage(p))
+
+
+def _usage(parser: argparse.ArgumentParser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def _error(text: str) -> int:
+    print(f"error: {text}", file=sys.stderr)
+    return EXIT_FAIL
+
+
+def _guard(func):  # type: ignore[no-untyped-def]
+    """Turn every failure into one ``error:`` line (a corrupt file must never show a traceback)."""
+
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return func(args)
+        except LogError as exc:
+            return _error(str(exc))
+        except OSError as exc:
+            return _error(f"{getattr(exc, 'filename', None) or args.log}: {exc.strerror or exc}")
+        except Exception as exc:
+            return _error(f"{args.log}: cannot read the log ({type(exc).__name__}: {exc})")
+
+    return run
+
+
+@_guard
+def _run_info(args: argparse.Namespace) -> int:
+    from ucfas_mav.logtools import format_info, log_info
+
+    with open_log(args.log) as log:
+        info = log_info(log, gap_threshold_s=args.gap)
+    if args.json:
+        print(json.dumps(info.to_json(), indent=1))
+    else:
+        print(format_info(info))
+    if not info.finished:
+        return _error(
+            f"{args.log}: unfinished or damaged ({info.damage}); 'ucfas-mav log recover {args.log}' "
+            "writes a readable copy"
+        )
+    return EXIT_OK
+
+
+@_guard
+def _run_validate(args: argparse.Namespace) -> int:
+    from ucfas_mav.logtools import validate_log
+
+    report = validate_log(args.log)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "path": str(report.path),
+                    "ok": report.ok,
+                    "problem_count": report.problem_count,
+                    "problems": report.problems,
+                    "checked": report.checked,
+                },
+                indent=1,
+            )
+        )
+    else:
+        print(report.describe())
+    if not report.ok:
+        print(f"error: {args.log}: invalid ({report.problem_count} problem(s))", file=sys.stderr)
+        return EXIT_FAIL
+    return EXIT_OK
+
+
+@_guard
+def _run_recover(args: argparse.Namespace) -> int:
+    from ucfas_mav.logtools import recover_log
+
+    output = args.output or args.log.with_name(args.log.stem + ".recovered.mcap")
+    report = recover_log(args.log, output, overwrite=args.force)
+    print(report.describe())
+    return EXIT_OK
+
+
+@_guard
+def _run_export(args: argparse.Namespace) -> int:
+    from ucfas_mav.logtools import export_csv, export_tlog
+
+    csv_dir, tlog = args.csv, args.tlog
+    if csv_dir is None and tlog is None:
+        csv_dir = args.log.with_name(args.log.stem + "_csv")
+        tlog = args.log.with_suffix(".tlog")
+    with open_log(args.log, allow_unfinished=False) as log:
+        if csv_dir is not None:
+            files = export_csv(log, csv_dir)
+            print(f"wrote {len(files)} CSV files into {csv_dir}")
+        if tlog is not None:
+            direction = Direction(args.direction) if args.direction else None
+            n = export_tlog(log, tlog, direction=direction)
+            print(f"wrote {n} frames to {tlog}")
+    return EXIT_OK
