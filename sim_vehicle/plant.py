@@ -8,7 +8,9 @@ substeps a control period) with a (thrust [N], torque FRD [N m]) command held ov
 2. The rotors allocate the command (priority thrust, roll/pitch, yaw; speed limits), their
    speeds follow with the motor lag, and the produced wrench (:attr:`produced_thrust_n`,
    :attr:`produced_torque_frd_nm`) drives the body.
-3. Wind (mean + Dryden gusts) advances; linear drag force_ned = -c (v_ned - wind_ned).
+3. Wind (mean + Dryden gusts) advances; linear drag force_ned = -c (v_ned - wind_ned),
+   evaluated at the mid-step velocity predicted from the start-of-step acceleration and held
+   over the RK4 step (second-order accurate in dt).
 4. Ground (z_ned = 0 is the ground surface, altitude is -z): while resting, the vehicle stays
    put, level and still, as long as the net vertical force (weight, thrust, drag) does not
    lift it; it takes off as soon as it does. Airborne, the RK4 rigid body integrates; a step
@@ -191,9 +193,20 @@ class Plant:
             if force[2] - T + self._m * self._g >= 0.0:
                 return
             self._on_ground = False
-        else:
+        elif c > 0.0:
+            # Drag at the mid-step velocity predicted from the start acceleration (second order;
+            # the rigid body holds the external force constant over the step).
             vx, vy, vz = st.velocity_ned_mps
+            qw, qx, qy, qz = st.quat_frd_to_ned
+            k = 0.5 * dt_s / self._m
+            mT2 = -2.0 * T
+            fx0, fy0, fz0 = -c * (vx - wn), -c * (vy - we), -c * (vz - wd)
+            vx += k * (mT2 * (qx * qz + qw * qy) + fx0)
+            vy += k * (mT2 * (qy * qz - qw * qx) + fy0)
+            vz += k * (-T * (1.0 - 2.0 * (qx * qx + qy * qy)) + fz0) + 0.5 * dt_s * self._g
             self._force_ned = force = (-c * (vx - wn), -c * (vy - we), -c * (vz - wd))
+        else:
+            self._force_ned = force = _ZERO
         new = body.step(dt_s, T, torque, force)
         nx, ny, nz = new.position_ned_m
         p, q, r = new.rates_frd_radps
@@ -253,13 +266,18 @@ class Plant:
 
     @property
     def acceleration_ned_mps2(self) -> Vec3:
-        """Acceleration of the centre of mass in NED [m/s^2] under the last step's inputs."""
+        """Acceleration of the centre of mass in NED [m/s^2] now (thrust held, drag at the current
+        velocity and wind); zero while resting on the ground."""
         if self._on_ground:
             return _ZERO
-        w, x, y, z = self._body.state.quat_frd_to_ned
+        st = self._body.state
+        w, x, y, z = st.quat_frd_to_ned
         inv_m = 1.0 / self._m
         T = self._thrust
-        fx, fy, fz = self._force_ned
+        c = self._c_drag
+        vx, vy, vz = st.velocity_ned_mps
+        wn, we, wd = self.wind.wind_ned_mps
+        fx, fy, fz = -c * (vx - wn), -c * (vy - we), -c * (vz - wd)
         return (
             (-T * 2.0 * (x * z + w * y) + fx) * inv_m,
             (-T * 2.0 * (y * z - w * x) + fy) * inv_m,
