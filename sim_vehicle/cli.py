@@ -1,0 +1,211 @@
+"""``sim-vehicle`` / ``python -m sim_vehicle``: run the bundled SITL quadrotor.
+
+Prints one line saying where it listens, e.g.::
+
+    sim-vehicle: listening on udp 0.0.0.0:14580, sending to 127.0.0.1:14540
+
+then serves until SIGINT or SIGTERM (exit 0, counters in a STATUSTEXT and in
+``--stats-json FILE``). User errors print ``error: ...`` on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from sim_vehicle import __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-vehicle",
+        description="Software-in-the-loop quadrotor speaking MAVLink 2 like PX4 (or ArduCopter). "
+        "Default link: PX4 SITL offboard convention, bind UDP 14580, send to 127.0.0.1:14540, "
+        "then answer whoever writes (connect with udpin:0.0.0.0:14540).",
+    )
+    link = p.add_argument_group("link")
+    link.add_argument("--bind-host", default="0.0.0.0", help="UDP address to bind (default 0.0.0.0)")
+    link.add_argument(
+        "--bind-port", type=int, default=14580, help="UDP port to bind (default 14580; 0 = any)"
+    )
+    link.add_argument("--remote-host", default="127.0.0.1", help="where to send until a client writes")
+    link.add_argument("--remote-port", type=int, default=14540, help="port to send to (default 14540)")
+    link.add_argument(
+        "--connection",
+        metavar="URL",
+        help="any pymavlink connection string instead of the UDP pair (e.g. tcpin:0.0.0.0:5760)",
+    )
+    link.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        type=Path,
+        help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign everything sent, "
+        "refuse unsigned or wrongly signed setpoints, commands, SET_MODE, PARAM_SET",
+    )
+    veh = p.add_argument_group("vehicle")
+    veh.add_argument(
+        "--config", metavar="FILE.toml", type=Path, help="vehicle configuration (VehicleConfig TOML)"
+    )
+    veh.add_argument(
+        "--profile",
+        default="default",
+        help="shipped vehicle profile (default, realistic) when --config is not given",
+    )
+    veh.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="which autopilot to impersonate (heartbeat id, modes, timeouts)",
+    )
+    veh.add_argument(
+        "--physics-rate", type=float, metavar="HZ", help="physics rate (default: the config's, 1000)"
+    )
+    veh.add_argument("--seed", type=int, help="seed of wind and sensor noise (default: the config's)")
+    tim = p.add_argument_group("timing")
+    tim.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance one control period (the ATTITUDE interval, 4 ms) per setpoint received",
+    )
+    tim.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="wall-clock silence after which a lockstep vehicle free-runs (default 0.5)",
+    )
+    out = p.add_argument_group("output")
+    out.add_argument(
+        "--record",
+        nargs="?",
+        const=Path("logs"),
+        type=Path,
+        metavar="DIR",
+        help="record the vehicle's side of the link to DIR/YYYYmmdd-HHMMSS_sim-vehicle.mcap "
+        "(default DIR: logs)",
+    )
+    out.add_argument(
+        "--stats-json", type=Path, metavar="FILE", help="write counters and run statistics on exit"
+    )
+    out.add_argument("--quiet", action="store_true", help="print only the listening line and errors")
+    p.add_argument("--version", action="version", version=f"sim-vehicle {__version__}")
+    return p
+
+
+def _error(text: str) -> int:
+    print(f"error: {text}", file=sys.stderr, flush=True)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sim-vehicle``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    from sim_vehicle.config import ConfigError, VehicleConfig
+    from sim_vehicle.mavlink_io import (
+        LinkCounters,
+        MavEndpoint,
+        PymavlinkTransport,
+        UdpTransport,
+        load_signing_key,
+    )
+    from sim_vehicle.modes import Profile
+    from sim_vehicle.server import PROTECTED_IDS, ServerOptions, VehicleServer
+
+    try:
+        config = VehicleConfig.load_toml(args.config) if args.config else VehicleConfig.profile(args.profile)
+        if args.seed is not None:
+            if args.seed < 0:
+                return _error(f"--seed must be >= 0, got {args.seed}")
+            config = config.with_(seed=args.seed)
+    except ConfigError as exc:
+        return _error(str(exc))
+    if args.physics_rate is not None and not 10.0 <= args.physics_rate <= 100_000.0:
+        return _error(f"--physics-rate must be in [10, 100000] Hz, got {args.physics_rate}")
+    if not args.lockstep_timeout > 0.0:
+        return _error(f"--lockstep-timeout must be > 0, got {args.lockstep_timeout}")
+    for name in ("bind_port", "remote_port"):
+        v = getattr(args, name)
+        if not 0 <= v <= 65535:
+            return _error(f"--{name.replace('_', '-')} must be in [0, 65535], got {v}")
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = load_signing_key(str(args.signing_key))
+        except ValueError as exc:
+            return _error(str(exc))
+
+    try:
+        if args.connection:
+            transport: UdpTransport | PymavlinkTransport = PymavlinkTransport(args.connection)
+        else:
+            transport = UdpTransport(args.bind_host, args.bind_port, args.remote_host, args.remote_port)
+    except (OSError, ValueError) as exc:
+        where = args.connection or f"udp {args.bind_host}:{args.bind_port}"
+        return _error(f"cannot open {where}: {exc}")
+
+    counters = LinkCounters()
+    recording = None
+    tap = None
+    if args.record is not None:
+        from sim_vehicle.recording import RecordingError, VehicleRecording
+
+        try:
+            recording = VehicleRecording.open(args.record, config, args, sys.argv)
+        except RecordingError as exc:
+            transport.close()
+            return _error(str(exc))
+        tap = recording.tap
+    endpoint = MavEndpoint(transport, counters, signing_key=key, protected_ids=PROTECTED_IDS, tap=tap)
+    log = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    options = ServerOptions(
+        lockstep=args.lockstep,
+        lockstep_timeout_s=args.lockstep_timeout,
+        profile=Profile(args.autopilot),
+        physics_rate_hz=args.physics_rate,
+        quiet=args.quiet,
+    )
+    try:
+        server = VehicleServer(config, endpoint, options, log=log)
+    except ValueError as exc:
+        transport.close()
+        return _error(str(exc))
+
+    def _stop(_signum: int, _frame: object) -> None:
+        server.stop_requested = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    print(f"sim-vehicle: listening on {transport.describe()}", flush=True)
+    if not args.quiet:
+        mode = "lockstep" if args.lockstep else "real time"
+        print(
+            f"sim-vehicle: {args.autopilot} profile, {mode}, physics {server.physics_rate_hz:g} Hz"
+            + (", signing on" if key else "")
+            + (f", recording to {recording.path}" if recording else ""),
+            file=sys.stderr,
+            flush=True,
+        )
+    try:
+        server.run()
+    finally:
+        stats = server.finish(args.stats_json)
+        if recording is not None:
+            recording.close(stats)
+        endpoint.close()
+    if not args.quiet:
+        c = stats.link
+        print(
+            f"sim-vehicle: stopped at t={stats.sim_time_s:.3f} s; malformed {c.malformed}, truncated "
+            f"{c.truncated}, bad crc {c.bad_crc}, unknown {c.unknown}, non-finite {c.non_finite_refused}, "
+            f"clamped {c.clamped}, wrong target {c.wrong_target}, unsigned {c.unsigned_refused}, "
+            f"bad signature {c.bad_signature_refused}",
+            file=sys.stderr,
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,374 @@
+"""Flight modes, arming and the offboard state machine of the bundled vehicle (PX4 / ArduPilot).
+
+The machine is pure logic on sim time (seconds): it never touches the physics. The server
+feeds it (setpoints received, landed or not, time) and reads back what should fly the
+vehicle (:class:`Behaviour`) and what the heartbeat shows (custom_mode, base_mode,
+system_status).
+
+PX4 profile (custom_mode = main << 16 | sub << 24):
+
+* Boots in AUTO.LOITER (Hold), disarmed.
+* OFFBOARD (main 6) is accepted only while setpoints stream: no gap above 0.5 s (> 2 Hz)
+  for at least 1 s; otherwise COMMAND_ACK TEMPORARILY_REJECTED.
+* In OFFBOARD, setpoints lost for COM_OF_LOSS_T -> failsafe AUTO.LOITER (hold position,
+  system_status CRITICAL while armed) -> after UCF_FS_HOLD_T in AUTO.LAND -> disarm
+  COM_DISARM_LAND after touchdown. Setpoints resuming do not bring OFFBOARD back: the
+  client must ask again (as PX4).
+* POSCTL (3), AUTO.LOITER (4/3), AUTO.TAKEOFF (4/2), AUTO.LAND (4/6) are available;
+  MANUAL, ALTCTL, ACRO, STABILIZED, RATTITUDE need a remote control and are DENIED;
+  anything else is UNSUPPORTED.
+* Arming (COMPONENT_ARM_DISARM, param2 21196 forces): DENIED in AUTO.LAND, in the air,
+  in OFFBOARD without a live setpoint stream; disarming DENIED in the air.
+
+ArduPilot (ArduCopter) profile (custom_mode = mode number):
+
+* Boots in STABILIZE (0), disarmed. GUIDED 4, GUIDED_NOGPS 20, LOITER 5, LAND 9 and
+  BRAKE 17 are available (others UNSUPPORTED). Attitude/rate setpoints fly the vehicle in
+  GUIDED and GUIDED_NOGPS; GUIDED without them holds position, GUIDED_NOGPS levels and
+  holds altitude. Without setpoints for GUID_TIMEOUT the vehicle levels and holds altitude
+  (mode unchanged) until setpoints return.
+* Arming refusals answer MAV_RESULT_FAILED (as ArduPilot): not armable in LAND, in the
+  air, or disarming in the air (force 21196 overrides).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from sim_vehicle.mavlink_io import mavlink2
+
+M = mavlink2
+
+#: COMPONENT_ARM_DISARM param2 that forces arming/disarming (PX4 and ArduPilot).
+FORCE_MAGIC = 21196.0
+#: Largest gap between setpoints that still counts as a stream (PX4: > 2 Hz) [s].
+STREAM_MAX_GAP_S = 0.5
+#: How long a stream must have lasted before OFFBOARD is accepted [s].
+STREAM_MIN_DURATION_S = 1.0
+
+
+class Profile(enum.Enum):
+    """Which autopilot the vehicle impersonates."""
+
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+class Behaviour(enum.Enum):
+    """What flies the vehicle right now."""
+
+    IDLE = "idle"  # motors off (disarmed) or idling on the ground
+    SETPOINT = "setpoint"  # the client's actuator / attitude / rate setpoints
+    HOLD = "hold"  # hold a captured position (PX4 Hold/Position, ArduPilot LOITER/GUIDED)
+    LEVEL_HOLD = "level_hold"  # level attitude, hold altitude (ArduPilot guided timeout)
+    TAKEOFF = "takeoff"  # climb to the takeoff altitude above the takeoff point, then hold
+    LAND = "land"  # descend at the landing speed, disarm after touchdown
+
+
+@dataclass(frozen=True, slots=True)
+class ModeSpec:
+    """One flight mode of a profile.
+
+    Attributes:
+        name: display name (PX4 ``AUTO.LOITER`` style, ArduPilot ``GUIDED``).
+        custom_mode: HEARTBEAT custom_mode value.
+        behaviour: what the vehicle does in it.
+        accepts_setpoints: client setpoints fly the vehicle in this mode.
+        armable: arming allowed (without force).
+    """
+
+    name: str
+    custom_mode: int
+    behaviour: Behaviour
+    accepts_setpoints: bool = False
+    armable: bool = True
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4 custom_mode encoding: main mode in bits 16-23, sub mode in bits 24-31."""
+    return ((main & 0xFF) << 16) | ((sub & 0xFF) << 24)
+
+
+PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 2, 3, 4
+PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD, PX4_MAIN_STABILIZED, PX4_MAIN_RATTITUDE = 5, 6, 7, 8
+PX4_SUB_TAKEOFF, PX4_SUB_LOITER, PX4_SUB_LAND = 2, 3, 6
+
+PX4_MODES: dict[str, ModeSpec] = {
+    "POSCTL": ModeSpec("POSCTL", px4_custom_mode(PX4_MAIN_POSCTL), Behaviour.HOLD),
+    "AUTO.LOITER": ModeSpec("AUTO.LOITER", px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER), Behaviour.HOLD),
+    "AUTO.TAKEOFF": ModeSpec(
+        "AUTO.TAKEOFF", px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_TAKEOFF), Behaviour.TAKEOFF
+    ),
+    "AUTO.LAND": ModeSpec(
+        "AUTO.LAND", px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LAND), Behaviour.LAND, armable=False
+    ),
+    "OFFBOARD": ModeSpec(
+        "OFFBOARD", px4_custom_mode(PX4_MAIN_OFFBOARD), Behaviour.SETPOINT, accepts_setpoints=True
+    ),
+}
+_PX4_RC_MAINS = {PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_ACRO, PX4_MAIN_STABILIZED, PX4_MAIN_RATTITUDE}
+
+AP_STABILIZE, AP_GUIDED, AP_LOITER, AP_LAND, AP_BRAKE, AP_GUIDED_NOGPS = 0, 4, 5, 9, 17, 20
+AP_MODES: dict[str, ModeSpec] = {
+    "STABILIZE": ModeSpec("STABILIZE", AP_STABILIZE, Behaviour.LEVEL_HOLD),
+    "GUIDED": ModeSpec("GUIDED", AP_GUIDED, Behaviour.HOLD, accepts_setpoints=True),
+    "LOITER": ModeSpec("LOITER", AP_LOITER, Behaviour.HOLD),
+    "LAND": ModeSpec("LAND", AP_LAND, Behaviour.LAND, armable=False),
+    "BRAKE": ModeSpec("BRAKE", AP_BRAKE, Behaviour.HOLD),
+    "GUIDED_NOGPS": ModeSpec("GUIDED_NOGPS", AP_GUIDED_NOGPS, Behaviour.LEVEL_HOLD, accepts_setpoints=True),
+}
+
+
+@dataclass(slots=True)
+class Timeouts:
+    """Times the mode machine uses [s] (mirrors of the vehicle's parameters).
+
+    Attributes:
+        offboard_loss_s: COM_OF_LOSS_T, PX4 offboard setpoint loss timeout.
+        failsafe_hold_s: UCF_FS_HOLD_T, hold time in AUTO.LOITER before AUTO.LAND.
+        disarm_after_land_s: COM_DISARM_LAND, landed time before the automatic disarm.
+        guided_timeout_s: GUID_TIMEOUT, ArduPilot attitude-target timeout.
+    """
+
+    offboard_loss_s: float = 1.0
+    failsafe_hold_s: float = 5.0
+    disarm_after_land_s: float = 2.0
+    guided_timeout_s: float = 3.0
+
+
+@dataclass(frozen=True, slots=True)
+class Answer:
+    """Result of a mode or arming request: a MAV_RESULT and a reason for STATUSTEXT."""
+
+    result: int
+    reason: str = ""
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == M.MAV_RESULT_ACCEPTED
+
+
+ACCEPTED = Answer(M.MAV_RESULT_ACCEPTED)
+
+
+class ModeMachine:
+    """Mode / arming / offboard state machine on sim time.
+
+    Args:
+        profile: PX4 or ArduPilot behaviour.
+        timeouts: the timing parameters (the object is kept: the server updates it when
+            a parameter changes).
+    """
+
+    def __init__(self, profile: Profile, timeouts: Timeouts | None = None) -> None:
+        self.profile = profile
+        self.timeouts = timeouts or Timeouts()
+        self.modes = PX4_MODES if profile is Profile.PX4 else AP_MODES
+        self.mode: ModeSpec = self.modes["AUTO.LOITER" if profile is Profile.PX4 else "STABILIZE"]
+        self.armed = False
+        #: PX4 offboard-loss failsafe in progress (hold, then land).
+        self.failsafe = False
+        self._failsafe_since_s = 0.0
+        self._landed_since_s: float | None = None
+        self._stream_start_s: float | None = None
+        self._last_setpoint_s: float | None = None
+        #: Bumped whenever the behaviour's target must be recaptured (mode change, etc.).
+        self.epoch = 0
+        self.events: list[str] = []
+        #: ArduPilot GUIDED takeoff in progress (climbing to the takeoff altitude).
+        self.takeoff_pending = False
+
+    # ------------------------------------------------------------ heartbeat view
+    @property
+    def custom_mode(self) -> int:
+        return self.mode.custom_mode
+
+    @property
+    def base_mode(self) -> int:
+        flags = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            flags |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        return flags
+
+    @property
+    def system_status(self) -> int:
+        if not self.armed:
+            return M.MAV_STATE_STANDBY
+        return M.MAV_STATE_CRITICAL if self.failsafe else M.MAV_STATE_ACTIVE
+
+    @property
+    def autopilot(self) -> int:
+        return M.MAV_AUTOPILOT_PX4 if self.profile is Profile.PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    # ------------------------------------------------------------------ streams
+    def note_setpoint(self, t_s: float) -> None:
+        """A setpoint addressed to us arrived (proof of life), whether applied or not."""
+        if self.takeoff_pending and self.profile is Profile.ARDUPILOT:
+            self.takeoff_pending = False  # attitude targets take over from the takeoff
+            self.epoch += 1
+        if self._last_setpoint_s is None or t_s - self._last_setpoint_s > STREAM_MAX_GAP_S:
+            self._stream_start_s = t_s
+        self._last_setpoint_s = t_s
+
+    def stream_live(self, t_s: float) -> bool:
+        """Setpoints streaming above 2 Hz for at least 1 s (PX4's offboard condition)."""
+        last, start = self._last_setpoint_s, self._stream_start_s
+        if last is None or start is None:
+            return False
+        return t_s - last <= STREAM_MAX_GAP_S and t_s - start >= STREAM_MIN_DURATION_S - 1e-9
+
+    def setpoint_age_s(self, t_s: float) -> float:
+        """Time since the last setpoint [s] (inf if none ever)."""
+        return math.inf if self._last_setpoint_s is None else t_s - self._last_setpoint_s
+
+    def behaviour(self, t_s: float) -> Behaviour:
+        """What flies the vehicle at ``t_s`` (call after :meth:`update`)."""
+        if not self.armed:
+            return Behaviour.IDLE
+        if self.takeoff_pending and self.mode.name == "GUIDED":
+            return Behaviour.TAKEOFF
+        if self.mode.accepts_setpoints and self._last_setpoint_s is not None:
+            if self.profile is Profile.PX4:
+                return Behaviour.SETPOINT
+            if self.setpoint_age_s(t_s) <= self.timeouts.guided_timeout_s:
+                return Behaviour.SETPOINT
+            return Behaviour.LEVEL_HOLD
+        return self.mode.behaviour
+
+    # --------------------------------------------------------------- requests
+    def _set_mode(self, spec: ModeSpec, why: str = "") -> None:
+        if spec is not self.mode:
+            self.mode = spec
+            self.takeoff_pending = False
+            self.epoch += 1
+            self.events.append(f"mode {spec.name}{': ' + why if why else ''}")
+
+    def request_mode(self, custom_mode: int, t_s: float) -> Answer:
+        """DO_SET_MODE / SET_MODE with the custom-mode flag: switch or refuse."""
+        spec = next((m for m in self.modes.values() if m.custom_mode == custom_mode), None)
+        if self.profile is Profile.PX4:
+            main = (custom_mode >> 16) & 0xFF
+            sub = (custom_mode >> 24) & 0xFF
+            if spec is None and main in (PX4_MAIN_POSCTL, PX4_MAIN_OFFBOARD) and sub != 0:
+                spec = next((m for m in self.modes.values() if m.custom_mode == px4_custom_mode(main)), None)
+            if spec is None:
+                if main in _PX4_RC_MAINS:
+                    return Answer(M.MAV_RESULT_DENIED, "mode needs a remote control")
+                return Answer(M.MAV_RESULT_UNSUPPORTED, f"mode main {main} sub {sub} not available")
+            if spec.name == "OFFBOARD" and not self.stream_live(t_s):
+                return Answer(
+                    M.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD needs a setpoint stream (> 2 Hz, 1 s)"
+                )
+        elif spec is None:
+            return Answer(M.MAV_RESULT_UNSUPPORTED, f"mode {custom_mode} not available")
+        if spec is not self.mode:
+            self.failsafe = False
+        self._set_mode(spec, "requested")
+        return ACCEPTED
+
+    def request_mode_by_name(self, name: str, t_s: float) -> Answer:
+        spec = self.modes[name]
+        return self.request_mode(spec.custom_mode, t_s)
+
+    def _refuse(self, why: str) -> Answer:
+        code = M.MAV_RESULT_DENIED if self.profile is Profile.PX4 else M.MAV_RESULT_FAILED
+        return Answer(code, why)
+
+    def request_arm(self, arm: float, force: bool, landed: bool, t_s: float) -> Answer:
+        """COMPONENT_ARM_DISARM: param1 1 arms, 0 disarms; ``force`` skips the checks."""
+        if not math.isfinite(arm) or arm not in (0.0, 1.0):
+            return self._refuse(f"arm param1 must be 0 or 1, got {arm}")
+        if arm == 1.0:
+            if self.armed:
+                return ACCEPTED
+            if not force:
+                if not self.mode.armable:
+                    return self._refuse(f"arming denied in {self.mode.name}")
+                if not landed:
+                    return self._refuse("arming denied: not landed")
+                if self.profile is Profile.PX4 and self.mode.accepts_setpoints and not self.stream_live(t_s):
+                    return self._refuse("arming denied: no offboard setpoint stream")
+            self.armed = True
+            self._landed_since_s = None
+            self.epoch += 1
+            self.events.append("armed" + (" (forced)" if force else ""))
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if not force and not landed:
+            return self._refuse("disarming denied: not landed")
+        self.disarm("requested" + (" (forced)" if force else ""))
+        return ACCEPTED
+
+    def disarm(self, why: str) -> None:
+        if self.armed:
+            self.armed = False
+            self.failsafe = False
+            self.epoch += 1
+            self.events.append(f"disarmed: {why}")
+
+    def request_takeoff(self) -> Answer:
+        """NAV_TAKEOFF: PX4 switches to AUTO.TAKEOFF; ArduPilot climbs in GUIDED."""
+        if not self.armed:
+            return self._refuse("takeoff denied: disarmed")
+        if self.profile is Profile.PX4:
+            self.failsafe = False
+            self._set_mode(self.modes["AUTO.TAKEOFF"], "takeoff")
+            self.epoch += 1
+            return ACCEPTED
+        if self.mode.name != "GUIDED":
+            return self._refuse("takeoff needs GUIDED")
+        self.takeoff_pending = True
+        self._last_setpoint_s = None  # the takeoff replaces earlier attitude targets
+        self.epoch += 1
+        return ACCEPTED
+
+    def request_land(self) -> Answer:
+        """NAV_LAND: switch to AUTO.LAND / LAND."""
+        self.failsafe = False
+        self._set_mode(self.modes["AUTO.LAND" if self.profile is Profile.PX4 else "LAND"], "land")
+        return ACCEPTED
+
+    def takeoff_done(self) -> None:
+        """The takeoff altitude is reached: PX4 goes to AUTO.LOITER (ArduPilot stays GUIDED)."""
+        if self.profile is Profile.PX4 and self.mode.name == "AUTO.TAKEOFF":
+            self._set_mode(self.modes["AUTO.LOITER"], "takeoff complete")
+        elif self.takeoff_pending:
+            self.takeoff_pending = False
+            self.epoch += 1
+
+    # ----------------------------------------------------------------- update
+    def update(self, t_s: float, landed: bool) -> None:
+        """Advance timers: offboard loss failsafe, hold -> land, disarm after landing."""
+        if self.profile is Profile.PX4:
+            if self.mode.name == "OFFBOARD" and self.setpoint_age_s(t_s) > self.timeouts.offboard_loss_s:
+                self.failsafe = self.armed
+                self._failsafe_since_s = t_s
+                self._set_mode(self.modes["AUTO.LOITER"], "offboard setpoints lost")
+            elif (
+                self.failsafe
+                and self.mode.name == "AUTO.LOITER"
+                and t_s - self._failsafe_since_s >= self.timeouts.failsafe_hold_s
+            ):
+                self._set_mode(self.modes["AUTO.LAND"], "failsafe land")
+        if self.armed and self.mode.behaviour is Behaviour.LAND and landed:
+            if self._landed_since_s is None:
+                self._landed_since_s = t_s
+            elif t_s - self._landed_since_s >= self.timeouts.disarm_after_land_s:
+                self.disarm("landed")
+                self._landed_since_s = None
+        else:
+            self._landed_since_s = None
+
+    def landed_state(self, landed: bool, t_s: float) -> int:
+        """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
+        if landed:
+            return M.MAV_LANDED_STATE_ON_GROUND
+        b = self.behaviour(t_s)
+        if b is Behaviour.TAKEOFF:
+            return M.MAV_LANDED_STATE_TAKEOFF
+        if b is Behaviour.LAND:
+            return M.MAV_LANDED_STATE_LANDING
+        return M.MAV_LANDED_STATE_IN_AIR

@@ -1,0 +1,1001 @@
+"""The bundled vehicle's main loop: physics, modes, setpoints, services and telemetry.
+
+One thread, one socket. Two timing modes:
+
+Real time (default)
+    Physics steps of 1/physics_rate (rounded to whole microseconds) follow the wall clock;
+    streams go out at their rates in sim time (= wall time); a setpoint takes effect at
+    the physics step in which it arrives (zero-order hold). The SET_ATTITUDE_TARGET rate
+    loop runs every SIM_CTRL_RATE period.
+
+Lockstep (``--lockstep``)
+    The control period P is the ATTITUDE interval (default 4000 us). Time stands still at
+    0 until the first setpoint (HEARTBEAT still flows at 1 Hz of wall clock; commands and
+    parameters are served). Every SET_ACTUATOR_CONTROL_TARGET / SET_ATTITUDE_TARGET
+    addressed to the vehicle (right target; signed when signing is on) advances exactly
+    one period: n = max(1, round(P * physics_rate)) physics steps of P / n with the new
+    setpoint (a refused setpoint, e.g. NaN, still advances, with the previous setpoint
+    held); then every other stream due at the new sim time is sent, and last the state
+    group: ATTITUDE and LOCAL_POSITION_NED with the same time_boot_ms (LOCAL_POSITION_NED
+    every period when its interval <= P, else at its own rate). The initial state group
+    (time 0) goes out when a client first writes, and on every REQUEST_MESSAGE for
+    ATTITUDE. After a client has streamed setpoints, ``lockstep_timeout_s`` of wall-clock
+    silence makes the vehicle free-run in real time until setpoints resume (so a vanished
+    client still meets the offboard-loss failsafe). Identical input streams give
+    identical output streams (apart from HEARTBEAT, which follows the wall clock).
+
+The SET_ATTITUDE_TARGET rate loop is deadbeat over one control period
+(:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
+computed at the start of each period and held): a client that inverts
+w_sp = w + P J^-1 (tau - w x J w) gets exactly tau (within the torque limits). The
+vehicle's own modes (hold, takeoff, land, level) fly the PX4-style cascade
+(:class:`sim_vehicle.flight_control.FlightController`) at the physics rate.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from sim_vehicle import flight_control as fc
+from sim_vehicle.config import VehicleConfig
+from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, mavlink2
+from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
+from sim_vehicle.plant import Plant
+from sim_vehicle.services import (
+    CommandArgs,
+    CommandResult,
+    CommandRouter,
+    ParamDef,
+    ParamStore,
+    autopilot_version,
+    f32,
+    statustext,
+    timesync_reply,
+)
+from sim_vehicle.telemetry import (
+    BUILDERS,
+    DEFAULT_INTERVALS_US,
+    HEARTBEAT_INTERVAL_US,
+    HOME_ALT_AMSL_M,
+    LOCKSTEP_ATTITUDE_INTERVAL_US,
+    MIN_INTERVAL_US,
+    MSG_ATTITUDE,
+    MSG_HEARTBEAT,
+    MSG_LOCAL_POSITION_NED,
+    StreamScheduler,
+    TelemetrySnapshot,
+)
+from ucfas_mav.frames import euler_zyx_to_quat
+
+M = mavlink2
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+SYSTEM_ID = 1
+COMPONENT_ID = 1
+#: Bound on SET_ATTITUDE_TARGET body-rate setpoints [rad/s] (720 deg/s, PX4 MC_ACRO_R_MAX).
+RATE_SETPOINT_MAX_RADPS = 4.0 * math.pi
+#: Message ids that must be signed when signing is on (setpoints, commands, mode, PARAM_SET).
+PROTECTED_IDS = frozenset(
+    {
+        M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+        M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        M.MAVLINK_MSG_ID_COMMAND_LONG,
+        M.MAVLINK_MSG_ID_COMMAND_INT,
+        M.MAVLINK_MSG_ID_SET_MODE,
+        M.MAVLINK_MSG_ID_PARAM_SET,
+        M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+        M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
+    }
+)
+_ATT_IGNORE = 128
+_THRUST_IGNORE = 64
+_RATES_IGNORE = 7
+_ID_QUAT: Quat = (1.0, 0.0, 0.0, 0.0)
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+_MAX_CATCHUP_STEPS = 250
+
+
+class SetpointKind(enum.Enum):
+    ACTUATOR = "actuator"
+    RATES = "rates"
+    ATTITUDE = "attitude"
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """The latest accepted client setpoint.
+
+    Attributes:
+        kind: which message it came from (and how it flies).
+        thrust_norm: throttle [0, 1] (thrust = thrust_norm * UCF_THR_MAX).
+        torque_norm: normalized FRD torque [-1, 1] per axis (ACTUATOR).
+        rates_frd_radps: body-rate setpoint FRD [rad/s] (RATES).
+        quat_frd_to_ned: attitude setpoint (ATTITUDE).
+    """
+
+    kind: SetpointKind
+    thrust_norm: float
+    torque_norm: Vec3 = _ZERO
+    rates_frd_radps: Vec3 = _ZERO
+    quat_frd_to_ned: Quat = _ID_QUAT
+
+
+@dataclass(slots=True)
+class ServerOptions:
+    """How the vehicle runs.
+
+    Attributes:
+        lockstep: lockstep timing (else real time).
+        lockstep_timeout_s: wall-clock silence after which a lockstep vehicle free-runs [s].
+        profile: PX4 or ArduPilot.
+        physics_rate_hz: physics rate [Hz] (None: the config's).
+        quiet: no event lines on stderr.
+    """
+
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.5
+    profile: Profile = Profile.PX4
+    physics_rate_hz: float | None = None
+    quiet: bool = True
+
+
+@dataclass(slots=True)
+class VehicleStats:
+    """What the vehicle did, written by ``--stats-json`` and summarized in a STATUSTEXT on exit."""
+
+    link: LinkCounters
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    lockstep_periods: int = 0
+    physics_steps: int = 0
+    setpoints_applied: int = 0
+    commands: int = 0
+    commands_unsupported: int = 0
+    invalid_setpoints: int = 0
+    params_refused: int = 0
+    params_unknown: int = 0
+    free_run_episodes: int = 0
+    plant_nonfinite_commands: int = 0
+    plant_nonfinite_state_resets: int = 0
+    plant_rate_clamps: int = 0
+    state_finite: bool = True
+    events: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, object]:
+        d: dict[str, object] = {
+            f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("link", "events")
+        }
+        d["counters"] = self.link.as_dict()
+        d["events"] = list(self.events)
+        return d
+
+
+def _finite3(v: object) -> bool:
+    try:
+        a, b, c = v  # type: ignore[misc]
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
+
+
+class VehicleServer:
+    """The simulated autopilot: one instance per process (see the module docstring).
+
+    Args:
+        config: the vehicle's physical configuration.
+        endpoint: the MAVLink endpoint (transport + parser).
+        options: timing and profile.
+        log: where event lines go (None: nowhere).
+    """
+
+    def __init__(
+        self,
+        config: VehicleConfig,
+        endpoint: MavEndpoint,
+        options: ServerOptions,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.endpoint = endpoint
+        self.options = options
+        self.counters = endpoint.counters
+        self.stats = VehicleStats(link=self.counters)
+        self._log = log
+        self.profile = options.profile
+        phys = options.physics_rate_hz if options.physics_rate_hz is not None else config.physics_rate_hz
+        if not (math.isfinite(phys) and 10.0 <= phys <= 100_000.0):
+            raise ValueError(f"physics rate must be in [10, 100000] Hz, got {phys}")
+        self.physics_rate_hz = float(phys)
+        self.rt_dt_us = max(1, round(1e6 / self.physics_rate_hz))
+        self.plant = Plant(config)
+        self.plant.reset()
+        self.flight = fc.FlightController(config)
+        self.timeouts = Timeouts()
+        self.modes = ModeMachine(self.profile, self.timeouts)
+        defaults = dict(DEFAULT_INTERVALS_US)
+        if options.lockstep:
+            defaults[MSG_ATTITUDE] = LOCKSTEP_ATTITUDE_INTERVAL_US
+        self.streams = StreamScheduler(defaults)
+        self.heartbeat_interval_us = HEARTBEAT_INTERVAL_US
+        self.t_us = 0
+        self.rt_ctrl_period_us = 4000
+        self.params = self._make_params()
+        self.thr_max_n = self.params.get("UCF_THR_MAX")
+        self.trq_max_nm = (
+            self.params.get("UCF_TRQ_MAX_X"),
+            self.params.get("UCF_TRQ_MAX_Y"),
+            self.params.get("UCF_TRQ_MAX_Z"),
+        )
+        self._rate_ctrl: fc.RateController | None = None
+        self._rate_ctrl_period_us = 0
+        self.setpoint: Setpoint | None = None
+        self._held_torque: Vec3 = _ZERO
+        self._held_rates_sp: Vec3 = _ZERO
+        self._next_ctrl_us = 0
+        # Behaviour bookkeeping.
+        self._behaviour = Behaviour.IDLE
+        self._epoch = -1
+        self._hold_target: Vec3 = _ZERO
+        self._hold_yaw = 0.0
+        self._takeoff_from: Vec3 = _ZERO
+        self._takeoff_alt_m = 2.5
+        self._takeoff_t0_s = 0.0
+        self._target: tuple[Quat, Vec3, float, int] = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
+        # Lockstep bookkeeping.
+        self._lockstep_started = False
+        self._free_running = not options.lockstep
+        self._last_setpoint_wall = 0.0
+        self._anchor_wall = time.monotonic()
+        self._anchor_us = 0
+        self._peer_generation = 0
+        self._busy_s = 0.0
+        self._load_window_start = time.monotonic()
+        self._load_permille = 0
+        self._events_sent = 0
+        self.stop_requested = False
+        self._router = self._make_router()
+        self._handlers: dict[int, Callable[[object], None]] = {
+            M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: self._on_actuator_target,
+            M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_attitude_target,
+            M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command,
+            M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command,
+            M.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            M.MAVLINK_MSG_ID_HEARTBEAT: lambda _m: None,
+        }
+
+    # ================================================================ parameters
+    def _make_params(self) -> ParamStore:
+        cfg = self.config
+        tx, ty, tz = cfg.max_torque_nm
+        jx, jy, jz = cfg.inertia_kgm2
+        ro = True
+        defs = [
+            ParamDef("UCF_THR_MAX", cfg.max_thrust_n, ro),
+            ParamDef("UCF_TRQ_MAX_X", tx, ro),
+            ParamDef("UCF_TRQ_MAX_Y", ty, ro),
+            ParamDef("UCF_TRQ_MAX_Z", tz, ro),
+            ParamDef("UCF_MASS", cfg.mass_kg, ro),
+            ParamDef("UCF_IXX", jx, ro),
+            ParamDef("UCF_IYY", jy, ro),
+            ParamDef("UCF_IZZ", jz, ro),
+            ParamDef("UCF_GRAVITY", cfg.gravity_mps2, ro),
+            ParamDef("MPC_THR_HOVER", cfg.hover_throttle, ro),
+            ParamDef("SIM_LOCKSTEP", 1.0 if self.options.lockstep else 0.0, ro),
+            ParamDef("SIM_PHYS_RATE", self.physics_rate_hz, ro),
+            ParamDef("SIM_CTRL_RATE", self._ctrl_rate_hz(), False, 1.0, 1000.0, self._on_ctrl_rate),
+            ParamDef("MIS_TAKEOFF_ALT", 2.5, False, 0.3, 100.0),
+            ParamDef("MPC_TKO_SPEED", 1.5, False, 0.2, 5.0),
+            ParamDef("MPC_LAND_SPEED", 0.7, False, 0.2, 3.0),
+            ParamDef("COM_DISARM_LAND", 2.0, False, 0.0, 60.0, self._sync_timeouts),
+        ]
+        if self.profile is Profile.PX4:
+            defs += [
+                ParamDef("MAV_SYS_ID", SYSTEM_ID, ro),
+                ParamDef("COM_OF_LOSS_T", 1.0, False, 0.05, 60.0, self._sync_timeouts),
+                ParamDef("UCF_FS_HOLD_T", 5.0, False, 0.0, 600.0, self._sync_timeouts),
+            ]
+        else:
+            defs += [
+                ParamDef("SYSID_THISMAV", SYSTEM_ID, ro),
+                ParamDef("GUID_TIMEOUT", 3.0, False, 0.1, 60.0, self._sync_timeouts),
+                ParamDef("MOT_THST_HOVER", cfg.hover_throttle, ro),
+            ]
+        store = ParamStore(defs)
+        self.params = store
+        self._sync_timeouts(0.0)
+        return store
+
+    def _sync_timeouts(self, _value: float) -> None:
+        p = self.params
+        t = self.timeouts
+        t.disarm_after_land_s = p.get("COM_DISARM_LAND")
+        if "COM_OF_LOSS_T" in p:
+            t.offboard_loss_s = p.get("COM_OF_LOSS_T")
+            t.failsafe_hold_s = p.get("UCF_FS_HOLD_T")
+        if "GUID_TIMEOUT" in p:
+            t.guided_timeout_s = p.get("GUID_TIMEOUT")
+
+    def _ctrl_rate_hz(self) -> float:
+        if self.options.lockstep:
+            return 1e6 / self.streams.interval_us(MSG_ATTITUDE)
+        return 1e6 / self.rt_ctrl_period_us
+
+    def _on_ctrl_rate(self, rate_hz: float) -> None:
+        period = max(MIN_INTERVAL_US, round(1e6 / rate_hz))
+        if self.options.lockstep:
+            self.streams.set_interval_us(MSG_ATTITUDE, period, self.t_us)
+        else:
+            self.rt_ctrl_period_us = period
+
+    @property
+    def control_period_us(self) -> int:
+        """Lockstep: the ATTITUDE interval; real time: the SIM_CTRL_RATE period [us]."""
+        if self.options.lockstep:
+            return self.streams.interval_us(MSG_ATTITUDE)  # type: ignore[return-value]
+        return self.rt_ctrl_period_us
+
+    def _rate_controller(self) -> fc.RateController:
+        period = self.control_period_us
+        if self._rate_ctrl is None or period != self._rate_ctrl_period_us:
+            self._rate_ctrl = fc.RateController(
+                self.config.inertia_kgm2, self.trq_max_nm, fc.RateGains.one_period(period * 1e-6)
+            )
+            self._rate_ctrl_period_us = period
+        return self._rate_ctrl
+
+    # ================================================================== events
+    def _event(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.stats.events.append(f"{self.t_us * 1e-6:.3f} {text}")
+        if self._log is not None:
+            self._log(f"sim-vehicle: t={self.t_us * 1e-6:.3f} s: {text}")
+        self.endpoint.send(statustext(severity, text))
+
+    def _flush_mode_events(self) -> None:
+        ev = self.modes.events
+        while self._events_sent < len(ev):
+            text = ev[self._events_sent]
+            self._events_sent += 1
+            sev = M.MAV_SEVERITY_WARNING if ("lost" in text or "failsafe" in text) else M.MAV_SEVERITY_INFO
+            self._event(text, sev)
+
+    # ================================================================= sending
+    def send_heartbeat(self) -> None:
+        m = self.modes
+        self.endpoint.send(
+            M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_QUADROTOR, m.autopilot, m.base_mode, m.custom_mode, m.system_status, 3
+            )
+        )
+
+    def snapshot(self) -> TelemetrySnapshot:
+        """The vehicle's published state now."""
+        s = self.plant.measured()
+        t_s = self.t_us * 1e-6
+        q, rates_sp, thrust_sp, mask = self._target
+        return TelemetrySnapshot(
+            time_us=self.t_us,
+            position_ned_m=s.position_ned_m,
+            velocity_ned_mps=s.velocity_ned_mps,
+            specific_force_frd_mps2=s.specific_force_frd_mps2,
+            quat_frd_to_ned=s.quat_frd_to_ned,
+            euler_rad=s.euler_rad,
+            rates_frd_radps=s.rates_frd_radps,
+            armed=self.modes.armed,
+            landed_state=self.modes.landed_state(self.plant.on_ground, t_s),
+            motor_outputs=self.plant.rotor_outputs_normalized,
+            target_quat=q if mask & _ATT_IGNORE == 0 else s.quat_frd_to_ned,
+            target_rates_frd_radps=rates_sp,
+            target_thrust=thrust_sp,
+            target_type_mask=mask,
+            load_permille=0 if self.options.lockstep else self._load_permille,
+        )
+
+    def send_streams(self, ids: list[int], snap: TelemetrySnapshot | None = None) -> None:
+        if not ids:
+            return
+        snap = snap or self.snapshot()
+        send = self.endpoint.send
+        for mid in ids:
+            send(BUILDERS[mid](snap))
+
+    def send_due_streams(self) -> None:
+        """Every stream due now; in lockstep the state group goes last."""
+        due = self.streams.due(self.t_us)
+        if not due:
+            return
+        if self.options.lockstep and not self._free_running:
+            tail = [mid for mid in (MSG_ATTITUDE, MSG_LOCAL_POSITION_NED) if mid in due]
+            due = [mid for mid in due if mid not in (MSG_ATTITUDE, MSG_LOCAL_POSITION_NED)] + tail
+        self.send_streams(due)
+
+    def send_state_group(self) -> None:
+        """ATTITUDE and LOCAL_POSITION_NED for the current time (same time_boot_ms)."""
+        self.send_streams([MSG_ATTITUDE, MSG_LOCAL_POSITION_NED])
+
+    # ================================================================= physics
+    def _update_behaviour(self) -> None:
+        t_s = self.t_us * 1e-6
+        self.modes.update(t_s, self.plant.on_ground)
+        b = self.modes.behaviour(t_s)
+        if b is not self._behaviour or self.modes.epoch != self._epoch:
+            self._enter(b)
+        self._flush_mode_events()
+
+    def _enter(self, b: Behaviour) -> None:
+        s = self.plant.measured()
+        self._behaviour = b
+        self._epoch = self.modes.epoch
+        self._hold_target = s.position_ned_m
+        self._hold_yaw = s.euler_rad[2]
+        if b is Behaviour.TAKEOFF:
+            self._takeoff_from = s.position_ned_m
+            self._takeoff_t0_s = self.t_us * 1e-6
+        if b in (Behaviour.HOLD, Behaviour.LEVEL_HOLD, Behaviour.TAKEOFF, Behaviour.LAND):
+            self.flight.reset()
+        elif b is Behaviour.SETPOINT:
+            self._control_tick()
+
+    def _command(self, dt_s: float, t_s: float) -> tuple[float, Vec3]:
+        """(thrust [N], torque FRD [N m]) for one physics step under the current behaviour."""
+        b = self._behaviour
+        if b is Behaviour.IDLE:
+            self._target = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
+            return 0.0, _ZERO
+        if b is Behaviour.SETPOINT:
+            sp = self.setpoint
+            if sp is None:
+                return 0.0, _ZERO
+            if sp.kind is SetpointKind.ACTUATOR:
+                return sp.thrust_norm * self.thr_max_n, self._held_torque
+            if sp.kind is SetpointKind.RATES:
+                return sp.thrust_norm * self.thr_max_n, self._held_torque
+            s = self.plant.measured()
+            out = self.flight.attitude_control(dt_s, s, sp.quat_frd_to_ned, sp.thrust_norm * self.thr_max_n)
+            self._target = (sp.quat_frd_to_ned, out.rates_sp_frd_radps, sp.thrust_norm, 0)
+            return out.thrust_n, out.torque_frd_nm
+        s = self.plant.measured()
+        landed = self.plant.on_ground
+        if b is Behaviour.HOLD:
+            if landed and self._hold_target[2] >= -0.05:
+                self._target = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
+                return 0.0, _ZERO
+            sp_pos = fc.PositionSetpoint(self._hold_target, yaw_rad=self._hold_yaw)
+            out = self.flight.position_control(dt_s, s, sp_pos, s.acceleration_ned_mps2)
+        elif b is Behaviour.LEVEL_HOLD:
+            if landed and self._hold_target[2] >= -0.05:
+                self._target = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
+                return 0.0, _ZERO
+            vx, vy, _ = s.velocity_ned_mps
+            sp_pos = fc.PositionSetpoint(
+                self._hold_target, (vx, vy, 0.0), yaw_rad=self._hold_yaw, control_xy_position=False
+            )
+            att = self.flight.position.compute(
+                dt_s, s.position_ned_m, s.velocity_ned_mps, sp_pos, s.acceleration_ned_mps2, self._hold_yaw
+            )
+            level = euler_zyx_to_quat(0.0, 0.0, self._hold_yaw)
+            out = self.flight.attitude_control(dt_s, s, level, att.thrust_n)
+            out = fc.CascadeOutput(
+                out.thrust_n,
+                out.torque_frd_nm,
+                out.rates_sp_frd_radps,
+                fc.AttitudeSetpoint(level, att.thrust_n),
+            )
+        elif b is Behaviour.TAKEOFF:
+            x0, y0, z0 = self._takeoff_from
+            z_goal = -self._takeoff_alt_m
+            v = self.params.get("MPC_TKO_SPEED")
+            z_t = max(z_goal, min(z0, 0.0) - v * (t_s - self._takeoff_t0_s))
+            vff = -v if z_t > z_goal else 0.0
+            sp_pos = fc.PositionSetpoint((x0, y0, z_t), (0.0, 0.0, vff), yaw_rad=self._hold_yaw)
+            out = self.flight.position_control(dt_s, s, sp_pos, s.acceleration_ned_mps2)
+            if z_t <= z_goal and abs(s.position_ned_m[2] - z_goal) < 0.1 and abs(s.velocity_ned_mps[2]) < 0.3:
+                self.modes.takeoff_done()
+        else:  # LAND
+            if landed:
+                self._target = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
+                return 0.0, _ZERO
+            x, y, _ = self._hold_target
+            v = self.params.get("MPC_LAND_SPEED")
+            sp_pos = fc.PositionSetpoint(
+                (x, y, 0.0), (0.0, 0.0, v), yaw_rad=self._hold_yaw, control_z_position=False
+            )
+            out = self.flight.position_control(dt_s, s, sp_pos, s.acceleration_ned_mps2)
+        att = out.attitude_sp
+        q_sp = att.quat_frd_to_ned if att is not None else s.quat_frd_to_ned
+        self._target = (q_sp, out.rates_sp_frd_radps, out.thrust_n / self.thr_max_n, 0)
+        return out.thrust_n, out.torque_frd_nm
+
+    def _control_tick(self) -> None:
+        """Start of a control period: the rate-setpoint path computes and holds its torque."""
+        sp = self.setpoint
+        if self._behaviour is not Behaviour.SETPOINT or sp is None:
+            return
+        if sp.kind is SetpointKind.RATES:
+            s = self.plant.measured()
+            self._held_torque = self._rate_controller().compute(
+                sp.rates_frd_radps, s.rates_frd_radps, self.control_period_us * 1e-6
+            )
+            self._target = (_ID_QUAT, sp.rates_frd_radps, sp.thrust_norm, _ATT_IGNORE)
+        elif sp.kind is SetpointKind.ACTUATOR:
+            tn = sp.torque_norm
+            tm = self.trq_max_nm
+            self._held_torque = (tn[0] * tm[0], tn[1] * tm[1], tn[2] * tm[2])
+            self._target = (_ID_QUAT, _ZERO, sp.thrust_norm, _ATT_IGNORE | _RATES_IGNORE)
+
+    def _physics(self, n: int, dt_s: float, t0_s: float) -> None:
+        plant = self.plant
+        b = self._behaviour
+        if b is Behaviour.IDLE or (
+            b is Behaviour.SETPOINT
+            and self.setpoint is not None
+            and self.setpoint.kind is not SetpointKind.ATTITUDE
+        ):
+            thrust, torque = self._command(dt_s, t0_s)
+            step = plant.step
+            for _ in range(n):
+                step(dt_s, thrust, torque)
+        else:
+            for k in range(n):
+                thrust, torque = self._command(dt_s, t0_s + k * dt_s)
+                plant.step(dt_s, thrust, torque)
+        self.stats.physics_steps += n
+
+    def advance_period(self) -> None:
+        """Lockstep: one control period with the current setpoint, then the due streams."""
+        period = self.control_period_us
+        n = max(1, round(period * 1e-6 * self.physics_rate_hz))
+        self._update_behaviour()
+        self._control_tick()
+        self._physics(n, period * 1e-6 / n, self.t_us * 1e-6)
+        self.t_us += period
+        self.stats.lockstep_periods += 1
+        self._update_behaviour()
+        self.send_due_streams()
+
+    def advance_realtime(self, wall_now: float) -> None:
+        """Real time (or free run): physics steps up to the wall clock, streams as they fall due."""
+        dt_us = self.rt_dt_us
+        target = self._anchor_us + int((wall_now - self._anchor_wall) * 1e6)
+        steps = (target - self.t_us) // dt_us
+        if steps <= 0:
+            return
+        if steps > _MAX_CATCHUP_STEPS:  # stalled (debugger, overload): slow sim time down, no burst
+            steps = _MAX_CATCHUP_STEPS
+            self._anchor_us = self.t_us + steps * dt_us
+            self._anchor_wall = wall_now
+        dt_s = dt_us * 1e-6
+        for _ in range(steps):
+            if self.t_us >= self._next_ctrl_us:
+                self._update_behaviour()
+                self._control_tick()
+                self._next_ctrl_us = self.t_us + self.control_period_us
+            self._physics(1, dt_s, self.t_us * 1e-6)
+            self.t_us += dt_us
+            self.send_due_streams()
+        self._update_behaviour()
+
+    # ================================================================ receiving
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        if target_system not in (0, SYSTEM_ID):
+            self.counters.wrong_target += 1
+            return False
+        if target_component is not None and target_component not in (0, COMPONENT_ID):
+            self.counters.wrong_target += 1
+            return False
+        return True
+
+    def handle(self, msg: object) -> None:
+        """Dispatch one received message."""
+        h = self._handlers.get(msg.get_msgId())  # type: ignore[attr-defined]
+        if h is None:
+            self.counters.unhandled += 1
+            return
+        h(msg)
+
+    def _setpoint_received(self, sp: Setpoint | None) -> None:
+        """Common tail of both setpoint messages (addressed to us)."""
+        t_s = self.t_us * 1e-6
+        if sp is not None:
+            self.setpoint = sp
+            self.modes.note_setpoint(t_s)
+            self.stats.setpoints_applied += 1
+            if self._behaviour is Behaviour.SETPOINT and not self.options.lockstep:
+                self._control_tick()
+        if self.options.lockstep:
+            self._last_setpoint_wall = time.monotonic()
+            if self._free_running:
+                self._free_running = False
+            self._lockstep_started = True
+            self.advance_period()
+
+    def _clamp(self, v: float, lo: float, hi: float) -> float:
+        if v < lo:
+            self.counters.clamped += 1
+            return lo
+        if v > hi:
+            self.counters.clamped += 1
+            return hi
+        return v
+
+    def _on_actuator_target(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        sp = None
+        c = m.controls  # type: ignore[attr-defined]
+        if m.group_mlx != 0:  # type: ignore[attr-defined]
+            self.stats.invalid_setpoints += 1
+        elif not (
+            math.isfinite(c[0]) and math.isfinite(c[1]) and math.isfinite(c[2]) and math.isfinite(c[3])
+        ):
+            self.counters.non_finite_refused += 1
+        else:
+            cl = self._clamp
+            before = self.counters.clamped
+            tn = (cl(c[0], -1.0, 1.0), cl(c[1], -1.0, 1.0), cl(c[2], -1.0, 1.0))
+            th = cl(c[3], 0.0, 1.0)
+            if self.counters.clamped != before:
+                self.counters.clamped = before + 1  # one clamped setpoint, however many fields
+            sp = Setpoint(SetpointKind.ACTUATOR, th, torque_norm=tn)
+        self._setpoint_received(sp)
+
+    def _on_attitude_target(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        sp = None
+        mask = int(m.type_mask)  # type: ignore[attr-defined]
+        rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)  # type: ignore[attr-defined]
+        thrust = m.thrust  # type: ignore[attr-defined]
+        q = tuple(m.q)  # type: ignore[attr-defined]
+        rate_bits = mask & _RATES_IGNORE
+        use_att = not (mask & _ATT_IGNORE)
+        before = self.counters.clamped
+        if (
+            not use_att
+            and rate_bits != 0
+            and (self.profile is Profile.ARDUPILOT or rate_bits == _RATES_IGNORE)
+        ):
+            # ArduPilot: all three rates or none; PX4: attitude ignored needs rates.
+            self.stats.invalid_setpoints += 1
+        elif self.profile is Profile.ARDUPILOT and use_att and rate_bits not in (0, _RATES_IGNORE):
+            self.stats.invalid_setpoints += 1
+        else:
+            thrust_used = not (mask & _THRUST_IGNORE)
+            vals = [*rates] if not use_att else []
+            if use_att:
+                vals += list(q)
+            if thrust_used:
+                vals.append(thrust)
+            if not all(math.isfinite(v) for v in vals):
+                self.counters.non_finite_refused += 1
+            else:
+                prev = self.setpoint.thrust_norm if self.setpoint is not None else self.config.hover_throttle
+                th = self._clamp(thrust, 0.0, 1.0) if thrust_used else prev
+                if use_att:
+                    n = math.sqrt(sum(v * v for v in q))
+                    if not 0.5 <= n <= 1.5:
+                        self.stats.invalid_setpoints += 1
+                    else:
+                        qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+                        sp = Setpoint(SetpointKind.ATTITUDE, th, quat_frd_to_ned=qn)  # type: ignore[arg-type]
+                else:
+                    lim = RATE_SETPOINT_MAX_RADPS
+                    r = tuple(
+                        0.0 if rate_bits & (1 << k) else self._clamp(rates[k], -lim, lim) for k in range(3)
+                    )
+                    sp = Setpoint(SetpointKind.RATES, th, rates_frd_radps=r)  # type: ignore[arg-type]
+        if self.counters.clamped > before + 1:
+            self.counters.clamped = before + 1
+        self._setpoint_received(sp)
+
+    # commands ---------------------------------------------------------------
+    def _on_command(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        args = CommandArgs.from_message(m)
+        self.stats.commands += 1
+        res = self._router.handle(args)
+        if res.result == M.MAV_RESULT_UNSUPPORTED:
+            self.stats.commands_unsupported += 1
+        self.endpoint.send(CommandRouter.ack(args, res.result))
+        if res.reason and res.result != M.MAV_RESULT_ACCEPTED:
+            self._event(res.reason, M.MAV_SEVERITY_WARNING)
+        for f in res.followups:
+            if f == "state_group":
+                self.send_state_group()
+            elif isinstance(f, int):
+                self.send_streams([f])
+            else:
+                self.endpoint.send(f)  # type: ignore[arg-type]
+        self._update_behaviour_passive()
+
+    def _update_behaviour_passive(self) -> None:
+        """After a command: re-evaluate the behaviour without advancing time."""
+        t_s = self.t_us * 1e-6
+        b = self.modes.behaviour(t_s)
+        if b is not self._behaviour or self.modes.epoch != self._epoch:
+            self._enter(b)
+        self._flush_mode_events()
+
+    def _make_router(self) -> CommandRouter:
+        r = CommandRouter()
+        r.register(M.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm)
+        r.register(M.MAV_CMD_DO_SET_MODE, self._cmd_set_mode)
+        r.register(M.MAV_CMD_NAV_TAKEOFF, self._cmd_takeoff)
+        r.register(M.MAV_CMD_NAV_LAND, self._cmd_land)
+        r.register(M.MAV_CMD_SET_MESSAGE_INTERVAL, self._cmd_set_interval)
+        r.register(M.MAV_CMD_GET_MESSAGE_INTERVAL, self._cmd_get_interval)
+        r.register(M.MAV_CMD_REQUEST_MESSAGE, self._cmd_request_message)
+        r.register(
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+            lambda a: CommandResult(M.MAV_RESULT_ACCEPTED, followups=(autopilot_version(),)),
+        )
+        return r
+
+    def _nonfinite(self, name: str) -> CommandResult:
+        self.counters.non_finite_refused += 1
+        return CommandResult(M.MAV_RESULT_DENIED, f"{name}: non-finite parameter")
+
+    def _cmd_arm(self, a: CommandArgs) -> CommandResult:
+        if not math.isfinite(a.params[0]):
+            return self._nonfinite("ARM_DISARM")
+        force = a.params[1] == FORCE_MAGIC
+        ans = self.modes.request_arm(a.params[0], force, self.plant.on_ground, self.t_us * 1e-6)
+        return CommandResult(ans.result, ans.reason)
+
+    def _cmd_set_mode(self, a: CommandArgs) -> CommandResult:
+        if not all(math.isfinite(v) for v in a.params[:3]):
+            return self._nonfinite("DO_SET_MODE")
+        base = int(a.params[0])
+        if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return CommandResult(
+                M.MAV_RESULT_UNSUPPORTED, "DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"
+            )
+        if self.profile is Profile.PX4:
+            main, sub = int(a.params[1]), int(a.params[2])
+            if not (0 <= main <= 255 and 0 <= sub <= 255):
+                return CommandResult(M.MAV_RESULT_DENIED, "mode out of range")
+            custom = (main << 16) | (sub << 24)
+        else:
+            custom = int(a.params[1])
+        ans = self.modes.request_mode(custom, self.t_us * 1e-6)
+        return CommandResult(ans.result, ans.reason)
+
+    def _on_set_mode(self, m: object) -> None:
+        if not self._for_us(m.target_system):  # type: ignore[attr-defined]
+            return
+        hdr = m.get_header()  # type: ignore[attr-defined]
+        cmd = M.MAV_CMD_DO_SET_MODE if self.profile is Profile.PX4 else M.MAVLINK_MSG_ID_SET_MODE
+        if not m.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # type: ignore[attr-defined]
+            result, reason = M.MAV_RESULT_UNSUPPORTED, "SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"
+        else:
+            ans = self.modes.request_mode(int(m.custom_mode), self.t_us * 1e-6)  # type: ignore[attr-defined]
+            result, reason = ans.result, ans.reason
+        self.endpoint.send(M.MAVLink_command_ack_message(cmd, result, 0, 0, hdr.srcSystem, hdr.srcComponent))
+        if reason and result != M.MAV_RESULT_ACCEPTED:
+            self._event(reason, M.MAV_SEVERITY_WARNING)
+        self._update_behaviour_passive()
+
+    def _cmd_takeoff(self, a: CommandArgs) -> CommandResult:
+        alt_param = a.params[6]
+        default = self.params.get("MIS_TAKEOFF_ALT")
+        if self.profile is Profile.PX4:
+            # PX4: param7 is AMSL; NaN (or not above home) -> MIS_TAKEOFF_ALT above home.
+            rel = alt_param - HOME_ALT_AMSL_M if math.isfinite(alt_param) else math.nan
+        else:
+            rel = alt_param  # ArduPilot: param7 is the altitude above home
+        if not (math.isfinite(rel) and rel > 0.0):
+            rel = default
+        ans = self.modes.request_takeoff()
+        if ans.accepted:
+            self._takeoff_alt_m = min(rel, 100.0)
+        return CommandResult(ans.result, ans.reason)
+
+    def _cmd_land(self, _a: CommandArgs) -> CommandResult:
+        ans = self.modes.request_land()
+        return CommandResult(ans.result, ans.reason)
+
+    def _cmd_set_interval(self, a: CommandArgs) -> CommandResult:
+        mid_f, iv_f = a.params[0], a.params[1]
+        if not (math.isfinite(mid_f) and math.isfinite(iv_f)):
+            return self._nonfinite("SET_MESSAGE_INTERVAL")
+        mid, iv = int(mid_f), int(iv_f)
+        if mid == MSG_HEARTBEAT:
+            if iv == 0:
+                iv = HEARTBEAT_INTERVAL_US
+            if iv < 0 or iv < 100_000:
+                return CommandResult(M.MAV_RESULT_DENIED, "HEARTBEAT interval must be >= 100 ms")
+            self.heartbeat_interval_us = iv
+            return CommandResult(M.MAV_RESULT_ACCEPTED)
+        if self.streams.interval_us(mid) is None:
+            return CommandResult(M.MAV_RESULT_UNSUPPORTED, f"no stream for message {mid}")
+        if iv < -1 or 0 < iv < MIN_INTERVAL_US:
+            return CommandResult(
+                M.MAV_RESULT_DENIED, f"interval {iv} us: must be -1, 0 or >= {MIN_INTERVAL_US}"
+            )
+        if mid == MSG_ATTITUDE and self.options.lockstep:
+            if iv == -1:
+                return CommandResult(M.MAV_RESULT_DENIED, "lockstep: ATTITUDE is the control period")
+            self.streams.set_interval_us(mid, iv, self.t_us)
+            self.params.set_internal("SIM_CTRL_RATE", self._ctrl_rate_hz())
+            return CommandResult(M.MAV_RESULT_ACCEPTED)
+        self.streams.set_interval_us(mid, iv, self.t_us)
+        return CommandResult(M.MAV_RESULT_ACCEPTED)
+
+    def _cmd_get_interval(self, a: CommandArgs) -> CommandResult:
+        if not math.isfinite(a.params[0]):
+            return self._nonfinite("GET_MESSAGE_INTERVAL")
+        mid = int(a.params[0])
+        if mid == MSG_HEARTBEAT:
+            iv = self.heartbeat_interval_us
+        else:
+            got = self.streams.interval_us(mid)
+            iv = 0 if got is None else got
+        return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(M.MAVLink_message_interval_message(mid, iv),))
+
+    def _cmd_request_message(self, a: CommandArgs) -> CommandResult:
+        if not math.isfinite(a.params[0]):
+            return self._nonfinite("REQUEST_MESSAGE")
+        mid = int(a.params[0])
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(autopilot_version(),))
+        if mid == MSG_HEARTBEAT:
+            m = self.modes
+            hb = M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_QUADROTOR, m.autopilot, m.base_mode, m.custom_mode, m.system_status, 3
+            )
+            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(hb,))
+        if mid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return self._cmd_get_interval(
+                CommandArgs(
+                    M.MAV_CMD_GET_MESSAGE_INTERVAL,
+                    (a.params[1], 0, 0, 0, 0, 0, 0),
+                    a.source_system,
+                    a.source_component,
+                )
+            )
+        if mid == MSG_ATTITUDE and self.options.lockstep:
+            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=("state_group",))  # type: ignore[arg-type]
+        if mid in BUILDERS:
+            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(mid,))  # type: ignore[arg-type]
+        return CommandResult(M.MAV_RESULT_UNSUPPORTED, f"cannot send message {mid}")
+
+    # params -----------------------------------------------------------------
+    def _on_param_request_list(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        for name in self.params.names():
+            self.endpoint.send(self.params.value_message(name))
+
+    def _on_param_request_read(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        idx = int(m.param_index)  # type: ignore[attr-defined]
+        name = self.params.name_at(idx) if idx >= 0 else str(m.param_id)  # type: ignore[attr-defined]
+        if name is None or name not in self.params:
+            self.stats.params_unknown += 1
+            self._event(f"unknown parameter {m.param_id if idx < 0 else idx}", M.MAV_SEVERITY_WARNING)  # type: ignore[attr-defined]
+            return
+        self.endpoint.send(self.params.value_message(name))
+
+    def _on_param_set(self, m: object) -> None:
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        name = str(m.param_id)  # type: ignore[attr-defined]
+        if name not in self.params:
+            self.stats.params_unknown += 1
+            self._event(f"unknown parameter {name}", M.MAV_SEVERITY_WARNING)
+            return
+        value = float(m.param_value)  # type: ignore[attr-defined]
+        res = self.params.set(name, value, int(m.param_type))  # type: ignore[attr-defined]
+        if not res.accepted:
+            self.stats.params_refused += 1
+            if not math.isfinite(value):
+                self.counters.non_finite_refused += 1
+            self._event(f"param refused: {res.reason}", M.MAV_SEVERITY_WARNING)
+        self.endpoint.send(self.params.value_message(name))
+
+    def _on_timesync(self, m: object) -> None:
+        reply = timesync_reply(m, self.t_us * 1000)
+        if reply is not None:
+            self.endpoint.send(reply)
+
+    # ================================================================ main loop
+    def _check_state(self) -> None:
+        st = self.plant.state()
+        if not st.is_finite():
+            self.stats.state_finite = False
+
+    def run(self, should_stop: Callable[[], bool] | None = None) -> None:
+        """Serve until ``should_stop()`` is true or :attr:`stop_requested` is set."""
+        ep = self.endpoint
+        tr = ep.transport
+        lockstep = self.options.lockstep
+        wall0 = time.monotonic()
+        self._anchor_wall = wall0
+        self._anchor_us = self.t_us
+        next_hb = wall0
+        self._load_window_start = wall0
+        while not self.stop_requested and not (should_stop is not None and should_stop()):
+            now = time.monotonic()
+            if now >= next_hb:
+                self.send_heartbeat()
+                next_hb += self.heartbeat_interval_us * 1e-6
+                if next_hb < now:
+                    next_hb = now + self.heartbeat_interval_us * 1e-6
+            if lockstep and not self._free_running:
+                timeout = next_hb - now
+                if self._lockstep_started:
+                    timeout = min(timeout, self._last_setpoint_wall + self.options.lockstep_timeout_s - now)
+            else:
+                timeout = min(next_hb - now, self.rt_ctrl_period_us * 1e-6)
+            timeout = max(0.0, min(timeout, 0.05))
+            readable = tr.wait(timeout)
+            t_busy = time.monotonic()
+            if self._free_running:
+                self.advance_realtime(t_busy)
+            if readable:
+                msgs = ep.receive()
+                if lockstep and tr.peer_generation != self._peer_generation:
+                    self._peer_generation = tr.peer_generation
+                    self.send_state_group()
+                for m in msgs:
+                    self.handle(m)
+            if lockstep and not self._free_running and self._lockstep_started:
+                now2 = time.monotonic()
+                if now2 - self._last_setpoint_wall > self.options.lockstep_timeout_s:
+                    self._free_running = True
+                    self.stats.free_run_episodes += 1
+                    self._anchor_wall = now2
+                    self._anchor_us = self.t_us
+                    self._event("lockstep: client silent, free-running in real time", M.MAV_SEVERITY_WARNING)
+            end = time.monotonic()
+            self._busy_s += end - t_busy
+            if end - self._load_window_start >= 1.0:
+                self._load_permille = int(1000 * self._busy_s / (end - self._load_window_start))
+                self._busy_s = 0.0
+                self._load_window_start = end
+        self.stats.wall_time_s = time.monotonic() - wall0
+        self._check_state()
+
+    def finish(self, stats_path: Path | None = None) -> VehicleStats:
+        """Fill the stats, send the counters STATUSTEXT, write ``stats_path`` (JSON)."""
+        st = self.stats
+        st.sim_time_s = self.t_us * 1e-6
+        st.plant_nonfinite_commands = self.plant.nonfinite_commands
+        st.plant_nonfinite_state_resets = self.plant.nonfinite_state_resets
+        st.plant_rate_clamps = self.plant.rate_clamps
+        st.link.send_errors = getattr(self.endpoint.transport, "send_errors", 0)
+        self._check_state()
+        c = st.link
+        summary = (
+            f"sim-vehicle: malformed {c.malformed + c.truncated} crc {c.bad_crc} unknown {c.unknown} "
+            f"nonfinite {c.non_finite_refused} clamped {c.clamped} target {c.wrong_target} "
+            f"unsigned {c.unsigned_refused + c.bad_signature_refused}"
+        )
+        for k in range(0, len(summary), 50):
+            self.endpoint.send(statustext(M.MAV_SEVERITY_INFO, summary[k : k + 50]))
+        if stats_path is not None:
+            stats_path.write_text(json.dumps(st.as_dict(), indent=2, sort_keys=True) + "\n")
+        return st
+
+
+__all__ = [
+    "PROTECTED_IDS",
+    "ServerOptions",
+    "Setpoint",
+    "SetpointKind",
+    "VehicleServer",
+    "VehicleStats",
+    "f32",
+]
