@@ -1,0 +1,477 @@
+"""Tracking benchmark: every controller on every reference, same vehicle, same disturbances.
+
+Controllers (:data:`CONTROLLER_NAMES`):
+
+* ``ucfas``: :class:`ucfas_mav.controller.UCFASController` with the paper's gains.
+* ``ucfas-integral``: the same with :class:`~ucfas_mav.controller.IntegralAction`
+  (the paper's poles plus an integral pole at -2 1/s in each loop).
+* ``geometric``: :class:`ucfas_mav.baselines.GeometricController` (Lee et al. 2010).
+* ``cascade``: :class:`ucfas_mav.baselines.CascadeController` (PX4-style cascade).
+
+All four are designed for the same linearised closed-loop poles (UC-FAS's
+{-5, -6, -7, -8} on x and y, {-4, -5} on z and yaw; the baselines' docstrings say how).
+
+References (:data:`REFERENCE_NAMES`, NED, all starting 1.5 m up or higher):
+
+* ``spiral``: the paper's spiral (:class:`ucfas_mav.trajectories.PaperSpiral` defaults:
+  radius 3 m, 20 s a turn, climbing 0.05 m/s, yaw wave 30 deg at 0.1 Hz).
+* ``circle``: radius 2 m, 8 s a turn (1.57 m/s, 1.23 m/s^2), constant yaw.
+* ``figure8``: 2 m x 1 m figure-eight, 10 s period (up to 1.6 m/s^2), yaw wave 0.5 rad at 0.05 Hz.
+* ``minsnap``: minimum-snap loop through (0,0,-1.5), (3,0,-2.5), (3,3,-1.5), (0,3,-2.5),
+  (0,0,-1.5) with yaw 0, 0.5, 1, 0.5, 0 rad, the four segments filling the run.
+* ``large-error``: the spiral, started 2 m north, 2 m west and 1 m below the reference
+  with 1 rad of yaw error (``Scenario.initial_*_error``).
+
+Per run (:class:`BenchResult`): RMS and max position error after ``settle_s``, yaw
+error, saturation time, control effort (RMS thrust and torque), the peak error over the
+whole run, divergence. :func:`run_bench` runs the cases in parallel processes
+(``concurrent.futures.ProcessPoolExecutor``); :func:`format_table`, :func:`results_to_json`
+and :func:`plot_rms` present them.
+
+Noise level (``--noise LEVEL``): the std of the noise on the state the controller sees is
+LEVEL times (5 mm, 1 cm/s, 2 mrad, 5 mrad/s) on position, velocity, Euler angles, rates
+(:data:`NOISE_LEVEL_1`): level 1 is a good motion-capture + EKF estimate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.simulation import Scenario
+from ucfas_mav.trajectories import FigureEight, Helix, MinimumSnap, PaperSpiral, Trajectory
+from ucfas_mav.types import Controller
+
+CONTROLLER_NAMES = ("ucfas", "ucfas-integral", "geometric", "cascade")
+REFERENCE_NAMES = ("spiral", "circle", "figure8", "minsnap", "large-error")
+
+#: Sensor-noise std at ``--noise 1``: position [m], velocity [m/s], Euler angles [rad], rates [rad/s].
+NOISE_LEVEL_1 = (0.005, 0.01, 0.002, 0.005)
+#: Drag used when wind or gusts are asked for without a drag coefficient [N s/m].
+DEFAULT_WIND_DRAG_NSPM = 0.1
+#: The large-error case's initial errors: position [m, NED] and Euler angles [rad].
+LARGE_ERROR_POSITION_NED_M = (2.0, -2.0, 1.0)
+LARGE_ERROR_EULER_RAD = (0.0, 0.0, 1.0)
+DEFAULT_DURATION_S = 30.0
+
+
+class BenchError(ValueError):
+    """Bad benchmark input (unknown controller or reference, bad numbers): a clear message."""
+
+
+def make_controller(name: str, params: VehicleParams) -> Controller:
+    """A fresh controller by bench name (see :data:`CONTROLLER_NAMES`) for the vehicle ``params``."""
+    if name == "ucfas":
+        from ucfas_mav.controller import UCFASController
+
+        return UCFASController(params)
+    if name == "ucfas-integral":
+        from ucfas_mav.controller import IntegralAction, UCFASController
+        from ucfas_mav.gains import UCFASGains
+
+        return UCFASController(params, integral=IntegralAction.augment(UCFASGains.paper()))
+    if name == "geometric":
+        from ucfas_mav.baselines.geometric import GeometricController
+
+        return GeometricController(params)
+    if name == "cascade":
+        from ucfas_mav.baselines.cascade import CascadeController
+
+        return CascadeController(params)
+    raise BenchError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
+
+
+def make_reference(name: str, duration_s: float) -> tuple[Trajectory, dict[str, object]]:
+    """The reference trajectory by bench name and the scenario fields it sets (initial errors).
+
+    Args:
+        name: one of :data:`REFERENCE_NAMES`.
+        duration_s: run length [s]; references are built to span it.
+    """
+    d = float(duration_s)
+    if name == "spiral":
+        return PaperSpiral(duration_s=d), {}
+    if name == "circle":
+        return Helix(
+            radius_m=2.0, angular_rate_radps=2.0 * math.pi / 8.0, climb_rate_mps=0.0, duration_s=d
+        ), {}
+    if name == "figure8":
+        return (
+            FigureEight(
+                amplitude_north_m=2.0,
+                amplitude_east_m=1.0,
+                period_s=10.0,
+                yaw_amplitude_rad=0.5,
+                yaw_frequency_hz=0.05,
+                duration_s=d,
+            ),
+            {},
+        )
+    if name == "minsnap":
+        waypoints = [(0.0, 0.0, -1.5), (3.0, 0.0, -2.5), (3.0, 3.0, -1.5), (0.0, 3.0, -2.5), (0.0, 0.0, -1.5)]
+        seg = d / (len(waypoints) - 1)
+        return MinimumSnap(waypoints, segment_times_s=[seg] * 4, yaw_rad=[0.0, 0.5, 1.0, 0.5, 0.0]), {}
+    if name == "large-error":
+        return PaperSpiral(duration_s=d), {
+            "initial_position_error_ned_m": LARGE_ERROR_POSITION_NED_M,
+            "initial_euler_error_rad": LARGE_ERROR_EULER_RAD,
+        }
+    raise BenchError(f"unknown reference {name!r}; choose from {', '.join(REFERENCE_NAMES)}")
+
+
+def noise_scenario_fields(level: float) -> dict[str, float]:
+    """Scenario noise fields for a noise ``level`` (>= 0; see :data:`NOISE_LEVEL_1`)."""
+    if not (math.isfinite(level) and level >= 0.0):
+        raise BenchError(f"noise level must be a finite number >= 0, got {level}")
+    p, v, e, r = NOISE_LEVEL_1
+    return {
+        "position_noise_std_m": level * p,
+        "velocity_noise_std_mps": level * v,
+        "euler_noise_std_rad": level * e,
+        "rates_noise_std_radps": level * r,
+    }
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    """One run: a controller on a reference under a scenario.
+
+    Attributes:
+        controller, reference: bench names.
+        params: the vehicle the controller assumes (the plant is this times the scenario's scales).
+        scenario: disturbances and mismatches (the reference adds its initial errors).
+        duration_s, rate_hz, settle_s: run length [s], control rate [Hz], excluded transient [s].
+        transport: ``"in-process"`` (:func:`ucfas_mav.simulation.simulate`).
+    """
+
+    controller: str
+    reference: str
+    params: VehicleParams
+    scenario: Scenario = field(default_factory=Scenario)
+    duration_s: float = DEFAULT_DURATION_S
+    rate_hz: float = 250.0
+    settle_s: float = DEFAULT_SETTLE_S
+    transport: str = "in-process"
+
+
+@dataclass(frozen=True)
+class BenchResult:
+    """Outcome of one :class:`BenchCase`.
+
+    Attributes:
+        case: what was run.
+        metrics: tracking metrics (None if the run failed before producing samples).
+        peak_position_error_m: largest 3-D position error over the whole run, transient included [m].
+        diverged: the run stopped early (state blew up or the error exceeded the bound).
+        divergence_reason: why, or None.
+        divergence_time_s: when [s], or None.
+        error: a failure message (the run could not be carried out), or None.
+        wall_s: wall-clock time of the run [s].
+    """
+
+    case: BenchCase
+    metrics: TrackingMetrics | None
+    peak_position_error_m: float
+    diverged: bool
+    divergence_reason: str | None = None
+    divergence_time_s: float | None = None
+    error: str | None = None
+    wall_s: float = 0.0
+
+    @property
+    def status(self) -> str:
+        """ "ok", "diverged" or "error"."""
+        if self.error is not None:
+            return "error"
+        return "diverged" if self.diverged else "ok"
+
+
+def build_cases(
+    controllers: Sequence[str],
+    references: Sequence[str],
+    params: VehicleParams,
+    scenario: Scenario,
+    *,
+    duration_s: float = DEFAULT_DURATION_S,
+    rate_hz: float = 250.0,
+    settle_s: float = DEFAULT_SETTLE_S,
+    transport: str = "in-process",
+) -> list[BenchCase]:
+    """Every controller on every reference (validated names, controller-major order)."""
+    for c in controllers:
+        if c not in CONTROLLER_NAMES:
+            raise BenchError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLER_NAMES)}")
+    for r in references:
+        if r not in REFERENCE_NAMES:
+            raise BenchError(f"unknown reference {r!r}; choose from {', '.join(REFERENCE_NAMES)}")
+    if not controllers or not references:
+        raise BenchError("need at least one controller and one reference")
+    for name, value in (("duration_s", duration_s), ("rate_hz", rate_hz)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise BenchError(f"{name} must be a finite number > 0, got {value}")
+    if not (math.isfinite(settle_s) and settle_s >= 0.0):
+        raise BenchError(f"settle_s must be a finite number >= 0, got {settle_s}")
+    if duration_s * rate_hz < 2:
+        raise BenchError(f"duration {duration_s} s at {rate_hz} Hz gives fewer than 2 control steps")
+    if transport != "in-process":
+        raise BenchError(f"transport must be 'in-process', got {transport!r}")
+    return [
+        BenchCase(c, r, params, scenario, float(duration_s), float(rate_hz), float(settle_s), transport)
+        for c in controllers
+        for r in references
+    ]
+
+
+def run_case(case: BenchCase) -> BenchResult:
+    """Run one case; never raises (a failure becomes ``BenchResult.error``)."""
+    t0 = time.perf_counter()
+    try:
+        import numpy as np
+
+        from ucfas_mav.simulation import simulate
+
+        trajectory, extra = make_reference(case.reference, case.duration_s)
+        scenario = replace(case.scenario, **extra) if extra else case.scenario
+        controller = make_controller(case.controller, case.params)
+        result = simulate(
+            controller,
+            trajectory,
+            case.params,
+            duration_s=case.duration_s,
+            rate_hz=case.rate_hz,
+            scenario=scenario,
+        )
+        metrics = result.metrics(settle_s=case.settle_s) if result.steps > 0 else None
+        err = np.linalg.norm(result.position_error_ned_m, axis=1) if result.steps else np.zeros(1)
+        return BenchResult(
+            case=case,
+            metrics=metrics,
+            peak_position_error_m=float(np.max(err)),
+            diverged=bool(result.divergence),
+            divergence_reason=result.divergence_reason,
+            divergence_time_s=result.divergence_time_s,
+            wall_s=time.perf_counter() - t0,
+        )
+    except Exception as exc:  # one failed run must not lose the others
+        return BenchResult(
+            case=case,
+            metrics=None,
+            peak_position_error_m=float("nan"),
+            diverged=False,
+            error=f"{type(exc).__name__}: {exc}",
+            wall_s=time.perf_counter() - t0,
+        )
+
+
+def run_bench(
+    cases: Sequence[BenchCase],
+    *,
+    jobs: int | None = None,
+    progress: Callable[[BenchResult, int, int], None] | None = None,
+) -> list[BenchResult]:
+    """Run the cases, ``jobs`` at a time in worker processes (default ``os.cpu_count()``).
+
+    ``jobs = 1`` runs in this process. Results come back in the order of ``cases``;
+    ``progress(result, done, total)`` is called as each finishes.
+    """
+    n = len(cases)
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs < 1:
+        raise BenchError(f"jobs must be >= 1, got {jobs}")
+    results: list[BenchResult | None] = [None] * n
+    if jobs == 1 or n == 1:
+        for i, case in enumerate(cases):
+            results[i] = run_case(case)
+            if progress:
+                progress(results[i], i + 1, n)  # type: ignore[arg-type]
+        return results  # type: ignore[return-value]
+    with ProcessPoolExecutor(max_workers=min(jobs, n)) as pool:
+        futures = {pool.submit(run_case, case): i for i, case in enumerate(cases)}
+        from concurrent.futures import as_completed
+
+        for done, fut in enumerate(as_completed(futures), start=1):
+            i = futures[fut]
+            results[i] = fut.result()
+            if progress:
+                progress(results[i], done, n)  # type: ignore[arg-type]
+    return results  # type: ignore[return-value]
+
+
+# --- presentation ----------------------------------------------------------------------------
+
+
+def _num(v: float | None, fmt: str = ".3g") -> str:
+    if v is None or not math.isfinite(v):
+        return "-"
+    return format(v, fmt)
+
+
+TABLE_COLUMNS = (
+    "controller",
+    "reference",
+    "rms [m]",
+    "max [m]",
+    "peak [m]",
+    "yaw rms [deg]",
+    "yaw max [deg]",
+    "sat [s]",
+    "thrust rms [N]",
+    "torque rms [N m]",
+    "status",
+)
+
+
+def table_rows(results: Sequence[BenchResult]) -> list[list[str]]:
+    """One row of strings per result, columns :data:`TABLE_COLUMNS`."""
+    rows = []
+    for r in results:
+        m = r.metrics
+        if r.error is not None:
+            status = f"error: {r.error}"
+        elif r.diverged:
+            status = f"DIVERGED at {_num(r.divergence_time_s, '.2f')} s ({r.divergence_reason})"
+        else:
+            status = "ok"
+        rows.append(
+            [
+                r.case.controller,
+                r.case.reference,
+                _num(m.position_rms_m if m else None),
+                _num(m.position_max_m if m else None),
+                _num(r.peak_position_error_m),
+                _num(math.degrees(m.yaw_rms_rad) if m else None),
+                _num(math.degrees(m.yaw_max_rad) if m else None),
+                _num(m.saturated_s if m else None, ".2f"),
+                _num(m.effort_thrust_n_rms if m else None, ".4g"),
+                _num(m.effort_torque_nm_rms if m else None),
+                status,
+            ]
+        )
+    return rows
+
+
+def format_table(results: Sequence[BenchResult]) -> str:
+    """Plain-text table, columns aligned (text left, numbers right)."""
+    rows = table_rows(results)
+    header = list(TABLE_COLUMNS)
+    widths = [max(len(header[i]), *(len(row[i]) for row in rows)) for i in range(len(header))]
+    left = {0, 1, len(header) - 1}
+
+    def fmt(cells: list[str]) -> str:
+        parts = [c.ljust(w) if i in left else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))]
+        return "  ".join(parts).rstrip()
+
+    lines = [fmt(header), "  ".join("-" * w for w in widths)]
+    lines += [fmt(row) for row in rows]
+    return "\n".join(lines)
+
+
+def _clean(obj: object) -> object:
+    """JSON-safe: non-finite floats become None, tuples become lists."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def result_to_dict(r: BenchResult) -> dict[str, object]:
+    """JSON-ready form of one result (non-finite numbers as null)."""
+    return _clean(
+        {
+            "controller": r.case.controller,
+            "reference": r.case.reference,
+            "transport": r.case.transport,
+            "status": r.status,
+            "diverged": r.diverged,
+            "divergence_reason": r.divergence_reason,
+            "divergence_time_s": r.divergence_time_s,
+            "error": r.error,
+            "peak_position_error_m": r.peak_position_error_m,
+            "wall_s": r.wall_s,
+            "metrics": r.metrics.to_dict() if r.metrics is not None else None,
+        }
+    )  # type: ignore[return-value]
+
+
+def results_to_json(results: Sequence[BenchResult], **extra: object) -> str:
+    """The whole benchmark as a JSON document: set-up (from the first case) and one entry per run."""
+    setup: dict[str, object] = {}
+    if results:
+        c = results[0].case
+        setup = {
+            "params": c.params.to_dict(),
+            "scenario": c.scenario.to_dict(),
+            "duration_s": c.duration_s,
+            "rate_hz": c.rate_hz,
+            "settle_s": c.settle_s,
+            "transport": c.transport,
+        }
+    doc = {"version": 1, "setup": setup, **extra, "results": [result_to_dict(r) for r in results]}
+    return json.dumps(_clean(doc), indent=2, allow_nan=False)
+
+
+def plot_rms(results: Sequence[BenchResult], path: str | Path) -> Path:
+    """Grouped bar chart (log scale) of RMS position error per reference and controller; returns the path.
+
+    Failed or diverged runs are drawn as hatched bars at the top of the axis, labelled.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    path = Path(path)
+    refs = list(dict.fromkeys(r.case.reference for r in results))
+    ctls = list(dict.fromkeys(r.case.controller for r in results))
+    by_key = {(r.case.controller, r.case.reference): r for r in results}
+    good = [
+        r.metrics.position_rms_m
+        for r in results
+        if r.metrics is not None and r.status == "ok" and r.metrics.position_rms_m > 0
+    ]
+    top = max(good) * 10.0 if good else 1.0
+    bottom = min(good) / 10.0 if good else 1e-3
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(refs) + 2.0), 4.5))
+    width = 0.8 / max(1, len(ctls))
+    x = np.arange(len(refs))
+    for j, c in enumerate(ctls):
+        vals, failed = [], []
+        for ref in refs:
+            r = by_key.get((c, ref))
+            ok = r is not None and r.status == "ok" and r.metrics is not None
+            vals.append(max(r.metrics.position_rms_m, bottom) if ok else top)  # type: ignore[union-attr]
+            failed.append(not ok)
+        pos = x - 0.4 + width * (j + 0.5)
+        bars = ax.bar(pos, vals, width, label=c)
+        for b, f in zip(bars, failed):
+            if f:
+                b.set_hatch("//")
+                b.set_alpha(0.4)
+                ax.text(
+                    b.get_x() + b.get_width() / 2, top, "fail", ha="center", va="top", fontsize=7, rotation=90
+                )
+    ax.set_yscale("log")
+    ax.set_ylim(bottom, top * 1.5)
+    ax.set_xticks(x)
+    ax.set_xticklabels(refs)
+    ax.set_ylabel("RMS position error after settling [m]")
+    ax.set_title("Tracking benchmark")
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
