@@ -1,0 +1,440 @@
+"""Round trip: a closed-loop UC-FAS flight recorded to MCAP and read back.
+
+Every raw frame byte-exact with its direction and host time, every decoded message equal
+to pymavlink's decoding and valid against its generated jsonschema, every StepRecord
+equal, metadata and attachment intact, the Foxglove topics in ENU/FLU, ``validate``
+clean and ``replay --verify`` bit-identical.
+
+``make_flight_log`` is shared with the log-tool and replay tests.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+from pymavlink.dialects.v10 import common as mavlink_v1
+
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav import frames, schemas
+from ucfas_mav.controller import IntegralAction, UCFASController
+from ucfas_mav.gains import UCFASGains
+from ucfas_mav.logfile import open_log
+from ucfas_mav.logtools import validate_log
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.recorder import Direction, Recorder, RunMetadata, step_from_dict, step_to_dict
+from ucfas_mav.replay import verify_log
+from ucfas_mav.trajectories import PaperSpiral
+from ucfas_mav.types import (
+    Command,
+    ControlOutput,
+    FlightPhase,
+    Limit,
+    StepRecord,
+    VehicleState,
+)
+
+mavlink = mavutil.mavlink
+REPO = Path(__file__).resolve().parent.parent
+T0_NS = 1_700_000_000_000_000_000
+PERIOD_S = 0.004
+CONFIG_TOML = '[vehicle]\nmass_kg = 0.625\n\n[flight]\ntrajectory = "spiral"\n'
+
+
+@dataclass
+class FlightLog:
+    """What make_flight_log wrote, to compare the file against."""
+
+    path: Path
+    frames: list[tuple[Direction, bytes, int]] = field(default_factory=list)
+    steps: list[StepRecord] = field(default_factory=list)
+    metadata: RunMetadata | None = None
+    controller: UCFASController | None = None
+
+
+def _v1_frame(seq: int) -> bytes:
+    mav1 = mavlink_v1.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav1.seq = seq
+    return bytes(mavlink_v1.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav1))
+
+
+def make_flight_log(
+    path: Path,
+    *,
+    track_steps: int = 300,
+    integral: bool = True,
+    fallback_steps: int = 5,
+    rejoin_steps: int = 100,
+    tamper_step: int | None = None,
+) -> FlightLog:
+    """Fly a UC-FAS controller on the rigid body at 250 Hz and record it as the bridge would.
+
+    Phases: 10 PREFLIGHT steps (idle), TRACK (controller), a FALLBACK stretch (hold-level
+    commands, no controller), then a controller reset and TRACK again. Vehicle frames
+    (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, a v1 HEARTBEAT, PARAM_VALUE, STATUSTEXT,
+    FILE_TRANSFER_PROTOCOL, COMMAND_ACK) are RX; the bridge's SET_ACTUATOR_CONTROL_TARGET
+    (some signed) and a COMMAND_LONG with NaN parameters are TX. Host times are synthetic
+    (T0 + 4 ms per step) so timing is deterministic.
+    """
+    params = VehicleParams.paper()
+    gains = UCFASGains.paper()
+    controller = UCFASController(params, gains, integral=IntegralAction.augment(gains) if integral else None)
+    spiral = PaperSpiral()
+    start = spiral.sample(0.0)
+    body = RigidBody(
+        params.mass_kg,
+        params.inertia_kgm2,
+        params.gravity_mps2,
+        RigidBodyState(
+            (start.position_ned_m[0] + 0.05, start.position_ned_m[1] - 0.03, start.position_ned_m[2] + 0.1),
+            (0.0, 0.0, 0.0),
+            frames.euler_zyx_to_quat(0.0, 0.0, start.yaw_rad + 0.05),
+            (0.0, 0.0, 0.0),
+        ),
+    )
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    bridge = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    signer = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    signer.signing.secret_key = bytes(range(32))
+    signer.signing.sign_outgoing = True
+    signer.signing.link_id = 1
+    signer.signing.timestamp = 1
+
+    meta = RunMetadata(
+        vehicle="sim",
+        connection="udpin:0.0.0.0:14540",
+        autopilot="bundled",
+        output_mode="thrust-torque",
+        rate_hz=250.0,
+        trajectory={"name": "spiral", **spiral.describe()},
+        seed=7,
+        controller_class="ucfas_mav.controller:UCFASController",
+        controller_config=controller.to_config(),
+        vehicle_params=params.to_dict(),
+        command_line=["ucfas-mav", "fly", "--test"],
+        config_toml=CONFIG_TOML,
+        extra={"lockstep": "True"},
+    )
+    out = FlightLog(path, metadata=meta, controller=controller)
+    rec = Recorder(path, meta, foxglove_rate_hz=50.0, path_sample_hz=10.0, path_publish_interval_s=0.5)
+
+    def send(direction: Direction, raw: bytes, t_ns: int) -> None:
+        raw = bytes(raw)
+        out.frames.append((direction, raw, t_ns))
+        rec.frame(direction, raw, t_ns)
+
+    hold = ControlOutput(Command(params.weight_n, (0.0, 0.0, 0.0)), Limit.NONE)
+    idle = ControlOutput(Command(0.0, (0.0, 0.0, 0.0)))
+    total = 10 + track_steps + fallback_steps + rejoin_steps
+    t_boot_ms = 0
+    for k in range(total):
+        t_ns = T0_NS + k * 4_000_000
+        t_s = k * PERIOD_S
+        st = body.state
+        euler = frames.quat_to_euler_zyx(st.quat_frd_to_ned)
+        state = VehicleState(t_s, st.position_ned_m, st.velocity_ned_mps, euler, st.rates_frd_radps)
+        t_boot_ms = round(t_s * 1000)
+        send(
+            Direction.RX,
+            mavlink.MAVLink_attitude_message(t_boot_ms, *euler, *st.rates_frd_radps).pack(vehicle),
+            t_ns + 10_000,
+        )
+        send(
+            Direction.RX,
+            mavlink.MAVLink_local_position_ned_message(
+                t_boot_ms, *st.position_ned_m, *st.velocity_ned_mps
+            ).pack(vehicle),
+            t_ns + 20_000,
+        )
+        if k % 250 == 0:
+            send(
+                Direction.RX, mavlink.MAVLink_heartbeat_message(2, 12, 157, 6 << 16, 4, 3).pack(vehicle), t_ns
+            )
+            send(Direction.TX, mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(bridge), t_ns + 1)
+        if k == 3:
+            send(Direction.RX, _v1_frame(3), t_ns + 2)
+            send(
+                Direction.RX,
+                mavlink.MAVLink_param_value_message(b"UCF_THR_MAX", 30.0, 9, 12, 0).pack(vehicle),
+                t_ns + 3,
+            )
+            send(
+                Direction.RX,
+                mavlink.MAVLink_statustext_message(6, b"offboard: ready \xe2\x9c\x93", 0, 0).pack(vehicle),
+                t_ns + 4,
+            )
+            send(
+                Direction.RX,
+                mavlink.MAVLink_file_transfer_protocol_message(0, 255, 191, list(range(251))).pack(vehicle),
+                t_ns + 5,
+            )
+            send(
+                Direction.TX,
+                mavlink.MAVLink_command_long_message(
+                    1, 1, 176, 0, 1.0, 6.0, math.nan, math.nan, math.inf, -math.inf, 0.0
+                ).pack(bridge),
+                t_ns + 6,
+            )
+            send(
+                Direction.RX,
+                mavlink.MAVLink_command_ack_message(176, 0, 0, 0, 255, 191).pack(vehicle),
+                t_ns + 7,
+            )
+
+        ref = spiral.sample(t_s)
+        if k < 10:
+            phase, output = FlightPhase.PREFLIGHT, idle
+        elif k < 10 + track_steps:
+            if k == 10:
+                controller.reset()
+            phase, output = FlightPhase.TRACK, controller.compute(state, ref)
+        elif k < 10 + track_steps + fallback_steps:
+            phase, output = FlightPhase.FALLBACK, hold
+        else:
+            if k == 10 + track_steps + fallback_steps:
+                controller.reset()
+            phase, output = FlightPhase.TRACK, controller.compute(state, ref)
+        if tamper_step is not None and k == tamper_step:
+            c = output.command
+            output = ControlOutput(
+                Command(math.nextafter(c.thrust_n, math.inf), c.torque_frd_nm),
+                output.limits,
+                output.diagnostics,
+            )
+        cmd = output.command
+        thr = max(0.0, min(1.0, cmd.thrust_n / 30.0))
+        controls = [max(-1.0, min(1.0, q / 0.5)) for q in cmd.torque_frd_nm] + [thr, 0.0, 0.0, 0.0, 0.0]
+        sender = signer if k % 50 == 0 else bridge
+        sent_ns = t_ns + 120_000
+        send(
+            Direction.TX,
+            mavlink.MAVLink_set_actuator_control_target_message(round(t_s * 1e6), 0, 1, 1, controls).pack(
+                sender
+            ),
+            sent_ns,
+        )
+        record = StepRecord(k, phase, state, ref, output, t_ns + 20_000, sent_ns, 3.5e-5, 1e-4)
+        out.steps.append(record)
+        rec.step(record)
+        if k % 100 == 50:
+            rec.log("info", f"step {k}", t_ns + 130_000)
+        body.step(PERIOD_S, cmd.thrust_n, cmd.torque_frd_nm)
+    summary = rec.close()
+    assert summary.finished and summary.dropped == 0 and not summary.error, summary
+    return out
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> FlightLog:
+    return make_flight_log(tmp_path_factory.mktemp("rt") / "flight.mcap")
+
+
+def test_raw_frames_byte_exact(flight: FlightLog) -> None:
+    with open_log(flight.path) as log:
+        assert log.finished and log.damage == ""
+        got = [(f.direction, f.raw, f.host_time_ns) for f in log.iter_frames()]
+    assert got == flight.frames
+    assert any(raw[0] == 0xFE for _d, raw, _t in got)  # the MAVLink 1 frame
+    assert any(raw[0] == 0xFD and raw[2] & 1 for _d, raw, _t in got)  # signed frames
+
+
+def test_decoded_messages_equal_pymavlink_and_valid_json_schema(flight: FlightLog) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    parser = mavlink.MAVLink(None)
+    expected: dict[tuple[str, str], list[dict]] = {}
+    for direction, raw, _t in flight.frames:
+        msg = parser.decode(bytearray(raw))
+        key = (direction.value, msg.get_type())
+        expected.setdefault(key, []).append(schemas.normalize_fields(schemas.fields_of_message(msg)))
+    got: dict[tuple[str, str], list[dict]] = {}
+    with open_log(flight.path) as log:
+        validators = {
+            ch.topic: jsonschema.Draft202012Validator(json.loads(ch.schema_data)) for ch in log.channels
+        }
+        for m in log.iter_decoded():
+            validators[f"/mavlink/{m.direction.value}/{m.name}"].validate(m.fields)
+            got.setdefault((m.direction.value, m.name), []).append(m.fields)
+        for message in log.iter_messages():  # every message on every channel fits its schema
+            validators[message.topic].validate(message.json())
+    assert got == expected
+    # the conventions: strings, uint8 arrays as integers, non-finite floats as strings
+    (text,) = got[("rx", "STATUSTEXT")]
+    assert text["text"] == "offboard: ready \ufffd\ufffd\ufffd"  # pymavlink: ASCII with replacement
+    (ftp,) = got[("rx", "FILE_TRANSFER_PROTOCOL")]
+    assert ftp["payload"] == list(range(251))
+    (cmd,) = got[("tx", "COMMAND_LONG")]
+    assert (cmd["param3"], cmd["param5"], cmd["param6"]) == ("NaN", "Infinity", "-Infinity")
+    (param,) = got[("rx", "PARAM_VALUE")]
+    assert param["param_id"] == "UCF_THR_MAX" and param["param_value"] == 30.0
+
+
+def test_steps_equal(flight: FlightLog) -> None:
+    with open_log(flight.path) as log:
+        steps = list(log.iter_steps())
+        arrays = log.steps_arrays()
+    assert steps == flight.steps
+    assert type(steps[20].output.diagnostics).__name__ == "UCFASDiagnostics"
+    assert len(arrays) == len(flight.steps)
+    k = 123
+    rec = flight.steps[k]
+    assert tuple(arrays.position_ned_m[k]) == rec.state.position_ned_m
+    assert tuple(arrays.reference_snap_ned_mps4[k]) == rec.reference.snap_ned_mps4
+    assert arrays.thrust_n[k] == rec.output.command.thrust_n
+    assert arrays.phase[k] == rec.phase.value and arrays.step[k] == k
+    assert arrays.latency_s[k] == rec.latency_s
+    assert arrays.diagnostics["u0"][k] == rec.output.diagnostics.u0
+    assert tuple(arrays.diagnostics["u2"][k]) == rec.output.diagnostics.u2
+    assert math.isnan(arrays.diagnostics["u0"][0])  # preflight: no diagnostics
+    expected_err = [a - b for a, b in zip(rec.state.position_ned_m, rec.reference.position_ned_m)]
+    assert list(arrays.error_position_ned_m[k]) == expected_err
+
+
+def test_step_dict_round_trip_non_finite() -> None:
+    nan = math.nan
+    state = VehicleState(1.0, (nan, 0.0, -1.0), (math.inf, 0.0, 0.0), (0.0, 0.1, 3.0), (0.0, 0.0, 0.0))
+    ref = PaperSpiral().sample(1.0)
+    rec = StepRecord(
+        4,
+        FlightPhase.TRACK,
+        state,
+        ref,
+        ControlOutput(Command(1.0, (0.0, -0.0, 0.1)), Limit.GUARD_NONFINITE),
+        10,
+        25,
+        1e-6,
+        2e-6,
+    )
+    d = json.loads(schemas.dumps(step_to_dict(rec)))
+    assert d["state"]["position_ned_m"][0] == "NaN" and d["state"]["velocity_ned_mps"][0] == "Infinity"
+    assert d["limit_names"] == ["GUARD_NONFINITE"]
+    back = step_from_dict(d)
+    assert math.isnan(back.state.position_ned_m[0]) and back.state.velocity_ned_mps[0] == math.inf
+    assert back.reference == rec.reference and back.output == rec.output
+    assert math.copysign(1.0, back.output.command.torque_frd_nm[1]) == -1.0
+    assert d["timing"]["latency_s"] == rec.latency_s == (25 - 10) * 1e-9
+
+
+def test_metadata_and_attachment(flight: FlightLog) -> None:
+    with open_log(flight.path) as log:
+        run = log.run
+        assert log.attachments == [("config.toml", "application/toml", CONFIG_TOML.encode())]
+        summary = log.metadata["summary"]
+    assert run == flight.metadata
+    assert set(run.versions) >= {"python", "pymavlink", "numpy", "mcap", "ucfas-mav"}
+    assert UCFASController.from_config(run.controller_config).to_config() == flight.controller.to_config()
+    assert int(summary["dropped"]) == 0 and int(summary["total_messages"]) > 0
+
+
+def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> list[float]:
+    w, x, y, z = q
+    m = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    return [sum(m[i][j] * v[j] for j in range(3)) for i in range(3)]
+
+
+def test_foxglove_topics_enu_flu(flight: FlightLog) -> None:
+    with open_log(flight.path) as log:
+        schema_names = {ch.topic: ch.schema_name for ch in log.channels}
+        tfs = [m for m in log.iter_messages("/foxglove/tf")]
+        paths = [m.json() for m in log.iter_messages("/foxglove/path_flown")]
+        setpoints = [m.json() for m in log.iter_messages("/foxglove/setpoint")]
+        logs = [m.json() for m in log.iter_messages("/foxglove/log")]
+    assert schema_names["/foxglove/tf"] == "foxglove.FrameTransform"
+    assert schema_names["/foxglove/path_flown"] == "foxglove.PosesInFrame"
+    assert schema_names["/foxglove/path_reference"] == "foxglove.PosesInFrame"
+    assert schema_names["/foxglove/setpoint"] == "foxglove.PoseInFrame"
+    assert schema_names["/foxglove/log"] == "foxglove.Log"
+    # 50 Hz of a 250 Hz loop: every 5th step
+    assert len(tfs) == len(flight.steps) // 5
+    by_time = {r.setpoint_sent_ns: r for r in flight.steps}
+    for m in tfs[::7]:
+        tf = m.json()
+        rec = by_time[m.log_time_ns]
+        assert tf["parent_frame_id"] == "enu" and tf["child_frame_id"] == "base_link"
+        n, e, d = rec.state.position_ned_m
+        assert (tf["translation"]["x"], tf["translation"]["y"], tf["translation"]["z"]) == (e, n, -d)
+        r = tf["rotation"]
+        q_enu = (r["w"], r["x"], r["y"], r["z"])
+        q_ned = frames.euler_zyx_to_quat(*rec.state.euler_rad)
+        for v_frd in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+            v_ned = _rotate(q_ned, v_frd)
+            want_enu = (v_ned[1], v_ned[0], -v_ned[2])
+            got_enu = _rotate(q_enu, (v_frd[0], -v_frd[1], -v_frd[2]))  # same axis in FLU
+            assert got_enu == pytest.approx(want_enu, abs=1e-12)
+        assert tf["timestamp"] == {"sec": m.log_time_ns // 10**9, "nsec": m.log_time_ns % 10**9}
+    assert paths and len(paths[-1]["poses"]) == math.ceil(len(flight.steps) * PERIOD_S * 10)
+    assert setpoints[0]["frame_id"] == "enu"
+    assert [entry["message"] for entry in logs] == [f"step {k}" for k in range(50, len(flight.steps), 100)]
+    assert all(entry["level"] == 2 for entry in logs)
+
+
+def test_validate_and_replay_verify(flight: FlightLog) -> None:
+    report = validate_log(flight.path)
+    assert report.ok, report.describe()
+    assert report.checked["frames"] == len(flight.frames)
+    assert report.checked["decoded"] == len(flight.frames)
+    with open_log(flight.path) as log:
+        result = verify_log(log)
+    assert result.ok, result.describe()
+    assert result.compared == 400 and result.skipped == 15
+    assert result.inferred_resets == ()
+    proc = subprocess.run(
+        [sys.executable, "-m", "ucfas_mav", "replay", str(flight.path), "--verify"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "400 steps, bit-identical" in proc.stdout
+
+
+def test_replay_detects_a_one_ulp_change(tmp_path: Path) -> None:
+    flight = make_flight_log(tmp_path / "tampered.mcap", track_steps=60, rejoin_steps=20, tamper_step=47)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ucfas_mav", "replay", str(flight.path), "--verify"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "step 47 (track): thrust_n" in proc.stdout
+    assert "DIVERGED after 37 identical steps" in proc.stdout
+    assert "Traceback" not in proc.stderr
+
+
+def test_recorder_refuses_existing_file_and_counts_drops(tmp_path: Path) -> None:
+    from ucfas_mav.recorder import RecorderError
+
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"old flight")
+    with pytest.raises(RecorderError, match="already exists"):
+        Recorder(path, RunMetadata())
+    assert path.read_bytes() == b"old flight"
+    rec = Recorder(tmp_path / "y.mcap", RunMetadata(), max_queue=0)
+    rec.frame(Direction.RX, _v1_frame(0), T0_NS)
+    rec.log("info", "dropped too")
+    summary = rec.close()
+    assert summary.dropped == 2 and summary.finished
+    with open_log(tmp_path / "y.mcap") as log:
+        assert log.metadata["summary"]["dropped"] == "2"
+        (warning,) = [m.json() for m in log.iter_messages("/foxglove/log")]
+    assert warning["level"] == 3 and "dropped 2" in warning["message"]
+    after = Recorder(tmp_path / "z.mcap", RunMetadata())
+    after.close()
+    after.frame(Direction.RX, _v1_frame(0), T0_NS)  # after close: counted, not raised
+    assert after.dropped == 1
