@@ -1,0 +1,307 @@
+"""``ucfas-mav analyze`` end to end: logs recorded by the real recorder, analysed by the CLI in
+a subprocess, every metric checked against the closed-form numbers of the scripted run."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_analysis_synth import T0_NS, SynthSpec, write_synthetic_log
+
+from ucfas_mav.metrics import TrackingMetrics
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def analyze_cli(*args: object, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m ucfas_mav analyze ARGS`` (killed on timeout)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ucfas_mav", "analyze", *map(str, args)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO,
+        env={**__import__("os").environ, "MPLBACKEND": "Agg"},
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    # decoded by hand: text mode would turn the progress line's "\r" into "\n"
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out.decode(), err.decode())
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SynthSpec]:
+    path = tmp_path_factory.mktemp("logs") / "20261212-080000_synthetic.mcap"
+    return path, write_synthetic_log(path, SynthSpec())
+
+
+@pytest.fixture(scope="module")
+def synth_json(synth: tuple[Path, SynthSpec], tmp_path_factory: pytest.TempPathFactory) -> dict:
+    path, _ = synth
+    res = analyze_cli(path, "--json", "--no-plots", "--out", tmp_path_factory.mktemp("rep"))
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def test_tracking_metrics_exact(synth: tuple[Path, SynthSpec], synth_json: dict) -> None:
+    """Constant 0.1 m east error after settling (0.5 m before, 3 m outside tracking) -> RMS 0.1."""
+    _, spec = synth
+    d = synth_json
+    assert d["tracking_phase"] == "track"
+    assert d["position_rms_m"] == pytest.approx(0.1, abs=1e-12)
+    assert d["position_max_m"] == pytest.approx(0.1, abs=1e-12)
+    assert d["axis_rms_m"] == pytest.approx([0.0, 0.1, 0.0], abs=1e-12)
+    assert d["axis_max_m"] == pytest.approx([0.0, 0.1, 0.0], abs=1e-12)
+    assert d["yaw_rms_rad"] == pytest.approx(0.05, abs=1e-12)
+    assert d["yaw_max_rad"] == pytest.approx(0.05, abs=1e-12)
+    assert d["settle_s"] == 10.0
+    # window: track from 3.0 s to 16.996 s, statistics from 13.0 s -> 4 s at 250 Hz
+    assert d["samples"] == 1000
+    assert d["duration_s"] == pytest.approx(spec.track_s - 1 / spec.rate_hz, abs=1e-9)
+    # TORQUE_X on track steps [100, 350): 250 steps of 4 ms (tracking phase only)
+    assert d["saturated_s"] == pytest.approx(1.0, abs=1e-9)
+    # all steps: the 250 track steps plus every non-track step (THRUST_HIGH), last step holds 0 s
+    assert d["saturated_total_s"] == pytest.approx((250 + spec.steps - 3500 - 1) / 250, abs=1e-9)
+    assert d["effort_thrust_n_rms"] == pytest.approx(6.125, abs=1e-12)
+    assert d["effort_torque_nm_rms"] == pytest.approx(math.hypot(*spec.torque_frd_nm), abs=1e-12)
+    assert d["thrust_max_n"] == pytest.approx(6.125, abs=1e-12)
+    assert d["steps"] == spec.steps == 5000
+    # the keys of `ucfas-mav fly --json` (TrackingMetrics) are all there
+    assert set(TrackingMetrics.__slots__) <= set(d)
+
+
+def test_settle_option_changes_window(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
+    """--settle 0 takes the 0.5 m early error into the statistics: RMS known in closed form."""
+    path, _ = synth
+    res = analyze_cli(path, "--json", "--no-plots", "--settle", "0", "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    n_early, n_late = 2500, 1000  # track steps before / after 10 s
+    expected = math.sqrt((n_early * 0.5**2 + n_late * 0.1**2) / (n_early + n_late))
+    assert d["samples"] == 3500
+    assert d["position_rms_m"] == pytest.approx(expected, abs=1e-12)
+    assert d["position_max_m"] == pytest.approx(0.5, abs=1e-12)
+
+
+def test_loop_timing_exact(synth_json: dict) -> None:
+    """Latency 100 + 10 (k % 100) us: percentiles in closed form; 3 missed, 2 near misses."""
+    d = synth_json
+    # 50 copies of each of 0.10, 0.11, ..., 1.09 ms; linear interpolation between ranks
+    assert d["latency_p50_ms"] == pytest.approx(0.595, abs=1e-9)
+    assert d["latency_p90_ms"] == pytest.approx(0.991, abs=1e-9)
+    assert d["latency_p99_ms"] == pytest.approx(1.0801, abs=1e-9)
+    assert d["latency_max_ms"] == pytest.approx(1.09, abs=1e-9)
+    assert d["latency_mean_ms"] == pytest.approx(0.595, abs=1e-9)
+    assert d["period_nominal_ms"] == pytest.approx(4.0)
+    assert d["period_source"] == "metadata"
+    assert d["missed_periods"] == 3
+    assert d["longest_interval_ms"] == pytest.approx(10.0, abs=1e-9)
+    intervals = np.full(4999, 4.0)
+    intervals[[699, 1799, 3000]] = 10.0
+    intervals[[899, 2499]] = 5.9
+    assert d["period_mean_ms"] == pytest.approx(intervals.mean(), abs=1e-9)
+    assert d["jitter_ms"] == pytest.approx(intervals.std(), abs=1e-9)
+    assert d["jitter_max_ms"] == pytest.approx(6.0, abs=1e-9)
+
+
+def test_message_loss_exact(synth: tuple[Path, SynthSpec], synth_json: dict) -> None:
+    """Injected sequence gaps (one of 255, i.e. a full wrap minus one) are counted exactly."""
+    _, spec = synth
+    loss = {(s["sysid"], s["compid"]): s for s in synth_json["loss"]}
+    assert set(loss) == {(1, 1), (1, 154)}  # our own tx frames are not counted
+    assert loss[(1, 1)]["lost"] == 3 + 1 + 7 + 255
+    assert loss[(1, 1)]["received"] == 2 * spec.steps + 20
+    assert loss[(1, 154)]["lost"] == 3
+    assert loss[(1, 154)]["received"] == 20
+    assert synth_json["messages_lost"] == spec.expected_lost == 269
+    assert synth_json["loss_ratio"] == pytest.approx(269 / (10040 + 269))
+
+
+def test_mode_timeline_and_phases(synth_json: dict) -> None:
+    d = synth_json
+    assert d["vehicle"] == [1, 1]
+    assert d["autopilot"] == 12
+    modes = [(m["mode"], m["armed"], m["heartbeats"]) for m in d["modes"]]
+    assert modes == [("POSCTL", False, 1), ("OFFBOARD", True, 16), ("AUTO.LOITER", True, 1),
+                     ("AUTO.LAND", True, 2)]
+    starts = [m["start_host_s"] for m in d["modes"]]
+    assert starts == sorted(starts) and starts[0] == 0.0
+    assert d["modes"][1]["start_host_s"] == pytest.approx(1.0, abs=0.01)
+    phases = [(p["phase"], p["steps"], p["first_step"]) for p in d["phases"]]
+    assert phases == [("preflight", 250, 0), ("takeoff", 500, 250), ("track", 3500, 750),
+                      ("hold", 250, 4250), ("land", 500, 4500)]
+    assert d["phases"][2]["start_time_s"] == 3.0
+    assert d["log_duration_s"] == pytest.approx(20.0, abs=0.05)
+    assert d["truncated"] is False and d["corrupt_chunks"] == 0 and d["decode_errors"] == 0
+    assert d["topics"]["/ucfas/step"] == 5000
+    assert d["metadata"]["rate_hz"] == "250.0"
+
+
+def test_summary_table_and_report(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
+    """Default output: a table on stdout; PNGs and one HTML embedding every PNG as base64."""
+    path, _ = synth
+    out = tmp_path / "report"
+    res = analyze_cli(path, "--out", out)
+    assert res.returncode == 0, res.stderr
+    assert "position RMS / max" in res.stdout and "0.1 / 0.1 m" in res.stdout
+    assert "missed periods (> 1.5 T)   3" in res.stdout
+    assert "POSCTL -> OFFBOARD (armed) -> AUTO.LOITER (armed) -> AUTO.LAND (armed)" in res.stdout
+    assert "analyze" not in res.stderr  # stderr is no TTY: no progress line
+    page = (out / "report.html").read_text()
+    pngs = sorted(out.glob("*.png"))
+    assert {p.stem for p in pngs} == {"path_3d", "tracking", "errors", "commands", "latency", "timeline"}
+    for p in pngs:
+        data = p.read_bytes()
+        assert data.startswith(b"\x89PNG") and len(data) > 5000
+        assert base64.b64encode(data).decode() in page
+    assert "<img" in page and 'src="http' not in page  # self-contained
+    assert "AUTO.LOITER" in page and "rate_hz" in page
+
+
+def test_default_report_dir_next_to_log(tmp_path: Path) -> None:
+    spec = SynthSpec(preflight_s=0.2, takeoff_s=0.2, track_s=1.2, hold_s=0.2, land_s=0.2, settle_s=0.4,
+                     missed=(), near_miss=(), seq_skips={}, other_seq_skips={}, saturated_track_steps=(0, 0))
+    log = tmp_path / "run1.mcap"
+    write_synthetic_log(log, spec)
+    res = analyze_cli(log, "--no-plots", "--settle", "0.4")
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "run1_report" / "report.html").is_file()
+    assert not list((tmp_path / "run1_report").glob("*.png"))
+
+
+def test_progress_line_on_request(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
+    path, _ = synth
+    res = analyze_cli(path, "--json", "--no-plots", "--progress", "--out", tmp_path)
+    assert res.returncode == 0
+    assert "\r" in res.stderr and "100.0 %" in res.stderr
+    json.loads(res.stdout)  # stdout stays pure JSON
+
+
+def _small(tmp_path: Path, name: str, **kw: object) -> Path:
+    base = dict(preflight_s=0.4, takeoff_s=0.4, track_s=3.2, hold_s=0.4, land_s=0.4, settle_s=1.0,
+                missed=(), near_miss=(), seq_skips={}, other_seq_skips={})
+    base.update(kw)
+    path = tmp_path / f"{name}.mcap"
+    write_synthetic_log(path, SynthSpec(**base))  # type: ignore[arg-type]
+    return path
+
+
+def test_compare_two_logs(tmp_path: Path) -> None:
+    a = _small(tmp_path, "run_a", error_east_m=0.1, seq_skips={5: 2})
+    b = _small(tmp_path, "run_b", error_east_m=0.2, yaw_error_rad=0.01)
+    res = analyze_cli(a, b, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert isinstance(d, list) and len(d) == 2
+    assert [Path(x["log"]).stem for x in d] == ["run_a", "run_b"]
+    assert d[0]["position_rms_m"] == pytest.approx(0.1, abs=1e-12)
+    assert d[1]["position_rms_m"] == pytest.approx(0.2, abs=1e-12)
+    assert d[1]["yaw_rms_rad"] == pytest.approx(0.01, abs=1e-12)
+    assert (d[0]["messages_lost"], d[1]["messages_lost"]) == (2, 0)
+    res = analyze_cli(a, b, "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
+    assert res.returncode == 0, res.stderr
+    header = res.stdout.splitlines()[0].split()
+    assert header == ["run_a", "run_b"]
+    row = next(line for line in res.stdout.splitlines() if line.startswith("position RMS / max"))
+    assert "0.1 / 0.1 m" in row and "0.2 / 0.2 m" in row
+    assert (tmp_path / "cmp" / "comparison.html").is_file()
+    assert (tmp_path / "cmp" / "run_a_report" / "report.html").is_file()
+    assert (tmp_path / "cmp" / "run_b_report" / "report.html").is_file()
+
+
+@pytest.mark.slow
+def test_compare_with_plots(tmp_path: Path) -> None:
+    a = _small(tmp_path, "run_a")
+    b = _small(tmp_path, "run_b", error_east_m=0.3)
+    res = analyze_cli(a, b, "--settle", "1", "--out", tmp_path / "cmp")
+    assert res.returncode == 0, res.stderr
+    png = (tmp_path / "cmp" / "comparison.png").read_bytes()
+    assert png.startswith(b"\x89PNG")
+    assert base64.b64encode(png).decode() in (tmp_path / "cmp" / "comparison.html").read_text()
+    assert (tmp_path / "cmp" / "run_b_report" / "tracking.png").is_file()
+
+
+def test_ardupilot_modes_and_nonfinite_steps(tmp_path: Path) -> None:
+    """ArduCopter mode numbers decode; a NaN state is left out of the statistics, JSON stays strict."""
+    log = _small(tmp_path, "apm", autopilot="ardupilot", nan_steps=(300, 301, 650), land_s=1.2)
+    res = analyze_cli(log, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "r")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert [(m["mode"], m["armed"]) for m in d["modes"]] == [
+        ("STABILIZE", False), ("GUIDED", True), ("LOITER", True), ("LAND", True)]
+    assert d["autopilot"] == 3
+    assert d["nonfinite_steps"] == 3
+    assert d["position_rms_m"] == pytest.approx(0.1, abs=1e-12)
+    # track steps 200..999 (vehicle time 0.8-3.996 s); window from 1.8 s: steps 450..999, minus step 650
+    assert d["samples"] == 550 - 1
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "no such file"),
+        (b"", "empty file"),
+        (b"hello, this is not a log\n" * 10, "not an MCAP file"),
+        (b"\x89MCAP0\r\n" + b"\xff" * 64, "corrupt MCAP"),
+        (b"\x89MCAP0\r\n", "no messages"),
+    ],
+    ids=["missing", "empty", "text", "garbage", "magic-only"],
+)
+def test_bad_files_clear_error(tmp_path: Path, content: bytes | None, message: str) -> None:
+    path = tmp_path / "bad.mcap"
+    if content is not None:
+        path.write_bytes(content)
+    res = analyze_cli(path, "--json")
+    assert res.returncode != 0
+    assert res.stderr.startswith("error: ") and message in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr
+    assert res.stdout == ""
+
+
+def test_directory_and_one_bad_among_good(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
+    res = analyze_cli(tmp_path, "--json")
+    assert res.returncode != 0 and "not a file" in res.stderr and "Traceback" not in res.stderr
+    path, _ = synth
+    res = analyze_cli(path, tmp_path / "missing.mcap", "--json", "--no-plots", "--out", tmp_path / "o")
+    assert res.returncode != 0 and "missing.mcap: no such file" in res.stderr and res.stdout == ""
+
+
+def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path) -> None:
+    """A recording cut inside its last chunk (killed writer) is analysed up to the cut."""
+    from mcap.reader import make_reader
+
+    log = _small(tmp_path, "full", flush_interval_s=0.02)
+    with open(log, "rb") as f:
+        reader = make_reader(f)
+        chunks = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        steps = [m.log_time for _, ch, m in reader.iter_messages() if ch.topic == "/ucfas/step"]
+    assert len(chunks) >= 3
+    i = next(i for i, c in enumerate(chunks) if c.message_end_time >= steps[len(steps) // 2])
+    assert i > 0
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: chunks[i].chunk_start_offset + chunks[i].chunk_length // 2])
+    complete_end = max(c.message_end_time for c in chunks[:i])
+    expected_steps = sum(1 for t in steps if t <= complete_end)
+    assert 0 < expected_steps < len(steps)
+    res = analyze_cli(cut, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "r")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["truncated"] is True
+    assert d["steps"] == expected_steps
+    res = analyze_cli(cut, "--no-plots", "--settle", "1", "--out", tmp_path / "r")
+    assert "truncated=True" in res.stdout
+    # cut inside the first chunk: nothing complete, a clean error
+    (tmp_path / "cut1.mcap").write_bytes(log.read_bytes()[: chunks[0].chunk_start_offset + 20])
+    res = analyze_cli(tmp_path / "cut1.mcap", "--json")
+    assert res.returncode != 0 and res.stderr.startswith("error: ") and "Traceback" not in res.stderr
+
+
+def test_host_origin_constant() -> None:
+    assert T0_NS % 10**9 == 0

@@ -1,0 +1,1186 @@
+"""Analysis of a recorded run (an MCAP log written by :mod:`ucfas_mav.recorder`).
+
+``analyze(path)`` reads only the topics it needs and returns a :class:`RunAnalysis`:
+
+* tracking error per NED axis and in 3-D, yaw error, saturation time and control
+  effort, from ``/ucfas/step`` records of the **tracking phase only** (``phase ==
+  "track"``; takeoff, hold and landing are excluded), after ``settle_s`` seconds of
+  vehicle time from the first tracking step, computed by
+  :func:`ucfas_mav.metrics.tracking_metrics` so the keys and numbers match
+  ``ucfas-mav fly --json``;
+* loop timing over all steps: state-received-to-setpoint-sent latency percentiles,
+  setpoint period and its jitter, missed periods (setpoint intervals longer than 1.5
+  nominal control periods; the nominal period comes from the run metadata);
+* message loss from MAVLink sequence numbers of received frames (``/mavlink/raw``,
+  ``dir == "rx"``), per (sysid, compid), gaps counted modulo 256 as pymavlink does;
+* the vehicle's mode and arming timeline from its HEARTBEATs (PX4 custom_mode
+  main/sub decoding, ArduCopter mode numbers, the SAFETY_ARMED bit of base_mode);
+* the flight-plan phases of ``/ucfas/step``, step count, duration, message counts.
+
+Times on the host time line (``*_host_s``) are seconds from the first message of the
+log (MCAP log time, host send/receive time); ``time_s`` is vehicle time.
+
+Speed: the file is scanned once, record by record; only messages of the wanted
+topics are kept, and their JSON is decoded in one ``json.loads`` call per chunk; the
+statistics are numpy vector operations.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import mmap
+import os
+import struct
+import time
+import zlib
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ucfas_mav.logfile import LogError
+from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.types import FlightPhase, Limit
+
+__all__ = [
+    "ARDUCOPTER_MODES",
+    "PX4_MAIN_MODES",
+    "LinkLoss",
+    "LogError",
+    "LoopTiming",
+    "ModeSegment",
+    "PhaseSegment",
+    "RunAnalysis",
+    "RunSeries",
+    "analyze",
+    "decode_mode",
+    "loop_timing",
+    "message_loss",
+    "mode_timeline",
+    "phase_segments",
+]
+
+TRACK_PHASE = FlightPhase.TRACK.value
+#: Setpoint intervals longer than this many nominal control periods count as missed.
+MISSED_PERIOD_FACTOR = 1.5
+
+STEP_TOPIC = "/ucfas/step"
+RAW_TOPIC = "/mavlink/raw"
+HEARTBEAT_TOPICS = ("/mavlink/rx/HEARTBEAT", "/mavlink/tx/HEARTBEAT")
+
+_SATURATION_MASK = int(
+    Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
+)
+
+# --- MAVLink mode decoding ----------------------------------------------------------
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+#: MAV_TYPEs that are not vehicles (GCS, onboard controller, gimbal, ADS-B, camera...).
+_NON_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42})
+
+#: PX4 ``custom_mode`` main modes (``(custom_mode >> 16) & 0xFF``), px4_custom_mode.h.
+PX4_MAIN_MODES: dict[int, str] = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+    9: "SIMPLE",
+    10: "TERMINATION",
+}
+#: PX4 AUTO sub modes (``(custom_mode >> 24) & 0xFF``).
+PX4_AUTO_SUB_MODES: dict[int, str] = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    7: "RTGS",  # deprecated (removed 2020)
+    8: "FOLLOW_TARGET",
+    9: "PRECLAND",
+    10: "VTOL_TAKEOFF",
+}
+#: PX4 POSCTL sub modes.
+PX4_POSCTL_SUB_MODES: dict[int, str] = {1: "ORBIT", 2: "SLOW"}
+#: ArduCopter flight modes (custom_mode numbers, ArduCopter/mode.h; legacy numbers as pymavlink).
+ARDUCOPTER_MODES: dict[int, str] = {
+    0: "STABILIZE",
+    1: "ACRO",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    7: "CIRCLE",
+    8: "POSITION",  # legacy
+    9: "LAND",
+    10: "OF_LOITER",  # legacy
+    11: "DRIFT",
+    13: "SPORT",
+    14: "FLIP",
+    15: "AUTOTUNE",
+    16: "POSHOLD",
+    17: "BRAKE",
+    18: "THROW",
+    19: "AVOID_ADSB",
+    20: "GUIDED_NOGPS",
+    21: "SMART_RTL",
+    22: "FLOWHOLD",
+    23: "FOLLOW",
+    24: "ZIGZAG",
+    25: "SYSTEMID",
+    26: "AUTOROTATE",
+    27: "AUTO_RTL",
+    28: "TURTLE",
+    29: "RATE_ACRO",
+}
+
+
+def decode_mode(autopilot: int, base_mode: int, custom_mode: int) -> str:
+    """Human name of a HEARTBEAT's flight mode.
+
+    PX4 (autopilot 12): ``main = (custom_mode >> 16) & 0xFF``, ``sub = (custom_mode >> 24)
+    & 0xFF``; AUTO and POSCTL sub modes are joined with a dot (``AUTO.LOITER``).
+    ArduPilot (autopilot 3): the ArduCopter mode number. Without CUSTOM_MODE_ENABLED in
+    base_mode, or for an unknown number, ``"MODE(<custom_mode>)"``.
+    """
+    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return f"MODE({custom_mode})"
+    if autopilot == MAV_AUTOPILOT_PX4:
+        main = (custom_mode >> 16) & 0xFF
+        sub = (custom_mode >> 24) & 0xFF
+        name = PX4_MAIN_MODES.get(main)
+        if name is None:
+            return f"MODE({custom_mode})"
+        if main == 4:
+            return f"AUTO.{PX4_AUTO_SUB_MODES.get(sub, str(sub))}"
+        if main == 3 and sub:
+            return f"POSCTL.{PX4_POSCTL_SUB_MODES.get(sub, str(sub))}"
+        return name
+    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ARDUCOPTER_MODES.get(custom_mode, f"MODE({custom_mode})")
+    return f"MODE({custom_mode})"
+
+
+# --- result types ---------------------------------------------------------------------
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _json_safe(obj: object) -> object:
+    """Replace non-finite floats by None (strict JSON), recursively."""
+    if isinstance(obj, float):
+        return _finite_or_none(obj)
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+@dataclass(frozen=True, slots=True)
+class ModeSegment:
+    """A stretch of constant vehicle mode and arming state (from HEARTBEATs).
+
+    Attributes:
+        start_host_s, end_host_s: host time line [s from log start]; the end is the next
+            change or the last heartbeat of the segment.
+        mode: decoded mode name (:func:`decode_mode`).
+        armed: SAFETY_ARMED bit of base_mode.
+        custom_mode, base_mode, system_status: raw HEARTBEAT fields.
+        heartbeats: number of heartbeats in the segment.
+    """
+
+    start_host_s: float
+    end_host_s: float
+    mode: str
+    armed: bool
+    custom_mode: int
+    base_mode: int
+    system_status: int
+    heartbeats: int
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "start_host_s": self.start_host_s,
+            "end_host_s": self.end_host_s,
+            "mode": self.mode,
+            "armed": self.armed,
+            "custom_mode": self.custom_mode,
+            "base_mode": self.base_mode,
+            "system_status": self.system_status,
+            "heartbeats": self.heartbeats,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseSegment:
+    """A run of consecutive control steps in one flight-plan phase.
+
+    Attributes:
+        phase: FlightPhase value ("preflight", "takeoff", "track", "hold", "land", "fallback").
+        first_step, last_step: step numbers (inclusive).
+        steps: number of steps.
+        start_time_s, end_time_s: vehicle time of the first and last step [s].
+        start_host_s, end_host_s: host time of the first and last setpoint [s from log start].
+    """
+
+    phase: str
+    first_step: int
+    last_step: int
+    steps: int
+    start_time_s: float
+    end_time_s: float
+    start_host_s: float
+    end_host_s: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "phase": self.phase,
+            "first_step": self.first_step,
+            "last_step": self.last_step,
+            "steps": self.steps,
+            "start_time_s": self.start_time_s,
+            "end_time_s": self.end_time_s,
+            "start_host_s": self.start_host_s,
+            "end_host_s": self.end_host_s,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class LinkLoss:
+    """Received-frame accounting for one MAVLink source.
+
+    Attributes:
+        sysid, compid: the source.
+        received: frames received.
+        lost: frames missing from the sequence numbers (sum of gaps modulo 256).
+        loss_ratio: lost / (received + lost).
+    """
+
+    sysid: int
+    compid: int
+    received: int
+    lost: int
+
+    @property
+    def loss_ratio(self) -> float:
+        total = self.received + self.lost
+        return self.lost / total if total else 0.0
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "sysid": self.sysid,
+            "compid": self.compid,
+            "received": self.received,
+            "lost": self.lost,
+            "loss_ratio": self.loss_ratio,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTiming:
+    """Control-loop timing on the host clock, over all steps.
+
+    Attributes:
+        latency_p50_ms, latency_p90_ms, latency_p99_ms, latency_max_ms, latency_mean_ms:
+            state-received-to-setpoint-sent latency [ms] (percentiles by linear
+            interpolation, numpy's default).
+        compute_p50_ms, compute_p99_ms: controller compute time [ms].
+        period_nominal_ms: nominal control period [ms] (1000 / rate from the metadata,
+            else the median setpoint interval, see ``period_source``).
+        period_source: "metadata" or "median".
+        period_mean_ms: mean setpoint interval [ms].
+        jitter_ms: standard deviation of the setpoint interval [ms].
+        jitter_max_ms: largest |interval - nominal period| [ms].
+        missed_periods: setpoint intervals longer than 1.5 nominal periods.
+        longest_interval_ms: longest setpoint interval [ms].
+    """
+
+    latency_p50_ms: float
+    latency_p90_ms: float
+    latency_p99_ms: float
+    latency_max_ms: float
+    latency_mean_ms: float
+    compute_p50_ms: float
+    compute_p99_ms: float
+    period_nominal_ms: float
+    period_source: str
+    period_mean_ms: float
+    jitter_ms: float
+    jitter_max_ms: float
+    missed_periods: int
+    longest_interval_ms: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class RunSeries:
+    """Per-step time series of a run (numpy arrays, one row per step, in step order).
+
+    Attributes:
+        step: step numbers.
+        phase: FlightPhase values (strings).
+        time_s: vehicle time [s].
+        host_s: setpoint-sent host time [s from log start].
+        position_ned_m, reference_ned_m: flown and reference position (N, 3) [m].
+        euler_rad: roll, pitch, yaw of FRD in NED (N, 3) [rad].
+        reference_yaw_rad: reference yaw (N,) [rad].
+        thrust_n: commanded thrust (N,) [N]; torque_frd_nm: commanded torque (N, 3) [N m].
+        limits: Limit bits (N,).
+        latency_ms: state-to-setpoint latency (N,) [ms].
+        setpoint_sent_ns: host wall time of each setpoint (N,) [ns since epoch].
+    """
+
+    step: np.ndarray
+    phase: np.ndarray
+    time_s: np.ndarray
+    host_s: np.ndarray
+    position_ned_m: np.ndarray
+    reference_ned_m: np.ndarray
+    euler_rad: np.ndarray
+    reference_yaw_rad: np.ndarray
+    thrust_n: np.ndarray
+    torque_frd_nm: np.ndarray
+    limits: np.ndarray
+    latency_ms: np.ndarray
+    setpoint_sent_ns: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.step.size)
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Per step: any actuator limit (thrust or torque) clipped the command."""
+        return (self.limits & _SATURATION_MASK) != 0
+
+    @property
+    def tracking(self) -> np.ndarray:
+        """Per step: the step belongs to the tracking phase."""
+        return self.phase == TRACK_PHASE
+
+
+@dataclass(frozen=True)
+class RunAnalysis:
+    """Everything :func:`analyze` found in one log.
+
+    Attributes:
+        path: the log file.
+        metadata: the "run" metadata record (str -> str; JSON blobs left as text).
+        tracking: tracking metrics over the tracking phase after ``settle_s`` (None when
+            the log has no tracking steps).
+        tracking_phase: the phase the tracking statistics use ("track").
+        saturated_total_s: time with an actuator limit active over all steps [s].
+        thrust_max_n: largest commanded thrust in the tracking window [N] (nan if none).
+        torque_max_nm: largest commanded torque norm in the tracking window [N m].
+        timing: loop timing (None without steps).
+        loss: received-frame accounting per MAVLink source.
+        modes: vehicle mode and arming timeline.
+        vehicle: (sysid, compid) whose heartbeats made the timeline, or None.
+        autopilot: MAV_AUTOPILOT of the vehicle's heartbeats, or None.
+        phases: flight-plan phase segments.
+        steps: number of control steps.
+        duration_s: log duration on the host clock [s].
+        messages: total messages in the log.
+        topics: messages per topic.
+        truncated: the file ends inside a record (unfinished or killed recording).
+        corrupt_chunks: chunks that could not be decompressed or parsed.
+        decode_errors: wanted messages whose JSON could not be decoded.
+        nonfinite_steps: steps with a non-finite number in state, reference or command
+            (left out of the tracking statistics).
+        series: per-step time series for plots (not in :meth:`to_dict`).
+        analysis_s: wall time the analysis took [s].
+    """
+
+    path: Path
+    metadata: dict[str, str]
+    tracking: TrackingMetrics | None
+    tracking_phase: str
+    saturated_total_s: float
+    thrust_max_n: float
+    torque_max_nm: float
+    timing: LoopTiming | None
+    loss: tuple[LinkLoss, ...]
+    modes: tuple[ModeSegment, ...]
+    vehicle: tuple[int, int] | None
+    autopilot: int | None
+    phases: tuple[PhaseSegment, ...]
+    steps: int
+    duration_s: float
+    messages: int
+    topics: dict[str, int]
+    truncated: bool
+    corrupt_chunks: int
+    decode_errors: int
+    nonfinite_steps: int
+    series: RunSeries = field(repr=False)
+    analysis_s: float = 0.0
+
+    @property
+    def messages_lost(self) -> int:
+        """Received frames missing from the sequence numbers, all sources."""
+        return sum(s.lost for s in self.loss)
+
+    @property
+    def messages_received(self) -> int:
+        """Received frames, all sources."""
+        return sum(s.received for s in self.loss)
+
+    @property
+    def messages_per_s(self) -> float:
+        """Analysis throughput [messages / s of wall time]."""
+        return self.messages / self.analysis_s if self.analysis_s > 0 else float("nan")
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready metrics (strict JSON: non-finite numbers become null).
+
+        The tracking keys are :meth:`TrackingMetrics.to_dict`'s at the top level
+        (``position_rms_m``, ``position_max_m``, ``axis_rms_m`` [north, east, down],
+        ``axis_max_m``, ``yaw_rms_rad``, ``yaw_max_rad``, ``saturated_s``, ``settle_s``,
+        ``duration_s`` (tracking phase), ``samples``, ``effort_*``), as
+        ``ucfas-mav fly --json`` prints them; loop timing keys (``latency_p50_ms`` ...)
+        are at the top level too.
+        """
+        names = ("position_rms_m", "position_max_m", "axis_rms_m", "axis_max_m", "yaw_rms_rad",
+                 "yaw_max_rad", "saturated_s", "settle_s", "duration_s", "samples",
+                 "effort_thrust_n_rms", "effort_torque_nm_rms")
+        d: dict[str, object] = {"log": str(self.path)}
+        if self.tracking is not None:
+            d.update(self.tracking.to_dict())
+        else:
+            d.update(dict.fromkeys(names))
+        d["tracking_phase"] = self.tracking_phase
+        d["saturated_total_s"] = self.saturated_total_s
+        d["thrust_max_n"] = self.thrust_max_n
+        d["torque_max_nm"] = self.torque_max_nm
+        if self.timing is not None:
+            d.update(self.timing.to_dict())
+        d["messages_received"] = self.messages_received
+        d["messages_lost"] = self.messages_lost
+        total = self.messages_received + self.messages_lost
+        d["loss_ratio"] = self.messages_lost / total if total else 0.0
+        d["loss"] = [s.to_dict() for s in self.loss]
+        d["vehicle"] = list(self.vehicle) if self.vehicle else None
+        d["autopilot"] = self.autopilot
+        d["modes"] = [m.to_dict() for m in self.modes]
+        d["phases"] = [p.to_dict() for p in self.phases]
+        d["steps"] = self.steps
+        d["log_duration_s"] = self.duration_s
+        d["messages"] = self.messages
+        d["topics"] = dict(self.topics)
+        d["truncated"] = self.truncated
+        d["corrupt_chunks"] = self.corrupt_chunks
+        d["decode_errors"] = self.decode_errors
+        d["nonfinite_steps"] = self.nonfinite_steps
+        d["analysis_s"] = self.analysis_s
+        d["metadata"] = dict(self.metadata)
+        return _json_safe(d)  # type: ignore[return-value]
+
+
+# --- vectorised statistics -------------------------------------------------------------
+
+
+def message_loss(sysid: np.ndarray, compid: np.ndarray, seq: np.ndarray) -> tuple[LinkLoss, ...]:
+    """Lost frames per (sysid, compid) from received sequence numbers, in arrival order.
+
+    For each source, every step from one sequence number to the next that is not +1
+    modulo 256 counts ``(seq - previous - 1) mod 256`` lost frames (pymavlink's
+    ``mav_loss``). A duplicate or reordered frame thus counts as a wrap of 255.
+    """
+    sysid = np.asarray(sysid, dtype=np.int64)
+    compid = np.asarray(compid, dtype=np.int64)
+    seq = np.asarray(seq, dtype=np.int64)
+    if sysid.size == 0:
+        return ()
+    key = sysid * 256 + compid
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    s = seq[order]
+    gaps = (s[1:] - s[:-1] - 1) % 256
+    same = k[1:] == k[:-1]
+    gaps = np.where(same, gaps, 0)
+    starts = np.flatnonzero(np.r_[True, ~same])
+    ends = np.r_[starts[1:], k.size]
+    cum = np.r_[0, np.cumsum(gaps)]
+    out = []
+    for a, b in zip(starts, ends):
+        lost = int(cum[b - 1] - cum[a])
+        out.append(LinkLoss(sysid=int(k[a] // 256), compid=int(k[a] % 256), received=int(b - a), lost=lost))
+    return tuple(out)
+
+
+def loop_timing(
+    state_received_ns: np.ndarray,
+    setpoint_sent_ns: np.ndarray,
+    *,
+    compute_s: np.ndarray | None = None,
+    nominal_period_s: float | None = None,
+) -> LoopTiming:
+    """Latency percentiles, setpoint period jitter and missed periods.
+
+    Args:
+        state_received_ns, setpoint_sent_ns: host wall times per step [ns], in step order.
+        compute_s: controller compute time per step [s].
+        nominal_period_s: the control period the run asked for [s]; None: the median
+            setpoint interval.
+    """
+    rx = np.asarray(state_received_ns, dtype=np.int64)
+    tx = np.asarray(setpoint_sent_ns, dtype=np.int64)
+    if rx.size == 0:
+        raise ValueError("no steps")
+    lat_ms = (tx - rx).astype(np.float64) * 1e-6
+    p50, p90, p99 = (float(v) for v in np.percentile(lat_ms, [50.0, 90.0, 99.0]))
+    if compute_s is not None and np.size(compute_s):
+        c50, c99 = (float(v) for v in np.percentile(np.asarray(compute_s, dtype=float) * 1e3, [50.0, 99.0]))
+    else:
+        c50 = c99 = float("nan")
+    intervals_ms = np.diff(tx).astype(np.float64) * 1e-6
+    source = "metadata"
+    if nominal_period_s is None or not (math.isfinite(nominal_period_s) and nominal_period_s > 0):
+        source = "median"
+        nominal_ms = float(np.median(intervals_ms)) if intervals_ms.size else float("nan")
+    else:
+        nominal_ms = nominal_period_s * 1e3
+    if intervals_ms.size:
+        mean_ms = float(intervals_ms.mean())
+        jitter = float(intervals_ms.std())
+        jitter_max = float(np.abs(intervals_ms - nominal_ms).max())
+        missed = int(np.count_nonzero(intervals_ms > MISSED_PERIOD_FACTOR * nominal_ms))
+        longest = float(intervals_ms.max())
+    else:
+        mean_ms = jitter = jitter_max = longest = float("nan")
+        missed = 0
+    return LoopTiming(
+        latency_p50_ms=p50,
+        latency_p90_ms=p90,
+        latency_p99_ms=p99,
+        latency_max_ms=float(lat_ms.max()),
+        latency_mean_ms=float(lat_ms.mean()),
+        compute_p50_ms=c50,
+        compute_p99_ms=c99,
+        period_nominal_ms=nominal_ms,
+        period_source=source,
+        period_mean_ms=mean_ms,
+        jitter_ms=jitter,
+        jitter_max_ms=jitter_max,
+        missed_periods=missed,
+        longest_interval_ms=longest,
+    )
+
+
+def mode_timeline(
+    host_s: np.ndarray,
+    autopilot: int,
+    base_mode: np.ndarray,
+    custom_mode: np.ndarray,
+    system_status: np.ndarray,
+) -> tuple[ModeSegment, ...]:
+    """Segments of constant (mode, armed) from one vehicle's heartbeats, in time order.
+
+    A segment ends where the next one starts, or at its last heartbeat (the last one).
+    """
+    t = np.asarray(host_s, dtype=float)
+    if t.size == 0:
+        return ()
+    bm = np.asarray(base_mode, dtype=np.int64)
+    cm = np.asarray(custom_mode, dtype=np.int64)
+    ss = np.asarray(system_status, dtype=np.int64)
+    armed = (bm & MAV_MODE_FLAG_SAFETY_ARMED) != 0
+    # the mode identity: custom_mode when CUSTOM_MODE_ENABLED, else -1 (unknown)
+    ident = np.where(bm & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, cm, -1 - cm)
+    change = np.r_[True, (ident[1:] != ident[:-1]) | (armed[1:] != armed[:-1])]
+    starts = np.flatnonzero(change)
+    ends = np.r_[starts[1:], t.size]
+    segs = []
+    for i, (a, b) in enumerate(zip(starts, ends)):
+        end_t = float(t[b]) if b < t.size else float(t[b - 1])
+        segs.append(
+            ModeSegment(
+                start_host_s=float(t[a]),
+                end_host_s=end_t,
+                mode=decode_mode(autopilot, int(bm[a]), int(cm[a])),
+                armed=bool(armed[a]),
+                custom_mode=int(cm[a]),
+                base_mode=int(bm[a]),
+                system_status=int(ss[b - 1]) if i == len(starts) - 1 else int(ss[a]),
+                heartbeats=int(b - a),
+            )
+        )
+    return tuple(segs)
+
+
+def phase_segments(
+    step: np.ndarray, phase: np.ndarray, time_s: np.ndarray, host_s: np.ndarray
+) -> tuple[PhaseSegment, ...]:
+    """Runs of consecutive steps with the same phase (arrays in step order)."""
+    ph = np.asarray(phase)
+    if ph.size == 0:
+        return ()
+    change = np.r_[True, ph[1:] != ph[:-1]]
+    starts = np.flatnonzero(change)
+    ends = np.r_[starts[1:], ph.size] - 1
+    return tuple(
+        PhaseSegment(
+            phase=str(ph[a]),
+            first_step=int(step[a]),
+            last_step=int(step[b]),
+            steps=int(b - a + 1),
+            start_time_s=float(time_s[a]),
+            end_time_s=float(time_s[b]),
+            start_host_s=float(host_s[a]),
+            end_host_s=float(host_s[b]),
+        )
+        for a, b in zip(starts, ends)
+    )
+
+
+# --- the MCAP scan ----------------------------------------------------------------------
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_CHANNEL = 0x04
+_OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
+_OP_METADATA = 0x0C
+_OP_DATA_END = 0x0F
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_REC = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+
+
+def _read_str(buf: bytes | mmap.mmap, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    return bytes(buf[pos : pos + n]).decode("utf-8", "replace"), pos + n
+
+
+def _read_map(buf: bytes | mmap.mmap, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    end = pos + n
+    out: dict[str, str] = {}
+    while pos < end:
+        k, pos = _read_str(buf, pos)
+        v, pos = _read_str(buf, pos)
+        out[k] = v
+    return out, end
+
+
+class _Scan:
+    """One pass over an MCAP file, keeping messages of wanted topics chunk by chunk.
+
+    ``sink(topic, log_times, datas)`` is called once per chunk (and once for messages
+    outside chunks) per wanted topic.
+    """
+
+    def __init__(self, wanted: Callable[[str], bool], sink: Callable[[str, list[int], list[bytes]], None]):
+        self.wanted = wanted
+        self.sink = sink
+        self.topics: dict[int, str] = {}
+        self.keep: dict[int, bool] = {}
+        self.counts: dict[int, int] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.messages = 0
+        self.truncated = False
+        self.corrupt_chunks = 0
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self._pending: dict[int, tuple[list[int], list[bytes]]] = {}
+
+    def _channel(self, buf: bytes | mmap.mmap, pos: int) -> None:
+        (cid,) = _U16.unpack_from(buf, pos)
+        topic, _ = _read_str(buf, pos + 4)
+        self.topics[cid] = topic
+        self.keep[cid] = self.wanted(topic)
+
+    def _records(self, buf: bytes | mmap.mmap, pos: int, end: int, top: bool) -> None:
+        """Parse records in buf[pos:end]; ``top``: the file's top level (chunks allowed)."""
+        unpack_rec = _REC.unpack_from
+        unpack_u16 = _U16.unpack_from
+        unpack_u64 = _U64.unpack_from
+        keep = self.keep
+        counts = self.counts
+        pending = self._pending
+        n_msg = 0
+        t_min = None
+        t_max = None
+        while pos + 9 <= end:
+            op, length = unpack_rec(buf, pos)
+            body = pos + 9
+            nxt = body + length
+            if nxt > end:
+                if top:
+                    self.truncated = True
+                    break
+                raise ValueError("record overruns its chunk")
+            if op == _OP_MESSAGE:
+                (cid,) = unpack_u16(buf, body)
+                n_msg += 1
+                counts[cid] = counts.get(cid, 0) + 1
+                k = keep.get(cid)
+                if k or k is None:  # None: channel not seen yet, decide later
+                    (log_time,) = unpack_u64(buf, body + 6)
+                    entry = pending.get(cid)
+                    if entry is None:
+                        entry = pending[cid] = ([], [])
+                    entry[0].append(log_time)
+                    entry[1].append(bytes(buf[body + 22 : nxt]))
+                if top:
+                    (log_time,) = unpack_u64(buf, body + 6)
+                    t_min = log_time if t_min is None else min(t_min, log_time)
+                    t_max = log_time if t_max is None else max(t_max, log_time)
+            elif op == _OP_CHUNK and top:
+                self._chunk(buf, body, nxt)
+            elif op == _OP_CHANNEL:
+                self._channel(buf, body)
+            elif op == _OP_METADATA and top:
+                name, p = _read_str(buf, body)
+                self.metadata[name], _ = _read_map(buf, p)
+            elif op == _OP_DATA_END and top:
+                pos = nxt
+                break
+            pos = nxt
+        self.messages += n_msg
+        if t_min is not None:
+            self._span(t_min, t_max)  # type: ignore[arg-type]
+        if top:
+            self._pos = pos
+
+    def _span(self, t0: int, t1: int) -> None:
+        self.start_ns = t0 if self.start_ns is None else min(self.start_ns, t0)
+        self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
+
+    def _chunk(self, buf: bytes | mmap.mmap, body: int, end: int) -> None:
+        try:
+            t0, t1, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
+            comp, p = _read_str(buf, body + 28)
+            (clen,) = _U64.unpack_from(buf, p)
+            p += 8
+            raw = buf[p : p + clen]
+            if comp == "zstd":
+                import zstandard
+
+                data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+            elif comp == "lz4":
+                import lz4.frame  # type: ignore[import-not-found]
+
+                data = lz4.frame.decompress(raw)
+            elif comp == "":
+                data = bytes(raw)
+            else:
+                raise ValueError(f"unknown compression {comp!r}")
+            if len(data) != usize or (ucrc and zlib.crc32(data) != ucrc):
+                raise ValueError("chunk size or CRC mismatch")
+            before = self.messages
+            self._records(data, 0, len(data), top=False)
+            if self.messages > before:
+                self._span(t0, t1)
+        except Exception:  # a damaged chunk: count it, drop what it held, go on
+            self.corrupt_chunks += 1
+            self._pending.clear()
+            return
+        self.flush()
+
+    def flush(self) -> None:
+        """Hand the messages collected so far to the sink (wanted topics only)."""
+        pending = self._pending
+        if not pending:
+            return
+        for cid, (times, datas) in list(pending.items()):
+            k = self.keep.get(cid)
+            if k is None:
+                continue  # channel record not seen yet (may be in the summary)
+            del pending[cid]
+            if k:
+                self.sink(self.topics[cid], times, datas)
+
+    def run(self, path: Path, progress: Callable[[float, int], None] | None = None) -> None:
+        size = path.stat().st_size
+        if size == 0:
+            raise LogError(f"{path}: empty file")
+        with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            if size < len(_MAGIC) or buf[: len(_MAGIC)] != _MAGIC:
+                raise LogError(f"{path}: not an MCAP file (bad magic)")
+            pos = len(_MAGIC)
+            # walk the top level record by record so progress can be reported
+            self._pos = pos
+            unpack_rec = _REC.unpack_from
+            last = 0.0
+            while self._pos + 9 <= size:
+                op, length = unpack_rec(buf, self._pos)
+                if not 0x01 <= op <= 0x10:
+                    raise LogError(
+                        f"{path}: corrupt MCAP (unknown record opcode {op:#x} at byte {self._pos})"
+                    )
+                nxt = self._pos + 9 + length
+                if nxt > size:
+                    self.truncated = True
+                    break
+                if op == _OP_DATA_END:
+                    self._pos = nxt
+                    # the summary section may hold channel records for orphan messages
+                    if self._pending:
+                        self._summary_channels(buf, nxt, size)
+                    break
+                self._records(buf, self._pos, nxt, top=True)
+                self._pos = nxt
+                if progress is not None:
+                    now = time.monotonic()
+                    if now - last > 0.1:
+                        last = now
+                        progress(self._pos / size, self.messages)
+            self.flush()
+        if progress is not None:
+            progress(1.0, self.messages)
+
+    def _summary_channels(self, buf: mmap.mmap, pos: int, end: int) -> None:
+        while pos + 9 <= end:
+            op, length = _REC.unpack_from(buf, pos)
+            if pos + 9 + length > end:
+                break
+            if op == _OP_CHANNEL:
+                self._channel(buf, pos + 9)
+            pos += 9 + length
+        self.flush()
+
+
+# --- decoding the wanted topics ---------------------------------------------------------
+
+
+def _decode_batch(datas: list[bytes]) -> tuple[list[object], int]:
+    """Decode JSON messages, one ``json.loads`` for the batch; falls back per message."""
+    try:
+        return json.loads(b"[" + b",".join(datas) + b"]"), 0
+    except (ValueError, UnicodeDecodeError):
+        out = []
+        bad = 0
+        for d in datas:
+            try:
+                out.append(json.loads(d))
+            except (ValueError, UnicodeDecodeError):
+                bad += 1
+        return out, bad
+
+
+class _Collector:
+    """Columns of the wanted topics, filled chunk by chunk."""
+
+    def __init__(self) -> None:
+        self.decode_errors = 0
+        # steps
+        self.step: list[int] = []
+        self.phase: list[str] = []
+        self.time_s: list[float] = []
+        self.pos: list[float] = []
+        self.ref: list[float] = []
+        self.euler: list[float] = []
+        self.ref_yaw: list[float] = []
+        self.thrust: list[float] = []
+        self.torque: list[float] = []
+        self.limits: list[int] = []
+        self.rx_ns: list[int] = []
+        self.tx_ns: list[int] = []
+        self.compute_s: list[float] = []
+        # rx frames
+        self.raw_sysid: list[int] = []
+        self.raw_compid: list[int] = []
+        self.raw_seq: list[int] = []
+        # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
+        self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
+
+    def __call__(self, topic: str, log_times: list[int], datas: list[bytes]) -> None:
+        msgs, bad = _decode_batch(datas)
+        self.decode_errors += bad
+        if topic == STEP_TOPIC:
+            self._steps(msgs)
+        elif topic == RAW_TOPIC:
+            self._raw(msgs)
+        elif bad == 0:
+            self._heartbeats(log_times, msgs)
+        else:  # cannot pair log times with messages after a decode failure: decode one by one
+            for t, d in zip(log_times, datas):
+                try:
+                    one = json.loads(d)
+                except (ValueError, UnicodeDecodeError):
+                    continue
+                self._heartbeats([t], [one])
+
+    def _steps(self, msgs: Iterable[object]) -> None:
+        step, phase, time_s = self.step.append, self.phase.append, self.time_s.append
+        pos, ref, euler = self.pos.extend, self.ref.extend, self.euler.extend
+        ref_yaw, thrust, torque = self.ref_yaw.append, self.thrust.append, self.torque.extend
+        limits, rx_ns, tx_ns = self.limits.append, self.rx_ns.append, self.tx_ns.append
+        comp = self.compute_s.append
+        for m in msgs:
+            try:
+                st = m["state"]  # type: ignore[index]
+                rf = m["reference"]  # type: ignore[index]
+                cmd = m["command"]  # type: ignore[index]
+                tm = m["timing"]  # type: ignore[index]
+                row = (
+                    int(m["step"]), str(m["phase"]), float(st["time_s"]),  # type: ignore[index]
+                    st["position_ned_m"], rf["position_ned_m"], st["euler_rad"], float(rf["yaw_rad"]),
+                    float(cmd["thrust_n"]), cmd["torque_frd_nm"], int(m["limits"]),  # type: ignore[index]
+                    int(tm["state_received_ns"]), int(tm["setpoint_sent_ns"]), float(tm["compute_s"]),
+                )
+                if len(row[3]) != 3 or len(row[4]) != 3 or len(row[5]) != 3 or len(row[8]) != 3:
+                    raise ValueError("vector of wrong length")
+            except (KeyError, TypeError, ValueError):
+                self.decode_errors += 1
+                continue
+            step(row[0])
+            phase(row[1])
+            time_s(row[2])
+            pos(row[3])
+            ref(row[4])
+            euler(row[5])
+            ref_yaw(row[6])
+            thrust(row[7])
+            torque(row[8])
+            limits(row[9])
+            rx_ns(row[10])
+            tx_ns(row[11])
+            comp(row[12])
+
+    def _raw(self, msgs: Iterable[object]) -> None:
+        for m in msgs:
+            try:
+                if m["dir"] != "rx":  # type: ignore[index]
+                    continue
+                s, c, q = int(m["sysid"]), int(m["compid"]), int(m["seq"])  # type: ignore[index]
+            except (KeyError, TypeError, ValueError):
+                self.decode_errors += 1
+                continue
+            if s == 0 and c == 0:  # the recorder could not parse the frame's header
+                continue
+            self.raw_sysid.append(s)
+            self.raw_compid.append(c)
+            self.raw_seq.append(q)
+
+    def _heartbeats(self, log_times: list[int], msgs: list[object]) -> None:
+        for t, m in zip(log_times, msgs):
+            try:
+                row = (
+                    int(t), int(m["_sysid"]), int(m["_compid"]), int(m["type"]),  # type: ignore[index]
+                    int(m["autopilot"]), int(m["base_mode"]), int(m["custom_mode"]),  # type: ignore[index]
+                    int(m["system_status"]),  # type: ignore[index]
+                )
+            except (KeyError, TypeError, ValueError):
+                self.decode_errors += 1
+                continue
+            self.heartbeats.append(row)
+
+
+def _wanted(topic: str) -> bool:
+    return topic in (STEP_TOPIC, RAW_TOPIC) or topic in HEARTBEAT_TOPICS
+
+
+def _nominal_period_s(metadata: dict[str, str]) -> float | None:
+    """The control period the run asked for, from the "run" metadata, or None."""
+    for key in ("rate_hz", "control_rate_hz", "rate"):
+        raw = metadata.get(key)
+        if raw is None:
+            continue
+        try:
+            rate = float(json.loads(raw)) if not isinstance(raw, (int, float)) else float(raw)
+        except (ValueError, TypeError):
+            continue
+        if math.isfinite(rate) and rate > 0:
+            return 1.0 / rate
+    return None
+
+
+def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | None, int | None, np.ndarray]:
+    """Pick the vehicle among heartbeat sources: a real autopilot, not a GCS/companion.
+
+    Returns (sysid, compid), its autopilot, and its rows (array, log time order).
+    """
+    if not rows:
+        return None, None, np.zeros((0, 8), dtype=np.int64)
+    arr = np.array(rows, dtype=np.int64)
+    is_vehicle = (arr[:, 4] != MAV_AUTOPILOT_INVALID) & ~np.isin(arr[:, 3], list(_NON_VEHICLE_TYPES))
+    cand = arr[is_vehicle]
+    if cand.size == 0:
+        return None, None, np.zeros((0, 8), dtype=np.int64)
+    keys, counts = np.unique(cand[:, 1] * 256 + cand[:, 2], return_counts=True)
+    best = int(keys[np.argmax(counts)])
+    sel = cand[(cand[:, 1] * 256 + cand[:, 2]) == best]
+    sel = sel[np.argsort(sel[:, 0], kind="stable")]
+    autopilot = int(np.bincount(sel[:, 4]).argmax())
+    return (best // 256, best % 256), autopilot, sel
+
+
+def _series(c: _Collector, origin_ns: int) -> RunSeries:
+    n = len(c.step)
+    step = np.array(c.step, dtype=np.int64)
+    order = np.argsort(step, kind="stable")
+
+    def vec(values: list[float]) -> np.ndarray:
+        return np.array(values, dtype=float).reshape(n, 3)[order]
+
+    def col(values: list, dtype: object = float) -> np.ndarray:
+        return np.array(values, dtype=dtype)[order]
+
+    tx_ns = col(c.tx_ns, np.int64)
+    rx_ns = col(c.rx_ns, np.int64)
+    return RunSeries(
+        step=step[order],
+        phase=col(c.phase, object).astype(str) if n else np.zeros(0, dtype=str),
+        time_s=col(c.time_s),
+        host_s=(tx_ns - origin_ns).astype(float) * 1e-9,
+        position_ned_m=vec(c.pos),
+        reference_ned_m=vec(c.ref),
+        euler_rad=vec(c.euler),
+        reference_yaw_rad=col(c.ref_yaw),
+        thrust_n=col(c.thrust),
+        torque_frd_nm=vec(c.torque),
+        limits=col(c.limits, np.int64),
+        latency_ms=(tx_ns - rx_ns).astype(float) * 1e-6,
+        setpoint_sent_ns=tx_ns,
+    )
+
+
+def analyze(
+    path: str | os.PathLike[str],
+    *,
+    settle_s: float = DEFAULT_SETTLE_S,
+    progress: Callable[[float, int], None] | None = None,
+) -> RunAnalysis:
+    """Analyse one recorded run.
+
+    Args:
+        path: MCAP log written by :class:`ucfas_mav.recorder.Recorder`.
+        settle_s: vehicle time after the first tracking step excluded from the tracking
+            error statistics [s].
+        progress: called now and then during the scan with (fraction of the file read,
+            messages so far).
+
+    Raises:
+        LogError: missing, empty, non-MCAP or unreadable file.
+    """
+    t_start = time.perf_counter()
+    p = Path(path)
+    if not p.exists():
+        raise LogError(f"{p}: no such file")
+    if not p.is_file():
+        raise LogError(f"{p}: not a file")
+    if not (math.isfinite(settle_s) and settle_s >= 0):
+        raise ValueError(f"settle_s must be finite and >= 0, got {settle_s}")
+    collector = _Collector()
+    scan = _Scan(_wanted, collector)
+    try:
+        scan.run(p, progress)
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    except ValueError as exc:  # mmap of a 0-byte file, etc.
+        raise LogError(f"{p}: unreadable: {exc}") from exc
+    if scan.messages == 0:
+        if scan.corrupt_chunks:
+            raise LogError(f"{p}: corrupt MCAP ({scan.corrupt_chunks} unreadable chunks, no messages)")
+        if scan.truncated:
+            raise LogError(f"{p}: truncated MCAP with no complete message")
+        raise LogError(f"{p}: the log holds no messages")
+    metadata = scan.metadata.get("run", {})
+    origin = scan.start_ns or 0
+    duration = ((scan.end_ns or 0) - origin) * 1e-9
+    series = _series(collector, origin)
+
+    tracking = None
+    thrust_max = torque_max = float("nan")
+    finite = (
+        np.isfinite(series.time_s)
+        & np.isfinite(series.position_ned_m).all(axis=1)
+        & np.isfinite(series.reference_ned_m).all(axis=1)
+        & np.isfinite(series.euler_rad[:, 2])
+        & np.isfinite(series.reference_yaw_rad)
+        & np.isfinite(series.thrust_n)
+        & np.isfinite(series.torque_frd_nm).all(axis=1)
+    )
+    track = series.tracking & finite
+    if track.any():
+        tracking = tracking_metrics(
+            series.time_s[track],
+            series.position_ned_m[track],
+            series.reference_ned_m[track],
+            series.euler_rad[track, 2],
+            series.reference_yaw_rad[track],
+            saturated=series.saturated[track],
+            thrust_n=series.thrust_n[track],
+            torque_frd_nm=series.torque_frd_nm[track],
+            settle_s=settle_s,
+        )
+        t_track = series.time_s[track]
+        window = t_track >= t_track[0] + tracking.settle_s
+        thrust_max = float(np.abs(series.thrust_n[track][window]).max())
+        torque_max = float(np.linalg.norm(series.torque_frd_nm[track][window], axis=1).max())
+    sat_total = 0.0
+    if len(series) > 1:
+        dt = np.diff(series.time_s, append=series.time_s[-1])
+        sat_total = float(np.sum(dt[series.saturated]))
+    timing = None
+    if len(series):
+        timing = loop_timing(
+            np.array(collector.rx_ns, dtype=np.int64)[np.argsort(collector.step, kind="stable")],
+            series.setpoint_sent_ns,
+            compute_s=np.array(collector.compute_s)[np.argsort(collector.step, kind="stable")],
+            nominal_period_s=_nominal_period_s(metadata),
+        )
+    loss = message_loss(
+        np.array(collector.raw_sysid, dtype=np.int64),
+        np.array(collector.raw_compid, dtype=np.int64),
+        np.array(collector.raw_seq, dtype=np.int64),
+    )
+    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
+    modes = ()
+    if len(hb):
+        modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7])
+    phases = phase_segments(series.step, series.phase, series.time_s, series.host_s)
+    topics = {scan.topics.get(cid, f"<channel {cid}>"): n for cid, n in sorted(scan.counts.items())}
+    return RunAnalysis(
+        path=p,
+        metadata=dict(metadata),
+        tracking=tracking,
+        tracking_phase=TRACK_PHASE,
+        saturated_total_s=sat_total,
+        thrust_max_n=thrust_max,
+        torque_max_nm=torque_max,
+        timing=timing,
+        loss=loss,
+        modes=modes,
+        vehicle=vehicle,
+        autopilot=autopilot,
+        phases=phases,
+        steps=len(series),
+        duration_s=duration,
+        messages=scan.messages,
+        topics=topics,
+        truncated=scan.truncated,
+        corrupt_chunks=scan.corrupt_chunks,
+        decode_errors=collector.decode_errors,
+        nonfinite_steps=int(np.count_nonzero(~finite)),
+        series=series,
+        analysis_s=time.perf_counter() - t_start,
+    )
+
+
+def iter_analyses(
+    paths: Iterable[str | os.PathLike[str]], *, settle_s: float = DEFAULT_SETTLE_S
+) -> Iterator[RunAnalysis]:
+    """Analyse several logs in turn (raises :class:`LogError` at the first bad one)."""
+    for p in paths:
+        yield analyze(p, settle_s=settle_s)

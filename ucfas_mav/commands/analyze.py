@@ -1,0 +1,140 @@
+"""``ucfas-mav analyze LOG [LOG ...]``: metrics, plots and an HTML report of recorded runs.
+
+One log: a summary table on stdout (``--json``: one JSON object), PNGs and
+``report.html`` in ``<log stem>_report/`` next to the log (or ``--out DIR``). Several
+logs: the runs side by side (``--json``: a list of objects), one report per run and a
+comparison plot and page (``comparison.png``, ``comparison.html``) in ``--out DIR``
+(default ``comparison_report/`` next to the first log), each run's report in
+``DIR/<stem>_report/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from ucfas_mav.metrics import DEFAULT_SETTLE_S
+
+
+class ProgressLine:
+    """A single updating progress line ("\\r"-rewritten) on a stream (stderr)."""
+
+    def __init__(self, name: str, stream: TextIO | None = None) -> None:
+        self.name = name
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.perf_counter()
+        self._width = 0
+        self._shown = False
+
+    def __call__(self, fraction: float, messages: int) -> None:
+        elapsed = time.perf_counter() - self.t0
+        rate = messages / elapsed if elapsed > 0 else 0.0
+        text = f"analyze {self.name}: {100.0 * fraction:5.1f} %  {messages} messages  {rate:,.0f} msg/s"
+        pad = " " * max(0, self._width - len(text))
+        self._width = len(text)
+        self.stream.write("\r" + text + pad)
+        self.stream.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        if self._shown:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._shown = False
+
+
+def _settle(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``analyze`` sub-command."""
+    p = subparsers.add_parser(
+        "analyze",
+        help="metrics, plots and an HTML report of recorded runs (MCAP logs)",
+        description=(
+            "Analyse recorded runs: tracking error per axis and 3-D (RMS and max over the tracking "
+            "phase after --settle seconds), yaw error, saturation time, control effort, loop timing "
+            "(latency percentiles, jitter, missed periods), message loss from MAVLink sequence "
+            "numbers, the vehicle's mode and arming timeline. Writes PNG plots and a self-contained "
+            "HTML report. Two or more logs are compared side by side."
+        ),
+    )
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="MCAP log(s) written by the recorder")
+    p.add_argument("--settle", type=_settle, default=DEFAULT_SETTLE_S, metavar="S",
+                   help=f"seconds of the tracking phase excluded from the error statistics "
+                        f"(default {DEFAULT_SETTLE_S:g})")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="report directory (default: <log stem>_report/ next to the log; several logs: "
+                        "comparison_report/ next to the first)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON (a list for several logs)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNGs (the HTML report has tables only)")
+    p.add_argument("--progress", action="store_true",
+                   help="show a progress line on stderr (default: only when stderr is a terminal)")
+    p.set_defaults(func=run)
+
+
+def _error(text: str) -> int:
+    print(f"error: {text}", file=sys.stderr)
+    return 1
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``ucfas-mav analyze``; returns the exit code (0 ok, 1 a bad log or unwritable output)."""
+    from ucfas_mav.analysis import LogError, analyze
+    from ucfas_mav.report import default_report_dir, summary_table, write_comparison, write_report
+
+    logs: list[Path] = list(args.logs)
+    show_progress = bool(args.progress) or sys.stderr.isatty()
+    analyses = []
+    for path in logs:
+        progress = ProgressLine(path.name) if show_progress else None
+        try:
+            analyses.append(analyze(path, settle_s=args.settle, progress=progress))
+        except LogError as exc:
+            return _error(str(exc))
+        finally:
+            if progress is not None:
+                progress.close()
+
+    notes: list[str] = []
+    try:
+        if len(analyses) == 1:
+            out = args.out if args.out is not None else default_report_dir(analyses[0].path)
+            files = write_report(analyses[0], out, plots=not args.no_plots)
+            notes.append(f"report: {files.html}")
+        else:
+            out = args.out if args.out is not None else logs[0].with_name("comparison_report")
+            stems = [a.path.stem for a in analyses]
+            for i, a in enumerate(analyses):
+                unique = stems.count(a.path.stem) == 1
+                name = f"{a.path.stem}_report" if unique else f"{i}_{a.path.stem}_report"
+                files = write_report(a, out / name, plots=not args.no_plots)
+                notes.append(f"report: {files.html}")
+            files = write_comparison(analyses, out, plots=not args.no_plots)
+            notes.append(f"comparison: {files.html}")
+    except OSError as exc:
+        return _error(f"cannot write the report: {exc.strerror or exc}"
+                      + (f": {exc.filename}" if getattr(exc, "filename", None) else ""))
+
+    if args.json:
+        dicts = [a.to_dict() for a in analyses]
+        print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=1, allow_nan=False))
+        for note in notes:
+            print(note, file=sys.stderr)
+    else:
+        print(summary_table(analyses))
+        for note in notes:
+            print(note)
+    return 0
