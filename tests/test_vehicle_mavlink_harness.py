@@ -254,6 +254,62 @@ class Client:
         self.conn.write(data)
 
 
+class Lockstep:
+    """Drive a ``--lockstep`` vehicle: one setpoint, then wait for the state group it answers with."""
+
+    def __init__(self, client: Client, period_ms: int = 4) -> None:
+        self.c = client
+        self.period_ms = period_ms
+        self.t_ms: int | None = None
+        #: Every message received while stepping (in order).
+        self.received: list[M.MAVLink_message] = []
+
+    def _group(self, t_ms: int | None, timeout_s: float = 3.0) -> tuple[M.MAVLink_message, M.MAVLink_message]:
+        att = lpn = None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.c.recv(deadline - time.monotonic())
+            if m is None:
+                continue
+            self.received.append(m)
+            typ = m.get_type()
+            if typ == "ATTITUDE" and (t_ms is None or m.time_boot_ms == t_ms):
+                att = m
+            elif typ == "LOCAL_POSITION_NED" and (t_ms is None or m.time_boot_ms == t_ms):
+                lpn = m
+            if att is not None and lpn is not None and att.time_boot_ms == lpn.time_boot_ms:
+                self.t_ms = att.time_boot_ms
+                return att, lpn
+        raise TimeoutError(f"no state group for t={t_ms} ms")
+
+    def start(self) -> tuple[M.MAVLink_message, M.MAVLink_message]:
+        """Say hello, ask for LOCAL_POSITION_NED every period, return the initial state group."""
+        self.c.hello()
+        att, lpn = self._group(0)
+        ack = self.c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                             self.period_ms * 1000)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        return att, lpn
+
+    def step(self, send: Callable[[], None]) -> tuple[M.MAVLink_message, M.MAVLink_message]:
+        assert self.t_ms is not None, "start() first"
+        send()
+        return self._group(self.t_ms + self.period_ms)
+
+    def actuator(self, roll: float, pitch: float, yaw: float, throttle: float):
+        return self.step(lambda: self.c.actuator(roll, pitch, yaw, throttle))
+
+    def run(self, n: int, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0, throttle: float = 0.0):
+        """``n`` actuator periods; returns the list of state groups."""
+        return [self.actuator(roll, pitch, yaw, throttle) for _ in range(n)]
+
+    def offboard_and_arm(self) -> None:
+        """Stream 1.04 s of idle setpoints, switch to OFFBOARD, arm (asserting each ACK)."""
+        self.run(260)
+        assert self.c.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        assert self.c.arm() == M.MAV_RESULT_ACCEPTED
+
+
 def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
