@@ -519,8 +519,7 @@ class PositionController:
             ax *= k
             ay *= k
         grav = self.gravity_mps2
-        # Never ask for more downward acceleration than gravity minus the minimum thrust gives.
-        # Thrust direction from the horizontal demand (vertical demand sets the magnitude).
+        # Thrust direction from the horizontal demand (the vertical demand sets the magnitude).
         bz = (-ax, -ay, grav)
         n = math.sqrt(bz[0] * bz[0] + bz[1] * bz[1] + bz[2] * bz[2])
         bz = (bz[0] / n, bz[1] / n, bz[2] / n)
@@ -541,12 +540,16 @@ class PositionController:
         # Integrator with anti-windup: vertical stops when thrust saturates in the error's way.
         if not ((sat_z < 0 and ez > 0.0) or (sat_z > 0 and ez < 0.0)):
             ii[2] = _clamp(ii[2] + g.vel_i_z * ez * dt_s, -grav, grav)
-        # Horizontal: tracking anti-windup on the produced horizontal acceleration.
+        # Horizontal: tracking anti-windup (PX4, Rundqwist 1990), active only when the produced
+        # horizontal acceleration falls short of the demand (tilt or thrust limit).
         a_prod_x = -thrust * bz[0] / self.mass_kg
         a_prod_y = -thrust * bz[1] / self.mass_kg
-        arw = 2.0 / g.vel_p_xy if g.vel_p_xy > 0 else 0.0
-        ex_l = ex - arw * (ax - a_prod_x)
-        ey_l = ey - arw * (ay - a_prod_y)
+        if ax * ax + ay * ay > a_prod_x * a_prod_x + a_prod_y * a_prod_y:
+            arw = 2.0 / g.vel_p_xy if g.vel_p_xy > 0 else 0.0
+            ex_l = ex - arw * (ax - a_prod_x)
+            ey_l = ey - arw * (ay - a_prod_y)
+        else:
+            ex_l, ey_l = ex, ey
         lim_xy = g.acc_max_xy_mps2
         ii[0] = _clamp(ii[0] + g.vel_i_xy * ex_l * dt_s, -lim_xy, lim_xy)
         ii[1] = _clamp(ii[1] + g.vel_i_xy * ey_l * dt_s, -lim_xy, lim_xy)

@@ -69,8 +69,10 @@ class Plant:
         "_force_ned",
         "_g",
         "_m",
+        "_meas",
         "_on_ground",
         "_seed",
+        "_snap",
         "_thrust",
         "_time_s",
         "_torque",
@@ -160,6 +162,8 @@ class Plant:
         self._thrust, t1, t2, t3 = self.rotors.produced()
         self._torque = (t1, t2, t3)
         self._force_ned = _ZERO
+        self._snap: PlantState | None = None
+        self._meas: PlantState | None = None
 
     # --- dynamics ----------------------------------------------------------------------
 
@@ -171,6 +175,7 @@ class Plant:
         """
         if not (dt_s > 0.0 and dt_s < 1.0):
             raise ValueError(f"Plant.step: dt_s must be in (0, 1) s, got {dt_s!r}")
+        self._snap = self._meas = None
         tx, ty, tz = torque_cmd_frd_nm
         thrust = thrust_cmd_n
         chk = thrust + tx + ty + tz
@@ -264,41 +269,48 @@ class Plant:
         """True body rates in FRD [rad/s]."""
         return self._body.state.rates_frd_radps
 
-    @property
-    def acceleration_ned_mps2(self) -> Vec3:
-        """Acceleration of the centre of mass in NED [m/s^2] now (thrust held, drag at the current
-        velocity and wind); zero while resting on the ground."""
+    def _accel_and_specific_force(self) -> tuple[Vec3, Vec3]:
+        """(acceleration NED [m/s^2], specific force FRD [m/s^2]) now: thrust held, drag at the
+        current velocity and wind. Resting on the ground: (0, 0, 0) and (0, 0, -g)."""
         if self._on_ground:
-            return _ZERO
+            return _ZERO, (0.0, 0.0, -self._g)
         st = self._body.state
         w, x, y, z = st.quat_frd_to_ned
         inv_m = 1.0 / self._m
         T = self._thrust
         c = self._c_drag
-        vx, vy, vz = st.velocity_ned_mps
-        wn, we, wd = self.wind.wind_ned_mps
-        fx, fy, fz = -c * (vx - wn), -c * (vy - we), -c * (vz - wd)
-        return (
+        if c > 0.0:
+            vx, vy, vz = st.velocity_ned_mps
+            wn, we, wd = self.wind.wind_ned_mps
+            fx, fy, fz = -c * (vx - wn), -c * (vy - we), -c * (vz - wd)
+        else:
+            fx = fy = fz = 0.0
+        acc = (
             (-T * 2.0 * (x * z + w * y) + fx) * inv_m,
             (-T * 2.0 * (y * z - w * x) + fy) * inv_m,
             (-T * (1.0 - 2.0 * (x * x + y * y)) + fz) * inv_m + self._g,
         )
+        # Specific force R^T (a - g e_z) = R^T F_ext / m - (0, 0, T / m); R^T via the conjugate.
+        tx = 2.0 * (-y * fz + z * fy)
+        ty = 2.0 * (-z * fx + x * fz)
+        tz = 2.0 * (-x * fy + y * fx)
+        sf = (
+            (fx + w * tx + (-y * tz + z * ty)) * inv_m,
+            (fy + w * ty + (-z * tx + x * tz)) * inv_m,
+            (fz + w * tz + (-x * ty + y * tx)) * inv_m - T * inv_m,
+        )
+        return acc, sf
+
+    @property
+    def acceleration_ned_mps2(self) -> Vec3:
+        """Acceleration of the centre of mass in NED [m/s^2] now (thrust held, drag at the current
+        velocity and wind); zero while resting on the ground."""
+        return self._accel_and_specific_force()[0]
 
     @property
     def specific_force_frd_mps2(self) -> Vec3:
         """Accelerometer reading, R^T (a - g e_z), in FRD [m/s^2]; (0, 0, -g) at rest, level."""
-        ax, ay, az = self.acceleration_ned_mps2
-        az -= self._g
-        w, x, y, z = self._body.state.quat_frd_to_ned
-        # Rotate NED -> FRD with the conjugate quaternion.
-        tx = 2.0 * (-y * az + z * ay)
-        ty = 2.0 * (-z * ax + x * az)
-        tz = 2.0 * (-x * ay + y * ax)
-        return (
-            ax + w * tx + (-y * tz + z * ty),
-            ay + w * ty + (-z * tx + x * tz),
-            az + w * tz + (-x * ty + y * tx),
-        )
+        return self._accel_and_specific_force()[1]
 
     @property
     def rotor_speeds_radps(self) -> tuple[float, float, float, float]:
@@ -349,20 +361,27 @@ class Plant:
         return 0.5 * self._m * (vx * vx + vy * vy + vz * vz) + 0.5 * (jx * p * p + jy * q * q + jz * r * r)
 
     def state(self) -> PlantState:
-        """Snapshot of the true state."""
+        """Snapshot of the true state (built once per step, then shared: it is immutable)."""
+        snap = self._snap
+        if snap is not None:
+            return snap
         st = self._body.state
-        return PlantState(
-            time_s=self._time_s,
-            position_ned_m=st.position_ned_m,
-            velocity_ned_mps=st.velocity_ned_mps,
-            quat_frd_to_ned=st.quat_frd_to_ned,
-            euler_rad=quat_to_euler_zyx(st.quat_frd_to_ned),
-            rates_frd_radps=st.rates_frd_radps,
-            acceleration_ned_mps2=self.acceleration_ned_mps2,
-            specific_force_frd_mps2=self.specific_force_frd_mps2,
-            on_ground=self._on_ground,
-        )
+        q = st.quat_frd_to_ned
+        w, x, y, z = q
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        sp = 2.0 * (w * y - z * x)
+        pitch = math.asin(-1.0 if sp < -1.0 else (1.0 if sp > 1.0 else sp))
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        acc, sf = self._accel_and_specific_force()
+        snap = PlantState(self._time_s, st.position_ned_m, st.velocity_ned_mps, q, (roll, pitch, yaw),
+                          st.rates_frd_radps, acc, sf, self._on_ground)
+        self._snap = snap
+        return snap
 
     def measured(self) -> PlantState:
-        """Snapshot as the sensors see it (seeded noise; the true state when noise is off)."""
-        return self.sensors.measure(self.state())
+        """Snapshot as the sensors see it: seeded noise (one sample per physics step, repeated
+        calls within a step return the same sample); the true state when noise is off."""
+        meas = self._meas
+        if meas is None:
+            meas = self._meas = self.sensors.measure(self.state())
+        return meas

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from sim_vehicle.config import VehicleConfig
 from ucfas_mav.frames import quat_to_euler_zyx
@@ -20,9 +20,9 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class PlantState:
-    """A snapshot of the vehicle (SI units).
+class PlantState(NamedTuple):
+    """An immutable snapshot of the vehicle (SI units). A NamedTuple: building one costs well
+    under a microsecond (a frozen dataclass costs several), which matters at 1 kHz.
 
     Attributes:
         time_s: plant time since reset [s].

@@ -183,19 +183,27 @@ def test_measured_state_is_seeded_noise_around_the_truth() -> None:
     p = Plant(cfg, seed=9)
     p.reset((0.0, 0.0, -3.0))
     truth = p.state()
-    samples = [p.measured() for _ in range(4000)]
+    first = p.measured()
+    assert p.measured() is first  # one sensor sample per physics step
     assert p.state() == truth  # measuring never touches the truth
+    samples, truths = [], []
+    for _ in range(4000):
+        p.step(DT, cfg.weight_n, (0.0, 0.0, 0.0))
+        samples.append(p.measured())
+        truths.append(p.state())
+    p.reset((0.0, 0.0, -3.0))
+    assert p.measured() == first  # same seed, same noise
     for axis in range(3):
-        xs = [s.position_ned_m[axis] - truth.position_ned_m[axis] for s in samples]
+        xs = [s.position_ned_m[axis] - t.position_ned_m[axis] for s, t in zip(samples, truths)]
         mean = sum(xs) / len(xs)
         std = math.sqrt(sum((x - mean) ** 2 for x in xs) / len(xs))
         assert abs(mean) < 4 * cfg.position_noise_std_m / math.sqrt(len(xs))
         assert std == pytest.approx(cfg.position_noise_std_m, rel=0.06)
-        rs = [s.rates_frd_radps[axis] for s in samples]
+        rs = [s.rates_frd_radps[axis] - t.rates_frd_radps[axis] for s, t in zip(samples, truths)]
         mean_r = sum(rs) / len(rs)
         assert mean_r == pytest.approx(p.sensors.rates_bias_frd_radps[axis], abs=4 * cfg.rates_noise_std_radps
                                        / math.sqrt(len(rs)))
-    angles = [s.euler_rad[0] for s in samples]
+    angles = [s.euler_rad[0] - t.euler_rad[0] for s, t in zip(samples, truths)]
     std_roll = math.sqrt(sum(a * a for a in angles) / len(angles))
     assert std_roll == pytest.approx(cfg.attitude_noise_std_rad, rel=0.08)
     # Exact sensors: measured() is the truth.
