@@ -367,6 +367,11 @@ class PositionGains:
         tilt_max_rad: maximum tilt of the thrust axis [rad] (MPC_TILTMAX_AIR).
         thrust_min_frac, thrust_max_frac: collective thrust limits as fractions of the
             vehicle's max thrust (MPC_THR_MIN, MPC_THR_MAX).
+        decouple_horizontal_vertical: MPC_ACC_DECOUPLE (PX4 default on): the tilt ignores
+            the vertical acceleration demand (body z from (-a_x, -a_y, g)), so a climb does
+            not change the tilt; off, body z is along (-a_x, -a_y, g - a_z) and the produced
+            acceleration equals the demand exactly (the z specific force floored at 0.1 g so
+            the thrust never points down).
     """
 
     pos_p_xy: float = 0.95
@@ -384,6 +389,7 @@ class PositionGains:
     tilt_max_rad: float = math.radians(45.0)
     thrust_min_frac: float = 0.12
     thrust_max_frac: float = 1.0
+    decouple_horizontal_vertical: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -520,7 +526,8 @@ class PositionController:
             ay *= k
         grav = self.gravity_mps2
         # Thrust direction from the horizontal demand (the vertical demand sets the magnitude).
-        bz = (-ax, -ay, grav)
+        zf = grav if g.decouple_horizontal_vertical else max(grav - az, 0.1 * grav)
+        bz = (-ax, -ay, zf)
         n = math.sqrt(bz[0] * bz[0] + bz[1] * bz[1] + bz[2] * bz[2])
         bz = (bz[0] / n, bz[1] / n, bz[2] / n)
         cos_max = math.cos(g.tilt_max_rad)

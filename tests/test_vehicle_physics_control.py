@@ -164,6 +164,25 @@ def test_attitude_controller_signs_and_yaw_weight() -> None:
     assert all(math.isfinite(v) for v in r) and max(abs(v) for v in r) > 0.5
 
 
+@pytest.mark.parametrize("decouple", [True, False])
+def test_acceleration_setpoint_to_thrust_vector(decouple: bool) -> None:
+    """The vertical demand is met exactly; horizontal exactly when coupled (PX4 decoupled: x (g - a_z)/g)."""
+    from sim_vehicle.flight_control import PositionGains
+
+    gains = PositionGains(vel_i_xy=0.0, vel_i_z=0.0, vel_d_xy=0.0, decouple_horizontal_vertical=decouple)
+    pc = PositionController.for_vehicle(CFG, gains)
+    acc = (0.8, -0.5, -1.5)  # NED acceleration feed-forward, climbing
+    sp = PositionSetpoint((0.0, 0.0, -1.0), acceleration_ned_mps2=acc)
+    out = pc.compute(0.004, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), sp, acceleration_ned_mps2=(0.0, 0.0, 0.0))
+    assert out.acceleration_sp_ned_mps2 == pytest.approx(acc, abs=1e-12)
+    # What the vehicle would accelerate at with this attitude and thrust.
+    f = quat_rotate(out.quat_frd_to_ned, (0.0, 0.0, -out.thrust_n))
+    a = (f[0] / CFG.mass_kg, f[1] / CFG.mass_kg, f[2] / CFG.mass_kg + CFG.gravity_mps2)
+    assert a[2] == pytest.approx(acc[2], abs=1e-12)
+    k = 1.0 if not decouple else (CFG.gravity_mps2 - acc[2]) / CFG.gravity_mps2
+    assert a[:2] == pytest.approx((k * acc[0], k * acc[1]), abs=1e-12)
+
+
 def _fly(p: Plant, fc: FlightController, sp: PositionSetpoint, seconds: float,
          trace: list | None = None) -> None:
     for _ in range(round(seconds / DT_CTRL)):
