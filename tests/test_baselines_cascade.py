@@ -7,10 +7,11 @@ import random
 
 import numpy as np
 import pytest
+from test_baselines_geometric import closed_loop_jacobian
 
 from sim_vehicle.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.baselines.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
-from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
+from ucfas_mav.frames import quat_to_euler_zyx
 from ucfas_mav.params import VehicleParams
 from ucfas_mav.types import Limit, ReferenceSample, VehicleState
 
@@ -73,61 +74,30 @@ def test_gains_realise_the_requested_characteristic_polynomials() -> None:
     assert again.gains == g and again.params == PARAMS
 
 
-def _expm_hat(d: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(d))
-    k = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
-    if th < 1e-15:
-        return np.eye(3) + k
-    return np.eye(3) + math.sin(th) / th * k + (1 - math.cos(th)) / th**2 * k @ k
+def _integrator_jacobian(ctl: CascadeController, ref: ReferenceSample) -> np.ndarray:
+    """Closed-loop Jacobian at hover with the velocity integrator as three more states.
 
-
-def _euler_from_matrix(r: np.ndarray) -> tuple[float, float, float]:
-    return (
-        math.atan2(r[2, 1], r[2, 2]),
-        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
-        math.atan2(r[1, 0], r[0, 0]),
-    )
-
-
-def _closed_loop_jacobian(ctl: CascadeController, ref: ReferenceSample, eps: float = 1e-6) -> np.ndarray:
-    """Continuous-time closed-loop Jacobian at hover.
-
-    State: position, velocity, body rotation vector, rates (the plant), then the velocity
-    integrator, whose derivative is K_vi (v_sp - v) with v_sp from the diagnostics.
+    The integrator's derivative is K_vi (v_sp - v), v_sp from the diagnostics; ``compute``
+    uses the integrator as installed (it advances it only after use).
     """
-    m, g = PARAMS.mass_kg, PARAMS.gravity_mps2
-    jv = np.asarray(PARAMS.inertia_kgm2)
     pg = ctl.gains.position
     ki = np.array([pg.vel_i_xy, pg.vel_i_xy, pg.vel_i_z])
-    q0 = euler_zyx_to_quat(0.0, 0.0, ref.yaw_rad)
-    r0 = np.column_stack([quat_rotate(q0, tuple(e)) for e in np.eye(3)])
 
-    def f(x: np.ndarray) -> np.ndarray:
-        r = r0 @ _expm_hat(x[6:9])
-        om = x[9:12]
-        ctl.reset()  # the command uses the integrator as set (it is advanced after use)
-        ctl.position.vel_integral_mps2 = list(x[12:15])
-        st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
-        out = ctl.compute(st, ref)
-        assert out.limits == Limit.NONE
-        thrust, tq = out.command.thrust_n, np.asarray(out.command.torque_frd_nm)
-        acc = np.array([0.0, 0.0, g]) - thrust * r[:, 2] / m
-        om_dot = (tq - np.cross(om, jv * om)) / jv
-        i_dot = ki * (np.asarray(out.diagnostics.velocity_setpoint_ned_mps) - x[3:6])
-        return np.concatenate([x[3:6], acc, om, om_dot, i_dot])
+    def set_extra(c: CascadeController, values: np.ndarray) -> None:
+        c.reset()
+        c.position.vel_integral_mps2 = list(values)
 
-    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(12)])
-    jac = np.zeros((15, 15))
-    for i in range(15):
-        dx = np.zeros(15)
-        dx[i] = eps
-        jac[:, i] = (f(x0 + dx) - f(x0 - dx)) / (2 * eps)
-    return jac
+    def derivative(c: CascadeController, x: np.ndarray, out) -> np.ndarray:
+        return ki * (np.asarray(out.diagnostics.velocity_setpoint_ned_mps) - x[3:6])
+
+    return closed_loop_jacobian(
+        ctl, ref, PARAMS, extra_states=3, set_extra=set_extra, extra_derivative=derivative
+    )
 
 
 def test_linearised_closed_loop_poles_match_uc_fas_design() -> None:
     ctl = CascadeController(PARAMS)
-    jac = _closed_loop_jacobian(ctl, ReferenceSample(0.0, (0.2, 0.1, -1.5), yaw_rad=0.5))
+    jac = _integrator_jacobian(ctl, ReferenceSample(0.0, (0.2, 0.1, -1.5), yaw_rad=0.5))
     poles = np.sort_complex(np.linalg.eigvals(jac))
     print("cascade linearised closed-loop poles:", np.round(poles.real, 6))
     # UC-FAS's X, Y {-5..-8}, z {-4, -5}, yaw {-4, -5}, plus the velocity integrators at -0.5.

@@ -213,27 +213,44 @@ def _expm_hat(d: np.ndarray) -> np.ndarray:
 
 
 def closed_loop_jacobian(
-    controller, ref: ReferenceSample, params: VehicleParams, eps: float = 1e-6
+    controller,
+    ref: ReferenceSample,
+    params: VehicleParams,
+    eps: float = 1e-6,
+    *,
+    extra_states: int = 0,
+    set_extra=None,
+    extra_derivative=None,
 ) -> np.ndarray:
-    """Jacobian of the closed loop at hover: state (position, velocity, body rotation vector, rates)."""
+    """Continuous-time Jacobian of the closed loop at hover.
+
+    State: position, velocity, body rotation vector (about the hover attitude), rates, then
+    ``extra_states`` controller states: ``set_extra(controller, values)`` installs them
+    before ``compute``, ``extra_derivative(controller, x, output)`` gives their derivative.
+    """
     m, g = params.mass_kg, params.gravity_mps2
     jv = np.asarray(params.inertia_kgm2)
     r0 = _mat(rotation_from_euler_zyx((0.0, 0.0, ref.yaw_rad)))
-    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(9)])
+    n = 12 + extra_states
+    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(n - 3)])
 
     def f(x: np.ndarray) -> np.ndarray:
         r = r0 @ _expm_hat(x[6:9])
         om = x[9:12]
+        if set_extra is not None:
+            set_extra(controller, x[12:])
         st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
         out = controller.compute(st, ref)
+        assert out.limits == Limit.NONE
         thrust, tq = out.command.thrust_n, np.asarray(out.command.torque_frd_nm)
         acc = np.array([0.0, 0.0, g]) - thrust * r[:, 2] / m
         om_dot = (tq - np.cross(om, jv * om)) / jv
-        return np.concatenate([x[3:6], acc, om, om_dot])
+        extra = extra_derivative(controller, x, out) if extra_derivative is not None else np.zeros(0)
+        return np.concatenate([x[3:6], acc, om, om_dot, extra])
 
-    jac = np.zeros((12, 12))
-    for i in range(12):
-        dx = np.zeros(12)
+    jac = np.zeros((n, n))
+    for i in range(n):
+        dx = np.zeros(n)
         dx[i] = eps
         jac[:, i] = (f(x0 + dx) - f(x0 - dx)) / (2 * eps)
     return jac

@@ -17,24 +17,25 @@ from pathlib import Path
 from ucfas_mav.metrics import DEFAULT_SETTLE_S
 
 
-def _positive(text: str) -> float:
+def _number(text: str, *, strictly_positive: bool) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    ok = v > 0.0 if strictly_positive else v >= 0.0
+    if not (math.isfinite(v) and ok):
+        raise argparse.ArgumentTypeError(
+            f"must be a finite number {'>' if strictly_positive else '>='} 0, got {text!r}"
+        )
     return v
+
+
+def _positive(text: str) -> float:
+    return _number(text, strictly_positive=True)
 
 
 def _nonnegative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v >= 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return v
+    return _number(text, strictly_positive=False)
 
 
 def _count(text: str) -> int:
