@@ -76,6 +76,7 @@ def make_flight_log(
     fallback_steps: int = 5,
     rejoin_steps: int = 100,
     tamper_step: int | None = None,
+    flush_interval_s: float = 1.0,
 ) -> FlightLog:
     """Fly a UC-FAS controller on the rigid body at 250 Hz and record it as the bridge would.
 
@@ -84,7 +85,8 @@ def make_flight_log(
     (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, a v1 HEARTBEAT, PARAM_VALUE, STATUSTEXT,
     FILE_TRANSFER_PROTOCOL, COMMAND_ACK) are RX; the bridge's SET_ACTUATOR_CONTROL_TARGET
     (some signed) and a COMMAND_LONG with NaN parameters are TX. Host times are synthetic
-    (T0 + 4 ms per step) so timing is deterministic.
+    (T0 + 4 ms per step) so timing is deterministic. ``flush_interval_s=0`` makes many
+    small chunks (one per writer batch).
     """
     params = VehicleParams.paper()
     gains = UCFASGains.paper()
@@ -126,7 +128,14 @@ def make_flight_log(
         extra={"lockstep": "True"},
     )
     out = FlightLog(path, metadata=meta, controller=controller)
-    rec = Recorder(path, meta, foxglove_rate_hz=50.0, path_sample_hz=10.0, path_publish_interval_s=0.5)
+    rec = Recorder(
+        path,
+        meta,
+        foxglove_rate_hz=50.0,
+        path_sample_hz=10.0,
+        path_publish_interval_s=0.5,
+        flush_interval_s=flush_interval_s,
+    )
 
     def send(direction: Direction, raw: bytes, t_ns: int) -> None:
         raw = bytes(raw)

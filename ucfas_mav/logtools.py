@@ -23,11 +23,13 @@ import csv
 import json
 import os
 import struct
+import zlib
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
@@ -303,6 +305,9 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
         for index in summary.chunk_indexes:
             if not index.message_index_offsets:
                 report.add(f"chunk at byte {index.chunk_start_offset} has no message indexes")
+        problem = _summary_crc_problem(log.path)
+        if problem:
+            report.add(problem)
         names = {m.name for m in summary.metadata_indexes}
         if "run" not in names:
             report.add("no 'run' metadata record in the metadata index")
@@ -323,6 +328,23 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
                 raise ValueError("not a JSON object")
         except ValueError as exc:
             report.add(f"channel {ch.topic}: schema is not valid JSON ({exc})")
+
+
+def _summary_crc_problem(path: Path) -> str:
+    """ "" when the footer's summary CRC matches the summary section (or is 0: not written)."""
+    with open(path, "rb") as f:
+        f.seek(-(8 + 8 + 4 + 8), os.SEEK_END)
+        summary_start, summary_offset_start, crc = struct.unpack("<QQI", f.read(20))
+        if crc == 0 or summary_start == 0:
+            return ""
+        footer_start = f.seek(0, os.SEEK_END) - 8 - (1 + 8 + 8 + 8 + 4)
+        f.seek(summary_start)
+        data = f.read(footer_start - summary_start)
+    actual = zlib.crc32(data)
+    actual = zlib.crc32(
+        struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), actual
+    )
+    return "" if actual == crc else f"summary CRC mismatch (footer 0x{crc:08x}, summary 0x{actual:08x})"
 
 
 def _check_messages(log: LogFile, report: ValidationReport) -> None:
@@ -474,10 +496,9 @@ class RecoverReport:
             )
             lost_a, lost_b = self.scan.lost_start_ns, self.scan.lost_end_ns
             if lost_b > lost_a > 0:
-                lines.append(
-                    f"the truncated chunk held messages from +{(lost_a - self.first_ns) * 1e-9:.3f} s "
-                    f"to +{(lost_b - self.first_ns) * 1e-9:.3f} s ({(lost_b - lost_a) * 1e-9:.3f} s lost)"
-                )
+                a_s, b_s = (lost_a - self.first_ns) * 1e-9, (lost_b - self.first_ns) * 1e-9
+                where = f" from +{a_s:.3f} s to +{b_s:.3f} s" if self.first_ns else ""
+                lines.append(f"the truncated chunk held {(lost_b - lost_a) * 1e-9:.3f} s of messages{where}")
         return "\n".join(lines)
 
 

@@ -8,6 +8,7 @@
   pymavlink connection string, e.g. ``udpout:127.0.0.1:14550``) with the recorded timing
   divided by ``--speed`` (default 1).
 
+Both need a finished log (``ucfas-mav log recover`` repairs a killed recording).
 Errors: one ``error: ...`` line on stderr, exit 1, never a traceback.
 """
 
@@ -82,13 +83,8 @@ def run(args: argparse.Namespace) -> int:
 def _verify(args: argparse.Namespace) -> int:
     from ucfas_mav.replay import verify_log
 
-    with open_log(args.log, allow_unfinished=True) as log:
+    with open_log(args.log, allow_unfinished=False) as log:
         result = verify_log(log)
-        if not log.finished and not args.quiet:
-            print(
-                f"warning: {args.log} is unfinished ({log.damage}): verified what is readable",
-                file=sys.stderr,
-            )
     print(result.describe())
     if result.divergence is not None:
         return EXIT_FAIL
@@ -105,7 +101,7 @@ def _resend(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"\rsent {n} frames", end="", file=sys.stderr, flush=True)
 
-    with open_log(args.log, allow_unfinished=True) as log:
+    with open_log(args.log, allow_unfinished=False) as log:
         direction = Direction(args.direction) if args.direction else None
         result = resend_log(log, args.to, speed=args.speed, direction=direction, progress=progress)
     if not args.quiet:
