@@ -21,6 +21,11 @@ Gain design (bandwidth targets, each loop about 3-4x slower than the one inside 
   integral 0.4 / 2.0 1/s^2, horizontal D 0.2 (PX4 MPC_*_VEL_*_ACC defaults).
 * position: 0.95 1/s horizontal, 1.0 1/s vertical (velocity / 2; PX4 MPC_XY_P, MPC_Z_P).
 
+Resulting closed loops (P parts, linearised about hover; the tests check the first and last):
+roll/pitch attitude s^2 + 20 s + 100 (double pole at -10 rad/s, critically damped); yaw
+s^2 + 8 s + 22.4 (4.7 rad/s, damping 0.85); horizontal position s^2 + 1.8 s + 1.71
+(1.3 rad/s, damping 0.69); vertical position s^2 + 4 s + 4 (double pole at -2 rad/s).
+
 For the SET_ATTITUDE_TARGET path, :meth:`RateGains.one_period` gives the gains for which
 one control period realises the torque a client inverted from ``w_sp = w + dt J^-1 (tau - w x
 J w)``: P = 1/dt with gyroscopic compensation (deadbeat on a rigid body).

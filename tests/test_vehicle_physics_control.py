@@ -183,6 +183,45 @@ def test_acceleration_setpoint_to_thrust_vector(decouple: bool) -> None:
     assert a[:2] == pytest.approx((k * acc[0], k * acc[1]), abs=1e-12)
 
 
+def test_attitude_loop_is_critically_damped_at_10_radps() -> None:
+    """Rate P 20 and attitude P 5 close s^2 + 20 s + 100: a double pole at -10 rad/s."""
+    gains = RateGains(p=(20.0, 20.0, 8.0), i=(0.0, 0.0, 0.0), gyroscopic_compensation=True)
+    fc = FlightController(CFG)
+    fc.rate = RateController.for_vehicle(CFG, gains)
+    p = _airborne_plant()
+    dt = 0.001
+    step = 0.1
+    q_sp = euler_zyx_to_quat(step, 0.0, 0.0)
+    for k in range(1, 801):
+        out = fc.attitude_control(dt, p.state(), q_sp, CFG.weight_n)
+        p.step(dt, CFG.weight_n, out.torque_frd_nm)
+        if k % 50 == 0:
+            t = k * dt
+            expected = step * (1.0 - (1.0 + 10.0 * t) * math.exp(-10.0 * t))
+            assert p.euler_rad[0] == pytest.approx(expected, abs=0.02 * step)
+
+
+def test_vertical_loop_is_critically_damped_at_2_radps() -> None:
+    """Position P 1 and velocity P 4 (no I) close s^2 + 4 s + 4 on z: a double pole at -2 rad/s."""
+    from sim_vehicle.flight_control import PositionGains
+
+    gains = PositionGains(vel_i_xy=0.0, vel_i_z=0.0)
+    fc = FlightController(CFG)
+    fc.position = PositionController.for_vehicle(CFG, gains)
+    p = _airborne_plant(-2.0)
+    step = 0.2
+    sp = PositionSetpoint((0.0, 0.0, -2.0 - step))
+    dt = 0.001
+    for k in range(1, 4001):
+        s = p.state()
+        out = fc.position_control(dt, s, sp, s.acceleration_ned_mps2)
+        p.step(dt, out.thrust_n, out.torque_frd_nm)
+        if k % 250 == 0:
+            t = k * dt
+            expected = -2.0 - step * (1.0 - (1.0 + 2.0 * t) * math.exp(-2.0 * t))
+            assert p.position_ned_m[2] == pytest.approx(expected, abs=1e-3 * step)
+
+
 def _fly(p: Plant, fc: FlightController, sp: PositionSetpoint, seconds: float,
          trace: list | None = None) -> None:
     for _ in range(round(seconds / DT_CTRL)):
