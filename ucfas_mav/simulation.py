@@ -338,6 +338,23 @@ class SimulationResult:
         """(N, 3) flown minus reference position [m, NED]."""
         return self.position_ned_m - self.reference_position_ned_m
 
+    def reference_euler_rad(self) -> np.ndarray:
+        """(N, 3) reference roll, pitch (differential flatness, :func:`reference_attitude`) and yaw [rad].
+
+        Rows whose reference acceleration asks for no upright thrust are NaN.
+        """
+        out = np.full((self.steps, 3), np.nan)
+        g = self.params.gravity_mps2
+        for i, (acc, yaw) in enumerate(zip(self.reference_acceleration_ned_mps2.tolist(),
+                                           self.reference_yaw_rad.tolist())):
+            try:
+                euler, _ = reference_attitude(ReferenceSample(0.0, ZERO3, acceleration_ned_mps2=tuple(acc),
+                                                              yaw_rad=yaw), g)
+            except ValueError:
+                continue
+            out[i] = euler
+        return out
+
     def metrics(self, settle_s: float = DEFAULT_SETTLE_S) -> TrackingMetrics:
         """Tracking metrics (errors after ``settle_s`` [s]) via :func:`ucfas_mav.metrics.tracking_metrics`."""
         if self.steps == 0:

@@ -1,0 +1,297 @@
+"""``ucfas-mav simulate``: the paper's experiment in process (UC-FAS on a rigid body, no MAVLink).
+
+Defaults reproduce the paper: the 3-D spiral with its yaw wave (:class:`PaperSpiral`), 100 s,
+250 Hz control, ``VehicleParams.paper()``, ``UCFASGains.paper()``, Z-Y-X kinematics, the
+vehicle starting at rest and level at the spiral's start point. Figures (PNG) go to
+``--out`` (default ``logs/sim`` under the current directory, git-ignored), named
+``<trajectory>_3d.png`` (the paper's 3-D figure), ``<trajectory>_responses.png`` (the 6-DOF
+responses), ``<trajectory>_errors.png`` and ``<trajectory>_commands.png``; an existing
+file of the same name is replaced.
+
+Exit status: 0 on success, 1 if the flight diverged (the summary / JSON still printed),
+2 for bad arguments or input files (one ``error: ...`` line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ucfas_mav.metrics import DEFAULT_SETTLE_S
+
+DEFAULT_OUT = Path("logs") / "sim"
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+class _UserError(Exception):
+    """A problem with the user's arguments or files: reported as one line, exit 2."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``simulate`` sub-command."""
+    from ucfas_mav.trajectories import TRAJECTORY_NAMES
+
+    p = subparsers.add_parser(
+        "simulate",
+        help="fly a reference with UC-FAS on the in-process rigid body (the paper's experiment)",
+        description=__doc__.split("\n\n")[1],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference to fly")
+    p.add_argument(
+        "--trajectory-options",
+        metavar="JSON",
+        default=None,
+        help='options of the trajectory as a JSON object (or @FILE.json), e.g. \'{"radius_m": 2}\'; '
+        "minsnap needs waypoints_ned_m and segment_times_s or average_speed_mps",
+    )
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated time [s] (default: the trajectory's own, 100 s for the spiral)")
+    p.add_argument("--rate", type=float, default=250.0, metavar="HZ", help="control rate [Hz]")
+    p.add_argument("--substeps", type=int, default=1, metavar="N", help="RK4 plant steps per control period")
+    p.add_argument("--kinematics", choices=("zyx", "as-printed"), default="zyx",
+                   help="Euler-rate convention of the controller's model (as-printed: the paper's text)")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help="vehicle parameters (VehicleParams TOML; default: the paper's)")
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
+                   help="disturbances: Scenario fields (top level or a [scenario] table), e.g. mass_scale, "
+                   "wind_ned_mps + drag_nspm, position_noise_std_m, latency_steps, motor_time_constant_s")
+    p.add_argument("--start", choices=("rest", "reference"), default=None,
+                   help="initial state: at rest at the start point, or exactly on the reference "
+                   "(default: rest, unless the scenario file says otherwise)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the scenario's random streams")
+    p.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S, metavar="S",
+                   help="time excluded from the error statistics [s]")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="directory for the figures")
+    p.add_argument("--no-plots", action="store_true", help="do not draw figures")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    p.set_defaults(func=run)
+
+
+def _trajectory_options(text: str | None) -> dict[str, Any]:
+    if text is None:
+        return {}
+    source = "--trajectory-options"
+    if text.startswith("@"):
+        source = text[1:]
+        try:
+            text = Path(source).read_text()
+        except OSError as exc:
+            raise _UserError(f"cannot read trajectory options {source}: {exc.strerror or exc}") from None
+    try:
+        opts = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _UserError(f"{source}: not valid JSON: {exc}") from None
+    if not isinstance(opts, dict):
+        raise _UserError(f"{source}: expected a JSON object of trajectory options")
+    return opts
+
+
+def _scenario(args: argparse.Namespace) -> Any:
+    from ucfas_mav.simulation import Scenario
+
+    fields: dict[str, Any] = {}
+    if args.scenario is not None:
+        try:
+            data = tomllib.loads(args.scenario.read_text())
+        except OSError as exc:
+            raise _UserError(f"cannot read scenario {args.scenario}: {exc.strerror or exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise _UserError(f"{args.scenario}: not valid TOML: {exc}") from None
+        if isinstance(data.get("scenario"), dict):
+            data = data["scenario"]
+        known = set(Scenario.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise _UserError(f"{args.scenario}: unknown scenario field(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(sorted(known))}")
+        fields.update({k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+    fields.setdefault("start", "rest")
+    if args.start is not None:
+        fields["start"] = args.start
+    if args.seed is not None:
+        fields["seed"] = args.seed
+    try:
+        return Scenario(**fields)
+    except (TypeError, ValueError) as exc:
+        raise _UserError(f"scenario: {exc}") from None
+
+
+def _finite_positive(name: str, value: float | None) -> None:
+    if value is not None and (not math.isfinite(value) or value <= 0):
+        raise _UserError(f"{name} must be a positive number, got {value}")
+
+
+def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
+    from ucfas_mav.controller import UCFASController
+    from ucfas_mav.gains import UCFASGains
+    from ucfas_mav.params import ParamsError, VehicleParams
+    from ucfas_mav.simulation import simulate
+    from ucfas_mav.trajectories import make_trajectory
+
+    _finite_positive("--duration", args.duration)
+    _finite_positive("--rate", args.rate)
+    if args.substeps < 1:
+        raise _UserError(f"--substeps must be >= 1, got {args.substeps}")
+    if not math.isfinite(args.settle) or args.settle < 0:
+        raise _UserError(f"--settle must be >= 0, got {args.settle}")
+    if args.duration is not None and args.duration * args.rate < 1:
+        raise _UserError(f"--duration {args.duration} s is shorter than one control period at {args.rate} Hz")
+    try:
+        params = VehicleParams.load_toml(args.config) if args.config else VehicleParams.paper()
+    except ParamsError as exc:
+        raise _UserError(str(exc)) from None
+    except OSError as exc:
+        raise _UserError(f"cannot read {args.config}: {exc.strerror or exc}") from None
+    opts = _trajectory_options(args.trajectory_options)
+    if args.duration is not None and args.trajectory != "minsnap" and "duration_s" not in opts:
+        opts["duration_s"] = args.duration
+    try:
+        trajectory = make_trajectory(args.trajectory, **opts)
+    except ValueError as exc:
+        raise _UserError(f"trajectory: {exc}") from None
+    scenario = _scenario(args)
+    if not args.no_plots:  # fail before a long run, not after it
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _UserError(f"cannot create output directory {args.out}: {exc.strerror or exc}") from None
+    controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics)
+    wall0 = time.perf_counter()
+    try:
+        result = simulate(controller, trajectory, params, duration_s=args.duration, rate_hz=args.rate,
+                          physics_substeps=args.substeps, scenario=scenario)
+    except ValueError as exc:  # e.g. a reference that needs free fall at its start
+        raise _UserError(str(exc)) from None
+    wall = time.perf_counter() - wall0
+    figures: dict[str, str] = {}
+    if result.steps == 0:
+        metrics = None
+    else:
+        metrics = result.metrics(settle_s=args.settle)
+        if not args.no_plots:
+            figures = _figures(result, args.out, args.trajectory, args.settle)
+    summary: dict[str, Any] = {
+        "trajectory": args.trajectory,
+        "kinematics": args.kinematics,
+        "duration_s": result.steps / result.rate_hz,
+        "rate_hz": result.rate_hz,
+        "physics_substeps": result.physics_substeps,
+        "steps": result.steps,
+        "wall_time_s": wall,
+        "steps_per_s": result.steps / wall if wall > 0 else None,
+        "position_rms_m": metrics.position_rms_m if metrics else None,
+        "position_max_m": metrics.position_max_m if metrics else None,
+        "axis_rms_m": list(metrics.axis_rms_m) if metrics else None,
+        "yaw_rms_rad": metrics.yaw_rms_rad if metrics else None,
+        "yaw_max_rad": metrics.yaw_max_rad if metrics else None,
+        "saturated_s": metrics.saturated_s if metrics else None,
+        "settle_s": metrics.settle_s if metrics else args.settle,
+        "thrust_rms_n": metrics.effort_thrust_n_rms if metrics else None,
+        "torque_rms_nm": metrics.effort_torque_nm_rms if metrics else None,
+        "divergence": result.divergence,
+        "divergence_reason": result.divergence_reason,
+        "divergence_time_s": result.divergence_time_s,
+        "figures": figures,
+        "trajectory_spec": trajectory.describe(),
+        "scenario": scenario.to_dict(),
+        "vehicle": params.to_dict(),
+        "controller": controller.to_config(),
+    }
+    return summary, result.divergence
+
+
+def _figures(result: Any, out: Path, name: str, settle_s: float) -> dict[str, str]:
+    import numpy as np
+
+    from ucfas_mav import plots
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _UserError(f"cannot create output directory {out}: {exc.strerror or exc}") from None
+    yaw_err = result.euler_rad[:, 2] - result.reference_yaw_rad
+    params = result.params
+    try:
+        paths = {
+            "trajectory_3d": plots.plot_trajectory_3d(
+                result.position_ned_m, result.reference_position_ned_m, out / f"{name}_3d.png",
+                title=f"Tracking control follows a 3-D {name} trajectory ({result.controller_name})"),
+            "responses": plots.plot_tracking_responses(
+                result.time_s, result.position_ned_m, result.reference_position_ned_m, result.euler_rad,
+                result.reference_euler_rad(), out / f"{name}_responses.png",
+                title="Tracking responses for 6-DOF (reference roll/pitch from differential flatness)"),
+            "errors": plots.plot_tracking_errors(
+                result.time_s, result.position_error_ned_m, yaw_err, out / f"{name}_errors.png",
+                settle_s=settle_s),
+            "commands": plots.plot_commands(
+                result.time_s, result.thrust_n, result.torque_frd_nm, out / f"{name}_commands.png",
+                thrust_limits_n=(params.thrust_min_n, params.thrust_max_n),
+                torque_limits_nm=params.torque_max_nm,
+                title=f"Commands (limits: thrust [{params.thrust_min_n:g}, {params.thrust_max_n:g}] N, "
+                f"|torque| <= {', '.join(f'{v:g}' for v in params.torque_max_nm)} N m; "
+                f"saturated {float(np.sum(result.saturated)) / result.rate_hz:.3f} s)"),
+        }
+    except OSError as exc:
+        raise _UserError(f"cannot write figures to {out}: {exc.strerror or exc}") from None
+    return {k: str(v) for k, v in paths.items()}
+
+
+def _fmt(value: float | None, unit: str) -> str:
+    return "n/a" if value is None else f"{value:.3e} {unit}"
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    print(f"ucfas-mav simulate: {s['trajectory']}, {s['duration_s']:.3f} s at {s['rate_hz']:g} Hz "
+          f"({s['steps']} steps, {s['wall_time_s']:.2f} s wall, {s['steps_per_s'] or 0:.0f} steps/s)")
+    print(f"  controller UC-FAS, kinematics {s['kinematics']}, vehicle {s['vehicle']['mass_kg']} kg, "
+          f"start {s['scenario']['start']}")
+    print(f"  position error after {s['settle_s']:g} s: rms {_fmt(s['position_rms_m'], 'm')}, "
+          f"max {_fmt(s['position_max_m'], 'm')}")
+    print(f"  yaw error: rms {_fmt(s['yaw_rms_rad'], 'rad')}, max {_fmt(s['yaw_max_rad'], 'rad')}")
+    sat = s["saturated_s"]
+    print(f"  saturated: {'n/a' if sat is None else f'{sat:.3f} s'}")
+    if s["divergence"]:
+        print(f"  DIVERGED at t = {s['divergence_time_s']:.3f} s: {s['divergence_reason']}")
+    for name, path in s["figures"].items():
+        print(f"  figure {name}: {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the simulation, draw the figures, print the summary; returns the exit status."""
+    try:
+        summary, diverged = _simulate(args)
+    except _UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(_json_safe(summary), allow_nan=False))
+    else:
+        _print_summary(summary)
+    if diverged:
+        print(f"error: the flight diverged at t = {summary['divergence_time_s']:.3f} s: "
+              f"{summary['divergence_reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _json_safe(value: object) -> object:
+    """Lists for tuples, None for non-finite floats (JSON has no NaN), str for anything else odd."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    return str(value)
