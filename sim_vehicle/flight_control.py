@@ -214,7 +214,7 @@ class RateController:
     Args:
         inertia_kgm2: (Jx, Jy, Jz) [kg m^2].
         torque_limit_nm: per-axis output bound [N m] (the vehicle's max torque).
-        gains: :class:`RateGains`.
+        gains: :class:`RateGains` (may be replaced later through :attr:`gains`).
     """
 
     def __init__(self, inertia_kgm2: Vec3, torque_limit_nm: Vec3, gains: RateGains | None = None) -> None:
@@ -225,6 +225,18 @@ class RateController:
         self.gains = gains if gains is not None else RateGains()
         self.nonfinite_inputs = 0
         self.reset()
+
+    @property
+    def gains(self) -> RateGains:
+        """The gains in use."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: RateGains) -> None:
+        self._gains = gains
+        self._k = (*gains.p, *gains.i, *gains.d, *gains.ff, *gains.integrator_limit_radps2)
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
 
     @classmethod
     def for_vehicle(cls, config: VehicleConfig, gains: RateGains | None = None) -> RateController:
@@ -242,46 +254,68 @@ class RateController:
     def compute(self, rates_sp_frd_radps: Vec3, rates_frd_radps: Vec3, dt_s: float,
                 accel_ff_frd_radps2: Vec3 = _ZERO) -> Vec3:
         """Torque FRD [N m] for a rate setpoint [rad/s], measured rates [rad/s], step [s]."""
-        if not (_finite(*rates_sp_frd_radps, *rates_frd_radps, *accel_ff_frd_radps2, dt_s) and dt_s > 0.0):
+        sx, sy, sz = rates_sp_frd_radps
+        p, q, r = rates_frd_radps
+        fx, fy, fz = accel_ff_frd_radps2
+        chk = sx + sy + sz + p + q + r + fx + fy + fz + dt_s
+        if (chk - chk != 0.0 or not dt_s > 0.0) and not (
+            _finite(sx, sy, sz, p, q, r, fx, fy, fz, dt_s) and dt_s > 0.0
+        ):
             self.nonfinite_inputs += 1
             return _ZERO
-        g = self.gains
+        g = self._gains
+        kpx, kpy, kpz, kix, kiy, kiz, kdx, kdy, kdz, kfx, kfy, kfz, ilx, ily, ilz = self._k
+        prev = self._prev_rates
+        self._prev_rates = rates_frd_radps
+        ii = self.integral_radps2
+        ex = sx - p
+        ey = sy - q
+        ez = sz - r
+        ax = kpx * ex + ii[0] + kfx * sx + fx
+        ay = kpy * ey + ii[1] + kfy * sy + fy
+        az = kpz * ez + ii[2] + kfz * sz + fz
+        if kdx != 0.0 or kdy != 0.0 or kdz != 0.0:
+            if dt_s != self._alpha_dt:
+                self._alpha_dt = dt_s
+                fc = g.d_cutoff_hz
+                self._alpha = 1.0 - math.exp(-2.0 * math.pi * fc * dt_s) if fc > 0.0 else 1.0
+            al = self._alpha
+            dd = self._dterm
+            if prev is not None:
+                dd[0] += al * ((p - prev[0]) / dt_s - dd[0])
+                dd[1] += al * ((q - prev[1]) / dt_s - dd[1])
+                dd[2] += al * ((r - prev[2]) / dt_s - dd[2])
+            ax -= kdx * dd[0]
+            ay -= kdy * dd[1]
+            az -= kdz * dd[2]
         jx, jy, jz = self.inertia_kgm2
-        w = rates_frd_radps
-        prev = self._prev_rates if self._prev_rates is not None else w
-        self._prev_rates = w
-        alpha = 1.0 - math.exp(-2.0 * math.pi * g.d_cutoff_hz * dt_s) if g.d_cutoff_hz > 0.0 else 1.0
-        out = []
-        sat = []
-        for k in range(3):
-            e = rates_sp_frd_radps[k] - w[k]
-            raw_d = (w[k] - prev[k]) / dt_s
-            self._dterm[k] += alpha * (raw_d - self._dterm[k])
-            acc = (g.p[k] * e + self.integral_radps2[k] - g.d[k] * self._dterm[k]
-                   + g.ff[k] * rates_sp_frd_radps[k] + accel_ff_frd_radps2[k])
-            out.append(acc)
-        tx = jx * out[0]
-        ty = jy * out[1]
-        tz = jz * out[2]
+        tx = jx * ax
+        ty = jy * ay
+        tz = jz * az
         if g.gyroscopic_compensation:
-            p, q, r = w
             tx += (jz - jy) * q * r
             ty += (jx - jz) * p * r
             tz += (jy - jx) * p * q
-        torque = [tx, ty, tz]
-        for k in range(3):
-            lim = self.torque_limit_nm[k]
-            t = torque[k]
-            s = t > lim or t < -lim
-            torque[k] = _clamp(t, -lim, lim)
-            sat.append(s)
-            # Anti-windup: integrate unless saturated and the error pushes further out.
-            e = rates_sp_frd_radps[k] - w[k]
-            if g.i[k] > 0.0 and not (s and e * t > 0.0):
-                il = g.integrator_limit_radps2[k]
-                self.integral_radps2[k] = _clamp(self.integral_radps2[k] + g.i[k] * e * dt_s, -il, il)
-        self.saturated = (sat[0], sat[1], sat[2])
-        return (torque[0], torque[1], torque[2])
+        lx, ly, lz = self.torque_limit_nm
+        satx = tx > lx or tx < -lx
+        saty = ty > ly or ty < -ly
+        satz = tz > lz or tz < -lz
+        # Anti-windup: integrate unless saturated with the error pushing further out.
+        if kix > 0.0 and not (satx and ex * tx > 0.0):
+            v = ii[0] + kix * ex * dt_s
+            ii[0] = ilx if v > ilx else (-ilx if v < -ilx else v)
+        if kiy > 0.0 and not (saty and ey * ty > 0.0):
+            v = ii[1] + kiy * ey * dt_s
+            ii[1] = ily if v > ily else (-ily if v < -ily else v)
+        if kiz > 0.0 and not (satz and ez * tz > 0.0):
+            v = ii[2] + kiz * ez * dt_s
+            ii[2] = ilz if v > ilz else (-ilz if v < -ilz else v)
+        self.saturated = (satx, saty, satz)
+        return (
+            lx if tx > lx else (-lx if tx < -lx else tx),
+            ly if ty > ly else (-ly if ty < -ly else ty),
+            lz if tz > lz else (-lz if tz < -lz else tz),
+        )
 
     def compute_normalized(self, rates_sp_frd_radps: Vec3, rates_frd_radps: Vec3, dt_s: float) -> Vec3:
         """As :meth:`compute`, divided by the torque limits: each axis in [-1, 1]."""
@@ -321,7 +355,8 @@ class AttitudeController:
     def compute(self, quat_sp_frd_to_ned: Quat, quat_frd_to_ned: Quat,
                 yaw_rate_ff_radps: float = 0.0) -> Vec3:
         """Body-rate setpoint FRD [rad/s] from desired and measured attitude (and a yaw-rate ff)."""
-        if not _finite(*quat_sp_frd_to_ned, *quat_frd_to_ned, yaw_rate_ff_radps):
+        chk = sum(quat_sp_frd_to_ned) + sum(quat_frd_to_ned) + yaw_rate_ff_radps
+        if chk - chk != 0.0 and not _finite(*quat_sp_frd_to_ned, *quat_frd_to_ned, yaw_rate_ff_radps):
             self.nonfinite_inputs += 1
             return _ZERO
         g = self.gains
@@ -483,11 +518,14 @@ class PositionController:
         velocity is differenced. Non-finite inputs give a level hover setpoint.
         """
         sp = setpoint
-        vals = (dt_s, *position_ned_m, *velocity_ned_mps, *sp.position_ned_m, *sp.velocity_ned_mps,
-                *sp.acceleration_ned_mps2, sp.yaw_rad, sp.yaw_rate_radps)
-        if acceleration_ned_mps2 is not None:
-            vals = (*vals, *acceleration_ned_mps2)
-        if not _finite(*vals) or not dt_s > 0.0:
+        chk = (dt_s + sum(position_ned_m) + sum(velocity_ned_mps) + sum(sp.position_ned_m)
+               + sum(sp.velocity_ned_mps) + sum(sp.acceleration_ned_mps2) + sp.yaw_rad + sp.yaw_rate_radps
+               + (sum(acceleration_ned_mps2) if acceleration_ned_mps2 is not None else 0.0))
+        # (A sum that overflows although every term is finite takes the exact check.)
+        bad = chk - chk != 0.0 and not _finite(
+            dt_s, *position_ned_m, *velocity_ned_mps, *sp.position_ned_m, *sp.velocity_ned_mps,
+            *sp.acceleration_ned_mps2, sp.yaw_rad, sp.yaw_rate_radps, *(acceleration_ned_mps2 or ()))
+        if bad or not dt_s > 0.0:
             self.nonfinite_inputs += 1
             yaw = yaw_now_rad if yaw_now_rad is not None and _isfinite(yaw_now_rad) else 0.0
             return AttitudeSetpoint(body_z_to_attitude((0.0, 0.0, 1.0), yaw), self.hover_thrust_n)
