@@ -213,7 +213,13 @@ class QuadXRotors:
             w4 += al * (c4 - w4)
             self.rotor_speeds_radps = (w1, w2, w3, w4)
             kf = self._kf
-            return self.wrench((kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4))
+            f1 = kf * w1 * w1
+            f2 = kf * w2 * w2
+            f3 = kf * w3 * w3
+            f4 = kf * w4 * w4
+            a = self.a_m
+            return (f1 + f2 + f3 + f4, a * (-f1 + f2 + f3 - f4), a * (f1 - f2 + f3 - f4),
+                    self.kappa_m * (f1 + f2 - f3 - f4))
         self.rotor_speeds_radps = (c1, c2, c3, c4)
         # Without lag the produced thrusts are the allocated ones (no sqrt/square round trip).
         self._cache_wrench = w = self.wrench(self.rotor_thrust_cmd_n)
