@@ -245,6 +245,7 @@ class VehicleServer:
         self._hold_target: Vec3 = _ZERO
         self._hold_yaw = 0.0
         self._takeoff_from: Vec3 = _ZERO
+        self._takeoff_goal: Vec3 | None = None
         self._takeoff_alt_m = 2.5
         self._takeoff_t0_s = 0.0
         self._target: tuple[Quat, Vec3, float, int] = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
@@ -437,6 +438,9 @@ class VehicleServer:
         self._behaviour = b
         self._epoch = self.modes.epoch
         self._hold_target = s.position_ned_m
+        if b is Behaviour.HOLD and self._takeoff_goal is not None:
+            self._hold_target = self._takeoff_goal  # hold where the takeoff was going
+        self._takeoff_goal = None
         self._hold_yaw = s.euler_rad[2]
         if b is Behaviour.TAKEOFF:
             self._takeoff_from = s.position_ned_m
@@ -476,9 +480,14 @@ class VehicleServer:
             if landed and self._hold_target[2] >= -0.05:
                 self._target = (_ID_QUAT, _ZERO, 0.0, _ATT_IGNORE | _RATES_IGNORE)
                 return 0.0, _ZERO
+            # ArduPilot's "level and hold": roll/pitch level, climb rate zero (no position loop).
             vx, vy, _ = s.velocity_ned_mps
             sp_pos = fc.PositionSetpoint(
-                self._hold_target, (vx, vy, 0.0), yaw_rad=self._hold_yaw, control_xy_position=False
+                self._hold_target,
+                (vx, vy, 0.0),
+                yaw_rad=self._hold_yaw,
+                control_xy_position=False,
+                control_z_position=False,
             )
             att = self.flight.position.compute(
                 dt_s, s.position_ned_m, s.velocity_ned_mps, sp_pos, s.acceleration_ned_mps2, self._hold_yaw
@@ -500,6 +509,7 @@ class VehicleServer:
             sp_pos = fc.PositionSetpoint((x0, y0, z_t), (0.0, 0.0, vff), yaw_rad=self._hold_yaw)
             out = self.flight.position_control(dt_s, s, sp_pos, s.acceleration_ned_mps2)
             if z_t <= z_goal and abs(s.position_ned_m[2] - z_goal) < 0.1 and abs(s.velocity_ned_mps[2]) < 0.3:
+                self._takeoff_goal = (x0, y0, z_goal)
                 self.modes.takeoff_done()
         else:  # LAND
             if landed:

@@ -207,10 +207,13 @@ class CommandRouter:
 
 
 def timesync_reply(msg: object, now_ns: int) -> M.MAVLink_timesync_message | None:
-    """Answer a TIMESYNC request (tc1 == 0) with the vehicle's clock; ignore answers."""
+    """Answer a TIMESYNC request (tc1 == 0) with the vehicle's clock [ns]; ignore answers.
+
+    The answer's tc1 is at least 1: tc1 == 0 would read as a request (at boot, time is 0).
+    """
     if msg.tc1 != 0:  # type: ignore[attr-defined]
         return None
-    return M.MAVLink_timesync_message(now_ns, msg.ts1)  # type: ignore[attr-defined]
+    return M.MAVLink_timesync_message(max(1, now_ns), msg.ts1)  # type: ignore[attr-defined]
 
 
 def _version_word(version: str) -> int:

@@ -207,6 +207,12 @@ class Client:
         self.mav.command_int_send(1, 1, 0, command, 0, 0, p1, p2, p3, p4, x, y, z)
         return self.wait("COMMAND_ACK", 3.0, cond=lambda m: m.command == command)
 
+    def heartbeat_now(self) -> M.MAVLink_message:
+        """REQUEST_MESSAGE(HEARTBEAT): the vehicle's state right now (no waiting for the 1 Hz one)."""
+        ack = self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HEARTBEAT)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        return self.wait("HEARTBEAT", 2.0)
+
     def set_mode_px4(self, custom_mode: int) -> int:
         main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub).result
@@ -286,8 +292,9 @@ class Lockstep:
         """Say hello, ask for LOCAL_POSITION_NED every period, return the initial state group."""
         self.c.hello()
         att, lpn = self._group(0)
-        ack = self.c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                             self.period_ms * 1000)
+        ack = self.c.command(
+            M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.period_ms * 1000
+        )
         assert ack.result == M.MAV_RESULT_ACCEPTED
         return att, lpn
 
@@ -302,6 +309,22 @@ class Lockstep:
     def run(self, n: int, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0, throttle: float = 0.0):
         """``n`` actuator periods; returns the list of state groups."""
         return [self.actuator(roll, pitch, yaw, throttle) for _ in range(n)]
+
+    def heartbeat(
+        self, cond: Callable[[M.MAVLink_message], bool] | None = None, max_steps: int = 2000
+    ) -> M.MAVLink_message:
+        """Keep stepping (idle actuator setpoints) until a HEARTBEAT (matching ``cond``) arrives.
+
+        Waiting without stepping would let the vehicle free-run after its lockstep timeout.
+        """
+        start = len(self.received)
+        for _ in range(max_steps):
+            self.actuator(0.0, 0.0, 0.0, 0.0)
+            for m in self.received[start:]:
+                if m.get_type() == "HEARTBEAT" and (cond is None or cond(m)):
+                    return m
+            start = len(self.received)
+        raise TimeoutError("no HEARTBEAT while stepping")
 
     def offboard_and_arm(self) -> None:
         """Stream 1.04 s of idle setpoints, switch to OFFBOARD, arm (asserting each ACK)."""
