@@ -41,6 +41,10 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from sim_vehicle.config import VehicleConfig
+from ucfas_mav.frames import quat_multiply
+
+#: Hamilton product a * b (``ucfas_mav.frames.quat_multiply``).
+quat_mul = quat_multiply
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -59,18 +63,6 @@ def _clamp(v: float, lo: float, hi: float) -> float:
 
 
 # --- quaternion helpers (w, x, y, z), Hamilton, body -> world ----------------------------
-
-
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    """Hamilton product a * b."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
 
 
 def quat_conj(q: Quat) -> Quat:

@@ -14,7 +14,7 @@ import random
 from typing import NamedTuple
 
 from sim_vehicle.config import VehicleConfig
-from ucfas_mav.frames import quat_to_euler_zyx
+from ucfas_mav.frames import quat_multiply, quat_to_euler_zyx
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -53,17 +53,6 @@ class PlantState(NamedTuple):
                 *self.euler_rad, *self.rates_frd_radps, *self.acceleration_ned_mps2,
                 *self.specific_force_frd_mps2)
         return all(math.isfinite(v) for v in vals)
-
-
-def _mul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
 
 
 class Sensors:
@@ -121,7 +110,7 @@ class Sensors:
                 dq = (math.cos(0.5 * angle), ex * k, ey * k, ez * k)
             else:
                 dq = (1.0, 0.0, 0.0, 0.0)
-            quat = _mul(truth.quat_frd_to_ned, dq)
+            quat = quat_multiply(truth.quat_frd_to_ned, dq)
             euler = quat_to_euler_zyx(quat)
         else:
             quat, euler = truth.quat_frd_to_ned, truth.euler_rad
