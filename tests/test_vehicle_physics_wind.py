@@ -83,16 +83,51 @@ def _autocorr(x: list[float], lag: int) -> float:
     return sum(x[i] * x[i + lag] for i in range(n)) / n
 
 
-def test_gust_statistics_roughly_match() -> None:
+DT_SERIES = 0.05
+
+
+@pytest.fixture(scope="module")
+def gust_series() -> tuple[Wind, list[float], list[float], list[float]]:
     w = Wind(GUSTY, seed=5)
-    dt = 0.05
     us, vs, ws = [], [], []
     for _ in range(40000):  # 2000 s
-        w.advance(dt)
+        w.advance(DT_SERIES)
         u, v, z = w.gust_uvw_mps()
         us.append(u)
         vs.append(v)
         ws.append(z)
+    return w, us, vs, ws
+
+
+def test_gust_spectra_match_dryden(gust_series) -> None:
+    """Welch PSD of the gusts against the Dryden forms (one-sided, per rad/s)."""
+    import numpy as np
+    from scipy.signal import welch
+
+    w, us, vs, ws = gust_series
+    su, sv, sw = w.sigmas_mps
+    tu, tv, tw = w.time_constants_s
+
+    def phi_u(om: np.ndarray, s: float, t: float) -> np.ndarray:
+        return s * s * 2.0 * t / np.pi / (1.0 + (t * om) ** 2)
+
+    def phi_vw(om: np.ndarray, s: float, t: float) -> np.ndarray:
+        x = (t * om) ** 2
+        return s * s * t / np.pi * (1.0 + 3.0 * x) / (1.0 + x) ** 2
+
+    for xs, phi, s, t in ((us, phi_u, su, tu), (vs, phi_vw, sv, tv), (ws, phi_vw, sw, tw)):
+        f, psd_hz = welch(np.asarray(xs), fs=1.0 / DT_SERIES, nperseg=2048)
+        om = 2.0 * np.pi * f
+        psd = psd_hz / (2.0 * np.pi)  # per rad/s
+        for f0 in (0.05, 0.2, 1.0, 3.0):
+            band = (f > f0 / 1.25) & (f < f0 * 1.25)
+            ratio = psd[band].mean() / phi(om[band], s, t).mean()
+            assert ratio == pytest.approx(1.0, abs=0.3), (f0, ratio)
+
+
+def test_gust_statistics_roughly_match(gust_series) -> None:
+    w, us, vs, ws = gust_series
+    dt = DT_SERIES
     su, sv, sw = w.sigmas_mps
     tu, tv, tw = w.time_constants_s
     for xs, s, rel in ((us, su, 0.25), (vs, sv, 0.25), (ws, sw, 0.1)):
