@@ -314,3 +314,23 @@ def test_guards_against_non_finite_input() -> None:
     fc = FlightController(CFG)
     out = fc.rate_control(0.004, Plant(CFG).state(), (0.0, 0.0, 0.0), math.nan)
     assert out.thrust_n == 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_realistic_mission_takeoff_waypoints_land(seed: int) -> None:
+    """Lag, drag, gusts and noise: take off, visit waypoints, land; never NaN, never underground."""
+    cfg = VehicleConfig.profile("realistic")
+    p = Plant(cfg, seed=seed)
+    p.reset((0.0, 0.0, 0.0), 0.0)
+    fc = FlightController(cfg)
+    trace: list = []
+    for wp, yaw in (((0.0, 0.0, -2.0), 0.0), ((3.0, 0.0, -3.0), 1.0), ((3.0, -3.0, -2.0), -2.0)):
+        _fly(p, fc, PositionSetpoint(wp, yaw_rad=yaw), 12.0, trace)
+        assert math.dist(p.position_ned_m, wp) < 0.25
+        assert abs(math.remainder(p.euler_rad[2] - yaw, 2 * math.pi)) < 0.05
+    _fly(p, fc, PositionSetpoint((3.0, -3.0, 0.0), (0.0, 0.0, 0.7), yaw_rad=-2.0, control_z_position=False),
+         10.0, trace)
+    assert p.on_ground
+    assert all(s.is_finite() and s.position_ned_m[2] <= 0.0 for s in trace)
+    assert p.nonfinite_commands == 0 and p.nonfinite_state_resets == 0 and p.rate_clamps == 0
