@@ -601,7 +601,8 @@ class UCFASController:
         tfx = tau_x
         tfy = -tau_y
         tfz = -tau_z
-        if not _isfinite(thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b):
+        det_gx = u0 * u0 * det_gam
+        if not _isfinite(thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd):
             return self._fallback(state, Limit.GUARD_NONFINITE)
         limits = 0
         tc = thrust
@@ -636,7 +637,7 @@ class UCFASController:
         if integ is not None:
             self._ist.freeze = limits != 0
         diag = UCFASDiagnostics(
-            u0, u0d, u0dd, u1, (u2a, u2b), u0 * u0 * det_gam, thrust, (tfx, tfy, tfz),
+            u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
             (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt,
         )
         return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
