@@ -516,7 +516,8 @@ class PositionController:
         # (A sum that overflows although every term is finite takes the exact check.)
         bad = chk - chk != 0.0 and not _finite(
             dt_s, *position_ned_m, *velocity_ned_mps, *sp.position_ned_m, *sp.velocity_ned_mps,
-            *sp.acceleration_ned_mps2, sp.yaw_rad, sp.yaw_rate_radps, *(acceleration_ned_mps2 or ()))
+            *sp.acceleration_ned_mps2, sp.yaw_rad, sp.yaw_rate_radps,
+            *(() if acceleration_ned_mps2 is None else acceleration_ned_mps2))
         if bad or not dt_s > 0.0:
             self.nonfinite_inputs += 1
             yaw = yaw_now_rad if yaw_now_rad is not None and _isfinite(yaw_now_rad) else 0.0

@@ -127,7 +127,8 @@ class Plant:
             quat_frd_to_ned: initial attitude (normalized; levelled on the ground).
             seed: new seed for the wind and sensor streams (default: the current one).
         """
-        vals = (*position_ned_m, yaw_rad, *velocity_ned_mps, *rates_frd_radps, *(quat_frd_to_ned or ()))
+        vals = (*position_ned_m, yaw_rad, *velocity_ned_mps, *rates_frd_radps,
+                *(() if quat_frd_to_ned is None else quat_frd_to_ned))
         if not all(_isfinite(float(v)) for v in vals):
             raise ValueError(f"Plant.reset: non-finite initial state {vals}")
         if seed is not None:
