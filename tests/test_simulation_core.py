@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import random
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 from sim_vehicle.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, wrap_pi
 from ucfas_mav.params import VehicleParams
-from ucfas_mav.simulation import Scenario, SimulationResult, make_rk4_stepper, reference_attitude, simulate
+from ucfas_mav.simulation import Scenario, SimulationResult, reference_attitude, simulate
 from ucfas_mav.trajectories import FigureEight, Hover, MinimumSnap, PaperSpiral, Trajectory
 from ucfas_mav.types import Command, ControlOutput, Limit, ReferenceSample, VehicleState
 
@@ -95,29 +94,35 @@ def run(controller: object, traj: Trajectory = HOVER, **kw: object) -> Simulatio
 # --- plant ---------------------------------------------------------------------------
 
 
-def test_rk4_stepper_is_bitwise_rigid_body() -> None:
-    rnd = random.Random(7)
-    inertia = (0.0019005, 0.0019536, 0.0036894)
-    step = make_rk4_stepper(0.7, inertia, 9.81)
-    for _ in range(20):
-        q = euler_zyx_to_quat(rnd.uniform(-1, 1), rnd.uniform(-1, 1), rnd.uniform(-3, 3))
-        st = RigidBodyState(
-            tuple(rnd.uniform(-5, 5) for _ in range(3)),
-            tuple(rnd.uniform(-2, 2) for _ in range(3)),
-            q,
-            tuple(rnd.uniform(-3, 3) for _ in range(3)),
-        )
-        body = RigidBody(0.7, inertia, 9.81, st)
-        s = (*st.position_ned_m, *st.velocity_ned_mps, *st.quat_frd_to_ned, *st.rates_frd_radps)
-        for _ in range(30):
-            thrust, torque, force = (
-                rnd.uniform(0, 15),
-                tuple(rnd.uniform(-0.3, 0.3) for _ in range(3)),
-                tuple(rnd.uniform(-1, 1) for _ in range(3)),
-            )
-            b = body.step(0.004, thrust, torque, force)
-            s = step(s, 0.004, thrust, *torque, *force)
-            assert s == (*b.position_ned_m, *b.velocity_ned_mps, *b.quat_frd_to_ned, *b.rates_frd_radps)
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_plant_is_the_rigid_body_with_a_held_command(substeps: int) -> None:
+    """The flight equals RigidBody.step driven by hand with the command held per period."""
+    thrust, torque = 6.4, (2e-4, -1e-4, 5e-5)
+    spiral = PaperSpiral()
+    r = run(
+        ConstantController(thrust, torque),
+        spiral,
+        duration_s=0.4,
+        physics_substeps=substeps,
+        scenario=Scenario(mass_scale=1.05, inertia_scale=(1.1, 0.9, 1.2)),
+    )
+    ref0 = spiral.sample(0.0)
+    euler0, rates0 = reference_attitude(ref0, PARAMS.gravity_mps2)
+    j = PARAMS.inertia_kgm2
+    body = RigidBody(
+        PARAMS.mass_kg * 1.05,
+        (j[0] * 1.1, j[1] * 0.9, j[2] * 1.2),
+        PARAMS.gravity_mps2,
+        RigidBodyState(ref0.position_ned_m, ref0.velocity_ned_mps, euler_zyx_to_quat(*euler0), rates0),
+    )
+    for k in range(r.steps):
+        st = body.state
+        assert tuple(r.position_ned_m[k]) == st.position_ned_m
+        assert tuple(r.velocity_ned_mps[k]) == st.velocity_ned_mps
+        assert tuple(r.rates_frd_radps[k]) == st.rates_frd_radps
+        for _ in range(substeps):
+            body.step(0.004 / substeps, thrust, torque)
+    assert r.rates_frd_radps[-1, 0] > 0.01  # the torque did act
 
 
 def test_reference_attitude_flies_the_acceleration_and_matches_euler_rates() -> None:

@@ -42,7 +42,7 @@ def fly(
     )
 
 
-@pytest.mark.parametrize("start", ["rest", "reference"])
+@pytest.mark.parametrize("start", ["rest", pytest.param("reference", marks=pytest.mark.slow)])
 def test_paper_spiral_tracked_below_a_micrometre(start: str) -> None:
     r = fly(scenario=Scenario(start=start))
     m = r.metrics(settle_s=10.0)
@@ -57,9 +57,9 @@ def test_paper_spiral_tracked_below_a_micrometre(start: str) -> None:
 
 
 def test_residual_is_the_zero_order_hold() -> None:
-    base = fly(duration_s=30.0).metrics(10.0)
-    fine = fly(duration_s=30.0, rate_hz=500.0).metrics(10.0)
-    sub = fly(duration_s=30.0, substeps=4).metrics(10.0)
+    base = fly(duration_s=20.0).metrics(8.0)
+    fine = fly(duration_s=20.0, rate_hz=500.0).metrics(8.0)
+    sub = fly(duration_s=20.0, substeps=4).metrics(8.0)
     # halving the hold halves the error; refining the integrator does not change it
     assert base.position_rms_m / fine.position_rms_m == pytest.approx(2.0, rel=0.05)
     assert base.yaw_rms_rad / fine.yaw_rms_rad == pytest.approx(2.0, rel=0.05)

@@ -1,11 +1,9 @@
 """In-process simulation of a controller flying a reference: the paper's experiment.
 
-Plant: the rigid body of :class:`sim_vehicle.rigid_body.RigidBody` (NED/FRD, quaternion
-attitude, fixed-step RK4), stepped by :func:`make_rk4_stepper`, a bitwise-identical
-flat-tuple copy of ``RigidBody.step`` (twice as fast). The controller runs every
-control period ``1 / rate_hz`` on the state at that instant; its command is held
-(zero-order hold) for the period, over which the plant takes ``physics_substeps`` RK4
-steps. Between controller and plant
+Plant: :class:`sim_vehicle.rigid_body.RigidBody` (NED/FRD, quaternion attitude,
+fixed-step RK4). The controller runs every control period ``1 / rate_hz`` on the state
+at that instant; its command is held (zero-order hold) for the period, over which the
+plant takes ``physics_substeps`` RK4 steps. Between controller and plant
 sit the actuator model and the scenario's disturbances (:class:`Scenario`):
 
     command -> clamp to the vehicle's limits (VehicleParams) -> delay (latency_steps)
@@ -25,12 +23,13 @@ from __future__ import annotations
 import math
 import operator
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Literal
 
 import numpy as np
 
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx, wrap_pi
 from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.params import VehicleParams
@@ -198,74 +197,6 @@ def _rotate_inverse(q: tuple[float, float, float, float], v: Vec3) -> Vec3:
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
     return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
-
-
-State13 = tuple[float, ...]
-
-
-def make_rk4_stepper(mass_kg: float, inertia_kgm2: Vec3, gravity_mps2: float) -> Callable[..., State13]:
-    """RK4 step of :class:`sim_vehicle.rigid_body.RigidBody`, unrolled: same equations, same
-    floating-point operations in the same order (bitwise-identical results, tested), about
-    twice as fast because it keeps the state in one flat tuple.
-
-    The returned ``step(s, h, thrust_n, tx, ty, tz, fx, fy, fz) -> s'`` takes the state
-    ``s = (px, py, pz, vx, vy, vz, qw, qx, qy, qz, p, q, r)`` (NED position [m], NED
-    velocity [m/s], quaternion FRD->NED, FRD rates [rad/s]), the step [s], thrust along
-    body -z [N], FRD torque [N m] and an external NED force [N], held over the step.
-    """
-    g = float(gravity_mps2)
-    inv_m = 1.0 / float(mass_kg)
-    jx, jy, jz = (float(j) for j in inertia_kgm2)
-    czy, cxz, cyx = jz - jy, jx - jz, jy - jx
-
-    def f(qw: float, qx: float, qy: float, qz: float, p: float, q: float, r: float, thrust: float,
-          tx: float, ty: float, tz: float, fx: float, fy: float, fz: float) -> tuple[float, ...]:
-        return (
-            (-thrust * 2.0 * (qx * qz + qw * qy) + fx) * inv_m,
-            (-thrust * 2.0 * (qy * qz - qw * qx) + fy) * inv_m,
-            (-thrust * (1.0 - 2.0 * (qx * qx + qy * qy)) + fz) * inv_m + g,
-            0.5 * (-qx * p - qy * q - qz * r),
-            0.5 * (qw * p + qy * r - qz * q),
-            0.5 * (qw * q - qx * r + qz * p),
-            0.5 * (qw * r + qx * q - qy * p),
-            (tx - czy * q * r) / jx,
-            (ty - cxz * p * r) / jy,
-            (tz - cyx * p * q) / jz,
-        )
-
-    def step(s: State13, h: float, thrust: float, tx: float, ty: float, tz: float,
-             fx: float, fy: float, fz: float) -> State13:
-        px, py, pz, vx, vy, vz, qw, qx, qy, qz, p, q, r = s
-        hh = 0.5 * h
-        a1 = f(qw, qx, qy, qz, p, q, r, thrust, tx, ty, tz, fx, fy, fz)
-        v2x, v2y, v2z = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
-        a2 = f(qw + hh * a1[3], qx + hh * a1[4], qy + hh * a1[5], qz + hh * a1[6],
-               p + hh * a1[7], q + hh * a1[8], r + hh * a1[9], thrust, tx, ty, tz, fx, fy, fz)
-        v3x, v3y, v3z = vx + hh * a2[0], vy + hh * a2[1], vz + hh * a2[2]
-        a3 = f(qw + hh * a2[3], qx + hh * a2[4], qy + hh * a2[5], qz + hh * a2[6],
-               p + hh * a2[7], q + hh * a2[8], r + hh * a2[9], thrust, tx, ty, tz, fx, fy, fz)
-        v4x, v4y, v4z = vx + h * a3[0], vy + h * a3[1], vz + h * a3[2]
-        a4 = f(qw + h * a3[3], qx + h * a3[4], qy + h * a3[5], qz + h * a3[6],
-               p + h * a3[7], q + h * a3[8], r + h * a3[9], thrust, tx, ty, tz, fx, fy, fz)
-        h6 = h / 6.0
-        nqw = qw + h6 * (a1[3] + 2.0 * a2[3] + 2.0 * a3[3] + a4[3])
-        nqx = qx + h6 * (a1[4] + 2.0 * a2[4] + 2.0 * a3[4] + a4[4])
-        nqy = qy + h6 * (a1[5] + 2.0 * a2[5] + 2.0 * a3[5] + a4[5])
-        nqz = qz + h6 * (a1[6] + 2.0 * a2[6] + 2.0 * a3[6] + a4[6])
-        n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
-        return (
-            px + h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x),
-            py + h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y),
-            pz + h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z),
-            vx + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
-            vy + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
-            vz + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
-            nqw * n, nqx * n, nqy * n, nqz * n,
-            p + h6 * (a1[7] + 2.0 * a2[7] + 2.0 * a3[7] + a4[7]),
-            q + h6 * (a1[8] + 2.0 * a2[8] + 2.0 * a3[8] + a4[8]),
-            r + h6 * (a1[9] + 2.0 * a2[9] + 2.0 * a3[9] + a4[9]),
-        )
-    return step
 
 
 @dataclass(frozen=True)
@@ -438,7 +369,7 @@ def simulate(
     # --- plant and its initial state ---------------------------------------------------
     jx, jy, jz = params.inertia_kgm2
     sx, sy, sz = sc.inertia_scale  # type: ignore[misc]
-    plant_step = make_rk4_stepper(params.mass_kg * sc.mass_scale, (jx * sx, jy * sy, jz * sz), g)
+    body = RigidBody(params.mass_kg * sc.mass_scale, (jx * sx, jy * sy, jz * sz), g)
     ref0 = trajectory.sample(0.0)
     if sc.start == "reference":
         euler0, rates0 = reference_attitude(ref0, g)
@@ -447,12 +378,13 @@ def simulate(
         euler0, rates0, vel0 = (0.0, 0.0, ref0.yaw_rad), ZERO3, ZERO3
     e_p, e_v, e_e, e_w = (sc.initial_position_error_ned_m, sc.initial_velocity_error_ned_mps,
                           sc.initial_euler_error_rad, sc.initial_rates_error_frd_radps)
-    x: State13 = (
-        *(a + b for a, b in zip(ref0.position_ned_m, e_p)),
-        *(a + b for a, b in zip(vel0, e_v)),
-        *euler_zyx_to_quat(*(a + b for a, b in zip(euler0, e_e))),
-        *(a + b for a, b in zip(rates0, e_w)),
+    body.state = RigidBodyState(
+        (ref0.position_ned_m[0] + e_p[0], ref0.position_ned_m[1] + e_p[1], ref0.position_ned_m[2] + e_p[2]),
+        (vel0[0] + e_v[0], vel0[1] + e_v[1], vel0[2] + e_v[2]),
+        euler_zyx_to_quat(euler0[0] + e_e[0], euler0[1] + e_e[1], euler0[2] + e_e[2]),
+        (rates0[0] + e_w[0], rates0[1] + e_w[1], rates0[2] + e_w[2]),
     )
+    step = body.step
 
     # --- random streams (separate, so enabling one does not change another) --------------
     ss_noise, ss_gust = np.random.SeedSequence(sc.seed).spawn(2)
@@ -504,14 +436,14 @@ def simulate(
 
     for k in range(n_steps):
         t = k * dt
-        pos, vel = (x[0], x[1], x[2]), (x[3], x[4], x[5])
-        quat, rates = (x[6], x[7], x[8], x[9]), (x[10], x[11], x[12])
+        st = body.state
+        pos, vel, quat, rates = st.position_ned_m, st.velocity_ned_mps, st.quat_frd_to_ned, st.rates_frd_radps
         euler = quat_to_euler_zyx(quat)
         ref = trajectory.sample(t)
         rp = ref.position_ned_m
         ex, ey, ez = pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2]
         err2 = ex * ex + ey * ey + ez * ez
-        if not (isfinite(err2) and all(isfinite(v) for v in x)):
+        if not (isfinite(err2) and all(isfinite(v) for v in (*vel, *quat, *rates))):
             divergence_reason, divergence_time = "state became non-finite", t
             break
         if err2 > max_err2:
@@ -571,10 +503,12 @@ def simulate(
             f_tx, f_ty, f_tz = u[1] * k_torque, u[2] * k_torque, u[3] * k_torque
             if drag > 0.0:
                 gw = gust_rows[k] if gust_rows else ZERO3
-                x = plant_step(x, h, f_thrust, f_tx, f_ty, f_tz, -drag * (x[3] - wind[0] - gw[0]),
-                               -drag * (x[4] - wind[1] - gw[1]), -drag * (x[5] - wind[2] - gw[2]))
+                v = body.state.velocity_ned_mps
+                step(h, f_thrust, (f_tx, f_ty, f_tz), (-drag * (v[0] - wind[0] - gw[0]),
+                                                       -drag * (v[1] - wind[1] - gw[1]),
+                                                       -drag * (v[2] - wind[2] - gw[2])))
             else:
-                x = plant_step(x, h, f_thrust, f_tx, f_ty, f_tz, 0.0, 0.0, 0.0)
+                step(h, f_thrust, (f_tx, f_ty, f_tz))
             mean_out[0] += f_thrust
             mean_out[1] += f_tx
             mean_out[2] += f_ty
