@@ -52,6 +52,9 @@ from ucfas_mav.types import Controller
 
 CONTROLLER_NAMES = ("ucfas", "ucfas-integral", "geometric", "cascade")
 REFERENCE_NAMES = ("spiral", "circle", "figure8", "minsnap", "large-error")
+TRANSPORTS = ("in-process", "mavlink")
+#: References a MAVLink flight cannot fly (its plan takes off to the reference's start).
+MAVLINK_UNSUPPORTED_REFERENCES = ("large-error",)
 
 #: Sensor-noise std at ``--noise 1``: position [m], velocity [m/s], Euler angles [rad], rates [rad/s].
 NOISE_LEVEL_1 = (0.005, 0.01, 0.002, 0.005)
@@ -149,7 +152,8 @@ class BenchCase:
         params: the vehicle the controller assumes (the plant is this times the scenario's scales).
         scenario: disturbances and mismatches (the reference adds its initial errors).
         duration_s, rate_hz, settle_s: run length [s], control rate [Hz], excluded transient [s].
-        transport: ``"in-process"`` (:func:`ucfas_mav.simulation.simulate`).
+        transport: ``"in-process"`` (:func:`ucfas_mav.simulation.simulate`) or ``"mavlink"``
+            (the bundled vehicle in lockstep through :class:`ucfas_mav.bridge.Bridge`).
     """
 
     controller: str
@@ -221,8 +225,18 @@ def build_cases(
         raise BenchError(f"settle_s must be a finite number >= 0, got {settle_s}")
     if duration_s * rate_hz < 2:
         raise BenchError(f"duration {duration_s} s at {rate_hz} Hz gives fewer than 2 control steps")
-    if transport != "in-process":
-        raise BenchError(f"transport must be 'in-process', got {transport!r}")
+    if transport not in TRANSPORTS:
+        raise BenchError(f"transport must be one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    if transport == "mavlink":
+        check_mavlink_scenario(scenario)
+        if rate_hz > 1000.0:
+            raise BenchError("over MAVLink (lockstep) the control rate is at most 1000 Hz")
+        unsupported = [r for r in references if r in MAVLINK_UNSUPPORTED_REFERENCES]
+        if unsupported:
+            raise BenchError(
+                f"{', '.join(unsupported)} needs an initial error, which a MAVLink flight (takeoff to the "
+                "reference start) cannot have"
+            )
     return [
         BenchCase(c, r, params, scenario, float(duration_s), float(rate_hz), float(settle_s), transport)
         for c in controllers
@@ -234,6 +248,8 @@ def run_case(case: BenchCase) -> BenchResult:
     """Run one case; never raises (a failure becomes ``BenchResult.error``)."""
     t0 = time.perf_counter()
     try:
+        if case.transport == "mavlink":
+            return _run_mavlink_case(case, t0)
         import numpy as np
 
         from ucfas_mav.simulation import simulate
@@ -303,6 +319,152 @@ def run_bench(
             if progress:
                 progress(results[i], done, n)  # type: ignore[arg-type]
     return results  # type: ignore[return-value]
+
+
+# --- over MAVLink: the bundled vehicle in lockstep ------------------------------------------
+
+
+def check_mavlink_scenario(scenario: Scenario) -> None:
+    """Raise :class:`BenchError` for scenario knobs the bundled vehicle cannot reproduce."""
+    bad = []
+    if scenario.latency_steps:
+        bad.append("latency_steps (lockstep answers every setpoint in the same period)")
+    if scenario.torque_scale != 1.0:
+        bad.append("torque_scale")
+    if (
+        any(scenario.initial_position_error_ned_m)
+        or any(scenario.initial_euler_error_rad)
+        or any(scenario.initial_velocity_error_ned_mps)
+        or any(scenario.initial_rates_error_frd_radps)
+    ):
+        bad.append("initial errors (the flight takes off to the reference start)")
+    if bad:
+        raise BenchError(f"not available over MAVLink: {'; '.join(bad)}")
+
+
+def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim_vehicle.config.VehicleConfig
+    """The bundled vehicle's configuration for a case: the nominal vehicle times the scenario.
+
+    Nominal: the default profile (ideal rotors) with ``params``' mass, gravity and inertia.
+    Mass and inertia are scaled; ``thrust_scale`` scales the rotors' thrust coefficient
+    (roll and pitch torque, made by thrust differences, with it); wind and drag as given;
+    gusts through the vehicle's Dryden model with W20 = 10 x gust std (sigma_w = 0.1 W20);
+    sensor noise as given (attitude noise = the Euler-angle std); motor lag; seed.
+    """
+    from sim_vehicle.config import VehicleConfig
+
+    nominal = VehicleConfig(
+        mass_kg=params.mass_kg, gravity_mps2=params.gravity_mps2, inertia_kgm2=params.inertia_kgm2
+    )
+    sc = scenario
+    jx, jy, jz = nominal.inertia_kgm2
+    sx, sy, sz = sc.inertia_scale  # type: ignore[misc]
+    return nominal.with_(
+        mass_kg=nominal.mass_kg * sc.mass_scale,
+        inertia_kgm2=(jx * sx, jy * sy, jz * sz),
+        rotor_thrust_coeff_nps2=nominal.rotor_thrust_coeff_nps2 * sc.thrust_scale,
+        motor_time_constant_s=sc.motor_time_constant_s,
+        drag_coeff_nspm=sc.drag_nspm,
+        wind_ned_mps=sc.wind_ned_mps,
+        dryden_enabled=sc.gust_std_mps > 0.0,
+        dryden_w20_mps=10.0 * sc.gust_std_mps,
+        position_noise_std_m=sc.position_noise_std_m,
+        velocity_noise_std_mps=sc.velocity_noise_std_mps,
+        attitude_noise_std_rad=sc.euler_noise_std_rad,
+        rates_noise_std_radps=sc.rates_noise_std_radps,
+        seed=sc.seed,
+    ), nominal
+
+
+def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
+    """Fly one case over MAVLink: bundled vehicle subprocess (lockstep), B's handshake and bridge.
+
+    The controller's model is the nominal vehicle (``case.params``' mass, gravity, inertia
+    with the nominal rotors' thrust and torque limits); the vehicle is the nominal one
+    times the scenario (:func:`mavlink_vehicle_config`). The flight plan takes off to the
+    reference's start, flies it, holds and lands; the metrics are over the reference.
+    """
+    import tempfile
+
+    import numpy as np
+
+    from ucfas_mav.autopilot import Autopilot, VehicleSetup
+    from ucfas_mav.bridge import Bridge, BridgeConfig
+    from ucfas_mav.commands.fly import BundledVehicle
+    from ucfas_mav.link import MavLink, mavlink
+    from ucfas_mav.setpoints import ThrustTorqueEncoder
+    from ucfas_mav.types import FlightPhase, StepRecord
+
+    trajectory, extra = make_reference(case.reference, case.duration_s)
+    if extra:
+        raise BenchError(f"reference {case.reference!r} is not available over MAVLink")
+    vehicle_cfg, nominal = mavlink_vehicle_config(case.params, case.scenario)
+    params = VehicleParams(
+        mass_kg=nominal.mass_kg,
+        gravity_mps2=nominal.gravity_mps2,
+        inertia_kgm2=nominal.inertia_kgm2,
+        thrust_min_n=0.0,
+        thrust_max_n=nominal.max_thrust_n,
+        torque_max_nm=nominal.max_torque_nm,
+    )
+    period_us = round(1e6 / case.rate_hz)
+    errors: list[float] = []
+
+    def record(rec: StepRecord) -> None:
+        if rec.phase is FlightPhase.TRACK:
+            p, r = rec.state.position_ned_m, rec.reference.position_ned_m
+            errors.append(math.dist(p, r))
+
+    with tempfile.TemporaryDirectory(prefix="ucfas-bench-") as tmp:
+        cfg_path = Path(tmp) / "vehicle.toml"
+        vehicle_cfg.save_toml(cfg_path)
+        link = MavLink("udpin:127.0.0.1:0")
+        vehicle = None
+        try:
+            vehicle = BundledVehicle(
+                link.local_port or 0, lockstep=True, extra_args=("--config", str(cfg_path), "--quiet")
+            )
+            ap = Autopilot(link)
+            _, _, hb = ap.wait_heartbeat(15.0)
+            ident = ap.identify(hb)
+            if not ident.bundled:
+                raise BenchError(f"expected the bundled vehicle, found {ident.name}")
+            vp = ap.read_params(("SIM_LOCKSTEP",))
+            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
+            ap.set_message_interval(
+                mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED"
+            )
+            setup = VehicleSetup(
+                identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
+            )
+            encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
+            controller = make_controller(case.controller, params)
+            bridge = Bridge(
+                ap,
+                setup,
+                controller,
+                params,
+                encoder,
+                trajectory,
+                BridgeConfig(rate_hz=case.rate_hz, settle_s=case.settle_s),
+                record_step=record,
+                watchdog=vehicle.watchdog,
+            )
+            flight = bridge.run()
+        finally:
+            link.close()
+            if vehicle is not None:
+                vehicle.stop()
+    failed = flight.exit_code != 0 or flight.metrics is None
+    return BenchResult(
+        case=case,
+        metrics=flight.metrics,
+        peak_position_error_m=float(np.max(errors)) if errors else float("nan"),
+        diverged=failed,
+        divergence_reason=flight.message if failed else None,
+        divergence_time_s=None,
+        wall_s=time.perf_counter() - t0,
+    )
 
 
 # --- presentation ----------------------------------------------------------------------------

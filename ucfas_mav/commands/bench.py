@@ -198,6 +198,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=Path, metavar="DIR", help="also write bench.txt, bench.json and bench_rms.png to DIR"
     )
+    p.add_argument(
+        "--mavlink",
+        action="store_true",
+        help="fly each run against the bundled vehicle (sim_vehicle subprocess, lockstep, thrust-torque "
+        "setpoints through the bridge) instead of in process; large-error and --latency-steps are not "
+        "available there",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
@@ -226,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
     from ucfas_mav.bench import (
         CONTROLLER_NAMES,
+        MAVLINK_UNSUPPORTED_REFERENCES,
         REFERENCE_NAMES,
         BenchError,
         build_cases,
@@ -239,14 +247,26 @@ def run(args: argparse.Namespace) -> int:
     try:
         params = VehicleParams.load_toml(args.params) if args.params else VehicleParams.paper()
         scenario = _scenario(args)
+        references = _names(args.references)
+        if references is None:
+            references = list(REFERENCE_NAMES)
+            if args.mavlink:
+                references = [r for r in references if r not in MAVLINK_UNSUPPORTED_REFERENCES]
+                if not args.quiet:
+                    print(
+                        f"note: {', '.join(MAVLINK_UNSUPPORTED_REFERENCES)} is not flown over MAVLink "
+                        "(the flight takes off to the reference start)",
+                        file=sys.stderr,
+                    )
         cases = build_cases(
             _names(args.controllers) or list(CONTROLLER_NAMES),
-            _names(args.references) or list(REFERENCE_NAMES),
+            references,
             params,
             scenario,
             duration_s=args.duration,
             rate_hz=args.rate,
             settle_s=args.settle,
+            transport="mavlink" if args.mavlink else "in-process",
         )
     except (BenchError, ParamsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

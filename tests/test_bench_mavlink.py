@@ -1,0 +1,106 @@
+"""``ucfas-mav bench --mavlink``: the same benchmark flown against the bundled vehicle over UDP."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ucfas_mav.bench import BenchError, build_cases, check_mavlink_scenario, mavlink_vehicle_config
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.simulation import Scenario
+
+PARAMS = VehicleParams.paper()
+
+
+def test_scenario_maps_onto_the_bundled_vehicle_config() -> None:
+    sc = Scenario(
+        mass_scale=1.1,
+        inertia_scale=(1.2, 1.3, 1.1),
+        thrust_scale=0.9,
+        wind_ned_mps=(1.0, 2.0, 0.0),
+        gust_std_mps=0.5,
+        drag_nspm=0.1,
+        position_noise_std_m=0.01,
+        euler_noise_std_rad=0.002,
+        motor_time_constant_s=0.03,
+        seed=7,
+    )
+    cfg, nominal = mavlink_vehicle_config(PARAMS, sc)
+    assert nominal.mass_kg == PARAMS.mass_kg and nominal.inertia_kgm2 == PARAMS.inertia_kgm2
+    assert cfg.mass_kg == pytest.approx(1.1 * PARAMS.mass_kg)
+    assert cfg.inertia_kgm2 == pytest.approx(
+        tuple(s * j for s, j in zip((1.2, 1.3, 1.1), PARAMS.inertia_kgm2))
+    )
+    assert cfg.max_thrust_n == pytest.approx(0.9 * nominal.max_thrust_n)
+    assert cfg.wind_ned_mps == (1.0, 2.0, 0.0) and cfg.drag_coeff_nspm == 0.1
+    assert cfg.dryden_enabled and cfg.dryden_w20_mps == pytest.approx(5.0)
+    assert cfg.position_noise_std_m == 0.01 and cfg.attitude_noise_std_rad == 0.002
+    assert cfg.motor_time_constant_s == 0.03 and cfg.seed == 7
+    ideal, _ = mavlink_vehicle_config(PARAMS, Scenario())
+    assert ideal == nominal
+
+
+def test_knobs_the_vehicle_cannot_reproduce_are_refused() -> None:
+    for sc in (
+        Scenario(latency_steps=1),
+        Scenario(torque_scale=0.9),
+        Scenario(initial_position_error_ned_m=(1.0, 0.0, 0.0)),
+    ):
+        with pytest.raises(BenchError, match="not available over MAVLink"):
+            check_mavlink_scenario(sc)
+    with pytest.raises(BenchError, match="large-error"):
+        build_cases(["ucfas"], ["large-error"], PARAMS, Scenario(), transport="mavlink")
+    with pytest.raises(BenchError, match="1000 Hz"):
+        build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), rate_hz=2000.0, transport="mavlink")
+    with pytest.raises(BenchError, match="transport"):
+        build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), transport="carrier-pigeon")
+
+
+@pytest.mark.slow
+def test_bench_over_mavlink_flies_the_bundled_vehicle(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ucfas_mav",
+            "bench",
+            "--mavlink",
+            "--controllers",
+            "ucfas,cascade",
+            "--references",
+            "spiral",
+            "--duration",
+            "6",
+            "--settle",
+            "3",
+            "--mass-scale",
+            "1.1",
+            "--jobs",
+            "2",
+            "--json",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    doc = json.loads(out)
+    assert doc["setup"]["transport"] == "mavlink"
+    runs = {r["controller"]: r for r in doc["results"]}
+    assert all(r["status"] == "ok" and r["transport"] == "mavlink" for r in runs.values())
+    # Over the link, plain UC-FAS on a vehicle 10 % heavier than modelled sags g * 0.1 / 20.
+    assert runs["ucfas"]["metrics"]["axis_rms_m"][2] == pytest.approx(9.8 * 0.1 / 20.0, rel=0.02)
+    # The cascade's velocity integrator removes most of it.
+    assert runs["cascade"]["metrics"]["axis_rms_m"][2] < 0.01
+    assert runs["ucfas"]["metrics"]["samples"] == pytest.approx(750, abs=2)
