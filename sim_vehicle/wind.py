@@ -13,9 +13,9 @@ Low altitude (h in ft, evaluated at ``dryden_altitude_m``, held constant): L_w =
 L_u = L_v = h / (0.177 + 0.000823 h)^1.2, sigma_w = 0.1 W20,
 sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4 (W20: wind speed at 20 ft).
 
-The filters are discretised exactly (zero-order-hold-free: the state transition is e^(A dt)
-and the process noise covariance the exact integral), so every component is stationary with
-variance sigma^2 and autocorrelation, for lag tau and T = L / V:
+The filters are discretised exactly (state transition e^(A dt), process-noise covariance the
+exact integral of e^(A t) B B^T e^(A^T t) over the step), so every component is stationary
+with variance sigma^2 and autocorrelation, for lag tau and T = L / V:
 
     R_u(tau) = sigma_u^2 e^(-tau/T),   R_v,w(tau) = sigma^2 (1 - tau / (2T)) e^(-tau/T)
 
