@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 
 from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx, wrap_pi
+from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx, wrap_pi
 from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.params import VehicleParams
 from ucfas_mav.trajectories import Trajectory
@@ -179,24 +179,13 @@ def reference_attitude(reference: ReferenceSample, gravity_mps2: float) -> tuple
     proj = b3[0] * dfx + b3[1] * dfy + b3[2] * dfz
     db3 = ((dfx - proj * b3[0]) / c, (dfy - proj * b3[1]) / c, (dfz - proj * b3[2]) / c)
     # h = R^T b3' = w x e3 = (q, -p, 0)
-    q_att = euler_zyx_to_quat(roll, pitch, yaw)
-    w, x, y, z = q_att
-    h = _rotate_inverse((w, x, y, z), db3)
+    w, x, y, z = euler_zyx_to_quat(roll, pitch, yaw)
+    h = quat_rotate((w, -x, -y, -z), db3)  # R^T b3'
+
     q_rate = h[0]
     p_rate = -h[1]
     r_rate = (reference.yaw_rate_radps * math.cos(pitch) - q_rate * math.sin(roll)) / math.cos(roll)
     return (roll, pitch, yaw), (p_rate, q_rate, r_rate)
-
-
-def _rotate_inverse(q: tuple[float, float, float, float], v: Vec3) -> Vec3:
-    """R(q)^T v."""
-    w, x, y, z = q
-    x, y, z = -x, -y, -z
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 @dataclass(frozen=True)

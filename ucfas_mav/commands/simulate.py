@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ucfas_mav.metrics import DEFAULT_SETTLE_S
+from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
 
@@ -183,21 +183,15 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
     summary: dict[str, Any] = {
         "trajectory": args.trajectory,
         "kinematics": args.kinematics,
-        "duration_s": result.steps / result.rate_hz,
         "rate_hz": result.rate_hz,
         "physics_substeps": result.physics_substeps,
         "steps": result.steps,
         "wall_time_s": wall,
         "steps_per_s": result.steps / wall if wall > 0 else None,
-        "position_rms_m": metrics.position_rms_m if metrics else None,
-        "position_max_m": metrics.position_max_m if metrics else None,
-        "axis_rms_m": list(metrics.axis_rms_m) if metrics else None,
-        "yaw_rms_rad": metrics.yaw_rms_rad if metrics else None,
-        "yaw_max_rad": metrics.yaw_max_rad if metrics else None,
-        "saturated_s": metrics.saturated_s if metrics else None,
+        # the shared metric definition (ucfas_mav.metrics), same keys as fly / analyze
+        **(metrics.to_dict() if metrics else dict.fromkeys(TrackingMetrics.__dataclass_fields__)),
         "settle_s": metrics.settle_s if metrics else args.settle,
-        "thrust_rms_n": metrics.effort_thrust_n_rms if metrics else None,
-        "torque_rms_nm": metrics.effort_torque_nm_rms if metrics else None,
+        "duration_s": result.steps / result.rate_hz,
         "divergence": result.divergence,
         "divergence_reason": result.divergence_reason,
         "divergence_time_s": result.divergence_time_s,
