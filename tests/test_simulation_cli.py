@@ -117,6 +117,19 @@ def test_config_scenario_and_trajectory_options(tmp_path: Path) -> None:
     assert 1e-3 < data["position_rms_m"] < 1.0
 
 
+def test_integral_action_removes_the_mismatch_error(tmp_path: Path) -> None:
+    scen = tmp_path / "heavy.toml"
+    scen.write_text("mass_scale = 1.1\nthrust_scale = 0.95\n")
+    common = ("--json", "--no-plots", "--duration", "20", "--scenario", str(scen))
+    plain = json.loads(simulate(*common, cwd=tmp_path).stdout)
+    proc = simulate(*common, "--integral", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    with_i = json.loads(proc.stdout)
+    assert with_i["controller"]["integral"] is not None and plain["controller"]["integral"] is None
+    assert plain["position_rms_m"] > 0.05  # sags by about g (1.1 / 0.95 - 1) / 20 = 0.077 m
+    assert with_i["position_rms_m"] < 1e-3
+
+
 def test_divergence_exits_1_with_the_result(tmp_path: Path) -> None:
     proc = simulate("--json", "--no-plots", "--rate", "5", "--duration", "10", cwd=tmp_path)
     assert proc.returncode == 1
@@ -141,6 +154,7 @@ BAD_INPUT = [
     (["--substeps", "0"], "--substeps must be >= 1"),
     (["--settle", "-2"], "--settle must be >= 0"),
     (["--duration", "0.001"], "shorter than one control period"),
+    (["--integral", "1.0"], "--integral: integral pole must be negative"),
 ]
 
 

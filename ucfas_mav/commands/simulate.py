@@ -60,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--substeps", type=int, default=1, metavar="N", help="RK4 plant steps per control period")
     p.add_argument("--kinematics", choices=("zyx", "as-printed"), default="zyx",
                    help="Euler-rate convention of the controller's model (as-printed: the paper's text)")
+    p.add_argument("--integral", type=float, nargs="?", const=-2.0, default=None, metavar="POLE",
+                   help="add integral action to every UC-FAS loop with one extra pole [1/s] "
+                   "(default -2 when given without a value): removes steady error under model mismatch")
     p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
                    help="vehicle parameters (VehicleParams TOML; default: the paper's)")
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
@@ -132,7 +135,7 @@ def _finite_positive(name: str, value: float | None) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
-    from ucfas_mav.controller import UCFASController
+    from ucfas_mav.controller import IntegralAction, UCFASController
     from ucfas_mav.gains import UCFASGains
     from ucfas_mav.params import ParamsError, VehicleParams
     from ucfas_mav.simulation import simulate
@@ -165,7 +168,13 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise _UserError(f"cannot create output directory {args.out}: {exc.strerror or exc}") from None
-    controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics)
+    integral = None
+    if args.integral is not None:
+        try:
+            integral = IntegralAction.augment(UCFASGains.paper(), pole=args.integral)
+        except ValueError as exc:
+            raise _UserError(f"--integral: {exc}") from None
+    controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics, integral=integral)
     wall0 = time.perf_counter()
     try:
         result = simulate(controller, trajectory, params, duration_s=args.duration, rate_hz=args.rate,
