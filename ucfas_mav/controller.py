@@ -308,7 +308,7 @@ class UCFASController:
             raise ControllerConfigError(
                 f"integral must be an IntegralAction or None, got {type(integral).__name__}"
             )
-        if integral is None and not gains.is_stable():
+        if not gains.is_stable():
             raise GainDesignError(f"gains {gains} are not Hurwitz: the closed loop would be unstable")
         lim = _positive("attitude_limit_rad", attitude_limit_rad)
         if lim >= 0.5 * math.pi:

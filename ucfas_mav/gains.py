@@ -275,8 +275,13 @@ def polynomial_roots(row: Sequence[float]) -> np.ndarray:
 
 
 def hurwitz(row: Sequence[float]) -> bool:
-    """True when the error ODE with paper-order row ``[a_0, ..., a_{m-1}]`` is asymptotically stable."""
-    return bool(np.all(polynomial_roots(row).real < 0.0))
+    """True when the error ODE with paper-order row ``[a_0, ..., a_{m-1}]`` is asymptotically stable.
+
+    Roots within ``1e-9 |root|`` of the imaginary axis count as marginal (not stable), so
+    rounding noise cannot pass e.g. ``(s + 1)(s^2 + 1)``.
+    """
+    roots = polynomial_roots(row)
+    return bool(np.all(roots.real < -1e-9 * np.maximum(1.0, np.abs(roots))))
 
 
 def _row(name: str, values: object, length: int) -> tuple[float, ...]:

@@ -1,0 +1,216 @@
+"""Integral action: removes the steady error of a mass mismatch, stays linear, robust time handling."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.controller import IntegralAction, UCFASController
+from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.gains import GainDesignError, UCFASGains, companion_matrix, polynomial_roots
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+
+P = VehicleParams.paper()  # controller: m = 0.625 kg
+PLANT_MASS = 0.6875  # +10 %
+REF = ReferenceSample(0.0, (0.5, -0.3, -2.0), yaw_rad=0.4)
+HOVER = VehicleState(0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def _fly(ctrl: UCFASController, ref, seconds: float, dt: float, mass: float, start=(0.0, 0.0, -1.5)):
+    rb = RigidBody(
+        mass,
+        P.inertia_kgm2,
+        P.gravity_mps2,
+        RigidBodyState(start, (0.0, 0.0, 0.0), euler_zyx_to_quat(0.0, 0.0, 0.2), (0.0, 0.0, 0.0)),
+    )
+    log = []
+    for k in range(round(seconds / dt) + 1):
+        t = k * dt
+        st = rb.state
+        s = VehicleState(
+            t,
+            st.position_ned_m,
+            st.velocity_ned_mps,
+            quat_to_euler_zyx(st.quat_frd_to_ned),
+            st.rates_frd_radps,
+        )
+        r = ref(t)
+        out = ctrl.compute(s, r)
+        log.append((t, s, r, out))
+        rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
+    return log
+
+
+def _hover(t: float) -> ReferenceSample:
+    return dataclasses.replace(REF, time_s=t)
+
+
+def test_integral_removes_the_steady_error_of_a_10_percent_mass_mismatch() -> None:
+    plain = _fly(UCFASController(P), _hover, 12.0, 0.004, PLANT_MASS)
+    integ = _fly(UCFASController(P, integral=IntegralAction()), _hover, 12.0, 0.004, PLANT_MASS)
+    _, s, r, _ = plain[-1]
+    # plain UC-FAS settles low: u0 = g m_plant/m_ctrl -> zbar = -(0.1 g)/a0 = -0.049 m (NED: +0.049 m)
+    assert s.position_ned_m[2] - r.position_ned_m[2] == pytest.approx(0.1 * P.gravity_mps2 / 20.0, rel=1e-3)
+    for _, s, r, out in integ[-250:]:  # the last second
+        err = [a - b for a, b in zip(s.position_ned_m, r.position_ned_m)]
+        assert max(abs(e) for e in err) < 1e-5, err
+        assert abs(math.remainder(s.euler_rad[2] - r.yaw_rad, 2 * math.pi)) < 1e-6
+        assert out.limits == Limit.NONE
+    d = integ[-1][3].diagnostics
+    # the integral holds the missing 10 % of the weight: b0 xi = -(0.1 g)  (model z up)
+    assert IntegralAction().z[0] * d.integral_z_m_s == pytest.approx(-0.1 * P.gravity_mps2, rel=1e-4)
+    assert integ[-1][3].command.thrust_n == pytest.approx(PLANT_MASS * P.gravity_mps2, rel=1e-6)
+
+
+def test_integral_removes_the_error_of_a_thrust_scale_mismatch_while_climbing() -> None:
+    """Constant-velocity climb with a 15 % weaker plant: the integral removes the z error too."""
+
+    def climb(t: float) -> ReferenceSample:
+        return ReferenceSample(t, (0.0, 0.0, -1.5 - 0.2 * t), (0.0, 0.0, -0.2))
+
+    log = _fly(UCFASController(P, integral=IntegralAction()), climb, 10.0, 0.004, P.mass_kg / 0.85)
+    _, s, r, _ = log[-1]
+    assert abs(s.position_ned_m[2] - r.position_ned_m[2]) < 1e-5
+
+
+def _aug_errors(t, s: VehicleState, r: ReferenceSample, d) -> dict[str, np.ndarray]:
+    """Augmented model-frame error states [xi, e, e', ...] of each loop."""
+    ez = -(s.position_ned_m[2] - r.position_ned_m[2])
+    ezd = -(s.velocity_ned_mps[2] - r.velocity_ned_mps[2])
+    ex = [
+        s.position_ned_m[0] - r.position_ned_m[0],
+        s.velocity_ned_mps[0] - r.velocity_ned_mps[0],
+        d.accel_model_mps2[0] - r.acceleration_ned_mps2[0],
+        d.jerk_model_mps3[0] - r.jerk_ned_mps3[0],
+    ]
+    ey = [
+        -(s.position_ned_m[1] - r.position_ned_m[1]),
+        -(s.velocity_ned_mps[1] - r.velocity_ned_mps[1]),
+        d.accel_model_mps2[1] + r.acceleration_ned_mps2[1],
+        d.jerk_model_mps3[1] + r.jerk_ned_mps3[1],
+    ]
+    return {
+        "z": np.array([d.integral_z_m_s, ez, ezd]),
+        "x": np.array([d.integral_xy_m_s[0], *ex]),
+        "y": np.array([d.integral_xy_m_s[1], *ey]),
+    }
+
+
+def test_augmented_closed_loop_is_the_designed_linear_system() -> None:
+    """With the exact plant the augmented errors follow expm of the 3rd/5th-order design (to O(dt)).
+
+    (Anti-windup limits raised so the transient integral is not clipped.)
+    """
+    big = {"z_limit_mps2": 1e3, "yaw_limit_radps2": 1e3, "xy_limit_mps2": 1e3}
+    integ = IntegralAction.from_poles(z=[-3, -4, -5], yaw=[-3, -4, -5], x=[-3, -4, -5, -6, -7], **big)
+    ctrl = UCFASController(P, integral=integ)
+
+    def helix(t: float) -> ReferenceSample:
+        w = 0.5
+        c, sn = math.cos(w * t), math.sin(w * t)
+        return ReferenceSample(
+            t,
+            (c, sn, -2.0 - 0.1 * t),
+            (-w * sn, w * c, -0.1),
+            (-w * w * c, -w * w * sn, 0.0),
+            (w**3 * sn, -(w**3) * c, 0.0),
+            (w**4 * c, w**4 * sn, 0.0),
+        )
+
+    log = _fly(ctrl, helix, 2.0, 5e-4, P.mass_kg, start=(1.2, 0.2, -1.7))
+    e0 = _aug_errors(*log[0][:3], log[0][3].diagnostics)
+    assert e0["z"][0] == 0.0 and abs(e0["z"][1]) > 0.2
+    worst = 0.0
+    for t, s, r, out in log[::100]:
+        got = _aug_errors(t, s, r, out.diagnostics)
+        for name, row in (("z", integ.z), ("x", integ.x), ("y", integ.y)):
+            want = scipy.linalg.expm(companion_matrix(np.array([row]), len(row)) * t) @ e0[name]
+            dev = np.abs(got[name] - want)[:3] / np.maximum(1.0, np.abs(e0[name][:3]))
+            worst = max(worst, float(np.max(dev)))
+    assert worst < 2e-3, worst
+
+
+def test_time_handling_first_call_backwards_and_gaps() -> None:
+    ia = IntegralAction(max_dt_s=0.05)
+    c = UCFASController(P, integral=ia)
+    low = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, -1.9))  # 0.1 m below: model zbar = -0.1
+    ref = ReferenceSample(0.0, (0.0, 0.0, -2.0))
+
+    def at(t: float):
+        return c.compute(dataclasses.replace(low, time_s=t), ref).diagnostics
+
+    d = at(100.0)
+    assert d.dt_s == 0.0 and d.integral_z_m_s == 0.0  # first call: nothing to integrate over
+    d = at(100.01)
+    assert d.dt_s == pytest.approx(0.01) and d.integral_z_m_s == pytest.approx(-0.1 * 0.01)
+    d = at(99.0)  # time went backwards: no integration, time base restarts
+    assert d.dt_s == 0.0 and d.integral_z_m_s == pytest.approx(-0.001)
+    d = at(99.004)
+    assert d.dt_s == pytest.approx(0.004) and d.integral_z_m_s == pytest.approx(-0.001 - 0.0004)
+    d = at(1e6)  # huge gap: clamped
+    assert d.dt_s == 0.05 and d.integral_z_m_s == pytest.approx(-0.0014 - 0.005)
+    d = at(1e6)  # same time again: dt = 0
+    assert d.dt_s == 0.0
+    c.reset()
+    d = at(5.0)
+    assert d.dt_s == 0.0 and d.integral_z_m_s == 0.0
+
+
+def test_anti_windup_clamp_and_freeze_on_saturation() -> None:
+    ia = IntegralAction(z_limit_mps2=1.0)
+    c = UCFASController(P, integral=ia)
+    low = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, -1.0))  # 1 m low, unsaturated
+    ref = ReferenceSample(0.0, (0.0, 0.0, -2.0))
+    for k in range(2000):
+        d = c.compute(dataclasses.replace(low, time_s=k * 0.01), ref).diagnostics
+    assert abs(ia.z[0] * d.integral_z_m_s) == pytest.approx(1.0)
+    # saturated steps freeze the integral: unsaturated first, then 22 m low (thrust saturates)
+    c2 = UCFASController(P, integral=IntegralAction())
+    far = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, 20.0))
+    o0 = c2.compute(dataclasses.replace(low, time_s=0.0), ref)
+    o1 = c2.compute(dataclasses.replace(low, time_s=0.01), ref)
+    assert o0.limits == o1.limits == Limit.NONE and o1.diagnostics.integral_z_m_s < 0.0
+    outs = [c2.compute(dataclasses.replace(far, time_s=0.02 + k * 0.01), ref) for k in range(4)]
+    assert all(o.limits & Limit.THRUST_HIGH for o in outs)
+    # the step that saturates still integrates (the step before was fine); then it is frozen
+    assert outs[0].diagnostics.integral_z_m_s < o1.diagnostics.integral_z_m_s
+    assert outs[3].diagnostics.integral_z_m_s == outs[0].diagnostics.integral_z_m_s
+    # a guard freezes it too, and the time base keeps going
+    c3 = UCFASController(P, integral=IntegralAction())
+    c3.compute(dataclasses.replace(low, time_s=0.0), ref)
+    xi1 = c3.compute(dataclasses.replace(low, time_s=0.01), ref).diagnostics.integral_z_m_s
+    g = c3.compute(dataclasses.replace(low, time_s=0.02, euler_rad=(1.55, 0.0, 0.0)), ref)
+    assert g.limits & Limit.GUARD_ATTITUDE and g.diagnostics.integral_z_m_s == xi1
+    after = c3.compute(dataclasses.replace(low, time_s=0.03), ref).diagnostics
+    assert after.integral_z_m_s == xi1  # first step after a guard does not integrate
+    after = c3.compute(dataclasses.replace(low, time_s=0.04), ref).diagnostics
+    assert after.dt_s == pytest.approx(0.01) and after.integral_z_m_s < xi1
+
+
+def test_integral_action_design_and_validation() -> None:
+    ia = IntegralAction()
+    assert ia == IntegralAction.augment(UCFASGains.paper(), -2.0)
+    np.testing.assert_allclose(sorted(polynomial_roots(ia.z).real), [-5, -4, -2], atol=1e-9)
+    np.testing.assert_allclose(sorted(polynomial_roots(ia.x).real), [-8, -7, -6, -5, -2], atol=1e-6)
+    fp = IntegralAction.from_poles(z=[-1, -2 + 1j, -2 - 1j], yaw=[-1, -2, -3], x=[-1, -2, -3, -4, -5])
+    assert fp.z == pytest.approx((5.0, 9.0, 5.0)) and fp.y == fp.x
+    assert IntegralAction.from_dict(json.loads(json.dumps(fp.to_dict()))) == fp
+    with pytest.raises(GainDesignError, match="Hurwitz"):
+        IntegralAction(z=(1.0, 1.0, 1.0))  # s^3 + s^2 + s + 1 = (s + 1)(s^2 + 1): marginal
+    with pytest.raises(GainDesignError, match="Hurwitz"):
+        IntegralAction(x=(1.0, 2.0, -3.0, 4.0, 5.0))
+    with pytest.raises(GainDesignError, match="3 finite"):
+        IntegralAction(z=(1.0, 2.0))
+    with pytest.raises(GainDesignError, match="positive"):
+        IntegralAction(max_dt_s=0.0)
+    with pytest.raises(GainDesignError, match="negative"):
+        IntegralAction.augment(UCFASGains.paper(), 1.0)
+    with pytest.raises(GainDesignError, match="needs 5 poles"):
+        IntegralAction.from_poles(z=[-1, -2, -3], yaw=[-1, -2, -3], x=[-1, -2])
