@@ -36,6 +36,15 @@ def analyze_cli(*args: object, timeout: float = 120.0) -> subprocess.CompletedPr
     return subprocess.CompletedProcess(proc.args, proc.returncode, out.decode(), err.decode())
 
 
+def analyze_main(capsys: pytest.CaptureFixture[str], *args: object) -> subprocess.CompletedProcess[str]:
+    """The same command in this process (``ucfas_mav.cli.main``): no interpreter start-up."""
+    from ucfas_mav.cli import main
+
+    code = main(["analyze", *map(str, args)])
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(["analyze", *map(str, args)], code, captured.out, captured.err)
+
+
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SynthSpec]:
     path = tmp_path_factory.mktemp("logs") / "20261212-080000_synthetic.mcap"
@@ -77,10 +86,12 @@ def test_tracking_metrics_exact(synth: tuple[Path, SynthSpec], synth_json: dict)
     assert set(TrackingMetrics.__slots__) <= set(d)
 
 
-def test_settle_option_changes_window(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
+def test_settle_option_changes_window(
+    synth: tuple[Path, SynthSpec], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """--settle 0 takes the 0.5 m early error into the statistics: RMS known in closed form."""
     path, _ = synth
-    res = analyze_cli(path, "--json", "--no-plots", "--settle", "0", "--out", tmp_path)
+    res = analyze_main(capsys, path, "--json", "--no-plots", "--settle", "0", "--out", tmp_path)
     assert res.returncode == 0, res.stderr
     d = json.loads(res.stdout)
     n_early, n_late = 2500, 1000  # track steps before / after 10 s
@@ -165,12 +176,12 @@ def test_summary_table_and_report(synth: tuple[Path, SynthSpec], tmp_path: Path)
     assert "AUTO.LOITER" in page and "rate_hz" in page
 
 
-def test_default_report_dir_next_to_log(tmp_path: Path) -> None:
+def test_default_report_dir_next_to_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = SynthSpec(preflight_s=0.2, takeoff_s=0.2, track_s=1.2, hold_s=0.2, land_s=0.2, settle_s=0.4,
                      missed=(), near_miss=(), seq_skips={}, other_seq_skips={}, saturated_track_steps=(0, 0))
     log = tmp_path / "run1.mcap"
     write_synthetic_log(log, spec)
-    res = analyze_cli(log, "--no-plots", "--settle", "0.4")
+    res = analyze_main(capsys, log, "--no-plots", "--settle", "0.4")
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "run1_report" / "report.html").is_file()
     assert not list((tmp_path / "run1_report").glob("*.png"))
@@ -193,7 +204,7 @@ def _small(tmp_path: Path, name: str, **kw: object) -> Path:
     return path
 
 
-def test_compare_two_logs(tmp_path: Path) -> None:
+def test_compare_two_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     a = _small(tmp_path, "run_a", error_east_m=0.1, seq_skips={5: 2})
     b = _small(tmp_path, "run_b", error_east_m=0.2, yaw_error_rad=0.01)
     res = analyze_cli(a, b, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
@@ -205,7 +216,7 @@ def test_compare_two_logs(tmp_path: Path) -> None:
     assert d[1]["position_rms_m"] == pytest.approx(0.2, abs=1e-12)
     assert d[1]["yaw_rms_rad"] == pytest.approx(0.01, abs=1e-12)
     assert (d[0]["messages_lost"], d[1]["messages_lost"]) == (2, 0)
-    res = analyze_cli(a, b, "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
+    res = analyze_main(capsys, a, b, "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
     assert res.returncode == 0, res.stderr
     header = res.stdout.splitlines()[0].split()
     assert header == ["run_a", "run_b"]
@@ -228,10 +239,10 @@ def test_compare_with_plots(tmp_path: Path) -> None:
     assert (tmp_path / "cmp" / "run_b_report" / "tracking.png").is_file()
 
 
-def test_ardupilot_modes_and_nonfinite_steps(tmp_path: Path) -> None:
+def test_ardupilot_modes_and_nonfinite_steps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """ArduCopter mode numbers decode; a NaN state is left out of the statistics, JSON stays strict."""
     log = _small(tmp_path, "apm", autopilot="ardupilot", nan_steps=(300, 301, 650), land_s=1.2)
-    res = analyze_cli(log, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "r")
+    res = analyze_main(capsys, log, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "r")
     assert res.returncode == 0, res.stderr
     d = json.loads(res.stdout)
     assert [(m["mode"], m["armed"]) for m in d["modes"]] == [
@@ -254,26 +265,38 @@ def test_ardupilot_modes_and_nonfinite_steps(tmp_path: Path) -> None:
     ],
     ids=["missing", "empty", "text", "garbage", "magic-only"],
 )
-def test_bad_files_clear_error(tmp_path: Path, content: bytes | None, message: str) -> None:
+def test_bad_files_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: bytes | None, message: str
+) -> None:
     path = tmp_path / "bad.mcap"
     if content is not None:
         path.write_bytes(content)
-    res = analyze_cli(path, "--json")
+    res = analyze_main(capsys, path, "--json")
     assert res.returncode != 0
     assert res.stderr.startswith("error: ") and message in res.stderr, res.stderr
     assert "Traceback" not in res.stderr
     assert res.stdout == ""
 
 
-def test_directory_and_one_bad_among_good(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
-    res = analyze_cli(tmp_path, "--json")
+def test_bad_file_in_a_real_process(tmp_path: Path) -> None:
+    (tmp_path / "bad.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    res = analyze_cli(tmp_path / "bad.mcap", "--json")
+    assert res.returncode == 1 and res.stdout == ""
+    assert res.stderr.startswith("error: ") and res.stderr.count("\n") == 1, res.stderr
+
+
+def test_directory_and_one_bad_among_good(
+    synth: tuple[Path, SynthSpec], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = analyze_main(capsys, tmp_path, "--json")
     assert res.returncode != 0 and "not a file" in res.stderr and "Traceback" not in res.stderr
     path, _ = synth
-    res = analyze_cli(path, tmp_path / "missing.mcap", "--json", "--no-plots", "--out", tmp_path / "o")
+    missing = tmp_path / "missing.mcap"
+    res = analyze_main(capsys, path, missing, "--json", "--no-plots", "--out", tmp_path / "o")
     assert res.returncode != 0 and "missing.mcap: no such file" in res.stderr and res.stdout == ""
 
 
-def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path) -> None:
+def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A recording cut inside its last chunk (killed writer) is analysed up to the cut."""
     from mcap.reader import make_reader
 
@@ -295,11 +318,11 @@ def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path) -> None:
     d = json.loads(res.stdout)
     assert d["truncated"] is True
     assert d["steps"] == expected_steps
-    res = analyze_cli(cut, "--no-plots", "--settle", "1", "--out", tmp_path / "r")
+    res = analyze_main(capsys, cut, "--no-plots", "--settle", "1", "--out", tmp_path / "r")
     assert "truncated=True" in res.stdout
     # cut inside the first chunk: nothing complete, a clean error
     (tmp_path / "cut1.mcap").write_bytes(log.read_bytes()[: chunks[0].chunk_start_offset + 20])
-    res = analyze_cli(tmp_path / "cut1.mcap", "--json")
+    res = analyze_main(capsys, tmp_path / "cut1.mcap", "--json")
     assert res.returncode != 0 and res.stderr.startswith("error: ") and "Traceback" not in res.stderr
 
 

@@ -51,7 +51,7 @@ def test_px4_modes_agree_with_pymavlink() -> None:
 
 
 def test_arducopter_modes_agree_with_pymavlink() -> None:
-    assert ARDUCOPTER_MODES == mavutil.mode_mapping_acm
+    assert mavutil.mode_mapping_acm == ARDUCOPTER_MODES
     for number, name in mavutil.mode_mapping_acm.items():
         assert decode_mode(3, CUSTOM, number) == name
     assert decode_mode(3, CUSTOM | ARMED, 4) == "GUIDED"

@@ -31,6 +31,7 @@ import json
 import math
 import mmap
 import os
+import re
 import struct
 import time
 import zlib
@@ -654,6 +655,7 @@ _MAGIC = b"\x89MCAP0\r\n"
 _OP_CHANNEL = 0x04
 _OP_MESSAGE = 0x05
 _OP_CHUNK = 0x06
+_OP_MESSAGE_INDEX = 0x07
 _OP_METADATA = 0x0C
 _OP_DATA_END = 0x0F
 _U16 = struct.Struct("<H")
@@ -682,90 +684,90 @@ def _read_map(buf: bytes | mmap.mmap, pos: int) -> tuple[dict[str, str], int]:
 
 
 class _Scan:
-    """One pass over an MCAP file, keeping messages of wanted topics chunk by chunk.
+    """One pass over an MCAP file, keeping the messages of wanted topics chunk by chunk.
 
-    ``sink(topic, log_times, datas)`` is called once per chunk (and once for messages
-    outside chunks) per wanted topic.
+    ``sink(topic, log_times, datas)`` is called once per chunk (and at the end for
+    messages outside chunks) per wanted topic that had messages; ``log_times`` is None
+    unless ``wants_times(topic)``.
     """
 
-    def __init__(self, wanted: Callable[[str], bool], sink: Callable[[str, list[int], list[bytes]], None]):
+    def __init__(
+        self,
+        wanted: Callable[[str], bool],
+        wants_times: Callable[[str], bool],
+        sink: Callable[[str, list[int] | None, list[bytes]], None],
+    ) -> None:
         self.wanted = wanted
+        self.wants_times = wants_times
         self.sink = sink
         self.topics: dict[int, str] = {}
-        self.keep: dict[int, bool] = {}
-        self.counts: dict[int, int] = {}
+        self._keep: dict[int, bool] = {}
+        self._counts = [0] * 65536
         self.metadata: dict[str, dict[str, str]] = {}
         self.messages = 0
         self.truncated = False
         self.corrupt_chunks = 0
         self.start_ns: int | None = None
         self.end_ns: int | None = None
-        self._pending: dict[int, tuple[list[int], list[bytes]]] = {}
+        # messages of channels whose Channel record has not been seen yet: cid -> (times, datas)
+        self._orphans: dict[int, tuple[list[int], list[bytes]]] = {}
+        # messages outside chunks: cid -> (times, datas)
+        self._loose: dict[int, tuple[list[int], list[bytes]]] = {}
+        # the last chunk read, waiting for its Message Index records: (data, start, end, index)
+        self._open: tuple[bytes, int, int, dict[int, np.ndarray]] | None = None
+
+    @property
+    def counts(self) -> dict[int, int]:
+        """Messages per channel id."""
+        return {cid: n for cid, n in enumerate(self._counts) if n}
 
     def _channel(self, buf: bytes | mmap.mmap, pos: int) -> None:
         (cid,) = _U16.unpack_from(buf, pos)
         topic, _ = _read_str(buf, pos + 4)
         self.topics[cid] = topic
-        self.keep[cid] = self.wanted(topic)
-
-    def _records(self, buf: bytes | mmap.mmap, pos: int, end: int, top: bool) -> None:
-        """Parse records in buf[pos:end]; ``top``: the file's top level (chunks allowed)."""
-        unpack_rec = _REC.unpack_from
-        unpack_u16 = _U16.unpack_from
-        unpack_u64 = _U64.unpack_from
-        keep = self.keep
-        counts = self.counts
-        pending = self._pending
-        n_msg = 0
-        t_min = None
-        t_max = None
-        while pos + 9 <= end:
-            op, length = unpack_rec(buf, pos)
-            body = pos + 9
-            nxt = body + length
-            if nxt > end:
-                if top:
-                    self.truncated = True
-                    break
-                raise ValueError("record overruns its chunk")
-            if op == _OP_MESSAGE:
-                (cid,) = unpack_u16(buf, body)
-                n_msg += 1
-                counts[cid] = counts.get(cid, 0) + 1
-                k = keep.get(cid)
-                if k or k is None:  # None: channel not seen yet, decide later
-                    (log_time,) = unpack_u64(buf, body + 6)
-                    entry = pending.get(cid)
-                    if entry is None:
-                        entry = pending[cid] = ([], [])
-                    entry[0].append(log_time)
-                    entry[1].append(bytes(buf[body + 22 : nxt]))
-                if top:
-                    (log_time,) = unpack_u64(buf, body + 6)
-                    t_min = log_time if t_min is None else min(t_min, log_time)
-                    t_max = log_time if t_max is None else max(t_max, log_time)
-            elif op == _OP_CHUNK and top:
-                self._chunk(buf, body, nxt)
-            elif op == _OP_CHANNEL:
-                self._channel(buf, body)
-            elif op == _OP_METADATA and top:
-                name, p = _read_str(buf, body)
-                self.metadata[name], _ = _read_map(buf, p)
-            elif op == _OP_DATA_END and top:
-                pos = nxt
-                break
-            pos = nxt
-        self.messages += n_msg
-        if t_min is not None:
-            self._span(t_min, t_max)  # type: ignore[arg-type]
-        if top:
-            self._pos = pos
+        self._keep[cid] = self.wanted(topic)
 
     def _span(self, t0: int, t1: int) -> None:
         self.start_ns = t0 if self.start_ns is None else min(self.start_ns, t0)
         self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
 
-    def _chunk(self, buf: bytes | mmap.mmap, body: int, end: int) -> None:
+    def _chunk_records(self, data: bytes) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
+        """Messages of wanted (or not yet known) channels in one decompressed chunk."""
+        unpack_u64 = _U64.unpack_from
+        counts: dict[int, int] = {}
+        keep = self._keep
+        got: dict[int, tuple[list[int], list[bytes]]] = {}
+        n_msg = 0
+        pos = 0
+        end = len(data)
+        while pos < end:
+            op = data[pos]
+            (length,) = unpack_u64(data, pos + 1)
+            body = pos + 9
+            pos = body + length
+            if op == _OP_MESSAGE:
+                cid = data[body] | (data[body + 1] << 8)
+                counts[cid] = counts.get(cid, 0) + 1
+                n_msg += 1
+                k = keep.get(cid)
+                if k is False:
+                    continue
+                entry = got.get(cid)
+                if entry is None:
+                    entry = got[cid] = ([], [])
+                entry[0].append(unpack_u64(data, body + 6)[0])
+                entry[1].append(data[body + 22 : pos])
+            elif op == _OP_CHANNEL:
+                self._channel(data, body)
+        if pos != end:
+            raise ValueError("a record overruns its chunk")
+        for cid, n in counts.items():
+            self._counts[cid] += n
+        return n_msg, got
+
+    def _chunk(self, buf: mmap.mmap, body: int) -> None:
+        """Decompress a chunk; its messages are taken when its Message Index records are read."""
+        self._finish_chunk()
         try:
             t0, t1, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
             comp, p = _read_str(buf, body + 28)
@@ -786,30 +788,94 @@ class _Scan:
                 raise ValueError(f"unknown compression {comp!r}")
             if len(data) != usize or (ucrc and zlib.crc32(data) != ucrc):
                 raise ValueError("chunk size or CRC mismatch")
-            before = self.messages
-            self._records(data, 0, len(data), top=False)
-            if self.messages > before:
-                self._span(t0, t1)
-        except Exception:  # a damaged chunk: count it, drop what it held, go on
+        except Exception:  # a damaged chunk: count it, go on with the next
             self.corrupt_chunks += 1
-            self._pending.clear()
             return
-        self.flush()
+        self._open = (data, t0, t1, {})
 
-    def flush(self) -> None:
-        """Hand the messages collected so far to the sink (wanted topics only)."""
-        pending = self._pending
-        if not pending:
+    def _message_index(self, buf: mmap.mmap, body: int) -> None:
+        if self._open is None:
             return
-        for cid, (times, datas) in list(pending.items()):
-            k = self.keep.get(cid)
-            if k is None:
-                continue  # channel record not seen yet (may be in the summary)
-            del pending[cid]
-            if k:
-                self.sink(self.topics[cid], times, datas)
+        (cid,) = _U16.unpack_from(buf, body)
+        (nbytes,) = _U32.unpack_from(buf, body + 2)
+        entries = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=body + 6).reshape(-1, 2)
+        self._open[3][cid] = entries.copy()
+
+    def _finish_chunk(self, trust_index: bool = True) -> None:
+        """Take the messages of the open chunk: through its Message Index records when every
+        channel in it is known (only wanted channels are touched), else record by record."""
+        if self._open is None:
+            return
+        data, t0, t1, index = self._open
+        self._open = None
+        got = None
+        if trust_index and index and all(cid in self._keep for cid in index):
+            try:
+                n_msg, got = self._indexed_records(data, index)
+            except (ValueError, IndexError, struct.error):
+                got = None
+        try:
+            if got is None:
+                n_msg, got = self._chunk_records(data)
+        except (ValueError, IndexError, struct.error):
+            self.corrupt_chunks += 1
+            return
+        if n_msg:
+            self.messages += n_msg
+            self._span(t0, t1)
+        self._deliver(got)
+
+    def _indexed_records(
+        self, data: bytes, index: dict[int, np.ndarray]
+    ) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
+        unpack_u64 = _U64.unpack_from
+        got: dict[int, tuple[list[int], list[bytes]]] = {}
+        n_msg = 0
+        counts = dict.fromkeys(index, 0)
+        for cid, entries in index.items():
+            counts[cid] = len(entries)
+            n_msg += len(entries)
+            if not self._keep[cid] or not len(entries):
+                continue
+            if np.any(np.diff(entries[:, 1].astype(np.int64)) < 0):
+                entries = entries[np.argsort(entries[:, 1], kind="stable")]
+            datas = []
+            append = datas.append
+            lo, hi = cid & 0xFF, cid >> 8
+            for off in entries[:, 1].tolist():
+                if data[off] != _OP_MESSAGE or data[off + 9] != lo or data[off + 10] != hi:
+                    raise ValueError("message index does not point at a message of its channel")
+                (length,) = unpack_u64(data, off + 1)
+                append(data[off + 31 : off + 9 + length])
+            got[cid] = (entries[:, 0].tolist(), datas)
+        for cid, n in counts.items():  # counted only once the whole chunk is taken
+            self._counts[cid] += n
+        return n_msg, got
+
+    def _deliver(self, got: dict[int, tuple[list[int], list[bytes]]]) -> None:
+        for cid, (times, datas) in got.items():
+            k = self._keep.get(cid)
+            if k is None:  # Channel record not seen yet (it may be in the summary section)
+                old = self._orphans.setdefault(cid, ([], []))
+                old[0].extend(times)
+                old[1].extend(datas)
+            elif k:
+                topic = self.topics[cid]
+                self.sink(topic, times if self.wants_times(topic) else None, datas)
+
+    def _top_message(self, buf: mmap.mmap, body: int, nxt: int) -> None:
+        (cid,) = _U16.unpack_from(buf, body)
+        (log_time,) = _U64.unpack_from(buf, body + 6)
+        self._counts[cid] += 1
+        self.messages += 1
+        self._span(log_time, log_time)
+        if self._keep.get(cid) is not False:
+            entry = self._loose.setdefault(cid, ([], []))
+            entry[0].append(log_time)
+            entry[1].append(bytes(buf[body + 22 : nxt]))
 
     def run(self, path: Path, progress: Callable[[float, int], None] | None = None) -> None:
+        """Scan the file; raises :class:`LogError` for a file that is not MCAP."""
         size = path.stat().st_size
         if size == 0:
             raise LogError(f"{path}: empty file")
@@ -817,34 +883,47 @@ class _Scan:
             if size < len(_MAGIC) or buf[: len(_MAGIC)] != _MAGIC:
                 raise LogError(f"{path}: not an MCAP file (bad magic)")
             pos = len(_MAGIC)
-            # walk the top level record by record so progress can be reported
-            self._pos = pos
-            unpack_rec = _REC.unpack_from
             last = 0.0
-            while self._pos + 9 <= size:
-                op, length = unpack_rec(buf, self._pos)
+            while pos + 9 <= size:
+                op, length = _REC.unpack_from(buf, pos)
                 if not 0x01 <= op <= 0x10:
-                    raise LogError(
-                        f"{path}: corrupt MCAP (unknown record opcode {op:#x} at byte {self._pos})"
-                    )
-                nxt = self._pos + 9 + length
+                    raise LogError(f"{path}: corrupt MCAP (unknown record opcode {op:#x} at byte {pos})")
+                body = pos + 9
+                nxt = body + length
                 if nxt > size:
                     self.truncated = True
                     break
-                if op == _OP_DATA_END:
-                    self._pos = nxt
-                    # the summary section may hold channel records for orphan messages
-                    if self._pending:
+                if op == _OP_MESSAGE_INDEX:
+                    self._message_index(buf, body)
+                    pos = nxt
+                    continue
+                self._finish_chunk()
+                if op == _OP_CHUNK:
+                    self._chunk(buf, body)
+                elif op == _OP_MESSAGE:
+                    self._top_message(buf, body, nxt)
+                elif op == _OP_CHANNEL:
+                    self._channel(buf, body)
+                elif op == _OP_METADATA:
+                    name, p = _read_str(buf, body)
+                    self.metadata[name], _ = _read_map(buf, p)
+                elif op == _OP_DATA_END:
+                    if self._orphans:  # the summary section may hold their Channel records
                         self._summary_channels(buf, nxt, size)
                     break
-                self._records(buf, self._pos, nxt, top=True)
-                self._pos = nxt
+                pos = nxt
                 if progress is not None:
                     now = time.monotonic()
                     if now - last > 0.1:
                         last = now
-                        progress(self._pos / size, self.messages)
-            self.flush()
+                        progress(pos / size, self.messages)
+            # a cut may have left the last chunk's index incomplete: read that chunk itself
+            self._finish_chunk(trust_index=not self.truncated)
+        if self._loose:
+            self._deliver(self._loose)
+        if self._orphans:
+            orphans, self._orphans = self._orphans, {}
+            self._deliver(orphans)  # still unknown channels are dropped
         if progress is not None:
             progress(1.0, self.messages)
 
@@ -856,7 +935,6 @@ class _Scan:
             if op == _OP_CHANNEL:
                 self._channel(buf, pos + 9)
             pos += 9 + length
-        self.flush()
 
 
 # --- decoding the wanted topics ---------------------------------------------------------
@@ -875,6 +953,55 @@ def _decode_batch(datas: list[bytes]) -> tuple[list[object], int]:
             except (ValueError, UnicodeDecodeError):
                 bad += 1
         return out, bad
+
+
+#: Start of a ``/mavlink/raw`` message as the recorder writes it (compact JSON, key order fixed).
+_RAW_HEAD = re.compile(
+    rb'^\{"dir":"(rx|tx)","msgid":-?\d+,"name":"[A-Za-z0-9_]*","sysid":(\d+),"compid":(\d+),"seq":(\d+)[,}]',
+    re.MULTILINE,
+)
+
+
+_N = rb"([^,}\n]*)"  # a captured scalar (validated by the float conversion)
+_X = rb"[^,}\n]*"  # a skipped scalar
+_E = rb"[^,\]\n]*"  # an array element
+_V3 = rb"\[(" + _E + b"," + _E + b"," + _E + rb")\]"  # a captured array of exactly 3 scalars
+_V3X = rb"\[" + _E + b"," + _E + b"," + _E + rb"\]"  # a skipped one
+#: The fields analysis needs from a ``/ucfas/step`` message in the recorder's exact compact
+#: layout (``ucfas_mav.recorder.step_to_dict`` key order); the timing object must end the
+#: message. Groups: step, phase, state time, position, euler, reference position,
+#: reference yaw, thrust, torque, limits, state_received_ns, setpoint_sent_ns, compute_s.
+_STEP_FIELDS = re.compile(
+    rb'^\{"step":(\d+),"phase":"([a-z_]+)","time_s":' + _X
+    + rb',"state":\{"time_s":' + _N + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
+    + rb',"euler_rad":' + _V3 + rb',"rates_frd_radps":' + _V3X
+    + rb'\},"reference":\{"time_s":' + _X + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
+    + rb',"acceleration_ned_mps2":' + _V3X + rb',"jerk_ned_mps3":' + _V3X + rb',"snap_ned_mps4":' + _V3X
+    + rb',"yaw_rad":' + _N + rb',"yaw_rate_radps":' + _X + rb',"yaw_accel_radps2":' + _X
+    + rb'\},"command":\{"thrust_n":' + _N + rb',"torque_frd_nm":' + _V3
+    + rb'\},"limits":(\d+),.*,"timing":\{"state_received_ns":(-?\d+),"setpoint_sent_ns":(-?\d+)'
+    + rb',"latency_s":' + _X + rb',"compute_s":' + _N + rb',"state_age_s":' + _X + rb"\}\}$",
+    re.MULTILINE,
+)
+#: Use the regex fast paths for the recorder's own layout (tests switch them off to compare).
+FAST_PATHS = True
+
+
+def _floats(column: tuple[bytes, ...], width: int = 1) -> np.ndarray:
+    """JSON numbers (``"NaN"``, ``"Infinity"``, ``"-Infinity"`` included) to floats.
+
+    ``width`` > 1: each item is a flat array of that many numbers (``_V3`` guarantees the
+    count per item); result (n, width). Raises ValueError for anything else.
+    """
+    joined = b",".join(column).replace(b'"', b"")
+    values = np.array(joined.split(b","), dtype=bytes).astype(float)
+    if values.size != len(column) * width:
+        raise ValueError("wrong number of values")
+    return values.reshape(-1, width) if width > 1 else values
+
+
+def _ints(column: tuple[bytes, ...]) -> np.ndarray:
+    return np.array(column, dtype=bytes).astype(np.int64)
 
 
 class _Collector:
@@ -903,13 +1030,19 @@ class _Collector:
         # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
         self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
 
-    def __call__(self, topic: str, log_times: list[int], datas: list[bytes]) -> None:
+    def __call__(self, topic: str, log_times: list[int] | None, datas: list[bytes]) -> None:
+        if FAST_PATHS and topic == RAW_TOPIC and self._raw_fast(datas):
+            return
+        if FAST_PATHS and topic == STEP_TOPIC and self._steps_fast(datas):
+            return
         msgs, bad = _decode_batch(datas)
         self.decode_errors += bad
         if topic == STEP_TOPIC:
             self._steps(msgs)
         elif topic == RAW_TOPIC:
             self._raw(msgs)
+        elif log_times is None:
+            return
         elif bad == 0:
             self._heartbeats(log_times, msgs)
         else:  # cannot pair log times with messages after a decode failure: decode one by one
@@ -956,6 +1089,56 @@ class _Collector:
             rx_ns(row[10])
             tx_ns(row[11])
             comp(row[12])
+
+    def _steps_fast(self, datas: list[bytes]) -> bool:
+        """Step fields by one regex over the batch when every message has the recorder's
+        exact layout (one match per message, every value converts); False (nothing
+        taken) otherwise."""
+        lines = b"\n".join(datas)  # compact JSON holds no raw newline
+        found = _STEP_FIELDS.findall(lines)
+        if len(found) != len(datas) or lines.count(b"\n") != len(datas) - 1:
+            return False
+        c = list(zip(*found))
+        try:
+            cols = (
+                _ints(c[0]), [v.decode("ascii") for v in c[1]], _floats(c[2]), _floats(c[3], 3),
+                _floats(c[4], 3), _floats(c[5], 3), _floats(c[6]), _floats(c[7]), _floats(c[8], 3),
+                _ints(c[9]), _ints(c[10]), _ints(c[11]), _floats(c[12]),
+            )
+        except ValueError:
+            return False
+        step, phase, time_s, pos, euler, ref, ref_yaw, thrust, torque, limits, rx_ns, tx_ns, comp = cols
+        self.step.extend(step.tolist())
+        self.phase.extend(phase)
+        self.time_s.extend(time_s.tolist())
+        self.pos.extend(pos.ravel().tolist())
+        self.euler.extend(euler.ravel().tolist())
+        self.ref.extend(ref.ravel().tolist())
+        self.ref_yaw.extend(ref_yaw.tolist())
+        self.thrust.extend(thrust.tolist())
+        self.torque.extend(torque.ravel().tolist())
+        self.limits.extend(limits.tolist())
+        self.rx_ns.extend(rx_ns.tolist())
+        self.tx_ns.extend(tx_ns.tolist())
+        self.compute_s.extend(comp.tolist())
+        return True
+
+    def _raw_fast(self, datas: list[bytes]) -> bool:
+        """Header fields of raw frames by one regex over the batch, when every message has the
+        recorder's exact compact layout (one match per message, anchored at its start);
+        False (nothing taken) otherwise, and the caller decodes the JSON."""
+        lines = b"\n".join(datas)
+        found = _RAW_HEAD.findall(lines)
+        if len(found) != len(datas) or lines.count(b"\n") != len(datas) - 1:
+            return False
+        c = list(zip(*found))
+        direction = np.array(c[0], dtype=bytes)
+        sysid, compid, seq = _ints(c[1]), _ints(c[2]), _ints(c[3])
+        keep = (direction == b"rx") & ((sysid != 0) | (compid != 0))  # 0/0: header not parsed
+        self.raw_sysid.extend(sysid[keep].tolist())
+        self.raw_compid.extend(compid[keep].tolist())
+        self.raw_seq.extend(seq[keep].tolist())
+        return True
 
     def _raw(self, msgs: Iterable[object]) -> None:
         for m in msgs:
@@ -1082,7 +1265,7 @@ def analyze(
     if not (math.isfinite(settle_s) and settle_s >= 0):
         raise ValueError(f"settle_s must be finite and >= 0, got {settle_s}")
     collector = _Collector()
-    scan = _Scan(_wanted, collector)
+    scan = _Scan(_wanted, lambda topic: topic in HEARTBEAT_TOPICS, collector)
     try:
         scan.run(p, progress)
     except OSError as exc:

@@ -1,0 +1,86 @@
+"""The regex fast paths for the recorder's own JSON layout give exactly what the JSON decoder
+gives, and any other layout (key order, spacing) falls back to the decoder with the same result."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+from test_analysis_synth import SynthSpec, write_synthetic_log
+
+from ucfas_mav import analysis
+from ucfas_mav.analysis import analyze
+
+SERIES = ("step", "time_s", "host_s", "position_ned_m", "reference_ned_m", "euler_rad", "reference_yaw_rad",
+          "thrust_n", "torque_frd_nm", "limits", "latency_ms", "setpoint_sent_ns")
+
+
+def _same(a: analysis.RunAnalysis, b: analysis.RunAnalysis) -> None:
+    da, db = a.to_dict(), b.to_dict()
+    for d in (da, db):
+        d.pop("analysis_s")
+        d.pop("log")
+    assert da == db
+    for name in SERIES:
+        x, y = getattr(a.series, name), getattr(b.series, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+    assert a.series.phase.tolist() == b.series.phase.tolist()
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("fast") / "run.mcap"
+    write_synthetic_log(path, SynthSpec(preflight_s=0.4, takeoff_s=0.4, track_s=3.2, hold_s=0.4, land_s=0.8,
+                                        settle_s=1.0, nan_steps=(250, 600), missed=(333,), near_miss=(),
+                                        seq_skips={7: 4}, other_seq_skips={}))
+    return path
+
+
+def test_fast_paths_equal_json_decoding(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = analyze(log, settle_s=1.0)
+    monkeypatch.setattr(analysis, "FAST_PATHS", False)
+    slow = analyze(log, settle_s=1.0)
+    _same(fast, slow)
+    assert fast.nonfinite_steps == 2 and fast.messages_lost == 4
+    assert fast.tracking is not None and fast.tracking.position_rms_m == pytest.approx(0.1, abs=1e-12)
+
+
+def test_foreign_layout_falls_back_to_json(
+    log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The same messages re-written with sorted keys and spaces (another writer's JSON)."""
+    other = tmp_path / "other.mcap"
+    with open(log, "rb") as f_in, open(other, "wb") as f_out:
+        reader = make_reader(f_in)
+        writer = Writer(f_out, compression=CompressionType.ZSTD)
+        writer.start("other", "test")
+        channels: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic not in channels:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
+                enc = channel.message_encoding
+                channels[channel.topic] = writer.register_channel(channel.topic, enc, sid)
+            data = json.dumps(json.loads(message.data), sort_keys=True, indent=None).encode()
+            writer.add_message(channels[channel.topic], message.log_time, data, message.publish_time)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    taken: list[bool] = []
+    for name in ("_steps_fast", "_raw_fast"):
+        original = getattr(analysis._Collector, name)
+
+        def spy(self: analysis._Collector, datas: list[bytes], _f=original) -> bool:
+            taken.append(_f(self, datas))
+            return taken[-1]
+
+        monkeypatch.setattr(analysis._Collector, name, spy)
+    ours = analyze(log, settle_s=1.0)
+    assert taken and all(taken)  # the recorder's layout: every batch on the fast paths
+    taken.clear()
+    theirs = analyze(other, settle_s=1.0)
+    assert taken and not any(taken)  # the foreign layout: every batch decoded as JSON
+    _same(ours, theirs)
