@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -111,6 +112,19 @@ def test_parallel_runs_equal_serial_runs_in_case_order() -> None:
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     for a, b in zip(serial, parallel):
         assert a.case == b.case and a.metrics == b.metrics
+
+
+def _die(case: BenchCase) -> BenchResult:
+    os._exit(3)  # a worker process that dies (segfault, OOM kill) mid-run
+
+
+def test_a_dead_worker_process_becomes_an_error_result(monkeypatch) -> None:
+    monkeypatch.setattr(bench, "run_case", _die)
+    cases = build_cases(["ucfas"], ["spiral", "circle"], PARAMS, Scenario(), duration_s=1.0)
+    results = run_bench(cases, jobs=2)
+    assert [r.status for r in results] == ["error", "error"]
+    assert all("worker process failed" in r.error for r in results)
+    assert [r.case for r in results] == cases
 
 
 def test_build_cases_rejects_bad_input() -> None:

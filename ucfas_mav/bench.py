@@ -40,7 +40,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -311,11 +311,18 @@ def run_bench(
         return results  # type: ignore[return-value]
     with ProcessPoolExecutor(max_workers=min(jobs, n)) as pool:
         futures = {pool.submit(run_case, case): i for i, case in enumerate(cases)}
-        from concurrent.futures import as_completed
-
         for done, fut in enumerate(as_completed(futures), start=1):
             i = futures[fut]
-            results[i] = fut.result()
+            try:
+                results[i] = fut.result()
+            except Exception as exc:  # a worker process died (run_case itself never raises)
+                results[i] = BenchResult(
+                    case=cases[i],
+                    metrics=None,
+                    peak_position_error_m=float("nan"),
+                    diverged=False,
+                    error=f"worker process failed: {type(exc).__name__}: {exc}",
+                )
             if progress:
                 progress(results[i], done, n)  # type: ignore[arg-type]
     return results  # type: ignore[return-value]
