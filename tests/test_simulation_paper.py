@@ -114,3 +114,13 @@ def test_as_printed_kinematics_is_worse_on_the_physical_plant() -> None:
     assert printed.position_rms_m > 1e-4
     assert printed.position_rms_m > 1000 * zyx.position_rms_m
     assert printed.yaw_rms_rad > 5 * zyx.yaw_rms_rad
+
+
+def test_spiral_stays_unsaturated_with_a_realistic_thrust_range() -> None:
+    """Thrust in [0, 2 m g] (no negative thrust, a common thrust-to-weight of 2): nothing changes."""
+    real = PARAMS.with_(thrust_min_n=0.0, thrust_max_n=2.0 * PARAMS.weight_n)
+    controller = UCFASController(real, UCFASGains.paper())
+    r = simulate(controller, PaperSpiral(duration_s=20.0), real, scenario=Scenario(start="rest"))
+    m = r.metrics(10.0)
+    assert m.saturated_s == 0.0 and m.position_rms_m < 1e-6
+    assert 0.8 * PARAMS.weight_n < r.thrust_n.min() and r.thrust_n.max() < 1.2 * PARAMS.weight_n

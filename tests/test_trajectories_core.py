@@ -30,8 +30,9 @@ WAYPOINTS = [(0.0, 0.0, -1.0), (2.0, 1.0, -2.0), (3.0, -1.0, -1.5), (1.0, -2.0, 
 
 def pos_derivs(s: ReferenceSample) -> np.ndarray:
     """(5, 3): position, velocity, acceleration, jerk, snap."""
-    return np.array([s.position_ned_m, s.velocity_ned_mps, s.acceleration_ned_mps2, s.jerk_ned_mps3,
-                     s.snap_ned_mps4])
+    return np.array(
+        [s.position_ned_m, s.velocity_ned_mps, s.acceleration_ned_mps2, s.jerk_ned_mps3, s.snap_ned_mps4]
+    )
 
 
 def yaw_derivs(s: ReferenceSample) -> np.ndarray:
@@ -67,8 +68,17 @@ def all_trajectories() -> list[Trajectory]:
     return [
         spiral,
         Hover((1.0, 2.0, -3.0), yaw_rad=0.3),
-        Helix((1.0, -1.0, -2.0), radius_m=1.5, angular_rate_radps=-0.7, climb_rate_mps=-0.2, phase_rad=0.4,
-              yaw_rad=0.1, yaw_amplitude_rad=0.3, yaw_frequency_hz=0.2, yaw_phase_rad=1.0),
+        Helix(
+            (1.0, -1.0, -2.0),
+            radius_m=1.5,
+            angular_rate_radps=-0.7,
+            climb_rate_mps=-0.2,
+            phase_rad=0.4,
+            yaw_rad=0.1,
+            yaw_amplitude_rad=0.3,
+            yaw_frequency_hz=0.2,
+            yaw_phase_rad=1.0,
+        ),
         FigureEight((0.5, 0.5, -2.0), 2.0, 1.0, period_s=12.0, yaw_amplitude_rad=0.4, yaw_frequency_hz=0.15),
         MinimumSnap(WAYPOINTS, segment_times_s=[2.0, 3.0, 1.5, 4.0], yaw_rad=[0.0, 1.0, -0.5, 0.2, 2.0]),
         Transition(spiral.sample(37.0), ReferenceSample(0.0, (0.0, 0.0, -2.0), yaw_rad=0.7), 6.0),
@@ -92,8 +102,15 @@ def test_helix_and_spiral_closed_forms_against_sympy() -> None:
     t = sp.symbols("t", real=True)
     cases = [
         (PaperSpiral(), (0.0, 0.0, -1.5), 3.0, 2 * sp.pi / 20, 0.05, 0.0, (0.0, sp.pi / 6, 0.1, 0.0)),
-        (Helix((1.0, -1.0, -2.0), 1.5, -0.7, -0.2, 0.4, 0.1, 0.3, 0.2, 1.0), (1.0, -1.0, -2.0), 1.5, -0.7,
-         -0.2, 0.4, (0.1, 0.3, 0.2, 1.0)),
+        (
+            Helix((1.0, -1.0, -2.0), 1.5, -0.7, -0.2, 0.4, 0.1, 0.3, 0.2, 1.0),
+            (1.0, -1.0, -2.0),
+            1.5,
+            -0.7,
+            -0.2,
+            0.4,
+            (0.1, 0.3, 0.2, 1.0),
+        ),
     ]
     for traj, c, r, w, climb, phase, (y0, ya, yf, yp) in cases:
         expr = [c[0] + r * sp.cos(w * t + phase), c[1] + r * sp.sin(w * t + phase), c[2] - climb * t]
@@ -103,8 +120,16 @@ def test_helix_and_spiral_closed_forms_against_sympy() -> None:
 
 def test_figure_eight_closed_form_against_sympy() -> None:
     t = sp.symbols("t", real=True)
-    traj = FigureEight((0.5, 0.5, -2.0), 2.0, 1.0, period_s=12.0, yaw_rad=0.2, yaw_amplitude_rad=0.4,
-                       yaw_frequency_hz=0.15, yaw_phase_rad=0.3)
+    traj = FigureEight(
+        (0.5, 0.5, -2.0),
+        2.0,
+        1.0,
+        period_s=12.0,
+        yaw_rad=0.2,
+        yaw_amplitude_rad=0.4,
+        yaw_frequency_hz=0.15,
+        yaw_phase_rad=0.3,
+    )
     w = 2 * sp.pi / 12
     expr = [0.5 + 2.0 * sp.sin(w * t), 0.5 + 1.0 * sp.sin(2 * w * t), sp.Float(-2.0) + 0 * t]
     yaw = 0.2 + 0.4 * sp.sin(2 * sp.pi * 0.15 * t + 0.3)
@@ -240,14 +265,20 @@ def test_minimum_snap_average_speed_sets_segment_times() -> None:
         ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [float("nan")]}, "finite"),
         ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0, 2.0]}, "needs 1 values"),
         ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)]}, "exactly one"),
-        ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "average_speed_mps": 1.0},
-         "exactly one"),
+        (
+            {"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "average_speed_mps": 1.0},
+            "exactly one",
+        ),
         ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "average_speed_mps": 0.0}, "> 0"),
         ({"waypoints_ned_m": [(0, 0, -1), (0, 0, -1)], "average_speed_mps": 1.0}, "coincide"),
-        ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": [0.0]},
-         "one value per waypoint"),
-        ({"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": float("nan")},
-         "finite"),
+        (
+            {"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": [0.0]},
+            "one value per waypoint",
+        ),
+        (
+            {"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": float("nan")},
+            "finite",
+        ),
     ],
 )
 def test_minimum_snap_bad_input(kwargs: dict, match: str) -> None:
@@ -258,8 +289,9 @@ def test_minimum_snap_bad_input(kwargs: dict, match: str) -> None:
 def test_transition_matches_both_ends_and_joins_smoothly() -> None:
     spiral = PaperSpiral()
     start = spiral.sample(42.0)
-    end = ReferenceSample(0.0, (0.0, 0.0, -2.0), (0.1, 0.0, 0.0), (0.0, 0.05, 0.0), yaw_rad=0.7,
-                          yaw_rate_radps=0.1)
+    end = ReferenceSample(
+        0.0, (0.0, 0.0, -2.0), (0.1, 0.0, 0.0), (0.0, 0.05, 0.0), yaw_rad=0.7, yaw_rate_radps=0.1
+    )
     tr = Transition(start, end, 8.0)
     np.testing.assert_allclose(pos_derivs(tr.sample(0.0)), pos_derivs(start), atol=1e-11)
     np.testing.assert_allclose(yaw_derivs(tr.sample(0.0)), yaw_derivs(start), atol=1e-11)
