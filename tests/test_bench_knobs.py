@@ -84,3 +84,9 @@ def test_motor_lag_increases_error(ideal) -> None:
     m = _run("ucfas", Scenario(motor_time_constant_s=0.02))
     assert m.position_rms_m > 5.0 * ideal.position_rms_m
     assert m.yaw_rms_rad > 5.0 * ideal.yaw_rms_rad
+
+
+def test_thrust_scale_sags_like_the_equivalent_mass_mismatch() -> None:
+    m = _run("ucfas", Scenario(thrust_scale=0.9))
+    # Produced thrust 0.9 x commanded: steady g (1 / 0.9 - 1) / 20 below the reference.
+    assert m.axis_rms_m[2] == pytest.approx(PARAMS.gravity_mps2 * (1.0 / 0.9 - 1.0) / 20.0, rel=0.01)
