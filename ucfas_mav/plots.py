@@ -154,8 +154,10 @@ def plot_tracking_errors(
     ax1.set_ylabel("position error [m]")
     ax1.legend(loc="upper right")
     norm = np.linalg.norm(err, axis=1)
-    for ax, values, label, color in ((ax2, norm, "|position error| [m]", "tab:red"),
-                                     (ax3, np.abs(yaw), "|yaw error| [rad]", "tab:purple")):
+    for ax, values, label, color in (
+        (ax2, norm, "|position error| [m]", "tab:red"),
+        (ax3, np.abs(yaw), "|yaw error| [rad]", "tab:purple"),
+    ):
         positive = values[np.isfinite(values) & (values > 0)]
         floor = max(1e-14, 0.3 * float(np.percentile(positive, 1))) if positive.size else 1e-14
         ax.semilogy(t, np.maximum(values, floor), lw=1.0, color=color)

@@ -26,6 +26,14 @@ from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
 
+_DESCRIPTION = (
+    "Fly a reference with the UC-FAS controller on the in-process rigid body (no MAVLink). "
+    "Defaults reproduce the paper: the 3-D spiral with its yaw wave, 100 s, 250 Hz control, "
+    "the paper's vehicle and gains, Z-Y-X kinematics, starting at rest at the spiral's start. "
+    "Writes <trajectory>_3d.png, _responses.png, _errors.png, _commands.png to --out and "
+    "prints a summary (or one JSON object). Exit status 1 if the flight diverged, 2 for bad input."
+)
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
@@ -43,38 +51,85 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p = subparsers.add_parser(
         "simulate",
         help="fly a reference with UC-FAS on the in-process rigid body (the paper's experiment)",
-        description=__doc__.split("\n\n")[1],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description=_DESCRIPTION,
     )
-    p.add_argument("--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference to fly")
+    p.add_argument(
+        "--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference to fly (default: spiral)"
+    )
     p.add_argument(
         "--trajectory-options",
         metavar="JSON",
         default=None,
-        help='options of the trajectory as a JSON object (or @FILE.json), e.g. \'{"radius_m": 2}\'; '
+        help="options of the trajectory as a JSON object (or @FILE.json), e.g. '{\"radius_m\": 2}'; "
         "minsnap needs waypoints_ned_m and segment_times_s or average_speed_mps",
     )
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated time [s] (default: the trajectory's own, 100 s for the spiral)")
-    p.add_argument("--rate", type=float, default=250.0, metavar="HZ", help="control rate [Hz]")
-    p.add_argument("--substeps", type=int, default=1, metavar="N", help="RK4 plant steps per control period")
-    p.add_argument("--kinematics", choices=("zyx", "as-printed"), default="zyx",
-                   help="Euler-rate convention of the controller's model (as-printed: the paper's text)")
-    p.add_argument("--integral", type=float, nargs="?", const=-2.0, default=None, metavar="POLE",
-                   help="add integral action to every UC-FAS loop with one extra pole [1/s] "
-                   "(default -2 when given without a value): removes steady error under model mismatch")
-    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
-                   help="vehicle parameters (VehicleParams TOML; default: the paper's)")
-    p.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
-                   help="disturbances: Scenario fields (top level or a [scenario] table), e.g. mass_scale, "
-                   "wind_ned_mps + drag_nspm, position_noise_std_m, latency_steps, motor_time_constant_s")
-    p.add_argument("--start", choices=("rest", "reference"), default=None,
-                   help="initial state: at rest at the start point, or exactly on the reference "
-                   "(default: rest, unless the scenario file says otherwise)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the scenario's random streams")
-    p.add_argument("--settle", type=float, default=DEFAULT_SETTLE_S, metavar="S",
-                   help="time excluded from the error statistics [s]")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="directory for the figures")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated time [s] (default: the trajectory's own, 100 s for the spiral)",
+    )
+    p.add_argument("--rate", type=float, default=250.0, metavar="HZ", help="control rate [Hz] (default: 250)")
+    p.add_argument(
+        "--substeps", type=int, default=1, metavar="N", help="RK4 plant steps per control period (default: 1)"
+    )
+    p.add_argument(
+        "--kinematics",
+        choices=("zyx", "as-printed"),
+        default="zyx",
+        help="Euler-rate convention of the controller's model: zyx (physical, default) or "
+        "as-printed (the paper's text, for comparison)",
+    )
+    p.add_argument(
+        "--integral",
+        type=float,
+        nargs="?",
+        const=-2.0,
+        default=None,
+        metavar="POLE",
+        help="add integral action to every UC-FAS loop with one extra pole [1/s] "
+        "(default -2 when given without a value): removes steady error under model mismatch",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="vehicle parameters (VehicleParams TOML; default: the paper's)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="disturbances: Scenario fields (top level or a [scenario] table), e.g. mass_scale, "
+        "wind_ned_mps + drag_nspm, position_noise_std_m, latency_steps, motor_time_constant_s",
+    )
+    p.add_argument(
+        "--start",
+        choices=("rest", "reference"),
+        default=None,
+        help="initial state: at rest at the start point, or exactly on the reference "
+        "(default: rest, unless the scenario file says otherwise)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="seed of the scenario's random streams (default: 0)"
+    )
+    p.add_argument(
+        "--settle",
+        type=float,
+        default=DEFAULT_SETTLE_S,
+        metavar="S",
+        help="time excluded from the error statistics [s] (default: 10)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        metavar="DIR",
+        help="directory for the figures (default: logs/sim)",
+    )
     p.add_argument("--no-plots", action="store_true", help="do not draw figures")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     p.set_defaults(func=run)
@@ -115,8 +170,10 @@ def _scenario(args: argparse.Namespace) -> Any:
         known = set(Scenario.__dataclass_fields__)
         unknown = sorted(set(data) - known)
         if unknown:
-            raise _UserError(f"{args.scenario}: unknown scenario field(s) {', '.join(unknown)}; "
-                             f"known: {', '.join(sorted(known))}")
+            raise _UserError(
+                f"{args.scenario}: unknown scenario field(s) {', '.join(unknown)}; "
+                f"known: {', '.join(sorted(known))}"
+            )
         fields.update({k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
     fields.setdefault("start", "rest")
     if args.start is not None:
@@ -177,8 +234,15 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
     controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics, integral=integral)
     wall0 = time.perf_counter()
     try:
-        result = simulate(controller, trajectory, params, duration_s=args.duration, rate_hz=args.rate,
-                          physics_substeps=args.substeps, scenario=scenario)
+        result = simulate(
+            controller,
+            trajectory,
+            params,
+            duration_s=args.duration,
+            rate_hz=args.rate,
+            physics_substeps=args.substeps,
+            scenario=scenario,
+        )
     except ValueError as exc:  # e.g. a reference that needs free fall at its start
         raise _UserError(str(exc)) from None
     wall = time.perf_counter() - wall0
@@ -227,22 +291,38 @@ def _figures(result: Any, out: Path, name: str, settle_s: float) -> dict[str, st
     try:
         paths = {
             "trajectory_3d": plots.plot_trajectory_3d(
-                result.position_ned_m, result.reference_position_ned_m, out / f"{name}_3d.png",
-                title=f"Tracking control follows a 3-D {name} trajectory ({result.controller_name})"),
+                result.position_ned_m,
+                result.reference_position_ned_m,
+                out / f"{name}_3d.png",
+                title=f"Tracking control follows a 3-D {name} trajectory ({result.controller_name})",
+            ),
             "responses": plots.plot_tracking_responses(
-                result.time_s, result.position_ned_m, result.reference_position_ned_m, result.euler_rad,
-                result.reference_euler_rad(), out / f"{name}_responses.png",
-                title="Tracking responses for 6-DOF (reference roll/pitch from differential flatness)"),
+                result.time_s,
+                result.position_ned_m,
+                result.reference_position_ned_m,
+                result.euler_rad,
+                result.reference_euler_rad(),
+                out / f"{name}_responses.png",
+                title="Tracking responses for 6-DOF (reference roll/pitch from differential flatness)",
+            ),
             "errors": plots.plot_tracking_errors(
-                result.time_s, result.position_error_ned_m, yaw_err, out / f"{name}_errors.png",
-                settle_s=settle_s),
+                result.time_s,
+                result.position_error_ned_m,
+                yaw_err,
+                out / f"{name}_errors.png",
+                settle_s=settle_s,
+            ),
             "commands": plots.plot_commands(
-                result.time_s, result.thrust_n, result.torque_frd_nm, out / f"{name}_commands.png",
+                result.time_s,
+                result.thrust_n,
+                result.torque_frd_nm,
+                out / f"{name}_commands.png",
                 thrust_limits_n=(params.thrust_min_n, params.thrust_max_n),
                 torque_limits_nm=params.torque_max_nm,
                 title=f"Commands (limits: thrust [{params.thrust_min_n:g}, {params.thrust_max_n:g}] N, "
                 f"|torque| <= {', '.join(f'{v:g}' for v in params.torque_max_nm)} N m; "
-                f"saturated {float(np.sum(result.saturated)) / result.rate_hz:.3f} s)"),
+                f"saturated {float(np.sum(result.saturated)) / result.rate_hz:.3f} s)",
+            ),
         }
     except OSError as exc:
         raise _UserError(f"cannot write figures to {out}: {exc.strerror or exc}") from None
@@ -254,12 +334,18 @@ def _fmt(value: float | None, unit: str) -> str:
 
 
 def _print_summary(s: dict[str, Any]) -> None:
-    print(f"ucfas-mav simulate: {s['trajectory']}, {s['duration_s']:.3f} s at {s['rate_hz']:g} Hz "
-          f"({s['steps']} steps, {s['wall_time_s']:.2f} s wall, {s['steps_per_s'] or 0:.0f} steps/s)")
-    print(f"  controller UC-FAS, kinematics {s['kinematics']}, vehicle {s['vehicle']['mass_kg']} kg, "
-          f"start {s['scenario']['start']}")
-    print(f"  position error after {s['settle_s']:g} s: rms {_fmt(s['position_rms_m'], 'm')}, "
-          f"max {_fmt(s['position_max_m'], 'm')}")
+    print(
+        f"ucfas-mav simulate: {s['trajectory']}, {s['duration_s']:.3f} s at {s['rate_hz']:g} Hz "
+        f"({s['steps']} steps, {s['wall_time_s']:.2f} s wall, {s['steps_per_s'] or 0:.0f} steps/s)"
+    )
+    print(
+        f"  controller UC-FAS, kinematics {s['kinematics']}, vehicle {s['vehicle']['mass_kg']} kg, "
+        f"start {s['scenario']['start']}"
+    )
+    print(
+        f"  position error after {s['settle_s']:g} s: rms {_fmt(s['position_rms_m'], 'm')}, "
+        f"max {_fmt(s['position_max_m'], 'm')}"
+    )
     print(f"  yaw error: rms {_fmt(s['yaw_rms_rad'], 'rad')}, max {_fmt(s['yaw_max_rad'], 'rad')}")
     sat = s["saturated_s"]
     print(f"  saturated: {'n/a' if sat is None else f'{sat:.3f} s'}")
@@ -281,8 +367,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_summary(summary)
     if diverged:
-        print(f"error: the flight diverged at t = {summary['divergence_time_s']:.3f} s: "
-              f"{summary['divergence_reason']}", file=sys.stderr)
+        print(
+            f"error: the flight diverged at t = {summary['divergence_time_s']:.3f} s: "
+            f"{summary['divergence_reason']}",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
