@@ -1,4 +1,4 @@
-"""``ucfas-mav bench``: every controller on every reference, in process, in parallel.
+"""``ucfas-mav bench``: every controller on every reference, in parallel, in process or over MAVLink.
 
 Prints an aligned table (``--json``: one JSON document instead); ``--out DIR`` also
 writes ``bench.txt``, ``bench.json`` and ``bench_rms.png`` (bar chart of RMS error per
@@ -81,9 +81,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser(
         "bench",
-        help="compare UC-FAS with the baselines on every reference (in-process simulation)",
+        help="compare UC-FAS with the baselines on every reference (in process or over MAVLink)",
         description=(
-            "Run every controller on every reference in the in-process simulation, in parallel, "
+            "Run every controller on every reference in the in-process simulation (or, with --mavlink, "
+            "against the bundled vehicle over UDP), in parallel, "
             "and report per run: RMS and max position error after --settle seconds, the peak error "
             "including the transient, yaw error, time at an actuator limit, RMS thrust and torque, "
             "divergence. Scenario options change the simulated vehicle, not the controllers' model."
