@@ -398,3 +398,20 @@ def test_registry_builds_every_name() -> None:
 def test_registry_and_constructors_reject_bad_input(name: str, opts: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         make_trajectory(name, **opts)
+
+
+def test_a_user_subclass_needs_only_evaluate() -> None:
+    class Line(Trajectory):
+        duration_s = 2.0
+
+        def _evaluate(self, t_s: float) -> ReferenceSample:
+            return ReferenceSample(t_s, (t_s, 0.0, -1.0), (1.0, 0.0, 0.0))
+
+    line = Line()
+    assert line.describe() == {"type": "Line", "duration_s": 2.0}
+    assert line.sample(3.0).position_ned_m == (2.0, 0.0, -1.0) and line.sample(3.0).velocity_ned_mps == (
+        0,
+        0,
+        0,
+    )
+    assert Piecewise([line, Hover((2.0, 0.0, -1.0), duration_s=1.0)]).duration_s == 3.0

@@ -89,9 +89,12 @@ class Trajectory(abc.ABC):
     def _evaluate(self, t_s: float) -> ReferenceSample:
         """The sample at ``0 <= t_s <= duration_s`` with ``time_s = t_s``."""
 
-    @abc.abstractmethod
     def describe(self) -> dict[str, object]:
-        """JSON-safe description (``{"type": ..., parameters}``) for logs and reports."""
+        """JSON-safe description (``{"type": ..., parameters}``) for logs and reports.
+
+        Subclasses list their parameters; this default gives the class name and duration.
+        """
+        return {"type": type(self).__name__, "duration_s": self.duration_s}
 
     def sample(self, t_s: float) -> ReferenceSample:
         """Reference sample at time ``t_s`` [s] (NED; see the module docstring)."""
