@@ -381,6 +381,13 @@ def test_unstable_controller_diverges_and_stops_early() -> None:
     assert not ok.divergence and ok.divergence_reason is None and ok.divergence_time_s is None
 
 
+def test_non_finite_state_stops_the_run() -> None:
+    huge = PARAMS.with_(thrust_max_n=1e300, torque_max_nm=(1e300, 1e300, 1e300))
+    r = simulate(ConstantController(1e300, (1e300, 0.0, 0.0)), HOVER, huge, max_position_error_m=1e308)
+    assert r.divergence and r.divergence_reason == "state became non-finite"
+    assert 0 < r.steps < 20 and np.isfinite(r.time_s).all()
+
+
 def test_non_finite_command_stops_the_run() -> None:
     r = run(ConstantController(float("nan")), duration_s=1.0)
     assert r.divergence and "non-finite command" in (r.divergence_reason or "")

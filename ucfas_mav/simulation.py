@@ -421,7 +421,7 @@ def simulate(
     divergence_reason: str | None = None
     divergence_time: float | None = None
     isfinite = math.isfinite
-    max_err2 = max_position_error_m**2
+    max_err2 = max_position_error_m * max_position_error_m  # inf, not OverflowError, for huge bounds
 
     for k in range(n_steps):
         t = k * dt
@@ -432,7 +432,10 @@ def simulate(
         rp = ref.position_ned_m
         ex, ey, ez = pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2]
         err2 = ex * ex + ey * ey + ez * ez
-        if not (isfinite(err2) and all(isfinite(v) for v in (*vel, *quat, *rates))):
+        # one sum carries any NaN/inf (a finite overflow to inf is a divergence as well)
+        total = (vel[0] + vel[1] + vel[2] + quat[0] + quat[1] + quat[2] + quat[3]
+                 + rates[0] + rates[1] + rates[2])
+        if not (isfinite(err2) and isfinite(total)):
             divergence_reason, divergence_time = "state became non-finite", t
             break
         if err2 > max_err2:
