@@ -342,6 +342,10 @@ class UCFASController:
                 integral.xy_limit_mps2 * integral.y[3] / integral.y[0],
             )
         self._ist = _IntegralState()
+        self._k = (
+            self._g, self._m, self._jx, self._jy, self._jz, self._tmin, self._tmax, self._qx, self._qy,
+            self._qz, self.u0_floor_mps2, lim, self._printed,
+        )
 
     # --- types.Controller ----------------------------------------------------------------
 
@@ -428,16 +432,15 @@ class UCFASController:
             + ryaw + ryawd + ryawdd + reference.time_s
         ):
             return self._fallback(state, Limit.GUARD_NONFINITE)
+        g, mass, jx, jy, jz, tmin, tmax, qmx, qmy, qmz, u0_floor, lim, printed = self._k
         # ---- to the model frame (z up): y, z, theta, psi, q, r change sign
         phi = (phi + _PI) % _TWO_PI - _PI
         th = (-th + _PI) % _TWO_PI - _PI
-        lim = self.attitude_limit_rad
         if phi > lim or phi < -lim or th > lim or th < -lim:
             return self._fallback(state, Limit.GUARD_ATTITUDE)
         psi = -psi
         q = -q
         r = -r
-        g = self._g
         sp, cp = _sin(phi), _cos(phi)
         st, ct = _sin(th), _cos(th)
         ss, cs = _sin(psi), _cos(psi)
@@ -446,7 +449,7 @@ class UCFASController:
         sec_p = 1.0 / cp
         tp = sp * sec_p
         # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi')
-        if self._printed:
+        if printed:
             phid = p + tt * (sp * q - cp * r)
             thd = cp * q + sp * r
             psid = (cp * r - sp * q) * sec_t
@@ -523,44 +526,31 @@ class UCFASController:
             u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
             c0, c1 = self._kpsi
             u1 = -(c0 * epsi + c1 * epsid) - ryawdd
-        if not u0 > self.u0_floor_mps2:  # also catches NaN
+        if not u0 > u0_floor:  # also catches NaN
             return self._fallback(state, Limit.GUARD_U0 if _isfinite(u0) else Limit.GUARD_NONFINITE)
-        # ---- translational terms: f, Gamma, Phi'^T Hessian Phi'
-        sec_p2 = sec_p * sec_p
+        # ---- translational terms in the heading frame.
+        # Every x/y pair of the model is (U cos(psi) + W sin(psi), U sin(psi) - W cos(psi)) with
+        # psi-free U, W: f = (tan(theta), tan(phi) sec(theta)), Gamma Phi' = (GU, GW),
+        # Phi'^T Hessian(f) Phi' = (QU, QW), and G_X = u0 R [[0, sec^2(theta)], [A, t_ps tan(theta)]]
+        # with R = [[c_psi, s_psi], [s_psi, -c_psi]] = R^-1 and A = sec^2(phi) sec(theta).
         sec_t2 = sec_t * sec_t
+        big_a = sec_p * sec_p * sec_t
         tps = tp * sec_t  # tan(phi) sec(theta)
-        fx = tt * cs + tps * ss
-        fy = tt * ss - tps * cs
-        gx1 = sec_p2 * sec_t * ss
-        gx2 = sec_t2 * cs + tps * tt * ss
-        gx3 = -fy
-        gy1 = -sec_p2 * sec_t * cs
-        gy2 = sec_t2 * ss - tps * tt * cs
-        gy3 = fx
-        k_tt = tps * (tt * tt + sec_t2)
-        hx_pp = 2.0 * tp * gx1
-        hx_pt = gx1 * tt
-        hx_ps = -gy1
-        hx_tt = 2.0 * sec_t2 * tt * cs + k_tt * ss
-        hx_ts = -sec_t2 * ss + tps * tt * cs
-        hy_pp = 2.0 * tp * gy1
-        hy_pt = gy1 * tt
-        hy_ps = gx1
-        hy_tt = 2.0 * sec_t2 * tt * ss - k_tt * cs
-        hy_ts = sec_t2 * cs + tps * tt * ss
         a, b, c = phid, thd, psid
-        qx = (hx_pp * a * a + hx_tt * b * b - fx * c * c
-              + 2.0 * (hx_pt * a * b + hx_ps * a * c + hx_ts * b * c))
-        qy = (hy_pp * a * a + hy_tt * b * b - fy * c * c
-              + 2.0 * (hy_pt * a * b + hy_ps * a * c + hy_ts * b * c))
-        gdx = gx1 * a + gx2 * b + gx3 * c
-        gdy = gy1 * a + gy2 * b + gy3 * c
-        xdd = u0 * fx
-        ydd = u0 * fy
-        xddd = u0d * fx + u0 * gdx
-        yddd = u0d * fy + u0 * gdy
-        drift_x = u0dd * fx + 2.0 * u0d * gdx + u0 * qx + u0 * gx3 * u1
-        drift_y = u0dd * fy + 2.0 * u0d * gdy + u0 * qy + u0 * gy3 * u1
+        bb = b * b
+        g_u = sec_t2 * b + tps * c
+        g_w = big_a * a + tps * tt * b - tt * c
+        q_u = 2.0 * big_a * a * c + tt * (2.0 * (sec_t2 * bb + tps * b * c) - c * c)
+        q_w = (big_a * a * (2.0 * (tp * a + tt * b)) + tps * ((tt * tt + sec_t2) * bb - c * c)
+               - 2.0 * sec_t2 * b * c)
+        j_u = u0d * tt + u0 * g_u
+        j_w = u0d * tps + u0 * g_w
+        d_u = u0dd * tt + 2.0 * u0d * g_u + u0 * (q_u + tps * u1)
+        d_w = u0dd * tps + 2.0 * u0d * g_w + u0 * (q_w - tt * u1)
+        xdd = u0 * (tt * cs + tps * ss)
+        ydd = u0 * (tt * ss - tps * cs)
+        xddd = j_u * cs + j_w * ss
+        yddd = j_u * ss - j_w * cs
         exdd = xdd - rax
         eydd = ydd + ray
         exddd = xddd - rjx
@@ -568,23 +558,24 @@ class UCFASController:
         if integ is not None:
             d0, d1, d2, d3, d4 = integ.x
             e0, e1, e2, e3, e4 = integ.y
-            wx = -(d0 * xix + d1 * ex + d2 * exd + d3 * exdd + d4 * exddd) - drift_x + rsx
-            wy = -(e0 * xiy + e1 * ey + e2 * eyd + e3 * eydd + e4 * eyddd) - drift_y - rsy
+            wx = -(d0 * xix + d1 * ex + d2 * exd + d3 * exdd + d4 * exddd) + rsx
+            wy = -(e0 * xiy + e1 * ey + e2 * eyd + e3 * eydd + e4 * eyddd) - rsy
         else:
             d0, d1, d2, d3 = self._kx
             e0, e1, e2, e3 = self._ky
-            wx = -(d0 * ex + d1 * exd + d2 * exdd + d3 * exddd) - drift_x + rsx
-            wy = -(e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd) - drift_y - rsy
-        # ---- u2 = G_X^-1 w,  G_X = u0 [[gx1, gx2], [gy1, gy2]]
-        det_gam = gx1 * gy2 - gx2 * gy1  # = sec^2(phi) sec^3(theta)
-        inv = 1.0 / (u0 * det_gam)
-        u2a = (gy2 * wx - gx2 * wy) * inv
-        u2b = (gx1 * wy - gy1 * wx) * inv
+            wx = -(d0 * ex + d1 * exd + d2 * exdd + d3 * exddd) + rsx
+            wy = -(e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd) - rsy
+        # ---- u2 = G_X^-1 (w - g_X), solved in the heading frame
+        w_u = wx * cs + wy * ss - d_u
+        w_w = wx * ss - wy * cs - d_w
+        u2b = w_u / (u0 * sec_t2)
+        u2a = (w_w / u0 - tps * tt * u2b) / big_a
+        det_gam = sec_t2 * big_a  # det [[gx1, gx2], [gy1, gy2]] = sec^2(phi) sec^3(theta)
         # ---- inverse input transformation: tau = J (M^-1 (ubar - Mdot Lambda) - Lring)
         w1 = u2a - md1
         w2 = u2b - md2
         w3 = u1 - md3
-        if self._printed:
+        if printed:
             acc1 = w1 + st * w3
             acc2 = cp * w2 - sp * ct * w3
             acc3 = sp * w2 + cp * ct * w3
@@ -592,11 +583,10 @@ class UCFASController:
             acc1 = w1 - st * w3
             acc2 = cp * w2 + sp * ct * w3
             acc3 = cp * ct * w3 - sp * w2
-        jx, jy, jz = self._jx, self._jy, self._jz
         tau_x = jx * acc1 - (jy - jz) * q * r
         tau_y = jy * acc2 - (jz - jx) * p * r
         tau_z = jz * acc3 - (jx - jy) * p * q
-        thrust = self._m * u0 / (cp * ct)
+        thrust = mass * u0 / (cp * ct)
         # ---- back to FRD and saturate
         tfx = tau_x
         tfy = -tau_y
@@ -606,28 +596,28 @@ class UCFASController:
             return self._fallback(state, Limit.GUARD_NONFINITE)
         limits = 0
         tc = thrust
-        if tc > self._tmax:
-            tc = self._tmax
+        if tc > tmax:
+            tc = tmax
             limits |= _T_HI
-        elif tc < self._tmin:
-            tc = self._tmin
+        elif tc < tmin:
+            tc = tmin
             limits |= _T_LO
         cx, cy, cz = tfx, tfy, tfz
-        qm = self._qx
+        qm = qmx
         if cx > qm:
             cx = qm
             limits |= _Q_X
         elif cx < -qm:
             cx = -qm
             limits |= _Q_X
-        qm = self._qy
+        qm = qmy
         if cy > qm:
             cy = qm
             limits |= _Q_Y
         elif cy < -qm:
             cy = -qm
             limits |= _Q_Y
-        qm = self._qz
+        qm = qmz
         if cz > qm:
             cz = qm
             limits |= _Q_Z

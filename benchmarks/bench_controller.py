@@ -1,0 +1,139 @@
+"""UC-FAS controller step time: median microseconds per ``UCFASController.compute`` call.
+
+Realistic inputs: the states and reference samples of a closed-loop flight of a helix
+with a yaw wave (sim_vehicle's RigidBody at 250 Hz), replayed in order, so every call
+does the full law (no guard, no saturation). Reports the median over ``--repeats``
+blocks of ``--calls`` calls, for the plain law and with integral action, plus the
+guard (fallback) path. Floor (issue 2): 20 us per call on this machine class.
+
+Prints a human line and one JSON object on a line of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+
+from sim_vehicle.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.controller import IntegralAction, UCFASController
+from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+
+FLOOR_US = 20.0
+
+
+def helix(t: float) -> ReferenceSample:
+    """Radius 1 m, 0.5 rad/s, climbing 0.1 m/s (NED), yaw 0.3 sin(0.4 t)."""
+    w = 0.5
+    c, s = math.cos(w * t), math.sin(w * t)
+    return ReferenceSample(
+        t,
+        (c, s, -1.5 - 0.1 * t),
+        (-w * s, w * c, -0.1),
+        (-w * w * c, -w * w * s, 0.0),
+        (w**3 * s, -(w**3) * c, 0.0),
+        (w**4 * c, w**4 * s, 0.0),
+        0.3 * math.sin(0.4 * t),
+        0.12 * math.cos(0.4 * t),
+        -0.048 * math.sin(0.4 * t),
+    )
+
+
+def flight(n: int) -> list[tuple[VehicleState, ReferenceSample]]:
+    """(state, reference) pairs of an n-step closed-loop flight from a small initial error."""
+    params = VehicleParams.paper()
+    ctrl = UCFASController(params)
+    rb = RigidBody(
+        params.mass_kg,
+        params.inertia_kgm2,
+        params.gravity_mps2,
+        RigidBodyState(
+            (1.2, 0.2, -1.3), (0.0, 0.0, 0.0), euler_zyx_to_quat(0.02, -0.02, 0.1), (0.0, 0.0, 0.0)
+        ),
+    )
+    dt = 0.004
+    pairs = []
+    for k in range(n):
+        st = rb.state
+        s = VehicleState(
+            k * dt,
+            st.position_ned_m,
+            st.velocity_ned_mps,
+            quat_to_euler_zyx(st.quat_frd_to_ned),
+            st.rates_frd_radps,
+        )
+        r = helix(k * dt)
+        out = ctrl.compute(s, r)
+        if out.limits != Limit.NONE:
+            raise SystemExit(f"bench flight left the unsaturated domain at step {k}: {out.limits!r}")
+        pairs.append((s, r))
+        rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
+    return pairs
+
+
+def time_blocks(ctrl: UCFASController, pairs, repeats: int) -> list[float]:
+    """Per-call microseconds of each block (one pass over ``pairs``)."""
+    compute = ctrl.compute
+    clock = time.perf_counter_ns
+    out = []
+    for _ in range(repeats):
+        ctrl.reset()
+        t0 = clock()
+        for s, r in pairs:
+            compute(s, r)
+        out.append((clock() - t0) / len(pairs) / 1000.0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=2000, help="calls per timed block")
+    ap.add_argument("--repeats", type=int, default=20, help="timed blocks (median reported)")
+    args = ap.parse_args(argv)
+    if args.calls < 1 or args.repeats < 1:
+        print("error: --calls and --repeats must be >= 1", file=sys.stderr)
+        return 2
+    params = VehicleParams.paper()
+    pairs = flight(args.calls)
+    guard_state = VehicleState(0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), (1.56, 0.0, 0.0), (0.0, 0.0, 0.0))
+    guard_pairs = [(guard_state, pairs[0][1])] * args.calls
+    results = {}
+    for name, ctrl, data in (
+        ("ucfas", UCFASController(params), pairs),
+        ("ucfas_integral", UCFASController(params, integral=IntegralAction()), pairs),
+        ("ucfas_guard_fallback", UCFASController(params), guard_pairs),
+    ):
+        time_blocks(ctrl, data[: min(200, len(data))], 3)  # warm-up
+        blocks = time_blocks(ctrl, data, args.repeats)
+        results[name] = {"median_us": statistics.median(blocks), "min_us": min(blocks), "max_us": max(blocks)}
+    med = results["ucfas"]["median_us"]
+    integ, guard = results["ucfas_integral"]["median_us"], results["ucfas_guard_fallback"]["median_us"]
+    print(
+        f"controller step: {med:.2f} us/call median (integral {integ:.2f}, guard fallback {guard:.2f}) "
+        f"over {args.repeats} x {args.calls} calls; floor {FLOOR_US:.0f} us: "
+        f"{'ok' if med < FLOOR_US else 'ABOVE FLOOR'}"
+    )
+    print(
+        json.dumps(
+            {
+                "benchmark": "controller",
+                "median_us_per_call": med,
+                "floor_us": FLOOR_US,
+                "meets_floor": med < FLOOR_US,
+                "calls_per_block": args.calls,
+                "blocks": args.repeats,
+                "python": sys.version.split()[0],
+                "variants": results,
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
