@@ -182,8 +182,11 @@ def test_minimum_snap_passes_waypoints_and_rests_at_ends() -> None:
         assert s.yaw_rate_radps == pytest.approx(0.0, abs=1e-9)
 
 
-def test_minimum_snap_continuous_to_fourth_derivative_at_knots() -> None:
-    ms = MinimumSnap(WAYPOINTS, segment_times_s=[2.0, 3.0, 1.5, 4.0], yaw_rad=[0.0, 1.0, -0.5, 0.2, 2.0])
+@pytest.mark.parametrize("times", [[2.0, 3.0, 1.5, 4.0], [0.5, 50.0, 1.0, 20.0]], ids=["even", "100x"])
+def test_minimum_snap_continuous_to_fourth_derivative_at_knots(times: list[float]) -> None:
+    ms = MinimumSnap(WAYPOINTS, segment_times_s=times, yaw_rad=[0.0, 1.0, -0.5, 0.2, 2.0])
+    for knot, wp in zip(ms.knots_s, WAYPOINTS):
+        np.testing.assert_allclose(ms.sample(knot).position_ned_m, wp, atol=1e-9)
     eps = 1e-9
     for knot in ms.knots_s[1:-1]:
         left, right = ms.sample(knot - eps), ms.sample(knot + eps)
@@ -274,6 +277,10 @@ def test_minimum_snap_average_speed_sets_segment_times() -> None:
         (
             {"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": [0.0]},
             "one value per waypoint",
+        ),
+        (
+            {"waypoints_ned_m": [(0, 0, 0), (1, 0, 0), (2, 0, 0)], "segment_times_s": [1e-7, 1e7]},
+            "ill-conditioned",
         ),
         (
             {"waypoints_ned_m": [(0, 0, -1), (1, 0, -1)], "segment_times_s": [1.0], "yaw_rad": float("nan")},

@@ -27,6 +27,7 @@ import abc
 import bisect
 import itertools
 import math
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -404,6 +405,20 @@ class _PolySegments:
             np.arange(yaw_coeffs[0].shape[0], dtype=float),
         )
 
+    def end_values(self, k: int, tau: float) -> np.ndarray:
+        """(5, 3) position derivatives 0-4 of segment k at normalized time tau (physical units)."""
+        return (self._pos_tables[k] @ (tau ** self._exps[0])).reshape(_POS_ORDERS, 3)
+
+    def worst_join(self) -> float:
+        """Largest jump of derivatives 0-4 across the knots, relative to each derivative's size."""
+        ends = [(self.end_values(k, 0.0), self.end_values(k, 1.0)) for k in range(len(self._seg_times))]
+        scale = np.maximum(np.max([np.abs(np.stack(e)).max(axis=(0, 2)) for e in ends], axis=0), 1e-300)
+        worst = 0.0
+        for k in range(len(ends) - 1):
+            jump = np.abs(ends[k][1] - ends[k + 1][0]).max(axis=1) / scale
+            worst = max(worst, float(jump.max()))
+        return worst
+
     def evaluate(self, t_s: float) -> ReferenceSample:
         k = min(max(bisect.bisect_right(self._knots, t_s) - 1, 0), len(self._seg_times) - 1)
         tau = (t_s - self._knots[k]) / self._seg_times[k]
@@ -464,7 +479,21 @@ def _minimum_snap_coefficients(points: np.ndarray, seg_times_s: np.ndarray) -> l
             a[eq, deg * (k + 1): deg * (k + 2)] = -(ratio**r) * drow(r, 0.0)
             eq += 1
     assert eq == size
-    coeffs = scipy.linalg.solve(a, b)
+    # Ruiz equilibration (rows and columns to unit max): segment times that differ by 100x
+    # make the raw system's condition number 1e22, the equilibrated one's 1e8.
+    m, row_scale, col_scale = a, np.ones(size), np.ones(size)
+    for _ in range(20):
+        dr = 1.0 / np.sqrt(np.abs(m).max(axis=1))
+        dc = 1.0 / np.sqrt(np.abs(m).max(axis=0))
+        m = dr[:, None] * m * dc[None, :]
+        row_scale *= dr
+        col_scale *= dc
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)  # MinimumSnap checks the result
+        try:
+            coeffs = col_scale[:, None] * scipy.linalg.solve(m, row_scale[:, None] * b)
+        except (scipy.linalg.LinAlgError, ValueError) as exc:
+            raise ValueError(f"minimum snap system is singular ({exc})") from None
     return [coeffs[deg * k: deg * (k + 1)] for k in range(n_seg)]
 
 
@@ -477,7 +506,8 @@ class MinimumSnap(Trajectory):
 
     Args:
         waypoints_ned_m: at least 2 points [m, NED], shape (n, 3).
-        segment_times_s: n-1 positive segment durations [s]; or
+        segment_times_s: n-1 positive segment durations [s], within about 100x of each other
+            (beyond that the knots cannot be joined to 1e-8 relative and it is refused); or
         average_speed_mps: the mean speed [m/s]: segment time = segment length / speed
             (consecutive waypoints must then differ).
         yaw_rad: None (0), one yaw for the whole path, or one yaw per waypoint [rad].
@@ -528,11 +558,26 @@ class MinimumSnap(Trajectory):
         self.yaw_waypoints_rad: tuple[float, ...] = tuple(yaws)
         self.knots_s: tuple[float, ...] = tuple(float(v) for v in np.concatenate(([0.0], np.cumsum(times))))
         self.duration_s = self.knots_s[-1]
+        if max(times) > 1e6 * min(times):
+            raise ValueError(
+                f"minimum snap is ill-conditioned for segment times that differ by a factor "
+                f"{max(times) / min(times):.3g}: keep them within about 100x of each other"
+            )
         data = np.column_stack([points, np.array(yaws)])
         coeffs = _minimum_snap_coefficients(data, np.array(times))
-        if not all(np.all(np.isfinite(c)) for c in coeffs):
-            raise ValueError("minimum snap solve failed (segment times too disparate?)")
         self._poly = _PolySegments(list(self.knots_s), [c[:, :3] for c in coeffs], [c[:, 3:] for c in coeffs])
+        # accept only a spline that is what it claims: C^4 at the knots, through the waypoints
+        worst = self._poly.worst_join() if all(np.all(np.isfinite(c)) for c in coeffs) else math.inf
+        miss = max((math.dist(self._poly.evaluate(t).position_ned_m, p) for t, p in zip(self.knots_s, pts)),
+                   default=0.0)
+        size = max(1.0, float(np.abs(points).max()))
+        if not (worst <= 1e-8 and miss <= 1e-9 * size):
+            ratio = max(times) / min(times)
+            raise ValueError(
+                f"minimum snap is ill-conditioned for these segment times (they differ by a factor "
+                f"{ratio:.3g}; relative jump at a knot {worst:.2g}, waypoint miss {miss:.2g} m): "
+                "keep them within about 100x of each other"
+            )
 
     def _evaluate(self, t_s: float) -> ReferenceSample:
         return self._poly.evaluate(t_s)
