@@ -16,6 +16,7 @@ import pytest
 
 from ucfas_mav import kinematics as kin
 from ucfas_mav.controller import IntegralAction, UCFASController
+from ucfas_mav.frames import euler_ned_to_model, ned_to_model, rates_frd_to_model, torque_model_to_frd
 from ucfas_mav.gains import UCFASGains
 from ucfas_mav.params import VehicleParams
 from ucfas_mav.types import Limit, ReferenceSample, VehicleState
@@ -29,17 +30,13 @@ GAINS = UCFASGains.from_poles(
 def _reference_law(ctrl: UCFASController, st: VehicleState, rf: ReferenceSample, xi=(0.0, 0.0, 0.0, 0.0)):
     conv = ctrl.kinematics
     g = P.gravity_mps2
-    # model frame
-    x, y, z = st.position_ned_m[0], -st.position_ned_m[1], -st.position_ned_m[2]
-    vx, vy, vz = st.velocity_ned_mps[0], -st.velocity_ned_mps[1], -st.velocity_ned_mps[2]
-    phi, th, psi = st.euler_rad[0], -st.euler_rad[1], -st.euler_rad[2]
-    lam = (st.rates_frd_radps[0], -st.rates_frd_radps[1], -st.rates_frd_radps[2])
-
-    def m(v):
-        return np.array([v[0], -v[1], -v[2]])
-
+    # model frame, through ucfas_mav.frames (the hot path inlines the same sign flips)
+    x, y, z = ned_to_model(st.position_ned_m)
+    vx, vy, vz = ned_to_model(st.velocity_ned_mps)
+    phi, th, psi = euler_ned_to_model(st.euler_rad)
+    lam = rates_frd_to_model(st.rates_frd_radps)
     rp, rv, ra, rj, rs = (
-        m(v)
+        np.array(ned_to_model(v))
         for v in (
             rf.position_ned_m,
             rf.velocity_ned_mps,
@@ -48,7 +45,8 @@ def _reference_law(ctrl: UCFASController, st: VehicleState, rf: ReferenceSample,
             rf.snap_ned_mps4,
         )
     )
-    ryaw, ryawd, ryawdd = -rf.yaw_rad, -rf.yaw_rate_radps, -rf.yaw_accel_radps2
+    _, _, ryaw = euler_ned_to_model((0.0, 0.0, rf.yaw_rad))
+    ryawd, ryawdd = -rf.yaw_rate_radps, -rf.yaw_accel_radps2  # yaw derivatives flip like yaw
     dphi = kin.euler_rates(phi, th, lam, conv)
     integ = ctrl.integral
     ez, ezd = z - rp[2], vz - rv[2]
@@ -94,7 +92,7 @@ def _reference_law(ctrl: UCFASController, st: VehicleState, rf: ReferenceSample,
         "u2": tuple(u2),
         "det_gx": kin.det_g_x_matrix(phi, th, u0),
         "thrust": thrust,
-        "torque_frd": (tau_m[0], -tau_m[1], -tau_m[2]),
+        "torque_frd": torque_model_to_frd(tau_m),
         "acc": acc,
         "jerk": jerk,
     }

@@ -6,7 +6,10 @@ and velocity, Z-Y-X Euler angles of the FRD body, FRD body rates) and a
 derivatives 1-2) in; a :class:`~ucfas_mav.types.Command` (collective thrust [N], FRD
 body torques [N m]) out. Inside, everything is in the paper's z-up model frame
 (:mod:`ucfas_mav.frames`: ``y_m = -y_E, z_m = -z_D, theta_m = -theta, psi_m = -psi,
-q_m = -q, r_m = -r``; torque back to FRD ``(tau_x, -tau_y, -tau_z)``).
+q_m = -q, r_m = -r``; torque back to FRD ``(tau_x, -tau_y, -tau_z)``). The hot path
+inlines these sign flips (tests/test_controller_consistency.py checks them against
+frames.py) and uses plain floats only: about 13 us per call here
+(benchmarks/bench_controller.py).
 
 Tracking law (paper eq. "tracking controller"), errors ``e = state - reference``::
 
@@ -48,6 +51,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ucfas_mav.frames import wrap_pi
 from ucfas_mav.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
 from ucfas_mav.kinematics import CONVENTIONS
 from ucfas_mav.params import VehicleParams
@@ -73,6 +77,7 @@ _Q_Y = int(Limit.TORQUE_Y)
 _Q_Z = int(Limit.TORQUE_Z)
 #: Limit members for every saturation combination, indexed by the int value (IntFlag() is slow).
 _SAT_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range((_T_LO | _T_HI | _Q_X | _Q_Y | _Q_Z) + 1))
+_ALL_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range(int(max(Limit)) * 2))
 
 CONFIG_TYPE = "UCFASController"
 CONFIG_VERSION = 1
@@ -644,55 +649,57 @@ class UCFASController:
 
     def _fallback(self, state: object, flag: Limit) -> ControlOutput:
         """Bounded fallback: hover-weight (or u0-floor) thrust and a levelling PD torque (see module doc)."""
+        ist = self._ist
         if self.integral is not None:
-            self._ist.freeze = True
+            ist.freeze = True
             t = getattr(state, "time_s", None)
             if isinstance(t, (int, float)) and _isfinite(t):
-                self._ist.t_prev = t
+                ist.t_prev = float(t)
         try:
-            roll, pitch, _ = (float(v) for v in state.euler_rad)  # type: ignore[attr-defined]
+            roll, pitch, _ = state.euler_rad  # type: ignore[attr-defined]
+            roll, pitch = wrap_pi(float(roll)), wrap_pi(float(pitch))  # inf -> nan
         except Exception:
             roll = pitch = math.nan
         try:
-            p, q, r = (float(v) for v in state.rates_frd_radps)  # type: ignore[attr-defined]
+            p, q, r = state.rates_frd_radps  # type: ignore[attr-defined]
+            p, q, r = float(p), float(q), float(r)
         except Exception:
             p = q = r = math.nan
-        roll = (roll + _PI) % _TWO_PI - _PI if _isfinite(roll) else math.nan
-        pitch = (pitch + _PI) % _TWO_PI - _PI if _isfinite(pitch) else math.nan
         kp, kd = self.fallback_kp_radps2, self.fallback_kd_radps
-        raw = (
-            -self._jx * (kp * roll + kd * p),
-            -self._jy * (kp * pitch + kd * q),
-            -self._jz * (kd * r),
-        )
-        unsat = tuple(v if _isfinite(v) else 0.0 for v in raw)
-        limits = flag
-        out = []
-        bits = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
-        for v, qm, bit in zip(unsat, (self._qx, self._qy, self._qz), bits):
-            if v > qm:
-                v = qm
-                limits |= bit
-            elif v < -qm:
-                v = -qm
-                limits |= bit
-            out.append(v)
+        tx = -self._jx * (kp * roll + kd * p)
+        ty = -self._jy * (kp * pitch + kd * q)
+        tz = -self._jz * (kd * r)
+        tx = tx if _isfinite(tx) else 0.0
+        ty = ty if _isfinite(ty) else 0.0
+        tz = tz if _isfinite(tz) else 0.0
+        limits = int(flag)
+        qm = self._qx
+        cx = qm if tx > qm else (-qm if tx < -qm else tx)
+        if cx != tx:
+            limits |= _Q_X
+        qm = self._qy
+        cy = qm if ty > qm else (-qm if ty < -qm else ty)
+        if cy != ty:
+            limits |= _Q_Y
+        qm = self._qz
+        cz = qm if tz > qm else (-qm if tz < -qm else tz)
+        if cz != tz:
+            limits |= _Q_Z
         thrust = self._m * self._g
         if flag == Limit.GUARD_U0:
             cc = math.cos(roll) * math.cos(pitch)
-            if _isfinite(cc) and cc > 0.0:
+            if cc > 0.0:  # False for NaN
                 thrust = self._m * self.u0_floor_mps2 / cc
-        thrust_unsat = thrust if _isfinite(thrust) else self._m * self._g
-        tc = thrust_unsat
+        tc = thrust
         if tc > self._tmax:
             tc = self._tmax
-            limits |= Limit.THRUST_HIGH
+            limits |= _T_HI
         elif tc < self._tmin:
             tc = self._tmin
-            limits |= Limit.THRUST_LOW
+            limits |= _T_LO
+        xi = ist.xi
         diag = UCFASDiagnostics(
-            0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, thrust_unsat, (unsat[0], unsat[1], unsat[2]),
-            integral_z_m_s=self._ist.xi[0], integral_yaw_rad_s=self._ist.xi[1],
-            integral_xy_m_s=(self._ist.xi[2], self._ist.xi[3]),
+            0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, thrust, (tx, ty, tz),
+            integral_z_m_s=xi[0], integral_yaw_rad_s=xi[1], integral_xy_m_s=(xi[2], xi[3]),
         )
-        return ControlOutput(Command(tc, (out[0], out[1], out[2])), limits, diag)
+        return ControlOutput(Command(tc, (cx, cy, cz)), _ALL_FLAGS[limits], diag)
