@@ -8,6 +8,12 @@ vehicle starting at rest and level at the spiral's start point. Figures (PNG) go
 responses), ``<trajectory>_errors.png`` and ``<trajectory>_commands.png``; an existing
 file of the same name is replaced.
 
+From rest the spiral starts 0.94 m/s ahead of the vehicle: with the paper's gains the
+transient reaches about 21 deg of roll and 0.19 N m of torque in the first second
+(unsaturated), is gone by 5 s, and the error after 10 s is about 4e-8 m RMS, limited by
+the zero-order hold of the 250 Hz command (it halves at 500 Hz). ``--start reference``
+starts exactly on the reference (no transient).
+
 Exit status: 0 on success, 1 if the flight diverged (the summary / JSON still printed),
 2 for bad arguments or input files (one ``error: ...`` line on stderr).
 """
