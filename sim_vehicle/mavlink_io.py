@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
@@ -33,9 +34,124 @@ import contextlib
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+_HDR2 = struct.Struct("<BBBBBBBHB")
+_U16 = struct.Struct("<H")
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+
+
+def crc16_x25(buf: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX (X.25) of ``buf`` (fastcrc's C version when pymavlink has it)."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(buf, 0xFFFF)
+    return mavlink2.x25crc(buf).crc
+
+
+class _Spec:
+    """Per message class: how to flatten its fields for packing and rebuild them when decoding."""
+
+    __slots__ = ("cls", "crc_extra", "decode_plan", "fields", "msg_id", "size", "unpacker")
+
+    def __init__(self, cls: type) -> None:
+        self.cls = cls
+        self.msg_id = cls.id
+        self.crc_extra = bytes((cls.crc_extra,))
+        self.unpacker = cls.unpacker
+        self.size = cls.unpacker.size
+        fmt = bytes(cls.native_format)[1:].decode()
+        # Packing: (attribute, kind) per wire-ordered field; kind 0 scalar, 1 array, 2 char array.
+        self.fields = []
+        for name, ch, alen in zip(cls.ordered_fieldnames, fmt, cls.array_lengths):
+            if alen == 0:
+                self.fields.append((name, 0))
+            elif ch == "c":
+                self.fields.append((f"_{name}_raw", 2))
+            else:
+                self.fields.append((name, 1))
+        # Decoding (as pymavlink's MAVLink.decode): for each constructor argument, the slice
+        # of the unpacked tuple it comes from.
+        lengths = cls.lengths
+        self.decode_plan = []
+        for order in cls.orders:
+            tip = sum(lengths[:order])
+            self.decode_plan.append((tip, lengths[order]))
+
+    def payload(self, msg: object) -> bytes:
+        vals: list[object] = []
+        for name, kind in self.fields:
+            v = getattr(msg, name)
+            if kind == 1:
+                vals.extend(v)
+            else:
+                vals.append(v)
+        return self.unpacker.pack(*vals)
+
+
+_SPECS: dict[type, _Spec] = {}
+
+
+def _spec(cls: type) -> _Spec:
+    sp = _SPECS.get(cls)
+    if sp is None:
+        sp = _SPECS[cls] = _Spec(cls)
+    return sp
+
+
+def fast_pack(msg: mavlink2.MAVLink_message, seq: int, system_id: int, component_id: int) -> bytes:
+    """The unsigned MAVLink 2 frame pymavlink's ``msg.pack(mav)`` would give, byte for byte.
+
+    Same payload truncation (trailing zeros, at least one byte), header and CRC; about 4x
+    cheaper because it skips pymavlink's header object, bytearray copies and CRC object.
+    """
+    sp = _spec(type(msg))
+    payload = sp.payload(msg)
+    body = payload.rstrip(b"\x00") or payload[:1]
+    mid = sp.msg_id
+    frame = _HDR2.pack(0xFD, len(body), 0, 0, seq, system_id, component_id, mid & 0xFFFF, mid >> 16) + body
+    return frame + _U16.pack(crc16_x25(frame[1:] + sp.crc_extra))
+
+
+def fast_decode(data: bytes) -> mavlink2.MAVLink_message | None:
+    """Decode ``data`` if it is exactly one unsigned MAVLink 2 frame of a known message with a
+    good CRC, exactly as pymavlink's ``MAVLink.decode`` would; else None (use the parser)."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12:
+        return None
+    mid = data[7] | (data[8] << 8) | (data[9] << 16)
+    cls = mavlink2.mavlink_map.get(mid)
+    if cls is None:
+        return None
+    sp = _spec(cls)
+    crc = data[n - 2] | (data[n - 1] << 8)
+    if crc16_x25(data[1 : n - 2] + sp.crc_extra) != crc:
+        return None
+    payload = data[10 : n - 2]
+    if len(payload) < sp.size:
+        payload = payload + bytes(sp.size - len(payload))
+    t = sp.unpacker.unpack(payload[: sp.size])
+    args: list[object] = []
+    for tip, length in sp.decode_plan:
+        v = t[tip]
+        if length == 1 or isinstance(v, bytes):
+            args.append(v.rstrip(b"\x00") if isinstance(v, bytes) else v)
+        else:
+            args.append(list(t[tip : tip + length]))
+    try:
+        m = cls(*args)
+    except Exception:
+        return None
+    m._signed = False
+    m._msgbuf = bytearray(data)
+    m._payload = bytearray(data[6 : n - 2])
+    m._crc = crc
+    m._header = mavlink2.MAVLink_header(mid, 0, data[3], data[1], data[4], data[5], data[6])
+    return m
+
+
 #: Tap signature: (is_tx, raw frame bytes, host time [ns since epoch], decoded message).
 Tap = Callable[[bool, bytes, int, object], None]
 
+#: Largest datagram a send batch grows to [bytes] (fits an Ethernet MTU with IP/UDP headers).
+MAX_DATAGRAM_BYTES = 1400
 #: pymavlink's 2015-01-01 epoch of MAVLink 2 signing timestamps [s since 1970].
 _SIGNING_EPOCH_S = 1420070400
 
@@ -305,6 +421,8 @@ class MavEndpoint:
         self.mav = mavlink2.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
         self.tap = tap
+        self._batch: list[bytes] | None = None
+        self._batch_len = 0
         self.signing = signing_key is not None
         if signing_key is not None:
             if len(signing_key) != 32:
@@ -331,8 +449,9 @@ class MavEndpoint:
         for data, addr in datagrams:
             c.rx_datagrams += 1
             c.rx_bytes += len(data)
+            fast = None if self.signing or not per_datagram else fast_decode(data)
             try:
-                msgs = mav.parse_buffer(data)
+                msgs = [fast] if fast is not None else mav.parse_buffer(data)
             except Exception:  # robust parsing should not raise; never let a packet crash us
                 msgs = None
                 c.malformed += 1
@@ -388,17 +507,45 @@ class MavEndpoint:
     def pack(self, msg: mavlink2.MAVLink_message) -> bytes:
         """Pack ``msg`` with the vehicle's ids and next sequence number (signed if on)."""
         mav = self.mav
-        buf = msg.pack(mav)
+        buf = msg.pack(mav) if self.signing else fast_pack(msg, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
-        """Pack and send one message (one datagram)."""
+        """Pack and send one message: one datagram, or appended to the open batch."""
         buf = self.pack(msg)
-        self.transport.send(buf)
         self.counters.tx_messages += 1
         if self.tap is not None:
             self.tap(True, buf, time.time_ns(), msg)
+        if self._batch is None:
+            self.transport.send(buf)
+            return
+        if self._batch_len + len(buf) > MAX_DATAGRAM_BYTES and self._batch:
+            self.transport.send(b"".join(self._batch))
+            self._batch.clear()
+            self._batch_len = 0
+        self._batch.append(buf)
+        self._batch_len += len(buf)
+
+    def begin_batch(self) -> None:
+        """Collect what is sent until :meth:`flush` into as few datagrams as fit.
+
+        PX4 does the same (one network buffer per loop iteration): several whole MAVLink
+        frames per UDP datagram, never a frame split across two. Any MAVLink parser
+        (pymavlink ``parse_buffer``, ``mavutil``, MAVSDK) reads them in order.
+        """
+        if self._batch is None:
+            self._batch = []
+            self._batch_len = 0
+
+    def flush(self) -> None:
+        """Send the open batch (if any) and close it."""
+        batch = self._batch
+        self._batch = None
+        if batch:
+            self.transport.send(b"".join(batch))
+        self._batch_len = 0
 
     def close(self) -> None:
+        self.flush()
         self.transport.close()

@@ -572,6 +572,9 @@ class VehicleServer:
         self.stats.lockstep_periods += 1
         self._update_behaviour()
         self.send_due_streams()
+        if self.endpoint._batch is not None:  # this period's answer goes out now
+            self.endpoint.flush()
+            self.endpoint.begin_batch()
 
     def advance_realtime(self, wall_now: float) -> None:
         """Real time (or free run): physics steps up to the wall clock, streams as they fall due."""
@@ -937,6 +940,8 @@ class VehicleServer:
         next_hb = wall0
         self._load_window_start = wall0
         while not self.stop_requested and not (should_stop is not None and should_stop()):
+            ep.flush()
+            ep.begin_batch()
             now = time.monotonic()
             if now >= next_hb:
                 self.send_heartbeat()
@@ -975,6 +980,7 @@ class VehicleServer:
                 self._load_permille = int(1000 * self._busy_s / (end - self._load_window_start))
                 self._busy_s = 0.0
                 self._load_window_start = end
+        ep.flush()
         self.stats.wall_time_s = time.monotonic() - wall0
         self._check_state()
 

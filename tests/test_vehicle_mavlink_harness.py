@@ -310,22 +310,6 @@ class Lockstep:
         """``n`` actuator periods; returns the list of state groups."""
         return [self.actuator(roll, pitch, yaw, throttle) for _ in range(n)]
 
-    def heartbeat(
-        self, cond: Callable[[M.MAVLink_message], bool] | None = None, max_steps: int = 2000
-    ) -> M.MAVLink_message:
-        """Keep stepping (idle actuator setpoints) until a HEARTBEAT (matching ``cond``) arrives.
-
-        Waiting without stepping would let the vehicle free-run after its lockstep timeout.
-        """
-        start = len(self.received)
-        for _ in range(max_steps):
-            self.actuator(0.0, 0.0, 0.0, 0.0)
-            for m in self.received[start:]:
-                if m.get_type() == "HEARTBEAT" and (cond is None or cond(m)):
-                    return m
-            start = len(self.received)
-        raise TimeoutError("no HEARTBEAT while stepping")
-
     def offboard_and_arm(self) -> None:
         """Stream 1.04 s of idle setpoints, switch to OFFBOARD, arm (asserting each ACK)."""
         self.run(260)

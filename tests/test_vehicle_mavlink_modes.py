@@ -26,9 +26,9 @@ def test_offboard_needs_one_second_of_setpoints(vehicle) -> None:
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
     ls.run(130)  # 1.02 s
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
-    assert ls.heartbeat().custom_mode == PX4_OFFBOARD
+    assert client.heartbeat_now().custom_mode == PX4_OFFBOARD
     assert client.arm() == M.MAV_RESULT_ACCEPTED
-    hb = ls.heartbeat()
+    hb = client.heartbeat_now()
     assert hb.base_mode & ARMED and hb.system_status == M.MAV_STATE_ACTIVE
     # Arming twice is fine; the RC-only and unknown modes are refused.
     assert client.arm() == M.MAV_RESULT_ACCEPTED
@@ -38,7 +38,7 @@ def test_offboard_needs_one_second_of_setpoints(vehicle) -> None:
     assert ack.result == M.MAV_RESULT_UNSUPPORTED
     ack = client.command(M.MAV_CMD_DO_SET_MODE, math.nan, 6, 0)
     assert ack.result == M.MAV_RESULT_DENIED
-    assert ls.heartbeat().custom_mode == PX4_OFFBOARD
+    assert client.heartbeat_now().custom_mode == PX4_OFFBOARD
 
 
 def test_arming_refusals_and_force(vehicle) -> None:
@@ -62,9 +62,9 @@ def test_arming_refusals_and_force(vehicle) -> None:
     _, lpn = ls.run(150, throttle=0.7)[-1]
     assert lpn.z < -0.5
     assert client.arm(False) == M.MAV_RESULT_DENIED
-    assert ls.heartbeat().base_mode & ARMED
+    assert client.heartbeat_now().base_mode & ARMED
     assert client.arm(False, force=True) == M.MAV_RESULT_ACCEPTED
-    hb = ls.heartbeat()
+    hb = client.heartbeat_now()
     assert not hb.base_mode & ARMED and hb.system_status == M.MAV_STATE_STANDBY
     # Disarmed in the air: it falls (zero thrust) and comes to rest on the ground.
     groups = ls.run(400, throttle=0.7)
@@ -114,7 +114,7 @@ def test_takeoff_hold_and_land_then_disarm(vehicle) -> None:
         _, lpn = ls.actuator(0, 0, 0, 0)  # setpoints only drive time here (not in OFFBOARD)
         if any(m.get_type() == "STATUSTEXT" and "takeoff complete" in m.text for m in ls.received):
             break
-    assert ls.heartbeat().custom_mode == PX4_LOITER
+    assert client.heartbeat_now().custom_mode == PX4_LOITER
     assert abs(lpn.z + 1.5) < 0.1
     hold = ls.run(500)
     assert max(abs(g[1].z + 1.5) for g in hold[250:]) < 0.05
@@ -126,7 +126,7 @@ def test_takeoff_hold_and_land_then_disarm(vehicle) -> None:
         if modes:
             break
     assert modes and "landed" in modes[0].text
-    hb = ls.heartbeat()
+    hb = client.heartbeat_now()
     assert not hb.base_mode & ARMED and hb.custom_mode == PX4_LAND
     assert ls.t_ms is not None and lpn is not None
     _, lpn = ls.actuator(0, 0, 0, 0)

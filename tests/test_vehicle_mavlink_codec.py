@@ -1,0 +1,224 @@
+"""The vehicle's fast MAVLink pack/decode paths are byte-for-byte pymavlink's, and the scheduler is exact."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from sim_vehicle import telemetry as tm
+from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, fast_decode, fast_pack, mavlink2
+from sim_vehicle.services import autopilot_version, statustext
+
+M = mavlink2
+
+
+def _snapshot(rng: random.Random) -> tm.TelemetrySnapshot:
+    def v3() -> tuple[float, float, float]:
+        return (rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-50, 50))
+
+    q = [rng.gauss(0, 1) for _ in range(4)]
+    n = math.sqrt(sum(x * x for x in q))
+    return tm.TelemetrySnapshot(
+        time_us=rng.randrange(0, 10**10),
+        position_ned_m=v3(),
+        velocity_ned_mps=v3(),
+        specific_force_frd_mps2=v3(),
+        quat_frd_to_ned=tuple(x / n for x in q),
+        euler_rad=v3(),
+        rates_frd_radps=v3(),
+        armed=rng.random() < 0.5,
+        landed_state=rng.randrange(5),
+        motor_outputs=tuple(rng.random() for _ in range(4)),
+        target_quat=(1.0, 0.0, 0.0, 0.0),
+        target_rates_frd_radps=v3(),
+        target_thrust=rng.random(),
+        target_type_mask=rng.choice([0, 7, 128, 135]),
+        load_permille=rng.randrange(1000),
+    )
+
+
+def _messages(rng: random.Random) -> list[M.MAVLink_message]:
+    snap = _snapshot(rng)
+    out = [b(snap) for b in tm.BUILDERS.values()]
+    # A zero snapshot exercises the MAVLink 2 trailing-zero truncation.
+    zero = tm.TelemetrySnapshot(
+        0,
+        (0.0,) * 3,
+        (0.0,) * 3,
+        (0.0,) * 3,
+        (1.0, 0.0, 0.0, 0.0),
+        (0.0,) * 3,
+        (0.0,) * 3,
+        False,
+        0,
+        (0.0,) * 4,
+        (1.0, 0.0, 0.0, 0.0),
+        (0.0,) * 3,
+        0.0,
+        0,
+    )
+    out += [b(zero) for b in tm.BUILDERS.values()]
+    out += [
+        autopilot_version(),
+        statustext(M.MAV_SEVERITY_WARNING, "offboard setpoints lost"),
+        M.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3),
+        M.MAVLink_command_ack_message(176, 1, 0, 0, 255, 190),
+        M.MAVLink_param_value_message(b"UCF_THR_MAX", 14.52, 9, 20, 3),
+        M.MAVLink_timesync_message(rng.randrange(1, 2**62), rng.randrange(2**62)),
+        M.MAVLink_message_interval_message(30, 4000),
+        M.MAVLink_set_actuator_control_target_message(
+            rng.randrange(2**40), 0, 1, 1, [rng.uniform(-1, 1) for _ in range(8)]
+        ),
+        M.MAVLink_set_attitude_target_message(
+            rng.randrange(2**31),
+            1,
+            1,
+            128,
+            [1.0, 0.0, 0.0, 0.0],
+            rng.uniform(-3, 3),
+            rng.uniform(-3, 3),
+            rng.uniform(-3, 3),
+            rng.random(),
+        ),
+        M.MAVLink_command_long_message(1, 1, 511, 0, 30, 4000, 0, 0, 0, 0, math.nan),
+        M.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 2.5, 9),
+        M.MAVLink_param_request_read_message(1, 1, b"", 4),
+        M.MAVLink_set_mode_message(1, 1, 6 << 16),
+    ]
+    return out
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fast_pack_equals_pymavlink_pack(seed: int) -> None:
+    rng = random.Random(seed)
+    mav = M.MAVLink(None, 1, 1)
+    for msg in _messages(rng):
+        mav.seq = rng.randrange(256)
+        fast = fast_pack(msg, mav.seq, 1, 1)
+        assert fast == msg.pack(mav), msg.get_type()
+
+
+def _fields(m: M.MAVLink_message) -> dict:
+    return {k: getattr(m, k) for k in m.get_fieldnames()}
+
+
+def _same(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys():
+        return False
+    for k in a:
+        x, y = a[k], b[k]
+        if isinstance(x, float) and math.isnan(x):
+            if not (isinstance(y, float) and math.isnan(y)):
+                return False
+        elif isinstance(x, list):
+            if len(x) != len(y) or any(not (p == q or (p != p and q != q)) for p, q in zip(x, y)):
+                return False
+        elif x != y or type(x) is not type(y):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fast_decode_equals_pymavlink_decode(seed: int) -> None:
+    rng = random.Random(100 + seed)
+    sender = M.MAVLink(None, 255, 190)
+    for msg in _messages(rng):
+        sender.seq = rng.randrange(256)
+        frame = msg.pack(sender)
+        ref = M.MAVLink(None).parse_buffer(frame)[0]
+        got = fast_decode(frame)
+        assert got is not None and type(got) is type(ref), msg.get_type()
+        assert _same(_fields(got), _fields(ref)), msg.get_type()
+        h, r = got.get_header(), ref.get_header()
+        assert (h.msgId, h.seq, h.srcSystem, h.srcComponent, h.mlen) == (
+            r.msgId,
+            r.seq,
+            r.srcSystem,
+            r.srcComponent,
+            r.mlen,
+        )
+        assert bytes(got.get_msgbuf()) == bytes(ref.get_msgbuf()) == frame
+
+
+def test_fast_decode_declines_what_the_parser_must_judge() -> None:
+    sender = M.MAVLink(None, 255, 190)
+    frame = M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(sender)
+    bad = bytearray(frame)
+    bad[-1] ^= 1
+    assert fast_decode(bytes(bad)) is None  # CRC
+    assert fast_decode(frame[:-1]) is None  # truncated
+    assert fast_decode(frame + frame) is None  # two frames
+    assert fast_decode(b"\xfe" + frame[1:]) is None  # MAVLink 1 marker
+    signed = M.MAVLink(None, 255, 190)
+    signed.signing.secret_key = bytes(32)
+    signed.signing.sign_outgoing = True
+    assert fast_decode(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(signed)) is None
+
+
+class _Sink:
+    datagram = True
+    peer_seen = True
+    peer_generation = 1
+    send_errors = 0
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+        self.inbox: list[tuple[bytes, object]] = []
+
+    def recv_all(self) -> list[tuple[bytes, object]]:
+        out, self.inbox = self.inbox, []
+        return out
+
+    def accept_peer(self, addr: object) -> None:
+        pass
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def close(self) -> None:
+        pass
+
+
+def test_endpoint_batches_whole_frames_and_counts_each_datagram_error() -> None:
+    sink = _Sink()
+    c = LinkCounters()
+    ep = MavEndpoint(sink, c)
+    ep.begin_batch()
+    for k in range(200):
+        ep.send(M.MAVLink_attitude_message(k, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
+    ep.flush()
+    assert all(len(d) <= 1400 for d in sink.sent) and len(sink.sent) > 1
+    parsed = M.MAVLink(None).parse_buffer(b"".join(sink.sent))
+    assert [m.time_boot_ms for m in parsed] == list(range(200))
+    assert [m.get_header().seq for m in parsed] == [k % 256 for k in range(200)]
+    good = M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(M.MAVLink(None, 255, 190))
+    sink.inbox = [(good[:7], None), (good, None), (b"\x00\x01\x02", None), (good + good[:4], None)]
+    msgs = ep.receive()
+    assert len(msgs) == 2 and c.truncated == 2 and c.malformed == 1 and c.rx_messages == 2
+
+
+def test_scheduler_rates_are_exact_in_integer_microseconds() -> None:
+    s = tm.StreamScheduler({1: 33_333, 2: 4_000, 3: 10_000})
+    counts = {1: 0, 2: 0, 3: 0}
+    for t in range(0, 1_000_000, 4_000):
+        for mid in s.due(t):
+            counts[mid] += 1
+    assert counts == {1: 30, 2: 250, 3: 100}
+    s.set_interval_us(3, -1, 1_000_000)
+    assert 3 not in s.due(2_000_000)
+    s.set_interval_us(3, 0, 2_000_000)
+    assert s.interval_us(3) == 10_000 and 3 in s.due(2_000_000)
+
+
+def test_flat_earth_global_position() -> None:
+    lat, lon, alt = tm.ned_to_global((1000.0, -500.0, -20.0))
+    r = tm.EARTH_RADIUS_M
+    assert lat == pytest.approx(tm.HOME_LAT_DEG + math.degrees(1000.0 / r), abs=1e-12)
+    assert lon == pytest.approx(
+        tm.HOME_LON_DEG - math.degrees(500.0 / (r * math.cos(math.radians(tm.HOME_LAT_DEG)))), abs=1e-12
+    )
+    assert alt == tm.HOME_ALT_AMSL_M + 20.0
+    # 1 m north is 1/R rad: about 8.98e-6 deg, i.e. 90 in degE7.
+    assert round((tm.ned_to_global((1.0, 0.0, 0.0))[0] - tm.HOME_LAT_DEG) * 1e7) == 90
