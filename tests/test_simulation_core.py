@@ -406,6 +406,7 @@ def test_non_finite_command_stops_the_run() -> None:
         ({"physics_substeps": 0}, "physics_substeps"),
         ({"physics_substeps": 2.5}, "physics_substeps"),
         ({"max_position_error_m": 0.0}, "max_position_error_m"),
+        ({"duration_s": 1e9}, "at most 10000000"),
     ],
 )
 def test_simulate_rejects_bad_arguments(kwargs: dict, match: str) -> None:

@@ -40,6 +40,8 @@ _SATURATION_BITS = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 )
 _TORQUE_BITS = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
+#: Longest run simulate() accepts (every step is kept in memory): 11 h at 250 Hz.
+MAX_STEPS = 10_000_000
 
 
 def _finite_vec3(name: str, value: object) -> Vec3:
@@ -350,6 +352,8 @@ def simulate(
     n_steps = round(duration * rate)
     if n_steps < 1:
         raise ValueError(f"duration_s = {duration} s is shorter than one control period (1/{rate} s)")
+    if n_steps > MAX_STEPS:
+        raise ValueError(f"{n_steps} control steps requested; at most {MAX_STEPS} are kept in memory")
     dt = 1.0 / rate
     h = dt / physics_substeps
     sc = scenario
