@@ -81,7 +81,8 @@ def test_tracking_metrics_exact(synth: tuple[Path, SynthSpec], synth_json: dict)
     assert d["effort_thrust_n_rms"] == pytest.approx(6.125, abs=1e-12)
     assert d["effort_torque_nm_rms"] == pytest.approx(math.hypot(*spec.torque_frd_nm), abs=1e-12)
     assert d["thrust_max_n"] == pytest.approx(6.125, abs=1e-12)
-    assert d["steps"] == spec.steps == 5000
+    assert d["steps"] == spec.steps == 5050
+    assert d["track_samples"] == d["samples"]
     # the keys of `ucfas-mav fly --json` (TrackingMetrics) are all there
     assert set(TrackingMetrics.__slots__) <= set(d)
 
@@ -102,21 +103,25 @@ def test_settle_option_changes_window(
 
 
 def test_loop_timing_exact(synth_json: dict) -> None:
-    """Latency 100 + 10 (k % 100) us: percentiles in closed form; 3 missed, 2 near misses."""
+    """Latency 100 + 10 (k % 100) us: percentiles in closed form; 3 missed, 2 near misses.
+
+    Timing is taken over the flight (steps 250-5049; preflight excluded, as ``fly`` does)."""
     d = synth_json
-    # 50 copies of each of 0.10, 0.11, ..., 1.09 ms; linear interpolation between ranks
+    assert d["timing_steps"] == 4800
+    # 48 copies of each of 0.10, 0.11, ..., 1.09 ms; linear interpolation between ranks:
+    # p50 at rank 0.5 (N - 1) = 2399.5 (between values 49 and 50), p90 at 4319.1, p99 at 4751.01
     assert d["latency_p50_ms"] == pytest.approx(0.595, abs=1e-9)
     assert d["latency_p90_ms"] == pytest.approx(0.991, abs=1e-9)
     assert d["latency_p99_ms"] == pytest.approx(1.0801, abs=1e-9)
     assert d["latency_max_ms"] == pytest.approx(1.09, abs=1e-9)
     assert d["latency_mean_ms"] == pytest.approx(0.595, abs=1e-9)
     assert d["period_nominal_ms"] == pytest.approx(4.0)
-    assert d["period_source"] == "metadata"
+    assert d["period_source"] == "metadata" and d["period_clock"] == "host"
     assert d["missed_periods"] == 3
     assert d["longest_interval_ms"] == pytest.approx(10.0, abs=1e-9)
-    intervals = np.full(4999, 4.0)
-    intervals[[699, 1799, 3000]] = 10.0
-    intervals[[899, 2499]] = 5.9
+    intervals = np.full(4799, 4.0)  # between flight steps 250..5049: interval i ends at step 251 + i
+    intervals[[700 - 251, 1800 - 251, 3001 - 251]] = 10.0
+    intervals[[900 - 251, 2500 - 251]] = 5.9
     assert d["period_mean_ms"] == pytest.approx(intervals.mean(), abs=1e-9)
     assert d["jitter_ms"] == pytest.approx(intervals.std(), abs=1e-9)
     assert d["jitter_max_ms"] == pytest.approx(6.0, abs=1e-9)
@@ -128,11 +133,11 @@ def test_message_loss_exact(synth: tuple[Path, SynthSpec], synth_json: dict) -> 
     loss = {(s["sysid"], s["compid"]): s for s in synth_json["loss"]}
     assert set(loss) == {(1, 1), (1, 154)}  # our own tx frames are not counted
     assert loss[(1, 1)]["lost"] == 3 + 1 + 7 + 255
-    assert loss[(1, 1)]["received"] == 2 * spec.steps + 20
+    assert loss[(1, 1)]["received"] == 2 * spec.steps + 21  # ATTITUDE, LOCAL_POSITION_NED, 1 Hz heartbeat
     assert loss[(1, 154)]["lost"] == 3
-    assert loss[(1, 154)]["received"] == 20
+    assert loss[(1, 154)]["received"] == 21
     assert synth_json["messages_lost"] == spec.expected_lost == 269
-    assert synth_json["loss_ratio"] == pytest.approx(269 / (10040 + 269))
+    assert synth_json["loss_ratio"] == pytest.approx(269 / (10142 + 269))
 
 
 def test_mode_timeline_and_phases(synth_json: dict) -> None:
@@ -141,17 +146,17 @@ def test_mode_timeline_and_phases(synth_json: dict) -> None:
     assert d["autopilot"] == 12
     modes = [(m["mode"], m["armed"], m["heartbeats"]) for m in d["modes"]]
     assert modes == [("POSCTL", False, 1), ("OFFBOARD", True, 16), ("AUTO.LOITER", True, 1),
-                     ("AUTO.LAND", True, 2)]
+                     ("AUTO.LAND", True, 3)]
     starts = [m["start_host_s"] for m in d["modes"]]
     assert starts == sorted(starts) and starts[0] == 0.0
     assert d["modes"][1]["start_host_s"] == pytest.approx(1.0, abs=0.01)
     phases = [(p["phase"], p["steps"], p["first_step"]) for p in d["phases"]]
     assert phases == [("preflight", 250, 0), ("takeoff", 500, 250), ("track", 3500, 750),
-                      ("hold", 250, 4250), ("land", 500, 4500)]
+                      ("hold", 250, 4250), ("land", 550, 4500)]
     assert d["phases"][2]["start_time_s"] == 3.0
-    assert d["log_duration_s"] == pytest.approx(20.0, abs=0.05)
+    assert d["log_duration_s"] == pytest.approx(20.2, abs=0.05)
     assert d["truncated"] is False and d["corrupt_chunks"] == 0 and d["decode_errors"] == 0
-    assert d["topics"]["/ucfas/step"] == 5000
+    assert d["topics"]["/ucfas/step"] == 5050
     assert d["metadata"]["rate_hz"] == "250.0"
 
 

@@ -112,3 +112,24 @@ def test_phase_segments() -> None:
     assert [(s.phase, s.first_step, s.last_step, s.steps) for s in segs] == [
         ("takeoff", 10, 12, 3), ("track", 13, 16, 4), ("land", 17, 18, 2)]
     assert segs[1].start_time_s == 6.5 and segs[1].end_host_s == 16.0
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_missed_periods_on_the_control_clock(tmp_path, lockstep: bool) -> None:
+    """Real time: host setpoint intervals; lockstep: vehicle-time gaps between steps."""
+    from test_analysis_synth import SynthSpec, write_synthetic_log
+
+    from ucfas_mav.analysis import analyze
+
+    spec = SynthSpec(preflight_s=0.4, takeoff_s=0.4, track_s=2.0, hold_s=0.4, land_s=0.4, settle_s=1.0,
+                     missed=(500,), near_miss=(), seq_skips={}, other_seq_skips={},
+                     lockstep=lockstep, skipped_states=(300, 301, 700))
+    log = tmp_path / "run.mcap"
+    write_synthetic_log(log, spec)
+    t = analyze(log, settle_s=1.0).timing
+    assert t is not None
+    assert t.period_clock == ("vehicle" if lockstep else "host")
+    assert t.period_nominal_ms == pytest.approx(4.0) and t.period_source == "metadata"
+    # lockstep: steps 300 and 301 each follow a skipped state, so does 700 -> 3 gaps of 8 ms
+    assert t.missed_periods == (3 if lockstep else 1)
+    assert t.longest_interval_ms == pytest.approx(10.0)  # host clock in both cases

@@ -41,7 +41,7 @@ DISARMED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 @dataclass
 class SynthSpec:
-    """The scripted run. Step k has vehicle time k / rate_hz.
+    """The scripted run. Step k has vehicle time (k + skipped states before it) / rate_hz.
 
     Phases in order: preflight, takeoff, track, hold, land (seconds each). In the track
     phase the flown position is the reference plus ``early_error_east_m`` east before
@@ -59,7 +59,7 @@ class SynthSpec:
     takeoff_s: float = 2.0
     track_s: float = 14.0
     hold_s: float = 1.0
-    land_s: float = 2.0
+    land_s: float = 2.2
     settle_s: float = 10.0
     early_error_east_m: float = 0.5
     error_east_m: float = 0.1
@@ -80,6 +80,8 @@ class SynthSpec:
     autopilot: str = "px4"  # or "ardupilot" (ArduCopter mode numbers in the heartbeats)
     flush_interval_s: float = 1.0  # recorder chunk flush interval (small: many chunks)
     nan_steps: tuple[int, ...] = ()  # steps whose state position is NaN (a guarded step)
+    lockstep: bool = False  # recorded as a lockstep run (metadata extra.lockstep)
+    skipped_states: tuple[int, ...] = ()  # before these steps the vehicle time jumps one extra period
 
     @property
     def period_ns(self) -> int:
@@ -145,8 +147,10 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
     vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     other = mavlink.MAVLink(None, srcSystem=1, srcComponent=154)
     bridge = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
-    rec = Recorder(path, RunMetadata(vehicle="synthetic", autopilot="px4", output_mode="thrust-torque",
-                                     rate_hz=spec.rate_hz), foxglove_rate_hz=spec.foxglove_rate_hz,
+    meta = RunMetadata(vehicle="synthetic", autopilot="px4", output_mode="thrust-torque",
+                       rate_hz=spec.rate_hz,
+                       extra={"lockstep": str(spec.lockstep), "period_us": str(round(1e6 / spec.rate_hz))})
+    rec = Recorder(path, meta, foxglove_rate_hz=spec.foxglove_rate_hz,
                    flush_interval_s=spec.flush_interval_s, max_queue=10_000_000)
     period = spec.period_ns
     missed = set(spec.missed)
@@ -165,6 +169,8 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
 
     sent_ns = T0_NS
     k = 0
+    skipped = 0
+    track_t0: float | None = None
     track_first = spec.track_first
     try:
         for phase, count in spec.phase_steps():
@@ -176,12 +182,16 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
                         sent_ns += round(spec.near_miss_interval_ms * 1e6)
                     else:
                         sent_ns += period
-                t_s = k / spec.rate_hz
+                if k in spec.skipped_states:
+                    skipped += 1
+                t_s = (k + skipped) / spec.rate_hz
                 latency_ns = (spec.latency_base_us + spec.latency_step_us * (k % 100)) * 1000
                 rx_ns = sent_ns - latency_ns
                 ref = reference_at(t_s)
                 if phase is FlightPhase.TRACK:
-                    early = t_s < track_first / spec.rate_hz + spec.settle_s
+                    if track_t0 is None:
+                        track_t0 = t_s
+                    early = t_s < track_t0 + spec.settle_s
                     east = spec.early_error_east_m if early else spec.error_east_m
                     yaw = ref.yaw_rad + spec.yaw_error_rad
                     j = k - track_first
@@ -221,7 +231,20 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
     finally:
         summary = rec.close()
     assert summary.finished and not summary.dropped, summary.describe()
+    _check_step_count(path, spec.steps)
     return spec
+
+
+def _check_step_count(path: Path, steps: int) -> None:
+    """The file's own statistics hold every step (a recorder that loses data fails here)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None, f"{path}: no summary section"
+    counts = summary.statistics.channel_message_counts
+    written = sum(n for cid, n in counts.items() if summary.channels[cid].topic == "/ucfas/step")
+    assert written == steps, f"the recorder wrote {written} of {steps} steps"
 
 
 def test_synthetic_log_has_the_scripted_content(tmp_path: Path) -> None:

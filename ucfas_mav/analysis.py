@@ -293,7 +293,8 @@ class LinkLoss:
 
 @dataclass(frozen=True, slots=True)
 class LoopTiming:
-    """Control-loop timing on the host clock, over all steps.
+    """Control-loop timing on the host clock, over the flight (every phase but preflight;
+    all steps when the log has only preflight steps).
 
     Attributes:
         latency_p50_ms, latency_p90_ms, latency_p99_ms, latency_max_ms, latency_mean_ms:
@@ -306,8 +307,11 @@ class LoopTiming:
         period_mean_ms: mean setpoint interval [ms].
         jitter_ms: standard deviation of the setpoint interval [ms].
         jitter_max_ms: largest |interval - nominal period| [ms].
-        missed_periods: setpoint intervals longer than 1.5 nominal periods.
-        longest_interval_ms: longest setpoint interval [ms].
+        missed_periods: setpoint intervals longer than 1.5 nominal periods, on the control
+            clock: the host clock in real time, the vehicle clock (state times) in lockstep.
+        period_clock: "host" or "vehicle", the clock ``missed_periods`` used.
+        longest_interval_ms: longest setpoint interval on the host clock [ms].
+        steps: steps the timing was taken over (all but preflight, as ``ucfas-mav fly``).
     """
 
     latency_p50_ms: float
@@ -323,10 +327,14 @@ class LoopTiming:
     jitter_ms: float
     jitter_max_ms: float
     missed_periods: int
+    period_clock: str
     longest_interval_ms: float
+    steps: int
 
     def to_dict(self) -> dict[str, object]:
-        return {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]
+        d = {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]
+        d["timing_steps"] = d.pop("steps")
+        return d
 
 
 @dataclass(frozen=True)
@@ -344,7 +352,9 @@ class RunSeries:
         thrust_n: commanded thrust (N,) [N]; torque_frd_nm: commanded torque (N, 3) [N m].
         limits: Limit bits (N,).
         latency_ms: state-to-setpoint latency (N,) [ms].
-        setpoint_sent_ns: host wall time of each setpoint (N,) [ns since epoch].
+        setpoint_sent_ns, state_received_ns: host wall time of each setpoint and of its
+            state (N,) [ns since epoch].
+        compute_s: controller compute time (N,) [s].
     """
 
     step: np.ndarray
@@ -360,6 +370,8 @@ class RunSeries:
     limits: np.ndarray
     latency_ms: np.ndarray
     setpoint_sent_ns: np.ndarray
+    state_received_ns: np.ndarray
+    compute_s: np.ndarray
 
     def __len__(self) -> int:
         return int(self.step.size)
@@ -464,6 +476,7 @@ class RunAnalysis:
             d.update(self.tracking.to_dict())
         else:
             d.update(dict.fromkeys(names))
+        d["track_samples"] = d["samples"]  # the name ``ucfas-mav fly --json`` uses
         d["tracking_phase"] = self.tracking_phase
         d["saturated_total_s"] = self.saturated_total_s
         d["thrust_max_n"] = self.thrust_max_n
@@ -530,6 +543,8 @@ def loop_timing(
     *,
     compute_s: np.ndarray | None = None,
     nominal_period_s: float | None = None,
+    vehicle_time_s: np.ndarray | None = None,
+    lockstep: bool = False,
 ) -> LoopTiming:
     """Latency percentiles, setpoint period jitter and missed periods.
 
@@ -537,7 +552,11 @@ def loop_timing(
         state_received_ns, setpoint_sent_ns: host wall times per step [ns], in step order.
         compute_s: controller compute time per step [s].
         nominal_period_s: the control period the run asked for [s]; None: the median
-            setpoint interval.
+            interval on the control clock.
+        vehicle_time_s: vehicle time of each step's state [s]; with ``lockstep`` the
+            missed periods are counted on it (the vehicle clock paces a lockstep loop, the
+            host clock does not).
+        lockstep: the run was flown in lockstep.
     """
     rx = np.asarray(state_received_ns, dtype=np.int64)
     tx = np.asarray(setpoint_sent_ns, dtype=np.int64)
@@ -549,22 +568,27 @@ def loop_timing(
         c50, c99 = (float(v) for v in np.percentile(np.asarray(compute_s, dtype=float) * 1e3, [50.0, 99.0]))
     else:
         c50 = c99 = float("nan")
-    intervals_ms = np.diff(tx).astype(np.float64) * 1e-6
+    host_ms = np.diff(tx).astype(np.float64) * 1e-6
+    clock = "host"
+    control_ms = host_ms
+    if lockstep and vehicle_time_s is not None:
+        clock = "vehicle"
+        control_ms = np.diff(np.asarray(vehicle_time_s, dtype=float)) * 1e3
+        control_ms = control_ms[np.isfinite(control_ms)]
     source = "metadata"
     if nominal_period_s is None or not (math.isfinite(nominal_period_s) and nominal_period_s > 0):
         source = "median"
-        nominal_ms = float(np.median(intervals_ms)) if intervals_ms.size else float("nan")
+        nominal_ms = float(np.median(control_ms)) if control_ms.size else float("nan")
     else:
         nominal_ms = nominal_period_s * 1e3
-    if intervals_ms.size:
-        mean_ms = float(intervals_ms.mean())
-        jitter = float(intervals_ms.std())
-        jitter_max = float(np.abs(intervals_ms - nominal_ms).max())
-        missed = int(np.count_nonzero(intervals_ms > MISSED_PERIOD_FACTOR * nominal_ms))
-        longest = float(intervals_ms.max())
+    missed = int(np.count_nonzero(control_ms > MISSED_PERIOD_FACTOR * nominal_ms)) if control_ms.size else 0
+    if host_ms.size:
+        mean_ms = float(host_ms.mean())
+        jitter = float(host_ms.std())
+        jitter_max = float(np.abs(host_ms - nominal_ms).max())
+        longest = float(host_ms.max())
     else:
         mean_ms = jitter = jitter_max = longest = float("nan")
-        missed = 0
     return LoopTiming(
         latency_p50_ms=p50,
         latency_p90_ms=p90,
@@ -579,7 +603,9 @@ def loop_timing(
         jitter_ms=jitter,
         jitter_max_ms=jitter_max,
         missed_periods=missed,
+        period_clock=clock,
         longest_interval_ms=longest,
+        steps=int(rx.size),
     )
 
 
@@ -1174,18 +1200,30 @@ def _wanted(topic: str) -> bool:
 
 
 def _nominal_period_s(metadata: dict[str, str]) -> float | None:
-    """The control period the run asked for, from the "run" metadata, or None."""
-    for key in ("rate_hz", "control_rate_hz", "rate"):
-        raw = metadata.get(key)
-        if raw is None:
-            continue
+    """The control period the run asked for: 1 / ``rate_hz`` of the "run" metadata, else
+    ``extra.period_us``; None when neither is there."""
+    for raw, scale in ((metadata.get("rate_hz", ""), None), (_extra(metadata).get("period_us", ""), 1e-6)):
         try:
-            rate = float(json.loads(raw)) if not isinstance(raw, (int, float)) else float(raw)
-        except (ValueError, TypeError):
+            value = float(raw)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
             continue
-        if math.isfinite(rate) and rate > 0:
-            return 1.0 / rate
+        if math.isfinite(value) and value > 0:
+            return value * scale if scale else 1.0 / value
     return None
+
+
+def _extra(metadata: dict[str, str]) -> dict[str, object]:
+    try:
+        extra = json.loads(metadata.get("extra", "{}"))
+    except ValueError:
+        return {}
+    return extra if isinstance(extra, dict) else {}
+
+
+def _lockstep(metadata: dict[str, str]) -> bool:
+    """The run was flown in lockstep (metadata ``extra.lockstep``, as ``ucfas-mav fly`` writes)."""
+    value = metadata.get("lockstep", _extra(metadata).get("lockstep", ""))
+    return str(value).strip().lower() in ("true", "1", "yes")
 
 
 def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | None, int | None, np.ndarray]:
@@ -1235,6 +1273,8 @@ def _series(c: _Collector, origin_ns: int) -> RunSeries:
         limits=col(c.limits, np.int64),
         latency_ms=(tx_ns - rx_ns).astype(float) * 1e-6,
         setpoint_sent_ns=tx_ns,
+        state_received_ns=rx_ns,
+        compute_s=col(c.compute_s),
     )
 
 
@@ -1317,11 +1357,16 @@ def analyze(
         sat_total = float(np.sum(dt[series.saturated]))
     timing = None
     if len(series):
+        flight = series.phase != FlightPhase.PREFLIGHT.value
+        if not flight.any():
+            flight = np.ones(len(series), dtype=bool)
         timing = loop_timing(
-            np.array(collector.rx_ns, dtype=np.int64)[np.argsort(collector.step, kind="stable")],
-            series.setpoint_sent_ns,
-            compute_s=np.array(collector.compute_s)[np.argsort(collector.step, kind="stable")],
+            series.state_received_ns[flight],
+            series.setpoint_sent_ns[flight],
+            compute_s=series.compute_s[flight],
             nominal_period_s=_nominal_period_s(metadata),
+            vehicle_time_s=series.time_s[flight],
+            lockstep=_lockstep(metadata),
         )
     loss = message_loss(
         np.array(collector.raw_sysid, dtype=np.int64),
