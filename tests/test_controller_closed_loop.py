@@ -305,3 +305,36 @@ def test_as_printed_convention_is_exact_on_the_printed_model() -> None:
                     worst, float(np.max(np.abs(got[name] - want[name]) / np.maximum(1.0, np.abs(e0[name]))))
                 )
     assert worst < 1e-8, worst
+
+
+def _spiral_rms(kinematics: str, rate_hz: float = 250.0, seconds: float = 30.0) -> float:
+    """Position RMS error after 10 s of a spiral flown by sim_vehicle's RigidBody at ``rate_hz``."""
+    ctrl = UCFASController(P, kinematics=kinematics)
+    y0 = _initial(y0_pos=(1.0, 0.0, -1.5), euler=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0))
+    rb = RigidBody(
+        P.mass_kg,
+        P.inertia_kgm2,
+        P.gravity_mps2,
+        RigidBodyState(tuple(y0[0:3]), (0.0, 0.0, 0.0), tuple(y0[6:10]), tuple(y0[10:13])),
+    )
+    dt = 1.0 / rate_hz
+    sq, n = 0.0, 0
+    for k in range(round(seconds * rate_hz) + 1):
+        t = k * dt
+        st = rb.state
+        s = _state(t, [*st.position_ned_m, *st.velocity_ned_mps, *st.quat_frd_to_ned, *st.rates_frd_radps])
+        r = helix(t)
+        out = ctrl.compute(s, r)
+        assert out.limits == Limit.NONE
+        if t >= 10.0:
+            sq += sum((a - b) ** 2 for a, b in zip(s.position_ned_m, r.position_ned_m))
+            n += 1
+        rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
+    return math.sqrt(sq / n)
+
+
+def test_spiral_at_250_hz_tracks_below_a_micrometre() -> None:
+    """Issue 2: with the correct model, the spiral's position RMS is at the integrator's precision."""
+    assert _spiral_rms("zyx") < 1e-6
+    # the printed (a2) matrix is not the physical one: on the real rigid body it is visibly worse
+    assert _spiral_rms("as-printed", seconds=15.0) > 1e-5
