@@ -1,0 +1,385 @@
+"""Bridge handshake and loop against a small scripted vehicle over real UDP.
+
+``FakeVehicle`` is a tiny pymavlink vehicle in a thread (PX4 heartbeat, PARAM, COMMAND_LONG
+with scripted answers, a lockstep rigid body answering each setpoint with ATTITUDE +
+LOCAL_POSITION_NED): it lets the tests script refusals the real vehicle never makes
+(deny arming, never ACK, reject OFFBOARD) and check the bridge's reaction from the
+user's side (exit code, one-line error, log).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+
+from sim_vehicle.rigid_body import RigidBody
+from ucfas_mav.autopilot import (
+    BUNDLED_PRODUCT_ID,
+    BUNDLED_VENDOR_ID,
+    Autopilot,
+    HandshakeError,
+    float32_param,
+)
+from ucfas_mav.cli import main
+from ucfas_mav.frames import quat_to_euler_zyx
+from ucfas_mav.link import LinkError, MavLink, load_signing_key
+
+mavlink = mavutil.mavlink
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+TEMP = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+PAPER = {
+    "UCF_MASS": 0.625,
+    "UCF_GRAVITY": 9.8,
+    "UCF_IXX": 0.0019005,
+    "UCF_IYY": 0.0019536,
+    "UCF_IZZ": 0.0036894,
+    "UCF_THR_MAX": 12.25,
+    "UCF_TRQ_MAX_X": 0.5,
+    "UCF_TRQ_MAX_Y": 0.5,
+    "UCF_TRQ_MAX_Z": 0.5,
+    "SIM_LOCKSTEP": 1.0,
+}
+PAPER["MPC_THR_HOVER"] = 0.625 * 9.8 / 12.25
+
+
+class FakeVehicle:
+    """A scripted PX4-like lockstep vehicle (system 1, component 1) on 127.0.0.1.
+
+    Args:
+        client_port: where it sends (the bridge's udpin port).
+        arm_result / offboard_result: MAV_RESULT to answer, or None to never answer.
+        offboard_needs_stream_s: TEMPORARILY_REJECTED until setpoints streamed this long.
+        bundled: report the bundled vehicle's AUTOPILOT_VERSION ids.
+        stop_after_steps: stop answering (like a killed vehicle) after this many setpoints.
+    """
+
+    def __init__(
+        self,
+        client_port: int,
+        *,
+        arm_result: int | None = ACCEPTED,
+        offboard_result: int | None = ACCEPTED,
+        offboard_needs_stream_s: float = 1.0,
+        bundled: bool = True,
+        stop_after_steps: int | None = None,
+        period_s: float = 0.004,
+    ) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.client = ("127.0.0.1", client_port)
+        self.mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.arm_result = arm_result
+        self.offboard_result = offboard_result
+        self.needs_stream_s = offboard_needs_stream_s
+        self.bundled = bundled
+        self.stop_after = stop_after_steps
+        self.period_s = period_s
+        self.params = dict(PAPER)
+        self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
+        self.t_us = 0
+        self.steps = 0
+        self.armed = False
+        self.custom_mode = 0
+        self.first_stream_t: float | None = None
+        self.commands: list[tuple[int, float]] = []
+        self.setpoints: list[tuple[float, ...]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+    def _send(self, msg: object) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.client)  # type: ignore[attr-defined]
+
+    def _heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        )
+        self._send(
+            self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_PX4,
+                base,
+                self.custom_mode,
+                mavlink.MAV_STATE_STANDBY,
+            )
+        )
+
+    def _state(self) -> None:
+        st = self.body.state
+        roll, pitch, yaw = quat_to_euler_zyx(st.quat_frd_to_ned)
+        ms = self.t_us // 1000
+        self._send(self.mav.attitude_encode(ms, roll, pitch, yaw, *st.rates_frd_radps))
+        self._send(self.mav.local_position_ned_encode(ms, *st.position_ned_m, *st.velocity_ned_mps))
+
+    def _ack(self, cmd: int, result: int | None) -> None:
+        if result is not None:
+            self._send(self.mav.command_ack_encode(cmd, result))
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 0.2
+                self._heartbeat()
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.client = addr
+            for m in self.mav.parse_buffer(data) or []:
+                self._handle(m)
+
+    def _handle(self, m: object) -> None:
+        t = m.get_type()  # type: ignore[attr-defined]
+        if t == "COMMAND_LONG":
+            cmd = m.command  # type: ignore[attr-defined]
+            self.commands.append((cmd, m.param1))  # type: ignore[attr-defined]
+            if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+                self._ack(cmd, ACCEPTED)
+                if int(m.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:  # type: ignore[attr-defined]
+                    vendor, product = (BUNDLED_VENDOR_ID, BUNDLED_PRODUCT_ID) if self.bundled else (0, 0)
+                    self._send(
+                        self.mav.autopilot_version_encode(
+                            0, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, vendor, product, 0, [0] * 18
+                        )
+                    )
+                elif int(m.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE:  # type: ignore[attr-defined]
+                    self._state()
+            elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self._ack(cmd, ACCEPTED)
+            elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+                streamed = (
+                    self.first_stream_t is not None
+                    and self.t_us * 1e-6 - self.first_stream_t >= self.needs_stream_s
+                )
+                result = self.offboard_result if streamed or self.offboard_result != ACCEPTED else TEMP
+                if result == ACCEPTED:
+                    self.custom_mode = int(m.param2) << 16  # type: ignore[attr-defined]
+                self._ack(cmd, result)
+            elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                result = self.arm_result if m.param1 == 1 else ACCEPTED  # type: ignore[attr-defined]
+                if result == ACCEPTED:
+                    self.armed = m.param1 == 1  # type: ignore[attr-defined]
+                self._ack(cmd, result)
+            else:
+                self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+        elif t == "PARAM_REQUEST_READ":
+            name = m.param_id  # type: ignore[attr-defined]
+            if name in self.params:
+                self._send(
+                    self.mav.param_value_encode(
+                        name.encode(), self.params[name], mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), 0
+                    )
+                )
+        elif t == "SET_ACTUATOR_CONTROL_TARGET":
+            if self.stop_after is not None and self.steps >= self.stop_after:
+                return
+            c = m.controls  # type: ignore[attr-defined]
+            self.setpoints.append(tuple(c[:4]))
+            if self.first_stream_t is None:
+                self.first_stream_t = self.t_us * 1e-6
+            thrust = c[3] * self.params["UCF_THR_MAX"] if self.armed else 0.0
+            torque = tuple(c[i] * 0.5 for i in range(3)) if self.armed else (0.0, 0.0, 0.0)
+            for _ in range(4):
+                self.body.step(self.period_s / 4, thrust, torque)  # type: ignore[arg-type]
+                st = self.body.state
+                if st.position_ned_m[2] > 0.0:  # ground
+                    st.position_ned_m = (st.position_ned_m[0], st.position_ned_m[1], 0.0)
+                    st.velocity_ned_mps = (0.0, 0.0, 0.0)
+                    st.rates_frd_radps = (0.0, 0.0, 0.0)
+                    st.quat_frd_to_ned = (1.0, 0.0, 0.0, 0.0)
+            self.t_us += round(self.period_s * 1e6)
+            self.steps += 1
+            self._state()
+
+
+@pytest.fixture
+def client_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _fly(capsys: pytest.CaptureFixture[str], port: int, *extra: str) -> tuple[int, str, str]:
+    code = main(["fly", "--connect", f"udpin:127.0.0.1:{port}", "--heartbeat-timeout", "3", *extra])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+# --- unit-level -----------------------------------------------------------------------
+
+
+def test_float32_param_restores_the_written_decimal() -> None:
+    import numpy as np
+
+    for v in (0.0019005, 0.0019536, 0.0036894, 9.8, 0.625, 12.25, 0.5):
+        assert float32_param(float(np.float32(v))) == v
+    assert float32_param(0.0) == 0.0
+
+
+def test_signing_key_file_forms(tmp_path: Path) -> None:
+    raw = bytes(range(32))
+    (tmp_path / "raw.key").write_bytes(raw)
+    (tmp_path / "hex.key").write_text(raw.hex() + "\n")
+    (tmp_path / "bad.key").write_text("not a key")
+    assert load_signing_key(tmp_path / "raw.key") == raw
+    assert load_signing_key(tmp_path / "hex.key") == raw
+    with pytest.raises(LinkError, match="32 raw bytes or 64 hex"):
+        load_signing_key(tmp_path / "bad.key")
+    with pytest.raises(LinkError, match="cannot read"):
+        load_signing_key(tmp_path / "missing.key")
+
+
+def test_link_taps_every_frame_byte_exact(client_port: int) -> None:
+    frames: list[tuple[str, bytes]] = []
+    link = MavLink(f"udpin:127.0.0.1:{client_port}", tap=lambda d, raw, t, m: frames.append((d.value, raw)))
+    fake = FakeVehicle(client_port)
+    try:
+        ap = Autopilot(link)
+        sysid, compid, hb = ap.wait_heartbeat(3.0)
+        assert (sysid, compid) == (1, 1)
+        ident = ap.identify(hb)
+        assert ident.bundled and ident.name == "bundled"
+        params = ap.read_params(("UCF_IXX", "UCF_THR_MAX"))
+        assert params == {"UCF_IXX": 0.0019005, "UCF_THR_MAX": 12.25}
+        with pytest.raises(HandshakeError, match="did not send parameter NOPE"):
+            ap.read_params(("NOPE",), timeout_s=0.1, attempts=2)
+    finally:
+        fake.close()
+        link.close()
+    rx = [raw for d, raw in frames if d == "rx"]
+    tx = [raw for d, raw in frames if d == "tx"]
+    assert rx and tx
+    # Every tapped frame re-parses to exactly one message with the same bytes.
+    parser = mavutil.mavlink.MAVLink(None)
+    for raw in rx + tx:
+        msgs = parser.parse_buffer(raw)
+        assert msgs is not None and len(msgs) == 1 and bytes(msgs[0].get_msgbuf()) == raw
+    kinds = {mavutil.mavlink.MAVLink(None).parse_buffer(raw)[0].get_type() for raw in tx}
+    assert {"HEARTBEAT", "COMMAND_LONG", "PARAM_REQUEST_READ"} <= kinds
+    hb = next(
+        mavutil.mavlink.MAVLink(None).parse_buffer(r)[0]
+        for r in tx
+        if mavutil.mavlink.MAVLink(None).parse_buffer(r)[0].get_type() == "HEARTBEAT"
+    )
+    assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    assert all(raw[0] == 0xFD for raw in tx)  # MAVLink 2
+
+
+# --- through the CLI ------------------------------------------------------------------
+
+
+def test_no_heartbeat_is_a_clear_error(capsys: pytest.CaptureFixture[str], client_port: int) -> None:
+    code = main(
+        ["fly", "--connect", f"udpin:127.0.0.1:{client_port}", "--heartbeat-timeout", "0.3", "--no-record"]
+    )
+    _, err = capsys.readouterr()
+    assert code == 1
+    assert err.strip().splitlines()[-1].startswith("error: no heartbeat from a vehicle")
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("knob", "expected"),
+    [
+        ("arm_result", "vehicle refused to arm: DENIED"),
+        ("offboard_result", "vehicle refused to switch to OFFBOARD: DENIED"),
+    ],
+)
+def test_refusals_end_with_a_clear_message(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path, knob: str, expected: str
+) -> None:
+    fake = FakeVehicle(client_port, **{knob: DENIED}, offboard_needs_stream_s=0.2)
+    try:
+        code, _, err = _fly(capsys, client_port, "--logs", str(tmp_path), "--duration", "2")
+    finally:
+        fake.close()
+    assert code == 1, err
+    assert err.strip().splitlines()[-1].startswith(f"error: {expected}"), err
+    assert "Traceback" not in err
+
+
+def test_unanswered_command_gives_up_within_limits(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    fake = FakeVehicle(client_port, arm_result=None, offboard_needs_stream_s=0.2)
+    t0 = time.monotonic()
+    try:
+        code, _, err = _fly(capsys, client_port, "--logs", str(tmp_path), "--duration", "2")
+    finally:
+        fake.close()
+    assert code == 1
+    assert "did not acknowledge 'arm' after 3 attempts" in err
+    assert time.monotonic() - t0 < 15
+    assert sum(1 for c, p in fake.commands if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p == 1) == 3
+
+
+def test_offboard_is_asked_only_after_streaming_and_retried(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    """OFFBOARD TEMPORARILY_REJECTED until 2 s of stream: the bridge retries, then flies and lands."""
+    fake = FakeVehicle(client_port, offboard_needs_stream_s=2.0)
+    try:
+        code, out, err = _fly(
+            capsys, client_port, "--logs", str(tmp_path), "--duration", "4", "--json", "--trajectory", "hover"
+        )
+    finally:
+        fake.close()
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["steps"] > 0 and res["log"] and Path(res["log"]).exists()
+    modes = [c for c, _ in fake.commands if c == mavlink.MAV_CMD_DO_SET_MODE]
+    assert len(modes) >= 2  # at least one temporary rejection was retried
+    # The first OFFBOARD request came after >= 1 s of streamed setpoints (preflight).
+    assert fake.setpoints[0][3] == 0.0
+    assert res["position_rms_m"] < 1e-3
+    assert not fake.armed  # disarmed at the end
+    assert math.isfinite(res["latency_p99_ms"])
+
+
+def test_vehicle_stops_answering_mid_flight(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    fake = FakeVehicle(client_port, offboard_needs_stream_s=0.2, stop_after_steps=1500)
+    t0 = time.monotonic()
+    try:
+        code, out, err = _fly(
+            capsys,
+            client_port,
+            "--logs",
+            str(tmp_path),
+            "--duration",
+            "20",
+            "--json",
+            "--trajectory",
+            "hover",
+        )
+    finally:
+        fake.close()
+    assert code == 3, err
+    assert "no vehicle state for" in err and "link lost" in err
+    res = json.loads(out)
+    assert res["fallback_steps"] > 0 and res["log_finished"] is True
+    assert time.monotonic() - t0 < 20

@@ -1,0 +1,578 @@
+"""Who is at the other end, and the handshake that hands it to the bridge.
+
+* :meth:`Autopilot.wait_heartbeat`: the vehicle's first HEARTBEAT (timeout: a clear
+  :class:`HandshakeError`); its system/component ids become the setpoints' target.
+* :meth:`Autopilot.identify`: PX4 or ArduPilot from the HEARTBEAT's autopilot id, and
+  the bundled vehicle from AUTOPILOT_VERSION (requested with REQUEST_MESSAGE) vendor
+  0x5543 / product 0x4653.
+* :meth:`Autopilot.set_message_interval`, :meth:`Autopilot.read_params`: streams at
+  the control rate, parameters over the PARAM protocol (REAL32; PX4's byte-wise
+  integer encoding and ArduPilot's cast encoding decoded).
+* :meth:`Autopilot.command`: COMMAND_LONG with every COMMAND_ACK checked: resent
+  (confirmation + 1) when no ACK arrives, retried after TEMPORARILY_REJECTED, both
+  within limits; DENIED / FAILED / UNSUPPORTED end in :class:`HandshakeError` quoting
+  the vehicle's last STATUSTEXT. An ``idle`` callback runs on every received batch so
+  the bridge keeps streaming setpoints while it waits (PX4 needs the stream before and
+  during the OFFBOARD request; the lockstep vehicle needs it to advance time).
+* Mode helpers: PX4 OFFBOARD (DO_SET_MODE main 6), ArduPilot GUIDED (4) or
+  GUIDED_NOGPS (20), arm / disarm (400), land (21).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ucfas_mav.link import MavLink, mavlink
+
+BUNDLED_VENDOR_ID = 0x5543
+BUNDLED_PRODUCT_ID = 0x4653
+
+PX4_MAIN_MODE_NAMES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+}
+PX4_AUTO_SUB_NAMES = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    8: "FOLLOW_TARGET",
+    9: "PRECLAND",
+}
+PX4_OFFBOARD_MAIN = 6
+ARDUPILOT_GUIDED = 4
+ARDUPILOT_GUIDED_NOGPS = 20
+ARDUPILOT_MODE_NAMES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    16: "POSHOLD",
+    17: "BRAKE",
+    20: "GUIDED_NOGPS",
+}
+#: PARAM_ID of ArduPilot's guided-mode options; bit 3: SET_ATTITUDE_TARGET thrust is thrust.
+GUID_OPTIONS_THRUST_BIT = 1 << 3
+_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+}
+_NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER}
+
+
+class HandshakeError(RuntimeError):
+    """The vehicle did not answer, or refused a step of the handshake (message says which)."""
+
+
+class Flavor(str, enum.Enum):
+    """Which MAVLink dialect of modes and parameters the vehicle speaks."""
+
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleIdentity:
+    """What the vehicle said about itself.
+
+    Attributes:
+        system_id, component_id: its MAVLink ids (targets of setpoints and commands).
+        flavor: PX4 or ArduPilot mode/parameter conventions (HEARTBEAT autopilot id).
+        bundled: True for the bundled ``sim_vehicle`` (AUTOPILOT_VERSION vendor/product).
+        heartbeat_autopilot, heartbeat_type: MAV_AUTOPILOT and MAV_TYPE from HEARTBEAT.
+        vendor_id, product_id, flight_sw_version, capabilities: from AUTOPILOT_VERSION
+            (None when the vehicle did not send one).
+    """
+
+    system_id: int
+    component_id: int
+    flavor: Flavor
+    bundled: bool
+    heartbeat_autopilot: int
+    heartbeat_type: int
+    vendor_id: int | None = None
+    product_id: int | None = None
+    flight_sw_version: int | None = None
+    capabilities: int | None = None
+
+    @property
+    def name(self) -> str:
+        """``bundled``, ``px4`` or ``ardupilot``."""
+        return "bundled" if self.bundled else self.flavor.value
+
+
+@dataclass(slots=True)
+class VehicleStatus:
+    """Live status from the vehicle's HEARTBEAT (updated by :meth:`Autopilot.handle`).
+
+    Attributes:
+        armed: MAV_MODE_FLAG_SAFETY_ARMED set.
+        custom_mode, base_mode, system_status: the HEARTBEAT fields.
+        heartbeat_mono: host monotonic time of the last heartbeat [s] (0: none yet).
+        heartbeats: number received.
+    """
+
+    armed: bool = False
+    custom_mode: int = 0
+    base_mode: int = 0
+    system_status: int = 0
+    heartbeat_mono: float = 0.0
+    heartbeats: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """The final COMMAND_ACK of a command: result code and attempts used."""
+
+    command: int
+    result: int
+    attempts: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def result_name(result: int) -> str:
+    """MAV_RESULT code to its name."""
+    return _RESULT_NAMES.get(result, str(result))
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 custom_mode (main << 16 | sub << 24) to e.g. ``OFFBOARD`` or ``AUTO.LOITER``."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    name = PX4_MAIN_MODE_NAMES.get(main, f"MODE{main}")
+    if main == 4:
+        name += "." + PX4_AUTO_SUB_NAMES.get(sub, str(sub))
+    return name
+
+
+def float32_param(value: float) -> float:
+    """A REAL32 parameter as the number a user wrote (shortest decimal that round-trips).
+
+    0.0019005 travels as float32 0.00190050003...; this returns 0.0019005 exactly, so a
+    vehicle parameter read over MAVLink equals the one in its configuration file.
+    """
+    f = np.float32(value)
+    if not np.isfinite(f):
+        return float(f)
+    return float(np.format_float_positional(f, unique=True, trim="-")) if f != 0 else 0.0
+
+
+class Autopilot:
+    """The vehicle side of the link: identity, status, commands, parameters.
+
+    Args:
+        link: an open :class:`~ucfas_mav.link.MavLink`.
+        log: ``log(level, text)`` for progress and warnings (e.g. the recorder's log).
+        ack_timeout_s: wait for a COMMAND_ACK before resending [s].
+        max_attempts: sends of one command without an ACK before giving up.
+        max_temp_rejections: TEMPORARILY_REJECTED answers tolerated (0.5 s apart).
+    """
+
+    def __init__(
+        self,
+        link: MavLink,
+        *,
+        log: Callable[[str, str], None] | None = None,
+        ack_timeout_s: float = 1.0,
+        max_attempts: int = 3,
+        max_temp_rejections: int = 6,
+    ) -> None:
+        self.link = link
+        self._log = log or (lambda level, text: None)
+        self.ack_timeout_s = ack_timeout_s
+        self.max_attempts = max_attempts
+        self.max_temp_rejections = max_temp_rejections
+        self.identity: VehicleIdentity | None = None
+        self.status = VehicleStatus()
+        self.target_system = 0
+        self.target_component = 0
+        self._acks: dict[int, Any] = {}
+        self._params: dict[str, tuple[float, int]] = {}
+        self._autopilot_version: Any | None = None
+        self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=20)
+        self.on_heartbeat: Callable[[VehicleStatus], None] | None = None
+
+    # -- receiving ------------------------------------------------------------------
+
+    def handle(self, msg: Any) -> None:
+        """Update status/ACKs/params from one received message of the target system."""
+        mtype = msg.get_type()
+        if mtype == "HEARTBEAT":
+            if self.target_system == 0:
+                return
+            if msg.get_srcSystem() != self.target_system or msg.get_srcComponent() != self.target_component:
+                return
+            st = self.status
+            st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            st.custom_mode = msg.custom_mode
+            st.base_mode = msg.base_mode
+            st.system_status = msg.system_status
+            st.heartbeat_mono = time.monotonic()
+            st.heartbeats += 1
+            if self.on_heartbeat is not None:
+                self.on_heartbeat(st)
+        elif self.target_system and msg.get_srcSystem() != self.target_system:
+            return
+        elif mtype == "COMMAND_ACK":
+            self._acks[msg.command] = msg
+        elif mtype == "PARAM_VALUE":
+            self._params[msg.param_id] = (msg.param_value, msg.param_type)
+        elif mtype == "AUTOPILOT_VERSION":
+            self._autopilot_version = msg
+        elif mtype == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+            text = text.rstrip("\x00")
+            self.statustexts.append((time.monotonic(), msg.severity, text))
+            self._log(
+                "warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {text}"
+            )
+
+    def pump(self, timeout_s: float) -> list[Any]:
+        """Receive for up to ``timeout_s`` and handle every message; return them."""
+        msgs = self.link.recv(timeout_s)
+        for m in msgs:
+            self.handle(m)
+        return msgs
+
+    def _wait(
+        self,
+        done: Callable[[], bool],
+        timeout_s: float,
+        idle: Callable[[list[Any]], None] | None,
+        slice_s: float = 0.05,
+    ) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if done():
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return done()
+            msgs = self.pump(min(slice_s, left))
+            if idle is not None:
+                idle(msgs)
+
+    def recent_statustext(self, since_mono: float) -> str:
+        """The vehicle's STATUSTEXTs since ``since_mono``, joined (for error messages)."""
+        texts = [t for (ts, _sev, t) in self.statustexts if ts >= since_mono - 0.2]
+        return "; ".join(texts[-3:])
+
+    # -- identification ---------------------------------------------------------------
+
+    def wait_heartbeat(self, timeout_s: float = 10.0) -> tuple[int, int, Any]:
+        """Wait for the first HEARTBEAT of an autopilot; set the targets from it.
+
+        Raises:
+            HandshakeError: none within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for m in self.link.recv(min(0.1, max(deadline - time.monotonic(), 0.0))):
+                if (
+                    m.get_type() == "HEARTBEAT"
+                    and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+                    and m.type not in _NON_VEHICLE_TYPES
+                ):
+                    self.target_system = m.get_srcSystem()
+                    self.target_component = m.get_srcComponent()
+                    self.handle(m)
+                    return self.target_system, self.target_component, m
+        extra = ""
+        c = self.link.counters
+        if c.rx_bad_signature:
+            extra = f" ({c.rx_bad_signature} frames failed the signature check: same key on both sides?)"
+        elif c.rx_frames:
+            extra = f" ({c.rx_frames} frames received, none a vehicle heartbeat)"
+        raise HandshakeError(f"no heartbeat from a vehicle on {self.link.url} within {timeout_s:g} s{extra}")
+
+    def identify(self, heartbeat: Any, *, timeout_s: float = 1.5) -> VehicleIdentity:
+        """PX4 / ArduPilot from the heartbeat; bundled vehicle from AUTOPILOT_VERSION."""
+        if heartbeat.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            flavor = Flavor.ARDUPILOT
+        elif heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            flavor = Flavor.PX4
+        else:
+            raise HandshakeError(
+                f"unsupported autopilot (HEARTBEAT autopilot id {heartbeat.autopilot}); "
+                "the bridge speaks to PX4, ArduPilot and the bundled vehicle"
+            )
+        self._autopilot_version = None
+        for _ in range(2):
+            self._send_command(
+                mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,), 0
+            )
+            if self._wait(lambda: self._autopilot_version is not None, timeout_s / 2, None):
+                break
+        if self._autopilot_version is None:  # older firmware: the legacy request
+            self._send_command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), 0)
+            self._wait(lambda: self._autopilot_version is not None, timeout_s / 2, None)
+        av = self._autopilot_version
+        bundled = bool(
+            av is not None and av.vendor_id == BUNDLED_VENDOR_ID and av.product_id == BUNDLED_PRODUCT_ID
+        )
+        self.identity = VehicleIdentity(
+            system_id=self.target_system,
+            component_id=self.target_component,
+            flavor=flavor,
+            bundled=bundled,
+            heartbeat_autopilot=heartbeat.autopilot,
+            heartbeat_type=heartbeat.type,
+            vendor_id=None if av is None else av.vendor_id,
+            product_id=None if av is None else av.product_id,
+            flight_sw_version=None if av is None else av.flight_sw_version,
+            capabilities=None if av is None else av.capabilities,
+        )
+        return self.identity
+
+    # -- commands -------------------------------------------------------------------
+
+    def _send_command(self, command: int, params: Sequence[float], confirmation: int) -> None:
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.link.send(
+            self.link.mav.command_long_encode(
+                self.target_system, self.target_component, command, confirmation, *p
+            )
+        )
+
+    def command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        what: str = "",
+        idle: Callable[[list[Any]], None] | None = None,
+        require_accepted: bool = True,
+        temp_retry_s: float = 0.5,
+    ) -> CommandResult:
+        """Send COMMAND_LONG and wait for its final COMMAND_ACK, within the retry limits.
+
+        Args:
+            command: MAV_CMD id; params: up to 7 parameters.
+            what: a human name for error messages (e.g. ``"switch to OFFBOARD"``).
+            idle: called with every received batch while waiting (keep streaming here).
+            require_accepted: raise :class:`HandshakeError` unless ACCEPTED.
+            temp_retry_s: wait before retrying after TEMPORARILY_REJECTED [s].
+
+        Raises:
+            HandshakeError: no ACK after ``max_attempts`` sends, or a refusal.
+        """
+        what = what or f"command {command}"
+        started = time.monotonic()
+        attempts = 0
+        temp_rejections = 0
+        confirmation = 0
+        while True:
+            self._acks.pop(command, None)
+            self._send_command(command, params, confirmation)
+            attempts += 1
+            deadline = time.monotonic() + self.ack_timeout_s
+            ack = None
+            while True:
+                got = self._wait(lambda: command in self._acks, max(deadline - time.monotonic(), 0.0), idle)
+                if not got:
+                    break
+                ack = self._acks.pop(command)
+                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    deadline = time.monotonic() + self.ack_timeout_s  # wait on for the final ACK
+                    ack = None
+                    continue
+                break
+            if ack is None:
+                if attempts >= self.max_attempts:
+                    raise HandshakeError(f"vehicle did not acknowledge '{what}' after {attempts} attempts")
+                confirmation = min(confirmation + 1, 255)
+                self._log(
+                    "warning", f"no COMMAND_ACK for '{what}', resending ({attempts}/{self.max_attempts})"
+                )
+                continue
+            result = CommandResult(command, ack.result, attempts)
+            if (
+                ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                and temp_rejections < self.max_temp_rejections
+            ):
+                temp_rejections += 1
+                self._log("info", f"'{what}' temporarily rejected, retrying in {temp_retry_s:g} s")
+                self._wait(lambda: False, temp_retry_s, idle)
+                attempts = 0
+                continue
+            if require_accepted and not result.accepted:
+                why = self.recent_statustext(started)
+                raise HandshakeError(
+                    f"vehicle refused to {what}: {result_name(ack.result)}" + (f" ({why})" if why else "")
+                )
+            return result
+
+    def set_message_interval(self, msg_id: int, interval_us: int, *, name: str = "") -> None:
+        """SET_MESSAGE_INTERVAL for one stream; must be ACCEPTED."""
+        self.command(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            (msg_id, interval_us),
+            what=f"stream {name or msg_id} every {interval_us} us",
+        )
+
+    def request_message(self, msg_id: int) -> None:
+        """REQUEST_MESSAGE without waiting for its ACK (used to re-poll the state)."""
+        self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, (msg_id,), 0)
+
+    # -- parameters -----------------------------------------------------------------
+
+    def _decode_param(self, value: float, ptype: int) -> float:
+        if ptype in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64):
+            return float32_param(value)
+        ident = self.identity
+        bytewise = ident is not None and ident.flavor is Flavor.PX4 and not ident.bundled
+        if bytewise:  # PX4 sends integer params as their bytes reinterpreted as float
+            raw = struct.pack("<f", value)
+            fmt = {
+                mavlink.MAV_PARAM_TYPE_UINT8: "<B3x",
+                mavlink.MAV_PARAM_TYPE_INT8: "<b3x",
+                mavlink.MAV_PARAM_TYPE_UINT16: "<H2x",
+                mavlink.MAV_PARAM_TYPE_INT16: "<h2x",
+                mavlink.MAV_PARAM_TYPE_UINT32: "<I",
+                mavlink.MAV_PARAM_TYPE_INT32: "<i",
+            }.get(ptype, "<i")
+            return float(struct.unpack(fmt, raw)[0])
+        return float(value)  # ArduPilot: the integer cast to float
+
+    def read_params(
+        self, names: Iterable[str], *, optional: Iterable[str] = (), timeout_s: float = 0.6, attempts: int = 3
+    ) -> dict[str, float]:
+        """Read parameters by name (PARAM_REQUEST_READ); ``names`` are required.
+
+        Raises:
+            HandshakeError: a required parameter did not arrive after ``attempts`` requests.
+        """
+        names = list(names)
+        optional = list(optional)
+        out: dict[str, float] = {}
+        for name in names + optional:
+            for _ in range(attempts):
+                self._params.pop(name, None)
+                self.link.send(
+                    self.link.mav.param_request_read_encode(
+                        self.target_system, self.target_component, name.encode("ascii"), -1
+                    )
+                )
+                if self._wait(lambda n=name: n in self._params, timeout_s, None):
+                    value, ptype = self._params[name]
+                    decoded = self._decode_param(value, ptype)
+                    if not math.isfinite(decoded):
+                        raise HandshakeError(f"parameter {name} is not a finite number ({decoded})")
+                    out[name] = decoded
+                    break
+            else:
+                if name in names:
+                    raise HandshakeError(f"vehicle did not send parameter {name} (PARAM_REQUEST_READ)")
+        return out
+
+    # -- modes ------------------------------------------------------------------------
+
+    def in_control_mode(self) -> bool:
+        """True when the heartbeat shows the mode the bridge flies in (OFFBOARD / GUIDED)."""
+        if self.identity is None:
+            return False
+        if self.identity.flavor is Flavor.PX4:
+            return (self.status.custom_mode >> 16) & 0xFF == PX4_OFFBOARD_MAIN
+        return self.status.custom_mode in (ARDUPILOT_GUIDED, ARDUPILOT_GUIDED_NOGPS)
+
+    def mode_name(self) -> str:
+        """The vehicle's current mode as text."""
+        if self.identity is not None and self.identity.flavor is Flavor.ARDUPILOT:
+            return ARDUPILOT_MODE_NAMES.get(self.status.custom_mode, f"MODE{self.status.custom_mode}")
+        return px4_mode_name(self.status.custom_mode)
+
+    def enter_control_mode(
+        self, *, guided_nogps: bool = False, idle: Callable[[list[Any]], None] | None = None
+    ) -> CommandResult:
+        """PX4: OFFBOARD (stream first!); ArduPilot: GUIDED or GUIDED_NOGPS."""
+        assert self.identity is not None
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.identity.flavor is Flavor.PX4:
+            return self.command(
+                mavlink.MAV_CMD_DO_SET_MODE,
+                (base, PX4_OFFBOARD_MAIN, 0),
+                what="switch to OFFBOARD",
+                idle=idle,
+            )
+        mode = ARDUPILOT_GUIDED_NOGPS if guided_nogps else ARDUPILOT_GUIDED
+        return self.command(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            (base, mode),
+            what=f"switch to {ARDUPILOT_MODE_NAMES[mode]}",
+            idle=idle,
+        )
+
+    def arm(self, *, idle: Callable[[list[Any]], None] | None = None) -> CommandResult:
+        """COMPONENT_ARM_DISARM(1), never forced."""
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0), what="arm", idle=idle)
+
+    def disarm(
+        self,
+        *,
+        force: bool = False,
+        idle: Callable[[list[Any]], None] | None = None,
+        require_accepted: bool = True,
+    ) -> CommandResult:
+        """COMPONENT_ARM_DISARM(0); ``force`` adds the 21196 magic (only on the ground)."""
+        return self.command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+            (0, 21196 if force else 0),
+            what="disarm",
+            idle=idle,
+            require_accepted=require_accepted,
+        )
+
+    def land(self, *, idle: Callable[[list[Any]], None] | None = None) -> CommandResult:
+        """NAV_LAND (21) at the current position; the result is returned, not raised."""
+        return self.command(
+            mavlink.MAV_CMD_NAV_LAND,
+            (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")),
+            what="land",
+            idle=idle,
+            require_accepted=False,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSetup:
+    """Everything the bridge learnt in the handshake before streaming.
+
+    Attributes:
+        identity: who the vehicle is.
+        params: the parameters read (name -> value, REAL32 shown as written).
+        lockstep: the vehicle runs in lockstep (bundled ``SIM_LOCKSTEP`` = 1).
+        period_us: the control period requested for ATTITUDE/LOCAL_POSITION_NED [us].
+    """
+
+    identity: VehicleIdentity
+    params: dict[str, float] = field(default_factory=dict)
+    lockstep: bool = False
+    period_us: int = 4000

@@ -1,0 +1,764 @@
+"""The offboard control loop: vehicle state in, controller, setpoint out, every step recorded.
+
+:class:`Bridge` drives one flight on an open link whose handshake up to streaming is done
+(:class:`~ucfas_mav.autopilot.VehicleSetup`):
+
+1. **Preflight**: answers every state with an idle setpoint (zero thrust, zero torque /
+   rates) for ``preflight_s`` of vehicle time, then asks for the control mode (PX4
+   OFFBOARD needs the stream first; ArduPilot GUIDED / GUIDED_NOGPS) and arms, every
+   COMMAND_ACK checked, while the stream goes on.
+2. **Flight**: builds a :class:`~ucfas_mav.types.VehicleState` from ATTITUDE and
+   LOCAL_POSITION_NED (in lockstep the pair with the same ``time_boot_ms``, the state
+   time then being the exact multiple of the control period; in real time the newest
+   ATTITUDE with the newest LOCAL_POSITION_NED, waiting up to a third of a period for the
+   matching one when the vehicle sends them in pairs), samples the
+   :class:`~ucfas_mav.plan.FlightPlan` at the state's time, runs the controller and sends
+   the setpoint. A :class:`~ucfas_mav.types.StepRecord` per step goes to the recorder:
+   state age, compute time, state-received-to-setpoint-sent latency.
+3. **End**: after touchdown, idle setpoints and DISARM.
+
+Faults:
+
+* Lockstep: no state group ``repoll_s`` after a setpoint -> REQUEST_MESSAGE(ATTITUDE)
+  (re-sends the current state without advancing time), and the last setpoint is sent
+  again if the vehicle is still at the state it answered.
+* State older than ``stale_s`` -> hold-level fallback setpoints (phase FALLBACK,
+  dead-reckoned levelling, :class:`~ucfas_mav.setpoints.HoldLevel`) at the control rate;
+  state back within ``stale_abort_s`` -> rejoin the plan through a recovery transition;
+  else :class:`FlightAbortError` (clear message, exit code 3).
+* The vehicle leaves the control mode: from the offboard-loss failsafe hold (PX4
+  AUTO.LOITER) the bridge re-engages (up to ``reengage_limit`` times, rejoining through
+  a recovery transition); any other mode change is the pilot's decision: the bridge stops
+  streaming and ends with :class:`FlightAbortError`. Disarmed in flight: FlightAbortError.
+* ``watchdog()`` (the bundled vehicle's process) reporting an exit: FlightAbortError at once.
+* Ctrl-C (KeyboardInterrupt): with the bundled vehicle, command LAND and wait for it to
+  land and disarm (a second Ctrl-C stops waiting); with PX4 / ArduPilot stop streaming
+  and leave the vehicle to its offboard-loss failsafe (PX4: COM_OBL_RC_ACT after
+  COM_OF_LOSS_T; ArduPilot: level and hold after GUID_TIMEOUT). Exit code 130.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ucfas_mav.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup, px4_mode_name
+from ucfas_mav.link import MavLink, mavlink
+from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.params import VehicleParams
+from ucfas_mav.plan import FlightPlan, PlanOptions, recovery_transition
+from ucfas_mav.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
+from ucfas_mav.trajectories import Trajectory, Transition
+from ucfas_mav.types import (
+    ZERO3,
+    Command,
+    Controller,
+    ControlOutput,
+    FlightPhase,
+    Limit,
+    ReferenceSample,
+    StepRecord,
+    VehicleState,
+)
+
+EXIT_OK = 0
+EXIT_HANDSHAKE = 1
+EXIT_ABORTED = 3
+EXIT_INTERRUPTED = 130
+
+_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+_IDLE = ControlOutput(Command(0.0, ZERO3))
+_PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+
+
+class FlightAbortError(RuntimeError):
+    """The flight stopped before the plan's end (message says why); ``exit_code`` for the CLI."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_ABORTED) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass(frozen=True, slots=True)
+class BridgeConfig:
+    """Timing and fault-handling knobs of the loop.
+
+    Attributes:
+        rate_hz: control rate [Hz] (the ATTITUDE / LOCAL_POSITION_NED interval).
+        preflight_s: vehicle time streaming idle setpoints before the mode request [s].
+        repoll_s: lockstep: wall time without a state before REQUEST_MESSAGE [s].
+        stale_s: state age that starts the hold-level fallback [s] (None: 0.1 s in real
+            time, 0.6 s in lockstep, past the vehicle's 0.5 s lockstep timeout).
+        stale_abort_s: fallback time after which the flight is abandoned [s].
+        recovery_s: length of the transition that rejoins the plan [s].
+        reengage_limit: re-entries into the control mode after a failsafe hold.
+        guided_nogps: ArduPilot: GUIDED_NOGPS instead of GUIDED.
+        land_wait_s: after Ctrl-C with the bundled vehicle, wait this long for it to land [s].
+        plan: flight-plan options.
+        settle_s: settling time excluded from the tracking metrics [s].
+    """
+
+    rate_hz: float = 250.0
+    preflight_s: float = 1.2
+    repoll_s: float = 0.1
+    stale_s: float | None = None
+    stale_abort_s: float = 1.0
+    recovery_s: float = 3.0
+    reengage_limit: int = 3
+    guided_nogps: bool = False
+    land_wait_s: float = 30.0
+    plan: PlanOptions = field(default_factory=PlanOptions)
+    settle_s: float = DEFAULT_SETTLE_S
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
+            raise ValueError(f"control rate must be in [1, 2000] Hz, got {self.rate_hz}")
+
+    @property
+    def period_us(self) -> int:
+        """Control period [us], integer as SET_MESSAGE_INTERVAL carries it."""
+        return round(1e6 / self.rate_hz)
+
+
+@dataclass
+class FlightResult:
+    """What the flight did.
+
+    Attributes:
+        exit_code: 0 completed, 3 aborted, 130 interrupted.
+        message: one line for the user.
+        steps: control steps sent (all phases).
+        metrics: tracking metrics over the TRACK phase (None if it never started).
+        latency_s, compute_s: per-step state-received-to-setpoint-sent latency and
+            controller compute time [s] (flight phases, not preflight).
+        missed_periods: states the bridge received but never answered (a newer one
+            arrived first).
+        state_gaps: periods missing between consecutive states from the vehicle.
+        fallback_steps: steps flown in the hold-level fallback.
+        reengagements: re-entries into the control mode after a failsafe.
+        flight_time_s: vehicle time from arming to the end [s].
+    """
+
+    exit_code: int
+    message: str
+    steps: int
+    metrics: TrackingMetrics | None
+    latency_s: np.ndarray
+    compute_s: np.ndarray
+    missed_periods: int
+    state_gaps: int
+    fallback_steps: int
+    reengagements: int
+    flight_time_s: float
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def latency_percentile_ms(self, q: float) -> float:
+        """Percentile ``q`` (0-100) of the latency [ms] (nan without steps)."""
+        return float(np.percentile(self.latency_s, q) * 1e3) if self.latency_s.size else float("nan")
+
+
+class _TrackLog:
+    """Per-step series of the TRACK phase, for the end-of-flight metrics."""
+
+    __slots__ = ("pos", "ref", "sat", "t", "thrust", "torque", "yaw", "yaw_ref")
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.pos: list[tuple[float, float, float]] = []
+        self.ref: list[tuple[float, float, float]] = []
+        self.yaw: list[float] = []
+        self.yaw_ref: list[float] = []
+        self.sat: list[bool] = []
+        self.thrust: list[float] = []
+        self.torque: list[tuple[float, float, float]] = []
+
+    def add(self, state: VehicleState, ref: ReferenceSample, out: ControlOutput) -> None:
+        self.t.append(state.time_s)
+        self.pos.append(state.position_ned_m)
+        self.ref.append(ref.position_ned_m)
+        self.yaw.append(state.euler_rad[2])
+        self.yaw_ref.append(ref.yaw_rad)
+        self.sat.append(bool(out.limits & _SATURATION))
+        self.thrust.append(out.command.thrust_n)
+        self.torque.append(out.command.torque_frd_nm)
+
+    def metrics(self, settle_s: float) -> TrackingMetrics | None:
+        if len(self.t) < 2:
+            return None
+        return tracking_metrics(
+            self.t,
+            self.pos,
+            self.ref,
+            self.yaw,
+            self.yaw_ref,
+            saturated=self.sat,
+            thrust_n=self.thrust,
+            torque_frd_nm=self.torque,
+            settle_s=settle_s,
+        )
+
+
+_SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
+
+
+class Bridge:
+    """One flight of ``reference`` by ``controller`` over ``autopilot``'s link.
+
+    Args:
+        autopilot: identified vehicle, streams set, parameters read.
+        setup: what the handshake learnt (identity, lockstep, period).
+        controller: any :class:`~ucfas_mav.types.Controller` (UC-FAS by default in ``fly``).
+        params: the vehicle parameters the controller uses (mass, inertia, limits).
+        encoder: thrust-torque or rates-thrust setpoint encoder.
+        reference: the trajectory to fly (plan: takeoff, this, hold, land).
+        config: loop knobs.
+        record_step: called with every :class:`StepRecord` (the recorder's ``step``).
+        log: ``log(level, text)`` for the run log (recorder and console).
+        watchdog: returns a reason string when the vehicle is known dead (its process exited).
+    """
+
+    def __init__(
+        self,
+        autopilot: Autopilot,
+        setup: VehicleSetup,
+        controller: Controller,
+        params: VehicleParams,
+        encoder: SetpointEncoder,
+        reference: Trajectory,
+        config: BridgeConfig | None = None,
+        *,
+        record_step: Callable[[StepRecord], None] | None = None,
+        log: Callable[[str, str], None] | None = None,
+        watchdog: Callable[[], str | None] | None = None,
+    ) -> None:
+        self.ap = autopilot
+        self.link: MavLink = autopilot.link
+        self.setup = setup
+        self.controller = controller
+        self.params = params
+        self.encoder = encoder
+        self.reference = reference
+        self.config = config or BridgeConfig()
+        self._record = record_step
+        self._log = log or (lambda level, text: None)
+        self._watchdog = watchdog
+        self.lockstep = setup.lockstep
+        self.period_us = setup.period_us
+        self.period_s = setup.period_us * 1e-6
+        cfg = self.config
+        self.stale_s = cfg.stale_s if cfg.stale_s is not None else (0.6 if self.lockstep else 0.1)
+        self._ts = autopilot.target_system
+        self._tc = autopilot.target_component
+        # telemetry assembly
+        self._att: Any = None
+        self._lpn: Any = None
+        self._att_ns = 0
+        self._lpn_ns = 0
+        self._paired = self.lockstep
+        self._last_stepped_ms = -1
+        self._last_state: VehicleState | None = None
+        self._last_state_mono = time.monotonic()
+        self._last_send_mono = time.monotonic()
+        self._repolled = False
+        self._last_setpoint: Any = None
+        self._unanswered = 0
+        # flight state
+        self.phase = FlightPhase.PREFLIGHT
+        self.flying = False
+        self.plan: FlightPlan | None = None
+        self._t_arm: float | None = None
+        self._override: tuple[float, float, Transition] | None = None
+        self._fallback: HoldLevel | None = None
+        self._fallback_started = 0.0
+        self._next_fallback_send = 0.0
+        self._mode_ok_after = math.inf
+        self._mode_lost: str | None = None
+        self._disarmed_in_flight = False
+        self._plan_done = False
+        # statistics
+        self.steps = 0
+        self._flight_steps = 0
+        self._latency: list[float] = []
+        self._compute: list[float] = []
+        self._track = _TrackLog()
+        self.missed_periods = 0
+        self.state_gaps = 0
+        self.fallback_steps = 0
+        self.reengagements = 0
+        self._armed_at_start = False
+        self._prev_state_time_s: float | None = None
+        autopilot.on_heartbeat = self._on_heartbeat
+
+    # -- telemetry ---------------------------------------------------------------------
+
+    def _state_time_s(self, time_boot_ms: int) -> float:
+        if self.lockstep:
+            k = round(time_boot_ms * 1000 / self.period_us)
+            if abs(k * self.period_us - time_boot_ms * 1000) < 1000:
+                return k * self.period_us * 1e-6
+        return time_boot_ms * 1e-3
+
+    def _ingest(self, msgs: list[Any]) -> None:
+        ts, tc = self._ts, self._tc
+        for m in msgs:
+            mtype = m.get_type()
+            if mtype == "ATTITUDE":
+                if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
+                    continue
+                if (
+                    self._att is not None
+                    and self._att.time_boot_ms != self._last_stepped_ms
+                    and m.time_boot_ms != self._att.time_boot_ms
+                    and self.flying
+                ):
+                    self.missed_periods += 1  # a state we never answered
+                self._att = m
+                self._att_ns = m._host_rx_ns
+            elif mtype == "LOCAL_POSITION_NED":
+                if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
+                    continue
+                self._lpn = m
+                self._lpn_ns = m._host_rx_ns
+                if self._att is not None and m.time_boot_ms == self._att.time_boot_ms:
+                    self._paired = True
+
+    def _ready_state(self, now_ns: int) -> tuple[VehicleState, int] | None:
+        """The state to answer now (and its receive time), or None to keep waiting."""
+        att, lpn = self._att, self._lpn
+        if att is None or lpn is None:
+            return None
+        t_ms = att.time_boot_ms
+        if t_ms == self._last_stepped_ms:
+            return None
+        if lpn.time_boot_ms != t_ms:
+            if self.lockstep:
+                return None
+            # Real time: the matching LOCAL_POSITION_NED usually follows at once.
+            if self._paired and now_ns - self._att_ns < 0.33 * self.period_s * 1e9:
+                return None
+        rx_ns = max(self._att_ns, self._lpn_ns)
+        state = VehicleState(
+            self._state_time_s(t_ms),
+            (lpn.x, lpn.y, lpn.z),
+            (lpn.vx, lpn.vy, lpn.vz),
+            (att.roll, att.pitch, att.yaw),
+            (att.rollspeed, att.pitchspeed, att.yawspeed),
+        )
+        return state, rx_ns
+
+    # -- heartbeat / mode monitoring ------------------------------------------------------
+
+    def _on_heartbeat(self, st: Any) -> None:
+        if not self.flying or self._plan_done:
+            return
+        if time.monotonic() < self._mode_ok_after:
+            return
+        if not st.armed:
+            self._disarmed_in_flight = True
+        elif not self.ap.in_control_mode():
+            self._mode_lost = self.ap.mode_name()
+
+    # -- one control step -----------------------------------------------------------------
+
+    def _reference(self, t_vehicle_s: float) -> tuple[FlightPhase, ReferenceSample]:
+        assert self.plan is not None and self._t_arm is not None
+        tau = t_vehicle_s - self._t_arm
+        phase, ref = self.plan.sample(tau, self._t_arm)
+        ov = self._override
+        if ov is not None:
+            if tau < ov[1]:
+                s = ov[2].sample(tau - ov[0])
+                ref = ReferenceSample(
+                    t_vehicle_s,
+                    s.position_ned_m,
+                    s.velocity_ned_mps,
+                    s.acceleration_ned_mps2,
+                    s.jerk_ned_mps3,
+                    s.snap_ned_mps4,
+                    s.yaw_rad,
+                    s.yaw_rate_radps,
+                    s.yaw_accel_radps2,
+                )
+            else:
+                self._override = None
+        if tau >= self.plan.duration_s:
+            self._plan_done = True
+        return phase, ref
+
+    def _step(self, state: VehicleState, rx_ns: int) -> None:
+        t0_ns = time.time_ns()
+        t0 = time.perf_counter()
+        if self.flying:
+            if self._t_arm is None:
+                self._start_plan(state)
+            phase, ref = self._reference(state.time_s)
+            if self._plan_done:
+                phase, out = FlightPhase.LAND, _IDLE
+            else:
+                out = self.controller.compute(state, ref)
+        else:
+            phase = FlightPhase.PREFLIGHT
+            ref = ReferenceSample(state.time_s, state.position_ned_m, yaw_rad=state.euler_rad[2])
+            out = _IDLE
+        t1 = time.perf_counter()
+        if out is _IDLE and isinstance(self.encoder, RatesThrustEncoder):
+            idle_state = VehicleState(
+                state.time_s, state.position_ned_m, state.velocity_ned_mps, state.euler_rad, ZERO3
+            )
+            msg = self.encoder.encode(
+                self.link.mav, self._ts, self._tc, round(state.time_s * 1e6), idle_state, out.command
+            )
+        else:
+            msg = self.encoder.encode(
+                self.link.mav, self._ts, self._tc, round(state.time_s * 1e6), state, out.command
+            )
+        sent_ns = self.link.send(msg)
+        self._last_setpoint = msg
+        self._last_send_mono = time.monotonic()
+        self._repolled = False
+        self.phase = phase
+        rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
+        self.steps += 1
+        if self.flying:
+            self._flight_steps += 1
+            self._latency.append((sent_ns - rx_ns) * 1e-9)
+            self._compute.append(t1 - t0)
+            if phase is FlightPhase.TRACK and self._override is None:
+                self._track.add(state, ref, out)
+        if self._record is not None:
+            self._record(rec)
+
+    def _start_plan(self, state: VehicleState) -> None:
+        self._t_arm = state.time_s
+        # On the ground when armed by us: land where we took off; already armed (in the
+        # air): the local origin's altitude, where PX4 and ArduPilot put home.
+        ground = 0.0 if self._armed_at_start else state.position_ned_m[2]
+        self.plan = FlightPlan(
+            self.reference,
+            state.position_ned_m,
+            state.euler_rad[2],
+            ground_down_m=ground,
+            options=self.config.plan,
+        )
+        self.controller.reset()
+        self._log(
+            "info",
+            f"takeoff from ({state.position_ned_m[0]:.2f}, {state.position_ned_m[1]:.2f}, "
+            f"{state.position_ned_m[2]:.2f}) m NED; plan {self.plan.duration_s:.1f} s "
+            f"(track {self.plan.track_start_s:.1f}-{self.plan.track_end_s:.1f} s)",
+        )
+
+    def _fallback_step(self, now: float) -> None:
+        """One hold-level setpoint while the state is stale."""
+        if self._fallback is None:
+            last = self._last_state
+            p = self.params
+            fb = HoldLevel(
+                p.mass_kg, p.gravity_mps2, p.inertia_kgm2, p.thrust_max_n, p.torque_max_nm, self.period_s
+            )
+            fb.start(last if last is not None else VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
+            self._fallback = fb
+            self._fallback_started = now
+            self._next_fallback_send = now
+            self._log(
+                "warning",
+                f"vehicle state stale for {now - self._last_state_mono:.2f} s: hold-level fallback setpoints",
+            )
+        if now < self._next_fallback_send:
+            return
+        self._next_fallback_send += self.period_s
+        if self._next_fallback_send < now:
+            self._next_fallback_send = now + self.period_s
+        t0_ns = time.time_ns()
+        pseudo, cmd = self._fallback.step()
+        out = ControlOutput(cmd, Limit.NONE)
+        msg = self.encoder.encode(self.link.mav, self._ts, self._tc, round(pseudo.time_s * 1e6), pseudo, cmd)
+        sent_ns = self.link.send(msg)
+        self._last_setpoint = msg
+        self.fallback_steps += 1
+        ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
+        rec = StepRecord(
+            self.steps,
+            FlightPhase.FALLBACK,
+            pseudo,
+            ref,
+            out,
+            t0_ns,
+            sent_ns,
+            0.0,
+            now - self._last_state_mono,
+        )
+        self.steps += 1
+        self.phase = FlightPhase.FALLBACK
+        if self._record is not None:
+            self._record(rec)
+
+    # -- the service routine (runs on every received batch) ------------------------------
+
+    def service(self, msgs: list[Any]) -> None:
+        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch."""
+        if msgs:
+            self._ingest(msgs)
+        now_ns = time.time_ns()
+        ready = self._ready_state(now_ns)
+        now = time.monotonic()
+        if ready is not None:
+            state, rx_ns = ready
+            self._last_stepped_ms = self._att.time_boot_ms
+            if self._prev_state_time_s is not None and self.flying:
+                gap = round((state.time_s - self._prev_state_time_s) / self.period_s) - 1
+                if gap > 0:
+                    self.state_gaps += gap
+            self._prev_state_time_s = state.time_s
+            if not state.is_finite():
+                self._log("warning", f"non-finite vehicle state at t = {state.time_s:.3f} s ignored")
+                return
+            last = self._last_state
+            if last is None or state.time_s != last.time_s:  # a re-delivered state is not fresh
+                if self._fallback is not None:
+                    self._recover_from_stale(state, now)
+                self._last_state = state
+                self._last_state_mono = now
+            elif self._fallback is not None:
+                return
+            self._step(state, rx_ns)
+            return
+        age = now - self._last_state_mono
+        if (
+            self.lockstep
+            and age > self.config.repoll_s
+            and now - self._last_send_mono > self.config.repoll_s
+            and not self._repolled
+        ):
+            self._repoll()
+        if age > self.config.repoll_s and self._watchdog is not None:
+            reason = self._watchdog()
+            if reason:
+                raise FlightAbortError(reason)
+        if self.flying and age > self.stale_s:
+            if age > self.stale_s + self.config.stale_abort_s:
+                limit = self.stale_s + self.config.stale_abort_s
+                raise FlightAbortError(
+                    f"no vehicle state for {age:.1f} s (limit {limit:.1f} s): link lost; flight abandoned"
+                )
+            self._fallback_step(now)
+
+    def _repoll(self) -> None:
+        """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
+        self._repolled = True
+        self._last_send_mono = time.monotonic()
+        self.ap.request_message(_ATTITUDE)
+        self._att = None  # the answer re-delivers the pair
+        if self._last_setpoint is not None:
+            # If the vehicle still sits at the state we answered, it will send that state
+            # again: forget that we answered it so the step is recomputed and re-sent.
+            self._last_stepped_ms = -1
+
+    def _recover_from_stale(self, state: VehicleState, now: float) -> None:
+        self._log("info", f"vehicle state back after {now - self._last_state_mono:.2f} s; rejoining the plan")
+        self._fallback = None
+        self._rejoin(state)
+
+    def _rejoin(self, state: VehicleState) -> None:
+        if self.plan is None or self._t_arm is None or self._plan_done:
+            return
+        tau = state.time_s - self._t_arm
+        end = tau + self.config.recovery_s
+        _, target = self.plan.sample(end)
+        trans = recovery_transition(
+            state.position_ned_m, state.velocity_ned_mps, state.euler_rad[2], target, self.config.recovery_s
+        )
+        self._override = (tau, end, trans)
+        self.controller.reset()
+
+    # -- the flight -------------------------------------------------------------------
+
+    def _pump(self, timeout_s: float) -> None:
+        self.service(self.ap.pump(timeout_s))
+
+    def _timeout(self) -> float:
+        if self._fallback is not None:
+            return max(0.0, min(self._next_fallback_send - time.monotonic(), self.period_s))
+        if (
+            not self.lockstep
+            and self._paired
+            and self._att is not None
+            and self._att.time_boot_ms != self._last_stepped_ms
+        ):
+            return max(0.0, 0.33 * self.period_s - (time.time_ns() - self._att_ns) * 1e-9)
+        return 0.02
+
+    def run(self) -> FlightResult:
+        """Fly the plan; never raises for flight faults (they are in the result)."""
+        try:
+            self._preflight()
+            self._fly()
+            code, message = EXIT_OK, "flight complete: landed and disarmed"
+        except FlightAbortError as exc:
+            code, message = exc.exit_code, str(exc)
+            self._log("error", message)
+        except HandshakeError as exc:
+            code, message = EXIT_HANDSHAKE, str(exc)
+            self._log("error", message)
+            if self.flying:
+                code = EXIT_ABORTED
+        except KeyboardInterrupt:
+            code, message = EXIT_INTERRUPTED, self._interrupted()
+        return self._result(code, message)
+
+    def _preflight(self) -> None:
+        ap = self.ap
+        self._armed_at_start = ap.status.armed
+        self._log(
+            "info",
+            f"streaming setpoints ({'lockstep' if self.lockstep else 'real time'}, "
+            f"{1e6 / self.period_us:g} Hz)",
+        )
+        ap.request_message(_ATTITUDE)
+        self._last_send_mono = time.monotonic()
+        start = time.monotonic()
+        first_t: list[float] = []
+
+        def streamed() -> bool:
+            if self._last_state is None:
+                return False
+            if not first_t:
+                first_t.append(self._last_state.time_s)
+            return self._last_state.time_s - first_t[0] >= self.config.preflight_s
+
+        while not streamed():
+            self._pump(0.02)
+            if time.monotonic() - start > 10.0 + self.config.preflight_s:
+                raise HandshakeError("the vehicle sends no ATTITUDE / LOCAL_POSITION_NED stream")
+        ident = self.setup.identity
+        res = ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+        self._log(
+            "info",
+            f"{ap.mode_name() if ident.flavor is Flavor.ARDUPILOT else 'OFFBOARD'} accepted "
+            f"(attempts {res.attempts})",
+        )
+        ap.arm(idle=self.service)
+        self._log("info", "armed")
+        self.flying = True
+        self._mode_ok_after = time.monotonic() + 0.5
+
+    def _fly(self) -> None:
+        while not self._plan_done:
+            self._pump(self._timeout())
+            if self._disarmed_in_flight:
+                raise FlightAbortError(
+                    "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
+                )
+            if self._mode_lost is not None:
+                self._handle_mode_lost()
+        self._finish()
+
+    def _handle_mode_lost(self) -> None:
+        mode = self._mode_lost
+        self._mode_lost = None
+        ident = self.setup.identity
+        failsafe_hold = ident.flavor is Flavor.PX4 and self.ap.status.custom_mode == _PX4_AUTO_LOITER
+        if not failsafe_hold:
+            raise FlightAbortError(
+                f"the vehicle left {'OFFBOARD' if ident.flavor is Flavor.PX4 else 'GUIDED'} "
+                f"for {mode}: control handed back to the vehicle, bridge stopped"
+            )
+        if self.reengagements >= self.config.reengage_limit:
+            raise FlightAbortError(
+                f"the vehicle fell back to {mode} {self.reengagements + 1} times (setpoints lost); giving up"
+            )
+        self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging OFFBOARD")
+        self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+        self.reengagements += 1
+        self._mode_ok_after = time.monotonic() + 0.5
+        if self._last_state is not None:
+            self._rejoin(self._last_state)
+        self._log("info", "OFFBOARD re-engaged; rejoining the plan")
+
+    def _finish(self) -> None:
+        """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
+        self._log("info", "touchdown: disarming")
+        res = self.ap.disarm(idle=self.service, require_accepted=False)
+        if not res.accepted:
+            s = self._last_state
+            on_ground = (
+                s is not None
+                and self.plan is not None
+                and abs(s.position_ned_m[2] - self.plan.ground_down_m) < 0.15
+                and math.hypot(*s.velocity_ned_mps) < 0.3
+            )
+            if not on_ground:
+                raise FlightAbortError(
+                    "the vehicle refused to disarm and does not appear to be on the ground"
+                )
+            self._log("warning", "disarm refused on the ground: forcing")
+            self.ap.disarm(force=True, idle=self.service)
+
+    def _interrupted(self) -> str:
+        ident = self.setup.identity
+        if not self.flying:
+            return "interrupted before takeoff: stopped streaming (vehicle still disarmed)"
+        if ident.bundled:
+            self._log("warning", "interrupted: commanding LAND")
+            try:
+                res = self.ap.land()
+                if res.accepted and self.config.land_wait_s > 0:
+                    print("interrupted: landing (Ctrl-C again to stop waiting)...", flush=True)
+                    deadline = time.monotonic() + self.config.land_wait_s
+                    while time.monotonic() < deadline and self.ap.status.armed:
+                        self.ap.pump(0.1)
+                msg = (
+                    "interrupted: LAND commanded"
+                    + (" and landed" if not self.ap.status.armed else "")
+                    + f" ({'accepted' if res.accepted else 'refused'})"
+                )
+            except (KeyboardInterrupt, HandshakeError):
+                msg = "interrupted: LAND commanded; stopped waiting"
+        elif ident.flavor is Flavor.PX4:
+            msg = (
+                "interrupted: stopped streaming setpoints; PX4 applies its offboard-loss failsafe "
+                "(COM_OBL_RC_ACT) after COM_OF_LOSS_T"
+            )
+        else:
+            msg = "interrupted: stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
+        self._log("warning", msg)
+        return msg
+
+    def _result(self, code: int, message: str) -> FlightResult:
+        metrics = self._track.metrics(self.config.settle_s)
+        flight_time = 0.0
+        if self._t_arm is not None and self._last_state is not None:
+            flight_time = self._last_state.time_s - self._t_arm
+        c = self.link.counters
+        enc = self.encoder.counters
+        return FlightResult(
+            exit_code=code,
+            message=message,
+            steps=self.steps,
+            metrics=metrics,
+            latency_s=np.asarray(self._latency),
+            compute_s=np.asarray(self._compute),
+            missed_periods=self.missed_periods,
+            state_gaps=self.state_gaps,
+            fallback_steps=self.fallback_steps,
+            reengagements=self.reengagements,
+            flight_time_s=flight_time,
+            counters={
+                "rx_frames": c.rx_frames,
+                "tx_frames": c.tx_frames,
+                "rx_bad": c.rx_bad,
+                "rx_bad_signature": c.rx_bad_signature,
+                "setpoints_clamped": enc.clamped,
+                "setpoints_nonfinite": enc.nonfinite,
+            },
+        )
+
+
+def mode_text(custom_mode: int) -> str:
+    """PX4 mode name of a HEARTBEAT custom_mode (re-exported for messages and tests)."""
+    return px4_mode_name(custom_mode)

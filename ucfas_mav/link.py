@@ -1,0 +1,256 @@
+"""A MAVLink 2 link over any pymavlink connection string, with every frame tapped.
+
+:class:`MavLink` wraps :func:`pymavlink.mavutil.mavlink_connection` (``udpin:``,
+``udpout:``, ``udp:``, ``tcp:``, ``tcpin:``, serial devices) and adds what the bridge
+needs on top of it:
+
+* MAVLink 2 framing (``MAVLINK20=1`` is set before mavutil is imported);
+* its own HEARTBEAT as ``MAV_TYPE_ONBOARD_CONTROLLER`` at 1 Hz, sent from :meth:`recv`
+  and :meth:`send` whenever it is due (no thread);
+* a tap called with ``(direction, raw_frame_bytes, host_time_ns, msg)`` for every frame
+  sent or received, byte-exact (``msg.get_msgbuf()``), with the host wall time in ns
+  since the epoch: that is what the recorder logs;
+* blocking reads with a timeout (``select`` on the socket, never a busy loop), draining
+  every datagram already queued so the caller always sees the newest telemetry;
+* optional MAVLink 2 signing from a key file (32 raw bytes or 64 hex characters).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # must precede the first import of pymavlink.mavutil
+
+import contextlib
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+from ucfas_mav.recorder import Direction
+
+mavlink = mavutil.mavlink
+
+#: MAV_COMP_ID_ONBOARD_COMPUTER: the component id the bridge speaks as.
+DEFAULT_COMPONENT = 191
+HEARTBEAT_PERIOD_S = 1.0
+_READ_CHUNK = 65536
+_BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
+
+TapFn = Callable[[Direction, bytes, int, Any], None]
+
+
+class LinkError(RuntimeError):
+    """The connection could not be opened, or a signing key file is unusable."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """Read a MAVLink 2 signing key: a file of exactly 32 raw bytes or 64 hex characters.
+
+    Raises:
+        LinkError: missing file, or contents that are neither form.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise LinkError(f"cannot read signing key {path}: {exc.strerror or exc}") from exc
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise LinkError(f"signing key {path}: expected 32 raw bytes or 64 hex characters, got {len(data)} bytes")
+
+
+@dataclass(slots=True)
+class LinkCounters:
+    """What the link saw, for the run summary.
+
+    Attributes:
+        rx_frames, tx_frames: MAVLink frames received and sent.
+        rx_bad: bytes/frames the parser rejected (bad CRC, bad signature, garbage).
+        rx_bad_signature: of those, frames refused by signing.
+    """
+
+    rx_frames: int = 0
+    tx_frames: int = 0
+    rx_bad: int = 0
+    rx_bad_signature: int = 0
+
+
+class MavLink:
+    """A MAVLink 2 connection whose every frame goes to a tap.
+
+    Args:
+        url: pymavlink connection string, e.g. ``udpin:0.0.0.0:14540`` (PX4 SITL),
+            ``tcp:127.0.0.1:5760`` or ``udpin:0.0.0.0:14550`` (ArduPilot).
+        source_system, source_component: the ids the bridge sends as.
+        signing_key: 32-byte MAVLink 2 signing key, or None for no signing. With a key,
+            outgoing frames are signed and incoming unsigned or wrongly signed frames
+            are dropped (counted in ``counters.rx_bad_signature``).
+        tap: called as ``tap(direction, raw, host_time_ns, msg)`` for every frame.
+        heartbeat: send our own HEARTBEAT at 1 Hz.
+
+    Raises:
+        LinkError: the connection string is malformed or the socket cannot be opened.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = 1,
+        source_component: int = DEFAULT_COMPONENT,
+        signing_key: bytes | None = None,
+        tap: TapFn | None = None,
+        heartbeat: bool = True,
+    ) -> None:
+        self.url = url
+        try:
+            self._conn = mavutil.mavlink_connection(
+                url,
+                source_system=source_system,
+                source_component=source_component,
+                autoreconnect=False,
+                robust_parsing=True,
+            )
+        except (OSError, ValueError, IndexError) as exc:
+            raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from exc
+        if getattr(self._conn, "port", None) is None and not hasattr(self._conn, "fd"):
+            raise LinkError(f"unsupported MAVLink connection {url!r}")
+        self.mav = self._conn.mav
+        self.mav.robust_parsing = True
+        self.tap = tap
+        self.counters = LinkCounters()
+        self._heartbeat = heartbeat
+        self._next_heartbeat = 0.0
+        self._closed = False
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise LinkError("a MAVLink 2 signing key must be 32 bytes")
+            # Only RADIO_STATUS (injected by radios, which cannot sign) passes unsigned.
+            self._conn.setup_signing(
+                signing_key,
+                sign_outgoing=True,
+                allow_unsigned_callback=lambda _mav, msgid: msgid == mavlink.MAVLINK_MSG_ID_RADIO_STATUS,
+            )
+        self.signing = signing_key is not None
+
+    # -- properties ---------------------------------------------------------------
+
+    @property
+    def local_port(self) -> int | None:
+        """The local UDP/TCP port (useful with ``udpin:127.0.0.1:0``)."""
+        port = getattr(self._conn, "port", None)
+        try:
+            return int(port.getsockname()[1])  # type: ignore[union-attr]
+        except (AttributeError, OSError, TypeError, IndexError):
+            return None
+
+    def fileno(self) -> int:
+        """The file descriptor select() waits on."""
+        port = getattr(self._conn, "port", None)
+        if port is not None and hasattr(port, "fileno"):
+            return port.fileno()
+        return int(self._conn.fd)
+
+    # -- sending ------------------------------------------------------------------
+
+    def send(self, msg: Any) -> int:
+        """Encode and send one message; tap it; return the host send time [ns since epoch]."""
+        self.mav.send(msg)
+        t_ns = time.time_ns()
+        self.counters.tx_frames += 1
+        if self.tap is not None:
+            self.tap(Direction.TX, bytes(msg.get_msgbuf()), t_ns, msg)
+        if self._heartbeat and time.monotonic() >= self._next_heartbeat:
+            self._send_heartbeat()
+        return t_ns
+
+    def _send_heartbeat(self) -> None:
+        self._next_heartbeat = time.monotonic() + HEARTBEAT_PERIOD_S
+        hb = self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink.MAV_STATE_ACTIVE,
+        )
+        self.mav.send(hb)
+        self.counters.tx_frames += 1
+        if self.tap is not None:
+            self.tap(Direction.TX, bytes(hb.get_msgbuf()), time.time_ns(), hb)
+
+    def heartbeat_now(self) -> None:
+        """Send a HEARTBEAT immediately (also makes a ``udpin`` peer learn nothing new:
+        an ``udpin`` link can only answer once the vehicle has written to it)."""
+        self._send_heartbeat()
+
+    # -- receiving ----------------------------------------------------------------
+
+    def recv(self, timeout_s: float) -> list[Any]:
+        """Wait up to ``timeout_s`` for data, then return every message already queued.
+
+        Blocks in ``select`` (no busy-waiting). Returns ``[]`` on timeout. Frames the
+        parser rejects (bad CRC, bad signature) are counted and not returned.
+        """
+        if self._heartbeat and time.monotonic() >= self._next_heartbeat:
+            self._send_heartbeat()
+        fd = self.fileno()
+        if timeout_s > 0:
+            ready, _, _ = select.select((fd,), (), (), timeout_s)
+            if not ready:
+                return []
+        out: list[Any] = []
+        conn = self._conn
+        parse = self.mav.parse_buffer
+        while True:
+            try:
+                data = conn.recv(_READ_CHUNK)
+            except ConnectionError:
+                data = b""
+            if not data:
+                break
+            t_ns = time.time_ns()
+            msgs = parse(data)
+            if msgs:
+                self._accept(msgs, t_ns, out)
+            ready, _, _ = select.select((fd,), (), (), 0.0)
+            if not ready:
+                break
+        return out
+
+    def _accept(self, msgs: list[Any], t_ns: int, out: list[Any]) -> None:
+        tap = self.tap
+        for m in msgs:
+            if m.get_msgId() == _BAD_DATA:  # bad CRC, bad signature, garbage
+                self.counters.rx_bad += 1
+                reason = str(getattr(m, "reason", ""))
+                if "signature" in reason.lower():
+                    self.counters.rx_bad_signature += 1
+                continue
+            self.counters.rx_frames += 1
+            m._host_rx_ns = t_ns
+            if tap is not None:
+                tap(Direction.RX, bytes(m.get_msgbuf()), t_ns, m)
+            out.append(m)
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._conn.close()
+
+    def __enter__(self) -> MavLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
