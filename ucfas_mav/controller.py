@@ -430,10 +430,10 @@ class UCFASController:
         rjx, rjy, rjz = reference.jerk_ned_mps3
         rsx, rsy, rsz = reference.snap_ned_mps4
         ryaw, ryawd, ryawdd = reference.yaw_rad, reference.yaw_rate_radps, reference.yaw_accel_radps2
-        if not _isfinite(t + px + py + pz + vx + vy + vz + phi + th + psi + p + q + r):
-            return self._fallback(state, Limit.GUARD_NONFINITE)
+        # One sum: NaN or +-inf anywhere makes it non-finite (so does overflow of ~1e308 values).
         if not _isfinite(
-            rx + ry + rz + rvx + rvy + rvz + rax + ray + raz + rjx + rjy + rjz + rsx + rsy + rsz
+            t + px + py + pz + vx + vy + vz + phi + th + psi + p + q + r
+            + rx + ry + rz + rvx + rvy + rvz + rax + ray + raz + rjx + rjy + rjz + rsx + rsy + rsz
             + ryaw + ryawd + ryawdd + reference.time_s
         ):
             return self._fallback(state, Limit.GUARD_NONFINITE)
