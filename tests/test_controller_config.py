@@ -67,6 +67,7 @@ def test_json_round_trip_is_bit_identical(make) -> None:
     assert b.to_config() == a.to_config()
     assert json.dumps(b.to_config()) == text
     assert b.name == a.name and b.kinematics == a.kinematics
+    assert repr(b) == repr(a) and "UCFASController(" in repr(a)
     for st, ref in _cases(300, 4):
         oa, ob = a.compute(st, ref), b.compute(st, ref)
         assert oa.command == ob.command  # exact float equality

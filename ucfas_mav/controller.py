@@ -352,6 +352,12 @@ class UCFASController:
             self._qz, self.u0_floor_mps2, lim, self._printed,
         )
 
+    def __repr__(self) -> str:
+        return (
+            f"UCFASController(mass_kg={self.params.mass_kg!r}, gains={self.gains!r}, "
+            f"kinematics={self.kinematics!r}, integral={self.integral!r})"
+        )
+
     # --- types.Controller ----------------------------------------------------------------
 
     def reset(self) -> None:
