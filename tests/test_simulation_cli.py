@@ -130,6 +130,24 @@ def test_integral_action_removes_the_mismatch_error(tmp_path: Path) -> None:
     assert with_i["position_rms_m"] < 1e-3
 
 
+def test_record_writes_an_mcap_log_the_log_tools_read(tmp_path: Path) -> None:
+    from ucfas_mav.logfile import open_log
+
+    log = tmp_path / "run.mcap"
+    proc = simulate("--json", "--no-plots", "--duration", "2", "--record", str(log), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["record"] == str(log) and data["record_dropped"] == 0
+    lf = open_log(log)
+    steps = list(lf.iter_steps())
+    assert len(steps) == data["steps"] == 500
+    assert steps[0].state.time_s == 0.0 and steps[-1].state.time_s == pytest.approx(1.996)
+    assert (steps[1].setpoint_sent_ns - steps[0].setpoint_sent_ns) == 4_000_000  # simulated clock
+    assert type(steps[-1].output.diagnostics).__name__ == "UCFASDiagnostics"
+    again = simulate("--no-plots", "--duration", "2", "--record", str(log), cwd=tmp_path)
+    assert_user_error(again, 2, "cannot record to")
+
+
 def test_divergence_exits_1_with_the_result(tmp_path: Path) -> None:
     proc = simulate("--json", "--no-plots", "--rate", "5", "--duration", "10", cwd=tmp_path)
     assert proc.returncode == 1

@@ -351,6 +351,18 @@ def test_diagnostics_numeric_fields_become_arrays() -> None:
     assert run(PDController(PARAMS), duration_s=0.04).diagnostics == {}
 
 
+def test_on_step_sees_what_the_controller_saw() -> None:
+    calls: list[tuple] = []
+    sc = Scenario(position_noise_std_m=0.01, seed=2)
+    ctl = PDController(PARAMS)
+    r = run(ctl, duration_s=0.2, scenario=sc, on_step=lambda *a: calls.append(a))
+    assert [c[0] for c in calls] == list(range(r.steps)) == list(range(50))
+    assert [c[1] for c in calls] == ctl.seen  # the noisy state, as the controller got it
+    assert all(c[2].time_s == c[1].time_s for c in calls)
+    np.testing.assert_array_equal([c[3].command.thrust_n for c in calls], r.thrust_n)
+    assert all(c[4] >= 0.0 for c in calls)
+
+
 def test_metrics_come_from_the_shared_definition() -> None:
     sc = Scenario(start="rest", initial_position_error_ned_m=(0.3, 0.0, 0.0))
     r = run(PDController(PARAMS), duration_s=4.0, scenario=sc)

@@ -23,8 +23,9 @@ from __future__ import annotations
 import math
 import operator
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from time import perf_counter
 from typing import Literal
 
 import numpy as np
@@ -34,12 +35,14 @@ from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx, 
 from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.params import VehicleParams
 from ucfas_mav.trajectories import Trajectory
-from ucfas_mav.types import ZERO3, Controller, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.types import ZERO3, Controller, ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
 
 _SATURATION_BITS = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 )
 _TORQUE_BITS = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
+#: ``on_step(step, state_seen, reference, output, compute_s)`` (see :func:`simulate`).
+StepTap = Callable[[int, VehicleState, ReferenceSample, ControlOutput, float], None]
 #: Longest run simulate() accepts (every step is kept in memory): 11 h at 250 Hz.
 MAX_STEPS = 10_000_000
 
@@ -318,6 +321,7 @@ def simulate(
     physics_substeps: int = 1,
     scenario: Scenario | None = None,
     max_position_error_m: float = 50.0,
+    on_step: StepTap | None = None,
 ) -> SimulationResult:
     """Fly ``trajectory`` with ``controller`` on the simulated vehicle ``params``.
 
@@ -331,6 +335,8 @@ def simulate(
         physics_substeps: RK4 steps of the plant per control period (>= 1).
         scenario: disturbances and mismatches (default: none, the paper's ideal set-up).
         max_position_error_m: position error beyond which the run is declared diverged [m].
+        on_step: called after every control step with (step index, the state the controller
+            saw, the reference sample, its output, compute time [s]): e.g. to record the run.
     """
     scenario = scenario or Scenario()
     if not isinstance(controller, Controller):
@@ -457,7 +463,12 @@ def simulate(
             )
         else:
             seen = VehicleState(t, pos, vel, euler, rates)
-        out = controller.compute(seen, ref)
+        if on_step is None:
+            out = controller.compute(seen, ref)
+        else:
+            c0 = perf_counter()
+            out = controller.compute(seen, ref)
+            on_step(k, seen, ref, out, perf_counter() - c0)
         cmd = out.command
         thrust = cmd.thrust_n
         tx, ty, tz = cmd.torque_frd_nm

@@ -136,6 +136,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         metavar="DIR",
         help="directory for the figures (default: logs/sim)",
     )
+    p.add_argument(
+        "--record",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="FILE.mcap",
+        help="also record the run to MCAP (/ucfas/step per control step, as ucfas-mav fly does; "
+        "log time = start + simulated time); default file logs/YYYYmmdd-HHMMSS_simulate.mcap",
+    )
     p.add_argument("--no-plots", action="store_true", help="do not draw figures")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     p.set_defaults(func=run)
@@ -238,6 +247,7 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
         except ValueError as exc:
             raise _UserError(f"--integral: {exc}") from None
     controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics, integral=integral)
+    recorder = _open_recorder(args, trajectory, scenario, params, controller)
     wall0 = time.perf_counter()
     try:
         result = simulate(
@@ -248,9 +258,12 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
             rate_hz=args.rate,
             physics_substeps=args.substeps,
             scenario=scenario,
+            on_step=None if recorder is None else _step_recorder(recorder),
         )
     except ValueError as exc:  # e.g. a reference that needs free fall at its start
         raise _UserError(str(exc)) from None
+    finally:
+        record_summary = recorder.close() if recorder is not None else None
     wall = time.perf_counter() - wall0
     figures: dict[str, str] = {}
     if result.steps == 0:
@@ -275,12 +288,75 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
         "divergence_reason": result.divergence_reason,
         "divergence_time_s": result.divergence_time_s,
         "figures": figures,
+        "record": str(recorder.path) if recorder is not None else None,
+        "record_dropped": record_summary.dropped if record_summary is not None else None,
         "trajectory_spec": trajectory.describe(),
         "scenario": scenario.to_dict(),
         "vehicle": params.to_dict(),
         "controller": controller.to_config(),
     }
     return summary, result.divergence
+
+
+def _open_recorder(
+    args: argparse.Namespace, trajectory: Any, scenario: Any, params: Any, controller: Any
+) -> Any:
+    """The Recorder for ``--record`` (None without it)."""
+    if args.record is None:
+        return None
+    from ucfas_mav.recorder import Recorder, RecorderError, RunMetadata, default_log_path
+
+    path = Path(args.record) if args.record else default_log_path("logs", "simulate")
+    meta = RunMetadata(
+        vehicle="simulate",
+        side="bridge",
+        connection="in-process",
+        autopilot="none (in-process rigid body)",
+        output_mode="thrust-torque",
+        rate_hz=args.rate,
+        trajectory={"name": args.trajectory, **trajectory.describe()},
+        seed=scenario.seed,
+        controller_class=f"{type(controller).__module__}:{type(controller).__qualname__}",
+        controller_config=controller.to_config(),
+        vehicle_params=params.to_dict(),
+        extra={
+            "scenario": json.dumps(_json_safe(scenario.to_dict())),
+            "physics_substeps": str(args.substeps),
+        },
+    )
+    try:
+        return Recorder(path, meta)
+    except (RecorderError, OSError) as exc:
+        raise _UserError(f"cannot record to {path}: {exc}") from None
+
+
+def _step_recorder(recorder: Any) -> Any:
+    """An ``on_step`` tap turning each control step into a StepRecord.
+
+    Log clock = wall time at the start + simulated time; the setpoint is "sent" at the
+    state's instant (no latency in process); ``compute_s`` is the measured wall time.
+    """
+    from ucfas_mav.types import FlightPhase, StepRecord
+
+    t0_ns = time.time_ns()
+
+    def tap(k: int, state: Any, reference: Any, output: Any, compute_s: float) -> None:
+        received = t0_ns + round(state.time_s * 1e9)
+        recorder.step(
+            StepRecord(
+                step=k,
+                phase=FlightPhase.TRACK,
+                state=state,
+                reference=reference,
+                output=output,
+                state_received_ns=received,
+                setpoint_sent_ns=received,  # the plant applies it at the same simulated instant
+                compute_s=compute_s,
+                state_age_s=0.0,
+            )
+        )
+
+    return tap
 
 
 def _figures(result: Any, out: Path, name: str, settle_s: float) -> dict[str, str]:
