@@ -214,3 +214,41 @@ def test_integral_action_design_and_validation() -> None:
         IntegralAction.augment(UCFASGains.paper(), 1.0)
     with pytest.raises(GainDesignError, match="needs 5 poles"):
         IntegralAction.from_poles(z=[-1, -2, -3], yaw=[-1, -2, -3], x=[-1, -2])
+
+
+def test_integral_removes_the_steady_error_of_a_constant_force() -> None:
+    """A constant horizontal force (wind) of (0.3, -0.2, 0) N NED: plain UC-FAS settles off by
+    a2 d / a0 per axis (d = F/m; the model-predicted x'' is -d at rest). With integral action,
+    and a vertical component added, the error goes away."""
+    results = {}
+    for name, integral, force in (
+        ("plain", None, (0.3, -0.2, 0.0)),
+        ("integral", IntegralAction(), (0.3, -0.2, 0.1)),
+    ):
+        ctrl = UCFASController(P, integral=integral)
+        rb = RigidBody(
+            P.mass_kg,
+            P.inertia_kgm2,
+            P.gravity_mps2,
+            RigidBodyState(
+                (0.0, 0.0, -1.5), (0.0, 0.0, 0.0), euler_zyx_to_quat(0.0, 0.0, 0.2), (0.0, 0.0, 0.0)
+            ),
+        )
+        dt = 0.004
+        for k in range(round(15.0 / dt)):
+            st = rb.state
+            s = VehicleState(
+                k * dt,
+                st.position_ned_m,
+                st.velocity_ned_mps,
+                quat_to_euler_zyx(st.quat_frd_to_ned),
+                st.rates_frd_radps,
+            )
+            out = ctrl.compute(s, REF)
+            assert out.limits == Limit.NONE
+            rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm, force)
+        results[name] = [a - b for a, b in zip(s.position_ned_m, REF.position_ned_m)]
+    a0, a2 = UCFASGains.paper().x[0], UCFASGains.paper().x[2]
+    assert results["plain"][0] == pytest.approx(a2 * 0.3 / P.mass_kg / a0, rel=1e-6)
+    assert results["plain"][1] == pytest.approx(a2 * -0.2 / P.mass_kg / a0, rel=1e-6)
+    assert max(abs(e) for e in results["integral"]) < 1e-9
