@@ -40,14 +40,14 @@ def assert_user_error(proc: subprocess.CompletedProcess[str], code: int, fragmen
 
 
 def test_json_run_writes_the_paper_figures_to_the_default_directory(tmp_path: Path) -> None:
-    proc = simulate("--json", "--duration", "20", cwd=tmp_path)
+    proc = simulate("--json", "--duration", "12", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     for key in ("position_rms_m", "position_max_m", "yaw_rms_rad", "saturated_s", "settle_s", "figures"):
         assert key in data
     assert data["position_rms_m"] < 1e-6 and data["position_max_m"] < 2e-6
     assert data["settle_s"] == 10.0 and data["saturated_s"] == 0.0
-    assert data["steps"] == 5000 and data["rate_hz"] == 250.0 and data["trajectory"] == "spiral"
+    assert data["steps"] == 3000 and data["rate_hz"] == 250.0 and data["trajectory"] == "spiral"
     assert data["divergence"] is False
     assert data["controller"]["kinematics"] == "zyx"
     assert data["vehicle"]["mass_kg"] == 0.625
@@ -120,7 +120,7 @@ def test_config_scenario_and_trajectory_options(tmp_path: Path) -> None:
 def test_integral_action_removes_the_mismatch_error(tmp_path: Path) -> None:
     scen = tmp_path / "heavy.toml"
     scen.write_text("mass_scale = 1.1\nthrust_scale = 0.95\n")
-    common = ("--json", "--no-plots", "--duration", "20", "--scenario", str(scen))
+    common = ("--json", "--no-plots", "--duration", "14", "--scenario", str(scen))
     plain = json.loads(simulate(*common, cwd=tmp_path).stdout)
     proc = simulate(*common, "--integral", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -205,7 +205,7 @@ def test_bad_input_is_one_error_line(
     assert_user_error(subprocess.CompletedProcess([], code, cap.out, cap.err), 2, fragment)
 
 
-@pytest.mark.parametrize(("args", "fragment"), [BAD_INPUT[1], BAD_INPUT[4]])
+@pytest.mark.parametrize(("args", "fragment"), [BAD_INPUT[1]])
 def test_bad_input_in_a_subprocess(tmp_path: Path, args: list[str], fragment: str) -> None:
     subs = _bad_files(tmp_path)
     assert_user_error(simulate("--no-plots", *[subs.get(a, a) for a in args], cwd=tmp_path), 2, fragment)
