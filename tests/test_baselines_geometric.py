@@ -344,3 +344,65 @@ def test_random_and_extreme_inputs_never_give_non_finite_or_unbounded_commands()
         c = ctl.compute(st, ref).command
         assert math.isfinite(c.thrust_n) and params.thrust_min_n <= c.thrust_n <= params.thrust_max_n
         assert all(math.isfinite(t) and abs(t) <= m for t, m in zip(c.torque_frd_nm, params.torque_max_nm))
+
+
+def test_control_law_matches_a_matrix_transcription_of_lee_et_al() -> None:
+    """Thrust and moment against Lee et al. (2010) eqs. written with numpy matrices, random states."""
+    params = PARAMS.with_(thrust_min_n=-1e6, thrust_max_n=1e6, torque_max_nm=(1e6, 1e6, 1e6))
+    ctl = GeometricController(params)
+    k = ctl.gains
+    m, g = params.mass_kg, params.gravity_mps2
+    jm = np.diag(params.inertia_kgm2)
+    e3 = np.array([0.0, 0.0, 1.0])
+    kx, kv, kr, kw = (
+        np.diag(getattr(k, n)) for n in ("position_npm", "velocity_nspm", "attitude_nmprad", "rate_nmsprad")
+    )
+
+    def hat(w: np.ndarray) -> np.ndarray:
+        return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        st = VehicleState(
+            0.0,
+            tuple(rng.normal(0, 1, 3)),
+            tuple(rng.normal(0, 1, 3)),
+            (rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-3, 3)),
+            tuple(rng.normal(0, 1, 3)),
+        )
+        ref = ReferenceSample(
+            0.0,
+            tuple(rng.normal(0, 1, 3)),
+            tuple(rng.normal(0, 1, 3)),
+            tuple(rng.normal(0, 1, 3)),
+            tuple(rng.normal(0, 1, 3)),
+            tuple(rng.normal(0, 1, 3)),
+            rng.uniform(-3, 3),
+            rng.normal(),
+            rng.normal(),
+        )
+        out = ctl.compute(st, ref)
+        assert out.limits == Limit.NONE
+        r = _mat(rotation_from_euler_zyx(st.euler_rad))
+        om = np.asarray(st.rates_frd_radps)
+        ex = np.subtract(st.position_ned_m, ref.position_ned_m)
+        ev = np.subtract(st.velocity_ned_mps, ref.velocity_ned_mps)
+        a = -kx @ ex - kv @ ev - m * g * e3 + m * np.asarray(ref.acceleration_ned_mps2)
+        f = -a @ r @ e3
+        acc = g * e3 - f * r @ e3 / m
+        ea = acc - np.asarray(ref.acceleration_ned_mps2)
+        a_dot = -kx @ ev - kv @ ea + m * np.asarray(ref.jerk_ned_mps3)
+        f_dot = -(a_dot @ r @ e3 + a @ r @ hat(om) @ e3)
+        ej = -(f_dot * r @ e3 + f * r @ hat(om) @ e3) / m - np.asarray(ref.jerk_ned_mps3)
+        a_ddot = -kx @ ea - kv @ ej + m * np.asarray(ref.snap_ned_mps4)
+        c = commanded_attitude(
+            tuple(a), tuple(a_dot), tuple(a_ddot), ref.yaw_rad, ref.yaw_rate_radps, ref.yaw_accel_radps2
+        )
+        rc, wc, wcd = _mat(c.rotation), np.asarray(c.rates_frd_radps), np.asarray(c.rates_dot_frd_radps2)
+        e_r = 0.5 * _vee(rc.T @ r - r.T @ rc)  # Lee: e_R = (R_c^T R - R^T R_c)^v / 2
+        e_w = om - r.T @ rc @ wc
+        moment = (
+            -kr @ e_r - kw @ e_w + np.cross(om, jm @ om) - jm @ (hat(om) @ r.T @ rc @ wc - r.T @ rc @ wcd)
+        )
+        assert out.command.thrust_n == pytest.approx(f, rel=1e-12, abs=1e-12)
+        assert np.allclose(out.command.torque_frd_nm, moment, rtol=1e-10, atol=1e-12)

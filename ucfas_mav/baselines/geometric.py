@@ -348,68 +348,96 @@ class GeometricController:
         p, k = self.params, self.gains
         m, g = p.mass_kg, p.gravity_mps2
         jx, jy, jz = p.inertia_kgm2
-        kx, kv, kr, kw = k.position_npm, k.velocity_nspm, k.attitude_nmprad, k.rate_nmsprad
+        kr, kw = k.attitude_nmprad, k.rate_nmsprad
         x, v = state.position_ned_m, state.velocity_ned_mps
         xd, vd, ad = reference.position_ned_m, reference.velocity_ned_mps, reference.acceleration_ned_mps2
         jd, sd = reference.jerk_ned_mps3, reference.snap_ned_mps4
         b1, b2, b3 = rotation_from_euler_zyx(state.euler_rad)
         om = state.rates_frd_radps
 
-        ex = (x[0] - xd[0], x[1] - xd[1], x[2] - xd[2])
-        ev = (v[0] - vd[0], v[1] - vd[1], v[2] - vd[2])
-        force = tuple(-kx[i] * ex[i] - kv[i] * ev[i] + m * ad[i] for i in range(3))
-        force = (force[0], force[1], force[2] - m * g)
-        thrust_unsat = -_dot(force, b3)
+        kx0, kx1, kx2 = k.position_npm
+        kv0, kv1, kv2 = k.velocity_nspm
+        # e_x, e_v and the desired force A = -k_x e_x - k_v e_v - m g e3 + m x_d(2)
+        ex0, ex1, ex2 = x[0] - xd[0], x[1] - xd[1], x[2] - xd[2]
+        ev0, ev1, ev2 = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
+        f0 = -kx0 * ex0 - kv0 * ev0 + m * ad[0]
+        f1 = -kx1 * ex1 - kv1 * ev1 + m * ad[1]
+        f2 = -kx2 * ex2 - kv2 * ev2 + m * ad[2] - m * g
+        force = (f0, f1, f2)
+        thrust_unsat = -(f0 * b3[0] + f1 * b3[1] + f2 * b3[2])
         thrust_applied = min(max(thrust_unsat, p.thrust_min_n), p.thrust_max_n)
         thrust_saturated = thrust_applied != thrust_unsat
 
         # b3' = R (W x e3) = W_y b1 - W_x b2
-        b3_dot = _lin((om[1], b1), (-om[0], b2))
-        acc = (-thrust_applied * b3[0] / m, -thrust_applied * b3[1] / m, g - thrust_applied * b3[2] / m)
-        ea = (acc[0] - ad[0], acc[1] - ad[1], acc[2] - ad[2])
-        force_dot = tuple(-kx[i] * ev[i] - kv[i] * ea[i] + m * jd[i] for i in range(3))
-        thrust_dot = 0.0 if thrust_saturated else -(_dot(force_dot, b3) + _dot(force, b3_dot))
-        jerk = _lin((-thrust_dot / m, b3), (-thrust_applied / m, b3_dot))
-        ej = (jerk[0] - jd[0], jerk[1] - jd[1], jerk[2] - jd[2])
-        force_ddot = tuple(-kx[i] * ea[i] - kv[i] * ej[i] + m * sd[i] for i in range(3))
+        b3d0 = om[1] * b1[0] - om[0] * b2[0]
+        b3d1 = om[1] * b1[1] - om[0] * b2[1]
+        b3d2 = om[1] * b1[2] - om[0] * b2[2]
+        # e_a = (g e3 - f R e3 / m) - x_d(2);  A' = -k_x e_v - k_v e_a + m x_d(3)
+        fm = thrust_applied / m
+        ea0, ea1, ea2 = -fm * b3[0] - ad[0], -fm * b3[1] - ad[1], g - fm * b3[2] - ad[2]
+        fd0 = -kx0 * ev0 - kv0 * ea0 + m * jd[0]
+        fd1 = -kx1 * ev1 - kv1 * ea1 + m * jd[1]
+        fd2 = -kx2 * ev2 - kv2 * ea2 + m * jd[2]
+        # f' = -(A' . R e3 + A . R W^ e3), zero while the thrust is held at a limit
+        thrust_dot = (
+            0.0
+            if thrust_saturated
+            else -(fd0 * b3[0] + fd1 * b3[1] + fd2 * b3[2] + f0 * b3d0 + f1 * b3d1 + f2 * b3d2)
+        )
+        # e_j = -(f' R e3 + f R W^ e3) / m - x_d(3);  A'' = -k_x e_a - k_v e_j + m x_d(4)
+        fdm = thrust_dot / m
+        ej0 = -fdm * b3[0] - fm * b3d0 - jd[0]
+        ej1 = -fdm * b3[1] - fm * b3d1 - jd[1]
+        ej2 = -fdm * b3[2] - fm * b3d2 - jd[2]
+        force_dot = (fd0, fd1, fd2)
+        force_ddot = (
+            -kx0 * ea0 - kv0 * ej0 + m * sd[0],
+            -kx1 * ea1 - kv1 * ej1 + m * sd[1],
+            -kx2 * ea2 - kv2 * ej2 + m * sd[2],
+        )
 
         try:
             cmd = commanded_attitude(
-                force,  # type: ignore[arg-type]
-                force_dot,  # type: ignore[arg-type]
-                force_ddot,  # type: ignore[arg-type]
+                force,
+                force_dot,
+                force_ddot,
                 reference.yaw_rad,
                 reference.yaw_rate_radps,
                 reference.yaw_accel_radps2,
             )
         except AttitudeSingularityError:
-            guard = Limit.GUARD_U0 if _dot(force, force) < 1e-18 else Limit.GUARD_ATTITUDE
+            guard = Limit.GUARD_U0 if f0 * f0 + f1 * f1 + f2 * f2 < 1e-18 else Limit.GUARD_ATTITUDE
             out = self._fallback(state, guard)
             command, limits = clamp_command(self.params, thrust_unsat, out.command.torque_frd_nm)
             return ControlOutput(command, limits | guard, None)
         c1, c2, c3 = cmd.rotation
         wc, wcd = cmd.rates_frd_radps, cmd.rates_dot_frd_radps2
-        # P = R_c^T R: P[i][j] = bc_i . b_j
-        bc, bb = (c1, c2, c3), (b1, b2, b3)
-        P = [[_dot(bc[i], bb[j]) for j in range(3)] for i in range(3)]
-        e_r = (0.5 * (P[2][1] - P[1][2]), 0.5 * (P[0][2] - P[2][0]), 0.5 * (P[1][0] - P[0][1]))
-        # R^T R_c y = P^T y
-        pw = tuple(P[0][i] * wc[0] + P[1][i] * wc[1] + P[2][i] * wc[2] for i in range(3))
-        pwd = tuple(P[0][i] * wcd[0] + P[1][i] * wcd[1] + P[2][i] * wcd[2] for i in range(3))
-        e_w = (om[0] - pw[0], om[1] - pw[1], om[2] - pw[2])
-        jom = (jx * om[0], jy * om[1], jz * om[2])
-        gyro = _cross(om, jom)
-        om_pw = _cross(om, pw)  # type: ignore[arg-type]
-        jvec = (jx, jy, jz)
-        torque = tuple(
-            -kr[i] * e_r[i] - kw[i] * e_w[i] + gyro[i] - jvec[i] * (om_pw[i] - pwd[i]) for i in range(3)
+        # P = R_c^T R: P_ij = bc_i . b_j
+        p00, p01, p02 = _dot(c1, b1), _dot(c1, b2), _dot(c1, b3)
+        p10, p11, p12 = _dot(c2, b1), _dot(c2, b2), _dot(c2, b3)
+        p20, p21, p22 = _dot(c3, b1), _dot(c3, b2), _dot(c3, b3)
+        # e_R = (R_c^T R - R^T R_c)^v / 2
+        e_r = (0.5 * (p21 - p12), 0.5 * (p02 - p20), 0.5 * (p10 - p01))
+        # R^T R_c y = P^T y, for W_c and W_c'
+        pw0 = p00 * wc[0] + p10 * wc[1] + p20 * wc[2]
+        pw1 = p01 * wc[0] + p11 * wc[1] + p21 * wc[2]
+        pw2 = p02 * wc[0] + p12 * wc[1] + p22 * wc[2]
+        pwd0 = p00 * wcd[0] + p10 * wcd[1] + p20 * wcd[2]
+        pwd1 = p01 * wcd[0] + p11 * wcd[1] + p21 * wcd[2]
+        pwd2 = p02 * wcd[0] + p12 * wcd[1] + p22 * wcd[2]
+        w0, w1, w2 = om
+        e_w = (w0 - pw0, w1 - pw1, w2 - pw2)
+        # M = -k_R e_R - k_W e_W + W x J W - J (W x (R^T R_c W_c) - R^T R_c W_c')
+        torque = (
+            -kr[0] * e_r[0] - kw[0] * e_w[0] + (jz - jy) * w1 * w2 - jx * (w1 * pw2 - w2 * pw1 - pwd0),
+            -kr[1] * e_r[1] - kw[1] * e_w[1] + (jx - jz) * w2 * w0 - jy * (w2 * pw0 - w0 * pw2 - pwd1),
+            -kr[2] * e_r[2] - kw[2] * e_w[2] + (jy - jx) * w0 * w1 - jz * (w0 * pw1 - w1 * pw0 - pwd2),
         )
-        torque = (torque[0], torque[1], torque[2])
-        if not (math.isfinite(thrust_unsat) and all(math.isfinite(t) for t in torque)):
+        if not math.isfinite(thrust_unsat + torque[0] + torque[1] + torque[2]):
             return self._fallback(state, Limit.GUARD_NONFINITE)
         command, limits = clamp_command(self.params, thrust_unsat, torque)
         diag = GeometricDiagnostics(
-            force_ned_n=force,  # type: ignore[arg-type]
+            force_ned_n=force,
             thrust_unsat_n=thrust_unsat,
             torque_unsat_frd_nm=torque,
             attitude_error=e_r,
