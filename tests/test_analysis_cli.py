@@ -333,3 +333,42 @@ def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path, capsys: pytest.
 
 def test_host_origin_constant() -> None:
     assert T0_NS % 10**9 == 0
+
+
+@pytest.mark.slow
+def test_real_flight_log_matches_fly_json(tmp_path: Path) -> None:
+    """The real round trip: ``ucfas-mav fly`` (bundled vehicle, lockstep) records a log; analyze
+    gives bit-identical numbers for every key the two ``--json`` outputs share."""
+    import os
+    import signal
+
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ucfas_mav", "fly", "--trajectory", "circle", "--duration", "8",
+         "--settle", "3", "--logs", str(logs), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO, start_new_session=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 0, err.decode()[-2000:]
+    fly = json.loads(out)
+    log = Path(fly["log"])
+    if not log.is_absolute():
+        log = REPO / log
+    res = analyze_cli(log, "--json", "--no-plots", "--settle", "3", "--out", tmp_path / "r")
+    assert res.returncode == 0, res.stderr
+    ours = json.loads(res.stdout)
+    shared = {"position_rms_m", "position_max_m", "axis_rms_m", "yaw_rms_rad", "yaw_max_rad", "saturated_s",
+              "settle_s", "track_samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
+              "compute_p99_ms", "steps"}
+    assert shared <= set(fly) & set(ours)
+    assert {k: ours[k] for k in shared} == {k: fly[k] for k in shared}
+    assert ours["messages_lost"] == 0 and ours["truncated"] is False
+    assert [m["mode"] for m in ours["modes"]][-1:] in (["OFFBOARD"], ["AUTO.LAND"], ["AUTO.LOITER"])
+    assert any(m["armed"] for m in ours["modes"])
+    assert [p["phase"] for p in ours["phases"]][:3] == ["preflight", "takeoff", "track"]
+    assert ours["period_clock"] == "vehicle" and ours["missed_periods"] == fly["missed_periods"] == 0

@@ -562,10 +562,12 @@ def loop_timing(
     tx = np.asarray(setpoint_sent_ns, dtype=np.int64)
     if rx.size == 0:
         raise ValueError("no steps")
-    lat_ms = (tx - rx).astype(np.float64) * 1e-6
-    p50, p90, p99 = (float(v) for v in np.percentile(lat_ms, [50.0, 90.0, 99.0]))
+    # seconds first, percentiles, then ms: the very operations of ``ucfas-mav fly``, same bits
+    lat_s = (tx - rx).astype(np.float64) * 1e-9
+    p50, p90, p99, pmax = (float(v) * 1e3 for v in np.percentile(lat_s, [50.0, 90.0, 99.0, 100.0]))
+    lat_ms = lat_s * 1e3
     if compute_s is not None and np.size(compute_s):
-        c50, c99 = (float(v) for v in np.percentile(np.asarray(compute_s, dtype=float) * 1e3, [50.0, 99.0]))
+        c50, c99 = (float(v) * 1e3 for v in np.percentile(np.asarray(compute_s, dtype=float), [50.0, 99.0]))
     else:
         c50 = c99 = float("nan")
     host_ms = np.diff(tx).astype(np.float64) * 1e-6
@@ -593,7 +595,7 @@ def loop_timing(
         latency_p50_ms=p50,
         latency_p90_ms=p90,
         latency_p99_ms=p99,
-        latency_max_ms=float(lat_ms.max()),
+        latency_max_ms=pmax,
         latency_mean_ms=float(lat_ms.mean()),
         compute_p50_ms=c50,
         compute_p99_ms=c99,

@@ -1,10 +1,11 @@
 """Plots and a self-contained HTML report of analysed runs (:mod:`ucfas_mav.analysis`).
 
-``write_report(analysis, out_dir)`` writes PNGs (3-D path against the reference, the
-six-DOF tracking responses as in the paper's figure, errors, commands, latency, mode
-timeline) and ``report.html`` with the images embedded (base64), the metrics, the
-timeline and the run metadata. ``write_comparison(analyses, out_dir)`` does the same for
-several runs side by side. ``summary_table(analyses)`` is the text table the CLI prints.
+``write_report(analysis, out_dir)`` writes PNGs (3-D path against the reference and the
+six-DOF tracking responses as in the paper's figures, drawn by :mod:`ucfas_mav.plots`;
+errors, commands, latency, mode timeline) and ``report.html`` with the images embedded
+(base64), the metrics, the timeline and the run metadata.
+``write_comparison(analyses, out_dir)`` does the same for several runs side by side;
+``summary_table(analyses)`` is the text table the CLI prints.
 
 Matplotlib is used through ``matplotlib.figure.Figure`` (no pyplot state, no GUI
 backend). Long series are thinned to at most ``MAX_PLOT_POINTS`` points per line.
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.analysis import RunAnalysis, RunSeries
+from ucfas_mav.analysis import RunAnalysis
 
 MAX_PLOT_POINTS = 20_000
 DPI = 100
@@ -123,11 +124,6 @@ def _thin(n: int) -> slice:
     return slice(None, None, max(1, math.ceil(n / MAX_PLOT_POINTS)))
 
 
-def _track_start(series: RunSeries) -> float | None:
-    idx = np.flatnonzero(series.tracking)
-    return float(series.time_s[idx[0]]) if idx.size else None
-
-
 def _mark_phases(ax, a: RunAnalysis) -> None:
     """Shade the tracking phase on a vehicle-time axis."""
     for p in a.phases:
@@ -135,77 +131,65 @@ def _mark_phases(ax, a: RunAnalysis) -> None:
             ax.axvspan(p.start_time_s, p.end_time_s, color="tab:green", alpha=0.07, lw=0)
 
 
-def plot_path_3d(a: RunAnalysis):
-    """Flown path against the reference, 3-D, axes east / north / up [m]."""
+def write_path_3d(a: RunAnalysis, path: Path) -> Path:
+    """Flown path against the reference in 3-D (:func:`ucfas_mav.plots.plot_trajectory_3d`)."""
+    from ucfas_mav.plots import plot_trajectory_3d
+
     s = a.series
-    fig = _figure(7.0, 6.0)
-    ax = fig.add_subplot(projection="3d")
     k = _thin(len(s))
-    ref, pos = s.reference_ned_m[k], s.position_ned_m[k]
-    ax.plot(ref[:, 1], ref[:, 0], -ref[:, 2], "--", color="tab:red", lw=1.2, label="reference")
-    ax.plot(pos[:, 1], pos[:, 0], -pos[:, 2], color="tab:blue", lw=1.0, label="flown")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_zlabel("up [m]")
-    ax.set_title(f"3-D path: {a.path.name}")
-    ax.legend(loc="upper left")
-    return fig
+    title = f"3-D path: {a.path.name}"
+    return plot_trajectory_3d(s.position_ned_m[k], s.reference_ned_m[k], path, title=title)
 
 
-def plot_tracking(a: RunAnalysis):
-    """Six-DOF tracking responses against vehicle time (as in the paper's figure)."""
+def write_tracking(a: RunAnalysis, path: Path) -> Path:
+    """Six-DOF tracking responses as in the paper's figure
+    (:func:`ucfas_mav.plots.plot_tracking_responses`; no roll/pitch reference in the log)."""
+    from ucfas_mav.plots import plot_tracking_responses
+
     s = a.series
-    fig = _figure(11.0, 8.0)
-    axes = fig.subplots(3, 2, sharex=True)
     k = _thin(len(s))
-    t = s.time_s[k]
-    deg = 180.0 / math.pi
-    panels = [
-        ("north x [m]", s.position_ned_m[k, 0], s.reference_ned_m[k, 0]),
-        ("roll [deg]", s.euler_rad[k, 0] * deg, None),
-        ("east y [m]", s.position_ned_m[k, 1], s.reference_ned_m[k, 1]),
-        ("pitch [deg]", s.euler_rad[k, 1] * deg, None),
-        ("down z [m]", s.position_ned_m[k, 2], s.reference_ned_m[k, 2]),
-        ("yaw [deg]", s.euler_rad[k, 2] * deg, s.reference_yaw_rad[k] * deg),
-    ]
-    for ax, (label, flown, ref) in zip(axes.flat, panels):
-        _mark_phases(ax, a)
-        if ref is not None:
-            ax.plot(t, ref, "--", color="tab:red", lw=1.2, label="reference")
-        ax.plot(t, flown, color="tab:blue", lw=0.9, label="flown")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize="small")
-    for ax in axes[-1]:
-        ax.set_xlabel("vehicle time [s]")
-    fig.suptitle("Tracking responses (shaded: tracking phase)")
-    return fig
+    ref_euler = np.full((len(s.time_s[k]), 3), np.nan)
+    ref_euler[:, 2] = s.reference_yaw_rad[k]
+    return plot_tracking_responses(s.time_s[k], s.position_ned_m[k], s.reference_ned_m[k], s.euler_rad[k],
+                                   ref_euler, path, title=f"Tracking responses: {a.path.name}")
 
 
 def plot_errors(a: RunAnalysis):
-    """Position error per axis and 3-D norm, and wrapped yaw error, against vehicle time."""
+    """Position error (flown minus reference) per NED axis and 3-D norm over the whole run,
+    then over the tracking phase alone (its own scale), and the wrapped yaw error there."""
     s = a.series
-    fig = _figure(11.0, 6.5)
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    fig = _figure(11.0, 8.5)
+    ax1, ax2, ax3 = fig.subplots(3, 1)
     k = _thin(len(s))
     t = s.time_s[k]
     err = s.position_ned_m[k] - s.reference_ned_m[k]
     for i, name in enumerate(("north", "east", "down")):
         ax1.plot(t, err[:, i], lw=0.8, label=name)
     ax1.plot(t, np.linalg.norm(err, axis=1), color="black", lw=1.0, label="3-D norm")
-    yaw_err = (s.euler_rad[k, 2] - s.reference_yaw_rad[k] + math.pi) % (2 * math.pi) - math.pi
-    ax2.plot(t, yaw_err, color="tab:purple", lw=0.8)
-    t0 = _track_start(s)
-    for ax in (ax1, ax2):
-        _mark_phases(ax, a)
-        if t0 is not None and a.tracking is not None:
-            ax.axvline(t0 + a.tracking.settle_s, color="gray", ls=":", lw=1.0)
-        ax.grid(alpha=0.3)
+    _mark_phases(ax1, a)
     ax1.set_ylabel("position error [m]")
+    ax1.set_title("whole run (shaded: tracking phase)", fontsize="medium")
     ax1.legend(loc="best", fontsize="small", ncol=4)
-    ax2.set_ylabel("yaw error [rad]")
-    ax2.set_xlabel("vehicle time [s]")
-    fig.suptitle("Tracking errors (dotted: end of settling; statistics from there, tracking phase)")
+    tr = s.tracking
+    if tr.any():
+        kt = _thin(int(tr.sum()))
+        tt = s.time_s[tr][kt]
+        et = s.position_ned_m[tr][kt] - s.reference_ned_m[tr][kt]
+        for i, name in enumerate(("north", "east", "down")):
+            ax2.plot(tt, et[:, i], lw=0.8, label=name)
+        ax2.plot(tt, np.linalg.norm(et, axis=1), color="black", lw=1.0, label="3-D norm")
+        yaw_err = (s.euler_rad[tr, 2][kt] - s.reference_yaw_rad[tr][kt] + math.pi) % (2 * math.pi) - math.pi
+        ax3.plot(tt, yaw_err, color="tab:purple", lw=0.8)
+        if a.tracking is not None:
+            for ax in (ax2, ax3):
+                ax.axvspan(tt[0] + a.tracking.settle_s, tt[-1], color="tab:green", alpha=0.07, lw=0)
+    ax2.set_ylabel("position error [m]")
+    ax2.set_title("tracking phase (shaded: after settling, the statistics window)", fontsize="medium")
+    ax3.set_ylabel("yaw error [rad]")
+    ax3.set_xlabel("vehicle time [s]")
+    for ax in (ax1, ax2, ax3):
+        ax.grid(alpha=0.3)
+    fig.suptitle("Tracking errors")
     return fig
 
 
@@ -350,13 +334,21 @@ def plot_comparison(analyses: Sequence[RunAnalysis]):
 
 # --- files --------------------------------------------------------------------------------
 
-PLOTS: dict[str, Callable[[RunAnalysis], object]] = {
-    "path_3d": plot_path_3d,
-    "tracking": plot_tracking,
-    "errors": plot_errors,
-    "commands": plot_commands,
-    "latency": plot_latency,
-    "timeline": plot_timeline,
+def _figure_writer(plot: Callable[[RunAnalysis], object]) -> Callable[[RunAnalysis, Path], Path]:
+    def write(a: RunAnalysis, path: Path) -> Path:
+        return _save(plot(a), path)
+
+    return write
+
+
+#: Report images: name -> writer(analysis, png path) -> path.
+PLOTS: dict[str, Callable[[RunAnalysis, Path], Path]] = {
+    "path_3d": write_path_3d,
+    "tracking": write_tracking,
+    "errors": _figure_writer(plot_errors),
+    "commands": _figure_writer(plot_commands),
+    "latency": _figure_writer(plot_latency),
+    "timeline": _figure_writer(plot_timeline),
 }
 
 
@@ -463,12 +455,12 @@ def write_report(a: RunAnalysis, out_dir: Path | None = None, *, plots: bool = T
     out.mkdir(parents=True, exist_ok=True)
     images: dict[str, Path] = {}
     if plots and len(a.series):
-        for name, fn in PLOTS.items():
+        for name, write in PLOTS.items():
             if name == "timeline" and not (a.modes or a.phases):
                 continue
-            images[name] = _save(fn(a), out / f"{name}.png")
+            images[name] = write(a, out / f"{name}.png")
     elif plots and a.modes:
-        images["timeline"] = _save(plot_timeline(a), out / "timeline.png")
+        images["timeline"] = PLOTS["timeline"](a, out / "timeline.png")
     page = out / "report.html"
     page.write_text(_html_page(f"ucfas-mav run analysis: {a.path.name}", _run_sections(a, images)),
                     encoding="utf-8")
