@@ -40,6 +40,9 @@ class VehicleProcess:
 
     def __init__(self, *args: str, remote_port: int | None = None, stats: Path | None = None) -> None:
         self.remote_port = remote_port or free_udp_port()
+        if "--lockstep" in args and "--lockstep-timeout" not in args:
+            # A loaded test machine can stall a client for half a second: do not free-run then.
+            args = (*args, "--lockstep-timeout", "5")
         cmd = [
             sys.executable,
             "-m",

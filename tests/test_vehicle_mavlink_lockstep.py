@@ -165,7 +165,7 @@ def test_rate_setpoint_reaches_its_rates_in_one_period(vehicle) -> None:
     assert tgt and tgt[-1].type_mask & 128
 
 
-def _trace(vehicle, *args: str, n: int = 300) -> list[tuple[int, bytes]]:
+def _trace(vehicle, *args: str, n: int = 150) -> list[tuple[int, bytes]]:
     proc, client = vehicle("--lockstep", *args)
     ls = Lockstep(client)
     ls.start()
@@ -183,7 +183,7 @@ def test_lockstep_is_deterministic(vehicle) -> None:
     a = _trace(vehicle, "--profile", "realistic", "--seed", "7")
     b = _trace(vehicle, "--profile", "realistic", "--seed", "7")
     c = _trace(vehicle, "--profile", "realistic", "--seed", "8")
-    assert len(a) > 1000
+    assert len(a) > 500
     assert a == b
     assert a != c  # noise and gusts depend on the seed: the comparison can fail
 

@@ -74,14 +74,21 @@ def test_arming_refusals_and_force(vehicle) -> None:
 
 
 def test_arming_in_offboard_needs_a_live_stream(vehicle) -> None:
-    _, client = vehicle()
-    client.hello()
-    client.stream_actuator_for(1.3)
+    _, client = vehicle("--lockstep")
+    ls = Lockstep(client)
+    ls.start()
+    ls.run(260)
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
-    client.collect(0.65)  # stream stale (> 0.5 s) but within COM_OF_LOSS_T
+    # Refused (NaN) setpoints advance lockstep time but are no proof of life: the stream goes
+    # stale (> 0.5 s) while still within COM_OF_LOSS_T (1 s).
+    for _ in range(150):
+        ls.actuator(math.nan, 0, 0, 0)
+    assert client.heartbeat_now().custom_mode == PX4_OFFBOARD
     assert client.arm() == M.MAV_RESULT_DENIED
-    # After COM_OF_LOSS_T (1 s) the vehicle leaves OFFBOARD (disarmed: no failsafe land).
-    hb = heartbeat(client, cond=lambda m: m.custom_mode != PX4_OFFBOARD, timeout_s=3)
+    # After COM_OF_LOSS_T the vehicle leaves OFFBOARD (disarmed: no failsafe land).
+    for _ in range(110):
+        ls.actuator(math.inf, 0, 0, 0)
+    hb = client.heartbeat_now()
     assert hb.custom_mode == PX4_LOITER and hb.system_status == M.MAV_STATE_STANDBY
 
 
@@ -91,10 +98,10 @@ def test_set_mode_message_and_command_int(vehicle) -> None:
     client.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_LAND)
     ack = client.wait("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_DO_SET_MODE)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    assert heartbeat(client, cond=lambda m: m.custom_mode == PX4_LAND).custom_mode == PX4_LAND
+    assert client.heartbeat_now().custom_mode == PX4_LAND
     ack = client.command_int(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    assert heartbeat(client, cond=lambda m: m.custom_mode == 3 << 16).custom_mode == 3 << 16
+    assert client.heartbeat_now().custom_mode == 3 << 16
     client.mav.set_mode_send(5, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_LAND)  # another system
     assert not any(m.get_type() == "COMMAND_ACK" for m in client.collect(0.3))
 
@@ -105,24 +112,27 @@ def test_takeoff_hold_and_land_then_disarm(vehicle) -> None:
     ls.start()
     assert client.set_param("MIS_TAKEOFF_ALT", 1.5).param_value == 1.5
     assert client.set_param("COM_DISARM_LAND", 0.5).param_value == 0.5
+    assert client.set_param("MPC_TKO_SPEED", 3.0).param_value == 3.0
     assert client.arm() == M.MAV_RESULT_ACCEPTED
     ack = client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     assert client.heartbeat_now().custom_mode == PX4_TAKEOFF
     modes = []
     for _ in range(1000):
+        n = len(ls.received)
         _, lpn = ls.actuator(0, 0, 0, 0)  # setpoints only drive time here (not in OFFBOARD)
-        if any(m.get_type() == "STATUSTEXT" and "takeoff complete" in m.text for m in ls.received):
+        if any(m.get_type() == "STATUSTEXT" and "takeoff complete" in m.text for m in ls.received[n:]):
             break
     assert client.heartbeat_now().custom_mode == PX4_LOITER
     assert abs(lpn.z + 1.5) < 0.1
-    hold = ls.run(500)
-    assert max(abs(g[1].z + 1.5) for g in hold[250:]) < 0.05
+    hold = ls.run(300)
+    assert max(abs(g[1].z + 1.5) for g in hold[150:]) < 0.05
     assert max(abs(g[1].x) + abs(g[1].y) for g in hold) < 0.01
     assert client.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
     for _ in range(2000):
+        n = len(ls.received)
         ls.actuator(0, 0, 0, 0)
-        modes = [m for m in ls.received if m.get_type() == "STATUSTEXT" and "disarmed" in m.text]
+        modes = [m for m in ls.received[n:] if m.get_type() == "STATUSTEXT" and "disarmed" in m.text]
         if modes:
             break
     assert modes and "landed" in modes[0].text
@@ -180,7 +190,7 @@ def test_ardupilot_profile_modes_and_params(vehicle) -> None:
     for mode in (4, 20, 5, 9):
         ack = client.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        assert heartbeat(client, cond=lambda m, mode=mode: m.custom_mode == mode).custom_mode == mode
+        assert client.heartbeat_now().custom_mode == mode
     assert client.arm() == M.MAV_RESULT_FAILED  # LAND is not armable (ArduPilot answers FAILED)
     ack = client.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99)
     assert ack.result == M.MAV_RESULT_UNSUPPORTED

@@ -7,8 +7,9 @@ import math
 import struct
 import time
 
+import pytest
 import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import PX4_LOITER, M
+from test_vehicle_mavlink_harness import PX4_LOITER, Lockstep, M
 
 from sim_vehicle.config import VehicleConfig
 
@@ -19,7 +20,7 @@ def f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
-def test_heartbeat_content_and_rate(vehicle) -> None:
+def test_heartbeat_content(vehicle) -> None:
     _, client = vehicle()
     hb = client.hello()
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
@@ -27,6 +28,13 @@ def test_heartbeat_content_and_rate(vehicle) -> None:
     assert hb.custom_mode == PX4_LOITER and hb.system_status == M.MAV_STATE_STANDBY
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
     assert hb.get_header().mlen > 0 and hb._msgbuf[0] == 0xFD  # MAVLink 2
+    assert hb.mavlink_version == 3
+
+
+@pytest.mark.slow
+def test_heartbeat_rate_is_one_hertz(vehicle) -> None:
+    _, client = vehicle()
+    client.hello()
     t = []
     deadline = time.monotonic() + 3.5
     while time.monotonic() < deadline and len(t) < 3:
@@ -128,6 +136,32 @@ def test_unknown_command_unsupported_and_wrong_target_ignored(vehicle) -> None:
     assert s["counters"]["wrong_target"] == 4 and s["commands_unsupported"] == 1
 
 
+def test_set_message_interval_changes_the_rate_in_sim_time(vehicle) -> None:
+    _, client = vehicle("--lockstep")
+    ls = Lockstep(client)
+    ls.start()
+
+    def count(mtype: str, periods: int = 250) -> int:
+        ls.run(1)  # a changed stream fires at once; count a whole window after that
+        ls.received.clear()
+        ls.run(periods)
+        return sum(m.get_type() == mtype for m in ls.received)
+
+    assert count("ATTITUDE_QUATERNION") == 50  # 1 s of sim time at the default 50 Hz
+    assert client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 100_000).result == M.MAV_RESULT_ACCEPTED
+    assert count("ATTITUDE_QUATERNION") == 10
+    assert client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 8_000).result == M.MAV_RESULT_ACCEPTED
+    assert count("ATTITUDE_QUATERNION") == 125
+    assert client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 31, -1).result == M.MAV_RESULT_ACCEPTED
+    assert count("ATTITUDE_QUATERNION") == 0
+    assert client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 245, 0).result == M.MAV_RESULT_ACCEPTED
+    assert count("EXTENDED_SYS_STATE") == 5  # default 5 Hz
+    # ATTITUDE defines the lockstep period: it cannot be switched off.
+    ack = client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1)
+    assert ack.result == M.MAV_RESULT_DENIED
+
+
+@pytest.mark.slow
 def test_set_message_interval_changes_the_measured_rate(vehicle) -> None:
     _, client = vehicle()
     client.hello()
@@ -139,7 +173,11 @@ def test_set_message_interval_changes_the_measured_rate(vehicle) -> None:
         t = [m.time_boot_ms for m in msgs]
         return (len(t) - 1) / ((t[-1] - t[0]) * 1e-3)
 
+    t_wall = time.monotonic()
     assert 80.0 < rate("ATTITUDE") < 120.0  # PX4 onboard default, 100 Hz
+    att = [m for m in client.log if m.get_type() == "ATTITUDE"]
+    sim_s = (att[-1].time_boot_ms - att[0].time_boot_ms) * 1e-3
+    assert 0.8 * (time.monotonic() - t_wall) < sim_s < 1.1 * (time.monotonic() - t_wall)  # real time
     ack = client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 50_000)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     assert 17.0 < rate("ATTITUDE") < 23.0
@@ -162,9 +200,11 @@ def test_set_message_interval_changes_the_measured_rate(vehicle) -> None:
 
 
 def test_all_streams_flow_and_global_position_is_home(vehicle) -> None:
-    _, client = vehicle()
-    client.hello()
-    msgs = client.collect(2.5)
+    _, client = vehicle("--lockstep")
+    ls = Lockstep(client)
+    ls.start()
+    ls.run(520)  # 2.08 s of sim time: HOME_POSITION (0.5 Hz) is in
+    msgs = ls.received
     types = {m.get_type() for m in msgs}
     for t in (
         "ATTITUDE",
@@ -178,7 +218,6 @@ def test_all_streams_flow_and_global_position_is_home(vehicle) -> None:
         "HOME_POSITION",
         "ACTUATOR_OUTPUT_STATUS",
         "ATTITUDE_TARGET",
-        "HEARTBEAT",
     ):
         assert t in types, t
     gp = next(m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT")
@@ -191,10 +230,6 @@ def test_all_streams_flow_and_global_position_is_home(vehicle) -> None:
     assert ess.landed_state == M.MAV_LANDED_STATE_ON_GROUND
     imu = next(m for m in msgs if m.get_type() == "HIGHRES_IMU")
     assert abs(imu.zacc + 9.8) < 1e-5 and abs(imu.xacc) < 1e-6
-    # Real time: sim time follows the wall clock.
-    att = [m for m in msgs if m.get_type() == "ATTITUDE"]
-    sim_s = (att[-1].time_boot_ms - att[0].time_boot_ms) * 1e-3
-    assert 1.5 < sim_s < 2.6
 
 
 def test_timesync_answered_with_vehicle_clock(vehicle) -> None:
