@@ -4,7 +4,8 @@ Realistic inputs: the states and reference samples of a closed-loop flight of a 
 with a yaw wave (sim_vehicle's RigidBody at 250 Hz), replayed in order, so every call
 does the full law (no guard, no saturation). Reports the median over ``--repeats``
 blocks of ``--calls`` calls, for the plain law and with integral action, plus the
-guard (fallback) path. Floor (issue 2): 20 us per call on this machine class.
+guard (fallback) path. Floor (issue 2): 20 us per call on this machine class. Also
+reports thread CPU time per call, which stays meaningful when other jobs share the cores.
 
 Prints a human line and one JSON object on a line of its own.
 """
@@ -76,18 +77,23 @@ def flight(n: int) -> list[tuple[VehicleState, ReferenceSample]]:
     return pairs
 
 
-def time_blocks(ctrl: UCFASController, pairs, repeats: int) -> list[float]:
-    """Per-call microseconds of each block (one pass over ``pairs``)."""
+def time_blocks(ctrl: UCFASController, pairs, repeats: int) -> tuple[list[float], list[float]]:
+    """Per-call microseconds of each block (one pass over ``pairs``): wall clock and thread CPU time.
+
+    On a shared machine the CPU time excludes the time the thread waited for a core.
+    """
     compute = ctrl.compute
-    clock = time.perf_counter_ns
-    out = []
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    wall_us, cpu_us = [], []
     for _ in range(repeats):
         ctrl.reset()
-        t0 = clock()
+        c0, t0 = cpu(), clock()
         for s, r in pairs:
             compute(s, r)
-        out.append((clock() - t0) / len(pairs) / 1000.0)
-    return out
+        t1, c1 = clock(), cpu()
+        wall_us.append((t1 - t0) / len(pairs) / 1000.0)
+        cpu_us.append((c1 - c0) / len(pairs) / 1000.0)
+    return wall_us, cpu_us
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -109,12 +115,18 @@ def main(argv: list[str] | None = None) -> int:
         ("ucfas_guard_fallback", UCFASController(params), guard_pairs),
     ):
         time_blocks(ctrl, data[: min(200, len(data))], 3)  # warm-up
-        blocks = time_blocks(ctrl, data, args.repeats)
-        results[name] = {"median_us": statistics.median(blocks), "min_us": min(blocks), "max_us": max(blocks)}
+        blocks, cpu_blocks = time_blocks(ctrl, data, args.repeats)
+        results[name] = {
+            "median_us": statistics.median(blocks),
+            "min_us": min(blocks),
+            "max_us": max(blocks),
+            "cpu_median_us": statistics.median(cpu_blocks),
+        }
     med = results["ucfas"]["median_us"]
     integ, guard = results["ucfas_integral"]["median_us"], results["ucfas_guard_fallback"]["median_us"]
     print(
-        f"controller step: {med:.2f} us/call median (integral {integ:.2f}, guard fallback {guard:.2f}) "
+        f"controller step: {med:.2f} us/call median (CPU time {results['ucfas']['cpu_median_us']:.2f}; "
+        f"integral {integ:.2f}, guard fallback {guard:.2f}) "
         f"over {args.repeats} x {args.calls} calls; floor {FLOOR_US:.0f} us: "
         f"{'ok' if med < FLOOR_US else 'ABOVE FLOOR'}"
     )
@@ -123,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             {
                 "benchmark": "controller",
                 "median_us_per_call": med,
+            "cpu_median_us_per_call": results["ucfas"]["cpu_median_us"],
                 "floor_us": FLOOR_US,
                 "meets_floor": med < FLOOR_US,
                 "calls_per_block": args.calls,
