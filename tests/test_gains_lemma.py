@@ -176,3 +176,22 @@ def test_designed_loop_response_is_the_matrix_exponential() -> None:
 def test_hurwitz_and_roots() -> None:
     assert hurwitz((20.0, 9.0)) and not hurwitz((20.0, -9.0)) and not hurwitz((0.0, 1.0))
     np.testing.assert_allclose(polynomial_roots((20.0, 9.0)).real, [-5.0, -4.0])
+
+
+def test_gains_toml_round_trip_and_errors(tmp_path) -> None:
+    g = UCFASGains.from_poles(z=[-1 / 3, -7.1], yaw=[-2, -3], x=[-1.1, -2.3, -3.7, -5.9])
+    path = tmp_path / "gains.toml"
+    g.save_toml(path)
+    assert UCFASGains.load_toml(path) == g
+    (tmp_path / "nested.toml").write_text(
+        "[gains]\nz = [20, 9]\nyaw = [20, 9]\nx = [1680, 1066, 251, 26]\ny = [1680, 1066, 251, 26]\n"
+    )
+    assert UCFASGains.load_toml(tmp_path / "nested.toml") == UCFASGains.paper()
+    with pytest.raises(GainDesignError, match="no such gains file"):
+        UCFASGains.load_toml(tmp_path / "missing.toml")
+    (tmp_path / "bad.toml").write_text("z = [1, \n")
+    with pytest.raises(GainDesignError, match="not valid TOML"):
+        UCFASGains.load_toml(tmp_path / "bad.toml")
+    (tmp_path / "short.toml").write_text("z = [1.0]\nyaw = [1, 1]\nx = [1, 1, 1, 1]\ny = [1, 1, 1, 1]\n")
+    with pytest.raises(GainDesignError, match=r"short\.toml: z gains must be 2 numbers"):
+        UCFASGains.load_toml(tmp_path / "short.toml")

@@ -23,12 +23,20 @@ poles (any set closed under complex conjugation, repeated poles included).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
+import tomli_w
 from numpy.typing import ArrayLike
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
 
 __all__ = [
     "GainDesign",
@@ -385,3 +393,25 @@ class UCFASGains:
                 + (f"; missing: {', '.join(sorted(missing))}" if missing else "")
             )
         return cls(z=data["z"], yaw=data["yaw"], x=data["x"], y=data["y"])  # type: ignore[arg-type]
+
+    def save_toml(self, path: str | Path) -> None:
+        """Write the gains as TOML (``z = [20.0, 9.0]`` ...; floats round-trip exactly)."""
+        Path(path).write_text(tomli_w.dumps(self.to_dict()))
+
+    @classmethod
+    def load_toml(cls, path: str | Path) -> UCFASGains:
+        """Read gains from TOML (top level, or a ``[gains]`` table); errors are :class:`GainDesignError`."""
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError as exc:
+            raise GainDesignError(f"no such gains file: {path}") from exc
+        except (OSError, UnicodeDecodeError) as exc:
+            raise GainDesignError(f"{path}: cannot read: {exc}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise GainDesignError(f"{path}: not valid TOML: {exc}") from exc
+        if isinstance(data.get("gains"), dict):
+            data = data["gains"]
+        try:
+            return cls.from_dict(data)
+        except GainDesignError as exc:
+            raise GainDesignError(f"{path}: {exc}") from exc
