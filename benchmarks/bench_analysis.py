@@ -2,7 +2,8 @@
 recorder (the scripted run of ``tests/test_analysis_synth.py``, stretched to about
 ``--messages`` messages). Floor (issue 5): 50,000 messages per second.
 
-Prints one JSON object (median of ``--runs`` runs) and a human line.
+Prints one JSON object (median of ``--runs`` runs; wall time, and CPU time of this process,
+which a loaded machine inflates less) and a human line.
 """
 
 from __future__ import annotations
@@ -48,10 +49,13 @@ def main(argv: list[str] | None = None) -> int:
             path = args.log
         analyze(path)  # warm-up (imports, page cache)
         times = []
+        cpu = []
         result = None
         for _ in range(max(1, args.runs)):
             t0 = time.perf_counter()
+            c0 = time.process_time()
             result = analyze(path)
+            cpu.append(time.process_time() - c0)
             times.append(time.perf_counter() - t0)
         assert result is not None
         median_s = statistics.median(times)
@@ -66,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
             "median_s": median_s,
             "min_s": min(times),
             "messages_per_s": rate,
+            "cpu_median_s": statistics.median(cpu),
+            "messages_per_cpu_s": result.messages / statistics.median(cpu),
             "steps_per_s": result.steps / median_s,
             "floor_messages_per_s": FLOOR_MSG_PER_S,
             "ratio_to_floor": rate / FLOOR_MSG_PER_S,
@@ -73,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         }
     print(json.dumps(out))
     print(f"analysis: {result.messages} messages in {median_s:.3f} s (median of {len(times)}): "
-          f"{rate:,.0f} msg/s, {rate / FLOOR_MSG_PER_S:.1f}x the 50,000 msg/s floor")
+          f"{rate:,.0f} msg/s, {rate / FLOOR_MSG_PER_S:.1f}x the 50,000 msg/s floor "
+          f"({out['messages_per_cpu_s']:,.0f} msg per CPU second)")
     return 0 if out["meets_floor"] else 1
 
 
