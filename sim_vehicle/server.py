@@ -177,14 +177,6 @@ class VehicleStats:
         return d
 
 
-def _finite3(v: object) -> bool:
-    try:
-        a, b, c = v  # type: ignore[misc]
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
-
-
 class VehicleServer:
     """The simulated autopilot: one instance per process (see the module docstring).
 
@@ -237,7 +229,6 @@ class VehicleServer:
         self._rate_ctrl_period_us = 0
         self.setpoint: Setpoint | None = None
         self._held_torque: Vec3 = _ZERO
-        self._held_rates_sp: Vec3 = _ZERO
         self._next_ctrl_us = 0
         # Behaviour bookkeeping.
         self._behaviour = Behaviour.IDLE

@@ -58,6 +58,13 @@ def test_time_stands_still_until_first_setpoint(vehicle) -> None:
     for k in range(1, 5):
         att, lpn = ls.actuator(0, 0, 0, 0)
         assert att.time_boot_ms == lpn.time_boot_ms == t0 + 2 * k
+    # SIM_CTRL_RATE is the same knob as a parameter: 125 Hz = 8 ms periods.
+    assert client.set_param("SIM_CTRL_RATE", 125.0).param_value == 125.0
+    client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 8000)
+    ls.period_ms = 8
+    t1 = ls.t_ms
+    att, lpn = ls.actuator(0, 0, 0, 0)
+    assert att.time_boot_ms == lpn.time_boot_ms == t1 + 8
     assert proc.stop() == 0
 
 
