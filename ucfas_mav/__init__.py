@@ -26,7 +26,12 @@ _EXPORTS = {
     "ParamsError": "ucfas_mav.params",
     "UCFASController": "ucfas_mav.controller",
     "UCFASDiagnostics": "ucfas_mav.controller",
+    "IntegralAction": "ucfas_mav.controller",
     "UCFASGains": "ucfas_mav.gains",
+    "GainDesign": "ucfas_mav.gains",
+    "GainDesignError": "ucfas_mav.gains",
+    "parametric_gains": "ucfas_mav.gains",
+    "gains_from_poles": "ucfas_mav.gains",
     "TrackingMetrics": "ucfas_mav.metrics",
 }
 
