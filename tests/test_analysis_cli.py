@@ -372,3 +372,21 @@ def test_real_flight_log_matches_fly_json(tmp_path: Path) -> None:
     assert any(m["armed"] for m in ours["modes"])
     assert [p["phase"] for p in ours["phases"]][:3] == ["preflight", "takeoff", "track"]
     assert ours["period_clock"] == "vehicle" and ours["missed_periods"] == fly["missed_periods"] == 0
+
+
+def test_vehicle_side_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A log the vehicle recorded (sim-vehicle --record): no steps, timeline from its own tx
+    heartbeats, loss of the frames it received from the bridge; report without step plots."""
+    log = _small(tmp_path, "vehicle", vehicle_side=True, land_s=1.2, bridge_seq_skips={50: 2, 600: 9})
+    res = analyze_main(capsys, log, "--json", "--settle", "1", "--out", tmp_path / "r")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["steps"] == 0 and d["position_rms_m"] is None and d["tracking_phase"] == "track"
+    assert d["latency_p50_ms"] is None and d["missed_periods"] is None and d["timing_steps"] is None
+    assert [(m["mode"], m["armed"]) for m in d["modes"]] == [
+        ("POSCTL", False), ("OFFBOARD", True), ("AUTO.LOITER", True), ("AUTO.LAND", True)]
+    loss = {(s["sysid"], s["compid"]): (s["received"], s["lost"]) for s in d["loss"]}
+    assert loss == {(1, 191): (1400 + 6, 11)}  # setpoints and 1 Hz heartbeats of the bridge
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["report.html", "timeline.png"]
+    res = analyze_main(capsys, log, "--no-plots", "--out", tmp_path / "r2")
+    assert res.returncode == 0 and "position RMS / max         -" in res.stdout

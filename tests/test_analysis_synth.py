@@ -82,6 +82,8 @@ class SynthSpec:
     nan_steps: tuple[int, ...] = ()  # steps whose state position is NaN (a guarded step)
     lockstep: bool = False  # recorded as a lockstep run (metadata extra.lockstep)
     skipped_states: tuple[int, ...] = ()  # before these steps the vehicle time jumps one extra period
+    bridge_seq_skips: dict[int, int] = field(default_factory=dict)  # before the bridge's setpoint of step k
+    vehicle_side: bool = False  # the vehicle's own log (sim-vehicle --record): directions swapped, no steps
 
     @property
     def period_ns(self) -> int:
@@ -162,6 +164,8 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
         autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
     def send(mav: mavlink.MAVLink, direction: Direction, msg: object, t_ns: int, skip: int = 0) -> None:
+        if spec.vehicle_side:  # the vehicle's own recording: what it sends is tx, what it receives rx
+            direction = Direction.TX if direction is Direction.RX else Direction.RX
         mav.seq = (mav.seq + skip) % 256
         raw = msg.pack(mav)  # type: ignore[attr-defined]
         mav.seq = (mav.seq + 1) % 256
@@ -222,16 +226,18 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
                 send(vehicle, Direction.RX, lpn, rx_ns)
                 state = VehicleState(t_s, pos, ref.velocity_ned_mps, euler, (0.0, 0.0, 0.0))
                 cmd = Command(spec.thrust_n, spec.torque_frd_nm)
-                rec.step(StepRecord(k, phase, state, ref, ControlOutput(cmd, limits), rx_ns, sent_ns,
-                                    compute_s=latency_ns * 0.5e-9, state_age_s=latency_ns * 1e-9))
+                if not spec.vehicle_side:
+                    rec.step(StepRecord(k, phase, state, ref, ControlOutput(cmd, limits), rx_ns, sent_ns,
+                                        compute_s=latency_ns * 0.5e-9, state_age_s=latency_ns * 1e-9))
                 thr = spec.thrust_n / 15.0
                 send(bridge, Direction.TX, mavlink.MAVLink_set_actuator_control_target_message(
-                    round(t_s * 1e6), 0, 1, 1, [0.1, -0.2, 0.05, thr, 0, 0, 0, 0]), sent_ns)
+                    round(t_s * 1e6), 0, 1, 1, [0.1, -0.2, 0.05, thr, 0, 0, 0, 0]), sent_ns,
+                    spec.bridge_seq_skips.get(k, 0))
                 k += 1
     finally:
         summary = rec.close()
     assert summary.finished and not summary.dropped, summary.describe()
-    _check_step_count(path, spec.steps)
+    _check_step_count(path, 0 if spec.vehicle_side else spec.steps)
     return spec
 
 
@@ -244,6 +250,8 @@ def _check_step_count(path: Path, steps: int) -> None:
     assert summary is not None and summary.statistics is not None, f"{path}: no summary section"
     counts = summary.statistics.channel_message_counts
     written = sum(n for cid, n in counts.items() if summary.channels[cid].topic == "/ucfas/step")
+    if steps == 0 and not written:
+        return
     assert written == steps, f"the recorder wrote {written} of {steps} steps"
 
 

@@ -483,6 +483,9 @@ class RunAnalysis:
         d["torque_max_nm"] = self.torque_max_nm
         if self.timing is not None:
             d.update(self.timing.to_dict())
+        else:  # the same keys, null
+            names = [k for k in LoopTiming.__slots__ if k != "steps"]  # type: ignore[attr-defined]
+            d.update(dict.fromkeys([*names, "timing_steps"]))
         d["messages_received"] = self.messages_received
         d["messages_lost"] = self.messages_lost
         total = self.messages_received + self.messages_lost
