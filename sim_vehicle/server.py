@@ -944,7 +944,11 @@ class VehicleServer:
                 if self._lockstep_started:
                     timeout = min(timeout, self._last_setpoint_wall + self.options.lockstep_timeout_s - now)
             else:
-                timeout = min(next_hb - now, self.rt_ctrl_period_us * 1e-6)
+                # Wake when the next stream falls due (its physics step done), at least every
+                # control period: streams leave on time, not up to a period late.
+                now_us = self._anchor_us + (now - self._anchor_wall) * 1e6
+                due_us = self.streams.next_due_after(self.t_us) + self.rt_dt_us
+                timeout = min(next_hb - now, (due_us - now_us) * 1e-6, self.rt_ctrl_period_us * 1e-6)
             timeout = max(0.0, min(timeout, 0.05))
             readable = tr.wait(timeout)
             t_busy = time.monotonic()
