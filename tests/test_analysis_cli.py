@@ -156,6 +156,7 @@ def test_mode_timeline_and_phases(synth_json: dict) -> None:
     assert d["phases"][2]["start_time_s"] == 3.0
     assert d["log_duration_s"] == pytest.approx(20.2, abs=0.05)
     assert d["truncated"] is False and d["corrupt_chunks"] == 0 and d["decode_errors"] == 0
+    assert d["finished"] is True
     assert d["topics"]["/ucfas/step"] == 5050
     assert d["metadata"]["rate_hz"] == "250.0"
 
@@ -321,8 +322,14 @@ def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path, capsys: pytest.
     res = analyze_cli(cut, "--json", "--no-plots", "--settle", "1", "--out", tmp_path / "r")
     assert res.returncode == 0, res.stderr
     d = json.loads(res.stdout)
-    assert d["truncated"] is True
+    assert d["truncated"] is True and d["finished"] is False
     assert d["steps"] == expected_steps
+    # cut exactly between records (a killed writer after a flush): not truncated, not finished
+    clean = tmp_path / "clean.mcap"
+    clean.write_bytes(log.read_bytes()[: chunks[i].chunk_start_offset])
+    d = json.loads(analyze_main(capsys, clean, "--json", "--no-plots", "--settle", "1",
+                                "--out", tmp_path / "c").stdout)
+    assert (d["truncated"], d["finished"], d["steps"]) == (False, False, expected_steps)
     res = analyze_main(capsys, cut, "--no-plots", "--settle", "1", "--out", tmp_path / "r")
     assert "truncated=True" in res.stdout
     # cut inside the first chunk: nothing complete, a clean error

@@ -35,7 +35,7 @@ import re
 import struct
 import time
 import zlib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -410,6 +410,8 @@ class RunAnalysis:
         duration_s: log duration on the host clock [s].
         messages: total messages in the log.
         topics: messages per topic.
+        finished: the file has its Data End record (the recorder finished it); False for a
+            recording that was killed or is still being written.
         truncated: the file ends inside a record (unfinished or killed recording).
         corrupt_chunks: chunks that could not be decompressed or parsed.
         decode_errors: wanted messages whose JSON could not be decoded.
@@ -436,6 +438,7 @@ class RunAnalysis:
     duration_s: float
     messages: int
     topics: dict[str, int]
+    finished: bool
     truncated: bool
     corrupt_chunks: int
     decode_errors: int
@@ -499,6 +502,7 @@ class RunAnalysis:
         d["log_duration_s"] = self.duration_s
         d["messages"] = self.messages
         d["topics"] = dict(self.topics)
+        d["finished"] = self.finished
         d["truncated"] = self.truncated
         d["corrupt_chunks"] = self.corrupt_chunks
         d["decode_errors"] = self.decode_errors
@@ -737,6 +741,7 @@ class _Scan:
         self.metadata: dict[str, dict[str, str]] = {}
         self.messages = 0
         self.truncated = False
+        self.finished = False
         self.corrupt_chunks = 0
         self.start_ns: int | None = None
         self.end_ns: int | None = None
@@ -939,6 +944,7 @@ class _Scan:
                     name, p = _read_str(buf, body)
                     self.metadata[name], _ = _read_map(buf, p)
                 elif op == _OP_DATA_END:
+                    self.finished = True
                     if self._orphans:  # the summary section may hold their Channel records
                         self._summary_channels(buf, nxt, size)
                     break
@@ -1402,6 +1408,7 @@ def analyze(
         duration_s=duration,
         messages=scan.messages,
         topics=topics,
+        finished=scan.finished,
         truncated=scan.truncated,
         corrupt_chunks=scan.corrupt_chunks,
         decode_errors=collector.decode_errors,
@@ -1409,11 +1416,3 @@ def analyze(
         series=series,
         analysis_s=time.perf_counter() - t_start,
     )
-
-
-def iter_analyses(
-    paths: Iterable[str | os.PathLike[str]], *, settle_s: float = DEFAULT_SETTLE_S
-) -> Iterator[RunAnalysis]:
-    """Analyse several logs in turn (raises :class:`LogError` at the first bad one)."""
-    for p in paths:
-        yield analyze(p, settle_s=settle_s)

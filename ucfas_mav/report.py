@@ -82,9 +82,10 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
          + (f" ({100.0 * a.messages_lost / total_rx:.2f} %)" if total_rx else "")),
         ("modes", _modes_text(a)),
     ]
-    if a.truncated or a.corrupt_chunks or a.decode_errors or a.nonfinite_steps:
-        rows.append(("warnings", f"truncated={a.truncated} corrupt_chunks={a.corrupt_chunks} "
-                                 f"decode_errors={a.decode_errors} nonfinite_steps={a.nonfinite_steps}"))
+    if not a.finished or a.truncated or a.corrupt_chunks or a.decode_errors or a.nonfinite_steps:
+        rows.append(("warnings", f"finished={a.finished} truncated={a.truncated} "
+                                 f"corrupt_chunks={a.corrupt_chunks} decode_errors={a.decode_errors} "
+                                 f"nonfinite_steps={a.nonfinite_steps}"))
     return rows
 
 

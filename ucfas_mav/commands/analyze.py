@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -128,13 +129,18 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"cannot write the report: {exc.strerror or exc}"
                       + (f": {exc.filename}" if getattr(exc, "filename", None) else ""))
 
-    if args.json:
-        dicts = [a.to_dict() for a in analyses]
-        print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=1, allow_nan=False))
-        for note in notes:
-            print(note, file=sys.stderr)
-    else:
-        print(summary_table(analyses))
-        for note in notes:
-            print(note)
+    try:
+        if args.json:
+            dicts = [a.to_dict() for a in analyses]
+            print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=1, allow_nan=False))
+            for note in notes:
+                print(note, file=sys.stderr)
+        else:
+            print(summary_table(analyses))
+            for note in notes:
+                print(note)
+        sys.stdout.flush()
+    except BrokenPipeError:  # e.g. piped into `head`: the reader left, nothing to report
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
     return 0
