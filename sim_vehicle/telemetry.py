@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 from sim_vehicle.mavlink_io import mavlink2
+from ucfas_mav.frames import quat_rotate
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -132,21 +133,6 @@ def ned_to_global(position_ned_m: Vec3) -> tuple[float, float, float]:
     return lat, lon, HOME_ALT_AMSL_M - d
 
 
-def _rotate_ned_to_frd(q: Quat, v: Vec3) -> Vec3:
-    """R^T v: a NED vector expressed in FRD for attitude q (FRD to NED)."""
-    w, x, y, z = q
-    x, y, z = -x, -y, -z
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (
-        vx + w * tx + (y * tz - z * ty),
-        vy + w * ty + (z * tx - x * tz),
-        vz + w * tz + (x * ty - y * tx),
-    )
-
-
 def _clamp_int(v: float, lo: int, hi: int) -> int:
     if not math.isfinite(v):
         return 0
@@ -184,7 +170,8 @@ def build_local_position_ned(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
 
 def build_highres_imu(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
     f = s.specific_force_frd_mps2
-    mag = _rotate_ned_to_frd(s.quat_frd_to_ned, MAG_FIELD_NED_GAUSS)
+    w, x, y, z = s.quat_frd_to_ned
+    mag = quat_rotate((w, -x, -y, -z), MAG_FIELD_NED_GAUSS)  # R^T m: NED field seen in FRD
     alt = HOME_ALT_AMSL_M - s.position_ned_m[2]
     p, q, r = s.rates_frd_radps
     return M.MAVLink_highres_imu_message(

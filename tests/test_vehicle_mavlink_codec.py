@@ -222,3 +222,34 @@ def test_flat_earth_global_position() -> None:
     assert alt == tm.HOME_ALT_AMSL_M + 20.0
     # 1 m north is 1/R rad: about 8.98e-6 deg, i.e. 90 in degE7.
     assert round((tm.ned_to_global((1.0, 0.0, 0.0))[0] - tm.HOME_LAT_DEG) * 1e7) == 90
+
+
+def test_highres_imu_field_and_specific_force_are_in_the_body_frame() -> None:
+    from ucfas_mav.frames import euler_zyx_to_quat
+
+    q = euler_zyx_to_quat(0.0, 0.0, math.pi / 2)  # nose east
+    snap = tm.TelemetrySnapshot(
+        0,
+        (0.0, 0.0, -10.0),
+        (0.0,) * 3,
+        (0.0, 0.0, -9.8),
+        q,
+        (0.0, 0.0, math.pi / 2),
+        (0.1, 0.2, 0.3),
+        True,
+        2,
+        (0.4,) * 4,
+        q,
+        (0.0,) * 3,
+        0.42,
+        0,
+    )
+    m = tm.build_highres_imu(snap)
+    north, east, down = tm.MAG_FIELD_NED_GAUSS
+    # Body x points east, body y south: the north component reads on -y.
+    assert m.xmag == pytest.approx(east) and m.ymag == pytest.approx(-north) and m.zmag == pytest.approx(down)
+    assert (m.xacc, m.yacc, m.zacc) == pytest.approx((0.0, 0.0, -9.8))
+    assert (m.xgyro, m.ygyro, m.zgyro) == pytest.approx((0.1, 0.2, 0.3))
+    assert m.pressure_alt == pytest.approx(tm.HOME_ALT_AMSL_M + 10.0)
+    gp = tm.build_global_position_int(snap)
+    assert gp.relative_alt == 10000 and gp.hdg == 9000
