@@ -168,7 +168,7 @@ def test_summary_table_and_report(synth: tuple[Path, SynthSpec], tmp_path: Path)
     res = analyze_cli(path, "--out", out)
     assert res.returncode == 0, res.stderr
     assert "position RMS / max" in res.stdout and "0.1 / 0.1 m" in res.stdout
-    assert "missed periods (> 1.5 T)   3" in res.stdout
+    assert "missed periods (> 1.5 T)   3 (host clock)" in res.stdout
     assert "POSCTL -> OFFBOARD (armed) -> AUTO.LOITER (armed) -> AUTO.LAND (armed)" in res.stdout
     assert "analyze" not in res.stderr  # stderr is no TTY: no progress line
     page = (out / "report.html").read_text()

@@ -395,7 +395,7 @@ class RunAnalysis:
         path: the log file.
         metadata: the "run" metadata record (str -> str; JSON blobs left as text).
         tracking: tracking metrics over the tracking phase after ``settle_s`` (None when
-            the log has no tracking steps).
+            the log has fewer than two finite tracking steps).
         tracking_phase: the phase the tracking statistics use ("track").
         saturated_total_s: time with an actuator limit active over all steps [s].
         thrust_max_n: largest commanded thrust in the tracking window [N] (nan if none).
@@ -1346,7 +1346,7 @@ def analyze(
         & np.isfinite(series.torque_frd_nm).all(axis=1)
     )
     track = series.tracking & finite
-    if track.any():
+    if np.count_nonzero(track) >= 2:  # as ``ucfas-mav fly``: no metrics from a single sample
         tracking = tracking_metrics(
             series.time_s[track],
             series.position_ned_m[track],
@@ -1365,6 +1365,7 @@ def analyze(
     sat_total = 0.0
     if len(series) > 1:
         dt = np.diff(series.time_s, append=series.time_s[-1])
+        dt = np.where(np.isfinite(dt) & (dt > 0), dt, 0.0)  # a NaN or reset vehicle time adds nothing
         sat_total = float(np.sum(dt[series.saturated]))
     timing = None
     if len(series):

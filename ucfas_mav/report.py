@@ -77,7 +77,7 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
          f"({tm.period_source})"),
         ("period jitter (std / max)", "-" if tm is None else
          f"{_f(tm.jitter_ms, '.3f')} / {_f(tm.jitter_max_ms, '.3f')} ms"),
-        ("missed periods (> 1.5 T)", "-" if tm is None else f"{tm.missed_periods}"),
+        ("missed periods (> 1.5 T)", "-" if tm is None else f"{tm.missed_periods} ({tm.period_clock} clock)"),
         ("messages lost (rx)", f"{a.messages_lost} of {total_rx}"
          + (f" ({100.0 * a.messages_lost / total_rx:.2f} %)" if total_rx else "")),
         ("modes", _modes_text(a)),
@@ -415,7 +415,7 @@ def _metadata_rows(metadata: dict[str, str]) -> list[tuple[str, str]]:
 def _run_sections(a: RunAnalysis, images: dict[str, Path]) -> list[str]:
     body = [f"<p>Log <code>{html.escape(str(a.path))}</code>. Tracking statistics use the "
             f"<b>{html.escape(a.tracking_phase)}</b> phase only, after the settling time; "
-            "loop timing and message loss use the whole log.</p>",
+            "loop timing uses every step after preflight, message loss every received frame.</p>",
             "<h2>Summary</h2>", _table(_rows(a), ["metric", "value"])]
     for name in ("path_3d", "tracking", "errors", "commands", "latency", "timeline"):
         if name in images:
