@@ -324,11 +324,13 @@ class VehicleServer:
         return 1e6 / self.rt_ctrl_period_us
 
     def _on_ctrl_rate(self, rate_hz: float) -> None:
+        """PARAM_SET SIM_CTRL_RATE: the period is whole microseconds; the echo is the rate in effect."""
         period = max(MIN_INTERVAL_US, round(1e6 / rate_hz))
         if self.options.lockstep:
             self.streams.set_interval_us(MSG_ATTITUDE, period, self.t_us)
         else:
             self.rt_ctrl_period_us = period
+        self.params.set_internal("SIM_CTRL_RATE", 1e6 / period)
 
     @property
     def control_period_us(self) -> int:

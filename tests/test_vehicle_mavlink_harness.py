@@ -14,6 +14,7 @@ import os
 import re
 import select
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -403,3 +404,14 @@ def test_help_and_bad_arguments_are_clear_errors(tmp_path: Path) -> None:
         )
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("error: ") and "Traceback" not in r.stderr, r.stderr
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        r = subprocess.run(
+            [sys.executable, "-m", "sim_vehicle", "--bind-host", "127.0.0.1", "--bind-port", str(port)],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=30,
+        )
+    assert r.returncode == 2 and r.stderr.startswith(f"error: cannot open udp 127.0.0.1:{port}"), r.stderr

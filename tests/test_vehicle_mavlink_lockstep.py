@@ -6,6 +6,7 @@ import math
 import struct
 import time
 
+import pytest
 import test_vehicle_mavlink_harness as harness
 from test_vehicle_mavlink_harness import Lockstep, M
 
@@ -59,6 +60,7 @@ def test_time_stands_still_until_first_setpoint(vehicle) -> None:
         att, lpn = ls.actuator(0, 0, 0, 0)
         assert att.time_boot_ms == lpn.time_boot_ms == t0 + 2 * k
     # SIM_CTRL_RATE is the same knob as a parameter: 125 Hz = 8 ms periods.
+    assert client.set_param("SIM_CTRL_RATE", 300.0).param_value == pytest.approx(1e6 / 3333)  # whole us
     assert client.set_param("SIM_CTRL_RATE", 125.0).param_value == 125.0
     client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 8000)
     ls.period_ms = 8
