@@ -47,7 +47,7 @@ def _many_chunks(path: Path, n: int = 3000) -> list[bytes]:
     """A log whose frames span many chunks (flush after every writer batch)."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     raws = [bytes(mavlink.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav)) for i in range(n)]
-    rec = Recorder(path, RunMetadata(vehicle="chunks"), flush_interval_s=0.0)
+    rec = Recorder(path, RunMetadata(vehicle="chunks"), flush_interval_s=0.0, writer="thread")
     for i, raw in enumerate(raws):
         rec.frame(Direction.RX, raw, T0_NS + i * 1_000_000)
     assert rec.close().finished

@@ -1,14 +1,18 @@
 """Crash safety: a recording subprocess at 1 kHz killed by SIGKILL, SIGTERM, SIGINT, or
 exiting without close().
 
-SIGKILL: ``log recover`` gives a valid file holding every step up to at most ~1 s (the
-flush interval, plus scheduling slack on a loaded machine) before the kill. SIGTERM /
-SIGINT (handlers installed): a finished file, the previous handlers chained. Normal exit
-without close(): atexit finishes the file.
+* SIGKILL of the recording process: its writer process still finishes the file (only the
+  last few tens of milliseconds the feeder had not piped yet are lost).
+* SIGKILL of the whole process group (recorder and writer), and SIGKILL with the thread
+  writer: ``log recover`` gives a valid file holding every step up to at most ~1 s (the
+  flush interval, plus scheduling slack on a loaded machine) before the kill.
+* SIGTERM, and SIGINT to the process group as Ctrl-C sends it (handlers installed): a
+  finished file, the previous handlers chained. Normal exit without close(): atexit.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -20,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from ucfas_mav.logfile import open_log
+from ucfas_mav.logfile import LogError, open_log
 from ucfas_mav.logtools import validate_log
 
 REPO = Path(__file__).resolve().parent.parent
@@ -33,16 +37,16 @@ CHILD = textwrap.dedent(
     from ucfas_mav.recorder import Direction, Recorder, RunMetadata
     from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
 
-    path, mode = sys.argv[1], sys.argv[2]
+    path, mode, writer = sys.argv[1], sys.argv[2], sys.argv[3]
     if mode == "chain":
-        marker = sys.argv[3]
+        marker = sys.argv[4]
         def previous(signum, frame):
             with open(marker, "w") as f:
                 f.write(f"chained {signum}")
             sys.exit(3)
         signal.signal(signal.SIGTERM, previous)
     handlers = mode in ("term", "int", "chain")
-    rec = Recorder(path, RunMetadata(vehicle="crash"), install_signal_handlers=handlers)
+    rec = Recorder(path, RunMetadata(vehicle="crash"), install_signal_handlers=handlers, writer=writer)
     mavlink = mavutil.mavlink
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     state = VehicleState(0.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))
@@ -77,39 +81,56 @@ class Child:
     log: Path
     signal_at_s: float | None = None
     signum: int = 0
+    group: bool = False
     signal_ns: int = 0
     stderr: str = ""
 
 
-# mode -> (signal, seconds after start); the children run concurrently to save wall time
+# name -> (mode, writer, signal, to the process group, seconds after start); the children
+# of one plan run concurrently to share the start-up time
 PLAN = {
-    "kill": (signal.SIGKILL, 2.6),
-    "term": (signal.SIGTERM, 1.2),
-    "int": (signal.SIGINT, 1.2),
-    "chain": (signal.SIGTERM, 0.5),
-    "exit": (0, None),
+    "kill": ("kill", "process", signal.SIGKILL, False, 2.6),
+    "killpg": ("kill", "process", signal.SIGKILL, True, 2.6),
+    "term": ("term", "process", signal.SIGTERM, False, 1.0),
+    "int": ("int", "process", signal.SIGINT, True, 1.0),
+}
+SLOW_PLAN = {
+    "kill_thread": ("kill", "thread", signal.SIGKILL, False, 2.6),
+    "term_thread": ("term", "thread", signal.SIGTERM, False, 1.0),
+    "chain": ("chain", "process", signal.SIGTERM, False, 0.5),
+    "exit": ("exit", "process", 0, False, None),
+    "exit_thread": ("exit", "thread", 0, False, None),
 }
 
 
 @pytest.fixture(scope="module")
 def children(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Child]:
-    tmp = tmp_path_factory.mktemp("crash")
+    return _run_children(PLAN, tmp_path_factory.mktemp("crash"))
+
+
+@pytest.fixture(scope="module")
+def slow_children(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Child]:
+    return _run_children(SLOW_PLAN, tmp_path_factory.mktemp("crash_slow"))
+
+
+def _run_children(plan: dict[str, tuple], tmp: Path) -> dict[str, Child]:
     script = tmp / "child.py"
     script.write_text(CHILD)
     kids: dict[str, Child] = {}
     try:
-        for mode, (signum, at_s) in PLAN.items():
-            log = tmp / f"{mode}.mcap"
+        for name, (mode, writer, signum, group, at_s) in plan.items():
+            log = tmp / f"{name}.mcap"
             extra = [str(tmp / "marker.txt")] if mode == "chain" else []
             proc = subprocess.Popen(
-                [sys.executable, str(script), str(log), mode, *extra],
+                [sys.executable, str(script), str(log), mode, writer, *extra],
+                start_new_session=True,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
                 cwd=REPO,
                 env={**os.environ, "PYTHONPATH": str(REPO)},
             )
-            kids[mode] = Child(mode, proc, log, at_s, signum)
+            kids[name] = Child(name, proc, log, at_s, signum, group)
         for kid in kids.values():
             line = kid.proc.stdout.readline()
             assert line.strip() == "started", f"{kid.mode} child did not start: {line!r}"
@@ -119,15 +140,31 @@ def children(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Child]:
                 continue
             time.sleep(max(0.0, t0 + kid.signal_at_s - time.monotonic()))
             kid.signal_ns = time.time_ns()
-            kid.proc.send_signal(kid.signum)
+            if kid.group:
+                os.killpg(kid.proc.pid, kid.signum)
+            else:
+                kid.proc.send_signal(kid.signum)
         for kid in kids.values():
             kid.proc.wait(30)
             kid.stderr = kid.proc.stderr.read()
+        deadline = time.monotonic() + 20  # writer processes finishing after their parent died
+        for kid in kids.values():
+            while kid.mode == "kill" and not _finished(kid.log) and time.monotonic() < deadline:
+                time.sleep(0.05)
     finally:
         for kid in kids.values():
-            kid.proc.kill()
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(kid.proc.pid, signal.SIGKILL)  # the child and its writer process
             kid.proc.wait()
     return kids
+
+
+def _finished(path: Path) -> bool:
+    try:
+        with open_log(path) as log:
+            return log.finished
+    except LogError:
+        return False
 
 
 def _steps(path: Path) -> list[tuple[int, int]]:
@@ -135,10 +172,25 @@ def _steps(path: Path) -> list[tuple[int, int]]:
         return [(m.json()["step"], m.log_time_ns) for m in log.iter_messages("/ucfas/step")]
 
 
-def test_sigkill_then_recover_loses_at_most_about_one_second(
-    children: dict[str, Child], tmp_path: Path
-) -> None:
+def test_sigkill_of_the_recording_process_writer_finishes_the_file(children: dict[str, Child]) -> None:
     kid = children["kill"]
+    assert kid.proc.returncode == -signal.SIGKILL
+    with open_log(kid.log) as log:
+        assert log.finished
+        assert "without close()" in log.metadata["summary"]["ended"]
+    report = validate_log(kid.log)
+    assert report.ok, report.describe()
+    steps = _steps(kid.log)
+    assert [s for s, _t in steps] == list(range(len(steps)))
+    lost_s = (kid.signal_ns - steps[-1][1]) * 1e-9
+    assert lost_s <= 1.6, f"lost {lost_s:.3f} s"  # typically a few ms: the writer drains the pipe
+
+
+@pytest.mark.parametrize("name", ["killpg", pytest.param("kill_thread", marks=pytest.mark.slow)])
+def test_sigkill_then_recover_loses_at_most_about_one_second(
+    request: pytest.FixtureRequest, name: str, tmp_path: Path
+) -> None:
+    kid = request.getfixturevalue("children" if name in PLAN else "slow_children")[name]
     log, kill_ns = kid.log, kid.signal_ns
     assert kid.proc.returncode == -signal.SIGKILL
     with open_log(log) as damaged:
@@ -160,14 +212,22 @@ def test_sigkill_then_recover_loses_at_most_about_one_second(
     lost_s = (kill_ns - steps[-1][1]) * 1e-9
     assert 0 <= lost_s <= 1.6, f"lost {lost_s:.3f} s"
     assert len(steps) >= 800  # ~2.6 s at 1 kHz minus at most ~1.6 s
-    assert report.checked["frames"] == len(steps)  # every frame of a recovered step came along
+    # every frame of a recovered step came along (the last frame may lack its step)
+    assert len(steps) <= report.checked["frames"] <= len(steps) + 1
     # the streaming fallback reads the killed file the same way
     assert _steps(log) == steps
 
 
-@pytest.mark.parametrize("mode, code", [("term", -signal.SIGTERM), ("int", 130)])
-def test_sigterm_sigint_finish_the_file(children: dict[str, Child], mode: str, code: int) -> None:
-    kid = children[mode]
+@pytest.mark.parametrize(
+    "name, code",
+    [
+        ("term", -signal.SIGTERM),
+        ("int", 130),
+        pytest.param("term_thread", -signal.SIGTERM, marks=pytest.mark.slow),
+    ],
+)
+def test_sigterm_sigint_finish_the_file(request: pytest.FixtureRequest, name: str, code: int) -> None:
+    kid = request.getfixturevalue("children" if name in PLAN else "slow_children")[name]
     assert kid.proc.returncode == code, kid.stderr
     with open_log(kid.log, allow_unfinished=False) as finished:
         assert finished.finished
@@ -178,15 +238,18 @@ def test_sigterm_sigint_finish_the_file(children: dict[str, Child], mode: str, c
     assert abs(kid.signal_ns - steps[-1][1]) < 0.3e9  # everything queued up to the signal was written
 
 
-def test_sigterm_chains_the_previous_handler(children: dict[str, Child]) -> None:
-    kid = children["chain"]
+@pytest.mark.slow
+def test_sigterm_chains_the_previous_handler(slow_children: dict[str, Child]) -> None:
+    kid = slow_children["chain"]
     assert kid.proc.returncode == 3, kid.stderr
     assert (kid.log.parent / "marker.txt").read_text() == f"chained {int(signal.SIGTERM)}"
     assert validate_log(kid.log).ok
 
 
-def test_exit_without_close_is_finished_by_atexit(children: dict[str, Child]) -> None:
-    kid = children["exit"]
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["exit", "exit_thread"])
+def test_exit_without_close_is_finished_by_atexit(slow_children: dict[str, Child], name: str) -> None:
+    kid = slow_children[name]
     assert kid.proc.returncode == 0, kid.stderr
     assert validate_log(kid.log).ok
-    assert [s for s, _t in _steps(kid.log)] == list(range(1500))
+    assert [s for s, _t in _steps(kid.log)] == list(range(1500)), open_log(kid.log).metadata["summary"]

@@ -77,6 +77,7 @@ def make_flight_log(
     rejoin_steps: int = 100,
     tamper_step: int | None = None,
     flush_interval_s: float = 1.0,
+    writer: str = "auto",
 ) -> FlightLog:
     """Fly a UC-FAS controller on the rigid body at 250 Hz and record it as the bridge would.
 
@@ -85,8 +86,8 @@ def make_flight_log(
     (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, a v1 HEARTBEAT, PARAM_VALUE, STATUSTEXT,
     FILE_TRANSFER_PROTOCOL, COMMAND_ACK) are RX; the bridge's SET_ACTUATOR_CONTROL_TARGET
     (some signed) and a COMMAND_LONG with NaN parameters are TX. Host times are synthetic
-    (T0 + 4 ms per step) so timing is deterministic. ``flush_interval_s=0`` makes many
-    small chunks (one per writer batch).
+    (T0 + 4 ms per step) so timing is deterministic. ``flush_interval_s=0`` with
+    ``writer="thread"`` makes many small chunks (one per writer batch).
     """
     params = VehicleParams.paper()
     gains = UCFASGains.paper()
@@ -135,6 +136,7 @@ def make_flight_log(
         path_sample_hz=10.0,
         path_publish_interval_s=0.5,
         flush_interval_s=flush_interval_s,
+        writer=writer,
     )
 
     def send(direction: Direction, raw: bytes, t_ns: int) -> None:
@@ -240,6 +242,7 @@ def make_flight_log(
         body.step(PERIOD_S, cmd.thrust_n, cmd.torque_frd_nm)
     summary = rec.close()
     assert summary.finished and summary.dropped == 0 and not summary.error, summary
+    assert summary.messages["/ucfas/step"] == len(out.steps), summary
     return out
 
 

@@ -40,9 +40,12 @@ import enum
 import importlib
 import json
 import math
+import operator
 import os
 import re
+import select
 import signal
+import struct
 import sys
 import threading
 import time
@@ -516,8 +519,500 @@ def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
 
+# --- the writer core: everything that touches the MCAP file ---------------------------
+
+
+@dataclass(frozen=True)
+class _Options:
+    flush_interval_s: float
+    fox_period_ns: int
+    path_period_ns: int
+    path_publish_ns: int
+    path_max: int
+
+
+class _WriterCore:
+    """JSON encoding and MCAP writing, run by exactly one thread or one child process."""
+
+    def __init__(self, writer: Writer, stream: Any, options: _Options) -> None:
+        self.writer = writer
+        self.stream = stream
+        self.opt = options
+        self.channels: dict[str, int] = {}
+        self.schema_ids: dict[str, int] = {}
+        self.last_log_time: dict[int, int] = {}
+        self.counts: dict[str, int] = {}
+        self.undecodable = 0
+        self.first_ns: int | None = None
+        self.last_ns = 0
+        self.next_fox_ns = 0
+        self.next_path_sample_ns = 0
+        self.next_path_publish_ns = 0
+        self.path_flown: deque[dict[str, Any]] = deque(maxlen=options.path_max)
+        self.path_reference: deque[dict[str, Any]] = deque(maxlen=options.path_max)
+        self.paths_dirty = False
+        self.dirty = False
+        self.last_flush = time.monotonic()
+
+    def maybe_flush(self) -> None:
+        now = time.monotonic()
+        if self.dirty and now - self.last_flush >= self.opt.flush_interval_s:
+            self.writer.flush()
+            self.last_flush, self.dirty = now, False
+
+    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None) -> int:
+        schema_id = self.schema_ids.get(schema_name)
+        if schema_id is None:
+            schema_id = self.writer.register_schema(
+                schema_name, "jsonschema", schemas.schema_bytes(schema or {})
+            )
+            self.schema_ids[schema_name] = schema_id
+        cid = self.writer.register_channel(topic, "json", schema_id)
+        self.channels[topic] = cid
+        return cid
+
+    def _add(self, topic: str, cid: int, t_ns: int, data: bytes) -> None:
+        last = self.last_log_time.get(cid, 0)
+        log_time = t_ns if t_ns >= last else last
+        self.last_log_time[cid] = log_time
+        self.writer.add_message(cid, log_time, data, t_ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self.first_ns is None:
+            self.first_ns = log_time
+        if log_time > self.last_ns:
+            self.last_ns = log_time
+        self.dirty = True
+
+    def _add_fixed(
+        self, topic: str, schema_name: str, schema: dict[str, Any], t_ns: int, message: Any
+    ) -> None:
+        cid = self.channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, schema_name, schema)
+        self._add(topic, cid, t_ns, schemas.dumps(message))
+
+    def frame(self, dir_s: str, raw: bytes, t_ns: int) -> None:
+        decoded = None
+        try:
+            decoded = schemas.decode_frame(raw)
+            header: schemas.FrameHeader | None = decoded.header
+            name = decoded.name
+        except schemas.FrameDecodeError:
+            self.undecodable += 1
+            try:
+                header = schemas.parse_header(raw)
+            except schemas.FrameDecodeError:
+                header = None
+            name = ""
+        payload = {
+            "dir": dir_s,
+            "msgid": header.msgid if header else 0,
+            "name": name,
+            "sysid": header.sysid if header else 0,
+            "compid": header.compid if header else 0,
+            "seq": header.seq if header else 0,
+            "len": header.payload_len if header else 0,
+            "frame_b64": base64.b64encode(raw).decode("ascii"),
+        }
+        cid = self.channels.get(TOPIC_RAW)
+        if cid is None:
+            cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
+        self._add(TOPIC_RAW, cid, t_ns, schemas.dumps(payload))
+        if decoded is None:
+            return
+        topic = f"/mavlink/{dir_s}/{name}"
+        cid = self.channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, f"mavlink.{name}", schemas.message_schema(name))
+        self._add(topic, cid, t_ns, schemas.dumps(decoded.fields))
+
+    def step(self, record: StepRecord, t_ns: int, diagnostics_type: str | None = None) -> None:
+        d = step_to_dict(record)
+        if diagnostics_type is not None:
+            d["diagnostics_type"] = diagnostics_type
+        cid = self.channels.get(TOPIC_STEP)
+        if cid is None:
+            cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
+        self._add(TOPIC_STEP, cid, t_ns, schemas.dumps(d))
+        state, ref = record.state, record.reference
+        if not (state.is_finite() and all(math.isfinite(v) for v in ref.position_ned_m)):
+            return
+        yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
+        opt = self.opt
+        if opt.fox_period_ns and t_ns >= self.next_fox_ns:
+            self.next_fox_ns = t_ns + opt.fox_period_ns
+            stamp = _time_json(t_ns)
+            body = _pose_json(state.position_ned_m, state.euler_rad)
+            tf = {
+                "timestamp": stamp,
+                "parent_frame_id": WORLD_FRAME,
+                "child_frame_id": BODY_FRAME,
+                "translation": body["position"],
+                "rotation": body["orientation"],
+            }
+            self._add_fixed(TOPIC_TF, "foxglove.FrameTransform", schemas.FOXGLOVE_FRAME_TRANSFORM, t_ns, tf)
+            setpoint = {
+                "timestamp": stamp,
+                "frame_id": WORLD_FRAME,
+                "pose": _pose_json(ref.position_ned_m, (0.0, 0.0, yaw)),
+            }
+            self._add_fixed(
+                TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
+            )
+        if opt.path_period_ns and t_ns >= self.next_path_sample_ns:
+            self.next_path_sample_ns = t_ns + opt.path_period_ns
+            self.path_flown.append(_pose_json(state.position_ned_m, state.euler_rad))
+            self.path_reference.append(_pose_json(ref.position_ned_m, (0.0, 0.0, yaw)))
+            self.paths_dirty = True
+        if self.paths_dirty and t_ns >= self.next_path_publish_ns:
+            self.next_path_publish_ns = t_ns + opt.path_publish_ns
+            self._publish_paths(t_ns)
+
+    def _publish_paths(self, t_ns: int) -> None:
+        self.paths_dirty = False
+        stamp = _time_json(t_ns)
+        for topic, poses in (
+            (TOPIC_PATH_FLOWN, self.path_flown),
+            (TOPIC_PATH_REFERENCE, self.path_reference),
+        ):
+            message = {"timestamp": stamp, "frame_id": WORLD_FRAME, "poses": list(poses)}
+            self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
+
+    def log(self, level: int, text: str, t_ns: int) -> None:
+        message = {
+            "timestamp": _time_json(t_ns),
+            "level": level,
+            "message": text,
+            "name": "ucfas-mav",
+            "file": "",
+            "line": 0,
+        }
+        self._add_fixed(TOPIC_LOG, "foxglove.Log", schemas.FOXGLOVE_LOG, t_ns, message)
+
+    def finish(self, dropped: int | None, ended: str) -> dict[str, Any]:
+        """Final paths, a drop warning, the ``summary`` metadata, then the MCAP summary."""
+        t_end = self.last_ns or time.time_ns()
+        if self.paths_dirty:
+            self._publish_paths(self.last_ns)
+        if dropped:
+            self.log(
+                int(LogLevel.WARNING), f"recorder dropped {dropped} items (queue full: disk too slow)", t_end
+            )
+        first = self.first_ns if self.first_ns is not None else t_end
+        self.writer.add_metadata(
+            "summary",
+            {
+                "messages": schemas.dumps(self.counts).decode(),
+                "total_messages": str(sum(self.counts.values())),
+                "dropped": "unknown" if dropped is None else str(dropped),
+                "undecodable_frames": str(self.undecodable),
+                "first_log_time_ns": str(first),
+                "last_log_time_ns": str(self.last_ns),
+                "end_time_ns": str(time.time_ns()),
+                "ended": ended,
+            },
+        )
+        self.writer.finish()
+        self.stream.flush()
+        os.fsync(self.stream.fileno())
+        return self.report()
+
+    def report(self) -> dict[str, Any]:
+        return {
+            "messages": dict(self.counts),
+            "undecodable": self.undecodable,
+            "first_ns": self.first_ns,
+            "last_ns": self.last_ns,
+        }
+
+
+# --- binary records between the caller's process and the writer process -----------------
+#
+# Each record: kind (1 byte), body length (uint32), body.
+#   F: direction (0 rx, 1 tx), host time [ns], raw frame
+#   S: step header, 36 doubles (state 13, reference 19, command 4), limits,
+#      diagnostics layout id (0: none, 0xFFFF: JSON follows), packed diagnostics
+#   D: a diagnostics layout: id, then JSON {"type": "module:QualName", "fields": [[name, n], ...]}
+#      (n = 0 for a number, else a tuple of n numbers)
+#   L: level, host time [ns], UTF-8 text
+#   C: close (number of items the caller dropped)
+
+_REC = struct.Struct("<BI")
+_FRAME_HEAD = struct.Struct("<Bq")
+_FRAME_REC = struct.Struct("<BIBq")  # _REC + _FRAME_HEAD in one call
+_STEP_HEAD = struct.Struct("<qBqqqddq36dqH")
+_LOG_HEAD = struct.Struct("<Bq")
+_PHASES = tuple(FlightPhase)
+_PHASE_INDEX = {p: i for i, p in enumerate(_PHASES)}
+_DIAG_JSON = 0xFFFF
+_K_FRAME, _K_STEP, _K_LAYOUT, _K_LOG, _K_CLOSE = b"F"[0], b"S"[0], b"D"[0], b"L"[0], b"C"[0]
+
+
+def _diag_layout(diagnostics: object) -> list[tuple[str, int]] | None:
+    """Field layout of a dataclass of numbers and tuples of floats, else None.
+
+    Per field: 0 a float, -1 an int, n > 0 a tuple of n floats.
+    """
+    if not dataclasses.is_dataclass(diagnostics) or isinstance(diagnostics, type):
+        return None
+    layout = []
+    for f in dataclasses.fields(diagnostics):
+        v = getattr(diagnostics, f.name)
+        if isinstance(v, float):
+            layout.append((f.name, 0))
+        elif isinstance(v, int) and not isinstance(v, bool):
+            layout.append((f.name, -1))
+        elif (
+            isinstance(v, tuple)
+            and v
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        ):
+            layout.append((f.name, len(v)))
+        else:
+            return None
+    return layout
+
+
+def _layout_struct(layout: list[tuple[str, int]]) -> struct.Struct:
+    return struct.Struct("<" + "".join("q" if n < 0 else "d" * (n or 1) for _name, n in layout))
+
+
+class _Encoder:
+    """Caller-side packing of items into binary records (the cheap part of recording)."""
+
+    def __init__(self) -> None:
+        self.layouts: dict[type, tuple[int, Any, struct.Struct] | None] = {}
+
+    def frame(self, out: bytearray, direction: Direction, raw: bytes, t_ns: int) -> None:
+        out += _FRAME_REC.pack(_K_FRAME, _FRAME_HEAD.size + len(raw), direction is Direction.TX, t_ns)
+        out += raw
+
+    def log(self, out: bytearray, level: int, text: str, t_ns: int) -> None:
+        data = text.encode("utf-8", errors="replace")
+        out += _REC.pack(_K_LOG, _LOG_HEAD.size + len(data))
+        out += _LOG_HEAD.pack(level, t_ns)
+        out += data
+
+    def _layout_for(self, out: bytearray, diagnostics: object) -> tuple[int, Any, struct.Struct] | None:
+        cls = type(diagnostics)
+        if cls in self.layouts:
+            return self.layouts[cls]
+        layout = _diag_layout(diagnostics)
+        entry = None
+        if layout is not None:
+            layout_id = len([v for v in self.layouts.values() if v is not None]) + 1
+            entry = (layout_id, operator.attrgetter(*(name for name, _n in layout)), _layout_struct(layout))
+            if len(layout) == 1:  # attrgetter of one name returns the value, not a 1-tuple
+                single = entry[1]
+                entry = (layout_id, lambda d, g=single: (g(d),), entry[2])
+            text = json.dumps({"type": f"{cls.__module__}:{cls.__qualname__}", "fields": layout}).encode()
+            out += _REC.pack(_K_LAYOUT, 2 + len(text))
+            out += struct.pack("<H", layout_id)
+            out += text
+        self.layouts[cls] = entry
+        return entry
+
+    def step(self, out: bytearray, record: StepRecord, t_ns: int) -> None:
+        s, r, o = record.state, record.reference, record.output
+        c = o.command
+        diag = o.diagnostics
+        tail = b""
+        diag_id = 0
+        if diag is not None:
+            entry = self._layout_for(out, diag)
+            packed = None
+            if entry is not None:
+                layout_id, getter, packer = entry
+                try:
+                    values: list[Any] = []
+                    for v in getter(diag):
+                        if type(v) is tuple:
+                            values.extend(v)
+                        else:
+                            values.append(v)
+                    packed = packer.pack(*values)  # a changed shape fails here: slow path
+                    diag_id = layout_id
+                except (TypeError, struct.error, AttributeError):
+                    packed = None
+            if packed is None:  # not a dataclass of numbers: JSON (slow path)
+                cls = type(diag)
+                type_name = None if isinstance(diag, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+                packed = json.dumps({"type": type_name, "value": _jsonable(diag)}).encode()
+                diag_id = _DIAG_JSON
+            tail = packed
+        head = _STEP_HEAD.pack(
+            record.step,
+            _PHASE_INDEX[record.phase],
+            t_ns,
+            record.state_received_ns,
+            record.setpoint_sent_ns,
+            record.compute_s,
+            record.state_age_s,
+            0,
+            s.time_s,
+            *s.position_ned_m,
+            *s.velocity_ned_mps,
+            *s.euler_rad,
+            *s.rates_frd_radps,
+            r.time_s,
+            *r.position_ned_m,
+            *r.velocity_ned_mps,
+            *r.acceleration_ned_mps2,
+            *r.jerk_ned_mps3,
+            *r.snap_ned_mps4,
+            r.yaw_rad,
+            r.yaw_rate_radps,
+            r.yaw_accel_radps2,
+            c.thrust_n,
+            *c.torque_frd_nm,
+            int(o.limits),
+            diag_id,
+        )
+        out += _REC.pack(_K_STEP, len(head) + len(tail))
+        out += head
+        out += tail
+
+
+class _Decoder:
+    """Writer-side unpacking of the binary records into the writer core."""
+
+    def __init__(self, core: _WriterCore) -> None:
+        self.core = core
+        self.layouts: dict[int, tuple[str, list[tuple[str, int]], struct.Struct]] = {}
+        self.closed_dropped: int | None = None
+
+    def feed(self, buf: bytearray) -> int:
+        """Process every complete record in ``buf``; returns the bytes consumed."""
+        off = 0
+        n = len(buf)
+        core = self.core
+        while n - off >= _REC.size:
+            kind, length = _REC.unpack_from(buf, off)
+            start = off + _REC.size
+            end = start + length
+            if end > n:
+                break
+            body = bytes(buf[start:end])
+            off = end
+            if kind == _K_FRAME:
+                d, t_ns = _FRAME_HEAD.unpack_from(body)
+                core.frame("rx" if d == 0 else "tx", body[_FRAME_HEAD.size :], t_ns)
+            elif kind == _K_STEP:
+                self._step(body)
+            elif kind == _K_LOG:
+                level, t_ns = _LOG_HEAD.unpack_from(body)
+                core.log(level, body[_LOG_HEAD.size :].decode("utf-8", errors="replace"), t_ns)
+            elif kind == _K_LAYOUT:
+                (layout_id,) = struct.unpack_from("<H", body)
+                spec = json.loads(body[2:])
+                layout = [(str(name), int(k)) for name, k in spec["fields"]]
+                self.layouts[layout_id] = (spec["type"], layout, _layout_struct(layout))
+            elif kind == _K_CLOSE:
+                (self.closed_dropped,) = struct.unpack_from("<q", body)
+        return off
+
+    def _step(self, body: bytes) -> None:
+        v = _STEP_HEAD.unpack_from(body)
+        step, phase_i, t_ns, rx_ns, tx_ns, compute_s, age_s = v[:7]
+        f = v[8:44]
+        limits, diag_id = v[44], v[45]
+        tail = body[_STEP_HEAD.size :]
+        diag: object | None = None
+        diag_type: str | None = None
+        if diag_id == _DIAG_JSON:
+            spec = json.loads(tail)
+            diag, diag_type = spec["value"], spec["type"]
+            if not isinstance(diag, dict):
+                diag = {"value": diag}
+        elif diag_id:
+            diag_type, layout, unpacker = self.layouts[diag_id]
+            values = unpacker.unpack(tail)
+            diag_d: dict[str, Any] = {}
+            i = 0
+            for name, k in layout:
+                if k <= 0:
+                    diag_d[name] = values[i]
+                    i += 1
+                else:
+                    diag_d[name] = list(values[i : i + k])
+                    i += k
+            diag = diag_d
+        record = StepRecord(
+            step=step,
+            phase=_PHASES[phase_i],
+            state=VehicleState(f[0], f[1:4], f[4:7], f[7:10], f[10:13]),
+            reference=ReferenceSample(
+                f[13], f[14:17], f[17:20], f[20:23], f[23:26], f[26:29], f[29], f[30], f[31]
+            ),
+            output=ControlOutput(Command(f[32], f[33:36]), Limit(limits), diag),
+            state_received_ns=rx_ns,
+            setpoint_sent_ns=tx_ns,
+            compute_s=compute_s,
+            state_age_s=age_s,
+        )
+        self.core.step(record, t_ns, diag_type)
+
+
+def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]) -> None:
+    """The forked writer: read records until close or EOF, finish the file, report, exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the caller decides when the file is done
+    for fd in _open_fds():
+        if fd > 2 and fd not in keep_fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+    decoder = _Decoder(core)
+    buf = bytearray()
+    ended = "closed"
+    error = ""
+    report: dict[str, Any] = {}
+    try:
+        while decoder.closed_dropped is None:
+            timeout = max(0.0, core.opt.flush_interval_s - (time.monotonic() - core.last_flush))
+            ready, _, _ = select.select([read_fd], [], [], timeout if core.dirty else 1.0)
+            if ready:
+                data = os.read(read_fd, 1 << 20)
+                if not data:
+                    ended = "the recording process ended without close() (file finished by the writer)"
+                    break
+                buf += data
+                used = decoder.feed(buf)
+                if used:
+                    del buf[:used]
+            core.maybe_flush()
+        report = core.finish(decoder.closed_dropped, ended)
+        report["finished"] = True
+    except BaseException as exc:  # disk full, I/O error: report it
+        error = f"{type(exc).__name__}: {exc}"
+        report = {**core.report(), "finished": False}
+    with contextlib.suppress(Exception):
+        core.stream.close()
+    report["error"] = error
+    with contextlib.suppress(OSError):
+        os.write(status_fd, json.dumps(report).encode())
+    os._exit(0)
+
+
+def _open_fds() -> list[int]:
+    try:
+        return [int(name) for name in os.listdir("/proc/self/fd")]
+    except OSError:
+        return list(range(3, 256))
+
+
+# --- the recorder -------------------------------------------------------------------
+
+
 class Recorder:
     """Record MAVLink frames, control steps and log lines to one MCAP file.
+
+    The caller's methods append to a queue. With ``writer="process"`` (the default where
+    ``os.fork`` exists) a feeder thread packs the items into compact binary records and
+    pipes them to a forked writer process, which does the JSON encoding and the MCAP
+    writing on another core: the control loop's process pays a few microseconds per item.
+    If the recording process dies (even by SIGKILL) the writer still finishes the file;
+    if both die, at most the last ~1 s (``flush_interval_s``) is lost. With
+    ``writer="thread"`` the same work runs in a thread of the caller's process.
 
     Args:
         path: the MCAP file to create (must not exist; parent directories are created).
@@ -530,6 +1025,7 @@ class Recorder:
         path_sample_hz: sampling of the flown / reference paths [Hz].
         path_publish_interval_s: how often the paths are published [s].
         path_max_poses: most recent poses kept in a published path.
+        writer: ``"process"``, ``"thread"`` or ``"auto"`` (process where fork exists).
 
     Raises:
         RecorderError: the file exists or cannot be created, or signal handlers were
@@ -548,73 +1044,100 @@ class Recorder:
         path_sample_hz: float = 10.0,
         path_publish_interval_s: float = 1.0,
         path_max_poses: int = 3000,
+        writer: str = "auto",
     ) -> None:
         self.path = Path(path)
         self.metadata = metadata if metadata is not None else RunMetadata()
-        self._flush_interval_s = float(flush_interval_s)
+        if writer not in ("auto", "process", "thread"):
+            raise RecorderError(f"writer must be 'auto', 'process' or 'thread', got {writer!r}")
+        if writer == "auto":
+            writer = "process" if hasattr(os, "fork") and sys.platform.startswith("linux") else "thread"
+        self.writer_kind = writer
+        self._options = _Options(
+            flush_interval_s=float(flush_interval_s),
+            fox_period_ns=int(1e9 / foxglove_rate_hz) if foxglove_rate_hz > 0 else 0,
+            path_period_ns=int(1e9 / path_sample_hz) if path_sample_hz > 0 else 0,
+            path_publish_ns=int(path_publish_interval_s * 1e9),
+            path_max=int(path_max_poses),
+        )
         self._max_queue = int(max_queue)
-        self._fox_period_ns = int(1e9 / foxglove_rate_hz) if foxglove_rate_hz > 0 else 0
-        self._path_period_ns = int(1e9 / path_sample_hz) if path_sample_hz > 0 else 0
-        self._path_publish_ns = int(path_publish_interval_s * 1e9)
-        self._path_max = int(path_max_poses)
-
         self._queue: deque[tuple] = deque()
         self._dropped = 0
         self._drop_lock = threading.Lock()
         self._closed = False
         self._failed = False
+        self._error = ""
         self._close_lock = threading.Lock()
         self._stop = threading.Event()
         self._summary: RecorderSummary | None = None
+        self._report: dict[str, Any] = {}
+        self._pid = 0
 
-        # writer-thread state
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._last_log_time: dict[int, int] = {}
-        self._counts: dict[str, int] = {}
-        self._undecodable = 0
-        self._error = ""
-        self._first_ns: int | None = None
-        self._last_ns = 0
-        self._next_fox_ns = 0
-        self._next_path_sample_ns = 0
-        self._next_path_publish_ns = 0
-        self._path_flown: deque[dict[str, Any]] = deque(maxlen=self._path_max)
-        self._path_reference: deque[dict[str, Any]] = deque(maxlen=self._path_max)
-        self._paths_dirty = False
-
+        if install_signal_handlers and threading.current_thread() is not threading.main_thread():
+            raise RecorderError("signal handlers can only be installed from the main thread")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._stream = open(self.path, "xb")  # noqa: SIM115 - closed in _finish
+            stream = open(self.path, "xb")  # noqa: SIM115 - handed to the writer
         except FileExistsError:
             raise RecorderError(f"log file already exists: {self.path}") from None
         except OSError as exc:
             raise RecorderError(f"cannot create log file {self.path}: {exc.strerror or exc}") from exc
         try:
-            self._writer = Writer(self._stream, chunk_size=8 * 1024 * 1024, compression=CompressionType.ZSTD)
-            self._writer.start(
-                profile=PROFILE, library=f"ucfas-mav {self.metadata.versions.get('ucfas-mav')}"
-            )
-            self._writer.add_metadata("run", self.metadata.to_record())
+            mcap_writer = Writer(stream, chunk_size=8 * 1024 * 1024, compression=CompressionType.ZSTD)
+            mcap_writer.start(profile=PROFILE, library=f"ucfas-mav {self.metadata.versions.get('ucfas-mav')}")
+            mcap_writer.add_metadata("run", self.metadata.to_record())
             if self.metadata.config_toml is not None:
                 t = self.metadata.start_time_ns
-                self._writer.add_attachment(
+                mcap_writer.add_attachment(
                     t, t, "config.toml", "application/toml", self.metadata.config_toml.encode()
                 )
-            self._writer.flush()
-        except Exception:
-            self._stream.close()
-            raise
+            mcap_writer.flush()
+        except Exception as exc:
+            stream.close()
+            raise RecorderError(f"cannot write log file {self.path}: {exc}") from exc
+        self._stream = stream
+        self._core = _WriterCore(mcap_writer, stream, self._options)
+
+        if writer == "process":
+            self._start_process()
+        else:
+            self._thread = threading.Thread(
+                target=self._run_thread, name=f"recorder:{self.path.name}", daemon=True
+            )
+            self._thread.start()
 
         self._previous_handlers: dict[int, Any] = {}
         if install_signal_handlers:
-            if threading.current_thread() is not threading.main_thread():
-                self._abort_open()
-                raise RecorderError("signal handlers can only be installed from the main thread")
             for signum in (signal.SIGINT, signal.SIGTERM):
                 self._previous_handlers[signum] = signal.signal(signum, self._on_signal)
         atexit.register(self._atexit)
-        self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
+
+    def _start_process(self) -> None:
+        read_fd, write_fd = os.pipe()
+        with contextlib.suppress(OSError, AttributeError, ImportError):  # Linux: a 1 MiB pipe, so the
+            import fcntl  # data waits in the kernel (surviving this process), not in the queue
+
+            fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, 1 << 20)
+        status_r, status_w = os.pipe()
+        keep = (read_fd, status_w, self._stream.fileno())
+        pid = os.fork()
+        if pid == 0:  # the writer process
+            try:
+                os.close(write_fd)
+                os.close(status_r)
+                _writer_process_main(read_fd, status_w, self._core, keep)
+            finally:
+                os._exit(1)
+        os.close(read_fd)
+        os.close(status_w)
+        self._stream.close()  # the writer process owns the file now
+        self._pid = pid
+        self._pipe_fd = write_fd
+        self._status_fd = status_r
+        self._encoder = _Encoder()
+        self._thread = threading.Thread(
+            target=self._run_feeder, name=f"recorder:{self.path.name}", daemon=True
+        )
         self._thread.start()
 
     # --- caller side (any thread, cheap, non-blocking) -----------------------------
@@ -626,16 +1149,15 @@ class Recorder:
             direction: RX (received by this host) or TX (sent by it).
             raw: the whole frame, byte-exact (header, payload, CRC, signature).
             host_time_ns: host wall time of the send/receive [ns since epoch] (log time).
-            msg: the pymavlink message, used for the decoded topic only when ``raw`` is not
-                one whole frame of a known message (the decoded topic is otherwise always
-                decoded from ``raw``, so it equals what a reader re-decodes).
+            msg: the pymavlink message (unused: the decoded topic is always decoded from
+                ``raw``, so it equals what a reader re-decodes; accepted for the link tap).
         """
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
         if type(raw) is not bytes:
             raw = bytes(raw)
-        self._queue.append((_FRAME, direction, raw, host_time_ns, msg))
+        self._queue.append((_FRAME, direction, raw, host_time_ns))
 
     def step(self, record: StepRecord) -> None:
         """Queue one control step (log time: ``setpoint_sent_ns``, else ``state_received_ns``)."""
@@ -665,7 +1187,7 @@ class Recorder:
 
     @property
     def queued(self) -> int:
-        """Items waiting for the writer thread."""
+        """Items waiting for the writer."""
         return len(self._queue)
 
     def close(self, timeout_s: float = 30.0) -> RecorderSummary:
@@ -676,23 +1198,56 @@ class Recorder:
             self._closed = True
             self._stop.set()
             self._thread.join(timeout_s)
-            finished = not self._thread.is_alive() and not self._failed
             if self._thread.is_alive():
                 self._error = self._error or f"writer did not finish within {timeout_s} s"
+            else:
+                self._discard_queue()  # appended by another thread while closing: counted as dropped
+            if self.writer_kind == "process":
+                self._collect_process(timeout_s)
             self._restore_signal_handlers()
             with contextlib.suppress(Exception):
                 atexit.unregister(self._atexit)
-            first = self._first_ns if self._first_ns is not None else self._last_ns
+            report = self._report
+            first = report.get("first_ns")
+            last = report.get("last_ns") or 0
             self._summary = RecorderSummary(
                 path=self.path,
-                messages=dict(self._counts),
+                messages=dict(report.get("messages") or {}),
                 dropped=self._dropped,
-                undecodable_frames=self._undecodable,
-                error=self._error,
-                duration_s=(self._last_ns - first) * 1e-9,
-                finished=finished and getattr(self, "_finished_ok", False),
+                undecodable_frames=int(report.get("undecodable") or 0),
+                error=self._error or str(report.get("error") or ""),
+                duration_s=(last - (first if first is not None else last)) * 1e-9,
+                finished=bool(report.get("finished")) and not self._thread.is_alive(),
             )
             return self._summary
+
+    def _collect_process(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        data = b""
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([self._status_fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                break
+            chunk = os.read(self._status_fd, 1 << 16)
+            if not chunk:
+                break
+            data += chunk
+        with contextlib.suppress(OSError):
+            os.close(self._status_fd)
+        try:
+            self._report = json.loads(data) if data else {}
+        except ValueError:
+            self._report = {}
+        if not self._report:
+            self._error = self._error or "the writer process ended without a report"
+        while time.monotonic() < deadline:
+            pid, _status = os.waitpid(self._pid, os.WNOHANG)
+            if pid:
+                return
+            time.sleep(0.01)
+        with contextlib.suppress(OSError):
+            os.kill(self._pid, signal.SIGKILL)
+            os.waitpid(self._pid, 0)
 
     def __enter__(self) -> Recorder:
         return self
@@ -724,219 +1279,111 @@ class Recorder:
                 if signal.getsignal(signum) == self._on_signal:
                     signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
 
-    def _abort_open(self) -> None:
-        with contextlib.suppress(Exception):
-            self._writer.finish()
-        with contextlib.suppress(Exception):
-            self._stream.close()
+    def _discard_queue(self) -> None:
+        queue = self._queue
+        while queue:
+            queue.popleft()
+            self._drop()
 
-    # --- writer thread --------------------------------------------------------------
+    # --- the feeder thread (process writer) -------------------------------------------
 
-    def _run(self) -> None:
+    def _run_feeder(self) -> None:
         queue = self._queue
         popleft = queue.popleft
-        last_flush = time.monotonic()
-        dirty = False
+        enc = self._encoder
+        buf = bytearray()
+        fd = self._pipe_fd
+        last_write = time.monotonic()
         try:
             while True:
                 if not queue:
-                    if self._stop.is_set():
+                    if buf:
+                        self._write_all(fd, buf)
+                        buf.clear()
+                        last_write = time.monotonic()
+                    # close() sets the stop flag after the caller's last append: re-check the
+                    # queue after seeing the flag, or items queued meanwhile would be lost
+                    if self._stop.is_set() and not queue:
                         break
-                    now = time.monotonic()
-                    if dirty and now - last_flush >= self._flush_interval_s:
-                        self._writer.flush()
-                        last_flush, dirty = now, False
-                    self._stop.wait(0.005)
+                    if not queue:
+                        self._stop.wait(0.005)
                     continue
-                for _ in range(256):
+                for _ in range(512):
                     try:
                         item = popleft()
                     except IndexError:
                         break
                     kind = item[0]
                     if kind == _FRAME:
-                        self._write_frame(item[1], item[2], item[3], item[4])
+                        enc.frame(buf, item[1], item[2], item[3])
                     elif kind == _STEP:
-                        self._write_step(item[1], item[2])
+                        enc.step(buf, item[1], item[2])
                     else:
-                        self._write_log(item[1], item[2], item[3])
-                dirty = True
+                        enc.log(buf, item[1], item[2], item[3])
                 now = time.monotonic()
-                if now - last_flush >= self._flush_interval_s:
-                    self._writer.flush()
-                    last_flush, dirty = now, False
+                if len(buf) >= 65536 or now - last_write >= 0.05:
+                    self._write_all(fd, buf)
+                    buf.clear()
+                    last_write = now
+            close = struct.pack("<q", self._dropped)
+            self._write_all(fd, bytearray(_REC.pack(_K_CLOSE, len(close)) + close))
+        except Exception as exc:  # the writer process died: nothing more can be recorded
+            self._failed = True
+            self._closed = True
+            self._error = f"writer process gone ({type(exc).__name__}: {exc})"
+            self._discard_queue()
+        finally:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    @staticmethod
+    def _write_all(fd: int, buf: bytearray) -> None:
+        view = memoryview(buf)
+        while view:
+            n = os.write(fd, view)
+            view = view[n:]
+
+    # --- the writer thread (thread writer) ---------------------------------------------
+
+    def _run_thread(self) -> None:
+        queue = self._queue
+        popleft = queue.popleft
+        core = self._core
+        try:
+            while True:
+                if not queue:
+                    if self._stop.is_set() and not queue:  # re-checked: see _run_feeder
+                        break
+                    core.maybe_flush()
+                    if not queue:
+                        self._stop.wait(0.005)
+                    continue
+                for _ in range(64):
+                    try:
+                        item = popleft()
+                    except IndexError:
+                        break
+                    kind = item[0]
+                    if kind == _FRAME:
+                        direction = item[1]
+                        core.frame(
+                            direction.value if isinstance(direction, Direction) else str(direction),
+                            item[2],
+                            item[3],
+                        )
+                    elif kind == _STEP:
+                        core.step(item[1], item[2])
+                    else:
+                        core.log(item[1], item[2], item[3])
+                core.maybe_flush()
                 time.sleep(0)  # let the control loop have the GIL between batches
-            self._write_final()
-            self._writer.finish()
-            self._finished_ok = True
+            self._report = {**core.finish(self._dropped, "closed"), "finished": True}
         except Exception as exc:  # disk full, I/O error: stop writing, count the rest as dropped
             self._failed = True
             self._closed = True
             self._error = f"{type(exc).__name__}: {exc}"
-            while queue:
-                queue.popleft()
-                self._drop()
+            self._report = {**core.report(), "finished": False}
+            self._discard_queue()
         finally:
             with contextlib.suppress(Exception):
                 self._stream.close()
-
-    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None) -> int:
-        schema_id = self._schemas.get(schema_name)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(
-                schema_name, "jsonschema", schemas.schema_bytes(schema or {})
-            )
-            self._schemas[schema_name] = schema_id
-        cid = self._writer.register_channel(topic, "json", schema_id)
-        self._channels[topic] = cid
-        return cid
-
-    def _add(self, topic: str, cid: int, t_ns: int, data: bytes) -> None:
-        last = self._last_log_time.get(cid, 0)
-        log_time = t_ns if t_ns >= last else last
-        self._last_log_time[cid] = log_time
-        self._writer.add_message(cid, log_time, data, t_ns)
-        self._counts[topic] = self._counts.get(topic, 0) + 1
-        if self._first_ns is None:
-            self._first_ns = log_time
-        if log_time > self._last_ns:
-            self._last_ns = log_time
-
-    def _write_frame(self, direction: Direction, raw: bytes, t_ns: int, msg: Any) -> None:
-        dir_s = direction.value if isinstance(direction, Direction) else str(direction)
-        decoded = None
-        try:
-            decoded = schemas.decode_frame(raw)
-            header = decoded.header
-            name = decoded.name
-        except schemas.FrameDecodeError:
-            self._undecodable += 1
-            try:
-                header = schemas.parse_header(raw)
-            except schemas.FrameDecodeError:
-                header = None
-            name = ""
-        payload = {
-            "dir": dir_s,
-            "msgid": header.msgid if header else -1,
-            "name": name,
-            "sysid": header.sysid if header else 0,
-            "compid": header.compid if header else 0,
-            "seq": header.seq if header else 0,
-            "len": header.payload_len if header else 0,
-            "frame_b64": base64.b64encode(raw).decode("ascii"),
-        }
-        if header is None:
-            payload["msgid"] = 0
-        cid = self._channels.get(TOPIC_RAW)
-        if cid is None:
-            cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
-        self._add(TOPIC_RAW, cid, t_ns, schemas.dumps(payload))
-
-        fields = None
-        if decoded is not None:
-            fields = decoded.fields
-        elif msg is not None:
-            try:
-                fields = schemas.fields_of_message(msg)
-                name = msg.get_type()
-            except Exception:
-                fields = None
-        if fields is None or not name:
-            return
-        topic = f"/mavlink/{dir_s}/{name}"
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, f"mavlink.{name}", schemas.message_schema(name))
-        self._add(topic, cid, t_ns, schemas.dumps(fields))
-
-    def _write_step(self, record: StepRecord, t_ns: int) -> None:
-        cid = self._channels.get(TOPIC_STEP)
-        if cid is None:
-            cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
-        self._add(TOPIC_STEP, cid, t_ns, schemas.dumps(step_to_dict(record)))
-        state, ref = record.state, record.reference
-        if not (state.is_finite() and all(math.isfinite(v) for v in ref.position_ned_m)):
-            return
-        if self._fox_period_ns and t_ns >= self._next_fox_ns:
-            self._next_fox_ns = t_ns + self._fox_period_ns
-            stamp = _time_json(t_ns)
-            body = _pose_json(state.position_ned_m, state.euler_rad)
-            tf = {
-                "timestamp": stamp,
-                "parent_frame_id": WORLD_FRAME,
-                "child_frame_id": BODY_FRAME,
-                "translation": body["position"],
-                "rotation": body["orientation"],
-            }
-            self._add_fixed(TOPIC_TF, "foxglove.FrameTransform", schemas.FOXGLOVE_FRAME_TRANSFORM, t_ns, tf)
-            yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
-            setpoint = {
-                "timestamp": stamp,
-                "frame_id": WORLD_FRAME,
-                "pose": _pose_json(ref.position_ned_m, (0.0, 0.0, yaw)),
-            }
-            self._add_fixed(
-                TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
-            )
-        if self._path_period_ns and t_ns >= self._next_path_sample_ns:
-            self._next_path_sample_ns = t_ns + self._path_period_ns
-            self._path_flown.append(_pose_json(state.position_ned_m, state.euler_rad))
-            yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
-            self._path_reference.append(_pose_json(ref.position_ned_m, (0.0, 0.0, yaw)))
-            self._paths_dirty = True
-        if self._paths_dirty and t_ns >= self._next_path_publish_ns:
-            self._next_path_publish_ns = t_ns + self._path_publish_ns
-            self._publish_paths(t_ns)
-
-    def _publish_paths(self, t_ns: int) -> None:
-        self._paths_dirty = False
-        stamp = _time_json(t_ns)
-        for topic, poses in (
-            (TOPIC_PATH_FLOWN, self._path_flown),
-            (TOPIC_PATH_REFERENCE, self._path_reference),
-        ):
-            message = {"timestamp": stamp, "frame_id": WORLD_FRAME, "poses": list(poses)}
-            self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
-
-    def _add_fixed(
-        self, topic: str, schema_name: str, schema: dict[str, Any], t_ns: int, message: Any
-    ) -> None:
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, schema_name, schema)
-        self._add(topic, cid, t_ns, schemas.dumps(message))
-
-    def _write_log(self, level: int, text: str, t_ns: int) -> None:
-        message = {
-            "timestamp": _time_json(t_ns),
-            "level": level,
-            "message": text,
-            "name": "ucfas-mav",
-            "file": "",
-            "line": 0,
-        }
-        self._add_fixed(TOPIC_LOG, "foxglove.Log", schemas.FOXGLOVE_LOG, t_ns, message)
-
-    def _write_final(self) -> None:
-        t_end = max(self._last_ns, 0) or time.time_ns()
-        if self._paths_dirty:
-            self._publish_paths(self._last_ns)
-        dropped = self._dropped
-        if dropped:
-            self._write_log(
-                int(LogLevel.WARNING),
-                f"recorder dropped {dropped} items (queue full: disk too slow)",
-                self._last_ns,
-            )
-        first = self._first_ns if self._first_ns is not None else t_end
-        summary = {
-            "messages": schemas.dumps(self._counts).decode(),
-            "total_messages": str(sum(self._counts.values())),
-            "dropped": str(dropped),
-            "undecodable_frames": str(self._undecodable),
-            "first_log_time_ns": str(first),
-            "last_log_time_ns": str(self._last_ns),
-            "end_time_ns": str(time.time_ns()),
-        }
-        self._writer.add_metadata("summary", summary)
