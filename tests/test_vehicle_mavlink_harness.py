@@ -381,37 +381,34 @@ def test_sigterm_exit_zero_and_counters_statustext(vehicle) -> None:
     assert any(t.startswith("sim-vehicle: malformed") for t in texts), texts
 
 
-def test_help_and_bad_arguments_are_clear_errors(tmp_path: Path) -> None:
+def test_help_and_bad_arguments_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out = subprocess.run(
         [sys.executable, "-m", "sim_vehicle", "--help"], capture_output=True, text=True, env=env, timeout=30
     )
     assert out.returncode == 0 and "--lockstep" in out.stdout and "--signing-key" in out.stdout
+    from sim_vehicle.cli import main
+
     bad = tmp_path / "bad.toml"
     bad.write_text("mass_kg = -1\n")
-    for args in (
-        ["--config", str(bad)],
-        ["--profile", "nope"],
-        ["--signing-key", str(bad)],
-        ["--physics-rate", "1"],
-    ):
-        r = subprocess.run(
-            [sys.executable, "-m", "sim_vehicle", "--bind-port", "0", *args],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=30,
-        )
-        assert r.returncode == 2, (args, r.stderr)
-        assert r.stderr.startswith("error: ") and "Traceback" not in r.stderr, r.stderr
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
-        busy.bind(("127.0.0.1", 0))
-        port = busy.getsockname()[1]
-        r = subprocess.run(
-            [sys.executable, "-m", "sim_vehicle", "--bind-host", "127.0.0.1", "--bind-port", str(port)],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=30,
-        )
-    assert r.returncode == 2 and r.stderr.startswith(f"error: cannot open udp 127.0.0.1:{port}"), r.stderr
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    port = busy.getsockname()[1]
+    try:
+        for args, start in (
+            (["--config", str(bad)], "error: "),
+            (["--config", str(tmp_path / "missing.toml")], "error: no such vehicle config file"),
+            (["--profile", "nope"], "error: unknown vehicle profile"),
+            (["--signing-key", str(bad)], "error: signing key"),
+            (["--physics-rate", "1"], "error: --physics-rate"),
+            (["--seed", "-3"], "error: --seed"),
+            (
+                ["--bind-host", "127.0.0.1", "--bind-port", str(port)],
+                f"error: cannot open udp 127.0.0.1:{port}",
+            ),
+        ):
+            assert main(["--bind-port", "0", *args]) == 2, args
+            err = capsys.readouterr().err
+            assert err.startswith(start) and "Traceback" not in err and err.count("\n") == 1, err
+    finally:
+        busy.close()
