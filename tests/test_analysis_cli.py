@@ -397,3 +397,13 @@ def test_vehicle_side_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["report.html", "timeline.png"]
     res = analyze_main(capsys, log, "--no-plots", "--out", tmp_path / "r2")
     assert res.returncode == 0 and "position RMS / max         -" in res.stdout
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf", "abc"])
+def test_bad_settle_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], value: str) -> None:
+    from ucfas_mav.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["analyze", str(tmp_path / "x.mcap"), "--settle", value])
+    assert exc.value.code == 2
+    assert "--settle" in capsys.readouterr().err

@@ -58,7 +58,7 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
         ("log duration", f"{a.duration_s:.2f} s"),
         ("messages", f"{a.messages}"),
         ("tracking window", "-" if t is None else
-         f"track phase after {t.settle_s:.1f} s: {t.samples} samples, {t.duration_s:.2f} s"),
+         f"track phase ({t.duration_s:.2f} s) after {t.settle_s:.1f} s: {t.samples} samples"),
         ("position RMS / max", "-" if t is None else f"{t.position_rms_m:.4g} / {t.position_max_m:.4g} m"),
         ("axis RMS N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_rms_m) + " m"),
         ("axis max N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_max_m) + " m"),
@@ -299,6 +299,7 @@ def plot_comparison(analyses: Sequence[RunAnalysis]):
     ax_lat = fig.add_subplot(gs[1, 0])
     ax_bar = fig.add_subplot(gs[1, 1])
     labels = [_run_name(a, analyses) for a in analyses]
+    smallest = math.inf
     for a, label in zip(analyses, labels):
         s = a.series
         tr = s.tracking
@@ -307,13 +308,16 @@ def plot_comparison(analyses: Sequence[RunAnalysis]):
             err = np.linalg.norm(s.position_ned_m[tr] - s.reference_ned_m[tr], axis=1)
             k = _thin(t.size)
             ax_err.plot(t[k] - t[0], err[k], lw=0.9, label=label)
+            positive = err[err > 0]
+            smallest = min(smallest, float(positive.min()) if positive.size else math.inf)
         lat = np.sort(s.latency_ms[np.isfinite(s.latency_ms)])
         if lat.size:
             k = _thin(lat.size)
             ax_lat.plot(lat[k], (np.arange(lat.size)[k] + 1) / lat.size, lw=1.0, label=label)
     ax_err.set_xlabel("time since tracking start [s]")
     ax_err.set_ylabel("3-D position error [m]")
-    ax_err.set_yscale("symlog", linthresh=1e-3)
+    if math.isfinite(smallest):  # symlog: exact zeros stay drawable, tiny errors stay visible
+        ax_err.set_yscale("symlog", linthresh=smallest)
     ax_err.grid(alpha=0.3)
     ax_err.legend(fontsize="small")
     ax_lat.set_xlabel("state-to-setpoint latency [ms]")
