@@ -1,10 +1,12 @@
 """Lockstep control periods per second through UDP: the bundled vehicle and a minimal pymavlink client.
 
 The vehicle runs as ``python -m sim_vehicle --lockstep`` (default profile, physics 1 kHz, control
-period 4 ms = 4 physics steps, every default stream on); the client, in this process, packs one
-SET_ACTUATOR_CONTROL_TARGET with pymavlink, sends it, and parses datagrams with pymavlink until the
-state group (ATTITUDE + LOCAL_POSITION_NED with the next time_boot_ms) is in. One control period =
-that round trip. Floor: 3,000 periods per second.
+period 4 ms = 4 physics steps, every default stream on, LOCAL_POSITION_NED every period as a bridge
+asks); the client, in this process, packs one SET_ACTUATOR_CONTROL_TARGET with pymavlink, sends it,
+and decodes with pymavlink (``MAVLink.decode``, CRC checked) the ATTITUDE and LOCAL_POSITION_NED
+frames of the datagrams it gets back until the state group with the next time_boot_ms is in. One
+control period = that round trip. Floor: 3,000 periods per second. The CPU time each side spends
+per period is reported too (robust on a shared machine: the round trip also pays for scheduling).
 
     python benchmarks/bench_vehicle_lockstep.py [--periods 3000] [--repeats 5]
 
@@ -17,6 +19,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import select
 import socket
 import statistics
@@ -53,6 +56,7 @@ class Client:
         self.sock.sendto(buf, self.peer)
 
     def recv(self, timeout_s: float) -> list[mavlink2.MAVLink_message]:
+        """Every message of one datagram (pymavlink's stream parser)."""
         r, _, _ = select.select([self.sock], [], [], timeout_s)
         if not r:
             return []
@@ -60,14 +64,37 @@ class Client:
         self.peer = addr
         return self.mav.parse_buffer(data) or []
 
+    def recv_state(self, timeout_s: float) -> list[mavlink2.MAVLink_message]:
+        """The ATTITUDE and LOCAL_POSITION_NED frames of one datagram, decoded by pymavlink.
+
+        The vehicle sends several whole frames per datagram; the client walks the frame
+        headers and hands only the state-group frames to ``MAVLink.decode`` (CRC checked),
+        skipping the others, as a minimal lockstep client would.
+        """
+        r, _, _ = select.select([self.sock], [], [], timeout_s)
+        if not r:
+            return []
+        data = self.sock.recv(65535)
+        out = []
+        i, n = 0, len(data)
+        decode = self.mav.decode
+        while i + 12 <= n and data[i] == 0xFD:
+            end = i + data[i + 1] + (25 if data[i + 2] & 1 else 12)
+            mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            if mid in (ATT, LPN):
+                out.append(decode(bytearray(data[i:end])))
+            i = end
+        return out
+
     def wait_group(self, t_ms: int, timeout_s: float = 5.0) -> None:
         got_att = got_lpn = False
         deadline = time.monotonic() + timeout_s
+        recv = self.recv_state if self.peer is not None else self.recv
         while not (got_att and got_lpn):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"no state group for t={t_ms} ms")
-            for m in self.recv(left):
+            for m in recv(left):
                 mid = m.get_msgId()
                 if mid == ATT and m.time_boot_ms == t_ms:
                     got_att = True
@@ -96,6 +123,20 @@ class Client:
             )
             self.wait_group(self.t_ms + period_ms)
         return n / (time.perf_counter() - t0)
+
+
+def _proc_cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process [s] (Linux /proc; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _self_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,7 +172,14 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         client.setup()
         client.periods(300)  # warm-up
-        runs = [client.periods(args.periods) for _ in range(args.repeats)]
+        runs, veh_cpu, cli_cpu = [], [], []
+        for _ in range(args.repeats):
+            v0, c0 = _proc_cpu_s(proc.pid), _self_cpu_s()
+            runs.append(client.periods(args.periods))
+            v1, c1 = _proc_cpu_s(proc.pid), _self_cpu_s()
+            if v0 is not None and v1 is not None:
+                veh_cpu.append((v1 - v0) / args.periods * 1e6)
+            cli_cpu.append((c1 - c0) / args.periods * 1e6)
     finally:
         proc.terminate()
         try:
@@ -140,10 +188,12 @@ def main(argv: list[str] | None = None) -> int:
             proc.kill()
     med = statistics.median(runs)
     verdict = "ok" if med >= FLOOR_PER_S else "BELOW"
+    veh_us = statistics.median(veh_cpu) if veh_cpu else float("nan")
     print(
         f"vehicle lockstep: median {med:,.0f} control periods/s over UDP "
         f"({args.repeats} x {args.periods}, floor {FLOOR_PER_S:,.0f}/s: {verdict}), "
-        f"= {med * 0.004:.1f}x real time at 250 Hz"
+        f"= {med * 0.004:.1f}x real time at 250 Hz; CPU per period: vehicle {veh_us:.0f} us, "
+        f"client {statistics.median(cli_cpu):.0f} us"
     )
     print(
         json.dumps(
@@ -155,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
                 "floor": FLOOR_PER_S,
                 "ratio_to_floor": round(med / FLOOR_PER_S, 3),
                 "realtime_factor_250hz": round(med * 0.004, 2),
+                "vehicle_cpu_us_per_period": round(statistics.median(veh_cpu), 1) if veh_cpu else None,
+                "client_cpu_us_per_period": round(statistics.median(cli_cpu), 1),
                 "physics_rate_hz": args.physics_rate or 1000.0,
                 "periods_per_repeat": args.periods,
             }
