@@ -44,6 +44,8 @@ def test_px4_modes_agree_with_pymavlink() -> None:
     assert decode_mode(12, CUSTOM | ARMED, (4 << 16) | (3 << 24)) == "AUTO.LOITER"
     assert decode_mode(12, CUSTOM, (4 << 16) | (6 << 24)) == "AUTO.LAND"
     assert decode_mode(12, CUSTOM, 3 << 16) == "POSCTL"
+    assert decode_mode(12, CUSTOM, 4 << 16) == "AUTO"
+    assert decode_mode(12, CUSTOM, (4 << 16) | (99 << 24)) == "AUTO.99"
     assert decode_mode(12, CUSTOM, (3 << 16) | (1 << 24)) == "POSCTL.ORBIT"
     assert decode_mode(12, CUSTOM, 77 << 16) == f"MODE({77 << 16})"
     assert decode_mode(12, 0, 6 << 16) == f"MODE({6 << 16})"  # custom mode not enabled

@@ -164,7 +164,7 @@ def decode_mode(autopilot: int, base_mode: int, custom_mode: int) -> str:
         if name is None:
             return f"MODE({custom_mode})"
         if main == 4:
-            return f"AUTO.{PX4_AUTO_SUB_MODES.get(sub, str(sub))}"
+            return f"AUTO.{PX4_AUTO_SUB_MODES.get(sub, str(sub))}" if sub else "AUTO"
         if main == 3 and sub:
             return f"POSCTL.{PX4_POSCTL_SUB_MODES.get(sub, str(sub))}"
         return name
@@ -1041,29 +1041,20 @@ def _ints(column: tuple[bytes, ...]) -> np.ndarray:
     return np.array(column, dtype=bytes).astype(np.int64)
 
 
+#: Per-step columns the collector keeps, in this order (one numpy array each per chunk).
+_STEP_COLUMNS = ("step", "phase", "time_s", "position_ned_m", "euler_rad", "reference_ned_m",
+                 "reference_yaw_rad", "thrust_n", "torque_frd_nm", "limits", "state_received_ns",
+                 "setpoint_sent_ns", "compute_s")
+
+
 class _Collector:
-    """Columns of the wanted topics, filled chunk by chunk."""
+    """Columns of the wanted topics, filled chunk by chunk as numpy arrays (8 bytes a
+    number: an hour at 250 Hz stays in tens of megabytes)."""
 
     def __init__(self) -> None:
         self.decode_errors = 0
-        # steps
-        self.step: list[int] = []
-        self.phase: list[str] = []
-        self.time_s: list[float] = []
-        self.pos: list[float] = []
-        self.ref: list[float] = []
-        self.euler: list[float] = []
-        self.ref_yaw: list[float] = []
-        self.thrust: list[float] = []
-        self.torque: list[float] = []
-        self.limits: list[int] = []
-        self.rx_ns: list[int] = []
-        self.tx_ns: list[int] = []
-        self.compute_s: list[float] = []
-        # rx frames
-        self.raw_sysid: list[int] = []
-        self.raw_compid: list[int] = []
-        self.raw_seq: list[int] = []
+        self.step_parts: list[tuple[np.ndarray, ...]] = []  # one tuple of _STEP_COLUMNS per chunk
+        self.raw_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rx sysid, compid, seq
         # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
         self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
 
@@ -1091,11 +1082,7 @@ class _Collector:
                 self._heartbeats([t], [one])
 
     def _steps(self, msgs: Iterable[object]) -> None:
-        step, phase, time_s = self.step.append, self.phase.append, self.time_s.append
-        pos, ref, euler = self.pos.extend, self.ref.extend, self.euler.extend
-        ref_yaw, thrust, torque = self.ref_yaw.append, self.thrust.append, self.torque.extend
-        limits, rx_ns, tx_ns = self.limits.append, self.rx_ns.append, self.tx_ns.append
-        comp = self.compute_s.append
+        rows = []
         for m in msgs:
             try:
                 st = m["state"]  # type: ignore[index]
@@ -1104,8 +1091,10 @@ class _Collector:
                 tm = m["timing"]  # type: ignore[index]
                 row = (
                     int(m["step"]), str(m["phase"]), float(st["time_s"]),  # type: ignore[index]
-                    st["position_ned_m"], rf["position_ned_m"], st["euler_rad"], float(rf["yaw_rad"]),
-                    float(cmd["thrust_n"]), cmd["torque_frd_nm"], int(m["limits"]),  # type: ignore[index]
+                    [float(v) for v in st["position_ned_m"]], [float(v) for v in st["euler_rad"]],
+                    [float(v) for v in rf["position_ned_m"]], float(rf["yaw_rad"]),
+                    float(cmd["thrust_n"]), [float(v) for v in cmd["torque_frd_nm"]],
+                    int(m["limits"]),  # type: ignore[index]
                     int(tm["state_received_ns"]), int(tm["setpoint_sent_ns"]), float(tm["compute_s"]),
                 )
                 if len(row[3]) != 3 or len(row[4]) != 3 or len(row[5]) != 3 or len(row[8]) != 3:
@@ -1113,19 +1102,18 @@ class _Collector:
             except (KeyError, TypeError, ValueError):
                 self.decode_errors += 1
                 continue
-            step(row[0])
-            phase(row[1])
-            time_s(row[2])
-            pos(row[3])
-            ref(row[4])
-            euler(row[5])
-            ref_yaw(row[6])
-            thrust(row[7])
-            torque(row[8])
-            limits(row[9])
-            rx_ns(row[10])
-            tx_ns(row[11])
-            comp(row[12])
+            rows.append(row)
+        if not rows:
+            return
+        c = list(zip(*rows))
+        self.step_parts.append((
+            np.array(c[0], dtype=np.int64), np.array(c[1], dtype=str), np.array(c[2], dtype=float),
+            np.array(c[3], dtype=float).reshape(-1, 3), np.array(c[4], dtype=float).reshape(-1, 3),
+            np.array(c[5], dtype=float).reshape(-1, 3), np.array(c[6], dtype=float),
+            np.array(c[7], dtype=float), np.array(c[8], dtype=float).reshape(-1, 3),
+            np.array(c[9], dtype=np.int64), np.array(c[10], dtype=np.int64), np.array(c[11], dtype=np.int64),
+            np.array(c[12], dtype=float),
+        ))
 
     def _steps_fast(self, datas: list[bytes]) -> bool:
         """Step fields by one regex over the batch when every message has the recorder's
@@ -1137,27 +1125,14 @@ class _Collector:
             return False
         c = list(zip(*found))
         try:
-            cols = (
-                _ints(c[0]), [v.decode("ascii") for v in c[1]], _floats(c[2]), _floats(c[3], 3),
+            part = (
+                _ints(c[0]), np.array(c[1], dtype=bytes).astype(str), _floats(c[2]), _floats(c[3], 3),
                 _floats(c[4], 3), _floats(c[5], 3), _floats(c[6]), _floats(c[7]), _floats(c[8], 3),
                 _ints(c[9]), _ints(c[10]), _ints(c[11]), _floats(c[12]),
             )
         except ValueError:
             return False
-        step, phase, time_s, pos, euler, ref, ref_yaw, thrust, torque, limits, rx_ns, tx_ns, comp = cols
-        self.step.extend(step.tolist())
-        self.phase.extend(phase)
-        self.time_s.extend(time_s.tolist())
-        self.pos.extend(pos.ravel().tolist())
-        self.euler.extend(euler.ravel().tolist())
-        self.ref.extend(ref.ravel().tolist())
-        self.ref_yaw.extend(ref_yaw.tolist())
-        self.thrust.extend(thrust.tolist())
-        self.torque.extend(torque.ravel().tolist())
-        self.limits.extend(limits.tolist())
-        self.rx_ns.extend(rx_ns.tolist())
-        self.tx_ns.extend(tx_ns.tolist())
-        self.compute_s.extend(comp.tolist())
+        self.step_parts.append(part)
         return True
 
     def _raw_fast(self, datas: list[bytes]) -> bool:
@@ -1172,12 +1147,11 @@ class _Collector:
         direction = np.array(c[0], dtype=bytes)
         sysid, compid, seq = _ints(c[1]), _ints(c[2]), _ints(c[3])
         keep = (direction == b"rx") & ((sysid != 0) | (compid != 0))  # 0/0: header not parsed
-        self.raw_sysid.extend(sysid[keep].tolist())
-        self.raw_compid.extend(compid[keep].tolist())
-        self.raw_seq.extend(seq[keep].tolist())
+        self.raw_parts.append((sysid[keep], compid[keep], seq[keep]))
         return True
 
     def _raw(self, msgs: Iterable[object]) -> None:
+        rows = []
         for m in msgs:
             try:
                 if m["dir"] != "rx":  # type: ignore[index]
@@ -1188,9 +1162,17 @@ class _Collector:
                 continue
             if s == 0 and c == 0:  # the recorder could not parse the frame's header
                 continue
-            self.raw_sysid.append(s)
-            self.raw_compid.append(c)
-            self.raw_seq.append(q)
+            rows.append((s, c, q))
+        if rows:
+            arr = np.array(rows, dtype=np.int64)
+            self.raw_parts.append((arr[:, 0], arr[:, 1], arr[:, 2]))
+
+    def raw_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Received frames' sysid, compid, seq in file order."""
+        if not self.raw_parts:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty, empty
+        return tuple(np.concatenate(col) for col in zip(*self.raw_parts))  # type: ignore[return-value]
 
     def _heartbeats(self, log_times: list[int], msgs: list[object]) -> None:
         for t, m in zip(log_times, msgs):
@@ -1258,34 +1240,22 @@ def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | 
 
 
 def _series(c: _Collector, origin_ns: int) -> RunSeries:
-    n = len(c.step)
-    step = np.array(c.step, dtype=np.int64)
-    order = np.argsort(step, kind="stable")
-
-    def vec(values: list[float]) -> np.ndarray:
-        return np.array(values, dtype=float).reshape(n, 3)[order]
-
-    def col(values: list, dtype: object = float) -> np.ndarray:
-        return np.array(values, dtype=dtype)[order]
-
-    tx_ns = col(c.tx_ns, np.int64)
-    rx_ns = col(c.rx_ns, np.int64)
+    if c.step_parts:
+        cols = {name: np.concatenate(col) for name, col in zip(_STEP_COLUMNS, zip(*c.step_parts))}
+    else:
+        cols = {name: np.zeros((0, 3) if name in ("position_ned_m", "euler_rad", "reference_ned_m",
+                                                   "torque_frd_nm") else 0,
+                               dtype=np.int64 if name in ("step", "limits", "state_received_ns",
+                                                          "setpoint_sent_ns") else float)
+                for name in _STEP_COLUMNS}
+        cols["phase"] = np.zeros(0, dtype=str)
+    order = np.argsort(cols["step"], kind="stable")
+    cols = {name: v[order] for name, v in cols.items()}
+    tx_ns, rx_ns = cols["setpoint_sent_ns"], cols["state_received_ns"]
     return RunSeries(
-        step=step[order],
-        phase=col(c.phase, object).astype(str) if n else np.zeros(0, dtype=str),
-        time_s=col(c.time_s),
         host_s=(tx_ns - origin_ns).astype(float) * 1e-9,
-        position_ned_m=vec(c.pos),
-        reference_ned_m=vec(c.ref),
-        euler_rad=vec(c.euler),
-        reference_yaw_rad=col(c.ref_yaw),
-        thrust_n=col(c.thrust),
-        torque_frd_nm=vec(c.torque),
-        limits=col(c.limits, np.int64),
         latency_ms=(tx_ns - rx_ns).astype(float) * 1e-6,
-        setpoint_sent_ns=tx_ns,
-        state_received_ns=rx_ns,
-        compute_s=col(c.compute_s),
+        **cols,
     )
 
 
@@ -1380,11 +1350,7 @@ def analyze(
             vehicle_time_s=series.time_s[flight],
             lockstep=_lockstep(metadata),
         )
-    loss = message_loss(
-        np.array(collector.raw_sysid, dtype=np.int64),
-        np.array(collector.raw_compid, dtype=np.int64),
-        np.array(collector.raw_seq, dtype=np.int64),
-    )
+    loss = message_loss(*collector.raw_columns())
     vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
     modes = ()
     if len(hb):
