@@ -40,6 +40,7 @@ Faults:
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -142,6 +143,8 @@ class FlightResult:
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
         flight_time_s: vehicle time from arming to the end [s].
+        loop_wall_s: wall time from the first streamed setpoint to the end [s].
+        counters: link and setpoint counters (frames, bad frames, clamped, non-finite).
     """
 
     exit_code: int
@@ -155,6 +158,7 @@ class FlightResult:
     fallback_steps: int
     reengagements: int
     flight_time_s: float
+    loop_wall_s: float = 0.0
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
@@ -250,6 +254,7 @@ class Bridge:
         self.lockstep = setup.lockstep
         self.period_us = setup.period_us
         self.period_s = setup.period_us * 1e-6
+        self._half_period_ns = setup.period_us * 500
         cfg = self.config
         self.stale_s = cfg.stale_s if cfg.stale_s is not None else (0.6 if self.lockstep else 0.1)
         self._ts = autopilot.target_system
@@ -291,6 +296,8 @@ class Bridge:
         self.fallback_steps = 0
         self.reengagements = 0
         self._armed_at_start = False
+        self._wall_start = time.monotonic()
+        self._wall_end: float | None = None
         self._prev_state_time_s: float | None = None
         autopilot.on_heartbeat = self._on_heartbeat
 
@@ -310,13 +317,17 @@ class Bridge:
             if mtype == "ATTITUDE":
                 if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
                     continue
+                prev = self._att
                 if (
-                    self._att is not None
-                    and self._att.time_boot_ms != self._last_stepped_ms
-                    and m.time_boot_ms != self._att.time_boot_ms
+                    prev is not None
                     and self.flying
+                    and prev.time_boot_ms != self._last_stepped_ms
+                    and m.time_boot_ms != prev.time_boot_ms
+                    and m._host_rx_ns - self._att_ns > self._half_period_ns
                 ):
-                    self.missed_periods += 1  # a state we never answered
+                    # A state that waited over half a period unanswered until a newer one came
+                    # (two states in one burst from the vehicle are not the bridge's miss).
+                    self.missed_periods += 1
                 self._att = m
                 self._att_ns = m._host_rx_ns
             elif mtype == "LOCAL_POSITION_NED":
@@ -594,7 +605,21 @@ class Bridge:
         return 0.02
 
     def run(self) -> FlightResult:
-        """Fly the plan; never raises for flight faults (they are in the result)."""
+        """Fly the plan; never raises for flight faults (they are in the result).
+
+        While it runs, the interpreter's thread switch interval is lowered to 0.1 ms so a
+        state arriving while the recorder's writer thread holds the GIL waits at most that
+        long (the default 5 ms would show up directly in the loop latency).
+        """
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, 0.0001))
+        try:
+            return self._run()
+        finally:
+            sys.setswitchinterval(switch)
+
+    def _run(self) -> FlightResult:
+        self._wall_start = time.monotonic()
         try:
             self._preflight()
             self._fly()
@@ -608,7 +633,10 @@ class Bridge:
             if self.flying:
                 code = EXIT_ABORTED
         except KeyboardInterrupt:
+            self._wall_end = time.monotonic()
             code, message = EXIT_INTERRUPTED, self._interrupted()
+        if self._wall_end is None:
+            self._wall_end = time.monotonic()
         return self._result(code, message)
 
     def _preflight(self) -> None:
@@ -673,8 +701,10 @@ class Bridge:
                 f"the vehicle fell back to {mode} {self.reengagements + 1} times (setpoints lost); giving up"
             )
         self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging OFFBOARD")
+        self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
         self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
         self.reengagements += 1
+        self._mode_lost = None
         self._mode_ok_after = time.monotonic() + 0.5
         if self._last_state is not None:
             self._rejoin(self._last_state)
@@ -708,7 +738,9 @@ class Bridge:
             try:
                 res = self.ap.land()
                 if res.accepted and self.config.land_wait_s > 0:
-                    print("interrupted: landing (Ctrl-C again to stop waiting)...", flush=True)
+                    print(
+                        "interrupted: landing (Ctrl-C again to stop waiting)...", file=sys.stderr, flush=True
+                    )
                     deadline = time.monotonic() + self.config.land_wait_s
                     while time.monotonic() < deadline and self.ap.status.armed:
                         self.ap.pump(0.1)
@@ -748,6 +780,7 @@ class Bridge:
             fallback_steps=self.fallback_steps,
             reengagements=self.reengagements,
             flight_time_s=flight_time,
+            loop_wall_s=(self._wall_end or time.monotonic()) - self._wall_start,
             counters={
                 "rx_frames": c.rx_frames,
                 "tx_frames": c.tx_frames,

@@ -165,8 +165,15 @@ class MavLink:
 
     def send(self, msg: Any) -> int:
         """Encode and send one message; tap it; return the host send time [ns since epoch]."""
-        self.mav.send(msg)
+        mav = self.mav
+        buf = msg.pack(mav)  # signs when signing is on
+        # Stamped just before the write: the frame leaves inside the call, and the time
+        # spent re-acquiring the GIL after it is not part of the loop's latency.
         t_ns = time.time_ns()
+        self._conn.write(buf)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
         self.counters.tx_frames += 1
         if self.tap is not None:
             self.tap(Direction.TX, bytes(msg.get_msgbuf()), t_ns, msg)
@@ -198,7 +205,9 @@ class MavLink:
     def recv(self, timeout_s: float) -> list[Any]:
         """Wait up to ``timeout_s`` for data, then return every message already queued.
 
-        Blocks in ``select`` (no busy-waiting). Returns ``[]`` on timeout. Frames the
+        Blocks in ``select`` (no busy-waiting), then reads the non-blocking socket until it
+        is empty, so a burst is handled at once and the newest state wins. Returns ``[]``
+        on timeout. Frames the
         parser rejects (bad CRC, bad signature) are counted and not returned.
         """
         if self._heartbeat and time.monotonic() >= self._next_heartbeat:
@@ -222,9 +231,6 @@ class MavLink:
             msgs = parse(data)
             if msgs:
                 self._accept(msgs, t_ns, out)
-            ready, _, _ = select.select((fd,), (), (), 0.0)
-            if not ready:
-                break
         return out
 
     def _accept(self, msgs: list[Any], t_ns: int, out: list[Any]) -> None:

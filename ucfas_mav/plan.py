@@ -41,7 +41,7 @@ class PlanOptions:
         touchdown_depth_m: how far below the ground the touchdown reference sits [m].
     """
 
-    max_speed_mps: float = 1.0
+    max_speed_mps: float = 1.5
     min_transition_s: float = 3.0
     hold_s: float = 2.0
     touchdown_s: float = 1.0

@@ -18,7 +18,6 @@ import contextlib
 import json
 import math
 import shlex
-import socket
 import subprocess
 import sys
 import tempfile
@@ -133,12 +132,6 @@ def register(subparsers: Any) -> None:
 # --- the bundled vehicle subprocess --------------------------------------------------
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class BundledVehicle:
     """``python -m sim_vehicle`` in a subprocess on free local ports (own session, so a
     Ctrl-C reaches only the bridge, which then commands LAND).
@@ -158,19 +151,19 @@ class BundledVehicle:
         signing_key_file: str | None = None,
         extra_args: tuple[str, ...] = (),
     ) -> None:
-        self.vehicle_port = _free_udp_port()
-        while self.vehicle_port == client_port:
-            self.vehicle_port = _free_udp_port()
         cmd = [
             sys.executable,
             "-m",
             "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
             "--bind-port",
-            str(self.vehicle_port),
+            "0",
             "--remote-host",
             "127.0.0.1",
             "--remote-port",
             str(client_port),
+            "--quiet",
         ]
         if lockstep:
             cmd.append("--lockstep")
@@ -252,8 +245,9 @@ class _Tap:
 class _Console:
     """Progress and warnings to stderr; everything to the recorder's log too."""
 
-    def __init__(self, quiet: bool) -> None:
+    def __init__(self, quiet: bool, progress: bool) -> None:
         self.quiet = quiet
+        self.progress = progress and not quiet
         self.recorder: Recorder | None = None
         self.pending: list[tuple[str, str, int]] = []
 
@@ -268,7 +262,7 @@ class _Console:
             if level == "error":
                 return  # the final error line is printed once by run()
             print(f"warning: {text}", file=sys.stderr, flush=True)
-        elif not self.quiet:
+        elif self.progress:
             print(f"  {text}", file=sys.stderr, flush=True)
 
     def attach(self, recorder: Recorder) -> None:
@@ -406,7 +400,7 @@ def run(args: argparse.Namespace) -> int:
     except (UsageError, ParamsError, LinkError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    console = _Console(args.quiet or args.json)
+    console = _Console(args.quiet, progress=not args.json)
     tap = _Tap()
     if args.no_record:
         tap.enabled = False
@@ -430,7 +424,7 @@ def run(args: argparse.Namespace) -> int:
                 console(
                     "info",
                     f"bundled vehicle started (pid {vehicle.proc.pid}, "
-                    f"{'real time' if args.realtime else 'lockstep'}, UDP {vehicle.vehicle_port})",
+                    f"{'real time' if args.realtime else 'lockstep'})",
                 )
             ap = Autopilot(link, log=console)
             try:
@@ -565,7 +559,8 @@ def _report(
         "reengagements": r.reengagements,
         "flight_time_s": r.flight_time_s,
         "wall_time_s": wall_s,
-        "steps_per_s": r.steps / wall_s if wall_s > 0 else None,
+        "loop_wall_s": r.loop_wall_s,
+        "steps_per_s": r.steps / r.loop_wall_s if r.loop_wall_s > 0 else None,
         "log": str(log_path) if log_path is not None else None,
         "log_finished": finished,
         "counters": r.counters,
@@ -581,7 +576,7 @@ def _report(
                 f"{_fmt(m.yaw_rms_rad, 'rad')}; saturated {m.saturated_s:.2f} s"
             )
         print(
-            f"loop: {r.steps} steps in {wall_s:.1f} s wall; latency p50 "
+            f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "
             f"missed periods {r.missed_periods}"
         )

@@ -1,0 +1,298 @@
+"""``ucfas-mav fly`` end to end: real subprocesses, real UDP, real log files.
+
+The bundled vehicle runs as ``python -m sim_vehicle`` (started by ``fly`` itself or by
+the test); the bridge is run the way a user runs it, as ``python -m ucfas_mav fly``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from conftest import PYTHON, REPO, free_udp_port
+
+from ucfas_mav.logfile import open_log
+from ucfas_mav.types import FlightPhase
+
+ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
+
+
+def _fly(*args: str, cwd: Path, timeout: float = 120.0) -> tuple[int, dict | None, str]:
+    proc = subprocess.run(
+        [PYTHON, "-m", "ucfas_mav", "fly", "--json", *args],
+        cwd=cwd,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    out = proc.stdout.strip()
+    return proc.returncode, (json.loads(out) if out else None), proc.stderr
+
+
+def _check_log(path: str, steps: int) -> None:
+    log = open_log(path)
+    try:
+        assert log.finished, log.damage
+        assert log.run is not None and log.run.controller_config
+        recorded = list(log.iter_steps())
+        assert len(recorded) == steps
+        phases = {r.phase for r in recorded}
+        assert {FlightPhase.PREFLIGHT, FlightPhase.TAKEOFF, FlightPhase.TRACK, FlightPhase.LAND} <= phases
+        topics = set(log.topics)
+        for name in ("HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE", "ATTITUDE", "LOCAL_POSITION_NED"):
+            assert f"/mavlink/rx/{name}" in topics
+        for name in ("HEARTBEAT", "COMMAND_LONG", "PARAM_REQUEST_READ", "SET_ACTUATOR_CONTROL_TARGET"):
+            assert f"/mavlink/tx/{name}" in topics
+        assert "/mavlink/raw" in topics and "/ucfas/step" in topics
+    finally:
+        log.close()
+
+
+def test_spiral_thrust_torque_lockstep_below_1e4(tmp_path: Path) -> None:
+    code, res, err = _fly("--duration", "6", "--settle", "2", "--logs", "logs", cwd=tmp_path)
+    assert code == 0, err
+    assert res is not None and res["ok"]
+    assert res["position_rms_m"] < 1e-4, res
+    assert res["position_max_m"] < 1e-4, res
+    assert res["yaw_rms_rad"] < 1e-3
+    assert res["missed_periods"] == 0 and res["fallback_steps"] == 0
+    assert res["counters"]["setpoints_nonfinite"] == 0
+    assert Path(res["log"]).parent == Path("logs") and (tmp_path / res["log"]).exists()
+    _check_log(str(tmp_path / res["log"]), res["steps"])
+
+
+def test_spiral_rates_thrust_below_2e2(tmp_path: Path) -> None:
+    code, res, err = _fly(
+        "--duration", "6", "--settle", "2", "--output-mode", "rates-thrust", "--no-record", cwd=tmp_path
+    )
+    assert code == 0, err
+    assert res is not None and res["log"] is None
+    assert res["position_rms_m"] < 2e-2, res
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [
+        (("--rate", "0"), "--rate must be"),
+        (("--duration", "-1"), "--duration must be"),
+        (("--config", "nope.toml"), "no such parameter file"),
+        (("--autopilot", "px4"), "--autopilot goes with --connect"),
+        (("--trajectory", "minsnap"), "needs waypoints_ned_m"),
+        (("--signing-key", "missing.key"), "cannot read signing key"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors(
+    capsys: pytest.CaptureFixture[str], args: tuple[str, ...], text: str
+) -> None:
+    from ucfas_mav.cli import main
+
+    code = main(["fly", "--json", *args])
+    out, err = capsys.readouterr()
+    assert code == 2, err
+    assert out == ""
+    assert err.strip().startswith("error: ") and text in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(p) for p in text.split()]
+
+
+def test_vehicle_killed_mid_flight(tmp_path: Path) -> None:
+    """SIGKILL the bundled vehicle fly started: non-zero exit, clear message, finished log."""
+    proc = subprocess.Popen(
+        [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        vehicle = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
+            time.sleep(0.1)
+        time.sleep(1.5)  # well into the flight
+        kids = _children(proc.pid)
+        assert kids, "fly did not start the vehicle"
+        vehicle = kids[0]
+        os.kill(vehicle, signal.SIGKILL)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 3, err
+    assert "error: the bundled vehicle was killed by signal 9 mid-flight" in err
+    assert "Traceback" not in err
+    res = json.loads(out)
+    assert res["log_finished"] is True and res["steps"] > 0
+    log = open_log(tmp_path / res["log"])
+    try:
+        assert log.finished
+        assert sum(1 for _ in log.iter_steps()) == res["steps"]
+    finally:
+        log.close()
+
+
+class _LossyRelay:
+    """UDP relay bridge <-> vehicle that can drop the bridge's packets for a while."""
+
+    def __init__(self, client_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.client = ("127.0.0.1", client_port)
+        self.vehicle: tuple[str, int] | None = None
+        self.drop_until = 0.0
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            if addr == self.client:
+                if time.monotonic() < self.drop_until:
+                    self.dropped += 1
+                elif self.vehicle is not None:
+                    self.sock.sendto(data, self.vehicle)
+            else:
+                self.vehicle = addr
+                self.sock.sendto(data, self.client)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2)
+        self.sock.close()
+
+
+@pytest.mark.slow
+def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
+    """Real time: the bridge's setpoints are lost for 2 s mid-flight; the vehicle falls back to
+    AUTO.LOITER; the bridge re-engages OFFBOARD, rejoins the plan and completes the flight."""
+    client_port = free_udp_port()
+    relay = _LossyRelay(client_port)
+    vehicle = subprocess.Popen(
+        [
+            PYTHON,
+            "-m",
+            "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
+            "--bind-port",
+            "0",
+            "--remote-port",
+            str(relay.port),
+            "--quiet",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        fly = subprocess.Popen(
+            [
+                PYTHON,
+                "-m",
+                "ucfas_mav",
+                "fly",
+                "--json",
+                "--connect",
+                f"udpin:127.0.0.1:{client_port}",
+                "--trajectory",
+                "hover",
+                "--duration",
+                "4",
+                "--logs",
+                "logs",
+            ],
+            cwd=tmp_path,
+            env=ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
+                time.sleep(0.05)
+            time.sleep(5.0)  # airborne, taking off
+            relay.drop_until = time.monotonic() + 2.0
+            out, err = fly.communicate(timeout=90)
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+                fly.wait()
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+        relay.close()
+    assert relay.dropped > 100
+    assert fly.returncode == 0, err
+    res = json.loads(out)
+    assert res["reengagements"] == 1, (res, err)
+    assert "re-engaging OFFBOARD" in err
+    assert res["position_rms_m"] < 1e-2
+
+
+@pytest.mark.slow
+def test_full_paper_spiral_default_command(tmp_path: Path) -> None:
+    """`ucfas-mav fly` with no arguments (plus --json): 100 s spiral at 250 Hz, < 1e-4 m."""
+    code, res, err = _fly(cwd=tmp_path, timeout=300)
+    assert code == 0, err
+    assert res is not None
+    assert res["position_rms_m"] < 1e-4 and res["position_max_m"] < 1e-4, res
+    assert res["track_samples"] >= 90 * 250 - 1
+    assert res["missed_periods"] == 0
+    assert Path(res["log"]).name.endswith("_sim.mcap")
+    _check_log(str(tmp_path / res["log"]), res["steps"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
+            time.sleep(0.1)
+        time.sleep(2.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted: LAND commanded" in err and "Traceback" not in err
+    res = json.loads(out)
+    assert res["log_finished"] is True
+    assert not _children(proc.pid)
