@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 
-def _bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+def _bench(*args: str, cwd: Path, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
+    """``python -m ucfas_mav bench ARGS`` in ``cwd``; killed if still running after ``timeout_s``."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "ucfas_mav", "bench", *args],
         cwd=cwd,
@@ -19,7 +20,7 @@ def _bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         text=True,
     )
     try:
-        out, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=timeout_s)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from test_bench_cli import _bench
 
 from ucfas_mav.bench import BenchError, build_cases, check_mavlink_scenario, mavlink_vehicle_config
 from ucfas_mav.params import VehicleParams
@@ -62,40 +61,26 @@ def test_knobs_the_vehicle_cannot_reproduce_are_refused() -> None:
 
 @pytest.mark.slow
 def test_bench_over_mavlink_flies_the_bundled_vehicle(tmp_path: Path) -> None:
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "ucfas_mav",
-            "bench",
-            "--mavlink",
-            "--controllers",
-            "ucfas,cascade",
-            "--references",
-            "spiral",
-            "--duration",
-            "6",
-            "--settle",
-            "3",
-            "--mass-scale",
-            "1.1",
-            "--jobs",
-            "2",
-            "--json",
-        ],
+    p = _bench(
+        "--mavlink",
+        "--controllers",
+        "ucfas,cascade",
+        "--references",
+        "spiral",
+        "--duration",
+        "6",
+        "--settle",
+        "3",
+        "--mass-scale",
+        "1.1",
+        "--jobs",
+        "2",
+        "--json",
         cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        timeout_s=180.0,
     )
-    try:
-        out, err = proc.communicate(timeout=180)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, err
-    doc = json.loads(out)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
     assert doc["setup"]["transport"] == "mavlink"
     runs = {r["controller"]: r for r in doc["results"]}
     assert all(r["status"] == "ok" and r["transport"] == "mavlink" for r in runs.values())
