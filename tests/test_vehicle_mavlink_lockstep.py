@@ -223,3 +223,24 @@ def test_free_run_after_lockstep_timeout_then_resume(vehicle) -> None:
     for k in range(1, 4):
         a, _ = ls.actuator(0, 0, 0, 0)
         assert a.time_boot_ms == t_resume + 4 * k
+
+
+def test_attitude_quaternion_setpoint_is_tracked(vehicle) -> None:
+    from ucfas_mav.frames import euler_zyx_to_quat
+
+    _, client = vehicle("--lockstep", "--autopilot", "ardupilot")
+    ls = Lockstep(client)
+    ls.start()
+    assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 20).result == M.MAV_RESULT_ACCEPTED  # GUIDED_NOGPS
+    assert client.arm() == M.MAV_RESULT_ACCEPTED
+    hover = client.param("MOT_THST_HOVER").param_value
+    # Yaw kept at its current 0 (PX4-style yaw weighting turns yaw slowly, ~1 s time constant).
+    q = list(euler_zyx_to_quat(math.radians(10.0), math.radians(-5.0), 0.0))
+    ls.run(100, throttle=0.6)  # actuator setpoints lift it off the ground first
+    for _ in range(400):  # rates ignored (type_mask 7): attitude + thrust
+        att, _ = ls.step(lambda: client.mav.set_attitude_target_send(0, 1, 1, 7, q, 0, 0, 0, hover))
+    assert math.degrees(att.roll) == pytest.approx(10.0, abs=0.05)
+    assert math.degrees(att.pitch) == pytest.approx(-5.0, abs=0.05)
+    assert math.degrees(att.yaw) == pytest.approx(0.0, abs=0.2)  # yaw settles last
+    tgt = [m for m in ls.received if m.get_type() == "ATTITUDE_TARGET"][-1]
+    assert tgt.type_mask == 0 and tgt.q == pytest.approx(q, abs=1e-6) and tgt.thrust == pytest.approx(hover)
