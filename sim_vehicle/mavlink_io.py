@@ -4,7 +4,7 @@ Two transports:
 
 * :class:`UdpTransport`: a raw non-blocking UDP socket (PX4 SITL convention: bind
   ``0.0.0.0:14580``, send to ``127.0.0.1:14540`` until someone writes, then answer
-  whoever wrote last).
+  whoever last sent a well-formed MAVLink frame; garbage never takes the link over).
 * :class:`PymavlinkTransport`: any pymavlink connection string (``udpin:``, ``udpout:``,
   ``tcp:``, ``tcpin:``, serial ...), used only as a byte pipe.
 
@@ -16,6 +16,17 @@ counted and dropped (they never corrupt the next datagram).
 
 Nothing here ever raises on bad input: malformed, truncated, bad-CRC, unknown, unsigned
 and wrongly signed traffic is counted in :class:`LinkCounters` and dropped.
+
+Speed (what lets lockstep pass 3,000 control periods per second; measured, then fixed):
+pymavlink's own pack (~15 us) and ``parse_buffer`` (~40 us per datagram here) dominated a
+period. :func:`fast_pack` builds the same bytes as ``msg.pack(mav)`` from a cached per-class
+field plan, struct header and fastcrc CRC (~3.5 us); :func:`fast_decode` decodes a datagram
+that is exactly one unsigned, CRC-good MAVLink 2 frame exactly as ``MAVLink.decode`` does
+(~5 us), anything else (several frames, signed, bad, unknown) goes through the pymavlink
+parser. Both are checked byte for byte against pymavlink in the tests. With signing on,
+pymavlink packs and parses everything. :meth:`MavEndpoint.begin_batch` / :meth:`flush`
+put all frames of one loop iteration into one datagram (PX4 does the same), so a lockstep
+period costs one ``sendto``.
 """
 
 from __future__ import annotations
