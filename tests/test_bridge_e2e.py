@@ -296,3 +296,121 @@ def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path) -> None:
     res = json.loads(out)
     assert res["log_finished"] is True
     assert not _children(proc.pid)
+
+
+def test_signed_flight_and_wrong_key(tmp_path: Path) -> None:
+    """--signing-key: every frame the bridge sends is signed and the vehicle accepts them;
+    a vehicle with another key is never heard (clear error naming the signature check)."""
+    key = tmp_path / "key.bin"
+    key.write_bytes(bytes(range(32)))
+    code, res, err = _fly(
+        "--trajectory",
+        "hover",
+        "--duration",
+        "1",
+        "--settle",
+        "0.5",
+        "--signing-key",
+        str(key),
+        "--logs",
+        "logs",
+        cwd=tmp_path,
+    )
+    assert code == 0, err
+    log = open_log(tmp_path / res["log"])
+    try:
+        tx = [f.raw for f in log.iter_frames() if f.direction.value == "tx"]
+    finally:
+        log.close()
+    assert tx and all(raw[0] == 0xFD and raw[2] & 0x01 for raw in tx)  # MAVLink 2, SIGNED flag
+    other = tmp_path / "other.key"
+    other.write_text(bytes(range(1, 33)).hex())
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        [
+            PYTHON,
+            "-m",
+            "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
+            "--bind-port",
+            "0",
+            "--remote-port",
+            str(port),
+            "--lockstep",
+            "--quiet",
+            "--signing-key",
+            str(other),
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        code, res, err = _fly(
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--signing-key",
+            str(key),
+            "--heartbeat-timeout",
+            "2",
+            "--no-record",
+            cwd=tmp_path,
+        )
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+    assert code == 1
+    assert "failed the signature check" in err and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
+    """The bundled vehicle impersonating ArduCopter: GUIDED via DO_SET_MODE, rates-thrust."""
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        [
+            PYTHON,
+            "-m",
+            "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
+            "--bind-port",
+            "0",
+            "--remote-port",
+            str(port),
+            "--lockstep",
+            "--quiet",
+            "--autopilot",
+            "ardupilot",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        code, res, err = _fly(
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--autopilot",
+            "ardupilot",
+            "--output-mode",
+            "rates-thrust",
+            "--trajectory",
+            "hover",
+            "--duration",
+            "2",
+            "--settle",
+            "1",
+            "--no-record",
+            cwd=tmp_path,
+        )
+        wrong, _, err2 = _fly(
+            "--connect", f"udpin:127.0.0.1:{port}", "--autopilot", "px4", "--no-record", cwd=tmp_path
+        )
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+    assert code == 0, err
+    assert res["position_rms_m"] < 2e-2
+    assert wrong == 1 and "--autopilot px4, but the vehicle's heartbeat says ardupilot" in err2

@@ -63,6 +63,7 @@ class FakeVehicle:
         offboard_needs_stream_s: TEMPORARILY_REJECTED until setpoints streamed this long.
         bundled: report the bundled vehicle's AUTOPILOT_VERSION ids.
         stop_after_steps: stop answering (like a killed vehicle) after this many setpoints.
+        pause_at_step, pause_s: hang for ``pause_s`` wall seconds at that setpoint.
     """
 
     def __init__(
@@ -74,6 +75,8 @@ class FakeVehicle:
         offboard_needs_stream_s: float = 1.0,
         bundled: bool = True,
         stop_after_steps: int | None = None,
+        pause_at_step: int | None = None,
+        pause_s: float = 0.0,
         period_s: float = 0.004,
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -87,6 +90,8 @@ class FakeVehicle:
         self.needs_stream_s = offboard_needs_stream_s
         self.bundled = bundled
         self.stop_after = stop_after_steps
+        self.pause_at = pause_at_step
+        self.pause_s = pause_s
         self.period_s = period_s
         self.params = dict(PAPER)
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
@@ -196,6 +201,9 @@ class FakeVehicle:
         elif t == "SET_ACTUATOR_CONTROL_TARGET":
             if self.stop_after is not None and self.steps >= self.stop_after:
                 return
+            if self.pause_at is not None and self.steps == self.pause_at:
+                self.pause_at = None
+                time.sleep(self.pause_s)  # hung: everything queues up meanwhile
             c = m.controls  # type: ignore[attr-defined]
             self.setpoints.append(tuple(c[:4]))
             if self.first_stream_t is None:
@@ -321,6 +329,7 @@ def test_refusals_end_with_a_clear_message(
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_unanswered_command_gives_up_within_limits(
     capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
 ) -> None:
@@ -336,6 +345,7 @@ def test_unanswered_command_gives_up_within_limits(
     assert sum(1 for c, p in fake.commands if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p == 1) == 3
 
 
+@pytest.mark.slow
 def test_offboard_is_asked_only_after_streaming_and_retried(
     capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
 ) -> None:
@@ -359,6 +369,7 @@ def test_offboard_is_asked_only_after_streaming_and_retried(
     assert math.isfinite(res["latency_p99_ms"])
 
 
+@pytest.mark.slow
 def test_vehicle_stops_answering_mid_flight(
     capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
 ) -> None:
@@ -383,3 +394,23 @@ def test_vehicle_stops_answering_mid_flight(
     res = json.loads(out)
     assert res["fallback_steps"] > 0 and res["log_finished"] is True
     assert time.monotonic() - t0 < 20
+
+
+@pytest.mark.slow
+def test_stale_state_fallback_then_recovery(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    """The vehicle hangs 1 s mid-flight: hold-level fallback setpoints, then the state comes
+    back, the bridge rejoins the plan and the flight completes."""
+    fake = FakeVehicle(client_port, offboard_needs_stream_s=0.2, pause_at_step=1200, pause_s=1.0)
+    try:
+        code, out, err = _fly(
+            capsys, client_port, "--logs", str(tmp_path), "--duration", "3", "--json", "--trajectory", "hover"
+        )
+    finally:
+        fake.close()
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["fallback_steps"] > 0
+    assert "hold-level fallback" in err and "rejoining the plan" in err
+    assert not fake.armed

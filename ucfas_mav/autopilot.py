@@ -509,6 +509,12 @@ class Autopilot:
             return ARDUPILOT_MODE_NAMES.get(self.status.custom_mode, f"MODE{self.status.custom_mode}")
         return px4_mode_name(self.status.custom_mode)
 
+    def control_mode_name(self, *, guided_nogps: bool = False) -> str:
+        """The mode the bridge flies in: OFFBOARD (PX4), GUIDED or GUIDED_NOGPS (ArduPilot)."""
+        if self.identity is not None and self.identity.flavor is Flavor.ARDUPILOT:
+            return "GUIDED_NOGPS" if guided_nogps else "GUIDED"
+        return "OFFBOARD"
+
     def enter_control_mode(
         self, *, guided_nogps: bool = False, idle: Callable[[list[Any]], None] | None = None
     ) -> CommandResult:

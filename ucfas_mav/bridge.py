@@ -571,7 +571,9 @@ class Bridge:
             self._last_stepped_ms = -1
 
     def _recover_from_stale(self, state: VehicleState, now: float) -> None:
-        self._log("info", f"vehicle state back after {now - self._last_state_mono:.2f} s; rejoining the plan")
+        self._log(
+            "warning", f"vehicle state back after {now - self._last_state_mono:.2f} s; rejoining the plan"
+        )
         self._fallback = None
         self._rejoin(state)
 
@@ -663,13 +665,9 @@ class Bridge:
             self._pump(0.02)
             if time.monotonic() - start > 10.0 + self.config.preflight_s:
                 raise HandshakeError("the vehicle sends no ATTITUDE / LOCAL_POSITION_NED stream")
-        ident = self.setup.identity
         res = ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
-        self._log(
-            "info",
-            f"{ap.mode_name() if ident.flavor is Flavor.ARDUPILOT else 'OFFBOARD'} accepted "
-            f"(attempts {res.attempts})",
-        )
+        name = ap.control_mode_name(guided_nogps=self.config.guided_nogps)
+        self._log("info", f"{name} accepted (attempts {res.attempts})")
         ap.arm(idle=self.service)
         self._log("info", "armed")
         self.flying = True
@@ -700,7 +698,8 @@ class Bridge:
             raise FlightAbortError(
                 f"the vehicle fell back to {mode} {self.reengagements + 1} times (setpoints lost); giving up"
             )
-        self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging OFFBOARD")
+        name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
+        self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging {name}")
         self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
         self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
         self.reengagements += 1
@@ -708,7 +707,7 @@ class Bridge:
         self._mode_ok_after = time.monotonic() + 0.5
         if self._last_state is not None:
             self._rejoin(self._last_state)
-        self._log("info", "OFFBOARD re-engaged; rejoining the plan")
+        self._log("info", f"{name} re-engaged; rejoining the plan")
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
