@@ -19,10 +19,16 @@ Lockstep (``--lockstep``)
     group: ATTITUDE and LOCAL_POSITION_NED with the same time_boot_ms (LOCAL_POSITION_NED
     every period when its interval <= P, else at its own rate). The initial state group
     (time 0) goes out when a client first writes, and on every REQUEST_MESSAGE for
-    ATTITUDE. After a client has streamed setpoints, ``lockstep_timeout_s`` of wall-clock
-    silence makes the vehicle free-run in real time until setpoints resume (so a vanished
-    client still meets the offboard-loss failsafe). Identical input streams give
-    identical output streams (apart from HEARTBEAT, which follows the wall clock).
+    ATTITUDE. After a client has streamed setpoints, ``lockstep_timeout_s`` of wall clock
+    without a setpoint (heartbeats and commands do not count) makes the vehicle free-run
+    in real time until setpoints resume (so a vanished controller still meets the
+    offboard-loss failsafe). Identical input streams give identical output streams
+    (apart from HEARTBEAT, which follows the wall clock). A new client address gets the
+    initial state group again. Setpoints and the mode machine use sim time (OFFBOARD's
+    one-second stream, COM_OF_LOSS_T, GUID_TIMEOUT are sim seconds).
+
+Either mode sends all frames of a loop iteration (in lockstep: of one period) as one UDP
+datagram of whole MAVLink frames, as PX4 does.
 
 The SET_ATTITUDE_TARGET rate loop is deadbeat over one control period
 (:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
