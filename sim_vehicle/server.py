@@ -269,6 +269,7 @@ class VehicleServer:
             M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
             M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
             M.MAVLINK_MSG_ID_HEARTBEAT: lambda _m: None,
         }
 
@@ -916,6 +917,15 @@ class VehicleServer:
                 self.counters.non_finite_refused += 1
             self._event(f"param refused: {res.reason}", M.MAV_SEVERITY_WARNING)
         self.endpoint.send(self.params.value_message(name))
+
+    def _on_mission_request_list(self, m: object) -> None:
+        """No mission storage: every mission type is empty (ground stations ask on connect)."""
+        if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
+            return
+        hdr = m.get_header()  # type: ignore[attr-defined]
+        self.endpoint.send(
+            M.MAVLink_mission_count_message(hdr.srcSystem, hdr.srcComponent, 0, m.mission_type)  # type: ignore[attr-defined]
+        )
 
     def _on_timesync(self, m: object) -> None:
         reply = timesync_reply(m, self.t_us * 1000)

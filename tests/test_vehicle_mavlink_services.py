@@ -232,9 +232,12 @@ def test_all_streams_flow_and_global_position_is_home(vehicle) -> None:
     assert abs(imu.zacc + 9.8) < 1e-5 and abs(imu.xacc) < 1e-6
 
 
-def test_timesync_answered_with_vehicle_clock(vehicle) -> None:
+def test_timesync_answered_with_vehicle_clock_and_missions_are_empty(vehicle) -> None:
     _, client = vehicle()
     client.hello()
+    client.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    mc = client.wait("MISSION_COUNT")
+    assert mc.count == 0 and mc.target_system == 255 and mc.mission_type == M.MAV_MISSION_TYPE_MISSION
     client.mav.timesync_send(0, 123456789)
     ts = client.wait("TIMESYNC", cond=lambda m: m.ts1 == 123456789)
     assert ts.tc1 > 0
