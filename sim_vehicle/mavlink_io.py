@@ -31,6 +31,7 @@ period costs one ``sendto``.
 
 from __future__ import annotations
 
+import operator
 import os
 import select
 import socket
@@ -60,7 +61,7 @@ def crc16_x25(buf: bytes) -> int:
 class _Spec:
     """Per message class: how to flatten its fields for packing and rebuild them when decoding."""
 
-    __slots__ = ("cls", "crc_extra", "decode_plan", "fields", "msg_id", "size", "unpacker")
+    __slots__ = ("cls", "crc_extra", "decode_plan", "fields", "getter", "msg_id", "size", "unpacker")
 
     def __init__(self, cls: type) -> None:
         self.cls = cls
@@ -78,6 +79,12 @@ class _Spec:
                 self.fields.append((f"_{name}_raw", 2))
             else:
                 self.fields.append((name, 1))
+        # Scalar-only messages (ATTITUDE, LOCAL_POSITION_NED, ...): one C-level attrgetter call.
+        if all(kind == 0 for _, kind in self.fields):
+            names = [name for name, _ in self.fields]
+            self.getter = operator.attrgetter(*names) if len(names) > 1 else None
+        else:
+            self.getter = None
         # Decoding (as pymavlink's MAVLink.decode): for each constructor argument, the slice
         # of the unpacked tuple it comes from.
         lengths = cls.lengths
@@ -87,6 +94,8 @@ class _Spec:
             self.decode_plan.append((tip, lengths[order]))
 
     def payload(self, msg: object) -> bytes:
+        if self.getter is not None:
+            return self.unpacker.pack(*self.getter(msg))
         vals: list[object] = []
         for name, kind in self.fields:
             v = getattr(msg, name)
