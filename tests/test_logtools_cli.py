@@ -40,6 +40,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> FlightLog:
         track_steps=100,
         rejoin_steps=40,
         flush_interval_s=0.0,
+        writer="thread",
     )
 
 
@@ -181,11 +182,14 @@ def test_subprocess_errors(damaged: dict[str, Path], tmp_path: Path) -> None:
         assert expected[name] in err, (name, err)
 
 
-def test_truncated_files_are_recovered(damaged: dict[str, Path], flight: FlightLog, tmp_path: Path) -> None:
+def test_truncated_files_are_recovered(
+    damaged: dict[str, Path], flight: FlightLog, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     total = sum(1 for _ in open_log(flight.path).iter_messages())
     for name in ("header_only", "half", "no_last_byte", "corrupt_footer"):
         out = tmp_path / f"{name}.recovered.mcap"
         code = cli.main(["log", "recover", str(damaged[name]), "-o", str(out)])
+        cli_out = capsys.readouterr().out
         if name == "header_only":
             assert code == 1  # nothing but the run metadata could be in 60 bytes: refused
             continue
@@ -200,7 +204,7 @@ def test_truncated_files_are_recovered(damaged: dict[str, Path], flight: FlightL
                 : sum(1 for _ in log.iter_frames())
             ]
         if name == "half":
-            assert 0 < n < total
+            assert 0 < n < total, (cli_out, len(damaged["half"].read_bytes()), flight.path.stat().st_size)
         else:  # only the summary was lost
             assert n == total
     # an existing output is not overwritten without --force

@@ -143,3 +143,26 @@ def test_non_finite_floats() -> None:
     with pytest.raises(ValueError):
         schemas.decode_float("nan")
     assert b"NaN" not in schemas.dumps({"x": 1.0})
+
+
+def test_raw_frame_json_is_compact_json_in_the_documented_key_order() -> None:
+    from ucfas_mav.recorder import raw_frame_json
+
+    mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
+    raw = bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+    header = schemas.parse_header(raw)
+    import base64
+
+    expected = {
+        "dir": "tx",
+        "msgid": 30,
+        "name": "ATTITUDE",
+        "sysid": 3,
+        "compid": 4,
+        "seq": 0,
+        "len": header.payload_len,
+        "frame_b64": base64.b64encode(raw).decode(),
+    }
+    assert raw_frame_json("tx", header, "ATTITUDE", raw) == schemas.dumps(expected)
+    none = raw_frame_json("rx", None, "", b"\x01\x02")
+    assert json.loads(none) == {**dict.fromkeys(expected, 0), "dir": "rx", "name": "", "frame_b64": "AQI="}

@@ -40,7 +40,6 @@ import enum
 import importlib
 import json
 import math
-import operator
 import os
 import re
 import select
@@ -519,6 +518,20 @@ def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
 
+def raw_frame_json(dir_s: str, header: schemas.FrameHeader | None, name: str, raw: bytes) -> bytes:
+    """The ``/mavlink/raw`` message: compact JSON, keys in the documented order (the same
+    bytes ``json.dumps(..., separators=(",", ":"))`` gives, built directly: 3x faster)."""
+    b64 = base64.b64encode(raw).decode("ascii")
+    if header is None:
+        return (
+            f'{{"dir":"{dir_s}","msgid":0,"name":"","sysid":0,"compid":0,"seq":0,"len":0,"frame_b64":"{b64}"}}'
+        ).encode()
+    return (
+        f'{{"dir":"{dir_s}","msgid":{header.msgid},"name":"{name}","sysid":{header.sysid},'
+        f'"compid":{header.compid},"seq":{header.seq},"len":{header.payload_len},"frame_b64":"{b64}"}}'
+    ).encode()
+
+
 # --- the writer core: everything that touches the MCAP file ---------------------------
 
 
@@ -604,20 +617,10 @@ class _WriterCore:
             except schemas.FrameDecodeError:
                 header = None
             name = ""
-        payload = {
-            "dir": dir_s,
-            "msgid": header.msgid if header else 0,
-            "name": name,
-            "sysid": header.sysid if header else 0,
-            "compid": header.compid if header else 0,
-            "seq": header.seq if header else 0,
-            "len": header.payload_len if header else 0,
-            "frame_b64": base64.b64encode(raw).decode("ascii"),
-        }
         cid = self.channels.get(TOPIC_RAW)
         if cid is None:
             cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
-        self._add(TOPIC_RAW, cid, t_ns, schemas.dumps(payload))
+        self._add(TOPIC_RAW, cid, t_ns, raw_frame_json(dir_s, header, name, raw))
         if decoded is None:
             return
         topic = f"/mavlink/{dir_s}/{name}"
@@ -801,10 +804,10 @@ class _Encoder:
         entry = None
         if layout is not None:
             layout_id = len([v for v in self.layouts.values() if v is not None]) + 1
-            entry = (layout_id, operator.attrgetter(*(name for name, _n in layout)), _layout_struct(layout))
-            if len(layout) == 1:  # attrgetter of one name returns the value, not a 1-tuple
-                single = entry[1]
-                entry = (layout_id, lambda d, g=single: (g(d),), entry[2])
+            packer = _layout_struct(layout)
+            # one compiled call per layout: the field names are a dataclass's identifiers
+            args = ", ".join(f"d.{name}" if n <= 0 else f"*d.{name}" for name, n in layout)
+            entry = (layout_id, eval(f"lambda d, _pack: _pack({args})"), packer)
             text = json.dumps({"type": f"{cls.__module__}:{cls.__qualname__}", "fields": layout}).encode()
             out += _REC.pack(_K_LAYOUT, 2 + len(text))
             out += struct.pack("<H", layout_id)
@@ -822,15 +825,9 @@ class _Encoder:
             entry = self._layout_for(out, diag)
             packed = None
             if entry is not None:
-                layout_id, getter, packer = entry
+                layout_id, pack_diag, packer = entry
                 try:
-                    values: list[Any] = []
-                    for v in getter(diag):
-                        if type(v) is tuple:
-                            values.extend(v)
-                        else:
-                            values.append(v)
-                    packed = packer.pack(*values)  # a changed shape fails here: slow path
+                    packed = pack_diag(diag, packer.pack)  # a changed shape fails here: slow path
                     diag_id = layout_id
                 except (TypeError, struct.error, AttributeError):
                     packed = None
@@ -1306,7 +1303,7 @@ class Recorder:
                     if self._stop.is_set() and not queue:
                         break
                     if not queue:
-                        self._stop.wait(0.005)
+                        self._stop.wait(0.02)  # few wake-ups: each one costs the loop a GIL hand-over
                     continue
                 for _ in range(512):
                     try:
