@@ -133,6 +133,8 @@ class ScanReport:
         chunks: complete, intact chunks read.
         corrupt_chunks: complete chunks whose data failed to decompress or its CRC check.
         stop_reason: why the scan ended before a footer ("" when it reached one).
+        lost_start_ns, lost_end_ns: log-time span of a truncated chunk at the end, from
+            its header (0 when unknown).
     """
 
     footer: bool = False
@@ -141,6 +143,8 @@ class ScanReport:
     chunks: int = 0
     corrupt_chunks: int = 0
     stop_reason: str = ""
+    lost_start_ns: int = 0
+    lost_end_ns: int = 0
 
     @property
     def bytes_lost(self) -> int:
@@ -269,6 +273,10 @@ def scan_records(path: Path, report: ScanReport) -> Iterator[object]:
                 report.stop_reason = f"corrupt record (opcode 0x{opcode:02x}) at byte {pos}"
                 return
             if length > report.bytes_total - pos - 9:
+                if opcode == Opcode.CHUNK:
+                    partial = f.read(16)
+                    if len(partial) == 16:
+                        report.lost_start_ns, report.lost_end_ns = struct.unpack("<QQ", partial)
                 report.stop_reason = (
                     f"truncated {Opcode(opcode).name.lower() if opcode < 0x10 else 'record'} at byte {pos} "
                     f"({length} bytes announced, {report.bytes_total - pos - 9} present)"
