@@ -1187,8 +1187,12 @@ class Recorder:
         """Items waiting for the writer."""
         return len(self._queue)
 
-    def close(self, timeout_s: float = 30.0) -> RecorderSummary:
-        """Write everything queued, finish the file and return the summary (idempotent)."""
+    def close(self, timeout_s: float = 120.0) -> RecorderSummary:
+        """Write everything queued, finish the file and return the summary (idempotent).
+
+        Waits up to ``timeout_s`` for the writer to drain a backlog (a writer process still
+        busy then is killed and the file left for ``ucfas-mav log recover``).
+        """
         with self._close_lock:
             if self._summary is not None:
                 return self._summary

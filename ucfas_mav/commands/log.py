@@ -29,13 +29,14 @@ EXIT_OK = 0
 EXIT_FAIL = 1
 
 
-def _gap(text: str) -> float:
+def positive_number(text: str) -> float:
+    """argparse type: a finite number > 0 (seconds, a speed factor...)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
     return value
 
 
@@ -51,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument("log", type=Path, help="MCAP log file")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.add_argument(
-        "--gap", type=_gap, default=0.5, metavar="S", help="report link gaps longer than S s (0.5)"
+        "--gap", type=positive_number, default=0.5, metavar="S", help="report link gaps longer than S s (0.5)"
     )
     q.set_defaults(func=_run_info)
 

@@ -15,25 +15,15 @@ Errors: one ``error: ...`` line on stderr, exit 1, never a traceback.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
+from ucfas_mav.commands.log import positive_number
 from ucfas_mav.logfile import LogError, open_log
 from ucfas_mav.recorder import Direction
 
 EXIT_OK = 0
 EXIT_FAIL = 1
-
-
-def _speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,7 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--to", metavar="URL", help="re-send the vehicle-side frames to this MAVLink connection"
     )
     p.add_argument(
-        "--speed", type=_speed, default=1.0, metavar="X", help="time scale for --to (2 = twice as fast)"
+        "--speed",
+        type=positive_number,
+        default=1.0,
+        metavar="X",
+        help="time scale for --to (2 = twice as fast)",
     )
     p.add_argument(
         "--direction",
