@@ -450,3 +450,28 @@ def test_recorder_refuses_existing_file_and_counts_drops(tmp_path: Path) -> None
     after.close()
     after.frame(Direction.RX, _v1_frame(0), T0_NS)  # after close: counted, not raised
     assert after.dropped == 1
+
+
+def test_process_and_thread_writers_write_the_same_messages(flight: FlightLog, tmp_path: Path) -> None:
+    threaded = make_flight_log(tmp_path / "thread.mcap", writer="thread")
+
+    def messages(path: Path) -> list[tuple[str, int, int, bytes]]:
+        with open_log(path) as log:
+            return [(m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in log.iter_messages()]
+
+    a, b = messages(flight.path), messages(threaded.path)
+    assert len(a) == len(b) > 3000
+    assert sorted(a) == sorted(b)  # same messages, byte for byte (chunking may differ)
+
+
+def test_no_fork_falls_back_to_the_thread_writer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_fork() -> int:
+        raise OSError("fork not allowed here")
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    rec = Recorder(tmp_path / "t.mcap", RunMetadata(), writer="process")
+    assert rec.writer_kind == "thread"
+    rec.frame(Direction.RX, _v1_frame(1), T0_NS)
+    assert rec.close().finished
+    with open_log(tmp_path / "t.mcap") as log:
+        assert [f.raw for f in log.iter_frames()] == [_v1_frame(1)]

@@ -1096,8 +1096,11 @@ class Recorder:
         self._core = _WriterCore(mcap_writer, stream, self._options)
 
         if writer == "process":
-            self._start_process()
-        else:
+            try:
+                self._start_process()
+            except OSError:  # no fork here (resource limits, sandbox): the thread writer
+                self.writer_kind = writer = "thread"
+        if writer == "thread":
             self._thread = threading.Thread(
                 target=self._run_thread, name=f"recorder:{self.path.name}", daemon=True
             )
@@ -1117,7 +1120,12 @@ class Recorder:
             fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, 1 << 20)
         status_r, status_w = os.pipe()
         keep = (read_fd, status_w, self._stream.fileno())
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:
+            for fd in (read_fd, write_fd, status_r, status_w):
+                os.close(fd)
+            raise
         if pid == 0:  # the writer process
             try:
                 os.close(write_fd)
