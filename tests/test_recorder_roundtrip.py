@@ -475,3 +475,22 @@ def test_no_fork_falls_back_to_the_thread_writer(tmp_path: Path, monkeypatch: py
     assert rec.close().finished
     with open_log(tmp_path / "t.mcap") as log:
         assert [f.raw for f in log.iter_frames()] == [_v1_frame(1)]
+
+
+@pytest.mark.parametrize("writer", ["process", "thread"])
+def test_malformed_items_are_dropped_not_fatal(tmp_path: Path, writer: str) -> None:
+    path = tmp_path / f"{writer}.mcap"
+    rec = Recorder(path, RunMetadata(), writer=writer)
+    rec.frame("sideways", _v1_frame(0), T0_NS)  # not a direction
+    rec.frame(Direction.RX, _v1_frame(1), 1.5e18)  # a float time
+    rec.frame("tx", _v1_frame(2), T0_NS + 2)  # a direction by value is fine
+    rec.log(99, "level out of range", T0_NS + 3)
+    rec.frame(Direction.RX, _v1_frame(3), T0_NS + 4)
+    summary = rec.close()
+    assert summary.finished
+    with open_log(path) as log:
+        frames = [(f.direction, f.raw) for f in log.iter_frames()]
+    assert (Direction.TX, _v1_frame(2)) in frames and (Direction.RX, _v1_frame(3)) in frames
+    assert summary.malformed_items >= 1 and summary.dropped >= 1
+    assert "sideways" in summary.malformed_first or "float" in summary.malformed_first
+    assert validate_log(path).ok

@@ -474,6 +474,8 @@ class RecorderSummary:
         error: the write error that stopped the writer, or "".
         duration_s: first to last log time [s].
         finished: the file was finished (summary, indexes, footer written).
+        malformed_items: items dropped because they were malformed (e.g. a float time);
+            ``malformed_first`` describes the first one.
     """
 
     path: Path
@@ -483,6 +485,8 @@ class RecorderSummary:
     error: str
     duration_s: float
     finished: bool
+    malformed_items: int = 0
+    malformed_first: str = ""
 
     @property
     def total_messages(self) -> int:
@@ -497,6 +501,8 @@ class RecorderSummary:
         )
         if self.dropped:
             text += f", {self.dropped} dropped"
+        if self.malformed_items:
+            text += f" ({self.malformed_items} malformed, first: {self.malformed_first})"
         if self.error:
             text += f", error: {self.error}"
         return text
@@ -792,8 +798,8 @@ class _Encoder:
 
     def log(self, out: bytearray, level: int, text: str, t_ns: int) -> None:
         data = text.encode("utf-8", errors="replace")
-        out += _REC.pack(_K_LOG, _LOG_HEAD.size + len(data))
-        out += _LOG_HEAD.pack(level, t_ns)
+        head = _REC.pack(_K_LOG, _LOG_HEAD.size + len(data)) + _LOG_HEAD.pack(level, t_ns)
+        out += head
         out += data
 
     def _layout_for(self, out: bytearray, diagnostics: object) -> tuple[int, Any, struct.Struct] | None:
@@ -877,12 +883,13 @@ class _Decoder:
         self.core = core
         self.layouts: dict[int, tuple[str, list[tuple[str, int]], struct.Struct]] = {}
         self.closed_dropped: int | None = None
+        self.bad_records = 0
+        self.bad_first = ""
 
     def feed(self, buf: bytearray) -> int:
         """Process every complete record in ``buf``; returns the bytes consumed."""
         off = 0
         n = len(buf)
-        core = self.core
         while n - off >= _REC.size:
             kind, length = _REC.unpack_from(buf, off)
             start = off + _REC.size
@@ -891,22 +898,33 @@ class _Decoder:
                 break
             body = bytes(buf[start:end])
             off = end
-            if kind == _K_FRAME:
-                d, t_ns = _FRAME_HEAD.unpack_from(body)
-                core.frame("rx" if d == 0 else "tx", body[_FRAME_HEAD.size :], t_ns)
-            elif kind == _K_STEP:
-                self._step(body)
-            elif kind == _K_LOG:
-                level, t_ns = _LOG_HEAD.unpack_from(body)
-                core.log(level, body[_LOG_HEAD.size :].decode("utf-8", errors="replace"), t_ns)
-            elif kind == _K_LAYOUT:
-                (layout_id,) = struct.unpack_from("<H", body)
-                spec = json.loads(body[2:])
-                layout = [(str(name), int(k)) for name, k in spec["fields"]]
-                self.layouts[layout_id] = (spec["type"], layout, _layout_struct(layout))
-            elif kind == _K_CLOSE:
-                (self.closed_dropped,) = struct.unpack_from("<q", body)
+            try:
+                self._record(kind, body)
+            except OSError:
+                raise
+            except Exception as exc:  # one bad record must not cost the file
+                self.bad_records += 1
+                if not self.bad_first:
+                    self.bad_first = f"{type(exc).__name__}: {exc}"
         return off
+
+    def _record(self, kind: int, body: bytes) -> None:
+        core = self.core
+        if kind == _K_FRAME:
+            d, t_ns = _FRAME_HEAD.unpack_from(body)
+            core.frame("rx" if d == 0 else "tx", body[_FRAME_HEAD.size :], t_ns)
+        elif kind == _K_STEP:
+            self._step(body)
+        elif kind == _K_LOG:
+            level, t_ns = _LOG_HEAD.unpack_from(body)
+            core.log(level, body[_LOG_HEAD.size :].decode("utf-8", errors="replace"), t_ns)
+        elif kind == _K_LAYOUT:
+            (layout_id,) = struct.unpack_from("<H", body)
+            spec = json.loads(body[2:])
+            layout = [(str(name), int(k)) for name, k in spec["fields"]]
+            self.layouts[layout_id] = (spec["type"], layout, _layout_struct(layout))
+        elif kind == _K_CLOSE:
+            (self.closed_dropped,) = struct.unpack_from("<q", body)
 
     def _step(self, body: bytes) -> None:
         v = _STEP_HEAD.unpack_from(body)
@@ -979,6 +997,8 @@ def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_f
             core.maybe_flush()
         report = core.finish(decoder.closed_dropped, ended)
         report["finished"] = True
+        report["bad_records"] = decoder.bad_records
+        report["bad_first"] = decoder.bad_first
     except BaseException as exc:  # disk full, I/O error: report it
         error = f"{type(exc).__name__}: {exc}"
         report = {**core.report(), "finished": False}
@@ -1060,6 +1080,8 @@ class Recorder:
         self._max_queue = int(max_queue)
         self._queue: deque[tuple] = deque()
         self._dropped = 0
+        self._malformed_count = 0
+        self._malformed_first = ""
         self._drop_lock = threading.Lock()
         self._closed = False
         self._failed = False
@@ -1160,6 +1182,12 @@ class Recorder:
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
+        if type(direction) is not Direction:
+            try:
+                direction = Direction(direction)
+            except ValueError as exc:  # never raise into the control loop
+                self._malformed(exc)
+                return
         if type(raw) is not bytes:
             raw = bytes(raw)
         self._queue.append((_FRAME, direction, raw, host_time_ns))
@@ -1184,6 +1212,12 @@ class Recorder:
     def _drop(self) -> None:
         with self._drop_lock:  # only on the rare drop path
             self._dropped += 1
+
+    def _malformed(self, exc: Exception) -> None:
+        self._drop()
+        self._malformed_count += 1
+        if not self._malformed_first:
+            self._malformed_first = f"{type(exc).__name__}: {exc}"
 
     @property
     def dropped(self) -> int:
@@ -1227,6 +1261,8 @@ class Recorder:
                 error=self._error or str(report.get("error") or ""),
                 duration_s=(last - (first if first is not None else last)) * 1e-9,
                 finished=bool(report.get("finished")) and not self._thread.is_alive(),
+                malformed_items=self._malformed_count + int(report.get("bad_records") or 0),
+                malformed_first=self._malformed_first or str(report.get("bad_first") or ""),
             )
             return self._summary
 
@@ -1323,12 +1359,15 @@ class Recorder:
                     except IndexError:
                         break
                     kind = item[0]
-                    if kind == _FRAME:
-                        enc.frame(buf, item[1], item[2], item[3])
-                    elif kind == _STEP:
-                        enc.step(buf, item[1], item[2])
-                    else:
-                        enc.log(buf, item[1], item[2], item[3])
+                    try:  # each record is appended whole, or not at all
+                        if kind == _FRAME:
+                            enc.frame(buf, item[1], item[2], item[3])
+                        elif kind == _STEP:
+                            enc.step(buf, item[1], item[2])
+                        else:
+                            enc.log(buf, item[1], item[2], item[3])
+                    except Exception as exc:  # a malformed item (a float time, a bad level...)
+                        self._malformed(exc)
                 now = time.monotonic()
                 if len(buf) >= 65536 or now - last_write >= 0.05:
                     self._write_all(fd, buf)
@@ -1373,17 +1412,17 @@ class Recorder:
                     except IndexError:
                         break
                     kind = item[0]
-                    if kind == _FRAME:
-                        direction = item[1]
-                        core.frame(
-                            direction.value if isinstance(direction, Direction) else str(direction),
-                            item[2],
-                            item[3],
-                        )
-                    elif kind == _STEP:
-                        core.step(item[1], item[2])
-                    else:
-                        core.log(item[1], item[2], item[3])
+                    try:
+                        if kind == _FRAME:
+                            core.frame(item[1].value, item[2], int(item[3]))
+                        elif kind == _STEP:
+                            core.step(item[1], int(item[2]))
+                        else:
+                            core.log(item[1], item[2], int(item[3]))
+                    except OSError:
+                        raise
+                    except Exception as exc:  # a malformed item: dropped and counted
+                        self._malformed(exc)
                 core.maybe_flush()
                 time.sleep(0)  # let the control loop have the GIL between batches
             self._report = {**core.finish(self._dropped, "closed"), "finished": True}
