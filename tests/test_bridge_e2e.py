@@ -298,9 +298,8 @@ def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path) -> None:
     assert not _children(proc.pid)
 
 
-def test_signed_flight_and_wrong_key(tmp_path: Path) -> None:
-    """--signing-key: every frame the bridge sends is signed and the vehicle accepts them;
-    a vehicle with another key is never heard (clear error naming the signature check)."""
+def test_signed_flight(tmp_path: Path) -> None:
+    """--signing-key: every frame the bridge sends is signed and the vehicle accepts them."""
     key = tmp_path / "key.bin"
     key.write_bytes(bytes(range(32)))
     code, res, err = _fly(
@@ -323,6 +322,12 @@ def test_signed_flight_and_wrong_key(tmp_path: Path) -> None:
     finally:
         log.close()
     assert tx and all(raw[0] == 0xFD and raw[2] & 0x01 for raw in tx)  # MAVLink 2, SIGNED flag
+
+
+@pytest.mark.slow
+def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
+    key = tmp_path / "key.bin"
+    key.write_bytes(bytes(range(32)))
     other = tmp_path / "other.key"
     other.write_text(bytes(range(1, 33)).hex())
     port = free_udp_port()

@@ -224,6 +224,8 @@ class Bridge:
         record_step: called with every :class:`StepRecord` (the recorder's ``step``).
         log: ``log(level, text)`` for the run log (recorder and console).
         watchdog: returns a reason string when the vehicle is known dead (its process exited).
+        progress: called about 4 times a second with (phase, plan time [s], plan length [s],
+            position error [m]) for a progress display.
     """
 
     def __init__(
@@ -239,6 +241,7 @@ class Bridge:
         record_step: Callable[[StepRecord], None] | None = None,
         log: Callable[[str, str], None] | None = None,
         watchdog: Callable[[], str | None] | None = None,
+        progress: Callable[[FlightPhase, float, float, float], None] | None = None,
     ) -> None:
         self.ap = autopilot
         self.link: MavLink = autopilot.link
@@ -251,6 +254,8 @@ class Bridge:
         self._record = record_step
         self._log = log or (lambda level, text: None)
         self._watchdog = watchdog
+        self._progress = progress
+        self._next_progress = 0.0
         self.lockstep = setup.lockstep
         self.period_us = setup.period_us
         self.period_s = setup.period_us * 1e-6
@@ -441,6 +446,11 @@ class Bridge:
             self._compute.append(t1 - t0)
             if phase is FlightPhase.TRACK and self._override is None:
                 self._track.add(state, ref, out)
+            if self._progress is not None and self._last_send_mono >= self._next_progress:
+                self._next_progress = self._last_send_mono + 0.25
+                err = math.dist(state.position_ned_m, ref.position_ned_m)
+                assert self.plan is not None and self._t_arm is not None
+                self._progress(phase, state.time_s - self._t_arm, self.plan.duration_s, err)
         if self._record is not None:
             self._record(rec)
 

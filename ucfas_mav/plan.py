@@ -42,8 +42,8 @@ class PlanOptions:
     """
 
     max_speed_mps: float = 1.5
-    min_transition_s: float = 3.0
-    hold_s: float = 2.0
+    min_transition_s: float = 2.0
+    hold_s: float = 1.0
     touchdown_s: float = 1.0
     touchdown_depth_m: float = 0.1
 

@@ -246,6 +246,7 @@ class _Console:
         self.pending: list[tuple[str, str, int]] = []
 
     def __call__(self, level: str, text: str) -> None:
+        _clear_progress()
         if self.recorder is not None:
             self.recorder.log(level, text)
         else:
@@ -498,6 +499,7 @@ def run(args: argparse.Namespace) -> int:
             record_step=recorder.step if recorder is not None else None,
             log=console,
             watchdog=vehicle.watchdog if vehicle is not None else None,
+            progress=_progress_line if sys.stderr.isatty() and not (args.quiet or args.json) else None,
         )
         if not (args.quiet or args.json):
             print(
@@ -513,10 +515,32 @@ def run(args: argparse.Namespace) -> int:
         if vehicle is not None:
             vehicle.stop()
         summary = recorder.close() if recorder is not None else None
+    _clear_progress()
     wall = time.monotonic() - wall0
     finished = summary.finished if summary is not None else None
     _report(args, result, log_path, finished, wall)
     return result.exit_code
+
+
+_PROGRESS = {"active": False}
+
+
+def _clear_progress() -> None:
+    if _PROGRESS["active"]:
+        print("\r\x1b[K", end="", file=sys.stderr, flush=True)
+        _PROGRESS["active"] = False
+
+
+def _progress_line(phase: Any, t_s: float, total_s: float, error_m: float) -> None:
+    """One self-overwriting status line on a terminal (cleared before any other message)."""
+    _PROGRESS["active"] = True
+    end = ""
+    print(
+        f"\r  {phase.value:<8} {t_s:6.1f} / {total_s:.1f} s   position error {error_m:.2e} m ",
+        end=end,
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _describe(traj: Trajectory) -> dict[str, object]:
