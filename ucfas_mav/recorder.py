@@ -970,8 +970,15 @@ class _Decoder:
 
 def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]) -> None:
     """The forked writer: read records until close or EOF, finish the file, report, exit."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group:
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the caller decides when the file is done
+    # Ctrl-C, a terminal hang-up or a group SIGTERM reach the whole process group: the
+    # writer ignores them and finishes the file on close() or when its pipe ends
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_IGN)
+    null = os.open(os.devnull, os.O_RDWR)  # never hold the caller's stdio (a parent's pipes)
+    for fd in (0, 1, 2):
+        with contextlib.suppress(OSError):
+            os.dup2(null, fd)
+    keep_fds = (*keep_fds, null)
     for fd in _open_fds():
         if fd > 2 and fd not in keep_fds:
             with contextlib.suppress(OSError):
