@@ -474,7 +474,7 @@ class Autopilot:
         optional = list(optional)
         out: dict[str, float] = {}
         for name in names + optional:
-            for _ in range(attempts):
+            for _ in range(attempts if name in names else 1):
                 self._params.pop(name, None)
                 self.link.send(
                     self.link.mav.param_request_read_encode(

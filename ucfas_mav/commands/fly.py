@@ -39,7 +39,7 @@ from ucfas_mav.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
 EXIT_USAGE = 2
 _BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 _BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
-_BUNDLED_OPTIONAL = (*_BUNDLED_MODEL, "MPC_THR_HOVER", "MOT_THST_HOVER")
+_BUNDLED_OPTIONAL = _BUNDLED_MODEL
 
 
 class UsageError(ValueError):
@@ -318,9 +318,9 @@ def _resolve(
         lockstep = vp["SIM_LOCKSTEP"] >= 0.5
         thr_max = vp["UCF_THR_MAX"]
         trq_max = (vp["UCF_TRQ_MAX_X"], vp["UCF_TRQ_MAX_Y"], vp["UCF_TRQ_MAX_Z"])
-        hover = vp.get("MPC_THR_HOVER", vp.get("MOT_THST_HOVER"))
-        if hover is None:
-            raise HandshakeError("the bundled vehicle reported neither MPC_THR_HOVER nor MOT_THST_HOVER")
+        hover_name = "MOT_THST_HOVER" if ident.flavor is Flavor.ARDUPILOT else "MPC_THR_HOVER"
+        hover = ap.read_params((hover_name,))[hover_name]
+        vp[hover_name] = hover
         if user_params is not None:
             mass, g, inertia = user_params.mass_kg, user_params.gravity_mps2, user_params.inertia_kgm2
         elif all(k in vp for k in _BUNDLED_MODEL):
