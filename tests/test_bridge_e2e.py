@@ -37,6 +37,24 @@ def _fly(*args: str, cwd: Path, timeout: float = 120.0) -> tuple[int, dict | Non
     return proc.returncode, (json.loads(out) if out else None), proc.stderr
 
 
+def _vehicle(client_port: int, *extra: str) -> subprocess.Popen:
+    """The bundled vehicle on a free port, sending to ``client_port`` (127.0.0.1)."""
+    cmd = [
+        PYTHON,
+        "-m",
+        "sim_vehicle",
+        "--bind-host",
+        "127.0.0.1",
+        "--bind-port",
+        "0",
+        "--remote-port",
+        str(client_port),
+        "--quiet",
+        *extra,
+    ]
+    return subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def _check_log(path: str, steps: int) -> None:
     log = open_log(path)
     try:
@@ -194,23 +212,7 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
     AUTO.LOITER; the bridge re-engages OFFBOARD, rejoins the plan and completes the flight."""
     client_port = free_udp_port()
     relay = _LossyRelay(client_port)
-    vehicle = subprocess.Popen(
-        [
-            PYTHON,
-            "-m",
-            "sim_vehicle",
-            "--bind-host",
-            "127.0.0.1",
-            "--bind-port",
-            "0",
-            "--remote-port",
-            str(relay.port),
-            "--quiet",
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    vehicle = _vehicle(relay.port)
     try:
         fly = subprocess.Popen(
             [
@@ -331,28 +333,9 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
     other = tmp_path / "other.key"
     other.write_text(bytes(range(1, 33)).hex())
     port = free_udp_port()
-    vehicle = subprocess.Popen(
-        [
-            PYTHON,
-            "-m",
-            "sim_vehicle",
-            "--bind-host",
-            "127.0.0.1",
-            "--bind-port",
-            "0",
-            "--remote-port",
-            str(port),
-            "--lockstep",
-            "--quiet",
-            "--signing-key",
-            str(other),
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    vehicle = _vehicle(port, "--lockstep", "--signing-key", str(other))
     try:
-        code, res, err = _fly(
+        code, _, err = _fly(
             "--connect",
             f"udpin:127.0.0.1:{port}",
             "--signing-key",
@@ -373,26 +356,7 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
 def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
     """The bundled vehicle impersonating ArduCopter: GUIDED via DO_SET_MODE, rates-thrust."""
     port = free_udp_port()
-    vehicle = subprocess.Popen(
-        [
-            PYTHON,
-            "-m",
-            "sim_vehicle",
-            "--bind-host",
-            "127.0.0.1",
-            "--bind-port",
-            "0",
-            "--remote-port",
-            str(port),
-            "--lockstep",
-            "--quiet",
-            "--autopilot",
-            "ardupilot",
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    vehicle = _vehicle(port, "--lockstep", "--autopilot", "ardupilot")
     try:
         code, res, err = _fly(
             "--connect",

@@ -52,7 +52,7 @@ from ucfas_mav.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup,
 from ucfas_mav.link import MavLink, mavlink
 from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.params import VehicleParams
-from ucfas_mav.plan import FlightPlan, PlanOptions, recovery_transition
+from ucfas_mav.plan import FlightPlan, PlanOptions, recovery_transition, retimed
 from ucfas_mav.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.trajectories import Trajectory, Transition
 from ucfas_mav.types import (
@@ -388,18 +388,7 @@ class Bridge:
         ov = self._override
         if ov is not None:
             if tau < ov[1]:
-                s = ov[2].sample(tau - ov[0])
-                ref = ReferenceSample(
-                    t_vehicle_s,
-                    s.position_ned_m,
-                    s.velocity_ned_mps,
-                    s.acceleration_ned_mps2,
-                    s.jerk_ned_mps3,
-                    s.snap_ned_mps4,
-                    s.yaw_rad,
-                    s.yaw_rate_radps,
-                    s.yaw_accel_radps2,
-                )
+                ref = retimed(ov[2].sample(tau - ov[0]), t_vehicle_s)
             else:
                 self._override = None
         if tau >= self.plan.duration_s:

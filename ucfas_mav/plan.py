@@ -155,18 +155,7 @@ class FlightPlan:
         After the plan's end the last segment holds its end point at rest.
         """
         seg = self.segments[self.segment_index(t_s)]
-        s = seg.trajectory.sample(t_s - seg.start_s)
-        return seg.phase, ReferenceSample(
-            t_s + time_offset_s,
-            s.position_ned_m,
-            s.velocity_ned_mps,
-            s.acceleration_ned_mps2,
-            s.jerk_ned_mps3,
-            s.snap_ned_mps4,
-            s.yaw_rad,
-            s.yaw_rate_radps,
-            s.yaw_accel_radps2,
-        )
+        return seg.phase, retimed(seg.trajectory.sample(t_s - seg.start_s), t_s + time_offset_s)
 
     def describe(self) -> dict[str, object]:
         """JSON-safe description (for the log's metadata)."""
@@ -188,6 +177,21 @@ class FlightPlan:
             ],
             "options": {k: getattr(self.options, k) for k in self.options.__dataclass_fields__},
         }
+
+
+def retimed(s: ReferenceSample, time_s: float) -> ReferenceSample:
+    """``s`` with its ``time_s`` replaced (the flight plan stamps samples with vehicle time)."""
+    return ReferenceSample(
+        time_s,
+        s.position_ned_m,
+        s.velocity_ned_mps,
+        s.acceleration_ned_mps2,
+        s.jerk_ned_mps3,
+        s.snap_ned_mps4,
+        s.yaw_rad,
+        s.yaw_rate_radps,
+        s.yaw_accel_radps2,
+    )
 
 
 def recovery_transition(
