@@ -383,3 +383,41 @@ def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
     assert code == 0, err
     assert res["position_rms_m"] < 2e-2
     assert wrong == 1 and "--autopilot px4, but the vehicle's heartbeat says ardupilot" in err2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_bridge_terminated_or_killed_takes_the_vehicle_with_it(tmp_path: Path, sig: signal.Signals) -> None:
+    """SIGTERM: clean stop like Ctrl-C (exit 130, finished log). SIGKILL: the vehicle
+    subprocess does not outlive the bridge (parent-death signal)."""
+    proc = subprocess.Popen(
+        [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
+            time.sleep(0.1)
+        time.sleep(1.0)
+        kids = _children(proc.pid)
+        assert kids
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and Path(f"/proc/{kids[0]}").exists():
+        time.sleep(0.05)
+    stat = Path(f"/proc/{kids[0]}/stat")
+    assert not stat.exists() or stat.read_text().split()[2] == "Z"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130, err
+        assert json.loads(out)["log_finished"] is True
+    else:
+        assert proc.returncode == -signal.SIGKILL

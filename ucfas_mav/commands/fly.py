@@ -18,9 +18,11 @@ import contextlib
 import json
 import math
 import shlex
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -126,6 +128,14 @@ def register(subparsers: Any) -> None:
 # --- the bundled vehicle subprocess --------------------------------------------------
 
 
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the bridge process dies, even by SIGKILL."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 class BundledVehicle:
     """``python -m sim_vehicle`` in a subprocess on free local ports (own session, so a
     Ctrl-C reaches only the bridge, which then commands LAND).
@@ -173,6 +183,7 @@ class BundledVehicle:
                 stdout=subprocess.DEVNULL,
                 stderr=self._stderr,
                 start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
             )
         except OSError as exc:
             self._stderr.close()
@@ -383,8 +394,22 @@ def _resolve(
     return _Resolved(params, encoder, mode, setup, config_text)
 
 
+def _sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
-    """Entry point of ``ucfas-mav fly``."""
+    """Entry point of ``ucfas-mav fly`` (SIGTERM is handled like Ctrl-C: clean stop, log finished)."""
+    if threading.current_thread() is not threading.main_thread():
+        return _run(args)
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        return _run(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         _check_args(args)
         reference = _reference(args)
