@@ -494,3 +494,43 @@ def test_malformed_items_are_dropped_not_fatal(tmp_path: Path, writer: str) -> N
     assert summary.malformed_items >= 1 and summary.dropped >= 1
     assert "sideways" in summary.malformed_first or "float" in summary.malformed_first
     assert validate_log(path).ok
+
+
+def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
+    import io
+    import random
+
+    from mcap.writer import Writer
+
+    from ucfas_mav.recorder import _MessageAdder
+
+    rng = random.Random(5)
+    items = [
+        (
+            rng.choice((1, 2)),
+            T0_NS + rng.randrange(-(10**6), 10**9),
+            bytes(rng.randrange(256) for _ in range(rng.randrange(80))),
+        )
+        for _ in range(3000)
+    ]
+    outputs = []
+    for fast in (True, False):
+        stream = io.BytesIO()
+        w = Writer(stream, chunk_size=4096)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        w.register_channel("/a", "json", sid)
+        w.register_channel("/b", "json", sid)
+        adder = _MessageAdder(w)
+        assert adder.fast
+        for i, (cid, t, data) in enumerate(items):
+            if fast:
+                adder.add(cid, t, data, t + i)
+            else:
+                w.add_message(cid, t, data, t + i)
+            if i % 700 == 0:
+                w.flush()
+        w.finish()
+        outputs.append(stream.getvalue())
+    assert outputs[0] == outputs[1]
+    assert len(outputs[0]) > 100_000

@@ -56,6 +56,8 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav import frames, schemas
@@ -304,20 +306,23 @@ def step_to_dict(record: StepRecord) -> dict[str, Any]:
     ``error`` is state minus reference: ``position_ned_m`` [m] and ``yaw_rad`` wrapped to
     [-pi, pi) [rad].
     """
+    diagnostics = record.output.diagnostics
+    if diagnostics is None:
+        return _step_dict(record, None, None)
+    diag_json = _jsonable(diagnostics)
+    if not isinstance(diag_json, dict):
+        diag_json = {"value": diag_json}
+    cls = type(diagnostics)
+    diag_type = None if isinstance(diagnostics, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+    return _step_dict(record, diag_json, diag_type)
+
+
+def _step_dict(record: StepRecord, diag_json: dict[str, Any] | None, diag_type: str | None) -> dict[str, Any]:
     s = record.state
     r = record.reference
     out = record.output
     c = out.command
     p, pr = s.position_ned_m, r.position_ned_m
-    diagnostics = out.diagnostics
-    if diagnostics is None:
-        diag_json, diag_type = None, None
-    else:
-        diag_json = _jsonable(diagnostics)
-        if not isinstance(diag_json, dict):
-            diag_json = {"value": diag_json}
-        cls = type(diagnostics)
-        diag_type = None if isinstance(diagnostics, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
     limits = int(out.limits)
     return {
         "step": record.step,
@@ -538,6 +543,67 @@ def raw_frame_json(dir_s: str, header: schemas.FrameHeader | None, name: str, ra
     ).encode()
 
 
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+
+
+class _MessageAdder:
+    """``Writer.add_message`` without its per-field Python calls (the writer's hot path).
+
+    It does exactly what mcap 1.5-1.6's ``add_message`` does (statistics, the chunk's
+    message index, one Message record appended to the open chunk, the chunk-size check),
+    with one ``struct.pack`` per message. It reaches into the Writer's private state, so
+    it is only used when that state looks as expected (else the public method), and a
+    test checks that both produce byte-identical files.
+    """
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.fast = False
+        try:
+            self.stats = writer._Writer__statistics  # type: ignore[attr-defined]
+            self.chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+            self.chunk_size = writer._Writer__chunk_size  # type: ignore[attr-defined]
+            self.finalize = writer._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+            chunk = self.chunk
+            self.fast = (
+                chunk is not None
+                and isinstance(chunk.message_indices, dict)
+                and hasattr(chunk.record_writer, "_buffer")
+                and hasattr(chunk, "num_messages")
+                and hasattr(self.stats, "channel_message_counts")
+            )
+        except AttributeError:
+            self.fast = False
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
+        if not self.fast:
+            self.writer.add_message(channel_id, log_time, data, publish_time)
+            return
+        stats = self.stats
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self.chunk
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buf = chunk.record_writer._buffer
+        offset = buf.tell()
+        index.records.append((log_time, offset))
+        chunk.num_messages += 1
+        buf.write(_MESSAGE_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, publish_time))
+        buf.write(data)
+        if offset + 31 + len(data) > self.chunk_size:
+            self.finalize()
+
+
 # --- the writer core: everything that touches the MCAP file ---------------------------
 
 
@@ -555,6 +621,7 @@ class _WriterCore:
 
     def __init__(self, writer: Writer, stream: Any, options: _Options) -> None:
         self.writer = writer
+        self.add_message = _MessageAdder(writer).add
         self.stream = stream
         self.opt = options
         self.channels: dict[str, int] = {}
@@ -594,7 +661,7 @@ class _WriterCore:
         last = self.last_log_time.get(cid, 0)
         log_time = t_ns if t_ns >= last else last
         self.last_log_time[cid] = log_time
-        self.writer.add_message(cid, log_time, data, t_ns)
+        self.add_message(cid, log_time, data, t_ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
         if self.first_ns is None:
             self.first_ns = log_time
@@ -635,10 +702,15 @@ class _WriterCore:
             cid = self._channel(topic, f"mavlink.{name}", schemas.message_schema(name))
         self._add(topic, cid, t_ns, schemas.dumps(decoded.fields))
 
-    def step(self, record: StepRecord, t_ns: int, diagnostics_type: str | None = None) -> None:
-        d = step_to_dict(record)
-        if diagnostics_type is not None:
-            d["diagnostics_type"] = diagnostics_type
+    def step(
+        self,
+        record: StepRecord,
+        t_ns: int,
+        diag_json: dict[str, Any] | None = None,
+        diag_type: str | None = None,
+    ) -> None:
+        """One step; ``diag_json``/``diag_type`` given: the diagnostics already as JSON (writer process)."""
+        d = step_to_dict(record) if diag_json is None else _step_dict(record, diag_json, diag_type)
         cid = self.channels.get(TOPIC_STEP)
         if cid is None:
             cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
@@ -755,6 +827,11 @@ _PHASES = tuple(FlightPhase)
 _PHASE_INDEX = {p: i for i, p in enumerate(_PHASES)}
 _DIAG_JSON = 0xFFFF
 _K_FRAME, _K_STEP, _K_LAYOUT, _K_LOG, _K_CLOSE = b"F"[0], b"S"[0], b"D"[0], b"L"[0], b"C"[0]
+
+
+@lru_cache(maxsize=1024)
+def _limit(value: int) -> Limit:
+    return Limit(value)  # IntFlag construction is slow: cached
 
 
 def _diag_layout(diagnostics: object) -> list[tuple[str, int]] | None:
@@ -959,13 +1036,16 @@ class _Decoder:
             reference=ReferenceSample(
                 f[13], f[14:17], f[17:20], f[20:23], f[23:26], f[26:29], f[29], f[30], f[31]
             ),
-            output=ControlOutput(Command(f[32], f[33:36]), Limit(limits), diag),
+            output=ControlOutput(Command(f[32], f[33:36]), _limit(limits), diag),
             state_received_ns=rx_ns,
             setpoint_sent_ns=tx_ns,
             compute_s=compute_s,
             state_age_s=age_s,
         )
-        self.core.step(record, t_ns, diag_type)
+        if isinstance(diag, dict):
+            self.core.step(record, t_ns, diag, diag_type)
+        else:
+            self.core.step(record, t_ns)
 
 
 def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]) -> None:
