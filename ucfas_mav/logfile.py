@@ -35,6 +35,7 @@ from mcap.records import (
     Schema,
 )
 from mcap.stream_reader import breakup_chunk
+from mcap.summary import Summary
 
 from ucfas_mav import schemas
 from ucfas_mav.recorder import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
@@ -487,6 +488,11 @@ class LogFile:
                 )
             )
         return out
+
+    @property
+    def summary(self) -> Summary | None:
+        """The MCAP summary section of a finished file (None for a scanned one)."""
+        return self._reader.get_summary() if self._reader is not None else None
 
     @property
     def topics(self) -> list[str]:

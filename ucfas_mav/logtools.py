@@ -292,9 +292,8 @@ def validate_log(path: str | Path) -> ValidationReport:
 
 
 def _check_structure(log: LogFile, report: ValidationReport) -> None:
-    reader = log._reader  # the seeking reader of a finished file
-    if reader is not None:
-        summary = reader.get_summary()
+    if log.finished:
+        summary = log.summary
         if summary is None:
             report.add("no summary section")
             return
