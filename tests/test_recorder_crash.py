@@ -253,3 +253,34 @@ def test_exit_without_close_is_finished_by_atexit(slow_children: dict[str, Child
     assert kid.proc.returncode == 0, kid.stderr
     assert validate_log(kid.log).ok
     assert [s for s, _t in _steps(kid.log)] == list(range(1500)), open_log(kid.log).metadata["summary"]
+
+
+def test_writer_process_killed_the_loop_goes_on(tmp_path: Path) -> None:
+    """If the writer process dies (OOM killer...), the caller never sees an exception:
+    items are counted as dropped, close() reports the error, the file is recoverable."""
+    import os as _os
+
+    from pymavlink import mavutil
+
+    from ucfas_mav.logtools import recover_log
+    from ucfas_mav.recorder import Direction, Recorder, RunMetadata
+
+    mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    raw = bytes(mavutil.mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav))
+    path = tmp_path / "w.mcap"
+    rec = Recorder(path, RunMetadata(), flush_interval_s=0.05, writer="process")
+    t0 = time.time_ns()
+    for i in range(200):
+        rec.frame(Direction.RX, raw, t0 + i)
+    time.sleep(0.5)  # written and flushed
+    _os.kill(rec._pid, signal.SIGKILL)
+    time.sleep(0.2)
+    for i in range(5000):
+        rec.frame(Direction.RX, raw, t0 + 1000 + i)
+        if i % 100 == 0:
+            time.sleep(0.001)
+    summary = rec.close(timeout_s=10)
+    assert not summary.finished and summary.error
+    assert summary.dropped > 0
+    report = recover_log(path, tmp_path / "r.mcap")
+    assert report.messages["/mavlink/raw"] >= 200
