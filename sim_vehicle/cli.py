@@ -11,7 +11,9 @@ then serves until SIGINT or SIGTERM (exit 0, counters in a STATUSTEXT and in
 from __future__ import annotations
 
 import argparse
+import json
 import signal
+import socket
 import sys
 from pathlib import Path
 
@@ -129,6 +131,17 @@ def main(argv: list[str] | None = None) -> int:
         v = getattr(args, name)
         if not 0 <= v <= 65535:
             return _error(f"--{name.replace('_', '-')} must be in [0, 65535], got {v}")
+    if args.stats_json is not None:
+        if args.stats_json.is_dir():
+            return _error(f"--stats-json: {args.stats_json} is a directory")
+        parent = args.stats_json.parent
+        if not parent.is_dir():
+            return _error(f"--stats-json: no such directory {parent}")
+    if not args.connection:
+        try:
+            socket.getaddrinfo(args.remote_host, args.remote_port, socket.AF_INET, socket.SOCK_DGRAM)
+        except (OSError, UnicodeError) as exc:
+            return _error(f"--remote-host: cannot resolve {args.remote_host}: {exc}")
     key = None
     if args.signing_key is not None:
         try:
@@ -190,10 +203,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.run()
     finally:
-        stats = server.finish(args.stats_json)
+        stats = server.finish(None)
         if recording is not None:
             recording.close(stats)
         endpoint.close()
+    if args.stats_json is not None:
+        try:
+            args.stats_json.write_text(json.dumps(stats.as_dict(), indent=2, sort_keys=True) + "\n")
+        except OSError as exc:
+            print(f"error: cannot write --stats-json {args.stats_json}: {exc.strerror or exc}",
+                  file=sys.stderr, flush=True)
+            return 1
     if not args.quiet:
         c = stats.link
         print(
