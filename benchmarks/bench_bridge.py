@@ -6,7 +6,11 @@ Measures, each by running the real command (vehicle subprocess, UDP, recording o
   (so the 100 s spiral at 250 Hz takes under 17 s);
 * real time at 250 Hz and at 1 kHz for ``--realtime-s`` of reference (default 60 s):
   state-received-to-setpoint-sent latency p50 / p99 (floor: p99 < 1 ms) and missed
-  periods (states the bridge never answered; floor: none).
+  periods (states that waited over half a period unanswered until a newer one came;
+  floor: none). Also reported: ``superseded_states`` (states the vehicle delivered in one
+  burst with a newer one: its batching, only the newest is answered), ``setpoint_gaps``
+  (periods without a setpoint on the host clock, whatever the cause) and ``state_gaps``
+  (periods missing in the vehicle's own state stream).
 
 Prints one JSON object (stdout) and a human line (stderr)::
 
@@ -74,6 +78,8 @@ def main() -> int:
                 "compute_p99_ms": r["compute_p99_ms"],
                 "missed_periods": r["missed_periods"],
                 "state_gaps": r["state_gaps"],
+                "superseded_states": r["superseded_states"],
+                "setpoint_gaps": r["setpoint_gaps"],
                 "steps": r["steps"],
                 "loop_wall_s": r["loop_wall_s"],
                 "position_rms_m": r["position_rms_m"],

@@ -137,9 +137,13 @@ class FlightResult:
         metrics: tracking metrics over the TRACK phase (None if it never started).
         latency_s, compute_s: per-step state-received-to-setpoint-sent latency and
             controller compute time [s] (flight phases, not preflight).
-        missed_periods: states the bridge received but never answered (a newer one
-            arrived first).
-        state_gaps: periods missing between consecutive states from the vehicle.
+        missed_periods: the bridge's own misses: states that waited over half a period
+            unanswered until a newer one arrived.
+        superseded_states: states that arrived in one burst with a newer one (the vehicle
+            batched periods); only the newest is answered.
+        setpoint_gaps: control periods without a setpoint on the host clock (intervals
+            between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
         flight_time_s: vehicle time from arming to the end [s].
@@ -159,6 +163,8 @@ class FlightResult:
     reengagements: int
     flight_time_s: float
     loop_wall_s: float = 0.0
+    superseded_states: int = 0
+    setpoint_gaps: int = 0
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
@@ -297,13 +303,16 @@ class Bridge:
         self._compute: list[float] = []
         self._track = _TrackLog()
         self.missed_periods = 0
+        self.superseded_states = 0
+        self.setpoint_gaps = 0
+        self._prev_sent_ns = 0
         self.state_gaps = 0
         self.fallback_steps = 0
         self.reengagements = 0
         self._armed_at_start = False
         self._wall_start = time.monotonic()
         self._wall_end: float | None = None
-        self._prev_state_time_s: float | None = None
+        self._prev_att_ms = -1
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -328,11 +337,19 @@ class Bridge:
                     and self.flying
                     and prev.time_boot_ms != self._last_stepped_ms
                     and m.time_boot_ms != prev.time_boot_ms
-                    and m._host_rx_ns - self._att_ns > self._half_period_ns
                 ):
-                    # A state that waited over half a period unanswered until a newer one came
-                    # (two states in one burst from the vehicle are not the bridge's miss).
-                    self.missed_periods += 1
+                    if m._host_rx_ns - self._att_ns > self._half_period_ns:
+                        # waited over half a period unanswered until a newer one came
+                        self.missed_periods += 1
+                    else:  # in one burst with a newer one: the vehicle's batching
+                        self.superseded_states += 1
+                t_ms = m.time_boot_ms
+                if self.flying and self._prev_att_ms >= 0 and t_ms > self._prev_att_ms:
+                    gap = round((t_ms - self._prev_att_ms) * 1000 / self.period_us) - 1
+                    if gap > 0:
+                        self.state_gaps += gap
+                if t_ms > self._prev_att_ms:
+                    self._prev_att_ms = t_ms
                 self._att = m
                 self._att_ns = m._host_rx_ns
             elif mtype == "LOCAL_POSITION_NED":
@@ -430,6 +447,11 @@ class Bridge:
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
         if self.flying:
+            if self._prev_sent_ns and not self.lockstep:
+                gap = round((sent_ns - self._prev_sent_ns) * 1e-9 / self.period_s) - 1
+                if gap > 0:
+                    self.setpoint_gaps += gap
+            self._prev_sent_ns = sent_ns
             self._flight_steps += 1
             self._latency.append((sent_ns - rx_ns) * 1e-9)
             self._compute.append(t1 - t0)
@@ -520,11 +542,6 @@ class Bridge:
         if ready is not None:
             state, rx_ns = ready
             self._last_stepped_ms = self._att.time_boot_ms
-            if self._prev_state_time_s is not None and self.flying:
-                gap = round((state.time_s - self._prev_state_time_s) / self.period_s) - 1
-                if gap > 0:
-                    self.state_gaps += gap
-            self._prev_state_time_s = state.time_s
             if not state.is_finite():
                 self._log("warning", f"non-finite vehicle state at t = {state.time_s:.3f} s ignored")
                 return
@@ -775,6 +792,8 @@ class Bridge:
             compute_s=np.asarray(self._compute),
             missed_periods=self.missed_periods,
             state_gaps=self.state_gaps,
+            superseded_states=self.superseded_states,
+            setpoint_gaps=self.setpoint_gaps,
             fallback_steps=self.fallback_steps,
             reengagements=self.reengagements,
             flight_time_s=flight_time,

@@ -600,6 +600,8 @@ def _report(
         "steps": r.steps,
         "missed_periods": r.missed_periods,
         "state_gaps": r.state_gaps,
+        "superseded_states": r.superseded_states,
+        "setpoint_gaps": r.setpoint_gaps,
         "fallback_steps": r.fallback_steps,
         "reengagements": r.reengagements,
         "flight_time_s": r.flight_time_s,
