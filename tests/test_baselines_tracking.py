@@ -36,5 +36,8 @@ def test_baseline_tracks_the_paper_spiral(controller: str, reference: str) -> No
     if reference == "large-error":
         # It started 3 m away (2 m N, 2 m W, 1 m below) and 1 rad off in yaw, and recovered.
         assert r.peak_position_error_m == pytest.approx(3.0, rel=1e-6)
+        assert 0.5 < r.recovery_s < 4.0  # measured: geometric 1.1 s, cascade 2.6 s to within 10 cm
+        if controller == "cascade":
+            assert r.max_tilt_deg <= 45.0 + 1.0  # PX4 MPC_TILTMAX_AIR, plus the attitude loop's lag
     # The tracking is not trivially perfect either (the bounds are not vacuous).
     assert m.position_rms_m > rms / 1e4

@@ -17,7 +17,9 @@ from ucfas_mav.bench import (
     build_cases,
     format_table,
     make_reference,
+    peak_tilt_deg,
     plot_rms,
+    recovery_time_s,
     results_to_json,
     run_bench,
     run_case,
@@ -44,7 +46,15 @@ def _synthetic_result(controller: str = "ucfas", reference: str = "spiral", ampl
         t, pos, ref, yaw, yaw_ref, saturated=sat, thrust_n=thrust, torque_frd_nm=torque, settle_s=10.0
     )
     case = BenchCase(controller, reference, PARAMS)
-    return BenchResult(case, m, peak_position_error_m=float(np.max(np.abs(pos[:, 0]))), diverged=False)
+    err = np.abs(pos[:, 0])
+    return BenchResult(
+        case,
+        m,
+        peak_position_error_m=float(np.max(err)),
+        diverged=False,
+        recovery_s=recovery_time_s(t, err, 0.1),
+        max_tilt_deg=peak_tilt_deg([(0.1, -0.2, 3.0)]),
+    )
 
 
 def test_metrics_on_a_synthetic_case_and_their_presentation() -> None:
@@ -62,7 +72,9 @@ def test_metrics_on_a_synthetic_case_and_their_presentation() -> None:
     assert len({len(line) for line in lines[:2]}) == 1  # header and rule aligned
     row = lines[2].split()
     assert row[:2] == ["ucfas", "spiral"]
-    assert row[2] == "0.0141" and row[3] == "0.02" and row[5] == "5.73" and row[7] == "2.00"
+    assert row[2] == "0.0141" and row[3] == "0.02" and row[4] == "0.02"
+    assert row[5] == "0.00" and row[6] == "12.8"  # never above 10 cm; acos(cos 0.1 cos 0.2)
+    assert row[7] == "5.73" and row[9] == "2.00"
     assert row[-1] == "ok"
     assert lines[3].split()[:3] == ["cascade", "circle", "0.354"]
     # Columns line up: every value ends where its header ends (right-aligned numbers).
@@ -73,6 +85,21 @@ def test_metrics_on_a_synthetic_case_and_their_presentation() -> None:
     entry = doc["results"][0]
     assert entry["metrics"]["position_rms_m"] == m.position_rms_m
     assert entry["status"] == "ok" and entry["controller"] == "ucfas"
+
+
+def test_recovery_time_and_tilt() -> None:
+    t = [0.0, 0.5, 1.0, 1.5, 2.0]
+    assert recovery_time_s(t, [3.0, 0.5, 0.05, 0.2, 0.01], 0.1) == 2.0  # back above at 1.5 s
+    assert recovery_time_s(t, [3.0, 0.5, 0.05, 0.02, 0.01], 0.1) == 1.0
+    assert recovery_time_s(t, [0.0] * 5, 0.1) == 0.0
+    assert math.isnan(recovery_time_s(t, [3.0, 0.0, 0.0, 0.0, 0.5], 0.1))
+    assert math.isnan(recovery_time_s(t, [0.0, 0.0, 0.0, 0.0, math.nan], 0.1))
+    assert peak_tilt_deg([(0.0, 0.0, 2.0)]) == 0.0
+    assert peak_tilt_deg([(0.0, 0.0, 0.0), (math.radians(30), 0.0, 1.0)]) == pytest.approx(30.0)
+    assert peak_tilt_deg([(math.pi, 0.0, 0.0)]) == pytest.approx(180.0)  # upside down
+    assert peak_tilt_deg([(0.3, 0.4, 0.0)]) == pytest.approx(
+        math.degrees(math.acos(math.cos(0.3) * math.cos(0.4)))
+    )
 
 
 def test_failed_and_diverged_runs_are_reported_not_raised(tmp_path, monkeypatch) -> None:

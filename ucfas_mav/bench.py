@@ -24,7 +24,8 @@ References (:data:`REFERENCE_NAMES`, NED, all starting 1.5 m up or higher):
 
 Per run (:class:`BenchResult`): RMS and max position error after ``settle_s``, yaw
 error, saturation time, control effort (RMS thrust and torque), the peak error over the
-whole run, divergence. :func:`run_bench` runs the cases in parallel processes
+whole run, the recovery time (until the error stays under 10 cm), the largest tilt,
+divergence. :func:`run_bench` runs the cases in parallel processes
 (``concurrent.futures.ProcessPoolExecutor``); :func:`format_table`, :func:`results_to_json`
 and :func:`plot_rms` present them.
 
@@ -64,6 +65,8 @@ DEFAULT_WIND_DRAG_NSPM = 0.1
 LARGE_ERROR_POSITION_NED_M = (2.0, -2.0, 1.0)
 LARGE_ERROR_EULER_RAD = (0.0, 0.0, 1.0)
 DEFAULT_DURATION_S = 30.0
+#: Error bound of the recovery time (``BenchResult.recovery_s``) [m].
+RECOVERY_THRESHOLD_M = 0.1
 
 
 class BenchError(ValueError):
@@ -174,6 +177,9 @@ class BenchResult:
         case: what was run.
         metrics: tracking metrics (None if the run failed before producing samples).
         peak_position_error_m: largest 3-D position error over the whole run, transient included [m].
+        recovery_s: time from the start until the 3-D error stays below
+            :data:`RECOVERY_THRESHOLD_M` for good [s] (0: never above; nan: still above at the end).
+        max_tilt_deg: largest tilt of the body z axis from the vertical over the run [deg].
         diverged: the run stopped early (state blew up or the error exceeded the bound).
         divergence_reason: why, or None.
         divergence_time_s: when [s], or None.
@@ -185,6 +191,8 @@ class BenchResult:
     metrics: TrackingMetrics | None
     peak_position_error_m: float
     diverged: bool
+    recovery_s: float = float("nan")
+    max_tilt_deg: float = float("nan")
     divergence_reason: str | None = None
     divergence_time_s: float | None = None
     error: str | None = None
@@ -244,6 +252,29 @@ def build_cases(
     ]
 
 
+def recovery_time_s(time_s: Sequence[float], error_m: Sequence[float], threshold_m: float) -> float:
+    """Time from the first sample until ``error_m`` stays at or below ``threshold_m`` [s].
+
+    0 when it never exceeds the bound, nan when it is above it at the last sample.
+    """
+    above = [i for i, e in enumerate(error_m) if not e <= threshold_m]  # nan counts as above
+    if not above:
+        return 0.0
+    last = above[-1]
+    if last == len(error_m) - 1:
+        return float("nan")
+    return float(time_s[last + 1] - time_s[0])
+
+
+def peak_tilt_deg(euler_rad: Sequence[Sequence[float]]) -> float:
+    """Largest angle between the body z axis and the vertical, cos(tilt) = cos(roll) cos(pitch) [deg]."""
+    worst = 0.0
+    for roll, pitch, _ in euler_rad:
+        c = max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))
+        worst = max(worst, math.degrees(math.acos(c)))
+    return worst
+
+
 def run_case(case: BenchCase) -> BenchResult:
     """Run one case; never raises (a failure becomes ``BenchResult.error``)."""
     t0 = time.perf_counter()
@@ -271,6 +302,10 @@ def run_case(case: BenchCase) -> BenchResult:
             case=case,
             metrics=metrics,
             peak_position_error_m=float(np.max(err)),
+            recovery_s=recovery_time_s(result.time_s, err, RECOVERY_THRESHOLD_M)
+            if result.steps
+            else math.nan,
+            max_tilt_deg=peak_tilt_deg(result.euler_rad) if result.steps else math.nan,
             diverged=bool(result.divergence),
             divergence_reason=result.divergence_reason,
             divergence_time_s=result.divergence_time_s,
@@ -415,12 +450,15 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
         torque_max_nm=nominal.max_torque_nm,
     )
     period_us = round(1e6 / case.rate_hz)
+    times: list[float] = []
     errors: list[float] = []
+    eulers: list[tuple[float, float, float]] = []
 
     def record(rec: StepRecord) -> None:
         if rec.phase is FlightPhase.TRACK:
-            p, r = rec.state.position_ned_m, rec.reference.position_ned_m
-            errors.append(math.dist(p, r))
+            times.append(rec.state.time_s)
+            errors.append(math.dist(rec.state.position_ned_m, rec.reference.position_ned_m))
+            eulers.append(rec.state.euler_rad)
 
     with tempfile.TemporaryDirectory(prefix="ucfas-bench-") as tmp:
         cfg_path = Path(tmp) / "vehicle.toml"
@@ -467,6 +505,8 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
         case=case,
         metrics=flight.metrics,
         peak_position_error_m=float(np.max(errors)) if errors else float("nan"),
+        recovery_s=recovery_time_s(times, errors, RECOVERY_THRESHOLD_M) if errors else math.nan,
+        max_tilt_deg=peak_tilt_deg(eulers) if eulers else math.nan,
         diverged=failed,
         divergence_reason=flight.message if failed else None,
         divergence_time_s=None,
@@ -489,6 +529,8 @@ TABLE_COLUMNS = (
     "rms [m]",
     "max [m]",
     "peak [m]",
+    "t<10cm [s]",
+    "tilt max [deg]",
     "yaw rms [deg]",
     "yaw max [deg]",
     "sat [s]",
@@ -516,6 +558,8 @@ def table_rows(results: Sequence[BenchResult]) -> list[list[str]]:
                 _num(m.position_rms_m if m else None),
                 _num(m.position_max_m if m else None),
                 _num(r.peak_position_error_m),
+                _num(r.recovery_s, ".2f"),
+                _num(r.max_tilt_deg, ".1f"),
                 _num(math.degrees(m.yaw_rms_rad) if m else None),
                 _num(math.degrees(m.yaw_max_rad) if m else None),
                 _num(m.saturated_s if m else None, ".2f"),
@@ -567,6 +611,9 @@ def result_to_dict(r: BenchResult) -> dict[str, object]:
             "divergence_time_s": r.divergence_time_s,
             "error": r.error,
             "peak_position_error_m": r.peak_position_error_m,
+            "recovery_s": r.recovery_s,
+            "recovery_threshold_m": RECOVERY_THRESHOLD_M,
+            "max_tilt_deg": r.max_tilt_deg,
             "wall_s": r.wall_s,
             "metrics": r.metrics.to_dict() if r.metrics is not None else None,
         }
