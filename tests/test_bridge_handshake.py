@@ -414,3 +414,35 @@ def test_stale_state_fallback_then_recovery(
     assert res["fallback_steps"] > 0
     assert "hold-level fallback" in err and "rejoining the plan" in err
     assert not fake.armed
+
+
+def test_fast_state_decoder_equals_pymavlink() -> None:
+    """The loop's ATTITUDE / LOCAL_POSITION_NED decoder builds exactly pymavlink's message
+    (fields, attributes, raw bytes), trimmed payloads included; a bad CRC is refused."""
+    import random
+
+    from ucfas_mav.link import _FastState
+
+    fast = _FastState()
+    rng = random.Random(7)
+    mav = mavutil.mavlink.MAVLink(None, 3, 7)
+    for k in range(500):
+        vals = [rng.choice([0.0, -0.0, rng.uniform(-50, 50), 1e-38, float("nan")]) for _ in range(6)]
+        if k % 2:
+            msg = mav.attitude_encode(rng.randrange(2**32), *vals)
+        else:
+            msg = mav.local_position_ned_encode(rng.randrange(2**32), *vals)
+        raw = bytes(msg.pack(mav))
+        ref = mavutil.mavlink.MAVLink(None).parse_buffer(raw)[0]
+        frames = fast.split(raw + raw)
+        assert frames is not None and [f[2] for f in frames] == [ref.id, ref.id]
+        got = fast.decode(raw, ref.id)
+        assert got is not None
+        assert json.dumps(got.to_dict()) == json.dumps(ref.to_dict())
+        assert vars(got).keys() == vars(ref).keys()
+        assert bytes(got.get_msgbuf()) == raw
+        assert (got.get_srcSystem(), got.get_srcComponent(), got.get_seq()) == (3, 7, ref.get_seq())
+    bad = bytearray(raw)
+    bad[12] ^= 0xFF
+    assert fast.decode(bytes(bad), ref.id) is None
+    assert fast.split(b"\xfe" + raw[1:]) is None  # MAVLink 1 / garbage: left to pymavlink

@@ -85,6 +85,73 @@ class LinkCounters:
     rx_bad_signature: int = 0
 
 
+class _FastState:
+    """Decoder for the two messages the loop lives on (ATTITUDE, LOCAL_POSITION_NED).
+
+    pymavlink's pure-Python parser takes about 25 us per message; with ``struct`` and the
+    C CRC (fastcrc, which pymavlink uses too) an unsigned MAVLink 2 frame of these
+    messages decodes in a few us into the same message object pymavlink builds (header,
+    ``_msgbuf``, ``_payload``, ``_crc``). Everything else goes through pymavlink.
+    """
+
+    def __init__(self) -> None:
+        from pymavlink.generator import mavcrc
+
+        crc = mavcrc.mcrf4xx
+        self.crc: Callable[[bytes], int] = crc if crc is not None else (lambda b: mavlink.x25crc(b).crc)
+        self.types: dict[int, tuple[type, Any, bytes, list[int], list[str], dict[str, Any]]] = {}
+        for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_local_position_ned_message):
+            # A template instance: decoded messages copy its attributes, then set the fields.
+            template = cls(*([0] * len(cls.fieldnames)))
+            names = [cls.fieldnames[i] for i in range(len(cls.fieldnames))]
+            self.types[cls.id] = (
+                cls,
+                cls.unpacker,
+                bytes((cls.crc_extra,)),
+                list(cls.orders),
+                names,
+                dict(template.__dict__),
+            )
+
+    def split(self, data: bytes) -> list[tuple[int, int, int]] | None:
+        """(start, end, msgid) of every whole frame in a datagram; None if it is not a clean
+        sequence of unsigned MAVLink 2 frames (then pymavlink parses it)."""
+        out = []
+        i, n = 0, len(data)
+        while i < n:
+            if data[i] != 0xFD or n - i < 12 or data[i + 2] != 0:
+                return None
+            end = i + 12 + data[i + 1]
+            if end > n:
+                return None
+            out.append((i, end, data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)))
+            i = end
+        return out
+
+    def decode(self, frame: bytes, msgid: int) -> Any | None:
+        """The message of a whole unsigned frame of a fast type, or None (bad CRC)."""
+        cls, unpacker, crc_extra, orders, names, template = self.types[msgid]
+        mlen = frame[1]
+        crc = frame[-2] | (frame[-1] << 8)
+        if self.crc(frame[1:-2] + crc_extra) != crc:
+            return None
+        payload = frame[10:-2]
+        size = unpacker.size
+        if mlen < size:  # MAVLink 2 trims trailing zero bytes
+            payload = payload + bytes(size - mlen)
+        t = unpacker.unpack(payload[:size])
+        m = cls.__new__(cls)
+        d = m.__dict__
+        d.update(template)
+        for name, k in zip(names, orders):
+            d[name] = t[k]
+        d["_msgbuf"] = bytearray(frame)
+        d["_payload"] = frame[6:-2]
+        d["_crc"] = crc
+        d["_header"] = mavlink.MAVLink_header(msgid, 0, frame[3], mlen, frame[4], frame[5], frame[6])
+        return m
+
+
 class MavLink:
     """A MAVLink 2 connection whose every frame goes to a tap.
 
@@ -142,6 +209,8 @@ class MavLink:
                 allow_unsigned_callback=lambda _mav, msgid: msgid == mavlink.MAVLINK_MSG_ID_RADIO_STATUS,
             )
         self.signing = signing_key is not None
+        # Datagram transports only (one datagram = whole frames), and never with signing.
+        self._fast = _FastState() if isinstance(self._conn, mavutil.mavudp) and not self.signing else None
 
     # -- properties ---------------------------------------------------------------
 
@@ -228,9 +297,25 @@ class MavLink:
             if not data:
                 break
             t_ns = time.time_ns()
-            msgs = parse(data)
-            if msgs:
-                self._accept(msgs, t_ns, out)
+            fast = self._fast
+            frames = fast.split(data) if fast is not None else None
+            if frames is None:
+                msgs = parse(data)
+                if msgs:
+                    self._accept(msgs, t_ns, out)
+                continue
+            for start, end, msgid in frames:
+                frame = data[start:end]
+                if msgid in fast.types:
+                    m = fast.decode(frame, msgid)
+                    if m is None:
+                        self.counters.rx_bad += 1
+                        continue
+                    msgs = [m]
+                else:
+                    msgs = parse(frame)
+                if msgs:
+                    self._accept(msgs, t_ns, out)
         return out
 
     def _accept(self, msgs: list[Any], t_ns: int, out: list[Any]) -> None:
