@@ -349,6 +349,7 @@ class RunSeries:
         position_ned_m, reference_ned_m: flown and reference position (N, 3) [m].
         euler_rad: roll, pitch, yaw of FRD in NED (N, 3) [rad].
         reference_yaw_rad: reference yaw (N,) [rad].
+        reference_acceleration_ned_mps2: reference acceleration (N, 3) [m/s^2] (NED).
         thrust_n: commanded thrust (N,) [N]; torque_frd_nm: commanded torque (N, 3) [N m].
         limits: Limit bits (N,).
         latency_ms: state-to-setpoint latency (N,) [ms].
@@ -365,6 +366,7 @@ class RunSeries:
     reference_ned_m: np.ndarray
     euler_rad: np.ndarray
     reference_yaw_rad: np.ndarray
+    reference_acceleration_ned_mps2: np.ndarray
     thrust_n: np.ndarray
     torque_frd_nm: np.ndarray
     limits: np.ndarray
@@ -1007,13 +1009,14 @@ _V3X = rb"\[" + _E + b"," + _E + b"," + _E + rb"\]"  # a skipped one
 #: The fields analysis needs from a ``/ucfas/step`` message in the recorder's exact compact
 #: layout (``ucfas_mav.recorder.step_to_dict`` key order); the timing object must end the
 #: message. Groups: step, phase, state time, position, euler, reference position,
-#: reference yaw, thrust, torque, limits, state_received_ns, setpoint_sent_ns, compute_s.
+#: reference acceleration, reference yaw, thrust, torque, limits, state_received_ns,
+#: setpoint_sent_ns, compute_s.
 _STEP_FIELDS = re.compile(
     rb'^\{"step":(\d+),"phase":"([a-z_]+)","time_s":' + _X
     + rb',"state":\{"time_s":' + _N + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
     + rb',"euler_rad":' + _V3 + rb',"rates_frd_radps":' + _V3X
     + rb'\},"reference":\{"time_s":' + _X + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
-    + rb',"acceleration_ned_mps2":' + _V3X + rb',"jerk_ned_mps3":' + _V3X + rb',"snap_ned_mps4":' + _V3X
+    + rb',"acceleration_ned_mps2":' + _V3 + rb',"jerk_ned_mps3":' + _V3X + rb',"snap_ned_mps4":' + _V3X
     + rb',"yaw_rad":' + _N + rb',"yaw_rate_radps":' + _X + rb',"yaw_accel_radps2":' + _X
     + rb'\},"command":\{"thrust_n":' + _N + rb',"torque_frd_nm":' + _V3
     + rb'\},"limits":(\d+),.*,"timing":\{"state_received_ns":(-?\d+),"setpoint_sent_ns":(-?\d+)'
@@ -1044,7 +1047,7 @@ def _ints(column: tuple[bytes, ...]) -> np.ndarray:
 #: Per-step columns the collector keeps, in this order (one numpy array each per chunk).
 _STEP_COLUMNS = ("step", "phase", "time_s", "position_ned_m", "euler_rad", "reference_ned_m",
                  "reference_yaw_rad", "thrust_n", "torque_frd_nm", "limits", "state_received_ns",
-                 "setpoint_sent_ns", "compute_s")
+                 "setpoint_sent_ns", "compute_s", "reference_acceleration_ned_mps2")
 
 
 class _Collector:
@@ -1096,8 +1099,9 @@ class _Collector:
                     float(cmd["thrust_n"]), [float(v) for v in cmd["torque_frd_nm"]],
                     int(m["limits"]),  # type: ignore[index]
                     int(tm["state_received_ns"]), int(tm["setpoint_sent_ns"]), float(tm["compute_s"]),
+                    [float(v) for v in rf["acceleration_ned_mps2"]],
                 )
-                if len(row[3]) != 3 or len(row[4]) != 3 or len(row[5]) != 3 or len(row[8]) != 3:
+                if any(len(row[i]) != 3 for i in (3, 4, 5, 8, 13)):
                     raise ValueError("vector of wrong length")
             except (KeyError, TypeError, ValueError):
                 self.decode_errors += 1
@@ -1112,7 +1116,7 @@ class _Collector:
             np.array(c[5], dtype=float).reshape(-1, 3), np.array(c[6], dtype=float),
             np.array(c[7], dtype=float), np.array(c[8], dtype=float).reshape(-1, 3),
             np.array(c[9], dtype=np.int64), np.array(c[10], dtype=np.int64), np.array(c[11], dtype=np.int64),
-            np.array(c[12], dtype=float),
+            np.array(c[12], dtype=float), np.array(c[13], dtype=float).reshape(-1, 3),
         ))
 
     def _steps_fast(self, datas: list[bytes]) -> bool:
@@ -1127,8 +1131,8 @@ class _Collector:
         try:
             part = (
                 _ints(c[0]), np.array(c[1], dtype=bytes).astype(str), _floats(c[2]), _floats(c[3], 3),
-                _floats(c[4], 3), _floats(c[5], 3), _floats(c[6]), _floats(c[7]), _floats(c[8], 3),
-                _ints(c[9]), _ints(c[10]), _ints(c[11]), _floats(c[12]),
+                _floats(c[4], 3), _floats(c[5], 3), _floats(c[7]), _floats(c[8]), _floats(c[9], 3),
+                _ints(c[10]), _ints(c[11]), _ints(c[12]), _floats(c[13]), _floats(c[6], 3),
             )
         except ValueError:
             return False
@@ -1244,7 +1248,8 @@ def _series(c: _Collector, origin_ns: int) -> RunSeries:
         cols = {name: np.concatenate(col) for name, col in zip(_STEP_COLUMNS, zip(*c.step_parts))}
     else:
         cols = {name: np.zeros((0, 3) if name in ("position_ned_m", "euler_rad", "reference_ned_m",
-                                                   "torque_frd_nm") else 0,
+                                                   "torque_frd_nm", "reference_acceleration_ned_mps2")
+                               else 0,
                                dtype=np.int64 if name in ("step", "limits", "state_received_ns",
                                                           "setpoint_sent_ns") else float)
                 for name in _STEP_COLUMNS}

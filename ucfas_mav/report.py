@@ -142,15 +142,56 @@ def write_path_3d(a: RunAnalysis, path: Path) -> Path:
     return plot_trajectory_3d(s.position_ned_m[k], s.reference_ned_m[k], path, title=title)
 
 
+def _gravity_mps2(a: RunAnalysis) -> float | None:
+    """g of the run's recorded vehicle parameters (metadata ``vehicle_params``), or None."""
+    try:
+        g = float(json.loads(a.metadata.get("vehicle_params", "{}"))["gravity_mps2"])
+    except (ValueError, TypeError, KeyError):
+        return None
+    return g if math.isfinite(g) and g > 0 else None
+
+
+def reference_roll_pitch(acceleration_ned_mps2: np.ndarray, yaw_rad: np.ndarray,
+                         gravity_mps2: float) -> np.ndarray:
+    """Roll and pitch [rad] (Z-Y-X, FRD in NED) that fly each reference acceleration at its yaw
+    (differential flatness, :func:`ucfas_mav.simulation.reference_attitude`); (N, 2), NaN
+    where the reference asks for no upright thrust or a value is not finite."""
+    from ucfas_mav.simulation import reference_attitude
+    from ucfas_mav.types import ReferenceSample
+
+    out = np.full((len(yaw_rad), 2), np.nan)
+    zero = (0.0, 0.0, 0.0)
+    for i, (acc, yaw) in enumerate(zip(acceleration_ned_mps2, yaw_rad)):
+        if not (np.isfinite(acc).all() and math.isfinite(yaw)):
+            continue
+        ref = ReferenceSample(time_s=0.0, position_ned_m=zero, velocity_ned_mps=zero,
+                              acceleration_ned_mps2=(float(acc[0]), float(acc[1]), float(acc[2])),
+                              jerk_ned_mps3=zero, snap_ned_mps4=zero, yaw_rad=float(yaw),
+                              yaw_rate_radps=0.0, yaw_accel_radps2=0.0)
+        try:
+            (roll, pitch, _), _ = reference_attitude(ref, gravity_mps2)
+        except ValueError:
+            continue
+        out[i] = (roll, pitch)
+    return out
+
+
 def write_tracking(a: RunAnalysis, path: Path) -> Path:
     """Six-DOF tracking responses as in the paper's figure
-    (:func:`ucfas_mav.plots.plot_tracking_responses`; no roll/pitch reference in the log)."""
+    (:func:`ucfas_mav.plots.plot_tracking_responses`); the roll and pitch references are
+    those that fly the logged reference acceleration (:func:`reference_roll_pitch`, needs the
+    logged gravity), else left out."""
     from ucfas_mav.plots import plot_tracking_responses
 
     s = a.series
     k = _thin(len(s))
     ref_euler = np.full((len(s.time_s[k]), 3), np.nan)
     ref_euler[:, 2] = s.reference_yaw_rad[k]
+    g = _gravity_mps2(a)
+    if g is not None:
+        ref_euler[:, :2] = reference_roll_pitch(
+            s.reference_acceleration_ned_mps2[k], s.reference_yaw_rad[k], g
+        )
     return plot_tracking_responses(s.time_s[k], s.position_ned_m[k], s.reference_ned_m[k], s.euler_rad[k],
                                    ref_euler, path, title=f"Tracking responses: {a.path.name}")
 
