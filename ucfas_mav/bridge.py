@@ -282,7 +282,6 @@ class Bridge:
         self._last_send_mono = time.monotonic()
         self._repolled = False
         self._last_setpoint: Any = None
-        self._unanswered = 0
         # flight state
         self.phase = FlightPhase.PREFLIGHT
         self.flying = False

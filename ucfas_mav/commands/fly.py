@@ -55,6 +55,13 @@ def register(subparsers: Any) -> None:
         help="fly a reference over MAVLink (default: the bundled vehicle, the paper's spiral)",
         description="Fly a reference with the UC-FAS controller over MAVLink. Without --connect the "
         "bundled vehicle is started in lockstep and the paper's spiral is flown and recorded.",
+        epilog="Ctrl-C (or SIGTERM) stops cleanly: with the bundled vehicle the bridge commands LAND and "
+        "waits "
+        "for it to land and disarm (Ctrl-C again to stop waiting); with PX4 / ArduPilot it stops streaming "
+        "and leaves the vehicle to its offboard-loss failsafe (PX4: COM_OBL_RC_ACT after COM_OF_LOSS_T; "
+        "ArduPilot: level and hold after GUID_TIMEOUT). The log is finished either way. Exit codes: 0 flight "
+        "complete, 1 connection or handshake refused, 2 bad arguments, 3 flight aborted (stale state, "
+        "vehicle lost, mode taken away), 130 interrupted.",
     )
     p.add_argument(
         "--connect",
