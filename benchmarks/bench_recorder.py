@@ -15,6 +15,10 @@ throughput, and the overhead recording puts on a CPU-bound control loop.
   is at most 15 % fewer steps per second with recording on.
 * ``loop_steps_per_s_recording_off/on``: the same loop flat out (wall clock, both
   processes competing for the cores; informative on a busy machine).
+* ``lockstep_*``: the real thing, issue 5's floor: ``ucfas-mav fly`` on the bundled
+  lockstep vehicle (``--e2e-duration`` s of hover), ``--no-record`` against recording,
+  alternating, steps per second of the control loop (``steps_per_s`` of ``fly --json``);
+  ``lockstep_overhead`` = 1 - on / off (floor 15 %). ``--e2e-runs 0`` skips it.
 
 Prints one JSON object and a human line.
 """
@@ -25,6 +29,7 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -41,6 +46,7 @@ from ucfas_mav.trajectories import PaperSpiral
 from ucfas_mav.types import FlightPhase, StepRecord, VehicleState
 
 mavlink = mavutil.mavlink
+REPO = Path(__file__).resolve().parent.parent
 FLOOR_OVERHEAD = 0.15
 WRITER = "auto"
 
@@ -197,6 +203,31 @@ def loop_rate(
     return k / seconds, cpu / max(k, 1)
 
 
+def lockstep_steps_per_s(tmp: Path, duration_s: float, record: bool) -> tuple[float, bool]:
+    """``steps_per_s`` of a real ``ucfas-mav fly`` (bundled lockstep vehicle, hover)."""
+    args = [
+        sys.executable,
+        "-m",
+        "ucfas_mav",
+        "fly",
+        "--trajectory",
+        "hover",
+        "--duration",
+        str(duration_s),
+        "--json",
+        "--logs",
+        str(tmp / "fly_logs"),
+    ]
+    if not record:
+        args.append("--no-record")
+    env = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=REPO, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"fly failed ({proc.returncode}): {proc.stderr.strip()[-300:]}")
+    data = json.loads(proc.stdout)
+    return float(data["steps_per_s"]), bool(data.get("log_finished")) if record else True
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000, help="control steps in the workload")
@@ -204,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loop-seconds", type=float, default=3.0, help="duration of each loop-rate run [s]")
     ap.add_argument("--rate", type=float, default=1000.0, help="paced loop rate [Hz]")
     ap.add_argument("--writer", choices=("auto", "process", "thread"), default="auto", help="recorder writer")
+    ap.add_argument("--e2e-runs", type=int, default=3, help="real fly runs each way (0: skip)")
+    ap.add_argument("--e2e-duration", type=float, default=10.0, help="hover duration of each fly run [s]")
     args = ap.parse_args(argv)
     global WRITER
     WRITER = args.writer
@@ -221,7 +254,16 @@ def main(argv: list[str] | None = None) -> int:
             on.append(loop_rate(work, tmp, args.loop_seconds, True, r)[0])
             cpu_off.append(loop_rate(work, tmp, args.loop_seconds, False, r, args.rate)[1])
             cpu_on.append(loop_rate(work, tmp, args.loop_seconds, True, 100 + r, args.rate)[1])
+        e2e_off, e2e_on, finished = [], [], True
+        for _ in range(max(0, args.e2e_runs)):
+            e2e_off.append(lockstep_steps_per_s(tmp, args.e2e_duration, False)[0])
+            rate, ok = lockstep_steps_per_s(tmp, args.e2e_duration, True)
+            e2e_on.append(rate)
+            finished = finished and ok
     rate_off, rate_on = statistics.median(off), statistics.median(on)
+    lock_off = statistics.median(e2e_off) if e2e_off else None
+    lock_on = statistics.median(e2e_on) if e2e_on else None
+    lock_overhead = 1.0 - lock_on / lock_off if lock_off and lock_on else None
     c_off, c_on = statistics.median(cpu_off), statistics.median(cpu_on)
     overhead = (c_on - c_off) / c_off
     out = {
@@ -239,8 +281,12 @@ def main(argv: list[str] | None = None) -> int:
         "loop_steps_per_s_recording_off": rate_off,
         "loop_steps_per_s_recording_on": rate_on,
         "flat_out_overhead": 1.0 - rate_on / rate_off,
+        "lockstep_steps_per_s_recording_off": lock_off,
+        "lockstep_steps_per_s_recording_on": lock_on,
+        "lockstep_overhead": lock_overhead,
+        "lockstep_logs_finished": finished,
         "floor_overhead": FLOOR_OVERHEAD,
-        "meets_floor": overhead <= FLOOR_OVERHEAD,
+        "meets_floor": (lock_overhead if lock_overhead is not None else overhead) <= FLOOR_OVERHEAD,
         "runs": max(1, args.runs),
         "writer": args.writer,
     }
@@ -251,6 +297,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.rate:.0f} Hz loop CPU {c_off * 1e6:.0f} -> {c_on * 1e6:.0f} us/step with recording "
         f"({100 * overhead:.1f} % overhead, floor {100 * FLOOR_OVERHEAD:.0f} %); flat out "
         f"{rate_off:,.0f} -> {rate_on:,.0f} steps/s"
+        + (
+            f"; lockstep fly {lock_off:,.0f} -> {lock_on:,.0f} steps/s ({100 * lock_overhead:.1f} % overhead)"
+            if lock_overhead is not None
+            else ""
+        )
     )
     return 0 if out["meets_floor"] else 1
 

@@ -818,6 +818,11 @@ class _WriterCore:
 #   L: level, host time [ns], UTF-8 text
 #   C: close (number of items the caller dropped)
 
+#: Scheduling niceness added to the writer process (a lower priority than the control loop).
+WRITER_NICE = 10
+#: Packed bytes the feeder holds while the writer process lags (beyond: the queue fills).
+MAX_BACKLOG_BYTES = 256 * 1024 * 1024
+
 _REC = struct.Struct("<BI")
 _FRAME_HEAD = struct.Struct("<Bq")
 _FRAME_REC = struct.Struct("<BIBq")  # _REC + _FRAME_HEAD in one call
@@ -1054,6 +1059,8 @@ def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_f
     # writer ignores them and finishes the file on close() or when its pipe ends
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.SIG_IGN)
+    with contextlib.suppress(OSError):  # the control loop (and a lockstep vehicle) come first:
+        os.nice(WRITER_NICE)  # the writer uses the idle time, catching up after the run if need be
     null = os.open(os.devnull, os.O_RDWR)  # never hold the caller's stdio (a parent's pipes)
     for fd in (0, 1, 2):
         with contextlib.suppress(OSError):
@@ -1420,47 +1427,55 @@ class Recorder:
     # --- the feeder thread (process writer) -------------------------------------------
 
     def _run_feeder(self) -> None:
+        """Pack queued items into binary records and pipe them to the writer process.
+
+        The pipe is non-blocking: when the writer lags (it runs at a lower priority), the
+        backlog waits here as packed bytes (a few hundred per step, up to
+        ``MAX_BACKLOG_BYTES``) rather than as Python objects in the queue.
+        """
         queue = self._queue
         popleft = queue.popleft
         enc = self._encoder
-        buf = bytearray()
+        pending = bytearray()
         fd = self._pipe_fd
-        last_write = time.monotonic()
+        os.set_blocking(fd, False)
         try:
             while True:
-                if not queue:
-                    if buf:
-                        self._write_all(fd, buf)
-                        buf.clear()
-                        last_write = time.monotonic()
-                    # close() sets the stop flag after the caller's last append: re-check the
-                    # queue after seeing the flag, or items queued meanwhile would be lost
-                    if self._stop.is_set() and not queue:
-                        break
-                    if not queue:
-                        self._stop.wait(0.02)  # few wake-ups: each one costs the loop a GIL hand-over
-                    continue
-                for _ in range(512):
+                n = 0
+                while queue and len(pending) < MAX_BACKLOG_BYTES and n < 4096:
                     try:
                         item = popleft()
                     except IndexError:
                         break
+                    n += 1
                     kind = item[0]
                     try:  # each record is appended whole, or not at all
                         if kind == _FRAME:
-                            enc.frame(buf, item[1], item[2], item[3])
+                            enc.frame(pending, item[1], item[2], item[3])
                         elif kind == _STEP:
-                            enc.step(buf, item[1], item[2])
+                            enc.step(pending, item[1], item[2])
                         else:
-                            enc.log(buf, item[1], item[2], item[3])
+                            enc.log(pending, item[1], item[2], item[3])
                     except Exception as exc:  # a malformed item (a float time, a bad level...)
                         self._malformed(exc)
-                now = time.monotonic()
-                if len(buf) >= 65536 or now - last_write >= 0.05:
-                    self._write_all(fd, buf)
-                    buf.clear()
-                    last_write = now
+                if pending:
+                    try:
+                        written = os.write(fd, memoryview(pending)[: 1 << 20])
+                        del pending[:written]
+                    except BlockingIOError:
+                        written = 0
+                    if pending and not written:
+                        select.select([], [fd], [], 0.02)  # the writer lags: wait for room
+                    continue
+                if queue:
+                    continue
+                # close() sets the stop flag after the caller's last append: re-check the
+                # queue after seeing the flag, or items queued meanwhile would be lost
+                if self._stop.is_set() and not queue:
+                    break
+                self._stop.wait(0.02)  # few wake-ups: each one costs the loop a GIL hand-over
             close = struct.pack("<q", self._dropped)
+            os.set_blocking(fd, True)
             self._write_all(fd, bytearray(_REC.pack(_K_CLOSE, len(close)) + close))
         except Exception as exc:  # the writer process died: nothing more can be recorded
             self._failed = True
