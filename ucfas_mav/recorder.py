@@ -2,15 +2,25 @@
 
 One :class:`Recorder` per run. The caller's methods (:meth:`Recorder.frame`,
 :meth:`Recorder.step`, :meth:`Recorder.log`) only append a tuple to a bounded queue
-(well under a microsecond, never blocking, safe from any thread); one writer thread
-decodes, encodes JSON and writes zstd chunks with the ``mcap`` Writer. The open chunk is
-closed and written out (``Writer.flush()``) about once a second, so a process killed by
-SIGKILL loses at most the last ~1 s (recover the rest with ``ucfas-mav log recover``).
-The file is finished (summary, indexes, footer) by :meth:`Recorder.close`, by the context
-manager, at interpreter exit (atexit) and, when ``install_signal_handlers=True``, on
-SIGINT/SIGTERM (the previous handlers are chained afterwards). If the disk stalls and the
-queue fills up, new items are dropped and counted; the count is in the
-:class:`RecorderSummary`, in a ``foxglove.Log`` warning and in the ``summary`` metadata.
+(well under a microsecond, never blocking, never raising, safe from any thread).
+
+Writers (``writer=``):
+
+* ``"process"`` (default on Linux): a feeder thread packs the queued items into compact
+  binary records (a few microseconds per step) and pipes them to a forked writer process
+  (nice +10) that decodes, encodes JSON and writes zstd chunks with the ``mcap`` Writer,
+  on another core. If the recording process dies, even by SIGKILL, the writer drains the
+  pipe and finishes the file itself.
+* ``"thread"`` (elsewhere, or if fork fails): the same work in one thread of the process.
+
+The open chunk is closed and written out (``Writer.flush()``) about once a second, so if
+the writer itself is killed (or the machine) at most the last ~1 s is lost (recover the
+rest with ``ucfas-mav log recover``). The file is finished (summary, indexes, footer) by
+:meth:`Recorder.close`, by the context manager, at interpreter exit (atexit) and, when
+``install_signal_handlers=True``, on SIGINT/SIGTERM (the previous handlers are chained
+afterwards). If the disk stalls and the queue fills up, new items are dropped and
+counted; malformed items (a float time, an unknown direction) likewise. The counts are in
+the :class:`RecorderSummary`, in a ``foxglove.Log`` warning and in the ``summary`` metadata.
 
 Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host time [ns]):
 
