@@ -1195,6 +1195,7 @@ class Recorder:
         self._summary: RecorderSummary | None = None
         self._report: dict[str, Any] = {}
         self._pid = 0
+        self._owner_pid = os.getpid()
 
         if install_signal_handlers and threading.current_thread() is not threading.main_thread():
             raise RecorderError("signal handlers can only be installed from the main thread")
@@ -1342,6 +1343,9 @@ class Recorder:
         with self._close_lock:
             if self._summary is not None:
                 return self._summary
+            if os.getpid() != self._owner_pid:  # a forked copy of the recording process:
+                self._closed = True  # the recording belongs to the original process
+                return RecorderSummary(self.path, {}, 0, 0, "not the recording process", 0.0, False)
             self._closed = True
             self._stop.set()
             self._thread.join(timeout_s)
