@@ -120,6 +120,9 @@ AP_MODES: dict[str, ModeSpec] = {
     "GUIDED_NOGPS": ModeSpec("GUIDED_NOGPS", AP_GUIDED_NOGPS, Behaviour.LEVEL_HOLD, accepts_setpoints=True),
 }
 
+#: ArduCopter modes whose heartbeat base_mode has MAV_MODE_FLAG_GUIDED_ENABLED.
+_AP_GUIDED_FLAG_MODES = frozenset({AP_GUIDED, AP_LOITER, AP_BRAKE})
+
 
 @dataclass(slots=True)
 class Timeouts:
@@ -187,7 +190,14 @@ class ModeMachine:
 
     @property
     def base_mode(self) -> int:
+        """PX4: CUSTOM_MODE_ENABLED (+ SAFETY_ARMED). ArduCopter (GCS_MAVLINK_Copter::base_mode)
+        also sets STABILIZE_ENABLED and MANUAL_INPUT_ENABLED always, GUIDED_ENABLED in its
+        position-controlled modes (GUIDED, LOITER, BRAKE here; not GUIDED_NOGPS)."""
         flags = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.profile is Profile.ARDUPILOT:
+            flags |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            if self.mode.custom_mode in _AP_GUIDED_FLAG_MODES:
+                flags |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             flags |= M.MAV_MODE_FLAG_SAFETY_ARMED
         return flags
