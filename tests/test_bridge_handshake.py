@@ -198,18 +198,33 @@ class FakeVehicle:
                         name.encode(), self.params[name], mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), 0
                     )
                 )
-        elif t == "SET_ACTUATOR_CONTROL_TARGET":
+        elif t in ("SET_ACTUATOR_CONTROL_TARGET", "SET_ATTITUDE_TARGET"):
             if self.stop_after is not None and self.steps >= self.stop_after:
                 return
             if self.pause_at is not None and self.steps == self.pause_at:
                 self.pause_at = None
                 time.sleep(self.pause_s)  # hung: everything queues up meanwhile
-            c = m.controls  # type: ignore[attr-defined]
-            self.setpoints.append(tuple(c[:4]))
             if self.first_stream_t is None:
                 self.first_stream_t = self.t_us * 1e-6
-            thrust = c[3] * self.params["UCF_THR_MAX"] if self.armed else 0.0
-            torque = tuple(c[i] * 0.5 for i in range(3)) if self.armed else (0.0, 0.0, 0.0)
+            if t == "SET_ACTUATOR_CONTROL_TARGET":
+                c = m.controls  # type: ignore[attr-defined]
+                self.setpoints.append(tuple(c[:4]))
+                thrust = c[3] * self.params["UCF_THR_MAX"]
+                torque = tuple(c[i] * 0.5 for i in range(3))
+            else:  # ideal rate loop: the torque that reaches the commanded rates in one period
+                assert m.type_mask == 128  # type: ignore[attr-defined]
+                w_cmd = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)  # type: ignore[attr-defined]
+                self.setpoints.append((*w_cmd, m.thrust))  # type: ignore[attr-defined]
+                thrust = m.thrust * self.params["UCF_THR_MAX"]  # type: ignore[attr-defined]
+                p, q, r = self.body.state.rates_frd_radps
+                jx, jy, jz = 0.0019005, 0.0019536, 0.0036894
+                gyro = ((jz - jy) * q * r, (jx - jz) * p * r, (jy - jx) * p * q)
+                torque = tuple(
+                    j * (wc - w) / self.period_s + g
+                    for j, wc, w, g in zip((jx, jy, jz), w_cmd, (p, q, r), gyro)
+                )
+            if not self.armed:
+                thrust, torque = 0.0, (0.0, 0.0, 0.0)
             for _ in range(4):
                 self.body.step(self.period_s / 4, thrust, torque)  # type: ignore[arg-type]
                 st = self.body.state
@@ -446,3 +461,44 @@ def test_fast_state_decoder_equals_pymavlink() -> None:
     bad[12] ^= 0xFF
     assert fast.decode(bytes(bad), ref.id) is None
     assert fast.split(b"\xfe" + raw[1:]) is None  # MAVLink 1 / garbage: left to pymavlink
+
+
+def test_px4_endpoint_needs_config_and_flies_rates_thrust(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    """A non-bundled PX4: --config is required, thrust-torque is refused, rates-thrust flies."""
+    cfg = tmp_path / "vehicle.toml"
+    cfg.write_text(
+        "mass_kg = 0.625\ngravity_mps2 = 9.8\ninertia_kgm2 = [0.0019005, 0.0019536, 0.0036894]\n"
+        "thrust_min_n = 0.0\nthrust_max_n = 12.25\ntorque_max_nm = [0.5, 0.5, 0.5]\n"
+    )
+    fake = FakeVehicle(client_port, bundled=False, offboard_needs_stream_s=0.2)
+    try:
+        code, _, err = _fly(capsys, client_port, "--no-record")
+        assert code == 2 and "--config FILE.toml" in err and "px4" in err
+        code, _, err = _fly(
+            capsys, client_port, "--no-record", "--config", str(cfg), "--output-mode", "thrust-torque"
+        )
+        assert code == 2 and "thrust-torque needs the bundled vehicle" in err
+        code, out, err = _fly(
+            capsys,
+            client_port,
+            "--no-record",
+            "--config",
+            str(cfg),
+            "--json",
+            "--autopilot",
+            "px4",
+            "--trajectory",
+            "hover",
+            "--duration",
+            "1",
+            "--settle",
+            "0.5",
+        )
+    finally:
+        fake.close()
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["position_rms_m"] < 2e-2
+    assert fake.setpoints and all(len(sp) == 4 and 0.0 <= sp[3] <= 1.0 for sp in fake.setpoints)
