@@ -206,6 +206,12 @@ def _finite_positive(name: str, value: float | None) -> None:
         raise _UserError(f"{name} must be a positive number, got {value}")
 
 
+#: Largest plant (RK4) rate, control rate x substeps [Hz]: 1 us steps, far below any time
+#: constant of the model; more only burns time (a typo such as --substeps 100000000 would
+#: otherwise run for hours).
+MAX_PHYSICS_RATE_HZ = 1e6
+
+
 def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
     from ucfas_mav.controller import IntegralAction, UCFASController
     from ucfas_mav.gains import UCFASGains
@@ -217,6 +223,11 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
     _finite_positive("--rate", args.rate)
     if args.substeps < 1:
         raise _UserError(f"--substeps must be >= 1, got {args.substeps}")
+    if args.rate * args.substeps > MAX_PHYSICS_RATE_HZ:
+        raise _UserError(
+            f"--rate {args.rate:g} Hz x --substeps {args.substeps} is a physics rate of "
+            f"{args.rate * args.substeps:.3g} Hz; at most {MAX_PHYSICS_RATE_HZ:.0e} Hz"
+        )
     if not math.isfinite(args.settle) or args.settle < 0:
         raise _UserError(f"--settle must be >= 0, got {args.settle}")
     if args.duration is not None and args.duration * args.rate < 1:
