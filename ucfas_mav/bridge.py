@@ -39,6 +39,7 @@ Faults:
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -400,6 +401,12 @@ class Bridge:
     def _reference(self, t_vehicle_s: float) -> tuple[FlightPhase, ReferenceSample]:
         assert self.plan is not None and self._t_arm is not None
         tau = t_vehicle_s - self._t_arm
+        if self.lockstep:
+            # Plan time as a whole number of periods: the same flight whatever the step at
+            # which arming was acknowledged (bit-identical runs in lockstep).
+            k = round(tau / self.period_s)
+            if abs(k * self.period_s - tau) < 1e-7:
+                tau = k * self.period_us * 1e-6
         phase, ref = self.plan.sample(tau, self._t_arm)
         ov = self._override
         if ov is not None:
@@ -626,14 +633,18 @@ class Bridge:
 
         While it runs, the interpreter's thread switch interval is lowered to 0.1 ms so a
         state arriving while the recorder's writer thread holds the GIL waits at most that
-        long (the default 5 ms would show up directly in the loop latency).
+        long (the default 5 ms would show up directly in the loop latency), and the objects
+        made during set-up are frozen out of the garbage collector.
         """
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, 0.0001))
+        gc.collect()
+        gc.freeze()  # set-up objects out of the collector's way: shorter pauses in the loop
         try:
             return self._run()
         finally:
             sys.setswitchinterval(switch)
+            gc.unfreeze()
 
     def _run(self) -> FlightResult:
         self._wall_start = time.monotonic()
