@@ -75,3 +75,17 @@ def test_tracking_figure_draws_roll_and_pitch_references(sim_log: Path, tmp_path
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     ref = seen["ref_euler"]
     assert np.isfinite(ref).all() and np.abs(ref[:, 1]).max() > math.radians(1.5)
+
+
+def test_summary_of_a_log_without_steps_has_no_minus_zero(tmp_path: Path) -> None:
+    """A vehicle-side log (no /ucfas/step): the saturation row reads '- in track, 0.000 s all
+    steps', not '-0.000 s all steps' (a dash glued to the number)."""
+    from test_analysis_synth import SynthSpec, write_synthetic_log
+
+    log = tmp_path / "vehicle.mcap"
+    write_synthetic_log(log, SynthSpec(preflight_s=0.2, takeoff_s=0.2, track_s=1.2, hold_s=0.2, land_s=0.4,
+                                       settle_s=0.4, missed=(), near_miss=(), seq_skips={},
+                                       other_seq_skips={}, vehicle_side=True))
+    table = report.summary_table([analysis.analyze(log, settle_s=0.4)])
+    row = next(line for line in table.splitlines() if line.startswith("saturated"))
+    assert row.split(None, 1)[1] == "- in track, 0.000 s all steps", row

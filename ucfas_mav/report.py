@@ -63,7 +63,7 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
         ("axis RMS N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_rms_m) + " m"),
         ("axis max N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_max_m) + " m"),
         ("yaw RMS / max", "-" if t is None else f"{t.yaw_rms_rad:.4g} / {t.yaw_max_rad:.4g} rad"),
-        ("saturated", ("-" if t is None else f"{t.saturated_s:.3f} s in track, ")
+        ("saturated", ("- in track, " if t is None else f"{t.saturated_s:.3f} s in track, ")
          + f"{a.saturated_total_s:.3f} s all steps"),
         ("thrust RMS / max", "-" if t is None else
          f"{_f(t.effort_thrust_n_rms, '.4g')} / {_f(a.thrust_max_n, '.4g')} N"),
