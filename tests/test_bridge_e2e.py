@@ -273,7 +273,9 @@ def test_full_paper_spiral_default_command(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path, sig: signal.Signals) -> None:
+    """Ctrl-C (SIGINT) or SIGTERM mid-flight: LAND commanded, waited for, log finished, exit 130."""
     proc = subprocess.Popen(
         [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
         cwd=tmp_path,
@@ -286,15 +288,15 @@ def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path) -> None:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
             time.sleep(0.1)
-        time.sleep(2.5)
-        proc.send_signal(signal.SIGINT)
+        time.sleep(0.5)  # taking off (lockstep runs several times faster than real time)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 130, err
-    assert "interrupted: LAND commanded" in err and "Traceback" not in err
+    assert "interrupted: LAND commanded and landed" in err and "Traceback" not in err
     res = json.loads(out)
     assert res["log_finished"] is True
     assert not _children(proc.pid)
@@ -386,10 +388,9 @@ def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_bridge_terminated_or_killed_takes_the_vehicle_with_it(tmp_path: Path, sig: signal.Signals) -> None:
-    """SIGTERM: clean stop like Ctrl-C (exit 130, finished log). SIGKILL: the vehicle
-    subprocess does not outlive the bridge (parent-death signal)."""
+def test_bridge_killed_takes_the_vehicle_with_it(tmp_path: Path) -> None:
+    """SIGKILL of the bridge: the vehicle subprocess does not outlive it (parent-death signal)."""
+    sig = signal.SIGKILL
     proc = subprocess.Popen(
         [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
         cwd=tmp_path,
@@ -406,7 +407,7 @@ def test_bridge_terminated_or_killed_takes_the_vehicle_with_it(tmp_path: Path, s
         kids = _children(proc.pid)
         assert kids
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -416,8 +417,18 @@ def test_bridge_terminated_or_killed_takes_the_vehicle_with_it(tmp_path: Path, s
         time.sleep(0.05)
     stat = Path(f"/proc/{kids[0]}/stat")
     assert not stat.exists() or stat.read_text().split()[2] == "Z"
-    if sig == signal.SIGTERM:
-        assert proc.returncode == 130, err
-        assert json.loads(out)["log_finished"] is True
-    else:
-        assert proc.returncode == -signal.SIGKILL
+    assert proc.returncode == -signal.SIGKILL, err
+
+
+@pytest.mark.slow
+def test_lockstep_flights_are_bit_identical(tmp_path: Path) -> None:
+    runs = [
+        _fly("--trajectory", "circle", "--duration", "2", "--settle", "1", "--no-record", cwd=tmp_path)
+        for _ in range(2)
+    ]
+    for code, _, err in runs:
+        assert code == 0, err
+    a, b = (r[1] for r in runs)
+    assert a is not None and b is not None
+    for key in ("position_rms_m", "position_max_m", "yaw_rms_rad", "track_samples"):
+        assert a[key] == b[key], key
