@@ -35,6 +35,10 @@ def test_toml_round_trip(tmp_path: Path) -> None:
         ({"torque_max_nm": (0.1, float("inf"), 0.1)}, "torque_max"),
         ({"thrust_min_n": 200.0}, "thrust_max_n"),
         ({"thrust_max_n": 5.0}, "weight"),
+        ({"mass_kg": True}, "mass_kg"),
+        ({"inertia_kgm2": (0.001, 0.001, 0.003)}, "triangle"),
+        ({"inertia_kgm2": (0.001, True, 0.001)}, "inertia"),
+        ({"torque_max_nm": "abc"}, "torque_max"),
     ],
 )
 def test_bad_values_are_refused(change: dict, message: str) -> None:

@@ -53,11 +53,18 @@ class VehicleParams:
     torque_max_nm: Vec3
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "inertia_kgm2", vec3(self.inertia_kgm2))
-        object.__setattr__(self, "torque_max_nm", vec3(self.torque_max_nm))
+        for name in ("inertia_kgm2", "torque_max_nm"):
+            value = getattr(self, name)
+            try:
+                vec = vec3(value)
+            except (TypeError, ValueError):
+                raise ParamsError(f"{name} must be three numbers, got {value!r}") from None
+            if any(isinstance(v, bool) for v in value):
+                raise ParamsError(f"{name} must be three numbers, got {value!r}")
+            object.__setattr__(self, name, vec)
         for name in ("mass_kg", "gravity_mps2", "thrust_min_n", "thrust_max_n"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ParamsError(f"{name} must be a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.mass_kg <= 0:
@@ -66,6 +73,12 @@ class VehicleParams:
             raise ParamsError(f"gravity_mps2 must be > 0, got {self.gravity_mps2}")
         if any(not math.isfinite(j) or j <= 0 for j in self.inertia_kgm2):
             raise ParamsError(f"inertia_kgm2 must be three positive numbers, got {self.inertia_kgm2}")
+        jx, jy, jz = self.inertia_kgm2
+        if jx + jy < jz or jy + jz < jx or jz + jx < jy:
+            raise ParamsError(
+                f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality "
+                "(each principal moment must not exceed the sum of the other two)"
+            )
         if any(not math.isfinite(t) or t <= 0 for t in self.torque_max_nm):
             raise ParamsError(f"torque_max_nm must be three positive numbers, got {self.torque_max_nm}")
         if not self.thrust_max_n > self.thrust_min_n:
