@@ -432,3 +432,14 @@ def test_lockstep_flights_are_bit_identical(tmp_path: Path) -> None:
     assert a is not None and b is not None
     for key in ("position_rms_m", "position_max_m", "yaw_rms_rad", "track_samples"):
         assert a[key] == b[key], key
+
+
+def test_vehicle_that_fails_to_start_is_reported_at_once(capsys: pytest.CaptureFixture[str]) -> None:
+    from ucfas_mav.cli import main
+
+    t0 = time.monotonic()
+    code = main(["fly", "--profile", "no-such-profile", "--no-record"])
+    _, err = capsys.readouterr()
+    assert code == 1
+    assert "error: the bundled vehicle exited with code" in err and "no-such-profile" in err
+    assert time.monotonic() - t0 < 8  # not the 10 s heartbeat timeout

@@ -287,14 +287,23 @@ class Autopilot:
 
     # -- identification ---------------------------------------------------------------
 
-    def wait_heartbeat(self, timeout_s: float = 10.0) -> tuple[int, int, Any]:
+    def wait_heartbeat(
+        self, timeout_s: float = 10.0, *, abort: Callable[[], str | None] | None = None
+    ) -> tuple[int, int, Any]:
         """Wait for the first HEARTBEAT of an autopilot; set the targets from it.
 
+        Args:
+            timeout_s: how long to wait [s].
+            abort: polled while waiting; a returned message ends the wait at once (e.g. the
+                vehicle process exited).
+
         Raises:
-            HandshakeError: none within ``timeout_s``.
+            HandshakeError: none within ``timeout_s``, or ``abort`` said why.
         """
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if abort is not None and (why := abort()):
+                raise HandshakeError(why)
             for m in self.link.recv(min(0.1, max(deadline - time.monotonic(), 0.0))):
                 if (
                     m.get_type() == "HEARTBEAT"

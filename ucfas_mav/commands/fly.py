@@ -92,6 +92,13 @@ def register(subparsers: Any) -> None:
         help="setpoint type (default thrust-torque for the bundled vehicle, rates-thrust otherwise)",
     )
     p.add_argument(
+        "--profile",
+        default=None,
+        metavar="NAME",
+        help="bundled vehicle profile (default: the paper's ideal vehicle; 'realistic': motor lag, drag, "
+        "wind, sensor noise)",
+    )
+    p.add_argument(
         "--realtime", action="store_true", help="run the bundled vehicle in real time, not lockstep"
     )
     p.add_argument(
@@ -205,6 +212,13 @@ class BundledVehicle:
             return ""
         return " | ".join(text[-lines:])
 
+    def startup_failure(self) -> str | None:
+        """A message if the vehicle process has already exited (before the handshake), else None."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        return f"the bundled vehicle exited with code {code}: {self.stderr_tail() or 'no output'}"
+
     def watchdog(self) -> str | None:
         """A message if the vehicle process has exited, else None."""
         code = self.proc.poll()
@@ -308,6 +322,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--stale must be > 0 s, got {args.stale:g}")
     if args.autopilot and not args.connect:
         raise UsageError("--autopilot goes with --connect URL (the bundled vehicle is detected)")
+    if args.profile and args.connect:
+        raise UsageError("--profile selects the bundled vehicle's profile; it cannot go with --connect")
     if args.realtime and args.connect:
         raise UsageError("--realtime is for the bundled vehicle; --connect endpoints always run in real time")
 
@@ -448,7 +464,10 @@ def _run(args: argparse.Namespace) -> int:
                 link = MavLink("udpin:127.0.0.1:0", signing_key=key, tap=tap)
                 url = f"udpin:127.0.0.1:{link.local_port}"
                 vehicle = BundledVehicle(
-                    link.local_port or 0, lockstep=not args.realtime, signing_key_file=args.signing_key
+                    link.local_port or 0,
+                    lockstep=not args.realtime,
+                    signing_key_file=args.signing_key,
+                    extra_args=("--profile", args.profile) if args.profile else (),
                 )
                 console(
                     "info",
@@ -456,15 +475,9 @@ def _run(args: argparse.Namespace) -> int:
                     f"{'real time' if args.realtime else 'lockstep'})",
                 )
             ap = Autopilot(link, log=console)
-            try:
-                _, _, hb = ap.wait_heartbeat(args.heartbeat_timeout)
-            except HandshakeError as exc:
-                if vehicle is not None and vehicle.proc.poll() is not None:
-                    raise HandshakeError(
-                        f"the bundled vehicle exited with code {vehicle.proc.returncode}: "
-                        f"{vehicle.stderr_tail() or 'no output'}"
-                    ) from None
-                raise exc
+            _, _, hb = ap.wait_heartbeat(
+                args.heartbeat_timeout, abort=vehicle.startup_failure if vehicle is not None else None
+            )
             ident = ap.identify(hb)
             if args.autopilot and ident.flavor.value != args.autopilot:
                 raise HandshakeError(
