@@ -1141,7 +1141,9 @@ class Recorder:
         install_signal_handlers: finish the file on SIGINT/SIGTERM, then chain to the
             previous handlers (main thread only).
         flush_interval_s: close and write the open chunk this often [s] (crash window).
-        max_queue: queue bound [items]; beyond it new items are dropped and counted.
+        max_queue: queue bound [items]; beyond it new items are dropped and counted (the
+            process writer bounds its packed backlog to ``512 * max_queue`` bytes, at most
+            ``MAX_BACKLOG_BYTES``).
         foxglove_rate_hz: rate of ``/foxglove/tf`` and ``/foxglove/setpoint`` [Hz] (0: off).
         path_sample_hz: sampling of the flown / reference paths [Hz].
         path_publish_interval_s: how often the paths are published [s].
@@ -1196,6 +1198,7 @@ class Recorder:
         self._report: dict[str, Any] = {}
         self._pid = 0
         self._owner_pid = os.getpid()
+        self._encoder: _Encoder | None = None
 
         if install_signal_handlers and threading.current_thread() is not threading.main_thread():
             raise RecorderError("signal handlers can only be installed from the main thread")
@@ -1267,6 +1270,9 @@ class Recorder:
         self._pipe_fd = write_fd
         self._status_fd = status_r
         self._encoder = _Encoder()
+        self._packed = bytearray()  # records packed by the callers, taken by the feeder
+        self._max_packed = min(MAX_BACKLOG_BYTES, self._max_queue * 512)
+        self._pack_lock = threading.Lock()
         self._thread = threading.Thread(
             target=self._run_feeder, name=f"recorder:{self.path.name}", daemon=True
         )
@@ -1284,9 +1290,6 @@ class Recorder:
             msg: the pymavlink message (unused: the decoded topic is always decoded from
                 ``raw``, so it equals what a reader re-decodes; accepted for the link tap).
         """
-        if self._closed or len(self._queue) >= self._max_queue:
-            self._drop()
-            return
         if type(direction) is not Direction:
             try:
                 direction = Direction(direction)
@@ -1295,23 +1298,56 @@ class Recorder:
                 return
         if type(raw) is not bytes:
             raw = bytes(raw)
+        if self._encoder is not None:  # process writer: pack here, a few microseconds
+            with self._pack_lock:
+                if self._closed or len(self._packed) >= self._max_packed:
+                    self._drop()
+                    return
+                try:
+                    self._encoder.frame(self._packed, direction, raw, host_time_ns)
+                except Exception as exc:  # a malformed item (a float time...): never raised
+                    self._malformed(exc)
+            return
+        if self._closed or len(self._queue) >= self._max_queue:
+            self._drop()
+            return
         self._queue.append((_FRAME, direction, raw, host_time_ns))
 
     def step(self, record: StepRecord) -> None:
         """Queue one control step (log time: ``setpoint_sent_ns``, else ``state_received_ns``)."""
+        t = record.setpoint_sent_ns or record.state_received_ns or time.time_ns()
+        if self._encoder is not None:
+            with self._pack_lock:
+                if self._closed or len(self._packed) >= self._max_packed:
+                    self._drop()
+                    return
+                try:
+                    self._encoder.step(self._packed, record, t)
+                except Exception as exc:
+                    self._malformed(exc)
+            return
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
-        t = record.setpoint_sent_ns or record.state_received_ns or time.time_ns()
         self._queue.append((_STEP, record, t))
 
     def log(self, level: LogLevel | int | str, text: str, host_time_ns: int | None = None) -> None:
         """Queue a log line (``foxglove.Log``; level a LogLevel, 0-5, a Python logging level
         or a name such as ``"warning"``)."""
+        t = time.time_ns() if host_time_ns is None else host_time_ns
+        if self._encoder is not None:
+            with self._pack_lock:
+                if self._closed or len(self._packed) >= self._max_packed:
+                    self._drop()
+                    return
+                try:
+                    self._encoder.log(self._packed, _log_level(level), str(text), t)
+                except Exception as exc:
+                    self._malformed(exc)
+            return
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
-        t = time.time_ns() if host_time_ns is None else host_time_ns
         self._queue.append((_LOG, _log_level(level), str(text), t))
 
     def _drop(self) -> None:
@@ -1331,8 +1367,8 @@ class Recorder:
 
     @property
     def queued(self) -> int:
-        """Items waiting for the writer."""
-        return len(self._queue)
+        """Items (thread writer) or packed bytes (process writer) waiting for the writer."""
+        return len(self._packed) if self._encoder is not None else len(self._queue)
 
     def close(self, timeout_s: float = 120.0) -> RecorderSummary:
         """Write everything queued, finish the file and return the summary (idempotent).
@@ -1346,6 +1382,9 @@ class Recorder:
             if os.getpid() != self._owner_pid:  # a forked copy of the recording process:
                 self._closed = True  # the recording belongs to the original process
                 return RecorderSummary(self.path, {}, 0, 0, "not the recording process", 0.0, False)
+            if self._encoder is not None:
+                with self._pack_lock:  # after this, nothing more is packed: the feeder's last
+                    self._closed = True  # take holds everything
             self._closed = True
             self._stop.set()
             self._thread.join(timeout_s)
@@ -1441,37 +1480,23 @@ class Recorder:
     # --- the feeder thread (process writer) -------------------------------------------
 
     def _run_feeder(self) -> None:
-        """Pack queued items into binary records and pipe them to the writer process.
+        """Take the records the callers packed and pipe them to the writer process.
 
-        The pipe is non-blocking: when the writer lags (it runs at a lower priority), the
-        backlog waits here as packed bytes (a few hundred per step, up to
-        ``MAX_BACKLOG_BYTES``) rather than as Python objects in the queue.
+        Every ~20 ms it swaps the packed buffer (holding the GIL for microseconds only) and
+        writes it to a non-blocking pipe; when the writer lags (it runs at a lower
+        priority) the backlog waits here as packed bytes (a few hundred per step; beyond
+        ``MAX_BACKLOG_BYTES`` the callers drop and count).
         """
-        queue = self._queue
-        popleft = queue.popleft
-        enc = self._encoder
         pending = bytearray()
         fd = self._pipe_fd
         os.set_blocking(fd, False)
         try:
             while True:
-                n = 0
-                while queue and len(pending) < MAX_BACKLOG_BYTES and n < 4096:
-                    try:
-                        item = popleft()
-                    except IndexError:
-                        break
-                    n += 1
-                    kind = item[0]
-                    try:  # each record is appended whole, or not at all
-                        if kind == _FRAME:
-                            enc.frame(pending, item[1], item[2], item[3])
-                        elif kind == _STEP:
-                            enc.step(pending, item[1], item[2])
-                        else:
-                            enc.log(pending, item[1], item[2], item[3])
-                    except Exception as exc:  # a malformed item (a float time, a bad level...)
-                        self._malformed(exc)
+                stopping = self._stop.is_set()
+                with self._pack_lock:
+                    if self._packed:
+                        pending += self._packed
+                        self._packed = bytearray()
                 if pending:
                     try:
                         written = os.write(fd, memoryview(pending)[: 1 << 20])
@@ -1481,11 +1506,7 @@ class Recorder:
                     if pending and not written:
                         select.select([], [fd], [], 0.02)  # the writer lags: wait for room
                     continue
-                if queue:
-                    continue
-                # close() sets the stop flag after the caller's last append: re-check the
-                # queue after seeing the flag, or items queued meanwhile would be lost
-                if self._stop.is_set() and not queue:
+                if stopping:  # the flag was set before the last take: nothing can follow it
                     break
                 self._stop.wait(0.02)  # few wake-ups: each one costs the loop a GIL hand-over
             close = struct.pack("<q", self._dropped)
@@ -1495,7 +1516,8 @@ class Recorder:
             self._failed = True
             self._closed = True
             self._error = f"writer process gone ({type(exc).__name__}: {exc})"
-            self._discard_queue()
+            with self._pack_lock:
+                self._packed = bytearray()
         finally:
             with contextlib.suppress(OSError):
                 os.close(fd)
