@@ -2,7 +2,8 @@
 throughput, and the overhead recording puts on a CPU-bound control loop.
 
 * ``frame_call_ns``, ``step_call_ns``: median cost of one call on the caller's thread
-  while the writer thread runs (medians of batches of 1000 calls).
+  while the writer runs (medians of batches of 1000 calls); with the process writer this
+  includes packing the binary record the writer process receives.
 * ``writer_messages_per_s``: MCAP messages (raw + decoded frames, steps, Foxglove) the
   writer thread writes per second when fed as fast as possible, and
   ``writer_steps_per_s``: control steps per second it sustains (3 frames + 1 step each,
