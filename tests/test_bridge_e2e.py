@@ -129,8 +129,12 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in text.split()]
 
 
-def test_vehicle_killed_mid_flight(tmp_path: Path) -> None:
-    """SIGKILL the bundled vehicle fly started: non-zero exit, clear message, finished log."""
+def _fly_and_signal(
+    tmp_path: Path, sig: signal.Signals, after_s: float, *, vehicle: bool = False
+) -> tuple[subprocess.Popen, str, str, list[int]]:
+    """Start a 30 s `fly` (recording to tmp_path/logs), wait until its log exists plus
+    ``after_s``, send ``sig`` to it (or, with ``vehicle``, to the vehicle it started), and
+    return (process, stdout, stderr, vehicle pids)."""
     proc = subprocess.Popen(
         [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
         cwd=tmp_path,
@@ -140,20 +144,24 @@ def test_vehicle_killed_mid_flight(tmp_path: Path) -> None:
         text=True,
     )
     try:
-        vehicle = None
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
-            time.sleep(0.1)
-        time.sleep(1.5)  # well into the flight
+            time.sleep(0.05)
+        time.sleep(after_s)
         kids = _children(proc.pid)
         assert kids, "fly did not start the vehicle"
-        vehicle = kids[0]
-        os.kill(vehicle, signal.SIGKILL)
-        out, err = proc.communicate(timeout=30)
+        os.kill(kids[0] if vehicle else proc.pid, sig)
+        out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return proc, out, err, kids
+
+
+def test_vehicle_killed_mid_flight(tmp_path: Path) -> None:
+    """SIGKILL the bundled vehicle fly started: non-zero exit, clear message, finished log."""
+    proc, out, err, _ = _fly_and_signal(tmp_path, signal.SIGKILL, 1.5, vehicle=True)
     assert proc.returncode == 3, err
     assert "error: the bundled vehicle was killed by signal 9 mid-flight" in err
     assert "Traceback" not in err
@@ -276,25 +284,8 @@ def test_full_paper_spiral_default_command(tmp_path: Path) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path, sig: signal.Signals) -> None:
     """Ctrl-C (SIGINT) or SIGTERM mid-flight: LAND commanded, waited for, log finished, exit 130."""
-    proc = subprocess.Popen(
-        [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
-        cwd=tmp_path,
-        env=ENV,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
-            time.sleep(0.1)
-        time.sleep(0.5)  # taking off (lockstep runs several times faster than real time)
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    # 0.5 s: taking off (lockstep runs several times faster than real time)
+    proc, out, err, _ = _fly_and_signal(tmp_path, sig, 0.5)
     assert proc.returncode == 130, err
     assert "interrupted: LAND commanded and landed" in err and "Traceback" not in err
     res = json.loads(out)
@@ -390,28 +381,7 @@ def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_bridge_killed_takes_the_vehicle_with_it(tmp_path: Path) -> None:
     """SIGKILL of the bridge: the vehicle subprocess does not outlive it (parent-death signal)."""
-    sig = signal.SIGKILL
-    proc = subprocess.Popen(
-        [PYTHON, "-m", "ucfas_mav", "fly", "--json", "--duration", "30", "--logs", "logs"],
-        cwd=tmp_path,
-        env=ENV,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
-            time.sleep(0.1)
-        time.sleep(1.0)
-        kids = _children(proc.pid)
-        assert kids
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    proc, _, err, kids = _fly_and_signal(tmp_path, signal.SIGKILL, 1.0)
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and Path(f"/proc/{kids[0]}").exists():
         time.sleep(0.05)
