@@ -346,14 +346,28 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
-    """The bundled vehicle impersonating ArduCopter: GUIDED via DO_SET_MODE, rates-thrust."""
-    port = free_udp_port()
-    vehicle = _vehicle(port, "--lockstep", "--autopilot", "ardupilot")
+def test_ardupilot_profile_over_tcp_guided_rates_thrust(tmp_path: Path) -> None:
+    """The bundled vehicle impersonating ArduCopter on TCP (the SITL convention, tcp:...:5760):
+    GUIDED via DO_SET_MODE, rates-thrust."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [
+        PYTHON,
+        "-m",
+        "sim_vehicle",
+        "--connection",
+        f"tcpin:127.0.0.1:{port}",
+        "--lockstep",
+        "--quiet",
+        "--autopilot",
+        "ardupilot",
+    ]
+    vehicle = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         code, res, err = _fly(
             "--connect",
-            f"udpin:127.0.0.1:{port}",
+            f"tcp:127.0.0.1:{port}",
             "--autopilot",
             "ardupilot",
             "--output-mode",
@@ -367,15 +381,13 @@ def test_ardupilot_profile_guided_rates_thrust(tmp_path: Path) -> None:
             "--no-record",
             cwd=tmp_path,
         )
-        wrong, _, err2 = _fly(
-            "--connect", f"udpin:127.0.0.1:{port}", "--autopilot", "px4", "--no-record", cwd=tmp_path
-        )
     finally:
         vehicle.terminate()
         vehicle.wait(10)
     assert code == 0, err
-    assert res["position_rms_m"] < 2e-2
-    assert wrong == 1 and "--autopilot px4, but the vehicle's heartbeat says ardupilot" in err2
+    assert res is not None and res["position_rms_m"] < 2e-2
+    assert "GUIDED accepted" not in err  # progress lines are off with --json; errors only
+    assert res["counters"]["rx_bad"] == 0
 
 
 @pytest.mark.slow

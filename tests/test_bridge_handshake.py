@@ -502,3 +502,17 @@ def test_px4_endpoint_needs_config_and_flies_rates_thrust(
     res = json.loads(out)
     assert res["position_rms_m"] < 2e-2
     assert fake.setpoints and all(len(sp) == 4 and 0.0 <= sp[3] <= 1.0 for sp in fake.setpoints)
+
+
+def test_autopilot_flag_is_checked_against_the_heartbeat(
+    capsys: pytest.CaptureFixture[str], client_port: int
+) -> None:
+    fake = FakeVehicle(client_port, bundled=False)
+    try:
+        code, _, err = _fly(capsys, client_port, "--no-record", "--autopilot", "ardupilot")
+    finally:
+        fake.close()
+    assert code == 1
+    assert err.strip().splitlines()[-1] == (
+        "error: --autopilot ardupilot, but the vehicle's heartbeat says px4 (autopilot id 12)"
+    )
