@@ -176,7 +176,8 @@ def test_vehicle_killed_mid_flight(tmp_path: Path) -> None:
 
 
 class _LossyRelay:
-    """UDP relay bridge <-> vehicle that can drop the bridge's packets for a while."""
+    """UDP relay bridge <-> vehicle that can drop the bridge's packets (``drop_until``) or the
+    vehicle's (``drop_vehicle_until``) for a while."""
 
     def __init__(self, client_port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -186,7 +187,9 @@ class _LossyRelay:
         self.client = ("127.0.0.1", client_port)
         self.vehicle: tuple[str, int] | None = None
         self.drop_until = 0.0
+        self.drop_vehicle_until = 0.0
         self.dropped = 0
+        self.dropped_vehicle = 0
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
@@ -206,7 +209,10 @@ class _LossyRelay:
                     self.sock.sendto(data, self.vehicle)
             else:
                 self.vehicle = addr
-                self.sock.sendto(data, self.client)
+                if time.monotonic() < self.drop_vehicle_until:
+                    self.dropped_vehicle += 1
+                else:
+                    self.sock.sendto(data, self.client)
 
     def close(self) -> None:
         self._stop.set()
@@ -216,8 +222,10 @@ class _LossyRelay:
 
 @pytest.mark.slow
 def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
-    """Real time: the bridge's setpoints are lost for 2 s mid-flight; the vehicle falls back to
-    AUTO.LOITER; the bridge re-engages OFFBOARD, rejoins the plan and completes the flight."""
+    """Real time. (1) The bridge's setpoints are lost for 2 s mid-flight: the vehicle falls back
+    to AUTO.LOITER; the bridge re-engages OFFBOARD and rejoins the plan. (2) Then the vehicle's
+    state is lost for 0.4 s: hold-level fallback setpoints, then back on the plan. The flight
+    completes (exit 0)."""
     client_port = free_udp_port()
     relay = _LossyRelay(client_port)
     vehicle = _vehicle(relay.port)
@@ -234,7 +242,7 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
                 "--trajectory",
                 "hover",
                 "--duration",
-                "4",
+                "10",
                 "--logs",
                 "logs",
             ],
@@ -248,8 +256,10 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline and not list((tmp_path / "logs").glob("*.mcap")):
                 time.sleep(0.05)
-            time.sleep(5.0)  # airborne, taking off
+            time.sleep(5.0)  # hovering
             relay.drop_until = time.monotonic() + 2.0
+            time.sleep(6.5)  # failsafe, re-engaged, rejoined
+            relay.drop_vehicle_until = time.monotonic() + 0.4
             out, err = fly.communicate(timeout=90)
         finally:
             if fly.poll() is None:
@@ -259,11 +269,12 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
         vehicle.terminate()
         vehicle.wait(10)
         relay.close()
-    assert relay.dropped > 100
+    assert relay.dropped > 100 and relay.dropped_vehicle > 20
     assert fly.returncode == 0, err
     res = json.loads(out)
     assert res["reengagements"] == 1, (res, err)
     assert "re-engaging OFFBOARD" in err
+    assert res["fallback_steps"] > 0 and "hold-level fallback" in err and "vehicle state back" in err
     assert res["position_rms_m"] < 1e-2
 
 

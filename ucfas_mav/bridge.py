@@ -573,7 +573,7 @@ class Bridge:
             reason = self._watchdog()
             if reason:
                 raise FlightAbortError(reason)
-        if self.flying and age > self.stale_s:
+        if self.flying and not self._plan_done and age > self.stale_s:
             if age > self.stale_s + self.config.stale_abort_s:
                 limit = self.stale_s + self.config.stale_abort_s
                 raise FlightAbortError(
