@@ -251,6 +251,8 @@ class MavLink:
         return t_ns
 
     def _send_heartbeat(self) -> None:
+        if not self.peer_known:
+            return  # a udpin link has nobody to send to until the vehicle writes: retry next call
         self._next_heartbeat = time.monotonic() + HEARTBEAT_PERIOD_S
         hb = self.mav.heartbeat_encode(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -264,10 +266,11 @@ class MavLink:
         if self.tap is not None:
             self.tap(Direction.TX, bytes(hb.get_msgbuf()), time.time_ns(), hb)
 
-    def heartbeat_now(self) -> None:
-        """Send a HEARTBEAT immediately (also makes a ``udpin`` peer learn nothing new:
-        an ``udpin`` link can only answer once the vehicle has written to it)."""
-        self._send_heartbeat()
+    @property
+    def peer_known(self) -> bool:
+        """False for a ``udpin`` link nobody has written to yet (sending goes nowhere)."""
+        conn = self._conn
+        return not (isinstance(conn, mavutil.mavudp) and conn.udp_server and not conn.clients)
 
     # -- receiving ----------------------------------------------------------------
 
