@@ -565,6 +565,28 @@ class Autopilot:
             require_accepted=require_accepted,
         )
 
+    def confirm_armed_state(
+        self,
+        armed: bool,
+        *,
+        timeout_s: float = 1.5,
+        idle: Callable[[list[Any]], None] | None = None,
+    ) -> bool:
+        """Wait for a HEARTBEAT showing ``armed`` (asked for at once with REQUEST_MESSAGE 0).
+
+        A COMMAND_ACK says the vehicle took the command; the HEARTBEAT is the state it is in
+        (and what a log's mode timeline is built from). Vehicles that do not answer the
+        request still send their 1 Hz heartbeat, hence the default timeout.
+
+        Returns:
+            True when a heartbeat received after the call shows the wanted state.
+        """
+        seen = self.status.heartbeats
+        self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HEARTBEAT,), 0)
+        return self._wait(
+            lambda: self.status.heartbeats > seen and self.status.armed == armed, timeout_s, idle
+        )
+
     def land(self, *, idle: Callable[[list[Any]], None] | None = None) -> CommandResult:
         """NAV_LAND (21) at the current position; the result is returned, not raised."""
         return self.command(

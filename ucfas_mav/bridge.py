@@ -753,6 +753,10 @@ class Bridge:
                 )
             self._log("warning", "disarm refused on the ground: forcing")
             self.ap.disarm(force=True, idle=self.service)
+        # The ACK says the command was taken; the heartbeat shows the state (and puts the
+        # disarm in the log's mode timeline before the log closes).
+        if not self.ap.confirm_armed_state(False, idle=self.service):
+            self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
     def _interrupted(self) -> str:
         ident = self.setup.identity

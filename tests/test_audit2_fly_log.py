@@ -1,0 +1,141 @@
+"""Audit: a real ``ucfas-mav fly`` log read the way users' tools read it.
+
+* ``ucfas-mav analyze --json``: the mode / arming timeline ends disarmed (the bridge waits for
+  a HEARTBEAT confirming the disarm before it closes the log).
+* Foxglove: the well-known schemas carry exactly Foxglove's field names, the messages
+  exactly those fields, and the transform tree is consistent (``/foxglove/tf`` parent frame
+  = the frame of the paths and of the setpoint).
+* PlotJuggler: every channel has a ``jsonschema`` schema (read with the plain mcap reader).
+* A log path under a regular file: a clear error, not "log file already exists".
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+from conftest import PYTHON, REPO
+from mcap.reader import make_reader
+
+ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
+
+TIME_FIELDS = {"sec", "nsec"}
+VECTOR3_FIELDS = {"x", "y", "z"}
+QUATERNION_FIELDS = {"x", "y", "z", "w"}
+POSE_FIELDS = {"position", "orientation"}
+FOXGLOVE_FIELDS = {
+    "foxglove.FrameTransform": {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"},
+    "foxglove.PoseInFrame": {"timestamp", "frame_id", "pose"},
+    "foxglove.PosesInFrame": {"timestamp", "frame_id", "poses"},
+    "foxglove.Log": {"timestamp", "level", "message", "name", "file", "line"},
+}
+
+
+def _run(*args: str, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [PYTHON, "-m", "ucfas_mav", *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout
+    )
+
+
+@pytest.fixture(scope="module")
+def fly_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cwd = tmp_path_factory.mktemp("fly")
+    proc = _run("fly", "--json", "--duration", "4", "--settle", "1", "--logs", "logs", cwd=cwd)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["log_finished"]
+    return cwd / res["log"]
+
+
+def test_analyze_timeline_ends_disarmed(fly_log: Path) -> None:
+    proc = _run("analyze", str(fly_log), "--json", "--no-plots", cwd=fly_log.parent)
+    assert proc.returncode == 0, proc.stderr
+    modes = json.loads(proc.stdout)["modes"]
+    armed = [m["armed"] for m in modes]
+    assert True in armed, modes
+    assert armed[-1] is False, modes  # the final disarm is in the log
+    assert modes[-1]["base_mode"] & 128 == 0  # MAV_MODE_FLAG_SAFETY_ARMED clear
+
+
+def _props(schema: dict) -> set[str]:
+    return set(schema["properties"])
+
+
+def test_every_channel_has_a_jsonschema_and_foxglove_fields_are_exact(fly_log: Path) -> None:
+    with open(fly_log, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "json", ch.topic
+            assert ch.schema_id != 0, f"{ch.topic} has no schema (PlotJuggler skips it)"
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema", ch.topic
+            assert json.loads(schema.data)["type"] == "object"
+        fox = {
+            ch.topic: summary.schemas[ch.schema_id]
+            for ch in summary.channels.values()
+            if ch.topic.startswith("/foxglove/")
+        }
+        assert {t: s.name for t, s in fox.items()} == {
+            "/foxglove/tf": "foxglove.FrameTransform",
+            "/foxglove/setpoint": "foxglove.PoseInFrame",
+            "/foxglove/path_flown": "foxglove.PosesInFrame",
+            "/foxglove/path_reference": "foxglove.PosesInFrame",
+            "/foxglove/log": "foxglove.Log",
+        }
+        for s in fox.values():
+            js = json.loads(s.data)
+            assert _props(js) == FOXGLOVE_FIELDS[s.name], s.name
+            assert _props(js["properties"]["timestamp"]) == TIME_FIELDS
+        tf_js = json.loads(fox["/foxglove/tf"].data)["properties"]
+        assert _props(tf_js["translation"]) == VECTOR3_FIELDS
+        assert _props(tf_js["rotation"]) == QUATERNION_FIELDS
+        pose_js = json.loads(fox["/foxglove/setpoint"].data)["properties"]["pose"]
+        assert _props(pose_js) == POSE_FIELDS
+        assert _props(pose_js["properties"]["orientation"]) == QUATERNION_FIELDS
+
+        seen: dict[str, list[dict]] = {t: [] for t in fox}
+        for _schema, channel, message in reader.iter_messages(topics=list(fox)):
+            seen[channel.topic].append(json.loads(message.data))
+    for topic, msgs in seen.items():
+        assert msgs, topic
+        name = fox[topic].name
+        for m in msgs:
+            assert set(m) == FOXGLOVE_FIELDS[name], topic
+            assert set(m["timestamp"]) == TIME_FIELDS
+    worlds = {m["parent_frame_id"] for m in seen["/foxglove/tf"]}
+    bodies = {m["child_frame_id"] for m in seen["/foxglove/tf"]}
+    assert len(worlds) == 1 and len(bodies) == 1 and worlds != bodies
+    for topic in ("/foxglove/setpoint", "/foxglove/path_flown", "/foxglove/path_reference"):
+        assert {m["frame_id"] for m in seen[topic]} == worlds, topic
+    for m in seen["/foxglove/tf"]:
+        assert set(m["translation"]) == VECTOR3_FIELDS and set(m["rotation"]) == QUATERNION_FIELDS
+        q = m["rotation"]
+        assert abs(q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2 - 1.0) < 1e-9
+    for m in seen["/foxglove/path_flown"][-1:] + seen["/foxglove/setpoint"][-1:]:
+        for pose in m["poses"] if "poses" in m else [m["pose"]]:
+            assert set(pose) == POSE_FIELDS and set(pose["position"]) == VECTOR3_FIELDS
+            assert set(pose["orientation"]) == QUATERNION_FIELDS
+    levels = {m["level"] for m in seen["/foxglove/log"]}
+    assert levels and levels <= {1, 2, 3, 4, 5}
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("simulate", "--duration", "1", "--record", "afile/x.mcap"),
+        ("fly", "--trajectory", "hover", "--duration", "1", "--quiet", "--logs", "afile"),
+    ],
+)
+def test_log_path_under_a_regular_file_is_a_clear_error(tmp_path: Path, args: tuple[str, ...]) -> None:
+    (tmp_path / "afile").write_bytes(b"keep me")
+    proc = _run(*args, cwd=tmp_path, timeout=60.0)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    assert "not a directory" in lines[0] and "already exists" not in lines[0]
+    assert (tmp_path / "afile").read_bytes() == b"keep me"
