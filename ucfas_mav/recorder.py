@@ -1202,8 +1202,16 @@ class Recorder:
 
         if install_signal_handlers and threading.current_thread() is not threading.main_thread():
             raise RecorderError("signal handlers can only be installed from the main thread")
+        parent = self.path.parent
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:  # exist_ok covers directories only: something else has the name
+            raise RecorderError(
+                f"cannot create log directory {parent}: it exists and is not a directory"
+            ) from None
+        except OSError as exc:
+            raise RecorderError(f"cannot create log directory {parent}: {exc.strerror or exc}") from exc
+        try:
             stream = open(self.path, "xb")  # noqa: SIM115 - handed to the writer
         except FileExistsError:
             raise RecorderError(f"log file already exists: {self.path}") from None
