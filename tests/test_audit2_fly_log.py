@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 from pathlib import Path
 
 import pytest
-from conftest import PYTHON, REPO
+from conftest import PYTHON, REPO, free_udp_port
 from mcap.reader import make_reader
 
 ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
@@ -139,3 +140,23 @@ def test_log_path_under_a_regular_file_is_a_clear_error(tmp_path: Path, args: tu
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     assert "not a directory" in lines[0] and "already exists" not in lines[0]
     assert (tmp_path / "afile").read_bytes() == b"keep me"
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("url", ["tcp:127.0.0.1:{tcp}", "udpin:127.0.0.1:{udp}"])
+def test_json_stdout_is_one_object_when_the_connection_fails(tmp_path: Path, url: str) -> None:
+    """pymavlink prints TCP retries on stdout: with --json they must not reach it."""
+    url = url.format(tcp=_free_tcp_port(), udp=free_udp_port())
+    proc = _run("fly", "--json", "--connect", url, "--heartbeat-timeout", "1", "--logs", "logs", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1, proc.stdout
+    res = json.loads(lines[0])
+    assert res["ok"] is False and res["exit_code"] == 1 and res["log"] is None
+    assert proc.stderr.strip().splitlines()[-1] == f"error: {res['message']}"
+    assert "Traceback" not in proc.stderr

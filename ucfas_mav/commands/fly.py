@@ -433,6 +433,26 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    """With ``--json`` stdout carries the one JSON object only: anything else printed there
+    (pymavlink prints connection retries and TCP resets) goes to stderr."""
+    if not args.json:
+        return _run_flight(args, sys.stdout)
+    json_out = sys.stdout
+    with contextlib.redirect_stdout(sys.stderr):
+        return _run_flight(args, json_out)
+
+
+def _fail(args: argparse.Namespace, code: int, message: str, json_out: Any) -> int:
+    """A failure before the flight: ``error:`` line on stderr; with --json a refused connection or
+    handshake (exit 1) is also a JSON object, as a refusal during the flight is (bad arguments,
+    exit 2, are not a run: stdout stays empty)."""
+    print(f"error: {message}", file=sys.stderr)
+    if args.json and code != EXIT_USAGE:
+        print(json.dumps({"ok": False, "exit_code": code, "message": message, "log": None}), file=json_out)
+    return code
+
+
+def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
     try:
         _check_args(args)
         reference = _reference(args)
@@ -443,8 +463,7 @@ def _run(args: argparse.Namespace) -> int:
             config_text = Path(args.config).read_text()
         key = load_signing_key(args.signing_key) if args.signing_key else None
     except (UsageError, ParamsError, LinkError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _fail(args, EXIT_USAGE, str(exc), json_out)
     console = _Console(args.quiet, progress=not args.json)
     tap = _Tap()
     if args.no_record:
@@ -489,11 +508,9 @@ def _run(args: argparse.Namespace) -> int:
             )
             res = _resolve(args, ap, ident, user_params, config_text)
         except UsageError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
+            return _fail(args, EXIT_USAGE, str(exc), json_out)
         except (HandshakeError, LinkError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return EXIT_HANDSHAKE
+            return _fail(args, EXIT_HANDSHAKE, str(exc), json_out)
         from ucfas_mav.controller import UCFASController
         from ucfas_mav.gains import UCFASGains
 
@@ -529,8 +546,7 @@ def _run(args: argparse.Namespace) -> int:
             try:
                 recorder = Recorder(log_path, meta)
             except RecorderError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return EXIT_USAGE
+                return _fail(args, EXIT_USAGE, str(exc), json_out)
             tap.attach(recorder)
             console.attach(recorder)
         bridge = Bridge(
@@ -563,7 +579,7 @@ def _run(args: argparse.Namespace) -> int:
     _clear_progress()
     wall = time.monotonic() - wall0
     finished = summary.finished if summary is not None else None
-    _report(args, result, log_path, finished, wall)
+    _report(args, result, log_path, finished, wall, json_out)
     return result.exit_code
 
 
@@ -598,7 +614,12 @@ def _fmt(x: float, unit: str) -> str:
 
 
 def _report(
-    args: argparse.Namespace, r: FlightResult, log_path: Path | None, finished: bool | None, wall_s: float
+    args: argparse.Namespace,
+    r: FlightResult,
+    log_path: Path | None,
+    finished: bool | None,
+    wall_s: float,
+    json_out: Any = None,
 ) -> None:
     m = r.metrics
     out: dict[str, Any] = {
@@ -634,7 +655,7 @@ def _report(
     }
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(out), file=json_out or sys.stdout)
     else:
         if m:
             print(
