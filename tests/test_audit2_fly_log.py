@@ -160,3 +160,16 @@ def test_json_stdout_is_one_object_when_the_connection_fails(tmp_path: Path, url
     assert res["ok"] is False and res["exit_code"] == 1 and res["log"] is None
     assert proc.stderr.strip().splitlines()[-1] == f"error: {res['message']}"
     assert "Traceback" not in proc.stderr
+
+
+def test_metadata_names_the_bundled_vehicle_profile_and_seed(fly_log: Path) -> None:
+    from sim_vehicle.config import VehicleConfig
+    from ucfas_mav.logfile import open_log
+
+    with open_log(fly_log) as log:
+        run = log.run
+    assert run is not None
+    default = VehicleConfig.profile("default")
+    assert run.seed == default.seed
+    assert run.extra["vehicle_profile"] == "default"
+    assert VehicleConfig.from_dict(json.loads(run.extra["vehicle_config"])) == default

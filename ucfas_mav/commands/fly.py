@@ -525,6 +525,13 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         if not args.no_record:
             name = "sim" if ident.bundled else ident.flavor.value
             log_path = default_log_path(Path(args.logs), name)
+            extra = {
+                "lockstep": str(res.setup.lockstep),
+                "period_us": str(res.setup.period_us),
+                "vehicle_parameters": json.dumps(res.setup.params),
+                "settle_s": repr(args.settle),
+            }
+            seed = _bundled_vehicle_config(args, extra) if vehicle is not None else None
             meta = RunMetadata(
                 vehicle=name,
                 connection=url,
@@ -536,12 +543,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 controller_config=controller.to_config(),
                 vehicle_params=res.params.to_dict(),
                 config_toml=res.config_text,
-                extra={
-                    "lockstep": str(res.setup.lockstep),
-                    "period_us": str(res.setup.period_us),
-                    "vehicle_parameters": json.dumps(res.setup.params),
-                    "settle_s": repr(args.settle),
-                },
+                seed=seed,
+                extra=extra,
             )
             try:
                 recorder = Recorder(log_path, meta)
@@ -602,6 +605,21 @@ def _progress_line(phase: Any, t_s: float, total_s: float, error_m: float) -> No
         file=sys.stderr,
         flush=True,
     )
+
+
+def _bundled_vehicle_config(args: argparse.Namespace, extra: dict[str, str]) -> int | None:
+    """Profile name and configuration of the bundled vehicle into ``extra``; its seed (wind and
+    sensor noise), or None if the profile cannot be read here."""
+    from sim_vehicle.config import ConfigError, VehicleConfig
+
+    name = args.profile or "default"
+    extra["vehicle_profile"] = name
+    try:
+        config = VehicleConfig.profile(name)
+    except (ConfigError, OSError):
+        return None
+    extra["vehicle_config"] = json.dumps(config.to_dict())
+    return int(config.seed)
 
 
 def _describe(traj: Trajectory) -> dict[str, object]:
