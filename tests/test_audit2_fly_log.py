@@ -173,3 +173,24 @@ def test_metadata_names_the_bundled_vehicle_profile_and_seed(fly_log: Path) -> N
     assert run.seed == default.seed
     assert run.extra["vehicle_profile"] == "default"
     assert VehicleConfig.from_dict(json.loads(run.extra["vehicle_config"])) == default
+
+
+def test_validate_checks_every_message_index(fly_log: Path, tmp_path: Path) -> None:
+    """A MessageIndex that no longer lists its chunk's messages is reported (the data itself
+    still reads: only the index check can see it)."""
+    ok = _run("log", "validate", str(fly_log), cwd=tmp_path)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    with open(fly_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[0]
+    channel, offset = next(iter(chunk.message_index_offsets.items()))
+    data = bytearray(fly_log.read_bytes())
+    # opcode (1) + length (8) + channel id (2) + array length (4) + first entry's log time (8)
+    data[offset + 1 + 8 + 2 + 4 + 8] ^= 0x08  # the first message's offset, off by 8 bytes
+    bad = tmp_path / "bad_index.mcap"
+    bad.write_bytes(bytes(data))
+    proc = _run("log", "validate", str(bad), cwd=tmp_path)
+    assert proc.returncode != 0
+    assert f"message index of channel {channel} does not match its messages" in proc.stdout
+    assert "Traceback" not in proc.stderr

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import zstandard
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
@@ -307,6 +308,7 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
         problem = _summary_crc_problem(log.path)
         if problem:
             report.add(problem)
+        _check_message_indexes(log.path, summary.chunk_indexes, report)
         names = {m.name for m in summary.metadata_indexes}
         if "run" not in names:
             report.add("no 'run' metadata record in the metadata index")
@@ -327,6 +329,74 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
                 raise ValueError("not a JSON object")
         except ValueError as exc:
             report.add(f"channel {ch.topic}: schema is not valid JSON ({exc})")
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC
+_MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time
+_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset in the uncompressed chunk records
+
+
+def _chunk_message_entries(f: Any, offset: int) -> dict[int, list[tuple[int, int]]] | None:
+    """(log time, record offset) of every message of the chunk at ``offset``, per channel
+    (None: compression this check does not read)."""
+    f.seek(offset)
+    opcode, length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
+    if opcode != Opcode.CHUNK:
+        raise ValueError(f"no chunk record at byte {offset} (opcode 0x{opcode:02x})")
+    body = f.read(length)
+    _, _, size, _ = _CHUNK_HEAD.unpack_from(body)
+    pos = _CHUNK_HEAD.size
+    (n,) = struct.unpack_from("<I", body, pos)
+    compression = body[pos + 4 : pos + 4 + n].decode()
+    pos += 4 + n
+    (n,) = struct.unpack_from("<Q", body, pos)
+    data = body[pos + 8 : pos + 8 + n]
+    if compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    elif compression:
+        return None
+    entries: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    pos = 0
+    while pos + _RECORD_HEAD.size <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        if opcode == Opcode.MESSAGE:
+            channel, _, log_time = _MESSAGE_HEAD.unpack_from(data, pos + _RECORD_HEAD.size)
+            entries[channel].append((log_time, pos))
+        pos += _RECORD_HEAD.size + length
+    return entries
+
+
+def _check_message_indexes(path: Path, chunk_indexes: Any, report: ValidationReport) -> None:
+    """Every chunk's MessageIndex records list exactly its messages (log time, offset)."""
+    checked = 0
+    with open(path, "rb") as f:
+        for ci in chunk_indexes:
+            where = f"chunk at byte {ci.chunk_start_offset}"
+            try:
+                actual = _chunk_message_entries(f, ci.chunk_start_offset)
+                if actual is None:
+                    continue
+                unindexed = sorted(set(actual) - set(ci.message_index_offsets))
+                if unindexed:
+                    report.add(f"{where}: messages of channels {unindexed} have no message index")
+                for channel, index_offset in ci.message_index_offsets.items():
+                    f.seek(index_offset)
+                    opcode, _ = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
+                    channel_id, n = struct.unpack("<HI", f.read(6))
+                    if opcode != Opcode.MESSAGE_INDEX or channel_id != channel or n % _INDEX_ENTRY.size:
+                        report.add(
+                            f"{where}: no message index record of channel {channel} at byte {index_offset}"
+                        )
+                        continue
+                    raw = f.read(n)
+                    listed = sorted(_INDEX_ENTRY.iter_unpack(raw))
+                    if listed != sorted(actual.get(channel, [])):
+                        report.add(f"{where}: message index of channel {channel} does not match its messages")
+                    checked += 1
+            except (ValueError, struct.error, OSError, UnicodeDecodeError, zstandard.ZstdError) as exc:
+                report.add(f"{where}: unreadable for the message-index check ({type(exc).__name__}: {exc})")
+    report.checked["message_indexes"] = checked
 
 
 def _summary_crc_problem(path: Path) -> str:
