@@ -8,6 +8,27 @@ Real time (default)
     the physics step in which it arrives (zero-order hold). The SET_ATTITUDE_TARGET rate
     loop runs every SIM_CTRL_RATE period.
 
+    Schedule: a stream falls due at the physics step that reaches its due time; that
+    step's deadline is ``anchor + k * dt`` on the monotonic clock in integer nanoseconds
+    (no drift). The loop sleeps in ``select`` (timer slack 1 us; a message wakes it and
+    is handled at once) until :data:`RT_SPIN_MARGIN_NS` before the deadline, spins the
+    rest, steps the physics up to the wall clock and sends the streams due at the newest
+    step as one datagram at once: each period's state group on its own. Streams fire on
+    their interval's grid in sim time (multiples of the interval; a newly set interval
+    fires at the next step), so ATTITUDE and LOCAL_POSITION_NED with the same interval
+    share time_boot_ms. Catch-up policy: the vehicle never sends a late period's group
+    together with the next one. If a wake-up finds the due state group
+    :data:`RT_MAX_BEHIND_PERIODS` (1) of its periods or more behind the wall clock, the
+    physics of the missed steps runs (sim time stays wall time), only the newest
+    period's group goes out, and the overrun is counted (``realtime_overruns``,
+    ``realtime_skipped_groups`` in ``--stats-json``). Behind by more than
+    ``_MAX_CATCHUP_STEPS`` physics steps (a stall: debugger, suspended process), sim time
+    is re-anchored to the wall clock instead (``realtime_stalls``). The loop thread asks
+    for SCHED_FIFO priority ``ServerOptions.realtime_priority`` (default 10; an autopilot
+    has its own hardware: the client's processes must not delay it), kept only where the
+    OS allows it and only while the loop's busy share stays under
+    :data:`RT_PRIORITY_MAX_LOAD_PERMILLE`.
+
 Lockstep (``--lockstep``)
     The control period P is the ATTITUDE interval (default 4000 us). Time stands still at
     0 until the first setpoint (HEARTBEAT still flows at 1 Hz of wall clock; commands and
@@ -40,9 +61,13 @@ vehicle's own modes (hold, takeoff, land, level) fly the PX4-style cascade
 
 from __future__ import annotations
 
+import ctypes
 import enum
+import gc
 import json
 import math
+import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -105,7 +130,52 @@ _THRUST_IGNORE = 64
 _RATES_IGNORE = 7
 _ID_QUAT: Quat = (1.0, 0.0, 0.0, 0.0)
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
+#: Real time: a wake-up more than this many physics steps behind the wall clock is a stall
+#: (debugger, suspended process): sim time is re-anchored (slows down) instead of catching up.
 _MAX_CATCHUP_STEPS = 250
+#: Real time: ``select`` sleeps until this long before a deadline, the rest is spun [ns]
+#: (measured wake-up lateness of select here with timer slack 1 us: p50 17 us, p99 30 us).
+RT_SPIN_MARGIN_NS = 100_000
+#: Real time: a state group that falls this many of its periods (or more) behind the wall
+#: clock is skipped, not sent late: only the newest period's group goes out (an overrun).
+RT_MAX_BEHIND_PERIODS = 1
+
+
+def set_timer_slack_ns(slack_ns: int) -> bool:
+    """Linux: this thread's timer slack [ns] (default 50 us), so ``select`` wakes on time.
+
+    Returns False where unsupported (nothing changes then).
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+_PR_SET_TIMERSLACK = 29
+#: Real time under SCHED_FIFO: a busy share above this (per mille of one second, waits and
+#: spins excluded) drops the loop back to SCHED_OTHER (a runaway never hogs a core).
+RT_PRIORITY_MAX_LOAD_PERMILLE = 500
+
+
+def set_fifo_priority(priority: int) -> bool:
+    """The calling thread to SCHED_FIFO ``priority`` (> 0), or back to SCHED_OTHER (0).
+
+    With SCHED_RESET_ON_FORK: processes it starts (e.g. a recorder's writer) get normal
+    scheduling. True if done; False when the OS refuses (no root / CAP_SYS_NICE /
+    RLIMIT_RTPRIO) or has no such call: then nothing changes.
+    """
+    try:
+        if priority > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
 
 
 class SetpointKind(enum.Enum):
@@ -143,6 +213,12 @@ class ServerOptions:
         profile: PX4 or ArduPilot.
         physics_rate_hz: physics rate [Hz] (None: the config's).
         quiet: no event lines on stderr.
+        realtime_priority: real time only: SCHED_FIFO priority (1-99) the loop asks for, so
+            the vehicle keeps its schedule like an autopilot on its own hardware whatever
+            the client's processes do; 0 = normal scheduling. Refused by the OS (not root,
+            no CAP_SYS_NICE / RLIMIT_RTPRIO): normal scheduling, nothing else changes.
+            Dropped again if the loop's busy share exceeds
+            :data:`RT_PRIORITY_MAX_LOAD_PERMILLE`. Lockstep never changes it.
     """
 
     lockstep: bool = False
@@ -150,11 +226,24 @@ class ServerOptions:
     profile: Profile = Profile.PX4
     physics_rate_hz: float | None = None
     quiet: bool = True
+    realtime_priority: int = 10
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.realtime_priority <= 99:
+            raise ValueError(f"real-time priority must be in [0, 99], got {self.realtime_priority}")
 
 
 @dataclass(slots=True)
 class VehicleStats:
-    """What the vehicle did, written by ``--stats-json`` and summarized in a STATUSTEXT on exit."""
+    """What the vehicle did, written by ``--stats-json`` and summarized in a STATUSTEXT on exit.
+
+    Real-time schedule (see the module docstring): ``realtime_overruns`` wake-ups that found
+    the state group at least :data:`RT_MAX_BEHIND_PERIODS` periods behind the wall clock,
+    ``realtime_skipped_groups`` state groups skipped by them, ``realtime_late_max_us`` the
+    worst wake-up lateness after a stream deadline [us], ``realtime_stalls`` re-anchorings of
+    sim time after a stall longer than ``_MAX_CATCHUP_STEPS`` physics steps,
+    ``realtime_priority`` the SCHED_FIFO priority the loop got (0: normal scheduling).
+    """
 
     link: LinkCounters
     sim_time_s: float = 0.0
@@ -168,6 +257,11 @@ class VehicleStats:
     params_refused: int = 0
     params_unknown: int = 0
     free_run_episodes: int = 0
+    realtime_overruns: int = 0
+    realtime_skipped_groups: int = 0
+    realtime_late_max_us: int = 0
+    realtime_stalls: int = 0
+    realtime_priority: int = 0
     plant_nonfinite_commands: int = 0
     plant_nonfinite_state_resets: int = 0
     plant_rate_clamps: int = 0
@@ -250,7 +344,7 @@ class VehicleServer:
         self._lockstep_started = False
         self._free_running = not options.lockstep
         self._last_setpoint_wall = 0.0
-        self._anchor_wall = time.monotonic()
+        self._anchor_ns = time.monotonic_ns()
         self._anchor_us = 0
         self._peer_generation = 0
         self._busy_s = 0.0
@@ -576,27 +670,79 @@ class VehicleServer:
             self.endpoint.flush()
             self.endpoint.begin_batch()
 
-    def advance_realtime(self, wall_now: float) -> None:
-        """Real time (or free run): physics steps up to the wall clock, streams as they fall due."""
+    def realtime_deadline_ns(self) -> int:
+        """Real time: monotonic time [ns] of the physics step at which the next stream falls due.
+
+        Deadlines are whole physics steps from the anchor (integer nanoseconds): no drift.
+        """
+        dt = self.rt_dt_us
+        due = self.streams.next_due_after(self.t_us)
+        k = max(1, -(-(due - self.t_us) // dt))
+        return self._anchor_ns + (self.t_us + k * dt - self._anchor_us) * 1000
+
+    def advance_realtime(self, wall_now_ns: int) -> None:
+        """Real time (or free run): physics up to the wall clock, then the streams due, sent at once.
+
+        Streams are checked once per call, at the newest physics step, so one call never
+        sends two periods' state groups: a group that is :data:`RT_MAX_BEHIND_PERIODS`
+        periods or more behind is skipped (its physics still runs) and counted as an overrun.
+        """
         dt_us = self.rt_dt_us
-        target = self._anchor_us + int((wall_now - self._anchor_wall) * 1e6)
+        target = self._anchor_us + (wall_now_ns - self._anchor_ns) // 1000
         steps = (target - self.t_us) // dt_us
         if steps <= 0:
             return
         if steps > _MAX_CATCHUP_STEPS:  # stalled (debugger, overload): slow sim time down, no burst
             steps = _MAX_CATCHUP_STEPS
             self._anchor_us = self.t_us + steps * dt_us
-            self._anchor_wall = wall_now
+            self._anchor_ns = wall_now_ns
+            self.stats.realtime_stalls += 1
+        t_first_us = self.t_us + dt_us
         dt_s = dt_us * 1e-6
-        for _ in range(steps):
+        left = steps
+        while left > 0:
             if self.t_us >= self._next_ctrl_us:
                 self._update_behaviour()
                 self._control_tick()
                 self._next_ctrl_us = self.t_us + self.control_period_us
-            self._physics(1, dt_s, self.t_us * 1e-6)
-            self.t_us += dt_us
-            self.send_due_streams()
+            # Steps up to the next control tick share one held command (one _physics call).
+            n = min(left, max(1, -(-(self._next_ctrl_us - self.t_us) // dt_us)))
+            self._physics(n, dt_s, self.t_us * 1e-6)
+            self.t_us += n * dt_us
+            left -= n
         self._update_behaviour()
+        self._send_realtime_streams(t_first_us, wall_now_ns)
+
+    def _send_realtime_streams(self, t_first_us: int, wall_now_ns: int) -> None:
+        """The streams due at :attr:`t_us` (one datagram, flushed now), on their interval grids.
+
+        ``t_first_us``: the first physics step of this advance (a stream due before it could
+        not have gone out earlier, e.g. just set by SET_MESSAGE_INTERVAL).
+        """
+        sched = self.streams
+        nd = sched.next_due_us
+        now_us = self.t_us
+        att_iv = sched.interval_us(MSG_ATTITUDE) or 0
+        if att_iv > 0:
+            att_due = max(nd[MSG_ATTITUDE], t_first_us)
+            if now_us >= att_due:
+                late_us = (wall_now_ns - self._anchor_ns) // 1000 + self._anchor_us - att_due
+                if late_us > self.stats.realtime_late_max_us:
+                    self.stats.realtime_late_max_us = late_us
+                behind = (now_us - att_due) // att_iv
+                if behind >= RT_MAX_BEHIND_PERIODS:
+                    self.stats.realtime_overruns += 1
+                    self.stats.realtime_skipped_groups += behind
+        due = sched.due(now_us)
+        if not due:
+            return
+        for mid in due:  # next time on the interval's grid (same-interval streams stay together)
+            iv = sched.intervals_us[mid]
+            nd[mid] = (now_us // iv + 1) * iv
+        self.send_streams(due)
+        if self.endpoint._batch is not None:  # this period's group goes out on its own, now
+            self.endpoint.flush()
+            self.endpoint.begin_batch()
 
     # ================================================================ receiving
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
@@ -938,13 +1084,40 @@ class VehicleServer:
         if not st.is_finite():
             self.stats.state_finite = False
 
+    def _wait_realtime(self, limit_s: float) -> bool:
+        """Real time: sleep until the next stream deadline (or ``limit_s``, or a message).
+
+        ``select`` sleeps until :data:`RT_SPIN_MARGIN_NS` before the deadline, then the
+        remaining time is spun on the monotonic clock, so the period's streams leave within
+        microseconds of their deadline. True: go and read the socket (a message may wait).
+        """
+        tr = self.endpoint.transport
+        now_ns = time.monotonic_ns()
+        deadline_ns = self.realtime_deadline_ns()
+        limit_ns = now_ns + int(limit_s * 1e9)
+        if limit_ns < deadline_ns:  # nothing due before the heartbeat / the 50 ms cap
+            return tr.wait(limit_s)
+        sleep_ns = deadline_ns - RT_SPIN_MARGIN_NS - now_ns
+        if sleep_ns > 0 and tr.wait(sleep_ns * 1e-9):
+            return True  # a message first (a setpoint applies from the step it arrives in)
+        clock = time.monotonic_ns
+        while clock() < deadline_ns:
+            pass
+        return True
+
     def run(self, should_stop: Callable[[], bool] | None = None) -> None:
         """Serve until ``should_stop()`` is true or :attr:`stop_requested` is set."""
         ep = self.endpoint
         tr = ep.transport
         lockstep = self.options.lockstep
+        set_timer_slack_ns(1000)
+        prio = self.options.realtime_priority
+        if not lockstep and prio > 0 and set_fifo_priority(prio):
+            self.stats.realtime_priority = prio
+        gc.collect()
+        gc.freeze()  # set-up objects (pymavlink's dialect, ...) out of the collector: short pauses
         wall0 = time.monotonic()
-        self._anchor_wall = wall0
+        self._anchor_ns = time.monotonic_ns()
         self._anchor_us = self.t_us
         next_hb = wall0
         self._load_window_start = wall0
@@ -961,17 +1134,12 @@ class VehicleServer:
                 timeout = next_hb - now
                 if self._lockstep_started:
                     timeout = min(timeout, self._last_setpoint_wall + self.options.lockstep_timeout_s - now)
+                readable = tr.wait(max(0.0, min(timeout, 0.05)))
             else:
-                # Wake when the next stream falls due (its physics step done), at least every
-                # control period: streams leave on time, not up to a period late.
-                now_us = self._anchor_us + (now - self._anchor_wall) * 1e6
-                due_us = self.streams.next_due_after(self.t_us) + self.rt_dt_us
-                timeout = min(next_hb - now, (due_us - now_us) * 1e-6, self.rt_ctrl_period_us * 1e-6)
-            timeout = max(0.0, min(timeout, 0.05))
-            readable = tr.wait(timeout)
+                readable = self._wait_realtime(max(0.0, min(next_hb - now, 0.05)))
             t_busy = time.monotonic()
             if self._free_running:
-                self.advance_realtime(t_busy)
+                self.advance_realtime(time.monotonic_ns())
             if readable:
                 msgs = ep.receive()
                 if lockstep and tr.peer_generation != self._peer_generation:
@@ -984,7 +1152,7 @@ class VehicleServer:
                 if now2 - self._last_setpoint_wall > self.options.lockstep_timeout_s:
                     self._free_running = True
                     self.stats.free_run_episodes += 1
-                    self._anchor_wall = now2
+                    self._anchor_ns = time.monotonic_ns()
                     self._anchor_us = self.t_us
                     self._event("lockstep: client silent, free-running in real time", M.MAV_SEVERITY_WARNING)
             end = time.monotonic()
@@ -993,7 +1161,18 @@ class VehicleServer:
                 self._load_permille = int(1000 * self._busy_s / (end - self._load_window_start))
                 self._busy_s = 0.0
                 self._load_window_start = end
+                if self.stats.realtime_priority and self._load_permille > RT_PRIORITY_MAX_LOAD_PERMILLE:
+                    set_fifo_priority(0)
+                    self.stats.realtime_priority = 0
+                    self._event(
+                        f"real time: loop busy {self._load_permille / 10:.0f}% of a second: "
+                        "back to normal scheduling",
+                        M.MAV_SEVERITY_WARNING,
+                    )
         ep.flush()
+        gc.unfreeze()
+        if self.stats.realtime_priority:
+            set_fifo_priority(0)
         self.stats.wall_time_s = time.monotonic() - wall0
         self._check_state()
 
