@@ -194,3 +194,22 @@ def test_validate_checks_every_message_index(fly_log: Path, tmp_path: Path) -> N
     assert proc.returncode != 0
     assert f"message index of channel {channel} does not match its messages" in proc.stdout
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [
+        (("export", "{log}", "--csv", "afile"), "error: afile: exists and is not a directory"),
+        (("export", "{log}", "--tlog", "afile/x.tlog"), "error: afile: exists and is not a directory"),
+        (("recover", "{log}", "--output", "afile/x.mcap"), "output directory afile does not exist or is not"),
+    ],
+)
+def test_log_outputs_under_a_regular_file_are_clear_errors(
+    fly_log: Path, tmp_path: Path, args: tuple[str, ...], text: str
+) -> None:
+    (tmp_path / "afile").write_bytes(b"keep me")
+    proc = _run("log", *(a.format(log=fly_log) for a in args), cwd=tmp_path)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and text in lines[0], proc.stderr
+    assert (tmp_path / "afile").read_bytes() == b"keep me"

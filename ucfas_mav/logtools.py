@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import errno
 import json
 import os
 import struct
@@ -590,6 +591,8 @@ def recover_log(source: str | Path, output: str | Path, *, overwrite: bool = Fal
     records = scan_records(source, scan)
     first = next(records, None)  # LogError for missing/empty/not MCAP happens here
     tmp = output.with_name(output.name + ".partial")
+    if not output.parent.is_dir():
+        raise LogError(f"{output}: the output directory {output.parent} does not exist or is not a directory")
     counts: dict[str, int] = defaultdict(int)
     first_ns = last_ns = 0
     n_meta = n_att = 0
@@ -712,6 +715,15 @@ def _message_columns(name: str) -> list[str]:
     return [*columns, "_sysid", "_compid", "_seq"]
 
 
+def _make_dir(path: Path) -> None:
+    """``mkdir -p``; a non-directory in the way is NotADirectoryError naming it (mkdir says
+    FileExistsError, which reads as if the directory were the problem)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise NotADirectoryError(errno.ENOTDIR, "exists and is not a directory", str(path)) from None
+
+
 def export_csv(log: LogFile, out_dir: str | Path) -> list[Path]:
     """One CSV per decoded message type and direction (``rx_ATTITUDE.csv``: columns
     ``host_time_ns``, then the fields, arrays as ``name.0``, ``name.1``...) and
@@ -721,7 +733,7 @@ def export_csv(log: LogFile, out_dir: str | Path) -> list[Path]:
     Returns the files written, sorted.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _make_dir(out_dir)
     files: dict[str, tuple[Any, csv.writer, list[str]]] = {}
     written: list[Path] = []
     steps: list[dict[str, Any]] = []
@@ -781,7 +793,7 @@ def export_tlog(log: LogFile, output: str | Path, *, direction: Direction | None
     frames.sort(key=lambda fr: fr.host_time_ns)  # stable: equal times keep file order
     pack = struct.Struct(">Q").pack
     output = Path(output)
-    output.parent.mkdir(parents=True, exist_ok=True)
+    _make_dir(output.parent)
     with open(output, "wb") as f:
         for fr in frames:
             f.write(pack(fr.host_time_ns // 1000))
