@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -78,6 +79,19 @@ _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
 
+def _set_fifo_priority(priority: int) -> bool:
+    """The calling thread to SCHED_FIFO ``priority`` (children reset on fork), or back to
+    SCHED_OTHER for 0; True if done, False if the OS refuses (nothing changes then)."""
+    try:
+        if priority > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+    return priority > 0
+
+
 class FlightAbortError(RuntimeError):
     """The flight stopped before the plan's end (message says why); ``exit_code`` for the CLI."""
 
@@ -103,6 +117,10 @@ class BridgeConfig:
         land_wait_s: after Ctrl-C with the bundled vehicle, wait this long for it to land [s].
         plan: flight-plan options.
         settle_s: settling time excluded from the tracking metrics [s].
+        realtime_priority: real time only: SCHED_FIFO priority (1-99) of the loop thread
+            while it flies, so other processes cannot delay an answer by a scheduler slice
+            (default 5: below the bundled vehicle's 10); 0 = normal scheduling. Where the OS
+            refuses (not root, no CAP_SYS_NICE / RLIMIT_RTPRIO) the loop runs normally.
     """
 
     rate_hz: float = 250.0
@@ -116,8 +134,11 @@ class BridgeConfig:
     land_wait_s: float = 30.0
     plan: PlanOptions = field(default_factory=PlanOptions)
     settle_s: float = DEFAULT_SETTLE_S
+    realtime_priority: int = 5
 
     def __post_init__(self) -> None:
+        if not 0 <= self.realtime_priority <= 99:
+            raise ValueError(f"real-time priority must be in [0, 99], got {self.realtime_priority}")
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
             raise ValueError(f"control rate must be in [1, 2000] Hz, got {self.rate_hz}")
 
@@ -634,15 +655,19 @@ class Bridge:
         While it runs, the interpreter's thread switch interval is lowered to 0.1 ms so a
         state arriving while the recorder's writer thread holds the GIL waits at most that
         long (the default 5 ms would show up directly in the loop latency), and the objects
-        made during set-up are frozen out of the garbage collector.
+        made during set-up are frozen out of the garbage collector. In real time the loop
+        thread runs at ``config.realtime_priority`` (SCHED_FIFO) where the OS allows it.
         """
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
         gc.freeze()  # set-up objects out of the collector's way: shorter pauses in the loop
+        fifo = not self.lockstep and _set_fifo_priority(self.config.realtime_priority)
         try:
             return self._run()
         finally:
+            if fifo:
+                _set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
 
