@@ -213,3 +213,13 @@ def test_log_outputs_under_a_regular_file_are_clear_errors(
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and text in lines[0], proc.stderr
     assert (tmp_path / "afile").read_bytes() == b"keep me"
+
+
+def test_replay_to_udpin_is_refused_not_silently_dropped(fly_log: Path, tmp_path: Path) -> None:
+    """pymavlink's udpin sends nothing until a peer writes: a replay there would report every
+    frame sent while none left the host."""
+    url = f"udpin:127.0.0.1:{free_udp_port()}"
+    proc = _run("replay", str(fly_log), "--to", url, "--quiet", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout
+    assert proc.stderr.startswith("error: ") and "use udpout:HOST:PORT" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

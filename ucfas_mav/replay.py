@@ -291,6 +291,14 @@ def resend_log(
     """
     if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
         raise ReplayError(f"--speed must be a positive number, got {speed!r}")
+    if url.strip().lower().startswith("udpin:"):
+        # pymavlink's udpin only answers a peer that wrote first: every frame would be
+        # dropped silently while the replay reported them sent.
+        host_port = url.split(":", 1)[1]
+        raise ReplayError(
+            f"{url!r} listens and cannot send first; to send to a listener (a GCS, a bridge on "
+            f"udpin) use udpout:HOST:PORT (e.g. udpout:{host_port.replace('0.0.0.0', '127.0.0.1')})"
+        )
     if direction is None:
         direction = vehicle_direction(log)
     if connection_factory is None:
