@@ -15,6 +15,7 @@ import json
 import os
 import socket
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -223,3 +224,31 @@ def test_replay_to_udpin_is_refused_not_silently_dropped(fly_log: Path, tmp_path
     assert proc.returncode == 1, proc.stdout
     assert proc.stderr.startswith("error: ") and "use udpout:HOST:PORT" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_log_info_into_a_closed_pipe_is_quiet(
+    fly_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`ucfas-mav log info X | head -1`: the reader leaving is no `error: Broken pipe`."""
+    from ucfas_mav.cli import main
+
+    sink = open(tmp_path / "sink", "wb")  # noqa: SIM115 - the fd the guard redirects
+
+    class ClosedPipe:
+        def write(self, _text: str) -> int:
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self) -> None:
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def fileno(self) -> int:
+            return sink.fileno()
+
+    try:
+        monkeypatch.setattr(sys, "stdout", ClosedPipe())
+        code = main(["log", "info", str(fly_log)])
+    finally:
+        monkeypatch.undo()
+        sink.close()
+    assert code == 1
+    assert capsys.readouterr().err == ""

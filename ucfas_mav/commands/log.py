@@ -17,8 +17,10 @@ and exit 1, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -97,6 +99,10 @@ def _guard(func):  # type: ignore[no-untyped-def]
             return func(args)
         except LogError as exc:
             return _error(str(exc))
+        except BrokenPipeError:  # `ucfas-mav log info X | head`: the reader left, not an error
+            with contextlib.suppress(OSError, ValueError, AttributeError):  # quiet final flush too
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_FAIL
         except OSError as exc:
             return _error(f"{getattr(exc, 'filename', None) or args.log}: {exc.strerror or exc}")
         except Exception as exc:
