@@ -12,6 +12,12 @@ Measures, each by running the real command (vehicle subprocess, UDP, recording o
   (periods without a setpoint on the host clock, whatever the cause) and ``state_gaps``
   (periods missing in the vehicle's own state stream).
 
+The bundled vehicle sends each period's state group in its own datagram at its deadline
+(``sim_vehicle.server``, real time), so ``superseded_states`` there are states the bridge
+read late together with the next one (its own lateness, not the vehicle's batching):
+``unanswered_states`` = missed + superseded is reported beside the floor's ``missed``.
+``loadavg`` is the 1-minute load average before and after each run (the machine is shared).
+
 Prints one JSON object (stdout) and a human line (stderr)::
 
     python benchmarks/bench_bridge.py            # full: 3 x 100 s lockstep, 2 x 60 s real time
@@ -68,10 +74,13 @@ def main() -> int:
         lock = [fly("--duration", str(lock_s), logs=logs, timeout=600) for _ in range(runs)]
         realtime = {}
         for rate in (250, 1000):
+            load0 = os.getloadavg()[0]
             r = fly(
                 "--realtime", "--rate", str(rate), "--duration", str(rt_s), logs=logs, timeout=rt_s * 3 + 120
             )
             realtime[str(rate)] = {
+                "loadavg": [load0, os.getloadavg()[0]],
+                "unanswered_states": r["missed_periods"] + r["superseded_states"],
                 "latency_p50_ms": r["latency_p50_ms"],
                 "latency_p99_ms": r["latency_p99_ms"],
                 "latency_max_ms": r["latency_max_ms"],
@@ -113,7 +122,8 @@ def main() -> int:
     print(json.dumps(result))
     rt = ", ".join(
         f"{k} Hz p50 {v['latency_p50_ms']:.3f} / p99 {v['latency_p99_ms']:.3f} ms, "
-        f"missed {v['missed_periods']}"
+        f"missed {v['missed_periods']} (unanswered {v['unanswered_states']}, "
+        f"state gaps {v['state_gaps']}, load {v['loadavg'][0]:.1f}-{v['loadavg'][1]:.1f})"
         for k, v in realtime.items()
     )
     print(
