@@ -26,12 +26,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from conftest import REPO
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
+from sim_vehicle import server as server_mod
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, UdpTransport
 from sim_vehicle.server import (
     _MAX_CATCHUP_STEPS,
     ServerOptions,
     VehicleServer,
+    set_fifo_priority,
     set_timer_slack_ns,
 )
 from sim_vehicle.services import CommandArgs
@@ -43,13 +45,13 @@ MS = 1_000_000  # [ns]
 class Rig:
     """A real-time VehicleServer on 127.0.0.1 sending to ``self.rx`` (no run loop)."""
 
-    def __init__(self) -> None:
+    def __init__(self, options: ServerOptions | None = None) -> None:
         self.rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.rx.bind(("127.0.0.1", 0))
         self.rx.settimeout(0.2)
         self.tr = UdpTransport("127.0.0.1", 0, "127.0.0.1", self.rx.getsockname()[1])
         self.ep = MavEndpoint(self.tr, LinkCounters())
-        self.srv = VehicleServer(VehicleConfig(), self.ep, ServerOptions())
+        self.srv = VehicleServer(VehicleConfig(), self.ep, options or ServerOptions())
         self.base_ns = 10_000 * MS
         self.srv._anchor_ns = self.base_ns
         self.srv._anchor_us = 0
@@ -246,3 +248,42 @@ def test_subprocess_1khz_one_group_per_datagram_each_answered(tmp_path: Path) ->
     assert skipped <= st["realtime_skipped_groups"] + 250 * st["realtime_stalls"]
     assert st["setpoints_applied"] >= len(rows) - 5
     assert 0.9 < st["sim_time_s"] / st["wall_time_s"] < 1.01
+    assert st["realtime_priority"] == (10 if _fifo_allowed() else 0)
+
+
+def _fifo_allowed() -> bool:
+    ok = set_fifo_priority(1)
+    set_fifo_priority(0)
+    return ok
+
+
+def test_fifo_priority_is_taken_then_dropped_by_the_load_valve(rig: Rig, monkeypatch) -> None:
+    """Real time asks for SCHED_FIFO; a loop busier than the valve's share drops back to normal."""
+    if not _fifo_allowed():
+        pytest.skip("SCHED_FIFO not permitted here")
+    seen: list[int] = []
+
+    def should_stop() -> bool:
+        seen.append(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK)
+        return time.monotonic() > t_stop
+
+    monkeypatch.setattr(server_mod, "RT_PRIORITY_MAX_LOAD_PERMILLE", -1)  # any load trips it
+    t_stop = time.monotonic() + 1.4
+    rig.srv.run(should_stop)
+    assert seen[0] == os.SCHED_FIFO and seen[-1] == os.SCHED_OTHER
+    assert rig.srv.stats.realtime_priority == 0
+    assert any("back to normal scheduling" in e for e in rig.srv.stats.events)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_lockstep_and_priority_zero_never_change_the_scheduling(monkeypatch) -> None:
+    calls: list[int] = []
+    monkeypatch.setattr(server_mod, "set_fifo_priority", lambda p: calls.append(p) or True)
+    for opts in (ServerOptions(lockstep=True), ServerOptions(realtime_priority=0)):
+        r = Rig(opts)
+        try:
+            t_stop = time.monotonic() + 0.2
+            r.srv.run(lambda t=t_stop: time.monotonic() > t)
+        finally:
+            r.close()
+    assert calls == []
