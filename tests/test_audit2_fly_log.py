@@ -252,3 +252,27 @@ def test_log_info_into_a_closed_pipe_is_quiet(
         sink.close()
     assert code == 1
     assert capsys.readouterr().err == ""
+
+
+def test_unsigned_bridge_to_a_signing_vehicle_says_so(tmp_path: Path) -> None:
+    """The vehicle signs and refuses unsigned commands: the bridge must name signing, not
+    mistake the bundled vehicle for a PX4 it cannot identify."""
+    key = tmp_path / "vehicle.key"
+    key.write_text(os.urandom(32).hex())
+    client = free_udp_port()
+    link = ("--bind-host", "127.0.0.1", "--bind-port", "0", "--remote-port", str(client))
+    vehicle = subprocess.Popen(
+        [PYTHON, "-m", "sim_vehicle", *link, "--lockstep", "--quiet", "--signing-key", str(key)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        proc = _run("fly", "--json", "--connect", f"udpin:127.0.0.1:{client}", "--logs", "logs", cwd=tmp_path)
+    finally:
+        vehicle.kill()
+        vehicle.wait(10)
+    assert proc.returncode == 1, proc.stderr
+    res = json.loads(proc.stdout)
+    assert "signs its MAVLink 2 messages" in res["message"] and "--signing-key" in res["message"]
+    assert proc.stderr.strip().splitlines()[-1] == f"error: {res['message']}"

@@ -185,6 +185,12 @@ def float32_param(value: float) -> float:
     return float(np.format_float_positional(f, unique=True, trim="-")) if f != 0 else 0.0
 
 
+def _is_signed_frame(msg: Any) -> bool:
+    """The received message came in a signed MAVLink 2 frame (incompat flag 0x01)."""
+    buf = msg.get_msgbuf()
+    return len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+
+
 class Autopilot:
     """The vehicle side of the link: identity, status, commands, parameters.
 
@@ -344,6 +350,11 @@ class Autopilot:
             self._send_command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), 0)
             self._wait(lambda: self._autopilot_version is not None, timeout_s / 2, None)
         av = self._autopilot_version
+        if av is None and not self.link.signing and _is_signed_frame(heartbeat):
+            raise HandshakeError(
+                "the vehicle signs its MAVLink 2 messages and does not answer unsigned requests: "
+                "pass --signing-key FILE with the vehicle's key"
+            )
         bundled = bool(
             av is not None and av.vendor_id == BUNDLED_VENDOR_ID and av.product_id == BUNDLED_PRODUCT_ID
         )
