@@ -178,9 +178,7 @@ def test_metadata_names_the_bundled_vehicle_profile_and_seed(fly_log: Path) -> N
 
 def test_validate_checks_every_message_index(fly_log: Path, tmp_path: Path) -> None:
     """A MessageIndex that no longer lists its chunk's messages is reported (the data itself
-    still reads: only the index check can see it)."""
-    ok = _run("log", "validate", str(fly_log), cwd=tmp_path)
-    assert ok.returncode == 0, ok.stdout + ok.stderr
+    still reads: only the index check can see it; intact logs pass it: test_logtools_*)."""
     with open(fly_log, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
