@@ -16,7 +16,8 @@ Gain design (bandwidth targets, each loop about 3-4x slower than the one inside 
 * rate loop: bandwidth 20 rad/s roll/pitch, 8 rad/s yaw (P = bandwidth), PI zero at a tenth
   of it (I = P^2 / 10); with a 25 ms motor lag the roll loop has damping 1/(2 sqrt(P tau))
   = 0.71. No D and no feed-forward by default (PX4: MC_*RATE_D small, *_FF = 0).
-* attitude: 5 rad/s roll/pitch (rate / 4), 2.8 rad/s yaw (yaw rate / 3), PX4 yaw weight 0.4.
+* attitude: 5 rad/s roll/pitch (rate / 4), 2.8 rad/s yaw (yaw rate / 3), PX4 yaw weight 0.4;
+  as in PX4 the yaw P is the effective gain (divided by the yaw weight inside).
 * velocity: 1.8 1/s horizontal (attitude / 3), 4 1/s vertical (thrust acts directly);
   integral 0.4 / 2.0 1/s^2, horizontal D 0.2 (PX4 MPC_*_VEL_*_ACC defaults).
 * position: 0.95 1/s horizontal, 1.0 1/s vertical (velocity / 2; PX4 MPC_XY_P, MPC_Z_P).
@@ -324,9 +325,14 @@ class AttitudeGains:
     """Quaternion-error P gains (PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P) and limits.
 
     Attributes:
-        p: rate setpoint per attitude error, FRD [1/s].
+        p: rate setpoint per attitude error, FRD [1/s]. As in PX4, ``p[2]`` is the effective
+            yaw gain: a pure (small) yaw error e gives a yaw-rate setpoint p[2] * e whatever
+            the yaw weight (the controller divides it by the weight, see below).
         yaw_weight: PX4 MC_YAW_WEIGHT in [0, 1]: yaw error is corrected only after the
-            thrust axis (reduced attitude) is aligned, at this fraction.
+            thrust axis (reduced attitude) is aligned, at this fraction; the yaw P gain is
+            divided by it (PX4 ``AttitudeControl::setProportionalGain``: "compensate for the
+            effect of the yaw weight rescaling the output", skipped for a weight <= 1e-4,
+            where yaw is not controlled at all).
         rate_limit_radps: bound on the rate setpoint, FRD [rad/s].
     """
 
@@ -340,9 +346,23 @@ class AttitudeController:
 
     def __init__(self, gains: AttitudeGains | None = None) -> None:
         self.gains = gains if gains is not None else AttitudeGains()
-        if not 0.0 <= self.gains.yaw_weight <= 1.0:
-            raise ValueError(f"yaw_weight must be in [0, 1], got {self.gains.yaw_weight}")
         self.nonfinite_inputs = 0
+
+    @property
+    def gains(self) -> AttitudeGains:
+        """The gains in use (may be replaced; the yaw-weight compensation follows)."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: AttitudeGains) -> None:
+        yw = gains.yaw_weight
+        if not 0.0 <= yw <= 1.0:
+            raise ValueError(f"yaw_weight must be in [0, 1], got {yw}")
+        self._gains = gains
+        # PX4 setProportionalGain: the yaw error is scaled by the weight below, so the yaw P
+        # is divided by it and the small-error yaw response is p[2] (rad/s per rad).
+        px, py, pz = gains.p
+        self._p = (px, py, pz / yw if yw > 1e-4 else pz)
 
     def compute(self, quat_sp_frd_to_ned: Quat, quat_frd_to_ned: Quat,
                 yaw_rate_ff_radps: float = 0.0) -> Vec3:
@@ -369,9 +389,10 @@ class AttitudeController:
         qd = quat_mul(qd_red, (math.cos(yw * math.acos(mw)), 0.0, 0.0, math.sin(yw * math.asin(mz))))
         qe = quat_mul(quat_conj(q), qd)
         sgn = 2.0 if qe[0] >= 0.0 else -2.0
-        rx = sgn * qe[1] * g.p[0]
-        ry = sgn * qe[2] * g.p[1]
-        rz = sgn * qe[3] * g.p[2]
+        px, py, pz = self._p
+        rx = sgn * qe[1] * px
+        ry = sgn * qe[2] * py
+        rz = sgn * qe[3] * pz
         # Yaw-rate feed-forward about the world z axis, expressed in the body frame (R^T e_z).
         zb = quat_dcm_z(quat_conj(q))
         rx += zb[0] * yaw_rate_ff_radps

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import random
+from types import SimpleNamespace
 
 import pytest
 
@@ -148,10 +149,10 @@ def test_attitude_controller_signs_and_yaw_weight() -> None:
     assert r == pytest.approx((5.0 * 0.02, 0.0, 0.0), rel=1e-3, abs=1e-6)
     r = ac.compute(euler_zyx_to_quat(0.0, -0.03, 0.3), q)
     assert r == pytest.approx((0.0, -5.0 * 0.03, 0.0), rel=1e-3, abs=1e-6)
-    # Pure yaw error: yaw only, at the yaw weight (PX4: 2 sin(w a / 2) P).
+    # Pure yaw error: yaw only, at the yaw weight, P divided by it (PX4: 2 sin(w a / 2) P / w).
     r = ac.compute(euler_zyx_to_quat(0.0, 0.0, 0.3 + 0.5), q)
     assert r[0] == pytest.approx(0.0, abs=1e-12) and r[1] == pytest.approx(0.0, abs=1e-12)
-    assert r[2] == pytest.approx(2.0 * math.sin(0.4 * 0.5 / 2) * 2.8, rel=1e-9)
+    assert r[2] == pytest.approx(2.0 * math.sin(0.4 * 0.5 / 2) * 2.8 / 0.4, rel=1e-9)
     # Yaw-rate feed-forward about world z appears in body axes.
     qt = euler_zyx_to_quat(0.3, 0.0, 0.0)
     r = ac.compute(qt, qt, 1.0)
@@ -162,6 +163,58 @@ def test_attitude_controller_signs_and_yaw_weight() -> None:
     # Upside-down setpoint: finite rates.
     r = ac.compute(quat_mul(euler_zyx_to_quat(math.pi, 0.0, 0.0), q), q)
     assert all(math.isfinite(v) for v in r) and max(abs(v) for v in r) > 0.5
+
+
+@pytest.mark.parametrize("yaw_weight", [0.1, 0.4, 1.0])
+def test_attitude_yaw_gain_is_the_configured_gain_px4_semantics(yaw_weight: float) -> None:
+    """PX4 setProportionalGain divides MC_YAW_P by MC_YAW_WEIGHT: d(yaw rate sp)/d(yaw error) = p[2]."""
+    k_yaw = 2.8
+    ac = AttitudeController(AttitudeGains(p=(5.0, 5.0, k_yaw), yaw_weight=yaw_weight))
+    h = 1e-6
+    for roll, pitch, yaw in ((0.0, 0.0, 0.3), (0.0, 0.0, -2.9), (0.2, -0.15, 1.1)):
+        q = euler_zyx_to_quat(roll, pitch, yaw)
+        # Pure yaw error: the setpoint is the attitude turned about its own body z axis (same
+        # thrust axis), by +-h; central difference of the body-rate setpoint.
+        rp = ac.compute(quat_mul(q, (math.cos(h / 2), 0.0, 0.0, math.sin(h / 2))), q)
+        rm = ac.compute(quat_mul(q, (math.cos(h / 2), 0.0, 0.0, -math.sin(h / 2))), q)
+        slope = [(a - b) / (2.0 * h) for a, b in zip(rp, rm)]
+        assert slope == pytest.approx([0.0, 0.0, k_yaw], rel=1e-6, abs=1e-6)
+        # Finite error a: exactly 2 sin(w a / 2) p / w about body z (PX4's update()).
+        a = 0.5
+        r = ac.compute(quat_mul(q, (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))), q)
+        assert r == pytest.approx((0.0, 0.0, 2.0 * math.sin(yaw_weight * a / 2) * k_yaw / yaw_weight),
+                                  rel=1e-9, abs=1e-9)
+    # Replacing the gains re-applies the compensation; weight 0 (PX4: no division) drops yaw.
+    q = euler_zyx_to_quat(0.0, 0.0, 0.3)
+    qd = euler_zyx_to_quat(0.0, 0.0, 0.3 + h)
+    ac.gains = AttitudeGains(p=(5.0, 5.0, 1.5), yaw_weight=0.25)
+    assert ac.compute(qd, q)[2] / h == pytest.approx(1.5, rel=1e-6)
+    ac.gains = AttitudeGains(p=(5.0, 5.0, 1.5), yaw_weight=0.0)
+    assert ac.compute(qd, q) == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)
+    with pytest.raises(ValueError, match="yaw_weight"):
+        ac.gains = AttitudeGains(yaw_weight=1.5)
+
+
+def test_vehicle_yaw_loop_closes_to_the_documented_poles() -> None:
+    """The vehicle's own cascade, linearised yaw at hover: s^2 + 8 s + 22.4 (module docstring).
+
+    Measured on FlightController.attitude_control (yaw torque / Jz per yaw error and per yaw
+    rate, first step with a negligible dt so the rate integrator does not contribute).
+    """
+    h, dt = 1e-6, 1e-9
+    jz = CFG.inertia_kgm2[2]
+
+    def yaw_accel(yaw_err: float, yaw_rate: float) -> float:
+        fc = FlightController(CFG)
+        st = SimpleNamespace(position_ned_m=(0.0, 0.0, -2.0), velocity_ned_mps=(0.0, 0.0, 0.0),
+                             quat_frd_to_ned=(1.0, 0.0, 0.0, 0.0), rates_frd_radps=(0.0, 0.0, yaw_rate))
+        out = fc.attitude_control(dt, st, euler_zyx_to_quat(0.0, 0.0, yaw_err), CFG.weight_n)
+        return out.torque_frd_nm[2] / jz
+
+    k_e = (yaw_accel(h, 0.0) - yaw_accel(-h, 0.0)) / (2 * h)
+    k_w = (yaw_accel(0.0, h) - yaw_accel(0.0, -h)) / (2 * h)
+    # psi'' = k_e psi_err + k_w psi'  with psi_err = psi_sp - psi  ->  s^2 - k_w s + k_e.
+    assert (-k_w, k_e) == pytest.approx((8.0, 22.4), rel=1e-5)
 
 
 @pytest.mark.parametrize("decouple", [True, False])

@@ -24,9 +24,9 @@ and D (PX4 has them for torque offsets and airframe lag) stay 0: the simulated p
 neither and the match is exact without them. The limits stay the vehicle's PX4-like
 defaults (45 deg tilt, 5 m/s and 5 m/s^2 horizontal, 3 / 1.5 m/s up / down).
 
-The attitude controller scales the yaw error by the yaw weight without compensating the
-gain (PX4's ``setProportionalGain`` divides MC_YAW_P by MC_YAW_WEIGHT), so the yaw P
-given to it here is K_a / yaw_weight: the linearised yaw gain is then exactly K_a.
+The attitude controller follows PX4's ``setProportionalGain``: it scales the yaw error by
+the yaw weight and divides MC_YAW_P by it, so the yaw P given to it is the linearised yaw
+gain K_a itself (a yaw weight <= 1e-4 leaves yaw uncontrolled: K_a = 0).
 """
 
 from __future__ import annotations
@@ -134,10 +134,9 @@ def gains_from_poles(
         thrust_min_frac=max(params.thrust_min_n, 0.0) / params.thrust_max_n,
         thrust_max_frac=1.0,
     )
-    yw = base.attitude.yaw_weight
-    if not yw > 0.0:
+    if not base.attitude.yaw_weight > 1e-4:
         raise ValueError("the attitude yaw weight must be > 0 for the yaw loop to be placed")
-    attitude = replace(base.attitude, p=(k_a, k_a, ka_yaw / yw))
+    attitude = replace(base.attitude, p=(k_a, k_a, ka_yaw))
     rate = replace(base.rate, p=(k_r, k_r, kr_yaw), i=_ZERO, d=_ZERO, ff=_ZERO, gyroscopic_compensation=False)
     return CascadeGains(position=position, attitude=attitude, rate=rate)
 
@@ -162,7 +161,7 @@ def characteristic_polynomials(gains: CascadeGains) -> dict[str, np.ndarray]:
         out[axis] = np.trim_zeros(np.array(coeffs), "b")
     kp, kv, ki = pg.pos_p_z, pg.vel_p_z, pg.vel_i_z
     out["down"] = np.trim_zeros(np.array([1.0, kv, kv * kp + ki, ki * kp]), "b")
-    ka_yaw = ag.p[2] * ag.yaw_weight
+    ka_yaw = ag.p[2] if ag.yaw_weight > 1e-4 else 0.0  # the attitude controller compensates the weight
     out["yaw"] = np.array([1.0, rg.p[2], rg.p[2] * ka_yaw])
     return out
 
