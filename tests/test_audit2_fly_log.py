@@ -274,3 +274,13 @@ def test_unsigned_bridge_to_a_signing_vehicle_says_so(tmp_path: Path) -> None:
     res = json.loads(proc.stdout)
     assert "signs its MAVLink 2 messages" in res["message"] and "--signing-key" in res["message"]
     assert proc.stderr.strip().splitlines()[-1] == f"error: {res['message']}"
+    # the refused handshake leaves a log: its frames and the reason
+    from ucfas_mav.logfile import open_log
+
+    with open_log(tmp_path / res["log"]) as log:
+        assert log.finished and log.run is not None
+        assert log.run.extra["handshake_error"] == res["message"]
+        names = {(f.direction.value, f.name) for f in log.iter_frames()}
+        messages = [m.json()["message"] for m in log.iter_messages("/foxglove/log")]
+    assert ("rx", "HEARTBEAT") in names and ("tx", "COMMAND_LONG") in names
+    assert messages[-1] == res["message"]

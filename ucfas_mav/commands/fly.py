@@ -442,14 +442,47 @@ def _run(args: argparse.Namespace) -> int:
         return _run_flight(args, json_out)
 
 
-def _fail(args: argparse.Namespace, code: int, message: str, json_out: Any) -> int:
+def _fail(args: argparse.Namespace, code: int, message: str, json_out: Any, log: Path | None = None) -> int:
     """A failure before the flight: ``error:`` line on stderr; with --json a refused connection or
     handshake (exit 1) is also a JSON object, as a refusal during the flight is (bad arguments,
     exit 2, are not a run: stdout stays empty)."""
     print(f"error: {message}", file=sys.stderr)
+    if log is not None and not args.json:
+        print(f"log: {log}")
     if args.json and code != EXIT_USAGE:
-        print(json.dumps({"ok": False, "exit_code": code, "message": message, "log": None}), file=json_out)
+        log_s = None if log is None else str(log)
+        print(json.dumps({"ok": False, "exit_code": code, "message": message, "log": log_s}), file=json_out)
     return code
+
+
+def _record_refusal(
+    args: argparse.Namespace, tap: _Tap, console: _Console, url: str, ap: Autopilot | None, message: str
+) -> Path | None:
+    """A handshake refused after frames were exchanged: those frames and the reason go to a
+    log too (every run leaves one), with what is known of the vehicle."""
+    if args.no_record or not tap.buffer:
+        return None
+    ident = ap.identity if ap is not None else None
+    name = "unknown" if ident is None else ("sim" if ident.bundled else ident.flavor.value)
+    path = default_log_path(Path(args.logs), name)
+    meta = RunMetadata(
+        vehicle=name,
+        connection=url,
+        autopilot="" if ident is None else ident.name,
+        rate_hz=args.rate,
+        trajectory={"name": args.trajectory},
+        extra={"handshake_error": message},
+    )
+    try:
+        recorder = Recorder(path, meta)
+    except RecorderError:
+        return None
+    tap.attach(recorder)
+    console.attach(recorder)
+    recorder.log("error", message)
+    tap.recorder, tap.enabled, console.recorder = None, False, None
+    recorder.close()
+    return path
 
 
 def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
@@ -473,6 +506,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
     recorder: Recorder | None = None
     result: FlightResult | None = None
     log_path: Path | None = None
+    ap: Autopilot | None = None
+    url = args.connect or ""
     wall0 = time.monotonic()
     try:
         try:
@@ -510,7 +545,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         except UsageError as exc:
             return _fail(args, EXIT_USAGE, str(exc), json_out)
         except (HandshakeError, LinkError) as exc:
-            return _fail(args, EXIT_HANDSHAKE, str(exc), json_out)
+            refused = _record_refusal(args, tap, console, url, ap, str(exc))
+            return _fail(args, EXIT_HANDSHAKE, str(exc), json_out, refused)
         from ucfas_mav.controller import UCFASController
         from ucfas_mav.gains import UCFASGains
 
