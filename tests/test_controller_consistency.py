@@ -27,7 +27,11 @@ GAINS = UCFASGains.from_poles(
 )
 
 
-def _reference_law(ctrl: UCFASController, st: VehicleState, rf: ReferenceSample, xi=(0.0, 0.0, 0.0, 0.0)):
+def _reference_law(
+    ctrl: UCFASController, st: VehicleState, rf: ReferenceSample, xi=(0.0, 0.0, 0.0, 0.0), z_linear=True
+):
+    """The law; with integral action ``xi`` are the (back-calculated) integral states, and
+    ``z_linear=False`` means the z correction was held or clipped (derivatives from the plain row)."""
     conv = ctrl.kinematics
     g = P.gravity_mps2
     # model frame, through ucfas_mav.frames (the hot path inlines the same sign flips)
@@ -60,8 +64,13 @@ def _reference_law(ctrl: UCFASController, st: VehicleState, rf: ReferenceSample,
         b0, b1, b2 = integ.z
         u0 = -(b0 * xi[0] + b1 * ez + b2 * ezd) + g + ra[2]
         ezdd = u0 - g - ra[2]
-        u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) + rj[2]
-        u0dd = -(b0 * ezd + b1 * ezdd + b2 * (u0d - rj[2])) + rs[2]
+        if z_linear:
+            u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) + rj[2]
+            u0dd = -(b0 * ezd + b1 * ezdd + b2 * (u0d - rj[2])) + rs[2]
+        else:  # constant correction: the plain row's derivatives
+            a0, a1 = ctrl.gains.z
+            u0d = -(a0 * ezd + a1 * ezdd) + rj[2]
+            u0dd = -(a0 * ezdd + a1 * (u0d - rj[2])) + rs[2]
     epsi = math.remainder(psi - ryaw, 2 * math.pi)
     epsid = dphi[2] - ryawd
     if integ is None:
@@ -146,15 +155,19 @@ def test_hot_path_equals_the_law_from_the_closed_forms(conv: str) -> None:
     assert checked > 100
 
 
-def test_hot_path_with_integral_action() -> None:
-    ctrl = UCFASController(
-        P,
-        GAINS,
-        integral=IntegralAction(z_limit_mps2=1e3, yaw_limit_radps2=1e3, xy_limit_mps2=1e3),
-        attitude_limit_rad=1.3,
-    )
+_BIG = {"z_limit_mps2": 1e3, "yaw_limit_radps2": 1e3, "xy_limit_mps2": 1e3}
+_WIDE = {"engage_position_m": 1e3, "engage_yaw_rad": 4.0}
+
+
+@pytest.mark.parametrize(
+    "limits", [{**_BIG, **_WIDE}, _WIDE, {}], ids=["linear", "clipped", "default-band"]
+)
+def test_hot_path_with_integral_action(limits: dict) -> None:
+    """Engaged, clipped (back-calculated) and held (outside the band) corrections all equal the law."""
+    ia = IntegralAction(**limits)
+    ctrl = UCFASController(P, GAINS, integral=ia, attitude_limit_rad=1.3)
     rng = random.Random(78)
-    checked = 0
+    checked = engaged = linear = 0
     for k in range(200):
         st, ref = _random(rng, 0.01 * k)
         out = ctrl.compute(st, ref)
@@ -162,7 +175,20 @@ def test_hot_path_with_integral_action() -> None:
         if out.limits & Limit.GUARD_U0:
             continue
         xi = (d.integral_z_m_s, d.integral_yaw_rad_s, *d.integral_xy_m_s)
-        assert any(v != 0.0 for v in xi) or k == 0
-        _check(d, _reference_law(ctrl, st, ref, xi), out)
+        ez = -(st.position_ned_m[2] - ref.position_ned_m[2])
+        ezd = -(st.velocity_ned_mps[2] - ref.velocity_ned_mps[2])
+        (a0, a1), (b0, b1, b2) = GAINS.z, ia.z
+        corr_z = b0 * xi[0] + (b1 - a0) * ez + (b2 - a1) * ezd
+        z_linear = bool(d.integral_engaged) and abs(corr_z) < ia.z_limit_mps2 * (1 - 1e-9)
+        engaged += d.integral_engaged
+        linear += z_linear
+        assert abs(corr_z) <= ia.z_limit_mps2 * (1 + 1e-9)  # the correction never leaves the band
+        _check(d, _reference_law(ctrl, st, ref, xi, z_linear), out)
         checked += 1
     assert checked > 100
+    if limits == {**_BIG, **_WIDE}:
+        assert engaged == linear > 100
+    elif limits == _WIDE:
+        assert engaged > 50 and 0 < linear < engaged
+    else:
+        assert engaged == linear == 0  # random states are far outside the 0.5 m band

@@ -163,35 +163,57 @@ def test_time_handling_first_call_backwards_and_gaps() -> None:
     assert d.dt_s == 0.0 and d.integral_z_m_s == 0.0
 
 
-def test_anti_windup_clamp_and_freeze_on_saturation() -> None:
+def test_anti_windup_band_clip_and_hold_outside_the_band() -> None:
+    """The correction to the plain law stays in its band (xi back-calculated); outside the error
+    band, or after a saturated/guarded command, it is held and nothing integrates."""
+    g = P.gravity_mps2
+    a0, (b0, b1, _) = UCFASGains.paper().z[0], IntegralAction().z
     ia = IntegralAction(z_limit_mps2=1.0)
     c = UCFASController(P, integral=ia)
-    low = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, -1.0))  # 1 m low, unsaturated
+    low = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, -1.9))  # 0.1 m low: inside the 0.5 m band
     ref = ReferenceSample(0.0, (0.0, 0.0, -2.0))
     for k in range(2000):
         d = c.compute(dataclasses.replace(low, time_s=k * 0.01), ref).diagnostics
-    assert abs(ia.z[0] * d.integral_z_m_s) == pytest.approx(1.0)
-    # saturated steps freeze the integral: unsaturated first, then 22 m low (thrust saturates)
+    assert d.integral_engaged == 1
+    # correction clipped at +1 m/s^2 (model z up: pushes up), xi back-calculated to match it
+    assert d.u0 == pytest.approx(a0 * 0.1 + g + 1.0, rel=1e-12)
+    assert b0 * d.integral_z_m_s + (b1 - a0) * -0.1 == pytest.approx(-1.0, rel=1e-12)
+    # inside the band, unsaturated: integrates; 22 m low (outside, thrust saturates): held
     c2 = UCFASController(P, integral=IntegralAction())
     far = dataclasses.replace(HOVER, position_ned_m=(0.0, 0.0, 20.0))
     o0 = c2.compute(dataclasses.replace(low, time_s=0.0), ref)
     o1 = c2.compute(dataclasses.replace(low, time_s=0.01), ref)
     assert o0.limits == o1.limits == Limit.NONE and o1.diagnostics.integral_z_m_s < 0.0
+    assert o1.diagnostics.integral_engaged == 1 and o1.diagnostics.dt_s == pytest.approx(0.01)
+    held = b0 * o1.diagnostics.integral_z_m_s + (b1 - a0) * -0.1  # the correction at o1
     outs = [c2.compute(dataclasses.replace(far, time_s=0.02 + k * 0.01), ref) for k in range(4)]
-    assert all(o.limits & Limit.THRUST_HIGH for o in outs)
-    # the step that saturates still integrates (the step before was fine); then it is frozen
-    assert outs[0].diagnostics.integral_z_m_s < o1.diagnostics.integral_z_m_s
-    assert outs[3].diagnostics.integral_z_m_s == outs[0].diagnostics.integral_z_m_s
-    # a guard freezes it too, and the time base keeps going
+    for o in outs:
+        d = o.diagnostics
+        assert o.limits & Limit.THRUST_HIGH and d.integral_engaged == 0 and d.dt_s == 0.0
+        assert d.u0 == pytest.approx(a0 * 22.0 + g - held, rel=1e-12)  # the plain law + the held correction
+        assert b0 * d.integral_z_m_s + (b1 - a0) * -22.0 == pytest.approx(held, rel=1e-9)
+    # back inside the band: the first step after a saturated command is still held
+    back = c2.compute(dataclasses.replace(low, time_s=0.1), ref).diagnostics
+    assert back.integral_engaged == 0 and back.integral_z_m_s == pytest.approx(o1.diagnostics.integral_z_m_s)
+    back = c2.compute(dataclasses.replace(low, time_s=0.11), ref).diagnostics
+    assert back.integral_engaged == 1 and back.integral_z_m_s < o1.diagnostics.integral_z_m_s
+    # a guard holds it too, and the time base keeps going
     c3 = UCFASController(P, integral=IntegralAction())
     c3.compute(dataclasses.replace(low, time_s=0.0), ref)
     xi1 = c3.compute(dataclasses.replace(low, time_s=0.01), ref).diagnostics.integral_z_m_s
-    g = c3.compute(dataclasses.replace(low, time_s=0.02, euler_rad=(1.55, 0.0, 0.0)), ref)
-    assert g.limits & Limit.GUARD_ATTITUDE and g.diagnostics.integral_z_m_s == xi1
+    gd = c3.compute(dataclasses.replace(low, time_s=0.02, euler_rad=(1.55, 0.0, 0.0)), ref)
+    assert gd.limits & Limit.GUARD_ATTITUDE and gd.diagnostics.integral_z_m_s == xi1
     after = c3.compute(dataclasses.replace(low, time_s=0.03), ref).diagnostics
-    assert after.integral_z_m_s == xi1  # first step after a guard does not integrate
+    assert after.integral_z_m_s == pytest.approx(xi1, rel=1e-12)  # first step after a guard: held
     after = c3.compute(dataclasses.replace(low, time_s=0.04), ref).diagnostics
     assert after.dt_s == pytest.approx(0.01) and after.integral_z_m_s < xi1
+    # yaw outside its band (1 rad) holds everything although the position is inside
+    c4 = UCFASController(P, integral=IntegralAction())
+    yawed = dataclasses.replace(low, euler_rad=(0.0, 0.0, 1.0))
+    d4 = [c4.compute(dataclasses.replace(yawed, time_s=k * 0.01), ref).diagnostics for k in range(3)]
+    plain = UCFASController(P).compute(dataclasses.replace(yawed, time_s=0.02), ref)
+    assert all(d.integral_engaged == 0 and d.dt_s == 0.0 for d in d4)
+    assert d4[-1].u0 == plain.diagnostics.u0 and d4[-1].u1 == plain.diagnostics.u1  # held at 0: the plain law
 
 
 def test_integral_action_design_and_validation() -> None:

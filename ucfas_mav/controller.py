@@ -24,7 +24,8 @@ Tracking law (paper eq. "tracking controller"), errors ``e = state - reference``
 
 With the exact model and full state the errors obey the designed linear ODEs
 (``UCFASGains``). With :class:`IntegralAction` the three loops gain an integral state
-each (z and yaw 3rd order, x and y 5th order), still linear with assignable poles.
+each (z and yaw 3rd order, x and y 5th order), still linear with assignable poles while
+engaged and inside its correction bands (anti-windup: see :class:`IntegralAction`).
 
 Domain guard (``compute`` never raises and never returns a non-finite command):
 
@@ -124,16 +125,33 @@ class IntegralAction:
     Integration: once per ``compute`` call, trapezoidal, over ``dt = state.time_s -
     previous time_s``. First call: dt = 0. Time going backwards: dt = 0 and the time
     base restarts. Gaps longer than ``max_dt_s`` are clamped to ``max_dt_s``.
-    Anti-windup: no integration on a step after one whose command was saturated or
-    guarded, and each integral is clamped so its steady contribution stays within a
-    limit (z: ``|b0 xi| <= z_limit_mps2``; yaw: ``|b0 xi| <= yaw_limit_radps2``;
-    x, y: ``|c0 xi / c3| <= xy_limit_mps2``, the acceleration offset it stands for).
+
+    Anti-windup (the law is written as the plain UC-FAS law of ``gains`` plus a
+    correction ``c = row . [xi, e, e', ...] - plain_row . [e, e', ...]`` per loop):
+
+    * Engaged (every position error ``|e| <= engage_position_m``, ``|yaw error| <=
+      engage_yaw_rad``, and the previous command neither saturated nor guarded): xi
+      integrates and ``c`` follows the augmented design; if ``|c|`` would leave its band
+      it is clipped to the band and xi is back-calculated so that ``c`` is exactly the
+      bound (no wind-up). Bands: z ``z_limit_mps2``, yaw ``yaw_limit_radps2``, x and y
+      ``xy_limit_mps2 * gains.x[2]`` (resp. ``y[2]``): the acceleration offset it stands
+      for. Inside the bands the closed loop is the designed linear one.
+    * Otherwise (large transient, saturation, guard): nothing integrates, ``c`` is held at
+      its last value (0 at the start) and xi is back-calculated to match it, so the
+      command is the plain law plus a constant bounded offset, and re-engaging is bumpless.
+
+    Why: the augmented rows carry larger proportional and derivative gains than the plain
+    rows (with the default integral pole -2 1/s about twice the x gains); applied to a
+    large initial error under motor lag that extra gain tumbled the vehicle although plain
+    UC-FAS recovers (issue 6 benchmark, ``large-error`` with 30 ms lag).
 
     Attributes:
         z, yaw: 3-entry rows [1/s^3, 1/s^2, 1/s].
         x, y: 5-entry rows.
         max_dt_s: longest integration step [s].
-        z_limit_mps2, yaw_limit_radps2, xy_limit_mps2: anti-windup limits (see above).
+        z_limit_mps2, yaw_limit_radps2, xy_limit_mps2: correction bands [m/s^2, rad/s^2,
+            m/s^2] (see above; default 3 each: up to 30 % weight mismatch).
+        engage_position_m, engage_yaw_rad: error band of engagement [m, rad] (default 0.5, 0.5).
     """
 
     z: tuple[float, float, float] = (40.0, 38.0, 11.0)
@@ -144,13 +162,16 @@ class IntegralAction:
     z_limit_mps2: float = 3.0
     yaw_limit_radps2: float = 3.0
     xy_limit_mps2: float = 3.0
+    engage_position_m: float = 0.5
+    engage_yaw_rad: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "z", _row("integral z", self.z, 3))
         object.__setattr__(self, "yaw", _row("integral yaw", self.yaw, 3))
         object.__setattr__(self, "x", _row("integral x", self.x, 5))
         object.__setattr__(self, "y", _row("integral y", self.y, 5))
-        for name in ("max_dt_s", "z_limit_mps2", "yaw_limit_radps2", "xy_limit_mps2"):
+        for name in ("max_dt_s", "z_limit_mps2", "yaw_limit_radps2", "xy_limit_mps2", "engage_position_m",
+                     "engage_yaw_rad"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
                 raise GainDesignError(f"IntegralAction.{name} must be a positive finite number, got {v!r}")
@@ -193,6 +214,7 @@ class IntegralAction:
             "z": list(self.z), "yaw": list(self.yaw), "x": list(self.x), "y": list(self.y),
             "max_dt_s": self.max_dt_s, "z_limit_mps2": self.z_limit_mps2,
             "yaw_limit_radps2": self.yaw_limit_radps2, "xy_limit_mps2": self.xy_limit_mps2,
+            "engage_position_m": self.engage_position_m, "engage_yaw_rad": self.engage_yaw_rad,
         }
 
     @classmethod
@@ -224,6 +246,8 @@ class UCFASDiagnostics:
         integral_z_m_s, integral_yaw_rad_s: integral states (0 without integral action).
         integral_xy_m_s: x, y integral states, model frame [m s].
         dt_s: integration step used this call [s] (0 without integral action).
+        integral_engaged: 1 when the integral action was engaged this call (inside the
+            error band, previous command neither saturated nor guarded), else 0.
 
     In a fallback (guard flag set) the UC-FAS terms are 0 and the ``*_unsat`` fields hold
     the fallback command before clipping; every field is always finite.
@@ -243,6 +267,7 @@ class UCFASDiagnostics:
     integral_yaw_rad_s: float = 0.0
     integral_xy_m_s: Vec2 = (0.0, 0.0)
     dt_s: float = 0.0
+    integral_engaged: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe plain form (lists for vectors)."""
@@ -253,6 +278,7 @@ class UCFASDiagnostics:
             "accel_model_mps2": list(self.accel_model_mps2), "jerk_model_mps3": list(self.jerk_model_mps3),
             "integral_z_m_s": self.integral_z_m_s, "integral_yaw_rad_s": self.integral_yaw_rad_s,
             "integral_xy_m_s": list(self.integral_xy_m_s), "dt_s": self.dt_s,
+            "integral_engaged": self.integral_engaged,
         }
 
 
@@ -267,6 +293,8 @@ def _positive(name: str, value: object) -> float:
 class _IntegralState:
     t_prev: float | None = None
     freeze: bool = False
+    engaged: bool = False
+    c_held: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])  # z, yaw, x, y corrections
     e_prev: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])  # z, yaw, x, y
     xi: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
 
@@ -340,11 +368,12 @@ class UCFASController:
         self._kx = gains.x
         self._ky = gains.y
         if integral is not None:
-            self._xi_max = (
-                integral.z_limit_mps2 / integral.z[0],
-                integral.yaw_limit_radps2 / integral.yaw[0],
-                integral.xy_limit_mps2 * integral.x[3] / integral.x[0],
-                integral.xy_limit_mps2 * integral.y[3] / integral.y[0],
+            # band of the integral correction to the plain law, in each loop's output unit
+            self._c_max = (
+                integral.z_limit_mps2,
+                integral.yaw_limit_radps2,
+                integral.xy_limit_mps2 * gains.x[2],
+                integral.xy_limit_mps2 * gains.y[2],
             )
         self._ist = _IntegralState()
         self._k = (
@@ -486,6 +515,7 @@ class UCFASController:
         # ---- integral action: update the integral states
         integ = self.integral
         if integ is not None:
+            # Nothing persistent changes before the command is known to be finite (commit below).
             ist = self._ist
             tp_ = ist.t_prev
             if tp_ is None:
@@ -496,36 +526,62 @@ class UCFASController:
                     dt = 0.0
                 elif dt > integ.max_dt_s:
                     dt = integ.max_dt_s
-            ist.t_prev = t
-            xi = ist.xi
-            ep = ist.e_prev
-            if dt > 0.0 and not ist.freeze:
-                xm = self._xi_max
+            bp = integ.engage_position_m
+            by = integ.engage_yaw_rad
+            engaged = (
+                not ist.freeze and -bp <= ex <= bp and -bp <= ey <= bp and -bp <= ez <= bp
+                and -by <= epsi <= by
+            )
+            xiz, xipsi, xix, xiy = ist.xi
+            if dt > 0.0 and engaged:
+                ep = ist.e_prev
                 h = 0.5 * dt
-                v = xi[0] + h * (ep[0] + ez)
-                xi[0] = xm[0] if v > xm[0] else (-xm[0] if v < -xm[0] else v)
-                v = xi[1] + h * (ep[1] + epsi)
-                xi[1] = xm[1] if v > xm[1] else (-xm[1] if v < -xm[1] else v)
-                v = xi[2] + h * (ep[2] + ex)
-                xi[2] = xm[2] if v > xm[2] else (-xm[2] if v < -xm[2] else v)
-                v = xi[3] + h * (ep[3] + ey)
-                xi[3] = xm[3] if v > xm[3] else (-xm[3] if v < -xm[3] else v)
+                xiz += h * (ep[0] + ez)
+                xipsi += h * (ep[1] + epsi)
+                xix += h * (ep[2] + ex)
+                xiy += h * (ep[3] + ey)
             else:
                 dt = 0.0
-            ep[0] = ez
-            ep[1] = epsi
-            ep[2] = ex
-            ep[3] = ey
+            cm = self._c_max
+            ch = ist.c_held
             b0, b1, b2 = integ.z
+            a0, a1 = self._kz
+            # z loop: correction corr_z to the plain law (see IntegralAction: band, hold, back-calculation)
+            dz = (b1 - a0) * ez + (b2 - a1) * ezd
+            linear = engaged
+            if engaged:
+                corr_z = b0 * xiz + dz
+                if corr_z > cm[0] or corr_z < -cm[0]:
+                    corr_z = cm[0] if corr_z > 0.0 else -cm[0]
+                    xiz = (corr_z - dz) / b0
+                    linear = False
+            else:
+                corr_z = ch[0]
+                xiz = (corr_z - dz) / b0
+            if linear:  # 3rd order in xi_z
+                u0 = -(b0 * xiz + b1 * ez + b2 * ezd) + g - raz
+                ezdd = u0 - g + raz
+                u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) - rjz
+                ezddd = u0d + rjz
+                u0dd = -(b0 * ezd + b1 * ezdd + b2 * ezddd) - rsz
+            else:  # the plain law plus the constant correction
+                u0 = -(a0 * ez + a1 * ezd + corr_z) + g - raz
+                ezdd = u0 - g + raz
+                u0d = -(a0 * ezd + a1 * ezdd) - rjz
+                ezddd = u0d + rjz
+                u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
             c0, c1, c2 = integ.yaw
-            xiz, xipsi, xix, xiy = xi
-            # z loop, 3rd order in xi_z
-            u0 = -(b0 * xiz + b1 * ez + b2 * ezd) + g - raz
-            ezdd = u0 - g + raz
-            u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) - rjz
-            ezddd = u0d + rjz
-            u0dd = -(b0 * ezd + b1 * ezdd + b2 * ezddd) - rsz
-            u1 = -(c0 * xipsi + c1 * epsi + c2 * epsid) - ryawdd
+            k0, k1 = self._kpsi
+            dpsi = (c1 - k0) * epsi + (c2 - k1) * epsid
+            if engaged:
+                corr_psi = c0 * xipsi + dpsi
+                if corr_psi > cm[1] or corr_psi < -cm[1]:
+                    corr_psi = cm[1] if corr_psi > 0.0 else -cm[1]
+                    xipsi = (corr_psi - dpsi) / c0
+            else:
+                corr_psi = ch[1]
+                xipsi = (corr_psi - dpsi) / c0
+            u1 = -(k0 * epsi + k1 * epsid + corr_psi) - ryawdd
         else:
             dt = 0.0
             xiz = xipsi = xix = xiy = 0.0
@@ -566,16 +622,37 @@ class UCFASController:
         eydd = ydd + ray
         exddd = xddd - rjx
         eyddd = yddd + rjy
-        if integ is not None:
-            d0, d1, d2, d3, d4 = integ.x
-            e0, e1, e2, e3, e4 = integ.y
-            wx = -(d0 * xix + d1 * ex + d2 * exd + d3 * exdd + d4 * exddd) + rsx
-            wy = -(e0 * xiy + e1 * ey + e2 * eyd + e3 * eydd + e4 * eyddd) - rsy
-        else:
-            d0, d1, d2, d3 = self._kx
-            e0, e1, e2, e3 = self._ky
-            wx = -(d0 * ex + d1 * exd + d2 * exdd + d3 * exddd) + rsx
-            wy = -(e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd) - rsy
+        d0, d1, d2, d3 = self._kx
+        e0, e1, e2, e3 = self._ky
+        fx = d0 * ex + d1 * exd + d2 * exdd + d3 * exddd
+        fy = e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd
+        if integ is not None:  # corrections to the plain law, clipped to the band (back-calculated xi)
+            f0, f1, f2, f3, f4 = integ.x
+            dx = (f1 - d0) * ex + (f2 - d1) * exd + (f3 - d2) * exdd + (f4 - d3) * exddd
+            m = cm[2]
+            if engaged:
+                corr_x = f0 * xix + dx
+                if corr_x > m or corr_x < -m:
+                    corr_x = m if corr_x > 0.0 else -m
+                    xix = (corr_x - dx) / f0
+            else:
+                corr_x = ch[2]
+                xix = (corr_x - dx) / f0
+            f0, f1, f2, f3, f4 = integ.y
+            dy = (f1 - e0) * ey + (f2 - e1) * eyd + (f3 - e2) * eydd + (f4 - e3) * eyddd
+            m = cm[3]
+            if engaged:
+                corr_y = f0 * xiy + dy
+                if corr_y > m or corr_y < -m:
+                    corr_y = m if corr_y > 0.0 else -m
+                    xiy = (corr_y - dy) / f0
+            else:
+                corr_y = ch[3]
+                xiy = (corr_y - dy) / f0
+            fx += corr_x
+            fy += corr_y
+        wx = rsx - fx
+        wy = -rsy - fy
         # ---- u2 = G_X^-1 (w - g_X), solved in the heading frame
         w_u = wx * cs + wy * ss - d_u
         w_w = wx * ss - wy * cs - d_w
@@ -603,7 +680,10 @@ class UCFASController:
         tfy = -tau_y
         tfz = -tau_z
         det_gx = u0 * u0 * det_gam
-        if not _isfinite(thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd):
+        if not _isfinite(
+            thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd
+            + xiz + xipsi + xix + xiy
+        ):
             return self._fallback(state, Limit.GUARD_NONFINITE)
         limits = 0
         tc = thrust
@@ -635,11 +715,30 @@ class UCFASController:
         elif cz < -qm:
             cz = -qm
             limits |= _Q_Z
-        if integ is not None:
-            self._ist.freeze = limits != 0
+        if integ is not None:  # commit the integral state
+            ist.t_prev = t
+            ist.freeze = limits != 0
+            ist.engaged = engaged
+            ep = ist.e_prev
+            ep[0] = ez
+            ep[1] = epsi
+            ep[2] = ex
+            ep[3] = ey
+            xi = ist.xi
+            xi[0] = xiz
+            xi[1] = xipsi
+            xi[2] = xix
+            xi[3] = xiy
+            ch[0] = corr_z
+            ch[1] = corr_psi
+            ch[2] = corr_x
+            ch[3] = corr_y
+            engaged_i = 1 if engaged else 0
+        else:
+            engaged_i = 0
         diag = UCFASDiagnostics(
             u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
-            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt,
+            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i,
         )
         return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
 
