@@ -76,3 +76,36 @@ def test_integral_still_removes_a_mass_mismatch_after_the_transient() -> None:
     assert not plain.divergence and not integ.divergence
     assert _error_m(plain)[-250:].min() == pytest.approx(0.1 * P.gravity_mps2 / 20.0, rel=0.05)
     assert _error_m(integ)[-250:].max() < 1e-3
+
+
+def _x_loop_growth_rate(row: tuple[float, ...], lag_s: float) -> float:
+    """Largest real part [1/s] of the x-loop roots with a first-order torque lag near hover:
+    s^n (lag s + 1) + row(s) = 0 (snap lags the commanded one; paper-order row)."""
+    n = len(row)
+    poly = np.zeros(n + 2)
+    poly[0], poly[1] = lag_s, 1.0
+    for k, a in enumerate(row):
+        poly[n + 1 - k] += a
+    return float(np.roots(poly).real.max())
+
+
+def test_spiral_with_100_ms_lag_is_a_linear_stability_limit_not_wind_up() -> None:
+    """G's second case (spiral, --motor-lag 0.1) diverges for plain UC-FAS too (at 25 s of 30):
+    the linearized x loop is unstable with 100 ms of torque lag for both rows, faster for the
+    augmented one; anti-windup cannot fix that (the integral stays ~1e-6 m s until it is gone).
+    At 30 and 50 ms both are stable."""
+    plain_row = UCFASController(P).gains.x
+    aug_row = IntegralAction().x
+    for lag in (0.03, 0.05):
+        assert _x_loop_growth_rate(plain_row, lag) < -1.0 and _x_loop_growth_rate(aug_row, lag) < -1.0
+    plain, aug = _x_loop_growth_rate(plain_row, 0.1), _x_loop_growth_rate(aug_row, 0.1)
+    assert 0.0 < plain < aug
+    # the simulated spiral: growth from the start, integral tiny while it grows
+    trajectory, _ = make_reference("spiral", 10.0)
+    r = simulate(
+        make_controller("ucfas-integral", P), trajectory, P, duration_s=10.0,
+        scenario=Scenario(motor_time_constant_s=0.1),
+    )
+    err = _error_m(r)
+    assert err[-250:].max() > 10 * err[250:500].max() > 0.0  # growing
+    assert np.abs(r.diagnostics["integral_xy_m_s"]).max() < 1e-3
