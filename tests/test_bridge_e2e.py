@@ -276,6 +276,14 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
     assert "re-engaging OFFBOARD" in err
     assert res["fallback_steps"] > 0 and "hold-level fallback" in err and "vehicle state back" in err
     assert res["position_rms_m"] < 1e-2
+    # The rejoining transitions are logged as their own phase, so the log's analysis counts
+    # the same tracking samples, and gives the same error, as the bridge itself.
+    from ucfas_mav.analysis import analyze
+
+    logged = analyze(tmp_path / res["log"], settle_s=10.0).to_dict()
+    assert "recover" in {p["phase"] for p in logged["phases"]}, logged["phases"]
+    assert logged["track_samples"] == res["track_samples"]
+    assert logged["position_rms_m"] == pytest.approx(res["position_rms_m"], rel=1e-9)
 
 
 @pytest.mark.slow

@@ -231,7 +231,7 @@ class PhaseSegment:
     """A run of consecutive control steps in one flight-plan phase.
 
     Attributes:
-        phase: FlightPhase value ("preflight", "takeoff", "track", "hold", "land", "fallback").
+        phase: FlightPhase value ("preflight", "takeoff", "track", "recover", "hold", "land", "fallback").
         first_step, last_step: step numbers (inclusive).
         steps: number of steps.
         start_time_s, end_time_s: vehicle time of the first and last step [s].

@@ -433,6 +433,7 @@ class Bridge:
         if ov is not None:
             if tau < ov[1]:
                 ref = retimed(ov[2].sample(tau - ov[0]), t_vehicle_s)
+                phase = FlightPhase.RECOVER
             else:
                 self._override = None
         if tau >= self.plan.duration_s:
@@ -482,7 +483,7 @@ class Bridge:
             self._flight_steps += 1
             self._latency.append((sent_ns - rx_ns) * 1e-9)
             self._compute.append(t1 - t0)
-            if phase is FlightPhase.TRACK and self._override is None:
+            if phase is FlightPhase.TRACK:
                 self._track.add(state, ref, out)
             if self._progress is not None and self._last_send_mono >= self._next_progress:
                 self._next_progress = self._last_send_mono + 0.25

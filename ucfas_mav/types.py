@@ -170,6 +170,7 @@ class FlightPhase(enum.Enum):
     PREFLIGHT = "preflight"  # streaming before OFFBOARD/arming, on the ground
     TAKEOFF = "takeoff"  # climbing to the reference's start
     TRACK = "track"  # flying the reference
+    RECOVER = "recover"  # rejoining the plan after stale state or a failsafe (not tracking)
     HOLD = "hold"  # holding the reference's end point
     LAND = "land"  # descending to the ground
     FALLBACK = "fallback"  # stale state or guard: hold-level setpoints
