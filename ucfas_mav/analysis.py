@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ucfas_mav.logfile import LogError
+from ucfas_mav.mavmodes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.types import FlightPhase, Limit
 
@@ -85,66 +86,6 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 #: MAV_TYPEs that are not vehicles (GCS, onboard controller, gimbal, ADS-B, camera...).
 _NON_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42})
 
-#: PX4 ``custom_mode`` main modes (``(custom_mode >> 16) & 0xFF``), px4_custom_mode.h.
-PX4_MAIN_MODES: dict[int, str] = {
-    1: "MANUAL",
-    2: "ALTCTL",
-    3: "POSCTL",
-    4: "AUTO",
-    5: "ACRO",
-    6: "OFFBOARD",
-    7: "STABILIZED",
-    8: "RATTITUDE",
-    9: "SIMPLE",
-    10: "TERMINATION",
-}
-#: PX4 AUTO sub modes (``(custom_mode >> 24) & 0xFF``).
-PX4_AUTO_SUB_MODES: dict[int, str] = {
-    1: "READY",
-    2: "TAKEOFF",
-    3: "LOITER",
-    4: "MISSION",
-    5: "RTL",
-    6: "LAND",
-    7: "RTGS",  # deprecated (removed 2020)
-    8: "FOLLOW_TARGET",
-    9: "PRECLAND",
-    10: "VTOL_TAKEOFF",
-}
-#: PX4 POSCTL sub modes.
-PX4_POSCTL_SUB_MODES: dict[int, str] = {1: "ORBIT", 2: "SLOW"}
-#: ArduCopter flight modes (custom_mode numbers, ArduCopter/mode.h; legacy numbers as pymavlink).
-ARDUCOPTER_MODES: dict[int, str] = {
-    0: "STABILIZE",
-    1: "ACRO",
-    2: "ALT_HOLD",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    7: "CIRCLE",
-    8: "POSITION",  # legacy
-    9: "LAND",
-    10: "OF_LOITER",  # legacy
-    11: "DRIFT",
-    13: "SPORT",
-    14: "FLIP",
-    15: "AUTOTUNE",
-    16: "POSHOLD",
-    17: "BRAKE",
-    18: "THROW",
-    19: "AVOID_ADSB",
-    20: "GUIDED_NOGPS",
-    21: "SMART_RTL",
-    22: "FLOWHOLD",
-    23: "FOLLOW",
-    24: "ZIGZAG",
-    25: "SYSTEMID",
-    26: "AUTOROTATE",
-    27: "AUTO_RTL",
-    28: "TURTLE",
-    29: "RATE_ACRO",
-}
 
 
 def decode_mode(autopilot: int, base_mode: int, custom_mode: int) -> str:

@@ -32,45 +32,14 @@ from typing import Any
 import numpy as np
 
 from ucfas_mav.link import MavLink, mavlink
+from ucfas_mav.mavmodes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
 
 BUNDLED_VENDOR_ID = 0x5543
 BUNDLED_PRODUCT_ID = 0x4653
 
-PX4_MAIN_MODE_NAMES = {
-    1: "MANUAL",
-    2: "ALTCTL",
-    3: "POSCTL",
-    4: "AUTO",
-    5: "ACRO",
-    6: "OFFBOARD",
-    7: "STABILIZED",
-    8: "RATTITUDE",
-}
-PX4_AUTO_SUB_NAMES = {
-    1: "READY",
-    2: "TAKEOFF",
-    3: "LOITER",
-    4: "MISSION",
-    5: "RTL",
-    6: "LAND",
-    8: "FOLLOW_TARGET",
-    9: "PRECLAND",
-}
 PX4_OFFBOARD_MAIN = 6
 ARDUPILOT_GUIDED = 4
 ARDUPILOT_GUIDED_NOGPS = 20
-ARDUPILOT_MODE_NAMES = {
-    0: "STABILIZE",
-    2: "ALT_HOLD",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    9: "LAND",
-    16: "POSHOLD",
-    17: "BRAKE",
-    20: "GUIDED_NOGPS",
-}
 #: PARAM_ID of ArduPilot's guided-mode options; bit 3: SET_ATTITUDE_TARGET thrust is thrust.
 GUID_OPTIONS_THRUST_BIT = 1 << 3
 _RESULT_NAMES = {
@@ -167,9 +136,9 @@ def px4_mode_name(custom_mode: int) -> str:
     """PX4 custom_mode (main << 16 | sub << 24) to e.g. ``OFFBOARD`` or ``AUTO.LOITER``."""
     main = (custom_mode >> 16) & 0xFF
     sub = (custom_mode >> 24) & 0xFF
-    name = PX4_MAIN_MODE_NAMES.get(main, f"MODE{main}")
+    name = PX4_MAIN_MODES.get(main, f"MODE{main}")
     if main == 4:
-        name += "." + PX4_AUTO_SUB_NAMES.get(sub, str(sub))
+        name += "." + PX4_AUTO_SUB_MODES.get(sub, str(sub))
     return name
 
 
@@ -526,7 +495,7 @@ class Autopilot:
     def mode_name(self) -> str:
         """The vehicle's current mode as text."""
         if self.identity is not None and self.identity.flavor is Flavor.ARDUPILOT:
-            return ARDUPILOT_MODE_NAMES.get(self.status.custom_mode, f"MODE{self.status.custom_mode}")
+            return ARDUCOPTER_MODES.get(self.status.custom_mode, f"MODE{self.status.custom_mode}")
         return px4_mode_name(self.status.custom_mode)
 
     def control_mode_name(self, *, guided_nogps: bool = False) -> str:
@@ -552,7 +521,7 @@ class Autopilot:
         return self.command(
             mavlink.MAV_CMD_DO_SET_MODE,
             (base, mode),
-            what=f"switch to {ARDUPILOT_MODE_NAMES[mode]}",
+            what=f"switch to {ARDUCOPTER_MODES[mode]}",
             idle=idle,
         )
 
