@@ -40,6 +40,7 @@ from ucfas_mav.types import (
     ControlOutput,
     FlightPhase,
     Limit,
+    ReferenceSample,
     StepRecord,
     VehicleState,
 )
@@ -336,6 +337,67 @@ def test_step_dict_round_trip_non_finite() -> None:
     assert d["timing"]["latency_s"] == rec.latency_s == (25 - 10) * 1e-9
 
 
+@pytest.mark.parametrize("writer", ["process", "thread"])
+def test_non_finite_and_overflowing_steps_are_written_as_strings(tmp_path: Path, writer: str) -> None:
+    """The process writer skips the NaN check when the numbers it unpacked are finite; a
+    step whose numbers are finite but whose error overflows (1e308 - -1e308), or whose
+    diagnostics hold an infinity, must still be written with "Infinity", never null."""
+    from dataclasses import dataclass as _dataclass
+
+    @_dataclass(frozen=True)
+    class Diag:
+        gain: float
+        pair: tuple[float, float]
+        count: int
+
+    big = 1.7e308
+    ref = PaperSpiral().sample(1.0)
+    cases = [
+        (
+            VehicleState(1.0, (big, 0.0, -1.0), (0.0,) * 3, (0.0, 0.0, 3.0), (0.0,) * 3),
+            ReferenceSample(1.0, (-big, 0.0, -1.0)),
+            None,
+        ),
+        (
+            VehicleState(1.0, (0.0, 0.0, -1.0), (0.0,) * 3, (0.0, 0.0, 0.0), (0.0,) * 3),
+            ref,
+            Diag(math.inf, (1.0, -math.inf), 3),
+        ),
+        (
+            VehicleState(1.0, (math.nan, 0.0, -1.0), (0.0,) * 3, (0.0, 0.0, 0.0), (0.0,) * 3),
+            ref,
+            Diag(0.5, (1.0, 2.0), 4),
+        ),
+        (
+            VehicleState(1.0, (0.0, 0.0, -1.0), (0.0,) * 3, (0.0, 0.0, 0.0), (0.0,) * 3),
+            ref,
+            Diag(0.5, (1.0, 2.0), 5),
+        ),
+    ]
+    path = tmp_path / f"{writer}.mcap"
+    rec = Recorder(path, RunMetadata(), writer=writer)
+    for k, (state, reference, diag) in enumerate(cases):
+        out = ControlOutput(Command(1.0, (0.0, 0.0, 0.0)), Limit.NONE, diag)
+        rec.step(StepRecord(k, FlightPhase.TRACK, state, reference, out, T0_NS + k, T0_NS + k + 5, 0.0, 0.0))
+    assert rec.close().finished
+    with open_log(path) as log:
+        raw = [m.data for m in log.iter_messages("/ucfas/step")]
+    assert len(raw) == len(cases)
+    # the only nulls: "diagnostics" and "diagnostics_type" of a step without diagnostics
+    assert [d.count(b"null") for d in raw] == [2 if c[2] is None else 0 for c in cases]
+    steps = [json.loads(d) for d in raw]
+    assert steps[0]["error"]["position_ned_m"][0] == "Infinity"
+    assert steps[1]["diagnostics"] == {"gain": "Infinity", "pair": [1.0, "-Infinity"], "count": 3}
+    assert steps[2]["state"]["position_ned_m"][0] == "NaN" and steps[2]["error"]["position_ned_m"][0] == "NaN"
+    assert steps[3]["diagnostics"] == {"gain": 0.5, "pair": [1.0, 2.0], "count": 5}
+    for d, (state, reference, _diag) in zip(steps, cases):
+        back = step_from_dict(d)
+        assert back.reference.position_ned_m == reference.position_ned_m
+        assert [math.isnan(v) for v in back.state.position_ned_m] == [
+            math.isnan(v) for v in state.position_ned_m
+        ]
+
+
 def test_metadata_and_attachment(flight: FlightLog) -> None:
     with open_log(flight.path) as log:
         run = log.run
@@ -502,12 +564,12 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
 
     from mcap.writer import Writer
 
-    from ucfas_mav.recorder import _MessageAdder
+    from ucfas_mav.recorder import _MessageSink
 
     rng = random.Random(5)
     items = [
         (
-            rng.choice((1, 2)),
+            rng.choice((1, 2, 3)),
             T0_NS + rng.randrange(-(10**6), 10**9),
             bytes(rng.randrange(256) for _ in range(rng.randrange(80))),
         )
@@ -521,15 +583,22 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
         sid = w.register_schema("s", "jsonschema", b"{}")
         w.register_channel("/a", "json", sid)
         w.register_channel("/b", "json", sid)
-        adder = _MessageAdder(w)
-        assert adder.fast
+        sink = _MessageSink(w)
+        assert sink.fast
         for i, (cid, t, data) in enumerate(items):
+            if cid == 3 and i < 1500:  # channel 3 appears mid-chunk, registered on the way
+                continue
+            if i == 1500:
+                sink.sync()
+                w.register_channel("/c", "json", sid)
             if fast:
-                adder.add(cid, t, data, t + i)
+                sink.add(cid, t, data, t + i)
             else:
                 w.add_message(cid, t, data, t + i)
             if i % 700 == 0:
+                sink.sync()
                 w.flush()
+        sink.sync()
         w.finish()
         outputs.append(stream.getvalue())
     assert outputs[0] == outputs[1]

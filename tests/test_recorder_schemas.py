@@ -63,6 +63,11 @@ def test_decoder_equals_pymavlink_for_every_message() -> None:
             fields = schemas.normalize_fields(ours.fields)
             assert fields == schemas.normalize_fields(schemas.fields_of_message(theirs)), cls.msgname
             validator.validate(fields)
+            # the recorder's hot path: the same header, name and JSON bytes, never a null
+            header, name, data = schemas.frame_json(raw)
+            assert schemas.FrameHeader(*header) == ours.header and name == ours.name
+            assert data == schemas.dumps(ours.fields) and b"null" not in data
+            assert json.loads(data) == fields
             checked += 1
     assert checked > 400
 
@@ -166,3 +171,46 @@ def test_raw_frame_json_is_compact_json_in_the_documented_key_order() -> None:
     assert raw_frame_json("tx", header, "ATTITUDE", raw) == schemas.dumps(expected)
     none = raw_frame_json("rx", None, "", b"\x01\x02")
     assert json.loads(none) == {**dict.fromkeys(expected, 0), "dir": "rx", "name": "", "frame_b64": "AQI="}
+
+
+def _random_tree(rng: random.Random, depth: int = 0) -> object:
+    kind = rng.randrange(9 if depth < 3 else 6)
+    if kind == 0:
+        return struct.unpack("<d", rng.randbytes(8))[0]  # any double: NaN, inf, subnormal
+    if kind == 1:
+        return rng.choice(
+            [0.0, -0.0, 1e-5, 1.865221076768872e-05, 5e-324, 1e16, 1e22, 1.7976931348623157e308]
+        )
+    if kind == 2:
+        return rng.choice([0, -1, 2**53 + 1, 2**63 - 1, -(2**63), 2**64 - 1, True, False, None])
+    if kind == 3:
+        return rng.choice(
+            ["", "NaN", "null", "offboard: ready \u2713", 'quote " and \\ backslash', "\x00\x1f"]
+        )
+    if kind in (4, 5):
+        return struct.unpack("<f", rng.randbytes(4))[0]  # float32 widened, as MAVLink gives
+    if kind in (6, 7):
+        return [_random_tree(rng, depth + 1) for _ in range(rng.randrange(5))]
+    return {f"k{i}": _random_tree(rng, depth + 1) for i in range(rng.randrange(5))}
+
+
+def test_dumps_means_what_the_standard_library_means() -> None:
+    """orjson writes some floats differently (``0.00001`` for ``1e-05``) and NaN as null:
+    dumps must read back to exactly the tree the stdlib encoding gives, NaN as strings."""
+    rng = random.Random(11)
+    for _ in range(3000):
+        tree = {"v": _random_tree(rng), "w": [_random_tree(rng) for _ in range(3)]}
+        ours = schemas.dumps(tree)
+        reference = schemas._dumps_stdlib(tree)
+        assert json.loads(ours) == json.loads(reference), tree
+        assert ours.count(b"null") == reference.count(b"null")
+    nan_tree = {"x": [1.0, math.nan], "y": None}
+    assert json.loads(schemas.dumps(nan_tree)) == {"x": [1.0, "NaN"], "y": None}
+    assert schemas.dumps_finite({"a": (1.5, 2)}) == b'{"a":[1.5,2]}'
+
+
+def test_dumps_falls_back_to_the_standard_library_for_what_orjson_refuses() -> None:
+    np = pytest.importorskip("numpy")
+    for tree in ({1: "int key"}, {"big": 2**70}, {"np": np.float64(0.1)}, {"np": [np.float64("nan")]}):
+        assert json.loads(schemas.dumps(tree)) == json.loads(schemas._dumps_stdlib(tree))
+    assert schemas.dumps({"big": -(2**70)}) == b'{"big":-1180591620717411303424}'

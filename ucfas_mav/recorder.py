@@ -42,6 +42,7 @@ exact host time is always kept as the message's publish time.
 
 from __future__ import annotations
 
+import array
 import atexit
 import base64
 import contextlib
@@ -59,7 +60,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import metadata as importlib_metadata
@@ -328,49 +329,94 @@ def step_to_dict(record: StepRecord) -> dict[str, Any]:
 
 
 def _step_dict(record: StepRecord, diag_json: dict[str, Any] | None, diag_type: str | None) -> dict[str, Any]:
-    s = record.state
-    r = record.reference
-    out = record.output
-    c = out.command
-    p, pr = s.position_ned_m, r.position_ned_m
-    limits = int(out.limits)
+    return _step_tree(
+        record.step,
+        record.phase.value,
+        _step_floats(record),
+        int(record.output.limits),
+        diag_json,
+        diag_type,
+        record.state_received_ns,
+        record.setpoint_sent_ns,
+        record.compute_s,
+        record.state_age_s,
+    )
+
+
+def _step_floats(record: StepRecord) -> tuple[float, ...]:
+    """The 36 numbers of a step: state (13), reference (19), command (4), in this order."""
+    s, r, c = record.state, record.reference, record.output.command
+    return (
+        s.time_s,
+        *s.position_ned_m,
+        *s.velocity_ned_mps,
+        *s.euler_rad,
+        *s.rates_frd_radps,
+        r.time_s,
+        *r.position_ned_m,
+        *r.velocity_ned_mps,
+        *r.acceleration_ned_mps2,
+        *r.jerk_ned_mps3,
+        *r.snap_ned_mps4,
+        r.yaw_rad,
+        r.yaw_rate_radps,
+        r.yaw_accel_radps2,
+        c.thrust_n,
+        *c.torque_frd_nm,
+    )
+
+
+def _step_tree(
+    step: int,
+    phase: str,
+    f: tuple[float, ...],
+    limits: int,
+    diag_json: dict[str, Any] | None,
+    diag_type: str | None,
+    state_received_ns: int,
+    setpoint_sent_ns: int,
+    compute_s: float,
+    state_age_s: float,
+) -> dict[str, Any]:
+    """The ``/ucfas/step`` tree from :func:`_step_floats`' numbers (built straight from them:
+    the writer process never rebuilds the dataclasses)."""
     return {
-        "step": record.step,
-        "phase": record.phase.value,
-        "time_s": s.time_s,
+        "step": step,
+        "phase": phase,
+        "time_s": f[0],
         "state": {
-            "time_s": s.time_s,
-            "position_ned_m": list(s.position_ned_m),
-            "velocity_ned_mps": list(s.velocity_ned_mps),
-            "euler_rad": list(s.euler_rad),
-            "rates_frd_radps": list(s.rates_frd_radps),
+            "time_s": f[0],
+            "position_ned_m": f[1:4],
+            "velocity_ned_mps": f[4:7],
+            "euler_rad": f[7:10],
+            "rates_frd_radps": f[10:13],
         },
         "reference": {
-            "time_s": r.time_s,
-            "position_ned_m": list(r.position_ned_m),
-            "velocity_ned_mps": list(r.velocity_ned_mps),
-            "acceleration_ned_mps2": list(r.acceleration_ned_mps2),
-            "jerk_ned_mps3": list(r.jerk_ned_mps3),
-            "snap_ned_mps4": list(r.snap_ned_mps4),
-            "yaw_rad": r.yaw_rad,
-            "yaw_rate_radps": r.yaw_rate_radps,
-            "yaw_accel_radps2": r.yaw_accel_radps2,
+            "time_s": f[13],
+            "position_ned_m": f[14:17],
+            "velocity_ned_mps": f[17:20],
+            "acceleration_ned_mps2": f[20:23],
+            "jerk_ned_mps3": f[23:26],
+            "snap_ned_mps4": f[26:29],
+            "yaw_rad": f[29],
+            "yaw_rate_radps": f[30],
+            "yaw_accel_radps2": f[31],
         },
-        "command": {"thrust_n": c.thrust_n, "torque_frd_nm": list(c.torque_frd_nm)},
+        "command": {"thrust_n": f[32], "torque_frd_nm": f[33:36]},
         "limits": limits,
-        "limit_names": list(limit_names(limits)),
+        "limit_names": limit_names(limits),
         "diagnostics": diag_json,
         "diagnostics_type": diag_type,
         "error": {
-            "position_ned_m": [p[0] - pr[0], p[1] - pr[1], p[2] - pr[2]],
-            "yaw_rad": _wrap_pi(s.euler_rad[2] - r.yaw_rad),
+            "position_ned_m": (f[1] - f[14], f[2] - f[15], f[3] - f[16]),
+            "yaw_rad": _wrap_pi(f[9] - f[29]),
         },
         "timing": {
-            "state_received_ns": record.state_received_ns,
-            "setpoint_sent_ns": record.setpoint_sent_ns,
-            "latency_s": record.latency_s,
-            "compute_s": record.compute_s,
-            "state_age_s": record.state_age_s,
+            "state_received_ns": state_received_ns,
+            "setpoint_sent_ns": setpoint_sent_ns,
+            "latency_s": (setpoint_sent_ns - state_received_ns) * 1e-9,
+            "compute_s": compute_s,
+            "state_age_s": state_age_s,
         },
     }
 
@@ -542,33 +588,64 @@ def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
 def raw_frame_json(dir_s: str, header: schemas.FrameHeader | None, name: str, raw: bytes) -> bytes:
     """The ``/mavlink/raw`` message: compact JSON, keys in the documented order (the same
     bytes ``json.dumps(..., separators=(",", ":"))`` gives, built directly: 3x faster)."""
-    b64 = base64.b64encode(raw).decode("ascii")
     if header is None:
-        return (
-            f'{{"dir":"{dir_s}","msgid":0,"name":"","sysid":0,"compid":0,"seq":0,"len":0,"frame_b64":"{b64}"}}'
-        ).encode()
+        return _raw_json(dir_s, 0, "", 0, 0, 0, 0, raw)
+    return _raw_json(
+        dir_s, header.msgid, name, header.sysid, header.compid, header.seq, header.payload_len, raw
+    )
+
+
+def _raw_json(
+    dir_s: str, msgid: int, name: str, sysid: int, compid: int, seq: int, length: int, raw: bytes
+) -> bytes:
+    b64 = base64.b64encode(raw).decode("ascii")
     return (
-        f'{{"dir":"{dir_s}","msgid":{header.msgid},"name":"{name}","sysid":{header.sysid},'
-        f'"compid":{header.compid},"seq":{header.seq},"len":{header.payload_len},"frame_b64":"{b64}"}}'
+        f'{{"dir":"{dir_s}","msgid":{msgid},"name":"{name}","sysid":{sysid},'
+        f'"compid":{compid},"seq":{seq},"len":{length},"frame_b64":"{b64}"}}'
     ).encode()
 
 
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
 
 
-class _MessageAdder:
-    """``Writer.add_message`` without its per-field Python calls (the writer's hot path).
+class _PackedMessageIndex(MessageIndex):
+    """A chunk's message index kept as packed little-endian (log time, offset) pairs: the
+    ``mcap`` one keeps a list of tuples and writes two ``struct.pack`` calls per message."""
 
-    It does exactly what mcap 1.5-1.6's ``add_message`` does (statistics, the chunk's
-    message index, one Message record appended to the open chunk, the chunk-size check),
-    with one ``struct.pack`` per message. It reaches into the Writer's private state, so
-    it is only used when that state looks as expected (else the public method), and a
-    test checks that both produce byte-identical files.
+    def __init__(self, channel_id: int) -> None:
+        super().__init__(channel_id=channel_id, records=[])
+        self.packed = array.array("Q")
+
+    def write(self, stream: Any) -> None:
+        data = self.packed
+        if sys.byteorder != "little":
+            data = array.array("Q", data)
+            data.byteswap()
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(data) * 8)
+        stream.write(data.tobytes())
+        stream.finish_record()
+
+
+class _MessageSink:
+    """``Writer.add_message`` at a fraction of its cost (the writer's hot path).
+
+    Messages are appended to a local buffer with their (log time, offset) index entries;
+    :meth:`sync` moves them into the Writer's open chunk and updates its statistics, the
+    chunk's message indexes and time range in one pass, exactly as ``add_message`` would
+    have one message at a time (mcap 1.5-1.6). It must run before any other Writer call
+    (the core does so). It reaches into the Writer's private state, so it is only used
+    when that state looks as expected (else the public method), and a test checks that
+    both produce byte-identical files.
     """
 
     def __init__(self, writer: Writer) -> None:
         self.writer = writer
         self.fast = False
+        self.buf = bytearray()
+        self.base = 0  # offset of ``buf`` in the open chunk
+        self.pending: dict[int, array.array] = {}
         try:
             self.stats = writer._Writer__statistics  # type: ignore[attr-defined]
             self.chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
@@ -589,29 +666,55 @@ class _MessageAdder:
         if not self.fast:
             self.writer.add_message(channel_id, log_time, data, publish_time)
             return
-        stats = self.stats
-        if stats.message_count == 0 or log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
-        stats.channel_message_counts[channel_id] += 1
-        stats.message_count += 1
-        chunk = self.chunk
-        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
-        index = chunk.message_indices.get(channel_id)
+        buf = self.buf
+        if not buf:
+            self.base = self.chunk.record_writer._buffer.tell()
+        offset = self.base + len(buf)
+        index = self.pending.get(channel_id)
         if index is None:
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-        buf = chunk.record_writer._buffer
-        offset = buf.tell()
-        index.records.append((log_time, offset))
-        chunk.num_messages += 1
-        buf.write(_MESSAGE_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, publish_time))
-        buf.write(data)
+            index = self.pending[channel_id] = array.array("Q")
+        index.append(log_time)
+        index.append(offset)
+        buf += _MESSAGE_RECORD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, publish_time)
+        buf += data
         if offset + 31 + len(data) > self.chunk_size:
+            self.sync()
             self.finalize()
+
+    def sync(self) -> None:
+        """Move the buffered messages into the Writer's open chunk."""
+        if not self.buf:
+            return
+        stats, chunk = self.stats, self.chunk
+        chunk.record_writer._buffer.write(self.buf)
+        indices = chunk.message_indices
+        counts = stats.channel_message_counts
+        total = 0
+        lo = hi = None
+        for channel_id, pending in self.pending.items():
+            times = pending[0::2]
+            n = len(times)
+            total += n
+            counts[channel_id] += n
+            t_min, t_max = min(times), max(times)
+            lo = t_min if lo is None or t_min < lo else lo
+            hi = t_max if hi is None or t_max > hi else hi
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _PackedMessageIndex(channel_id)
+            index.packed.extend(pending)
+        if stats.message_count == 0 or lo < stats.message_start_time:
+            stats.message_start_time = lo
+        if hi > stats.message_end_time:
+            stats.message_end_time = hi
+        stats.message_count += total
+        if chunk.num_messages == 0 or lo < chunk.message_start_time:
+            chunk.message_start_time = lo
+        if hi > chunk.message_end_time:
+            chunk.message_end_time = hi
+        chunk.num_messages += total
+        self.buf = bytearray()
+        self.pending = {}
 
 
 # --- the writer core: everything that touches the MCAP file ---------------------------
@@ -631,13 +734,17 @@ class _WriterCore:
 
     def __init__(self, writer: Writer, stream: Any, options: _Options) -> None:
         self.writer = writer
-        self.add_message = _MessageAdder(writer).add
+        self.sink = _MessageSink(writer)
+        self.add_message = self.sink.add
         self.stream = stream
         self.opt = options
         self.channels: dict[str, int] = {}
+        self.raw_cid: int | None = None
+        self.frame_cids: dict[str, dict[int, int]] = {"rx": {}, "tx": {}}  # msgid -> channel
+        self.step_cid: int | None = None
         self.schema_ids: dict[str, int] = {}
-        self.last_log_time: dict[int, int] = {}
-        self.counts: dict[str, int] = {}
+        self.last_log_time: list[int] = []  # per channel id
+        self.cid_counts: list[int] = []  # per channel id
         self.undecodable = 0
         self.first_ns: int | None = None
         self.last_ns = 0
@@ -653,10 +760,12 @@ class _WriterCore:
     def maybe_flush(self) -> None:
         now = time.monotonic()
         if self.dirty and now - self.last_flush >= self.opt.flush_interval_s:
+            self.sink.sync()
             self.writer.flush()
             self.last_flush, self.dirty = now, False
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None) -> int:
+        self.sink.sync()  # the Writer may close the chunk: the buffered messages go first
         schema_id = self.schema_ids.get(schema_name)
         if schema_id is None:
             schema_id = self.writer.register_schema(
@@ -665,19 +774,28 @@ class _WriterCore:
             self.schema_ids[schema_name] = schema_id
         cid = self.writer.register_channel(topic, "json", schema_id)
         self.channels[topic] = cid
+        grow = cid + 1 - len(self.cid_counts)
+        if grow > 0:
+            self.cid_counts += [0] * grow
+            self.last_log_time += [0] * grow
         return cid
 
-    def _add(self, topic: str, cid: int, t_ns: int, data: bytes) -> None:
-        last = self.last_log_time.get(cid, 0)
+    def _add(self, cid: int, t_ns: int, data: bytes) -> None:
+        last = self.last_log_time[cid]  # log time never decreases on a channel (clock steps)
         log_time = t_ns if t_ns >= last else last
         self.last_log_time[cid] = log_time
         self.add_message(cid, log_time, data, t_ns)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.cid_counts[cid] += 1
         if self.first_ns is None:
             self.first_ns = log_time
         if log_time > self.last_ns:
             self.last_ns = log_time
         self.dirty = True
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic (topics in the order of their first message)."""
+        return {topic: self.cid_counts[cid] for topic, cid in self.channels.items() if self.cid_counts[cid]}
 
     def _add_fixed(
         self, topic: str, schema_name: str, schema: dict[str, Any], t_ns: int, message: Any
@@ -685,55 +803,61 @@ class _WriterCore:
         cid = self.channels.get(topic)
         if cid is None:
             cid = self._channel(topic, schema_name, schema)
-        self._add(topic, cid, t_ns, schemas.dumps(message))
+        self._add(cid, t_ns, schemas.dumps(message))
 
     def frame(self, dir_s: str, raw: bytes, t_ns: int) -> None:
-        decoded = None
         try:
-            decoded = schemas.decode_frame(raw)
-            header: schemas.FrameHeader | None = decoded.header
-            name = decoded.name
+            header, name, data = schemas.frame_json(raw)
         except schemas.FrameDecodeError:
             self.undecodable += 1
             try:
-                header = schemas.parse_header(raw)
+                header = schemas.header_values(raw)
             except schemas.FrameDecodeError:
-                header = None
-            name = ""
-        cid = self.channels.get(TOPIC_RAW)
+                header = (0, 0, 0, 0, 0, 0, False, 0)
+            name, data = "", None
+        _version, msgid, sysid, compid, seq, length = header[:6]
+        cid = self.raw_cid
         if cid is None:
-            cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
-        self._add(TOPIC_RAW, cid, t_ns, raw_frame_json(dir_s, header, name, raw))
-        if decoded is None:
+            cid = self.raw_cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
+        self._add(cid, t_ns, _raw_json(dir_s, msgid, name, sysid, compid, seq, length, raw))
+        if data is None:
             return
-        topic = f"/mavlink/{dir_s}/{name}"
-        cid = self.channels.get(topic)
+        by_id = self.frame_cids[dir_s]
+        cid = by_id.get(msgid)
         if cid is None:
-            cid = self._channel(topic, f"mavlink.{name}", schemas.message_schema(name))
-        self._add(topic, cid, t_ns, schemas.dumps(decoded.fields))
+            cid = by_id[msgid] = self._channel(
+                f"/mavlink/{dir_s}/{name}", f"mavlink.{name}", schemas.message_schema(name)
+            )
+        self._add(cid, t_ns, data)
 
-    def step(
-        self,
-        record: StepRecord,
-        t_ns: int,
-        diag_json: dict[str, Any] | None = None,
-        diag_type: str | None = None,
-    ) -> None:
-        """One step; ``diag_json``/``diag_type`` given: the diagnostics already as JSON (writer process)."""
-        d = step_to_dict(record) if diag_json is None else _step_dict(record, diag_json, diag_type)
-        cid = self.channels.get(TOPIC_STEP)
+    def step(self, record: StepRecord, t_ns: int) -> None:
+        """One step from its record (thread writer)."""
+        self.step_tree(step_to_dict(record), _step_floats(record), t_ns)
+
+    def step_tree(self, tree: dict[str, Any], f: tuple[float, ...], t_ns: int, finite: bool = False) -> None:
+        """One step: its ``/ucfas/step`` tree and its :func:`_step_floats` numbers
+        (``finite``: the caller checked that the tree holds no NaN or infinity)."""
+        cid = self.step_cid
         if cid is None:
-            cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
-        self._add(TOPIC_STEP, cid, t_ns, schemas.dumps(d))
-        state, ref = record.state, record.reference
-        if not (state.is_finite() and all(math.isfinite(v) for v in ref.position_ned_m)):
-            return
-        yaw = ref.yaw_rad if math.isfinite(ref.yaw_rad) else 0.0
+            cid = self.step_cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
+        self._add(cid, t_ns, schemas.dumps_finite(tree) if finite else schemas.dumps(tree))
         opt = self.opt
+        if not (
+            (opt.fox_period_ns and t_ns >= self.next_fox_ns)
+            or (opt.path_period_ns and t_ns >= self.next_path_sample_ns)
+            or (self.paths_dirty and t_ns >= self.next_path_publish_ns)
+        ):
+            return
+        isfinite = math.isfinite
+        state_ok = all(isfinite(v) for v in f[:13])
+        if not (state_ok and isfinite(f[14]) and isfinite(f[15]) and isfinite(f[16])):
+            return
+        position, euler, ref_position = f[1:4], f[7:10], f[14:17]
+        yaw = f[29] if isfinite(f[29]) else 0.0
         if opt.fox_period_ns and t_ns >= self.next_fox_ns:
             self.next_fox_ns = t_ns + opt.fox_period_ns
             stamp = _time_json(t_ns)
-            body = _pose_json(state.position_ned_m, state.euler_rad)
+            body = _pose_json(position, euler)
             tf = {
                 "timestamp": stamp,
                 "parent_frame_id": WORLD_FRAME,
@@ -745,15 +869,15 @@ class _WriterCore:
             setpoint = {
                 "timestamp": stamp,
                 "frame_id": WORLD_FRAME,
-                "pose": _pose_json(ref.position_ned_m, (0.0, 0.0, yaw)),
+                "pose": _pose_json(ref_position, (0.0, 0.0, yaw)),
             }
             self._add_fixed(
                 TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
             )
         if opt.path_period_ns and t_ns >= self.next_path_sample_ns:
             self.next_path_sample_ns = t_ns + opt.path_period_ns
-            self.path_flown.append(_pose_json(state.position_ned_m, state.euler_rad))
-            self.path_reference.append(_pose_json(ref.position_ned_m, (0.0, 0.0, yaw)))
+            self.path_flown.append(_pose_json(position, euler))
+            self.path_reference.append(_pose_json(ref_position, (0.0, 0.0, yaw)))
             self.paths_dirty = True
         if self.paths_dirty and t_ns >= self.next_path_publish_ns:
             self.next_path_publish_ns = t_ns + opt.path_publish_ns
@@ -790,6 +914,7 @@ class _WriterCore:
                 int(LogLevel.WARNING), f"recorder dropped {dropped} items (queue full: disk too slow)", t_end
             )
         first = self.first_ns if self.first_ns is not None else t_end
+        self.sink.sync()
         self.writer.add_metadata(
             "summary",
             {
@@ -840,6 +965,7 @@ _STEP_HEAD = struct.Struct("<qBqqqddq36dqH")
 _LOG_HEAD = struct.Struct("<Bq")
 _PHASES = tuple(FlightPhase)
 _PHASE_INDEX = {p: i for i, p in enumerate(_PHASES)}
+_PHASE_VALUES = tuple(p.value for p in _PHASES)
 _DIAG_JSON = 0xFFFF
 _K_FRAME, _K_STEP, _K_LAYOUT, _K_LOG, _K_CLOSE = b"F"[0], b"S"[0], b"D"[0], b"L"[0], b"C"[0]
 
@@ -878,6 +1004,19 @@ def _layout_struct(layout: list[tuple[str, int]]) -> struct.Struct:
     return struct.Struct("<" + "".join("q" if n < 0 else "d" * (n or 1) for _name, n in layout))
 
 
+def _layout_builder(layout: list[tuple[str, int]]) -> Callable[[tuple[Any, ...]], dict[str, Any]]:
+    """The diagnostics dict from a layout's unpacked values, as one compiled dict display."""
+    items, i = [], 0
+    for name, n in layout:
+        if n <= 0:
+            items.append(f"{name!r}: v[{i}]")
+            i += 1
+        else:
+            items.append(f"{name!r}: list(v[{i}:{i + n}])")
+            i += n
+    return eval("lambda v: {" + ", ".join(items) + "}", {"list": list})  # keys are repr'd strings
+
+
 class _Encoder:
     """Caller-side packing of items into binary records (the cheap part of recording)."""
 
@@ -914,8 +1053,7 @@ class _Encoder:
         return entry
 
     def step(self, out: bytearray, record: StepRecord, t_ns: int) -> None:
-        s, r, o = record.state, record.reference, record.output
-        c = o.command
+        o = record.output
         diag = o.diagnostics
         tail = b""
         diag_id = 0
@@ -944,22 +1082,7 @@ class _Encoder:
             record.compute_s,
             record.state_age_s,
             0,
-            s.time_s,
-            *s.position_ned_m,
-            *s.velocity_ned_mps,
-            *s.euler_rad,
-            *s.rates_frd_radps,
-            r.time_s,
-            *r.position_ned_m,
-            *r.velocity_ned_mps,
-            *r.acceleration_ned_mps2,
-            *r.jerk_ned_mps3,
-            *r.snap_ned_mps4,
-            r.yaw_rad,
-            r.yaw_rate_radps,
-            r.yaw_accel_radps2,
-            c.thrust_n,
-            *c.torque_frd_nm,
+            *_step_floats(record),
             int(o.limits),
             diag_id,
         )
@@ -973,7 +1096,8 @@ class _Decoder:
 
     def __init__(self, core: _WriterCore) -> None:
         self.core = core
-        self.layouts: dict[int, tuple[str, list[tuple[str, int]], struct.Struct]] = {}
+        self.layouts: dict[int, tuple[str, Callable[[tuple[Any, ...]], dict[str, Any]]]] = {}
+        self.structs: dict[int, struct.Struct] = {}
         self.closed_dropped: int | None = None
         self.bad_records = 0
         self.bad_first = ""
@@ -1014,7 +1138,8 @@ class _Decoder:
             (layout_id,) = struct.unpack_from("<H", body)
             spec = json.loads(body[2:])
             layout = [(str(name), int(k)) for name, k in spec["fields"]]
-            self.layouts[layout_id] = (spec["type"], layout, _layout_struct(layout))
+            self.layouts[layout_id] = (spec["type"], _layout_builder(layout))
+            self.structs[layout_id] = _layout_struct(layout)
         elif kind == _K_CLOSE:
             (self.closed_dropped,) = struct.unpack_from("<q", body)
 
@@ -1023,44 +1148,27 @@ class _Decoder:
         step, phase_i, t_ns, rx_ns, tx_ns, compute_s, age_s = v[:7]
         f = v[8:44]
         limits, diag_id = v[44], v[45]
-        tail = body[_STEP_HEAD.size :]
-        diag: object | None = None
+        diag: dict[str, Any] | None = None
         diag_type: str | None = None
+        finite = False  # unknown: checked while encoding
         if diag_id == _DIAG_JSON:
-            spec = json.loads(tail)
+            spec = json.loads(body[_STEP_HEAD.size :])
             diag, diag_type = spec["value"], spec["type"]
             if not isinstance(diag, dict):
                 diag = {"value": diag}
         elif diag_id:
-            diag_type, layout, unpacker = self.layouts[diag_id]
-            values = unpacker.unpack(tail)
-            diag_d: dict[str, Any] = {}
-            i = 0
-            for name, k in layout:
-                if k <= 0:
-                    diag_d[name] = values[i]
-                    i += 1
-                else:
-                    diag_d[name] = list(values[i : i + k])
-                    i += k
-            diag = diag_d
-        record = StepRecord(
-            step=step,
-            phase=_PHASES[phase_i],
-            state=VehicleState(f[0], f[1:4], f[4:7], f[7:10], f[10:13]),
-            reference=ReferenceSample(
-                f[13], f[14:17], f[17:20], f[20:23], f[23:26], f[26:29], f[29], f[30], f[31]
-            ),
-            output=ControlOutput(Command(f[32], f[33:36]), _limit(limits), diag),
-            state_received_ns=rx_ns,
-            setpoint_sent_ns=tx_ns,
-            compute_s=compute_s,
-            state_age_s=age_s,
-        )
-        if isinstance(diag, dict):
-            self.core.step(record, t_ns, diag, diag_type)
+            diag_type, build = self.layouts[diag_id]
+            values = self.structs[diag_id].unpack_from(body, _STEP_HEAD.size)
+            diag = build(values)
+            finite = math.isfinite(sum(f) + sum(values) + compute_s + age_s + (f[1] - f[14]))
         else:
-            self.core.step(record, t_ns)
+            finite = math.isfinite(sum(f) + compute_s + age_s + (f[1] - f[14]))
+        # (the error terms can overflow where their operands do not)
+        finite = finite and math.isfinite((f[2] - f[15]) + (f[3] - f[16]) + (f[9] - f[29]))
+        tree = _step_tree(
+            step, _PHASE_VALUES[phase_i], f, limits, diag, diag_type, rx_ns, tx_ns, compute_s, age_s
+        )
+        self.core.step_tree(tree, f, t_ns, finite)
 
 
 def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]) -> None:

@@ -33,6 +33,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import orjson
 from pymavlink import mavutil
 from pymavlink.generator import mavcrc
 
@@ -84,12 +85,36 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def dumps(value: Any) -> bytes:
-    """Compact JSON bytes of a dict/list tree; non-finite floats encoded (see module doc)."""
+def _dumps_stdlib(value: Any) -> bytes:
     try:
         return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
     except ValueError:  # a NaN or infinity somewhere: encode and retry (rare path)
         return json.dumps(json_safe(value), separators=(",", ":"), allow_nan=False).encode()
+
+
+def dumps(value: Any) -> bytes:
+    """Compact UTF-8 JSON bytes of a dict/list tree; non-finite floats encoded (module doc).
+
+    Encoded by ``orjson`` (floats in shortest round-trip form, as ``repr`` gives, about 25x
+    faster than the standard library here: float formatting is most of the recorder's
+    work); trees ``orjson`` refuses (non-string keys, numpy scalars, integers beyond 64
+    bits) go through the standard library, with the same meaning.
+    """
+    try:
+        data = orjson.dumps(value)
+    except TypeError:  # orjson.JSONEncodeError is a TypeError
+        return _dumps_stdlib(value)
+    if b"null" in data:  # orjson writes NaN and infinities as null: encode them, if any
+        return orjson.dumps(json_safe(value))
+    return data
+
+
+def dumps_finite(value: Any) -> bytes:
+    """:func:`dumps` of a tree the caller knows holds no NaN or infinity (skips the check)."""
+    try:
+        return orjson.dumps(value)
+    except TypeError:
+        return _dumps_stdlib(value)
 
 
 #: Schema fragment of a float that may be non-finite.
@@ -155,6 +180,9 @@ class MessageSpec:
     # kind: 0 scalar number, 1 string, 2 array
     layout: tuple[tuple[int, int, int], ...]
     has_float: bool
+    has_string: bool
+    #: (unpacked tuple, sysid, compid, seq) -> the fields dict of :class:`DecodedFrame`
+    build: Any = None
 
 
 def _mavlink_map() -> dict[int, Any]:
@@ -205,7 +233,30 @@ def message_spec(msgid: int) -> MessageSpec | None:
         unpacker=cls.unpacker,
         layout=tuple(layout),
         has_float=any(f.is_float for f in fields),
+        has_string=any(f.is_string for f in fields),
+        build=_compile_builder(fields, layout),
     )
+
+
+def _ascii(value: bytes) -> str:
+    return value.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+
+def _compile_builder(fields: tuple[FieldSpec, ...], layout: list[tuple[int, int, int]]) -> Any:
+    """One compiled dict display per message type: the recorder decodes every frame, and
+    a per-field loop costs it several times more."""
+    items = []
+    for spec, (start, count, kind) in zip(fields, layout):
+        if kind == 0:
+            value = f"t[{start}]"
+        elif kind == 1:
+            value = f"_ascii(t[{start}])"
+        else:
+            value = f"list(t[{start}:{start + count}])"
+        items.append(f"{spec.name!r}: {value}")
+    items += ["'_sysid': sysid", "'_compid': compid", "'_seq': seq"]
+    source = "lambda t, sysid, compid, seq: {" + ", ".join(items) + "}"
+    return eval(source, {"_ascii": _ascii, "list": list})  # names from the dialect's XML
 
 
 @cache
@@ -306,8 +357,12 @@ class FrameHeader:
     crc: int
 
 
-def parse_header(raw: bytes) -> FrameHeader:
-    """Header of one whole frame; :class:`FrameDecodeError` if the length does not match."""
+#: :class:`FrameHeader`'s fields in order.
+HeaderValues = tuple[int, int, int, int, int, int, bool, int]
+
+
+def header_values(raw: bytes) -> HeaderValues:
+    """:class:`FrameHeader`'s fields as a tuple (no object built: the recorder's hot path)."""
     n = len(raw)
     if n < 8:
         raise FrameDecodeError(f"frame too short ({n} bytes)")
@@ -315,24 +370,26 @@ def parse_header(raw: bytes) -> FrameHeader:
     if magic == _V2:
         if n < 12:
             raise FrameDecodeError(f"MAVLink 2 frame too short ({n} bytes)")
-        mlen, incompat, _compat, seq, sysid, compid = raw[1], raw[2], raw[3], raw[4], raw[5], raw[6]
-        msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16)
-        signed = bool(incompat & _SIGNED)
-        expected = 10 + mlen + 2 + (13 if signed else 0)
-        header_len = 10
-        version = 2
-    elif magic == _V1:
-        mlen, seq, sysid, compid, msgid = raw[1], raw[2], raw[3], raw[4], raw[5]
-        signed = False
-        expected = 6 + mlen + 2
-        header_len = 6
-        version = 1
-    else:
-        raise FrameDecodeError(f"bad MAVLink start byte 0x{magic:02x}")
-    if n != expected:
-        raise FrameDecodeError(f"frame length {n} does not match its header ({expected})")
-    crc = raw[header_len + mlen] | (raw[header_len + mlen + 1] << 8)
-    return FrameHeader(version, msgid, sysid, compid, seq, mlen, signed, crc)
+        mlen = raw[1]
+        signed = bool(raw[2] & _SIGNED)
+        expected = 12 + mlen + (13 if signed else 0)
+        if n != expected:
+            raise FrameDecodeError(f"frame length {n} does not match its header ({expected})")
+        return (
+            2, raw[7] | (raw[8] << 8) | (raw[9] << 16), raw[5], raw[6], raw[4], mlen, signed,
+            raw[10 + mlen] | (raw[11 + mlen] << 8),
+        )  # fmt: skip
+    if magic == _V1:
+        mlen = raw[1]
+        if n != 8 + mlen:
+            raise FrameDecodeError(f"frame length {n} does not match its header ({8 + mlen})")
+        return 1, raw[5], raw[3], raw[4], raw[2], mlen, False, raw[6 + mlen] | (raw[7 + mlen] << 8)
+    raise FrameDecodeError(f"bad MAVLink start byte 0x{magic:02x}")
+
+
+def parse_header(raw: bytes) -> FrameHeader:
+    """Header of one whole frame; :class:`FrameDecodeError` if the length does not match."""
+    return FrameHeader(*header_values(raw))
 
 
 def frame_crc_ok(raw: bytes) -> bool:
@@ -350,23 +407,13 @@ def frame_crc_ok(raw: bytes) -> bool:
     return mavcrc.x25crc(buf).crc == header.crc
 
 
-def _decode_fields(spec: MessageSpec, payload: bytes) -> dict[str, Any]:
+def _unpack_payload(spec: MessageSpec, payload: bytes) -> tuple[Any, ...]:
     size = spec.unpacker.size
-    if len(payload) < size:
+    if len(payload) < size:  # MAVLink 2 trims trailing zeros
         payload = payload + bytes(size - len(payload))
     elif len(payload) > size:
         payload = payload[:size]
-    t = spec.unpacker.unpack(payload)
-    out: dict[str, Any] = {}
-    for field, (start, count, kind) in zip(spec.fields, spec.layout):
-        if kind == 0:
-            out[field.name] = t[start]
-        elif kind == 1:
-            value = t[start]
-            out[field.name] = value.split(b"\x00", 1)[0].decode("ascii", errors="replace")
-        else:
-            out[field.name] = list(t[start : start + count])
-    return out
+    return spec.unpacker.unpack(payload)
 
 
 @dataclass(frozen=True, slots=True)
@@ -388,16 +435,37 @@ def decode_frame(raw: bytes) -> DecodedFrame:
     Raises:
         FrameDecodeError: not one whole frame, or a message id unknown to the dialect.
     """
-    header = parse_header(raw)
-    spec = message_spec(header.msgid)
+    header, name, fields = decode_frame_values(raw)
+    return DecodedFrame(FrameHeader(*header), name, fields)
+
+
+def decode_frame_values(raw: bytes) -> tuple[HeaderValues, str, dict[str, Any]]:
+    """:func:`decode_frame` as (:func:`header_values`, name, fields), no objects built."""
+    header, spec, t = _unpack_frame(raw)
+    return header, spec.name, spec.build(t, header[2], header[3], header[4])
+
+
+def frame_json(raw: bytes) -> tuple[HeaderValues, str, bytes]:
+    """:func:`decode_frame_values` with the fields already as :func:`dumps` JSON (the
+    recorder's hot path: the non-finite check runs on the unpacked numbers)."""
+    header, spec, t = _unpack_frame(raw)
+    fields = spec.build(t, header[2], header[3], header[4])
+    if spec.has_float and (spec.has_string or not math.isfinite(sum(t))):
+        return header, spec.name, dumps(fields)  # checked (NaN or infinity likely)
+    return header, spec.name, orjson.dumps(fields)
+
+
+def _unpack_frame(raw: bytes) -> tuple[HeaderValues, MessageSpec, tuple[Any, ...]]:
+    header = header_values(raw)
+    version, msgid, mlen = header[0], header[1], header[5]
+    spec = message_spec(msgid)
     if spec is None:
-        raise FrameDecodeError(f"unknown MAVLink message id {header.msgid}")
-    header_len = 10 if header.version == 2 else 6
-    fields = _decode_fields(spec, raw[header_len : header_len + header.payload_len])
-    fields["_sysid"] = header.sysid
-    fields["_compid"] = header.compid
-    fields["_seq"] = header.seq
-    return DecodedFrame(header, spec.name, fields)
+        raise FrameDecodeError(f"unknown MAVLink message id {msgid}")
+    start = 10 if version == 2 else 6
+    payload = raw[start : start + mlen]
+    if mlen == spec.unpacker.size:
+        return header, spec, spec.unpacker.unpack(payload)
+    return header, spec, _unpack_payload(spec, payload)
 
 
 def fields_of_message(msg: Any) -> dict[str, Any]:
