@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loop-seconds", type=float, default=3.0, help="duration of each loop-rate run [s]")
     ap.add_argument("--rate", type=float, default=1000.0, help="paced loop rate [Hz]")
     ap.add_argument("--writer", choices=("auto", "process", "thread"), default="auto", help="recorder writer")
-    ap.add_argument("--e2e-runs", type=int, default=3, help="real fly runs each way (0: skip)")
+    ap.add_argument("--e2e-runs", type=int, default=5, help="real fly runs each way (0: skip)")
     ap.add_argument("--e2e-duration", type=float, default=10.0, help="hover duration of each fly run [s]")
     args = ap.parse_args(argv)
     global WRITER
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep_overhead": lock_overhead,
         "lockstep_logs_finished": finished,
         "floor_overhead": FLOOR_OVERHEAD,
-        "meets_floor": (lock_overhead if lock_overhead is not None else overhead) <= FLOOR_OVERHEAD,
+        "meets_floor": None if lock_overhead is None else lock_overhead <= FLOOR_OVERHEAD,
         "runs": max(1, args.runs),
         "writer": args.writer,
     }
@@ -296,15 +296,15 @@ def main(argv: list[str] | None = None) -> int:
         f"recorder: frame() {frame_ns:.0f} ns, step() {step_ns:.0f} ns on the caller; writer "
         f"{msg_rate:,.0f} msg/s = {step_rate:,.0f} steps/s ({step_rate / 1000:.1f}x a 1 kHz loop); "
         f"{args.rate:.0f} Hz loop CPU {c_off * 1e6:.0f} -> {c_on * 1e6:.0f} us/step with recording "
-        f"({100 * overhead:.1f} % overhead, floor {100 * FLOOR_OVERHEAD:.0f} %); flat out "
-        f"{rate_off:,.0f} -> {rate_on:,.0f} steps/s"
+        f"(+{100 * overhead:.1f} %); flat out {rate_off:,.0f} -> {rate_on:,.0f} steps/s"
         + (
-            f"; lockstep fly {lock_off:,.0f} -> {lock_on:,.0f} steps/s ({100 * lock_overhead:.1f} % overhead)"
+            f"; lockstep fly {lock_off:,.0f} -> {lock_on:,.0f} steps/s: {100 * lock_overhead:.1f} % fewer "
+            f"(floor {100 * FLOOR_OVERHEAD:.0f} %, medians of {len(e2e_off)} runs each way)"
             if lock_overhead is not None
-            else ""
+            else " (the floor applies to the lockstep figure: --e2e-runs > 0)"
         )
     )
-    return 0 if out["meets_floor"] else 1
+    return 1 if out["meets_floor"] is False else 0
 
 
 if __name__ == "__main__":

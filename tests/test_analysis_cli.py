@@ -306,7 +306,7 @@ def test_truncated_log_is_analysed_up_to_the_cut(tmp_path: Path, capsys: pytest.
     """A recording cut inside its last chunk (killed writer) is analysed up to the cut."""
     from mcap.reader import make_reader
 
-    log = _small(tmp_path, "full", flush_interval_s=0.02)
+    log = _small(tmp_path, "full", flush_interval_s=0.0, writer="thread")
     with open(log, "rb") as f:
         reader = make_reader(f)
         chunks = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)

@@ -79,6 +79,7 @@ class SynthSpec:
     foxglove_rate_hz: float = 50.0
     autopilot: str = "px4"  # or "ardupilot" (ArduCopter mode numbers in the heartbeats)
     flush_interval_s: float = 1.0  # recorder chunk flush interval (small: many chunks)
+    writer: str = "auto"  # recorder writer ("thread" with flush 0: a chunk per writer batch)
     nan_steps: tuple[int, ...] = ()  # steps whose state position is NaN (a guarded step)
     lockstep: bool = False  # recorded as a lockstep run (metadata extra.lockstep)
     skipped_states: tuple[int, ...] = ()  # before these steps the vehicle time jumps one extra period
@@ -153,7 +154,7 @@ def write_synthetic_log(path: Path, spec: SynthSpec | None = None) -> SynthSpec:
                        rate_hz=spec.rate_hz,
                        extra={"lockstep": str(spec.lockstep), "period_us": str(round(1e6 / spec.rate_hz))})
     rec = Recorder(path, meta, foxglove_rate_hz=spec.foxglove_rate_hz,
-                   flush_interval_s=spec.flush_interval_s, max_queue=10_000_000)
+                   flush_interval_s=spec.flush_interval_s, max_queue=10_000_000, writer=spec.writer)
     period = spec.period_ns
     missed = set(spec.missed)
     near = set(spec.near_miss)

@@ -32,7 +32,14 @@ from ucfas_mav.gains import UCFASGains
 from ucfas_mav.logfile import open_log
 from ucfas_mav.logtools import validate_log
 from ucfas_mav.params import VehicleParams
-from ucfas_mav.recorder import Direction, Recorder, RunMetadata, step_from_dict, step_to_dict
+from ucfas_mav.recorder import (
+    Direction,
+    Recorder,
+    RecorderError,
+    RunMetadata,
+    step_from_dict,
+    step_to_dict,
+)
 from ucfas_mav.replay import verify_log
 from ucfas_mav.trajectories import PaperSpiral
 from ucfas_mav.types import (
@@ -524,6 +531,34 @@ def test_process_and_thread_writers_write_the_same_messages(flight: FlightLog, t
     a, b = messages(flight.path), messages(threaded.path)
     assert len(a) == len(b) > 3000
     assert sorted(a) == sorted(b)  # same messages, byte for byte (chunking may differ)
+
+
+def test_close_wakes_a_napping_writer_and_everything_is_written(tmp_path: Path) -> None:
+    """The writer process naps between batches (the data waits in the pipe); close() wakes
+    it, so closing takes no nap, and every item queued before close() is in the file."""
+    import time
+
+    path = tmp_path / "nap.mcap"
+    rec = Recorder(path, RunMetadata(), writer="process", writer_batch_s=30.0, flush_interval_s=30.0)
+    for k in range(2000):
+        rec.frame(Direction.RX, _v1_frame(k % 256), T0_NS + k)
+    time.sleep(1.5)  # the writer has drained the pipe (idle naps last <= 1 s) and naps 30 s now
+    rec.frame(Direction.TX, _v1_frame(7), T0_NS + 5000)
+    t0 = time.monotonic()
+    summary = rec.close()
+    assert time.monotonic() - t0 < 5.0  # not the 30 s nap
+    assert summary.finished and summary.dropped == 0
+    with open_log(path) as log:
+        frames = list(log.iter_frames())
+    assert len(frames) == 2001 and frames[-1].raw == _v1_frame(7)
+
+
+@pytest.mark.parametrize("name", ["flush_interval_s", "feed_interval_s", "writer_batch_s"])
+@pytest.mark.parametrize("value", [-0.1, math.nan, 61.0, "1"])
+def test_recorder_intervals_are_checked(tmp_path: Path, name: str, value: object) -> None:
+    with pytest.raises(RecorderError, match=name):
+        Recorder(tmp_path / "bad.mcap", RunMetadata(), **{name: value})
+    assert not (tmp_path / "bad.mcap").exists()
 
 
 def test_no_fork_falls_back_to_the_thread_writer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,21 +1,26 @@
 """Crash-safe MCAP recording of every MAVLink exchange and every control step.
 
 One :class:`Recorder` per run. The caller's methods (:meth:`Recorder.frame`,
-:meth:`Recorder.step`, :meth:`Recorder.log`) only append a tuple to a bounded queue
-(well under a microsecond, never blocking, never raising, safe from any thread).
+:meth:`Recorder.step`, :meth:`Recorder.log`) only append to a bounded queue (a few
+microseconds, never blocking, never raising, safe from any thread).
 
 Writers (``writer=``):
 
-* ``"process"`` (default on Linux): a feeder thread packs the queued items into compact
-  binary records (a few microseconds per step) and pipes them to a forked writer process
-  (nice +10) that decodes, encodes JSON and writes zstd chunks with the ``mcap`` Writer,
-  on another core. If the recording process dies, even by SIGKILL, the writer drains the
-  pipe and finishes the file itself.
+* ``"process"`` (default on Linux): the caller packs each item into a compact binary
+  record (a few microseconds per step); a feeder thread pipes them every
+  ``feed_interval_s`` (0.1 s) to a forked writer process (nice +10) that decodes, encodes
+  JSON (``orjson``) and writes zstd chunks with the ``mcap`` Writer, on another core. The
+  writer works in batches, napping ``writer_batch_s`` (0.25 s) in between while the data
+  waits in the kernel's pipe buffer: a few long bursts disturb a CPU-bound control loop
+  far less than many short ones. If the recording process dies, even by SIGKILL, the
+  writer drains the pipe and finishes the file itself (losing only what the feeder had
+  not piped yet).
 * ``"thread"`` (elsewhere, or if fork fails): the same work in one thread of the process.
 
-The open chunk is closed and written out (``Writer.flush()``) about once a second, so if
-the writer itself is killed (or the machine) at most the last ~1 s is lost (recover the
-rest with ``ucfas-mav log recover``). The file is finished (summary, indexes, footer) by
+The open chunk is closed and written out (``Writer.flush()``) every ``flush_interval_s``
+(0.5 s), so if the writer itself is killed too (or the machine) at most
+``feed_interval_s + writer_batch_s + flush_interval_s`` (0.85 s) is lost; recover the rest
+with ``ucfas-mav log recover``. The file is finished (summary, indexes, footer) by
 :meth:`Recorder.close`, by the context manager, at interpreter exit (atexit) and, when
 ``install_signal_handlers=True``, on SIGINT/SIGTERM (the previous handlers are chained
 afterwards). If the disk stalls and the queue fills up, new items are dropped and
@@ -723,6 +728,8 @@ class _MessageSink:
 @dataclass(frozen=True)
 class _Options:
     flush_interval_s: float
+    feed_interval_s: float
+    writer_batch_s: float
     fox_period_ns: int
     path_period_ns: int
     path_publish_ns: int
@@ -1106,16 +1113,22 @@ class _Decoder:
         """Process every complete record in ``buf``; returns the bytes consumed."""
         off = 0
         n = len(buf)
+        head, frame_head = _REC.unpack_from, _FRAME_HEAD.unpack_from
+        frame, frame_skip = self.core.frame, _REC.size + _FRAME_HEAD.size
         while n - off >= _REC.size:
-            kind, length = _REC.unpack_from(buf, off)
+            kind, length = head(buf, off)
             start = off + _REC.size
             end = start + length
             if end > n:
                 break
-            body = bytes(buf[start:end])
-            off = end
             try:
-                self._record(kind, body)
+                if kind == _K_FRAME:  # the common record, inline
+                    d, t_ns = frame_head(buf, start)
+                    off, start = end, off + frame_skip
+                    frame("tx" if d else "rx", bytes(buf[start:end]), t_ns)
+                    continue
+                off = end
+                self._record(kind, bytes(buf[start:end]))
             except OSError:
                 raise
             except Exception as exc:  # one bad record must not cost the file
@@ -1171,8 +1184,18 @@ class _Decoder:
         self.core.step_tree(tree, f, t_ns, finite)
 
 
-def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]) -> None:
-    """The forked writer: read records until close or EOF, finish the file, report, exit."""
+def _writer_process_main(
+    read_fd: int, wake_fd: int, status_fd: int, core: _WriterCore, keep_fds: tuple[int, ...]
+) -> None:
+    """The forked writer: read records until close or EOF, finish the file, report, exit.
+
+    It works in batches: it drains the pipe, writes what it read, then naps for
+    ``writer_batch_s`` (the data waits in the kernel's pipe buffer meanwhile, safe from the
+    recording process's death). A few long bursts disturb a CPU-bound control loop on the
+    other core far less than many short ones. The recording process wakes it through
+    ``wake_fd`` to close (or by dying: EOF), and it does not nap while the pipe is more
+    than half full.
+    """
     # Ctrl-C, a terminal hang-up or a group SIGTERM reach the whole process group: the
     # writer ignores them and finishes the file on close() or when its pipe ends
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -1188,25 +1211,50 @@ def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_f
         if fd > 2 and fd not in keep_fds:
             with contextlib.suppress(OSError):
                 os.close(fd)
+    capacity = _pipe_capacity(read_fd)
+    os.set_blocking(read_fd, False)
     decoder = _Decoder(core)
     buf = bytearray()
     ended = "closed"
     error = ""
     report: dict[str, Any] = {}
+    opt = core.opt
+    closing = False  # woken to close, or the recording process is gone: no more naps
     try:
         while decoder.closed_dropped is None:
-            timeout = max(0.0, core.opt.flush_interval_s - (time.monotonic() - core.last_flush))
-            ready, _, _ = select.select([read_fd], [], [], timeout if core.dirty else 1.0)
-            if ready:
-                data = os.read(read_fd, 1 << 20)
-                if not data:
-                    ended = "the recording process ended without close() (file finished by the writer)"
+            got = 0
+            eof = False
+            while decoder.closed_dropped is None:  # drain the pipe
+                try:
+                    data = os.read(read_fd, 1 << 20)
+                except BlockingIOError:
                     break
+                if not data:
+                    eof = True
+                    break
+                got += len(data)
                 buf += data
                 used = decoder.feed(buf)
                 if used:
                     del buf[:used]
             core.maybe_flush()
+            if eof:
+                ended = "the recording process ended without close() (file finished by the writer)"
+                break
+            if decoder.closed_dropped is not None or got > capacity // 2:
+                continue  # done, or behind: no nap
+            nap = 1.0
+            if core.dirty:
+                nap = max(0.0, opt.flush_interval_s - (time.monotonic() - core.last_flush))
+            if closing:
+                select.select([read_fd], [], [], nap)
+                continue
+            nap = min(nap, opt.writer_batch_s)
+            woken, _, _ = select.select([wake_fd], [], [], nap) if nap > 0 else ([], [], [])
+            if woken:
+                with contextlib.suppress(OSError):
+                    os.read(wake_fd, 64)
+                closing = True
         report = core.finish(decoder.closed_dropped, ended)
         report["finished"] = True
         report["bad_records"] = decoder.bad_records
@@ -1220,6 +1268,15 @@ def _writer_process_main(read_fd: int, status_fd: int, core: _WriterCore, keep_f
     with contextlib.suppress(OSError):
         os.write(status_fd, json.dumps(report).encode())
     os._exit(0)
+
+
+def _pipe_capacity(fd: int) -> int:
+    try:
+        import fcntl
+
+        return int(fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ))
+    except (OSError, AttributeError, ImportError):
+        return 1 << 16  # POSIX minimum on Linux, and what macOS gives
 
 
 def _open_fds() -> list[int]:
@@ -1236,19 +1293,26 @@ class Recorder:
     """Record MAVLink frames, control steps and log lines to one MCAP file.
 
     The caller's methods append to a queue. With ``writer="process"`` (the default where
-    ``os.fork`` exists) a feeder thread packs the items into compact binary records and
-    pipes them to a forked writer process, which does the JSON encoding and the MCAP
-    writing on another core: the control loop's process pays a few microseconds per item.
-    If the recording process dies (even by SIGKILL) the writer still finishes the file;
-    if both die, at most the last ~1 s (``flush_interval_s``) is lost. With
-    ``writer="thread"`` the same work runs in a thread of the caller's process.
+    ``os.fork`` exists) the items are packed into compact binary records that a feeder
+    thread pipes to a forked writer process, which does the JSON encoding and the MCAP
+    writing in batches on another core: the control loop's process pays a few
+    microseconds per item. If the recording process dies (even by SIGKILL) the writer
+    still finishes the file; if both die, at most the last 0.85 s (see below) is lost.
+    With ``writer="thread"`` the same work runs in a thread of the caller's process.
 
     Args:
         path: the MCAP file to create (must not exist; parent directories are created).
         metadata: the run's metadata (written first, as record ``run``).
         install_signal_handlers: finish the file on SIGINT/SIGTERM, then chain to the
             previous handlers (main thread only).
-        flush_interval_s: close and write the open chunk this often [s] (crash window).
+        flush_interval_s: close and write the open chunk this often [s].
+        feed_interval_s: how often the feeder thread pipes the packed records to the
+            writer process [s] (what a SIGKILL of the recording process can lose; at
+            most ``flush_interval_s``).
+        writer_batch_s: how long the writer process naps between batches [s] (the data
+            waits in the pipe). If the recording process and its writer are both killed,
+            at most ``feed_interval_s + writer_batch_s + flush_interval_s`` (0.85 s by
+            default) is lost; the thread writer loses at most ``flush_interval_s``.
         max_queue: queue bound [items]; beyond it new items are dropped and counted (the
             process writer bounds its packed backlog to ``512 * max_queue`` bytes, at most
             ``MAX_BACKLOG_BYTES``).
@@ -1269,7 +1333,9 @@ class Recorder:
         metadata: RunMetadata | None = None,
         *,
         install_signal_handlers: bool = False,
-        flush_interval_s: float = 1.0,
+        flush_interval_s: float = 0.5,
+        feed_interval_s: float = 0.1,
+        writer_batch_s: float = 0.25,
         max_queue: int = 200_000,
         foxglove_rate_hz: float = 50.0,
         path_sample_hz: float = 10.0,
@@ -1284,8 +1350,17 @@ class Recorder:
         if writer == "auto":
             writer = "process" if hasattr(os, "fork") and sys.platform.startswith("linux") else "thread"
         self.writer_kind = writer
+        for name, value in (
+            ("flush_interval_s", flush_interval_s),
+            ("feed_interval_s", feed_interval_s),
+            ("writer_batch_s", writer_batch_s),
+        ):
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 60.0):
+                raise RecorderError(f"{name} must be a number of seconds in [0, 60], got {value!r}")
         self._options = _Options(
             flush_interval_s=float(flush_interval_s),
+            feed_interval_s=float(feed_interval_s),
+            writer_batch_s=float(writer_batch_s),
             fox_period_ns=int(1e9 / foxglove_rate_hz) if foxglove_rate_hz > 0 else 0,
             path_period_ns=int(1e9 / path_sample_hz) if path_sample_hz > 0 else 0,
             path_publish_ns=int(path_publish_interval_s * 1e9),
@@ -1365,25 +1440,27 @@ class Recorder:
 
             fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, 1 << 20)
         status_r, status_w = os.pipe()
-        keep = (read_fd, status_w, self._stream.fileno())
+        wake_r, wake_w = os.pipe()
+        keep = (read_fd, wake_r, status_w, self._stream.fileno())
         try:
             pid = os.fork()
         except OSError:
-            for fd in (read_fd, write_fd, status_r, status_w):
+            for fd in (read_fd, write_fd, status_r, status_w, wake_r, wake_w):
                 os.close(fd)
             raise
         if pid == 0:  # the writer process
             try:
-                os.close(write_fd)
-                os.close(status_r)
-                _writer_process_main(read_fd, status_w, self._core, keep)
+                for fd in (write_fd, status_r, wake_w):
+                    os.close(fd)
+                _writer_process_main(read_fd, wake_r, status_w, self._core, keep)
             finally:
                 os._exit(1)
-        os.close(read_fd)
-        os.close(status_w)
+        for fd in (read_fd, status_w, wake_r):
+            os.close(fd)
         self._stream.close()  # the writer process owns the file now
         self._pid = pid
         self._pipe_fd = write_fd
+        self._wake_fd = wake_w
         self._status_fd = status_r
         self._encoder = _Encoder()
         self._packed = bytearray()  # records packed by the callers, taken by the feeder
@@ -1598,14 +1675,16 @@ class Recorder:
     def _run_feeder(self) -> None:
         """Take the records the callers packed and pipe them to the writer process.
 
-        Every ~20 ms it swaps the packed buffer (holding the GIL for microseconds only) and
-        writes it to a non-blocking pipe; when the writer lags (it runs at a lower
+        Every ``feed_interval_s`` it swaps the packed buffer (holding the GIL for
+        microseconds only) and writes it to a non-blocking pipe; when the writer lags (it runs at a lower
         priority) the backlog waits here as packed bytes (a few hundred per step; beyond
         ``MAX_BACKLOG_BYTES`` the callers drop and count).
         """
         pending = bytearray()
         fd = self._pipe_fd
         os.set_blocking(fd, False)
+        opt = self._options  # frequent flushes asked for: feed as often
+        feed_s = max(0.001, min(opt.feed_interval_s, opt.flush_interval_s))
         try:
             while True:
                 stopping = self._stop.is_set()
@@ -1624,10 +1703,12 @@ class Recorder:
                     continue
                 if stopping:  # the flag was set before the last take: nothing can follow it
                     break
-                self._stop.wait(0.02)  # few wake-ups: each one costs the loop a GIL hand-over
+                self._stop.wait(feed_s)  # each wake-up costs the loop a GIL hand-over
             close = struct.pack("<q", self._dropped)
             os.set_blocking(fd, True)
             self._write_all(fd, bytearray(_REC.pack(_K_CLOSE, len(close)) + close))
+            with contextlib.suppress(OSError):
+                os.write(self._wake_fd, b"c")  # the writer may be napping: close now
         except Exception as exc:  # the writer process died: nothing more can be recorded
             self._failed = True
             self._closed = True
@@ -1635,8 +1716,9 @@ class Recorder:
             with self._pack_lock:
                 self._packed = bytearray()
         finally:
-            with contextlib.suppress(OSError):
-                os.close(fd)
+            for own in (fd, self._wake_fd):
+                with contextlib.suppress(OSError):
+                    os.close(own)
 
     @staticmethod
     def _write_all(fd: int, buf: bytearray) -> None:
