@@ -2,7 +2,7 @@
 
 Every frame the vehicle sends (TX) and every well-formed frame it accepts from the
 parser (RX), byte-exact, into ``DIR/YYYYmmdd-HHMMSS_sim-vehicle.mcap``
-(:func:`ucfas_mav.recorder.default_log_path`), with the run metadata (side ``vehicle``,
+(:func:`ucfas_mav.recorder.new_log_recorder`), with the run metadata (side ``vehicle``,
 vehicle configuration, connection, autopilot profile, seed, command line) and the
 configuration TOML as attachment. Events (mode changes, refusals) go to ``/foxglove/log``;
 the final counters too. The file is finished on exit (SIGINT/SIGTERM included: the CLI
@@ -38,7 +38,7 @@ class VehicleRecording:
         cls, logs_dir: Path, config: VehicleConfig, args: argparse.Namespace, argv: list[str]
     ) -> VehicleRecording:
         """Create the MCAP file in ``logs_dir`` for this run."""
-        from ucfas_mav.recorder import Direction, Recorder, RecorderError, RunMetadata, default_log_path
+        from ucfas_mav.recorder import Direction, RecorderError, RunMetadata, new_log_recorder
 
         if logs_dir.exists() and not logs_dir.is_dir():
             raise RecordingError(f"--record: {logs_dir} is not a directory")
@@ -60,12 +60,11 @@ class VehicleRecording:
                 "physics_rate_hz": repr(args.physics_rate or config.physics_rate_hz),
             },
         )
-        path = default_log_path(logs_dir, "sim-vehicle")
         try:
-            rec = Recorder(path, meta)
+            rec = new_log_recorder(logs_dir, "sim-vehicle", meta)
         except RecorderError as exc:
             raise RecordingError(f"--record: {exc}") from exc
-        return cls(rec, path, Direction.RX, Direction.TX)
+        return cls(rec, rec.path, Direction.RX, Direction.TX)
 
     def tap(self, is_tx: bool, raw: bytes, host_time_ns: int, msg: object) -> None:
         """Endpoint tap: one frame in or out."""

@@ -4,8 +4,9 @@ exiting without close().
 * SIGKILL of the recording process: its writer process still finishes the file (only the
   last few tens of milliseconds the feeder had not piped yet are lost).
 * SIGKILL of the whole process group (recorder and writer), and SIGKILL with the thread
-  writer: ``log recover`` gives a valid file holding every step up to at most ~1 s (the
-  flush interval, plus scheduling slack on a loaded machine) before the kill.
+  writer: ``log recover`` gives a valid file holding every step up to at most ~1 s before
+  the kill (feed 0.1 s + writer batch 0.25 s + flush 0.5 s, plus scheduling slack on a
+  loaded machine).
 * SIGTERM, and SIGINT to the process group as Ctrl-C sends it (handlers installed): a
   finished file, the previous handlers chained. Normal exit without close(): atexit.
 """

@@ -15,6 +15,7 @@ import math
 import os
 import subprocess
 import sys
+import time as time_module
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -638,3 +639,52 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
         outputs.append(stream.getvalue())
     assert outputs[0] == outputs[1]
     assert len(outputs[0]) > 100_000
+
+
+def test_new_log_recorder_skips_a_name_taken_in_the_race(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Another process creates the file between the name check and the exclusive create."""
+    from ucfas_mav import recorder as recorder_module
+
+    real = recorder_module.default_log_path
+    taken: list[Path] = []
+
+    def racing(logs_dir: str | Path, vehicle: str) -> Path:
+        path = real(logs_dir, vehicle)
+        if not taken:
+            path.write_bytes(b"the other process's log")
+            taken.append(path)
+        return path
+
+    monkeypatch.setattr(recorder_module, "default_log_path", racing)
+    rec = recorder_module.new_log_recorder(tmp_path, "sim", RunMetadata(vehicle="sim"))
+    assert rec.close().finished
+    assert rec.path != taken[0] and rec.path.name.endswith("_sim-2.mcap")
+    assert taken[0].read_bytes() == b"the other process's log"
+
+
+def test_processes_started_together_get_a_log_each(tmp_path: Path) -> None:
+    code = (
+        "import sys, time\n"
+        "from ucfas_mav.recorder import RunMetadata, new_log_recorder\n"
+        "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
+        "rec = new_log_recorder(sys.argv[1], 'sim', RunMetadata())\n"
+        "rec.close()\n"
+        "print(rec.path)\n"
+    )
+    start = f"{time_module.time() + 1.5:.3f}"  # the same instant for all (one second, mostly)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path), start],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=REPO,
+        )
+        for _ in range(4)
+    ]
+    outs = [p.communicate(timeout=60) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1] for o in outs]
+    paths = {Path(o[0].strip()) for o in outs}
+    assert len(paths) == 4 and all(validate_log(p).ok for p in paths)

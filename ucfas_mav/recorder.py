@@ -104,6 +104,10 @@ class RecorderError(RuntimeError):
     """The recorder cannot start (file exists, directory not writable, wrong thread)."""
 
 
+class LogExistsError(RecorderError):
+    """The log file to create exists already."""
+
+
 class Direction(enum.Enum):
     """Direction of a MAVLink frame as seen from the recording host."""
 
@@ -281,6 +285,23 @@ def default_log_path(logs_dir: str | Path, vehicle: str) -> Path:
         path = base.with_name(f"{base.name}-{n}.mcap")
         n += 1
     return path
+
+
+def new_log_recorder(
+    logs_dir: str | Path, vehicle: str, metadata: RunMetadata | None = None, **options: Any
+) -> Recorder:
+    """A :class:`Recorder` on a new :func:`default_log_path` in ``logs_dir`` (its ``path``
+    says which). Two processes starting in the same second each get a file of their own:
+    a name taken between the check and the exclusive create is skipped.
+
+    ``options`` are :class:`Recorder`'s keyword arguments. Raises :class:`RecorderError`.
+    """
+    for _attempt in range(1000):
+        try:
+            return Recorder(default_log_path(logs_dir, vehicle), metadata, **options)
+        except LogExistsError:
+            continue
+    raise RecorderError(f"no free log file name in {logs_dir}")
 
 
 # --- StepRecord <-> JSON ------------------------------------------------------------
@@ -1397,7 +1418,7 @@ class Recorder:
         try:
             stream = open(self.path, "xb")  # noqa: SIM115 - handed to the writer
         except FileExistsError:
-            raise RecorderError(f"log file already exists: {self.path}") from None
+            raise LogExistsError(f"log file already exists: {self.path}") from None
         except OSError as exc:
             raise RecorderError(f"cannot create log file {self.path}: {exc.strerror or exc}") from exc
         try:

@@ -34,7 +34,7 @@ from ucfas_mav.link import LinkError, MavLink, load_signing_key, mavlink
 from ucfas_mav.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.params import ParamsError, VehicleParams
 from ucfas_mav.plan import PlanOptions
-from ucfas_mav.recorder import Direction, Recorder, RecorderError, RunMetadata, default_log_path
+from ucfas_mav.recorder import Direction, Recorder, RecorderError, RunMetadata, new_log_recorder
 from ucfas_mav.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
 from ucfas_mav.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
 
@@ -464,7 +464,6 @@ def _record_refusal(
         return None
     ident = ap.identity if ap is not None else None
     name = "unknown" if ident is None else ("sim" if ident.bundled else ident.flavor.value)
-    path = default_log_path(Path(args.logs), name)
     meta = RunMetadata(
         vehicle=name,
         connection=url,
@@ -474,9 +473,10 @@ def _record_refusal(
         extra={"handshake_error": message},
     )
     try:
-        recorder = Recorder(path, meta)
+        recorder = new_log_recorder(Path(args.logs), name, meta)
     except RecorderError:
         return None
+    path = recorder.path
     tap.attach(recorder)
     console.attach(recorder)
     recorder.log("error", message)
@@ -560,7 +560,6 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         )
         if not args.no_record:
             name = "sim" if ident.bundled else ident.flavor.value
-            log_path = default_log_path(Path(args.logs), name)
             extra = {
                 "lockstep": str(res.setup.lockstep),
                 "period_us": str(res.setup.period_us),
@@ -583,9 +582,10 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 extra=extra,
             )
             try:
-                recorder = Recorder(log_path, meta)
+                recorder = new_log_recorder(Path(args.logs), name, meta)
             except RecorderError as exc:
                 return _fail(args, EXIT_USAGE, str(exc), json_out)
+            log_path = recorder.path
             tap.attach(recorder)
             console.attach(recorder)
         bridge = Bridge(

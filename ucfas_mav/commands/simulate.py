@@ -315,9 +315,8 @@ def _open_recorder(
     """The Recorder for ``--record`` (None without it)."""
     if args.record is None:
         return None
-    from ucfas_mav.recorder import Recorder, RecorderError, RunMetadata, default_log_path
+    from ucfas_mav.recorder import Recorder, RecorderError, RunMetadata, new_log_recorder
 
-    path = Path(args.record) if args.record else default_log_path("logs", "simulate")
     meta = RunMetadata(
         vehicle="simulate",
         side="bridge",
@@ -336,9 +335,11 @@ def _open_recorder(
         },
     )
     try:
-        return Recorder(path, meta)
+        if args.record:
+            return Recorder(Path(args.record), meta)
+        return new_log_recorder("logs", "simulate", meta)
     except (RecorderError, OSError) as exc:
-        raise _UserError(f"cannot record to {path}: {exc}") from None
+        raise _UserError(f"cannot record to {args.record or 'logs/'}: {exc}") from None
 
 
 def _step_recorder(recorder: Any) -> Any:
