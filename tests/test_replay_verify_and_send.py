@@ -250,6 +250,11 @@ def test_resend_errors(flight: FlightLog, capsys: pytest.CaptureFixture) -> None
         cli.main(["replay", str(flight.path), "--to", "udpout:127.0.0.1:9", "--speed", "0"])
     assert exc.value.code == 2
     assert "must be a positive number" in capsys.readouterr().err
+    for speed in ("1e-6", "1e9"):  # a replay of days, or of nanoseconds: refused up front
+        code = cli.main(["replay", str(flight.path), "--to", "udpout:127.0.0.1:9", "--speed", speed])
+        assert code == 1
+        err = capsys.readouterr().err
+        assert err.startswith("error: --speed must be between 0.001 and 10000") and "Traceback" not in err
     code = cli.main(["replay", str(flight.path), "--to", "/nonexistent/dev/ttyXYZ", "--quiet"])
     assert code == 1
     err = capsys.readouterr().err

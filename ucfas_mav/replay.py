@@ -266,6 +266,11 @@ def vehicle_direction(log: LogFile) -> Direction:
     return Direction.TX if side == "vehicle" else Direction.RX
 
 
+#: Accepted ``speed`` range: a 10-minute log takes between 0.06 s and about 7 days.
+MIN_SPEED = 1e-3
+MAX_SPEED = 1e4
+
+
 def resend_log(
     log: LogFile,
     url: str,
@@ -281,7 +286,7 @@ def resend_log(
         log: the log.
         url: a pymavlink connection string (``udpout:127.0.0.1:14550``, ``tcp:HOST:PORT``,
             ``/dev/ttyUSB0,57600``...).
-        speed: time scale (2.0: twice as fast); must be positive and finite.
+        speed: time scale (2.0: twice as fast), in [``MIN_SPEED``, ``MAX_SPEED``].
         direction: frames to send (default: the vehicle's, :func:`vehicle_direction`).
         progress: called with the number of frames sent, about once a second.
         connection_factory: opens the connection (default ``mavutil.mavlink_connection``).
@@ -291,6 +296,8 @@ def resend_log(
     """
     if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
         raise ReplayError(f"--speed must be a positive number, got {speed!r}")
+    if not MIN_SPEED <= speed <= MAX_SPEED:
+        raise ReplayError(f"--speed must be between {MIN_SPEED:g} and {MAX_SPEED:g}, got {speed!r}")
     if url.strip().lower().startswith("udpin:"):
         # pymavlink's udpin only answers a peer that wrote first: every frame would be
         # dropped silently while the replay reported them sent.
