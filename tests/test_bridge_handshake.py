@@ -9,6 +9,7 @@ user's side (exit code, one-line error, log).
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import os
@@ -516,3 +517,56 @@ def test_autopilot_flag_is_checked_against_the_heartbeat(
     assert err.strip().splitlines()[-1] == (
         "error: --autopilot ardupilot, but the vehicle's heartbeat says px4 (autopilot id 12)"
     )
+
+
+@pytest.mark.parametrize("writer", ["process", "thread"])
+def test_rejected_bytes_are_recorded_byte_exact_and_not_delivered(
+    client_port: int, tmp_path: Path, writer: str
+) -> None:
+    """Over a real UDP socket: a bad-CRC ATTITUDE (the loop's fast decoder), a bad-CRC
+    HEARTBEAT (pymavlink's parser) and garbage bytes are counted, go to
+    ``/mavlink/rejected`` byte-exact with the parser's reason, never reach the caller and
+    never appear as frames; the valid frames around them do. ``analyze`` counts them."""
+    import socket
+
+    from ucfas_mav.analysis import analyze
+    from ucfas_mav.logfile import open_log
+    from ucfas_mav.logtools import validate_log
+    from ucfas_mav.recorder import Recorder, RunMetadata
+
+    log_path = tmp_path / "rejected.mcap"
+    rec = Recorder(log_path, RunMetadata(vehicle="noisy"), writer=writer)
+    link = MavLink(f"udpin:127.0.0.1:{client_port}", tap=rec.frame)
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    good_att = bytes(vehicle.attitude_encode(10, 0.1, 0.2, 0.3, 0, 0, 0).pack(vehicle))
+    bad_att = bytearray(vehicle.attitude_encode(11, 0.1, 0.2, 0.3, 0, 0, 0).pack(vehicle))
+    bad_att[-1] ^= 0x5A
+    bad_hb = bytearray(vehicle.heartbeat_encode(2, 12, 0, 0, 4, 3).pack(vehicle))
+    bad_hb[-2] ^= 0x01
+    garbage = b"hello, not MAVLink"
+    good_pos = bytes(vehicle.local_position_ned_encode(12, 1.0, 2.0, -3.0, 0, 0, 0).pack(vehicle))
+    datagrams = [good_att, bytes(bad_att), bytes(bad_hb), garbage, good_pos]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    got: list[str] = []
+    try:
+        for data in datagrams:
+            sock.sendto(data, ("127.0.0.1", client_port))
+            got += [m.get_type() for m in link.recv(1.0)]
+    finally:
+        sock.close()
+        link.close()
+    summary = rec.close()
+    assert got == ["ATTITUDE", "LOCAL_POSITION_NED"]
+    assert link.counters.rx_bad == 3 and summary.finished
+    with open_log(log_path) as log:
+        frames = [f.raw for f in log.iter_frames() if f.direction.value == "rx"]  # (tx: its heartbeat)
+        rejected = [m.json() for m in log.iter_messages("/mavlink/rejected")]
+    assert frames == [good_att, good_pos]
+    assert [base64.b64decode(r["bytes_b64"]) for r in rejected] == [bytes(bad_att), bytes(bad_hb), garbage]
+    assert [r["dir"] for r in rejected] == ["rx"] * 3
+    assert "CRC" in rejected[0]["reason"] and "crc" in rejected[1]["reason"].lower()
+    assert (rejected[0]["msgid"], rejected[1]["msgid"], rejected[2]["msgid"]) == (30, 0, 0)
+    assert rejected[1]["seq"] == bad_hb[4] and rejected[2]["reason"]
+    report = validate_log(log_path)
+    assert report.ok, report.describe()
+    assert analyze(log_path).messages_rejected == 3

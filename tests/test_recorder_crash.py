@@ -285,3 +285,64 @@ def test_writer_process_killed_the_loop_goes_on(tmp_path: Path) -> None:
     assert summary.dropped > 0
     report = recover_log(path, tmp_path / "r.mcap")
     assert report.messages["/mavlink/raw"] >= 200
+
+
+TIGHT_LOOP = textwrap.dedent(
+    """
+    import sys
+    from ucfas_mav.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
+
+    rec = Recorder(sys.argv[1], RunMetadata(vehicle="tight"), install_signal_handlers=True, max_queue=2000)
+    state = VehicleState(0.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))
+    out = ControlOutput(Command(6.125, (0.0, 0.001, 0.0)))
+    ref = ReferenceSample(0.0, (1.0, 2.0, -3.0))
+    from pymavlink.dialects.v20 import common as mavlink
+    raw = bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mavlink.MAVLink(None, 1, 1)))
+    print("started", flush=True)
+    k = 0
+    while True:  # flat out: the signal nearly always lands inside frame() or step() (or a drop)
+        rec.frame(Direction.RX, raw, 1_700_000_000_000_000_000 + k)
+        rec.step(StepRecord(k, FlightPhase.TRACK, state, ref, out, 1, 2, 1e-5, 0.0))
+        k += 1
+    """
+)
+
+
+def test_sigterm_inside_frame_or_step_never_deadlocks(tmp_path: Path) -> None:
+    """The SIGTERM handler closes the recorder in the middle of whatever the loop was doing,
+    usually a frame() or step() call: nothing it needs may be held by that call."""
+    script = tmp_path / "tight.py"
+    script.write_text(TIGHT_LOOP)
+    procs = []
+    for i in range(4):
+        proc = subprocess.Popen(
+            [sys.executable, str(script), str(tmp_path / f"t{i}.mcap")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=REPO,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+            start_new_session=True,
+        )
+        procs.append(proc)
+    try:
+        for proc in procs:
+            assert proc.stdout.readline().strip() == "started"
+        time.sleep(0.7)
+        for proc in procs:
+            proc.send_signal(signal.SIGTERM)
+        for proc in procs:
+            proc.wait(20)  # a deadlocked handler would hang here
+            assert proc.returncode == -signal.SIGTERM, proc.stderr.read()
+    finally:
+        for proc in procs:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    for i in range(4):
+        with open_log(tmp_path / f"t{i}.mcap", allow_unfinished=False) as log:
+            assert log.finished
+            assert log.metadata["summary"]["ended"] == "closed"
+        report = validate_log(tmp_path / f"t{i}.mcap")
+        assert report.ok, report.describe()

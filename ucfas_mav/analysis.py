@@ -395,6 +395,12 @@ class RunAnalysis:
         return sum(s.lost for s in self.loss)
 
     @property
+    def messages_rejected(self) -> int:
+        """Bytes the bridge's MAVLink parser rejected (bad CRC, bad signature, garbage), as
+        recorded on ``/mavlink/rejected``."""
+        return int(self.topics.get("/mavlink/rejected", 0))
+
+    @property
     def messages_received(self) -> int:
         """Received frames, all sources."""
         return sum(s.received for s in self.loss)
@@ -436,6 +442,7 @@ class RunAnalysis:
         d["messages_lost"] = self.messages_lost
         total = self.messages_received + self.messages_lost
         d["loss_ratio"] = self.messages_lost / total if total else 0.0
+        d["messages_rejected"] = self.messages_rejected
         d["loss"] = [s.to_dict() for s in self.loss]
         d["vehicle"] = list(self.vehicle) if self.vehicle else None
         d["autopilot"] = self.autopilot

@@ -279,8 +279,9 @@ class MavLink:
 
         Blocks in ``select`` (no busy-waiting), then reads the non-blocking socket until it
         is empty, so a burst is handled at once and the newest state wins. Returns ``[]``
-        on timeout. Frames the
-        parser rejects (bad CRC, bad signature) are counted and not returned.
+        on timeout. Bytes the parser rejects (bad CRC, bad signature, garbage) are counted,
+        go to the tap as pymavlink ``BAD_DATA`` messages (recorded on ``/mavlink/rejected``),
+        and are not returned.
         """
         if self._heartbeat and time.monotonic() >= self._next_heartbeat:
             self._send_heartbeat()
@@ -311,10 +312,7 @@ class MavLink:
                 frame = data[start:end]
                 if msgid in fast.types:
                     m = fast.decode(frame, msgid)
-                    if m is None:
-                        self.counters.rx_bad += 1
-                        continue
-                    msgs = [m]
+                    msgs = [m if m is not None else mavlink.MAVLink_bad_data(frame, "invalid MAVLink CRC")]
                 else:
                     msgs = parse(frame)
                 if msgs:
@@ -324,11 +322,13 @@ class MavLink:
     def _accept(self, msgs: list[Any], t_ns: int, out: list[Any]) -> None:
         tap = self.tap
         for m in msgs:
-            if m.get_msgId() == _BAD_DATA:  # bad CRC, bad signature, garbage
+            if m.get_msgId() == _BAD_DATA:  # bad CRC, bad signature, garbage: recorded, not returned
                 self.counters.rx_bad += 1
                 reason = str(getattr(m, "reason", ""))
                 if "signature" in reason.lower():
                     self.counters.rx_bad_signature += 1
+                if tap is not None:
+                    tap(Direction.RX, bytes(m.data), t_ns, m)
                 continue
             self.counters.rx_frames += 1
             m._host_rx_ns = t_ns

@@ -32,6 +32,8 @@ Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host tim
 * ``/mavlink/raw``: every frame byte-exact (``frame_b64``) with ``dir`` rx/tx and its header.
 * ``/mavlink/rx/<NAME>``, ``/mavlink/tx/<NAME>``: the decoded fields (+ ``_sysid``,
   ``_compid``, ``_seq``), schema generated from the MAVLink definition (:mod:`ucfas_mav.schemas`).
+* ``/mavlink/rejected``: bytes the MAVLink parser rejected (bad CRC, bad signature,
+  garbage), byte-exact (``bytes_b64``) with its ``reason`` and what the header says.
 * ``/ucfas/step``: one :class:`ucfas_mav.types.StepRecord` per control step (:func:`step_to_dict`).
 * ``/foxglove/tf`` (``foxglove.FrameTransform`` ``enu`` -> ``base_link``, FLU body),
   ``/foxglove/setpoint`` (``foxglove.PoseInFrame``: reference position and yaw),
@@ -96,6 +98,7 @@ TOPIC_SETPOINT = "/foxglove/setpoint"
 TOPIC_PATH_FLOWN = "/foxglove/path_flown"
 TOPIC_PATH_REFERENCE = "/foxglove/path_reference"
 TOPIC_LOG = "/foxglove/log"
+TOPIC_REJECTED = "/mavlink/rejected"
 WORLD_FRAME = "enu"
 BODY_FRAME = "base_link"
 
@@ -598,6 +601,7 @@ class RecorderSummary:
 _FRAME = 0
 _STEP = 1
 _LOG = 2
+_REJECTED = 3
 
 
 def _time_json(t_ns: int) -> dict[str, int]:
@@ -774,6 +778,7 @@ class _WriterCore:
         self.last_log_time: list[int] = []  # per channel id
         self.cid_counts: list[int] = []  # per channel id
         self.undecodable = 0
+        self.rejected_count = 0
         self.first_ns: int | None = None
         self.last_ns = 0
         self.next_fox_ns = 0
@@ -921,6 +926,25 @@ class _WriterCore:
             message = {"timestamp": stamp, "frame_id": WORLD_FRAME, "poses": list(poses)}
             self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
 
+    def rejected(self, dir_s: str, data: bytes, t_ns: int, reason: str) -> None:
+        header = (0, 0, 0, 0, 0)
+        n = len(data)
+        if n >= 10 and data[0] == 0xFD:
+            header = (0, data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4])
+        elif n >= 6 and data[0] == 0xFE:
+            header = (0, data[5], data[3], data[4], data[2])
+        message = {
+            "dir": dir_s,
+            "reason": reason,
+            "msgid": header[1],
+            "sysid": header[2],
+            "compid": header[3],
+            "seq": header[4],
+            "bytes_b64": base64.b64encode(data).decode("ascii"),
+        }
+        self._add_fixed(TOPIC_REJECTED, "ucfas.MavlinkRejected", schemas.REJECTED_SCHEMA, t_ns, message)
+        self.rejected_count += 1
+
     def log(self, level: int, text: str, t_ns: int) -> None:
         message = {
             "timestamp": _time_json(t_ns),
@@ -950,6 +974,7 @@ class _WriterCore:
                 "total_messages": str(sum(self.counts.values())),
                 "dropped": "unknown" if dropped is None else str(dropped),
                 "undecodable_frames": str(self.undecodable),
+                "rejected_frames": str(self.rejected_count),
                 "first_log_time_ns": str(first),
                 "last_log_time_ns": str(self.last_ns),
                 "end_time_ns": str(time.time_ns()),
@@ -984,7 +1009,7 @@ class _WriterCore:
 #: Scheduling niceness added to the writer process (a lower priority than the control loop).
 WRITER_NICE = 10
 #: Packed bytes the feeder holds while the writer process lags (beyond: the queue fills).
-MAX_BACKLOG_BYTES = 256 * 1024 * 1024
+_FEED_CHUNK = 1 << 20  # the feeder takes no more while this much waits for the pipe
 
 _REC = struct.Struct("<BI")
 _FRAME_HEAD = struct.Struct("<Bq")
@@ -996,6 +1021,8 @@ _PHASE_INDEX = {p: i for i, p in enumerate(_PHASES)}
 _PHASE_VALUES = tuple(p.value for p in _PHASES)
 _DIAG_JSON = 0xFFFF
 _K_FRAME, _K_STEP, _K_LAYOUT, _K_LOG, _K_CLOSE = b"F"[0], b"S"[0], b"D"[0], b"L"[0], b"C"[0]
+_K_REJECTED = b"R"[0]
+_REJ_HEAD = struct.Struct("<BqH")  # direction, host time [ns], reason length
 
 
 @lru_cache(maxsize=1024)
@@ -1046,47 +1073,61 @@ def _layout_builder(layout: list[tuple[str, int]]) -> Callable[[tuple[Any, ...]]
 
 
 class _Encoder:
-    """Caller-side packing of items into binary records (the cheap part of recording)."""
+    """Caller-side packing of items into binary records (the cheap part of recording).
 
-    def __init__(self) -> None:
+    Each method returns one item's record(s) as bytes, for one atomic ``deque.append``. A
+    new diagnostics layout is put on ``queue`` itself, under a lock, before any thread can
+    use it, so its record always precedes the steps that refer to it.
+    """
+
+    def __init__(self, queue: deque) -> None:
+        self.queue = queue
         self.layouts: dict[type, tuple[int, Any, struct.Struct] | None] = {}
+        self.layout_lock = threading.Lock()
 
-    def frame(self, out: bytearray, direction: Direction, raw: bytes, t_ns: int) -> None:
-        out += _FRAME_REC.pack(_K_FRAME, _FRAME_HEAD.size + len(raw), direction is Direction.TX, t_ns)
-        out += raw
+    @staticmethod
+    def frame(direction: Direction, raw: bytes, t_ns: int) -> bytes:
+        return _FRAME_REC.pack(_K_FRAME, _FRAME_HEAD.size + len(raw), direction is Direction.TX, t_ns) + raw
 
-    def log(self, out: bytearray, level: int, text: str, t_ns: int) -> None:
+    @staticmethod
+    def rejected(direction: Direction, data: bytes, t_ns: int, reason: str) -> bytes:
+        text = reason.encode("utf-8", errors="replace")[:1000]
+        head = _REJ_HEAD.pack(direction is Direction.TX, t_ns, len(text))
+        return b"".join((_REC.pack(_K_REJECTED, len(head) + len(text) + len(data)), head, text, data))
+
+    @staticmethod
+    def log(level: int, text: str, t_ns: int) -> bytes:
         data = text.encode("utf-8", errors="replace")
-        head = _REC.pack(_K_LOG, _LOG_HEAD.size + len(data)) + _LOG_HEAD.pack(level, t_ns)
-        out += head
-        out += data
+        return _REC.pack(_K_LOG, _LOG_HEAD.size + len(data)) + _LOG_HEAD.pack(level, t_ns) + data
 
-    def _layout_for(self, out: bytearray, diagnostics: object) -> tuple[int, Any, struct.Struct] | None:
+    def _layout_for(self, diagnostics: object) -> tuple[int, Any, struct.Struct] | None:
         cls = type(diagnostics)
-        if cls in self.layouts:
-            return self.layouts[cls]
-        layout = _diag_layout(diagnostics)
-        entry = None
-        if layout is not None:
-            layout_id = len([v for v in self.layouts.values() if v is not None]) + 1
-            packer = _layout_struct(layout)
-            # one compiled call per layout: the field names are a dataclass's identifiers
-            args = ", ".join(f"d.{name}" if n <= 0 else f"*d.{name}" for name, n in layout)
-            entry = (layout_id, eval(f"lambda d, _pack: _pack({args})"), packer)
-            text = json.dumps({"type": f"{cls.__module__}:{cls.__qualname__}", "fields": layout}).encode()
-            out += _REC.pack(_K_LAYOUT, 2 + len(text))
-            out += struct.pack("<H", layout_id)
-            out += text
-        self.layouts[cls] = entry
-        return entry
+        entry = self.layouts.get(cls, False)
+        if entry is not False:
+            return entry  # type: ignore[return-value]
+        with self.layout_lock:
+            if cls in self.layouts:  # another thread made it meanwhile
+                return self.layouts[cls]
+            layout = _diag_layout(diagnostics)
+            entry = None
+            if layout is not None:
+                layout_id = len([v for v in self.layouts.values() if v is not None]) + 1
+                packer = _layout_struct(layout)
+                # one compiled call per layout: the field names are a dataclass's identifiers
+                args = ", ".join(f"d.{name}" if n <= 0 else f"*d.{name}" for name, n in layout)
+                entry = (layout_id, eval(f"lambda d, _pack: _pack({args})"), packer)
+                text = json.dumps({"type": f"{cls.__module__}:{cls.__qualname__}", "fields": layout}).encode()
+                self.queue.append(_REC.pack(_K_LAYOUT, 2 + len(text)) + struct.pack("<H", layout_id) + text)
+            self.layouts[cls] = entry
+            return entry
 
-    def step(self, out: bytearray, record: StepRecord, t_ns: int) -> None:
+    def step(self, record: StepRecord, t_ns: int) -> bytes:
         o = record.output
         diag = o.diagnostics
         tail = b""
         diag_id = 0
         if diag is not None:
-            entry = self._layout_for(out, diag)
+            entry = self._layout_for(diag)
             packed = None
             if entry is not None:
                 layout_id, pack_diag, packer = entry
@@ -1114,9 +1155,7 @@ class _Encoder:
             int(o.limits),
             diag_id,
         )
-        out += _REC.pack(_K_STEP, len(head) + len(tail))
-        out += head
-        out += tail
+        return _REC.pack(_K_STEP, len(head) + len(tail)) + head + tail
 
 
 class _Decoder:
@@ -1168,6 +1207,11 @@ class _Decoder:
         elif kind == _K_LOG:
             level, t_ns = _LOG_HEAD.unpack_from(body)
             core.log(level, body[_LOG_HEAD.size :].decode("utf-8", errors="replace"), t_ns)
+        elif kind == _K_REJECTED:
+            d, t_ns, n = _REJ_HEAD.unpack_from(body)
+            start = _REJ_HEAD.size
+            reason = body[start : start + n].decode("utf-8", errors="replace")
+            core.rejected("tx" if d else "rx", body[start + n :], t_ns, reason)
         elif kind == _K_LAYOUT:
             (layout_id,) = struct.unpack_from("<H", body)
             spec = json.loads(body[2:])
@@ -1334,9 +1378,9 @@ class Recorder:
             waits in the pipe). If the recording process and its writer are both killed,
             at most ``feed_interval_s + writer_batch_s + flush_interval_s`` (0.85 s by
             default) is lost; the thread writer loses at most ``flush_interval_s``.
-        max_queue: queue bound [items]; beyond it new items are dropped and counted (the
-            process writer bounds its packed backlog to ``512 * max_queue`` bytes, at most
-            ``MAX_BACKLOG_BYTES``).
+        max_queue: queue bound [items]; beyond it new items are dropped and counted (with
+            the process writer, when the writer lags, records wait in the queue once the
+            feeder holds 1 MiB for the pipe).
         foxglove_rate_hz: rate of ``/foxglove/tf`` and ``/foxglove/setpoint`` [Hz] (0: off).
         path_sample_hz: sampling of the flown / reference paths [Hz].
         path_publish_interval_s: how often the paths are published [s].
@@ -1392,7 +1436,6 @@ class Recorder:
         self._dropped = 0
         self._malformed_count = 0
         self._malformed_first = ""
-        self._drop_lock = threading.Lock()
         self._closed = False
         self._failed = False
         self._error = ""
@@ -1483,10 +1526,7 @@ class Recorder:
         self._pipe_fd = write_fd
         self._wake_fd = wake_w
         self._status_fd = status_r
-        self._encoder = _Encoder()
-        self._packed = bytearray()  # records packed by the callers, taken by the feeder
-        self._max_packed = min(MAX_BACKLOG_BYTES, self._max_queue * 512)
-        self._pack_lock = threading.Lock()
+        self._encoder = _Encoder(self._queue)  # the callers put packed records (bytes) on the queue
         self._thread = threading.Thread(
             target=self._run_feeder, name=f"recorder:{self.path.name}", daemon=True
         )
@@ -1501,9 +1541,14 @@ class Recorder:
             direction: RX (received by this host) or TX (sent by it).
             raw: the whole frame, byte-exact (header, payload, CRC, signature).
             host_time_ns: host wall time of the send/receive [ns since epoch] (log time).
-            msg: the pymavlink message (unused: the decoded topic is always decoded from
-                ``raw``, so it equals what a reader re-decodes; accepted for the link tap).
+            msg: the pymavlink message. Only its kind is used: a ``BAD_DATA`` message
+                (bytes the parser rejected) goes to :meth:`rejected` with its reason; the
+                decoded topic is always decoded from ``raw``, so it equals what a reader
+                re-decodes.
         """
+        if msg is not None and type(msg).__name__ == "MAVLink_bad_data":
+            self.rejected(direction, raw, host_time_ns, str(getattr(msg, "reason", "")))
+            return
         if type(direction) is not Direction:
             try:
                 direction = Direction(direction)
@@ -1512,36 +1557,41 @@ class Recorder:
                 return
         if type(raw) is not bytes:
             raw = bytes(raw)
-        if self._encoder is not None:  # process writer: pack here, a few microseconds
-            with self._pack_lock:
-                if self._closed or len(self._packed) >= self._max_packed:
-                    self._drop()
-                    return
-                try:
-                    self._encoder.frame(self._packed, direction, raw, host_time_ns)
-                except Exception as exc:  # a malformed item (a float time...): never raised
-                    self._malformed(exc)
-            return
+        # No lock: one deque.append is atomic for threads and for signal handlers (a
+        # SIGTERM handler closing the recorder must never wait for a lock this thread holds)
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
+        if self._encoder is not None:  # process writer: pack here, a few microseconds
+            try:
+                self._queue.append(self._encoder.frame(direction, raw, host_time_ns))
+            except Exception as exc:  # a malformed item (a float time...): never raised
+                self._malformed(exc)
+            return
         self._queue.append((_FRAME, direction, raw, host_time_ns))
+
+    def rejected(self, direction: Direction, data: bytes, host_time_ns: int, reason: str) -> None:
+        """Queue bytes the MAVLink parser rejected (bad CRC, bad signature, garbage) for
+        ``/mavlink/rejected``: byte-exact, with the parser's reason; never decoded."""
+        if type(direction) is not Direction:
+            try:
+                direction = Direction(direction)
+            except ValueError as exc:
+                self._malformed(exc)
+                return
+        self._submit((_REJECTED, direction, bytes(data), host_time_ns, str(reason)))
 
     def step(self, record: StepRecord) -> None:
         """Queue one control step (log time: ``setpoint_sent_ns``, else ``state_received_ns``)."""
         t = record.setpoint_sent_ns or record.state_received_ns or time.time_ns()
-        if self._encoder is not None:
-            with self._pack_lock:
-                if self._closed or len(self._packed) >= self._max_packed:
-                    self._drop()
-                    return
-                try:
-                    self._encoder.step(self._packed, record, t)
-                except Exception as exc:
-                    self._malformed(exc)
-            return
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
+            return
+        if self._encoder is not None:
+            try:
+                self._queue.append(self._encoder.step(record, t))
+            except Exception as exc:
+                self._malformed(exc)
             return
         self._queue.append((_STEP, record, t))
 
@@ -1549,24 +1599,31 @@ class Recorder:
         """Queue a log line (``foxglove.Log``; level a LogLevel, 0-5, a Python logging level
         or a name such as ``"warning"``)."""
         t = time.time_ns() if host_time_ns is None else host_time_ns
-        if self._encoder is not None:
-            with self._pack_lock:
-                if self._closed or len(self._packed) >= self._max_packed:
-                    self._drop()
-                    return
-                try:
-                    self._encoder.log(self._packed, _log_level(level), str(text), t)
-                except Exception as exc:
-                    self._malformed(exc)
+        try:
+            item = (_LOG, _log_level(level), str(text), t)
+        except Exception as exc:  # a level that is no level
+            self._malformed(exc)
             return
+        self._submit(item)
+
+    def _submit(self, item: tuple) -> None:
+        """Queue an item of the cold paths (the hot ``frame``/``step`` inline the same)."""
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
-        self._queue.append((_LOG, _log_level(level), str(text), t))
+        if self._encoder is not None:
+            try:
+                encode = self._encoder.log if item[0] == _LOG else self._encoder.rejected
+                self._queue.append(encode(*item[1:]))
+            except Exception as exc:
+                self._malformed(exc)
+            return
+        self._queue.append(item)
 
     def _drop(self) -> None:
-        with self._drop_lock:  # only on the rare drop path
-            self._dropped += 1
+        # No lock: a SIGTERM handler may close the recorder in the middle of a drop. The
+        # increment is one step under the GIL (no thread switch or signal inside it).
+        self._dropped += 1
 
     def _malformed(self, exc: Exception) -> None:
         self._drop()
@@ -1582,7 +1639,7 @@ class Recorder:
     @property
     def queued(self) -> int:
         """Items (thread writer) or packed bytes (process writer) waiting for the writer."""
-        return len(self._packed) if self._encoder is not None else len(self._queue)
+        return len(self._queue)
 
     def close(self, timeout_s: float = 120.0) -> RecorderSummary:
         """Write everything queued, finish the file and return the summary (idempotent).
@@ -1596,10 +1653,7 @@ class Recorder:
             if os.getpid() != self._owner_pid:  # a forked copy of the recording process:
                 self._closed = True  # the recording belongs to the original process
                 return RecorderSummary(self.path, {}, 0, 0, "not the recording process", 0.0, False)
-            if self._encoder is not None:
-                with self._pack_lock:  # after this, nothing more is packed: the feeder's last
-                    self._closed = True  # take holds everything
-            self._closed = True
+            self._closed = True  # an item racing with this is discarded below, counted as dropped
             self._stop.set()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
@@ -1696,12 +1750,14 @@ class Recorder:
     def _run_feeder(self) -> None:
         """Take the records the callers packed and pipe them to the writer process.
 
-        Every ``feed_interval_s`` it swaps the packed buffer (holding the GIL for
-        microseconds only) and writes it to a non-blocking pipe; when the writer lags (it runs at a lower
-        priority) the backlog waits here as packed bytes (a few hundred per step; beyond
-        ``MAX_BACKLOG_BYTES`` the callers drop and count).
+        Every ``feed_interval_s`` it takes the queued records (each ``popleft`` atomic: no
+        lock is shared with the callers) and writes them to a non-blocking pipe; when the
+        writer lags (it runs at a lower priority) up to 1 MiB wait here and the rest in the
+        queue (bounded by ``max_queue``: beyond it the callers drop and count).
         """
         pending = bytearray()
+        queue = self._queue
+        popleft = queue.popleft
         fd = self._pipe_fd
         os.set_blocking(fd, False)
         opt = self._options  # frequent flushes asked for: feed as often
@@ -1709,10 +1765,11 @@ class Recorder:
         try:
             while True:
                 stopping = self._stop.is_set()
-                with self._pack_lock:
-                    if self._packed:
-                        pending += self._packed
-                        self._packed = bytearray()
+                if queue and len(pending) < _FEED_CHUNK:
+                    taken = []
+                    for _ in range(len(queue)):
+                        taken.append(popleft())
+                    pending += b"".join(taken)
                 if pending:
                     try:
                         written = os.write(fd, memoryview(pending)[: 1 << 20])
@@ -1734,8 +1791,6 @@ class Recorder:
             self._failed = True
             self._closed = True
             self._error = f"writer process gone ({type(exc).__name__}: {exc})"
-            with self._pack_lock:
-                self._packed = bytearray()
         finally:
             for own in (fd, self._wake_fd):
                 with contextlib.suppress(OSError):
@@ -1774,6 +1829,8 @@ class Recorder:
                             core.frame(item[1].value, item[2], int(item[3]))
                         elif kind == _STEP:
                             core.step(item[1], int(item[2]))
+                        elif kind == _REJECTED:
+                            core.rejected(item[1].value, item[2], int(item[3]), item[4])
                         else:
                             core.log(item[1], item[2], int(item[3]))
                     except OSError:

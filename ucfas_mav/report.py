@@ -80,6 +80,7 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
         ("missed periods (> 1.5 T)", "-" if tm is None else f"{tm.missed_periods} ({tm.period_clock} clock)"),
         ("messages lost (rx)", f"{a.messages_lost} of {total_rx}"
          + (f" ({100.0 * a.messages_lost / total_rx:.2f} %)" if total_rx else "")),
+        ("rejected frames (rx)", str(a.messages_rejected)),
         ("modes", _modes_text(a)),
     ]
     if not a.finished or a.truncated or a.corrupt_chunks or a.decode_errors or a.nonfinite_steps:

@@ -588,6 +588,24 @@ RAW_FRAME_SCHEMA: dict[str, Any] = {
     "required": ["dir", "msgid", "name", "sysid", "compid", "seq", "len", "frame_b64"],
 }
 
+#: Bytes the MAVLink parser rejected (bad CRC, bad signature, garbage), byte-exact.
+REJECTED_SCHEMA: dict[str, Any] = {
+    "$schema": JSON_SCHEMA_DIALECT,
+    "title": "ucfas.MavlinkRejected",
+    "description": "Bytes this host received (rx) that the MAVLink parser rejected, byte-exact",
+    "type": "object",
+    "properties": {
+        "dir": {"enum": ["rx", "tx"]},
+        "reason": {"type": "string", "description": "the parser's reason (bad CRC, bad signature, ...)"},
+        "msgid": {"type": "integer", "minimum": 0, "description": "from the header; 0 if none"},
+        "sysid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "compid": {"type": "integer", "minimum": 0, "maximum": 255},
+        "seq": {"type": "integer", "minimum": 0, "maximum": 255},
+        "bytes_b64": {"type": "string", "contentEncoding": "base64"},
+    },
+    "required": ["dir", "reason", "msgid", "sysid", "compid", "seq", "bytes_b64"],
+}
+
 
 def _vec3(description: str) -> dict[str, Any]:
     return {"type": "array", "items": FLOAT_SCHEMA, "minItems": 3, "maxItems": 3, "description": description}
