@@ -1638,7 +1638,7 @@ class Recorder:
 
     @property
     def queued(self) -> int:
-        """Items (thread writer) or packed bytes (process writer) waiting for the writer."""
+        """Items queued for the writer (thread) or the feeder (process writer)."""
         return len(self._queue)
 
     def close(self, timeout_s: float = 120.0) -> RecorderSummary:
