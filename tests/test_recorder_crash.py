@@ -287,6 +287,19 @@ def test_writer_process_killed_the_loop_goes_on(tmp_path: Path) -> None:
     assert report.messages["/mavlink/raw"] >= 200
 
 
+def _spawn(script: Path, log: Path) -> subprocess.Popen:
+    """``python script log`` in a session of its own (killpg cleans up its writer too)."""
+    return subprocess.Popen(
+        [sys.executable, str(script), str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        start_new_session=True,
+    )
+
+
 TIGHT_LOOP = textwrap.dedent(
     """
     import sys
@@ -314,18 +327,7 @@ def test_sigterm_inside_frame_or_step_never_deadlocks(tmp_path: Path) -> None:
     usually a frame() or step() call: nothing it needs may be held by that call."""
     script = tmp_path / "tight.py"
     script.write_text(TIGHT_LOOP)
-    procs = []
-    for i in range(4):
-        proc = subprocess.Popen(
-            [sys.executable, str(script), str(tmp_path / f"t{i}.mcap")],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=REPO,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-            start_new_session=True,
-        )
-        procs.append(proc)
+    procs = [_spawn(script, tmp_path / f"t{i}.mcap") for i in range(4)]
     try:
         for proc in procs:
             assert proc.stdout.readline().strip() == "started"
@@ -346,3 +348,48 @@ def test_sigterm_inside_frame_or_step_never_deadlocks(tmp_path: Path) -> None:
             assert log.metadata["summary"]["ended"] == "closed"
         report = validate_log(tmp_path / f"t{i}.mcap")
         assert report.ok, report.describe()
+
+
+CLOSING = textwrap.dedent(
+    """
+    import sys
+    from ucfas_mav.recorder import Recorder, RunMetadata
+    from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
+
+    rec = Recorder(sys.argv[1], RunMetadata(vehicle="closing"), install_signal_handlers=True)
+    state = VehicleState(0.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))
+    out = ControlOutput(Command(6.125, (0.0, 0.001, 0.0)))
+    ref = ReferenceSample(0.0, (1.0, 2.0, -3.0))
+    for k in range(30000):  # a backlog: close() takes seconds (the writer: ~7000 steps/s)
+        t = 1_700_000_000_000_000_000 + k
+        rec.step(StepRecord(k, FlightPhase.TRACK, state, ref, out, t, 0, 0.0, 0.0))
+    print("closing", flush=True)
+    rec.close()
+    print("closed", flush=True)  # never: the deferred SIGTERM ends the process after close()
+    """
+)
+
+
+def test_sigterm_during_close_finishes_the_file_then_terminates(tmp_path: Path) -> None:
+    """A signal arriving while close() drains a backlog (a second Ctrl-C, a supervisor's
+    SIGTERM) must neither deadlock nor cut the file short: close() finishes, then the
+    signal takes effect."""
+    script = tmp_path / "closing.py"
+    script.write_text(CLOSING)
+    log = tmp_path / "closing.mcap"
+    proc = _spawn(script, log)
+    try:
+        assert proc.stdout.readline().strip() == "closing"
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        rest, err = proc.communicate(timeout=60)  # a deadlocked handler would hang here
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGTERM, err
+    assert "closed" not in rest
+    with open_log(log, allow_unfinished=False) as finished:
+        assert finished.finished
+        steps = [m.json()["step"] for m in finished.iter_messages("/ucfas/step")]
+    assert steps == list(range(30000))

@@ -1439,7 +1439,9 @@ class Recorder:
         self._closed = False
         self._failed = False
         self._error = ""
-        self._close_lock = threading.Lock()
+        self._close_lock = threading.RLock()  # re-entrant: a signal handler may close inside close()
+        self._closing_thread: int | None = None
+        self._deferred_signals: list[tuple[int, Any]] = []
         self._stop = threading.Event()
         self._summary: RecorderSummary | None = None
         self._report: dict[str, Any] = {}
@@ -1645,8 +1647,25 @@ class Recorder:
         """Write everything queued, finish the file and return the summary (idempotent).
 
         Waits up to ``timeout_s`` for the writer to drain a backlog (a writer process still
-        busy then is killed and the file left for ``ucfas-mav log recover``).
+        busy then is killed and the file left for ``ucfas-mav log recover``). A SIGINT or
+        SIGTERM arriving meanwhile (a second Ctrl-C while the log is being finished) is
+        acted on once the file is finished.
         """
+        with self._close_lock:
+            outer = self._closing_thread is None
+            self._closing_thread = threading.get_ident()
+            try:
+                summary = self._close(timeout_s)
+            finally:
+                if outer:
+                    self._closing_thread = None
+        if outer:
+            deferred, self._deferred_signals = self._deferred_signals, []
+            for signum, frame_ in deferred:
+                self._chain_signal(signum, frame_)
+        return summary
+
+    def _close(self, timeout_s: float) -> RecorderSummary:
         with self._close_lock:
             if self._summary is not None:
                 return self._summary
@@ -1722,7 +1741,13 @@ class Recorder:
             self.close()
 
     def _on_signal(self, signum: int, frame_: Any) -> None:
+        if self._closing_thread == threading.get_ident():  # interrupted close() in this thread:
+            self._deferred_signals.append((signum, frame_))  # it finishes the file, then acts
+            return
         self.close()
+        self._chain_signal(signum, frame_)
+
+    def _chain_signal(self, signum: int, frame_: Any) -> None:
         previous = self._previous_handlers.get(signum, signal.SIG_DFL)
         if callable(previous):
             previous(signum, frame_)
