@@ -354,7 +354,8 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
             str(key),
             "--heartbeat-timeout",
             "2",
-            "--no-record",
+            "--logs",
+            str(tmp_path / "logs"),
             cwd=tmp_path,
         )
     finally:
@@ -362,6 +363,15 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
         vehicle.wait(10)
     assert code == 1
     assert "failed the signature check" in err and "Traceback" not in err
+    # the run leaves a log that shows why: the vehicle's frames, rejected by the signature check
+    from ucfas_mav.logfile import open_log
+
+    (log_path,) = (tmp_path / "logs").glob("*.mcap")
+    with open_log(log_path) as log:
+        rejected = [m.json() for m in log.iter_messages("/mavlink/rejected")]
+        rx = [f for f in log.iter_frames() if f.direction.value == "rx"]
+    assert rejected and not rx
+    assert all("signature" in r["reason"].lower() and r["sysid"] == 1 for r in rejected)
 
 
 @pytest.mark.slow
