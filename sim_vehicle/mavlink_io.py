@@ -483,6 +483,8 @@ class MavEndpoint:
                     mid = m.get_msgId()
                     if mid == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
                         self._count_bad(m)
+                        if tap is not None:  # recorded on /mavlink/rejected, byte-exact
+                            tap(False, bytes(m.data), now_ns, m)
                         continue
                     if mid == mavlink2.MAVLINK_MSG_ID_UNKNOWN:
                         c.unknown += 1

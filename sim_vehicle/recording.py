@@ -1,7 +1,8 @@
 """``sim-vehicle --record [DIR]``: record the vehicle's side of the link with R's recorder.
 
 Every frame the vehicle sends (TX) and every well-formed frame it accepts from the
-parser (RX), byte-exact, into ``DIR/YYYYmmdd-HHMMSS_sim-vehicle.mcap``
+parser (RX), byte-exact (bytes the parser rejects go to ``/mavlink/rejected``), into
+``DIR/YYYYmmdd-HHMMSS_sim-vehicle.mcap``
 (:func:`ucfas_mav.recorder.new_log_recorder`), with the run metadata (side ``vehicle``,
 vehicle configuration, connection, autopilot profile, seed, command line) and the
 configuration TOML as attachment. Events (mode changes, refusals) go to ``/foxglove/log``;

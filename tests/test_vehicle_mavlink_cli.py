@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import os
 import signal
 import subprocess
@@ -27,7 +28,11 @@ def test_record_writes_a_finished_mcap_with_both_directions(vehicle, tmp_path: P
     proc, client = vehicle("--lockstep", "--record", str(logs))
     ls = Lockstep(client)
     ls.start()
-    ls.run(50)
+    ls.run(25)
+    bad = bytearray(client.mav.heartbeat_encode(18, 8, 0, 0, 4, 3).pack(client.mav))
+    bad[-1] ^= 0xFF  # a bad CRC: refused by the vehicle, recorded as rejected
+    client.conn.write(bytes(bad))
+    ls.run(25)
     assert proc.stop(signal.SIGINT) == 0
     files = list(logs.glob("*_sim-vehicle.mcap"))
     assert len(files) == 1
@@ -41,6 +46,10 @@ def test_record_writes_a_finished_mcap_with_both_directions(vehicle, tmp_path: P
     got = {bytes(m.get_msgbuf()) for m in ls.received if m.get_type() == "ATTITUDE"}
     rec = {f.raw for f in tx if f.name == "ATTITUDE"}
     assert got and got <= rec
+    (rejected,) = [m.json() for m in log.iter_messages("/mavlink/rejected")]
+    assert rejected["dir"] == "rx" and "crc" in rejected["reason"].lower()
+    assert base64.b64decode(rejected["bytes_b64"]) == bytes(bad)
+    assert bytes(bad) not in {f.raw for f in rx}
 
 
 def test_connection_url_and_config_file(tmp_path: Path) -> None:
