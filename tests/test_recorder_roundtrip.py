@@ -412,7 +412,7 @@ def test_metadata_and_attachment(flight: FlightLog) -> None:
         assert log.attachments == [("config.toml", "application/toml", CONFIG_TOML.encode())]
         summary = log.metadata["summary"]
     assert run == flight.metadata
-    assert set(run.versions) >= {"python", "pymavlink", "numpy", "mcap", "ucfas-mav"}
+    assert set(run.versions) >= {"python", "pymavlink", "numpy", "mcap", "orjson", "ucfas-mav"}
     assert UCFASController.from_config(run.controller_config).to_config() == flight.controller.to_config()
     assert int(summary["dropped"]) == 0 and int(summary["total_messages"]) > 0
 

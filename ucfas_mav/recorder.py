@@ -164,6 +164,7 @@ def collect_versions() -> dict[str, str]:
         "numpy": _package_version("numpy"),
         "mcap": _package_version("mcap"),
         "zstandard": _package_version("zstandard"),
+        "orjson": _package_version("orjson"),
     }
 
 
