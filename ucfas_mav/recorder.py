@@ -677,6 +677,11 @@ class _MessageSink:
         self.buf = bytearray()
         self.base = 0  # offset of ``buf`` in the open chunk
         self.pending: dict[int, array.array] = {}
+        self.last_log_time: list[int] = []  # per channel id
+        self.counts: list[int] = []  # messages per channel id (synced)
+        self.first_ns: int | None = None  # earliest log time (synced)
+        self.last_ns = 0  # latest log time (synced)
+        self.dirty = False  # messages since the last flush
         try:
             self.stats = writer._Writer__statistics  # type: ignore[attr-defined]
             self.chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
@@ -693,13 +698,39 @@ class _MessageSink:
         except AttributeError:
             self.fast = False
 
+    def channel(self, channel_id: int) -> None:
+        """A channel was registered (ids count up from 1)."""
+        grow = channel_id + 1 - len(self.counts)
+        if grow > 0:
+            self.counts += [0] * grow
+            self.last_log_time += [0] * grow
+
+    def put(self, channel_id: int, t_ns: int, data: bytes) -> None:
+        """One message at host time ``t_ns`` (publish time); its log time is made
+        non-decreasing per channel (a frame stamped a few microseconds before the previous
+        one by another thread is logged at the previous time)."""
+        last = self.last_log_time[channel_id]
+        if t_ns >= last:
+            self.last_log_time[channel_id] = log_time = t_ns
+        else:
+            log_time = last
+        self.add(channel_id, log_time, data, t_ns)
+
     def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
+        """``Writer.add_message``, buffered."""
         if not self.fast:
             self.writer.add_message(channel_id, log_time, data, publish_time)
+            self.counts[channel_id] += 1
+            if self.first_ns is None or log_time < self.first_ns:
+                self.first_ns = log_time
+            if log_time > self.last_ns:
+                self.last_ns = log_time
+            self.dirty = True
             return
         buf = self.buf
         if not buf:
             self.base = self.chunk.record_writer._buffer.tell()
+            self.dirty = True
         offset = self.base + len(buf)
         index = self.pending.get(channel_id)
         if index is None:
@@ -720,6 +751,7 @@ class _MessageSink:
         chunk.record_writer._buffer.write(self.buf)
         indices = chunk.message_indices
         counts = stats.channel_message_counts
+        own = self.counts
         total = 0
         lo = hi = None
         for channel_id, pending in self.pending.items():
@@ -727,6 +759,8 @@ class _MessageSink:
             n = len(times)
             total += n
             counts[channel_id] += n
+            if channel_id < len(own):
+                own[channel_id] += n
             t_min, t_max = min(times), max(times)
             lo = t_min if lo is None or t_min < lo else lo
             hi = t_max if hi is None or t_max > hi else hi
@@ -744,6 +778,10 @@ class _MessageSink:
         if hi > chunk.message_end_time:
             chunk.message_end_time = hi
         chunk.num_messages += total
+        if self.first_ns is None or lo < self.first_ns:
+            self.first_ns = lo
+        if hi > self.last_ns:
+            self.last_ns = hi
         self.buf = bytearray()
         self.pending = {}
 
@@ -768,7 +806,7 @@ class _WriterCore:
     def __init__(self, writer: Writer, stream: Any, options: _Options) -> None:
         self.writer = writer
         self.sink = _MessageSink(writer)
-        self.add_message = self.sink.add
+        self._add = self.sink.put  # (channel id, host time [ns], data): the hot path
         self.stream = stream
         self.opt = options
         self.channels: dict[str, int] = {}
@@ -776,27 +814,40 @@ class _WriterCore:
         self.frame_cids: dict[str, dict[int, int]] = {"rx": {}, "tx": {}}  # msgid -> channel
         self.step_cid: int | None = None
         self.schema_ids: dict[str, int] = {}
-        self.last_log_time: list[int] = []  # per channel id
-        self.cid_counts: list[int] = []  # per channel id
         self.undecodable = 0
         self.rejected_count = 0
-        self.first_ns: int | None = None
-        self.last_ns = 0
         self.next_fox_ns = 0
         self.next_path_sample_ns = 0
         self.next_path_publish_ns = 0
         self.path_flown: deque[dict[str, Any]] = deque(maxlen=options.path_max)
         self.path_reference: deque[dict[str, Any]] = deque(maxlen=options.path_max)
         self.paths_dirty = False
-        self.dirty = False
         self.last_flush = time.monotonic()
+
+    @property
+    def dirty(self) -> bool:
+        """Messages not flushed yet."""
+        return self.sink.dirty
+
+    @property
+    def first_ns(self) -> int | None:
+        """Earliest log time written [ns] (None before the first message)."""
+        self.sink.sync()
+        return self.sink.first_ns
+
+    @property
+    def last_ns(self) -> int:
+        """Latest log time written [ns] (0 before the first message)."""
+        self.sink.sync()
+        return self.sink.last_ns
 
     def maybe_flush(self) -> None:
         now = time.monotonic()
-        if self.dirty and now - self.last_flush >= self.opt.flush_interval_s:
+        if self.sink.dirty and now - self.last_flush >= self.opt.flush_interval_s:
             self.sink.sync()
             self.writer.flush()
-            self.last_flush, self.dirty = now, False
+            self.last_flush = now
+            self.sink.dirty = False
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None) -> int:
         self.sink.sync()  # the Writer may close the chunk: the buffered messages go first
@@ -808,28 +859,15 @@ class _WriterCore:
             self.schema_ids[schema_name] = schema_id
         cid = self.writer.register_channel(topic, "json", schema_id)
         self.channels[topic] = cid
-        grow = cid + 1 - len(self.cid_counts)
-        if grow > 0:
-            self.cid_counts += [0] * grow
-            self.last_log_time += [0] * grow
+        self.sink.channel(cid)
         return cid
-
-    def _add(self, cid: int, t_ns: int, data: bytes) -> None:
-        last = self.last_log_time[cid]  # log time never decreases on a channel (clock steps)
-        log_time = t_ns if t_ns >= last else last
-        self.last_log_time[cid] = log_time
-        self.add_message(cid, log_time, data, t_ns)
-        self.cid_counts[cid] += 1
-        if self.first_ns is None:
-            self.first_ns = log_time
-        if log_time > self.last_ns:
-            self.last_ns = log_time
-        self.dirty = True
 
     @property
     def counts(self) -> dict[str, int]:
         """Messages written per topic (topics in the order of their first message)."""
-        return {topic: self.cid_counts[cid] for topic, cid in self.channels.items() if self.cid_counts[cid]}
+        self.sink.sync()
+        n = self.sink.counts
+        return {topic: n[cid] for topic, cid in self.channels.items() if n[cid]}
 
     def _add_fixed(
         self, topic: str, schema_name: str, schema: dict[str, Any], t_ns: int, message: Any
