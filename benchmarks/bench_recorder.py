@@ -10,10 +10,9 @@ throughput, and the overhead recording puts on a CPU-bound control loop.
   as the bridge records them; the 1 kHz loop needs 1000).
 * ``loop_cpu_overhead``: a bridge-like loop (telemetry decode, UC-FAS compute, setpoint
   pack) paced at ``--rate`` Hz with and without recording: the extra CPU time of the
-  loop's own process per step (the writer process works on another core), relative to
-  the loop's CPU per step. In a lockstep run the step time is the loop's own work plus
-  the vehicle's, so this bounds the steps-per-second loss from above; issue 5's floor
-  is at most 15 % fewer steps per second with recording on.
+  loop's own process per step (packing, the feeder thread), relative to that minimal
+  loop's CPU per step (about 125 us). A real lockstep step (bridge and vehicle, about
+  370 us) pays the same few tens of microseconds, so this is not the floor's figure.
 * ``loop_steps_per_s_recording_off/on``: the same loop flat out (wall clock, both
   processes competing for the cores; informative on a busy machine).
 * ``lockstep_*``: the real thing, issue 5's floor: ``ucfas-mav fly`` on the bundled
