@@ -1237,11 +1237,8 @@ class _Decoder:
         return off
 
     def _record(self, kind: int, body: bytes) -> None:
-        core = self.core
-        if kind == _K_FRAME:
-            d, t_ns = _FRAME_HEAD.unpack_from(body)
-            core.frame("rx" if d == 0 else "tx", body[_FRAME_HEAD.size :], t_ns)
-        elif kind == _K_STEP:
+        core = self.core  # (frames, the common record, are handled inline by feed)
+        if kind == _K_STEP:
             self._step(body)
         elif kind == _K_LOG:
             level, t_ns = _LOG_HEAD.unpack_from(body)
@@ -1328,7 +1325,7 @@ def _writer_process_main(
         while decoder.closed_dropped is None:
             got = 0
             eof = False
-            while decoder.closed_dropped is None:  # drain the pipe
+            while decoder.closed_dropped is None and got < capacity:  # drain (a pipe's worth: then flush)
                 try:
                     data = os.read(read_fd, 1 << 20)
                 except BlockingIOError:

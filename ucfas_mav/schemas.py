@@ -435,19 +435,14 @@ def decode_frame(raw: bytes) -> DecodedFrame:
     Raises:
         FrameDecodeError: not one whole frame, or a message id unknown to the dialect.
     """
-    header, name, fields = decode_frame_values(raw)
-    return DecodedFrame(FrameHeader(*header), name, fields)
-
-
-def decode_frame_values(raw: bytes) -> tuple[HeaderValues, str, dict[str, Any]]:
-    """:func:`decode_frame` as (:func:`header_values`, name, fields), no objects built."""
     header, spec, t = _unpack_frame(raw)
-    return header, spec.name, spec.build(t, header[2], header[3], header[4])
+    return DecodedFrame(FrameHeader(*header), spec.name, spec.build(t, header[2], header[3], header[4]))
 
 
 def frame_json(raw: bytes) -> tuple[HeaderValues, str, bytes]:
-    """:func:`decode_frame_values` with the fields already as :func:`dumps` JSON (the
-    recorder's hot path: the non-finite check runs on the unpacked numbers)."""
+    """:func:`decode_frame` as (:func:`header_values`, name, :func:`dumps` JSON of the
+    fields), no objects built: the recorder's hot path (the non-finite check runs on the
+    unpacked numbers)."""
     header, spec, t = _unpack_frame(raw)
     fields = spec.build(t, header[2], header[3], header[4])
     if spec.has_float and (spec.has_string or not math.isfinite(sum(t))):
