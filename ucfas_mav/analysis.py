@@ -70,6 +70,7 @@ MISSED_PERIOD_FACTOR = 1.5
 
 STEP_TOPIC = "/ucfas/step"
 RAW_TOPIC = "/mavlink/raw"
+REJECTED_TOPIC = "/mavlink/rejected"
 HEARTBEAT_TOPICS = ("/mavlink/rx/HEARTBEAT", "/mavlink/tx/HEARTBEAT")
 
 _SATURATION_MASK = int(
@@ -398,7 +399,7 @@ class RunAnalysis:
     def messages_rejected(self) -> int:
         """Bytes the bridge's MAVLink parser rejected (bad CRC, bad signature, garbage), as
         recorded on ``/mavlink/rejected``."""
-        return int(self.topics.get("/mavlink/rejected", 0))
+        return int(self.topics.get(REJECTED_TOPIC, 0))
 
     @property
     def messages_received(self) -> int:

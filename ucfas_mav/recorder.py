@@ -815,7 +815,6 @@ class _WriterCore:
         self.step_cid: int | None = None
         self.schema_ids: dict[str, int] = {}
         self.undecodable = 0
-        self.rejected_count = 0
         self.next_fox_ns = 0
         self.next_path_sample_ns = 0
         self.next_path_publish_ns = 0
@@ -966,23 +965,17 @@ class _WriterCore:
             self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
 
     def rejected(self, dir_s: str, data: bytes, t_ns: int, reason: str) -> None:
-        header = (0, 0, 0, 0, 0)
-        n = len(data)
-        if n >= 10 and data[0] == 0xFD:
-            header = (0, data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4])
-        elif n >= 6 and data[0] == 0xFE:
-            header = (0, data[5], data[3], data[4], data[2])
+        msgid, sysid, compid, seq = schemas.header_ids(data)
         message = {
             "dir": dir_s,
             "reason": reason,
-            "msgid": header[1],
-            "sysid": header[2],
-            "compid": header[3],
-            "seq": header[4],
+            "msgid": msgid,
+            "sysid": sysid,
+            "compid": compid,
+            "seq": seq,
             "bytes_b64": base64.b64encode(data).decode("ascii"),
         }
         self._add_fixed(TOPIC_REJECTED, "ucfas.MavlinkRejected", schemas.REJECTED_SCHEMA, t_ns, message)
-        self.rejected_count += 1
 
     def log(self, level: int, text: str, t_ns: int) -> None:
         message = {
@@ -1013,7 +1006,7 @@ class _WriterCore:
                 "total_messages": str(sum(self.counts.values())),
                 "dropped": "unknown" if dropped is None else str(dropped),
                 "undecodable_frames": str(self.undecodable),
-                "rejected_frames": str(self.rejected_count),
+                "rejected_frames": str(self.counts.get(TOPIC_REJECTED, 0)),
                 "first_log_time_ns": str(first),
                 "last_log_time_ns": str(self.last_ns),
                 "end_time_ns": str(time.time_ns()),
@@ -1584,6 +1577,7 @@ class Recorder:
                 decoded topic is always decoded from ``raw``, so it equals what a reader
                 re-decodes.
         """
+        # by name: each pymavlink dialect module (the bridge's, the vehicle's) has its own class
         if msg is not None and type(msg).__name__ == "MAVLink_bad_data":
             self.rejected(direction, raw, host_time_ns, str(getattr(msg, "reason", "")))
             return

@@ -387,6 +387,17 @@ def header_values(raw: bytes) -> HeaderValues:
     raise FrameDecodeError(f"bad MAVLink start byte 0x{magic:02x}")
 
 
+def header_ids(data: bytes) -> tuple[int, int, int, int]:
+    """(msgid, sysid, compid, seq) from whatever header ``data`` starts with, (0, 0, 0, 0)
+    if none: lenient, for bytes a parser rejected (the offsets are :func:`header_values`')."""
+    n = len(data)
+    if n >= 10 and data[0] == _V2:
+        return data[7] | (data[8] << 8) | (data[9] << 16), data[5], data[6], data[4]
+    if n >= 6 and data[0] == _V1:
+        return data[5], data[3], data[4], data[2]
+    return 0, 0, 0, 0
+
+
 def parse_header(raw: bytes) -> FrameHeader:
     """Header of one whole frame; :class:`FrameDecodeError` if the length does not match."""
     return FrameHeader(*header_values(raw))
