@@ -1,4 +1,4 @@
-"""Analysis throughput: ``ucfas_mav.analysis.analyze`` on a synthetic log recorded by the real
+"""Analysis throughput: ``ucfas_mav.analysis.run.analyze`` on a synthetic log recorded by the real
 recorder (the scripted run of ``tests/test_analysis_synth.py``, stretched to about
 ``--messages`` messages). Floor (issue 5): 50,000 messages per second.
 
@@ -21,7 +21,7 @@ sys.path.insert(0, str(REPO / "tests"))
 
 from test_analysis_synth import SynthSpec, write_synthetic_log  # noqa: E402
 
-from ucfas_mav.analysis import analyze  # noqa: E402
+from ucfas_mav.analysis.run import analyze  # noqa: E402
 
 FLOOR_MSG_PER_S = 50_000.0
 #: messages the synthetic run writes per control step (frames raw + decoded, step, Foxglove)

@@ -18,9 +18,9 @@ import statistics
 import time
 
 from ucfas_mav.bench import BenchCase, make_controller, run_case
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.trajectories import PaperSpiral
-from ucfas_mav.types import VehicleState
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import VehicleState
+from ucfas_mav.reference.trajectories import PaperSpiral
 
 BUDGET_COMPUTE_US = 1000.0
 

@@ -39,11 +39,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from ucfas_mav.controller import UCFASController
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.recorder import Direction, Recorder, RunMetadata
-from ucfas_mav.trajectories import PaperSpiral
-from ucfas_mav.types import FlightPhase, StepRecord, VehicleState
+from ucfas_mav.control.ucfas import UCFASController
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import FlightPhase, StepRecord, VehicleState
+from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.reference.trajectories import PaperSpiral
 
 mavlink = mavutil.mavlink
 REPO = Path(__file__).resolve().parent.parent

@@ -18,13 +18,13 @@ import statistics
 import time
 from collections.abc import Callable
 
-from sim_vehicle.rigid_body import RigidBody
-from ucfas_mav.controller import UCFASController
-from ucfas_mav.gains import UCFASGains
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.control.ucfas import UCFASController
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody
+from ucfas_mav.core.types import VehicleState
+from ucfas_mav.reference.trajectories import PaperSpiral
 from ucfas_mav.simulation import Scenario, reference_attitude, simulate
-from ucfas_mav.trajectories import PaperSpiral
-from ucfas_mav.types import VehicleState
 
 FLOOR_STEPS_PER_S = 10_000.0
 PARAMS = VehicleParams.paper()

@@ -42,9 +42,9 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from sim_vehicle.config import VehicleConfig
-from ucfas_mav.frames import quat_multiply
+from ucfas_mav.core.frames import quat_multiply
 
-#: Hamilton product a * b (``ucfas_mav.frames.quat_multiply``).
+#: Hamilton product a * b (``ucfas_mav.core.frames.quat_multiply``).
 quat_mul = quat_multiply
 
 Vec3 = tuple[float, float, float]

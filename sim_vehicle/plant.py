@@ -30,11 +30,11 @@ import math
 import random
 
 from sim_vehicle.config import VehicleConfig
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
 from sim_vehicle.rotors import QuadXRotors
 from sim_vehicle.sensors import PlantState, Sensors
 from sim_vehicle.wind import Wind
-from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]

@@ -3,7 +3,7 @@
 Every frame the vehicle sends (TX) and every well-formed frame it accepts from the
 parser (RX), byte-exact (bytes the parser rejects go to ``/mavlink/rejected``), into
 ``DIR/YYYYmmdd-HHMMSS_sim-vehicle.mcap``
-(:func:`ucfas_mav.recorder.new_log_recorder`), with the run metadata (side ``vehicle``,
+(:func:`ucfas_mav.log.recorder.new_log_recorder`), with the run metadata (side ``vehicle``,
 vehicle configuration, connection, autopilot profile, seed, command line) and the
 configuration TOML as attachment. Events (mode changes, refusals) go to ``/foxglove/log``;
 the final counters too. The file is finished on exit (SIGINT/SIGTERM included: the CLI
@@ -39,7 +39,7 @@ class VehicleRecording:
         cls, logs_dir: Path, config: VehicleConfig, args: argparse.Namespace, argv: list[str]
     ) -> VehicleRecording:
         """Create the MCAP file in ``logs_dir`` for this run."""
-        from ucfas_mav.recorder import Direction, RecorderError, RunMetadata, new_log_recorder
+        from ucfas_mav.log.recorder import Direction, RecorderError, RunMetadata, new_log_recorder
 
         if logs_dir.exists() and not logs_dir.is_dir():
             raise RecordingError(f"--record: {logs_dir} is not a directory")

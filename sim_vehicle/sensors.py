@@ -14,7 +14,7 @@ import random
 from typing import NamedTuple
 
 from sim_vehicle.config import VehicleConfig
-from ucfas_mav.frames import quat_multiply, quat_to_euler_zyx
+from ucfas_mav.core.frames import quat_multiply, quat_to_euler_zyx
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]

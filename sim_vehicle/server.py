@@ -102,7 +102,7 @@ from sim_vehicle.telemetry import (
     StreamScheduler,
     TelemetrySnapshot,
 )
-from ucfas_mav.frames import euler_zyx_to_quat
+from ucfas_mav.core.frames import euler_zyx_to_quat
 
 M = mavlink2
 Vec3 = tuple[float, float, float]

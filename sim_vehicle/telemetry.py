@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 from sim_vehicle.mavlink_io import mavlink2
-from ucfas_mav.frames import quat_rotate
+from ucfas_mav.core.frames import quat_rotate
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]

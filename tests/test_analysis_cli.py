@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from test_analysis_synth import T0_NS, SynthSpec, write_synthetic_log
 
-from ucfas_mav.metrics import TrackingMetrics
+from ucfas_mav.core.metrics import TrackingMetrics
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -11,7 +11,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from ucfas_mav.analysis import (
+from ucfas_mav.analysis.run import (
     ARDUCOPTER_MODES,
     PX4_AUTO_SUB_MODES,
     PX4_MAIN_MODES,
@@ -121,7 +121,7 @@ def test_missed_periods_on_the_control_clock(tmp_path, lockstep: bool) -> None:
     """Real time: host setpoint intervals; lockstep: vehicle-time gaps between steps."""
     from test_analysis_synth import SynthSpec, write_synthetic_log
 
-    from ucfas_mav.analysis import analyze
+    from ucfas_mav.analysis.run import analyze
 
     spec = SynthSpec(preflight_s=0.4, takeoff_s=0.4, track_s=2.0, hold_s=0.4, land_s=0.4, settle_s=1.0,
                      missed=(500,), near_miss=(), seq_skips={}, other_seq_skips={},

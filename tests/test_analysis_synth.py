@@ -1,7 +1,7 @@
 """A scripted synthetic run, recorded to MCAP, with every analysis number known in closed form.
 
 ``write_synthetic_log(path, spec)`` records the run with the real recorder
-(:class:`ucfas_mav.recorder.Recorder`: real pymavlink frames, real StepRecords) and the
+(:class:`ucfas_mav.log.recorder.Recorder`: real pymavlink frames, real StepRecords) and the
 other analysis tests check ``ucfas-mav analyze`` against the numbers :class:`SynthSpec`
 promises. The benchmark builds its large log with it too.
 """
@@ -17,8 +17,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ucfas_mav.recorder import Direction, Recorder, RunMetadata
-from ucfas_mav.types import (
+from ucfas_mav.core.types import (
     Command,
     ControlOutput,
     FlightPhase,
@@ -27,6 +26,7 @@ from ucfas_mav.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
 
 T0_NS = 1_765_000_000_000_000_000  # host wall time of the first step [ns since epoch]
 

@@ -18,7 +18,7 @@ import pytest
 from test_bridge_handshake import FakeVehicle, mavlink
 
 from ucfas_mav.cli import main
-from ucfas_mav.logfile import open_log
+from ucfas_mav.log.reader import open_log
 
 CONFIG = (
     "mass_kg = 0.625\ngravity_mps2 = 9.8\ninertia_kgm2 = [0.0019005, 0.0019536, 0.0036894]\n"

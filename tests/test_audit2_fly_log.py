@@ -165,7 +165,7 @@ def test_json_stdout_is_one_object_when_the_connection_fails(tmp_path: Path, url
 
 def test_metadata_names_the_bundled_vehicle_profile_and_seed(fly_log: Path) -> None:
     from sim_vehicle.config import VehicleConfig
-    from ucfas_mav.logfile import open_log
+    from ucfas_mav.log.reader import open_log
 
     with open_log(fly_log) as log:
         run = log.run
@@ -275,7 +275,7 @@ def test_unsigned_bridge_to_a_signing_vehicle_says_so(tmp_path: Path) -> None:
     assert "signs its MAVLink 2 messages" in res["message"] and "--signing-key" in res["message"]
     assert proc.stderr.strip().splitlines()[-1] == f"error: {res['message']}"
     # the refused handshake leaves a log: its frames and the reason
-    from ucfas_mav.logfile import open_log
+    from ucfas_mav.log.reader import open_log
 
     with open_log(tmp_path / res["log"]) as log:
         assert log.finished and log.run is not None

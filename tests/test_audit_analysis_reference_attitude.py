@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ucfas_mav import analysis, report
-from ucfas_mav.logfile import open_log
+from ucfas_mav.analysis import report
+from ucfas_mav.analysis import run as analysis
+from ucfas_mav.log.reader import open_log
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,7 +61,7 @@ def test_reference_roll_pitch_is_what_the_vehicle_flies(sim_log: Path) -> None:
 
 def test_tracking_figure_draws_roll_and_pitch_references(sim_log: Path, tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    import ucfas_mav.plots as plots
+    import ucfas_mav.analysis.plots as plots
 
     seen: dict[str, np.ndarray] = {}
     real = plots.plot_tracking_responses

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from test_baselines_geometric import closed_loop_jacobian
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.baselines.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
-from ucfas_mav.frames import quat_to_euler_zyx
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.control.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
+from ucfas_mav.core.frames import quat_to_euler_zyx
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 PARAMS = VehicleParams.paper()
 

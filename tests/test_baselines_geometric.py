@@ -8,15 +8,15 @@ import random
 import numpy as np
 import pytest
 
-from ucfas_mav.baselines.geometric import (
+from ucfas_mav.control.geometric import (
     AttitudeSingularityError,
     GeometricController,
     GeometricGains,
     commanded_attitude,
     rotation_from_euler_zyx,
 )
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 PARAMS = VehicleParams.paper()
 
@@ -87,7 +87,7 @@ def test_commanded_yaw_is_reference_yaw_exactly() -> None:
 
 
 def test_rotation_from_euler_matches_frames_quaternion() -> None:
-    from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate
+    from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate
 
     e = (0.3, -0.2, 1.1)
     q = euler_zyx_to_quat(*e)
@@ -149,8 +149,8 @@ def test_commanded_attitude_singularities_raise() -> None:
 
 def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> None:
     """Along the flown closed loop (with tracking errors), W_c and W_c' are d/dt of R_c."""
-    from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-    from ucfas_mav.frames import quat_to_euler_zyx
+    from ucfas_mav.core.frames import quat_to_euler_zyx
+    from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 
     ctl = GeometricController(PARAMS)
     w_, r_ = 0.8, 1.0

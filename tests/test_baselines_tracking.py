@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 
 from ucfas_mav.bench import BenchCase, run_case
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.core.params import VehicleParams
 
 PARAMS = VehicleParams.paper()
 

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from ucfas_mav.bench import BenchCase, noise_scenario_fields, run_case
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario
 
 PARAMS = VehicleParams.paper()

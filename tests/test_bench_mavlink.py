@@ -9,7 +9,7 @@ import pytest
 from test_bench_cli import _bench
 
 from ucfas_mav.bench import BenchError, build_cases, check_mavlink_scenario, mavlink_vehicle_config
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario
 
 PARAMS = VehicleParams.paper()

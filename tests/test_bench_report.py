@@ -24,8 +24,8 @@ from ucfas_mav.bench import (
     run_bench,
     run_case,
 )
-from ucfas_mav.metrics import tracking_metrics
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.core.metrics import tracking_metrics
+from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario
 
 PARAMS = VehicleParams.paper()

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 from conftest import PYTHON, REPO, free_udp_port
 
-from ucfas_mav.logfile import open_log
-from ucfas_mav.types import FlightPhase
+from ucfas_mav.core.types import FlightPhase
+from ucfas_mav.log.reader import open_log
 
 ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
 
@@ -278,7 +278,7 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
     assert res["position_rms_m"] < 1e-2
     # The rejoining transitions are logged as their own phase, so the log's analysis counts
     # the same tracking samples, and gives the same error, as the bridge itself.
-    from ucfas_mav.analysis import analyze
+    from ucfas_mav.analysis.run import analyze
 
     logged = analyze(tmp_path / res["log"], settle_s=10.0).to_dict()
     assert "recover" in {p["phase"] for p in logged["phases"]}, logged["phases"]
@@ -364,7 +364,7 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
     assert code == 1
     assert "failed the signature check" in err and "Traceback" not in err
     # the run leaves a log that shows why: the vehicle's frames, rejected by the signature check
-    from ucfas_mav.logfile import open_log
+    from ucfas_mav.log.reader import open_log
 
     (log_path,) = (tmp_path / "logs").glob("*.mcap")
     with open_log(log_path) as log:

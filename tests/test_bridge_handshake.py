@@ -23,17 +23,17 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
-from sim_vehicle.rigid_body import RigidBody
-from ucfas_mav.autopilot import (
+from ucfas_mav.cli import main
+from ucfas_mav.core.frames import quat_to_euler_zyx
+from ucfas_mav.core.rigid_body import RigidBody
+from ucfas_mav.mavlink.autopilot import (
     BUNDLED_PRODUCT_ID,
     BUNDLED_VENDOR_ID,
     Autopilot,
     HandshakeError,
     float32_param,
 )
-from ucfas_mav.cli import main
-from ucfas_mav.frames import quat_to_euler_zyx
-from ucfas_mav.link import LinkError, MavLink, load_signing_key
+from ucfas_mav.mavlink.link import LinkError, MavLink, load_signing_key
 
 mavlink = mavutil.mavlink
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -437,7 +437,7 @@ def test_fast_state_decoder_equals_pymavlink() -> None:
     (fields, attributes, raw bytes), trimmed payloads included; a bad CRC is refused."""
     import random
 
-    from ucfas_mav.link import _FastState
+    from ucfas_mav.mavlink.link import _FastState
 
     fast = _FastState()
     rng = random.Random(7)
@@ -529,10 +529,10 @@ def test_rejected_bytes_are_recorded_byte_exact_and_not_delivered(
     never appear as frames; the valid frames around them do. ``analyze`` counts them."""
     import socket
 
-    from ucfas_mav.analysis import analyze
-    from ucfas_mav.logfile import open_log
-    from ucfas_mav.logtools import validate_log
-    from ucfas_mav.recorder import Recorder, RunMetadata
+    from ucfas_mav.analysis.run import analyze
+    from ucfas_mav.log.reader import open_log
+    from ucfas_mav.log.recorder import Recorder, RunMetadata
+    from ucfas_mav.log.tools import validate_log
 
     log_path = tmp_path / "rejected.mcap"
     rec = Recorder(log_path, RunMetadata(vehicle="noisy"), writer=writer)

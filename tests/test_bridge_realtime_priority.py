@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from ucfas_mav.bridge import BridgeConfig, _set_fifo_priority
+from ucfas_mav.flight.bridge import BridgeConfig, _set_fifo_priority
 
 
 def test_config_refuses_a_priority_out_of_range() -> None:

@@ -10,17 +10,17 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
-from ucfas_mav.plan import FlightPlan, PlanOptions, recovery_transition
-from ucfas_mav.setpoints import (
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import Command, FlightPhase, VehicleState
+from ucfas_mav.mavlink.setpoints import (
     ATTITUDE_IGNORE,
     HoldLevel,
     RatesThrustEncoder,
     ThrustTorqueEncoder,
 )
-from ucfas_mav.trajectories import PaperSpiral
-from ucfas_mav.types import Command, FlightPhase, VehicleState
+from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition
+from ucfas_mav.reference.trajectories import PaperSpiral
 
 J = (0.0019005, 0.0019536, 0.0036894)
 M, G = 0.625, 9.8

@@ -19,13 +19,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav import kinematics as kin
-from ucfas_mav.controller import UCFASController
-from ucfas_mav.frames import euler_ned_to_model, euler_zyx_to_quat, quat_to_euler_zyx
-from ucfas_mav.gains import UCFASGains, companion_matrix
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.control.ucfas import UCFASController
+from ucfas_mav.core import kinematics as kin
+from ucfas_mav.core.frames import euler_ned_to_model, euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.gains import UCFASGains, companion_matrix
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 P = VehicleParams.paper()
 

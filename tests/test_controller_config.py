@@ -8,10 +8,10 @@ import random
 
 import pytest
 
-from ucfas_mav.controller import ControllerConfigError, IntegralAction, UCFASController
-from ucfas_mav.gains import GainDesignError, UCFASGains
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import ReferenceSample, VehicleState
+from ucfas_mav.control.ucfas import ControllerConfigError, IntegralAction, UCFASController
+from ucfas_mav.core.gains import GainDesignError, UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import ReferenceSample, VehicleState
 
 ODD_PARAMS = VehicleParams(
     mass_kg=0.1 + 0.2,  # 0.30000000000000004

@@ -1,4 +1,4 @@
-"""The controller's inlined hot path equals the law assembled from ucfas_mav.kinematics and numpy.
+"""The controller's inlined hot path equals the law assembled from ucfas_mav.core.kinematics and numpy.
 
 compute() is written with plain floats for speed (heading-frame solve of u2, fused
 Hessian forms); here the paper's law is rebuilt term by term from the tested closed forms
@@ -14,12 +14,12 @@ import random
 import numpy as np
 import pytest
 
-from ucfas_mav import kinematics as kin
-from ucfas_mav.controller import IntegralAction, UCFASController
-from ucfas_mav.frames import euler_ned_to_model, ned_to_model, rates_frd_to_model, torque_model_to_frd
-from ucfas_mav.gains import UCFASGains
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+from ucfas_mav.core import kinematics as kin
+from ucfas_mav.core.frames import euler_ned_to_model, ned_to_model, rates_frd_to_model, torque_model_to_frd
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 P = VehicleParams.paper().with_(thrust_max_n=1e9, thrust_min_n=-1e9, torque_max_nm=(1e9, 1e9, 1e9))
 GAINS = UCFASGains.from_poles(
@@ -34,7 +34,7 @@ def _reference_law(
     ``z_linear=False`` means the z correction was held or clipped (derivatives from the plain row)."""
     conv = ctrl.kinematics
     g = P.gravity_mps2
-    # model frame, through ucfas_mav.frames (the hot path inlines the same sign flips)
+    # model frame, through ucfas_mav.core.frames (the hot path inlines the same sign flips)
     x, y, z = ned_to_model(st.position_ned_m)
     vx, vy, vz = ned_to_model(st.velocity_ned_mps)
     phi, th, psi = euler_ned_to_model(st.euler_rad)

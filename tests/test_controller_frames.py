@@ -8,11 +8,11 @@ import random
 
 import pytest
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.controller import UCFASController
-from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.control.ucfas import UCFASController
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 P = VehicleParams.paper()
 HOVER = VehicleState(0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))

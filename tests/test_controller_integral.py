@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.controller import IntegralAction, UCFASController
-from ucfas_mav.frames import euler_zyx_to_quat, quat_to_euler_zyx
-from ucfas_mav.gains import GainDesignError, UCFASGains, companion_matrix, polynomial_roots
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.gains import GainDesignError, UCFASGains, companion_matrix, polynomial_roots
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 P = VehicleParams.paper()  # controller: m = 0.625 kg
 PLANT_MASS = 0.6875  # +10 %

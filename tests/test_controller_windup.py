@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from ucfas_mav.bench import RECOVERY_THRESHOLD_M, make_controller, make_reference
-from ucfas_mav.controller import IntegralAction, UCFASController
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario, SimulationResult, simulate
 
 P = VehicleParams.paper()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ucfas_mav import frames
+from ucfas_mav.core import frames
 
 RNG = np.random.default_rng(7)
 

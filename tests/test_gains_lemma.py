@@ -10,7 +10,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from ucfas_mav.gains import (
+from ucfas_mav.core.gains import (
     GainDesign,
     GainDesignError,
     UCFASGains,

@@ -1,4 +1,4 @@
-"""Every UC-FAS closed form in ucfas_mav.kinematics against an independent sympy derivation.
+"""Every UC-FAS closed form in ucfas_mav.core.kinematics against an independent sympy derivation.
 
 The sympy side starts from first principles only: the rotation matrix R = Rz(psi) Ry(theta)
 Rx(phi) (body rates from R^T R'), the thrust direction R e3 of (a1), Euler's equations
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ucfas_mav import kinematics as kin
+from ucfas_mav.core import kinematics as kin
 
 pytestmark = pytest.mark.slow
 

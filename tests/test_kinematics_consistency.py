@@ -14,9 +14,8 @@ import random
 import numpy as np
 import pytest
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav import kinematics as kin
-from ucfas_mav.frames import (
+from ucfas_mav.core import kinematics as kin
+from ucfas_mav.core.frames import (
     euler_ned_to_model,
     euler_zyx_to_quat,
     ned_to_model,
@@ -25,6 +24,7 @@ from ucfas_mav.frames import (
     rates_frd_to_model,
     torque_model_to_frd,
 )
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 
 N_STATES = 200
 J = (0.0019005, 0.0019536, 0.0036894)

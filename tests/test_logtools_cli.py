@@ -24,10 +24,11 @@ from mcap.reader import SeekingReader
 from pymavlink import mavutil
 from test_recorder_roundtrip import T0_NS, FlightLog, make_flight_log
 
-from ucfas_mav import cli, schemas
-from ucfas_mav.logfile import LogError, open_log
-from ucfas_mav.logtools import log_info, recover_log, validate_log
-from ucfas_mav.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav import cli
+from ucfas_mav.log import schemas
+from ucfas_mav.log.reader import LogError, open_log
+from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.tools import log_info, recover_log, validate_log
 
 REPO = Path(__file__).resolve().parent.parent
 mavlink = mavutil.mavlink

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ucfas_mav.metrics import tracking_metrics
+from ucfas_mav.core.metrics import tracking_metrics
 
 
 def test_known_errors() -> None:

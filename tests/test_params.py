@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from ucfas_mav.params import ParamsError, VehicleParams
+from ucfas_mav.core.params import ParamsError, VehicleParams
 
 
 def test_paper_preset() -> None:

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from ucfas_mav.logfile import LogError, open_log
-from ucfas_mav.logtools import validate_log
+from ucfas_mav.log.reader import LogError, open_log
+from ucfas_mav.log.tools import validate_log
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -35,8 +35,10 @@ CHILD = textwrap.dedent(
     import os, signal, sys, time
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
-    from ucfas_mav.recorder import Direction, Recorder, RunMetadata
-    from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
+    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.core.types import (
+        Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
+    )
 
     path, mode, writer = sys.argv[1], sys.argv[2], sys.argv[3]
     if mode == "chain":
@@ -263,8 +265,8 @@ def test_writer_process_killed_the_loop_goes_on(tmp_path: Path) -> None:
 
     from pymavlink import mavutil
 
-    from ucfas_mav.logtools import recover_log
-    from ucfas_mav.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.log.tools import recover_log
 
     mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     raw = bytes(mavutil.mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav))
@@ -303,8 +305,10 @@ def _spawn(script: Path, log: Path) -> subprocess.Popen:
 TIGHT_LOOP = textwrap.dedent(
     """
     import sys
-    from ucfas_mav.recorder import Direction, Recorder, RunMetadata
-    from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
+    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.core.types import (
+        Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
+    )
 
     rec = Recorder(sys.argv[1], RunMetadata(vehicle="tight"), install_signal_handlers=True, max_queue=2000)
     state = VehicleState(0.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))
@@ -353,8 +357,10 @@ def test_sigterm_inside_frame_or_step_never_deadlocks(tmp_path: Path) -> None:
 CLOSING = textwrap.dedent(
     """
     import sys
-    from ucfas_mav.recorder import Recorder, RunMetadata
-    from ucfas_mav.types import Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState
+    from ucfas_mav.log.recorder import Recorder, RunMetadata
+    from ucfas_mav.core.types import (
+        Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
+    )
 
     rec = Recorder(sys.argv[1], RunMetadata(vehicle="closing"), install_signal_handlers=True)
     state = VehicleState(0.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0))

@@ -26,24 +26,12 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as mavlink_v1
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav import frames, schemas
-from ucfas_mav.controller import IntegralAction, UCFASController
-from ucfas_mav.gains import UCFASGains
-from ucfas_mav.logfile import open_log
-from ucfas_mav.logtools import validate_log
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.recorder import (
-    Direction,
-    Recorder,
-    RecorderError,
-    RunMetadata,
-    step_from_dict,
-    step_to_dict,
-)
-from ucfas_mav.replay import verify_log
-from ucfas_mav.trajectories import PaperSpiral
-from ucfas_mav.types import (
+from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+from ucfas_mav.core import frames
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import (
     Command,
     ControlOutput,
     FlightPhase,
@@ -52,6 +40,19 @@ from ucfas_mav.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.log import schemas
+from ucfas_mav.log.reader import open_log
+from ucfas_mav.log.recorder import (
+    Direction,
+    Recorder,
+    RecorderError,
+    RunMetadata,
+    step_from_dict,
+    step_to_dict,
+)
+from ucfas_mav.log.replay import verify_log
+from ucfas_mav.log.tools import validate_log
+from ucfas_mav.reference.trajectories import PaperSpiral
 
 mavlink = mavutil.mavlink
 REPO = Path(__file__).resolve().parent.parent
@@ -130,7 +131,7 @@ def make_flight_log(
         rate_hz=250.0,
         trajectory={"name": "spiral", **spiral.describe()},
         seed=7,
-        controller_class="ucfas_mav.controller:UCFASController",
+        controller_class="ucfas_mav.control.ucfas:UCFASController",
         controller_config=controller.to_config(),
         vehicle_params=params.to_dict(),
         command_line=["ucfas-mav", "fly", "--test"],
@@ -500,7 +501,7 @@ def test_replay_detects_a_one_ulp_change(tmp_path: Path) -> None:
 
 
 def test_recorder_refuses_existing_file_and_counts_drops(tmp_path: Path) -> None:
-    from ucfas_mav.recorder import RecorderError
+    from ucfas_mav.log.recorder import RecorderError
 
     path = tmp_path / "x.mcap"
     path.write_bytes(b"old flight")
@@ -600,7 +601,7 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
 
     from mcap.writer import Writer
 
-    from ucfas_mav.recorder import _MessageSink
+    from ucfas_mav.log.recorder import _MessageSink
 
     rng = random.Random(5)
     items = [
@@ -645,8 +646,7 @@ def test_new_log_recorder_skips_a_name_taken_in_the_race(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Another process creates the file between the name check and the exclusive create."""
-    from ucfas_mav import recorder as recorder_module
-
+    from ucfas_mav.log import recorder as recorder_module
     real = recorder_module.default_log_path
     taken: list[Path] = []
 
@@ -667,7 +667,7 @@ def test_new_log_recorder_skips_a_name_taken_in_the_race(
 def test_processes_started_together_get_a_log_each(tmp_path: Path) -> None:
     code = (
         "import sys, time\n"
-        "from ucfas_mav.recorder import RunMetadata, new_log_recorder\n"
+        "from ucfas_mav.log.recorder import RunMetadata, new_log_recorder\n"
         "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
         "rec = new_log_recorder(sys.argv[1], 'sim', RunMetadata())\n"
         "rec.close()\n"

@@ -1,4 +1,4 @@
-"""ucfas_mav.schemas: the fast frame decoder against pymavlink for every message of the
+"""ucfas_mav.log.schemas: the fast frame decoder against pymavlink for every message of the
 dialect, CRC checks, generated jsonschemas (valid, with types, lengths, units, enums) and
 the JSON convention for non-finite floats."""
 
@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from ucfas_mav import schemas
+from ucfas_mav.log import schemas
 
 mavlink = mavutil.mavlink
 
@@ -151,7 +151,7 @@ def test_non_finite_floats() -> None:
 
 
 def test_raw_frame_json_is_compact_json_in_the_documented_key_order() -> None:
-    from ucfas_mav.recorder import raw_frame_json
+    from ucfas_mav.log.recorder import raw_frame_json
 
     mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
     raw = bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))

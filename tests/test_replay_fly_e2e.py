@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from ucfas_mav.logfile import open_log
+from ucfas_mav.log.reader import open_log
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -30,7 +30,7 @@ def test_fly_log_validates_and_replays_bit_identical(tmp_path: Path) -> None:
         assert log.finished
         topics = set(log.topics)
         steps = sum(1 for _ in log.iter_steps())
-        assert log.run is not None and log.run.controller_class == "ucfas_mav.controller:UCFASController"
+        assert log.run is not None and log.run.controller_class == "ucfas_mav.control.ucfas:UCFASController"
     assert {
         "/mavlink/raw",
         "/mavlink/rx/ATTITUDE",

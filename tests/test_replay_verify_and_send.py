@@ -22,10 +22,7 @@ from pymavlink import mavutil
 from test_recorder_roundtrip import T0_NS, FlightLog, make_flight_log
 
 from ucfas_mav import cli
-from ucfas_mav.logfile import open_log
-from ucfas_mav.recorder import Direction, Recorder, RunMetadata
-from ucfas_mav.replay import ReplayError, controller_from_run, resend_log, verify_log
-from ucfas_mav.types import (
+from ucfas_mav.core.types import (
     Command,
     ControlOutput,
     FlightPhase,
@@ -34,6 +31,9 @@ from ucfas_mav.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.log.reader import open_log
+from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.replay import ReplayError, controller_from_run, resend_log, verify_log
 
 REPO = Path(__file__).resolve().parent.parent
 mavlink = mavutil.mavlink
@@ -135,12 +135,12 @@ def test_verify_refuses_logs_without_controller(tmp_path: Path, capsys: pytest.C
     Recorder(
         path,
         RunMetadata(
-            controller_class="ucfas_mav.controller:UCFASController",
+            controller_class="ucfas_mav.control.ucfas:UCFASController",
             controller_config={"type": "UCFASController"},
         ),
     ).close()
     assert cli.main(["replay", str(path), "--verify"]) == 1
-    assert "cannot rebuild ucfas_mav.controller:UCFASController" in capsys.readouterr().err
+    assert "cannot rebuild ucfas_mav.control.ucfas:UCFASController" in capsys.readouterr().err
 
 
 def test_verify_rejoin_without_fallback_infers_the_reset(tmp_path: Path) -> None:

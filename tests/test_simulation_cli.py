@@ -83,7 +83,7 @@ def test_no_plots_as_printed_is_worse(tmp_path: Path) -> None:
 
 
 def test_config_scenario_and_trajectory_options(tmp_path: Path) -> None:
-    from ucfas_mav.params import VehicleParams
+    from ucfas_mav.core.params import VehicleParams
 
     cfg = tmp_path / "vehicle.toml"
     VehicleParams.paper().with_(mass_kg=0.8, thrust_min_n=0.0, thrust_max_n=20.0).save_toml(cfg)
@@ -131,7 +131,7 @@ def test_integral_action_removes_the_mismatch_error(tmp_path: Path) -> None:
 
 
 def test_record_writes_an_mcap_log_the_log_tools_read(tmp_path: Path) -> None:
-    from ucfas_mav.logfile import open_log
+    from ucfas_mav.log.reader import open_log
 
     log = tmp_path / "run.mcap"
     proc = simulate("--json", "--no-plots", "--duration", "2", "--record", str(log), cwd=tmp_path)

@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from ucfas_mav.controller import UCFASController
-from ucfas_mav.gains import UCFASGains
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.control.ucfas import UCFASController
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.reference.trajectories import Hover, PaperSpiral, Trajectory
 from ucfas_mav.simulation import Scenario, SimulationResult, simulate
-from ucfas_mav.trajectories import Hover, PaperSpiral, Trajectory
 
 PARAMS = VehicleParams.paper()
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from ucfas_mav import plots
+from ucfas_mav.analysis import plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N = 300

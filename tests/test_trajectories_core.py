@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ucfas_mav.trajectories import (
+from ucfas_mav.core.types import ReferenceSample
+from ucfas_mav.reference.trajectories import (
     TRAJECTORY_NAMES,
     FigureEight,
     Helix,
@@ -22,7 +23,6 @@ from ucfas_mav.trajectories import (
     Transition,
     make_trajectory,
 )
-from ucfas_mav.types import ReferenceSample
 
 RNG = np.random.default_rng(1234)
 WAYPOINTS = [(0.0, 0.0, -1.0), (2.0, 1.0, -2.0), (3.0, -1.0, -1.5), (1.0, -2.0, -1.0), (0.5, 0.5, -2.5)]

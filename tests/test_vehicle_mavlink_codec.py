@@ -225,7 +225,7 @@ def test_flat_earth_global_position() -> None:
 
 
 def test_highres_imu_field_and_specific_force_are_in_the_body_frame() -> None:
-    from ucfas_mav.frames import euler_zyx_to_quat
+    from ucfas_mav.core.frames import euler_zyx_to_quat
 
     q = euler_zyx_to_quat(0.0, 0.0, math.pi / 2)  # nose east
     snap = tm.TelemetrySnapshot(

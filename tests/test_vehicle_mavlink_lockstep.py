@@ -226,7 +226,7 @@ def test_free_run_after_lockstep_timeout_then_resume(vehicle) -> None:
 
 
 def test_attitude_quaternion_setpoint_is_tracked(vehicle) -> None:
-    from ucfas_mav.frames import euler_zyx_to_quat
+    from ucfas_mav.core.frames import euler_zyx_to_quat
 
     _, client = vehicle("--lockstep", "--autopilot", "ardupilot")
     ls = Lockstep(client)

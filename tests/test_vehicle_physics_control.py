@@ -25,7 +25,7 @@ from sim_vehicle.flight_control import (
     quat_mul,
 )
 from sim_vehicle.plant import Plant
-from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
 
 CFG = VehicleConfig()
 DT_CTRL = 0.004

@@ -8,7 +8,7 @@ import pytest
 
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.plant import Plant
-from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate
 
 DT = 0.001
 CFG = VehicleConfig()

@@ -1,6 +1,6 @@
 """ucfas-mav: the UC-FAS quadrotor tracking controller and its MAVLink offboard bridge.
 
-Public API (imported lazily, so ``import ucfas_mav.frames`` stays light)::
+Public API (imported lazily, so ``import ucfas_mav.core.frames`` stays light)::
 
     from ucfas_mav import UCFASController, UCFASGains, VehicleParams
     from ucfas_mav import VehicleState, ReferenceSample, Command, ControlOutput
@@ -14,25 +14,25 @@ from typing import Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "VehicleState": "ucfas_mav.types",
-    "ReferenceSample": "ucfas_mav.types",
-    "Command": "ucfas_mav.types",
-    "ControlOutput": "ucfas_mav.types",
-    "Limit": "ucfas_mav.types",
-    "Controller": "ucfas_mav.types",
-    "FlightPhase": "ucfas_mav.types",
-    "StepRecord": "ucfas_mav.types",
-    "VehicleParams": "ucfas_mav.params",
-    "ParamsError": "ucfas_mav.params",
-    "UCFASController": "ucfas_mav.controller",
-    "UCFASDiagnostics": "ucfas_mav.controller",
-    "IntegralAction": "ucfas_mav.controller",
-    "UCFASGains": "ucfas_mav.gains",
-    "GainDesign": "ucfas_mav.gains",
-    "GainDesignError": "ucfas_mav.gains",
-    "parametric_gains": "ucfas_mav.gains",
-    "gains_from_poles": "ucfas_mav.gains",
-    "TrackingMetrics": "ucfas_mav.metrics",
+    "VehicleState": "ucfas_mav.core.types",
+    "ReferenceSample": "ucfas_mav.core.types",
+    "Command": "ucfas_mav.core.types",
+    "ControlOutput": "ucfas_mav.core.types",
+    "Limit": "ucfas_mav.core.types",
+    "Controller": "ucfas_mav.core.types",
+    "FlightPhase": "ucfas_mav.core.types",
+    "StepRecord": "ucfas_mav.core.types",
+    "VehicleParams": "ucfas_mav.core.params",
+    "ParamsError": "ucfas_mav.core.params",
+    "UCFASController": "ucfas_mav.control.ucfas",
+    "UCFASDiagnostics": "ucfas_mav.control.ucfas",
+    "IntegralAction": "ucfas_mav.control.ucfas",
+    "UCFASGains": "ucfas_mav.core.gains",
+    "GainDesign": "ucfas_mav.core.gains",
+    "GainDesignError": "ucfas_mav.core.gains",
+    "parametric_gains": "ucfas_mav.core.gains",
+    "gains_from_poles": "ucfas_mav.core.gains",
+    "TrackingMetrics": "ucfas_mav.core.metrics",
 }
 
 __all__ = ["__version__", *_EXPORTS]

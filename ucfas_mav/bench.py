@@ -2,18 +2,18 @@
 
 Controllers (:data:`CONTROLLER_NAMES`):
 
-* ``ucfas``: :class:`ucfas_mav.controller.UCFASController` with the paper's gains.
-* ``ucfas-integral``: the same with :class:`~ucfas_mav.controller.IntegralAction`
+* ``ucfas``: :class:`ucfas_mav.control.ucfas.UCFASController` with the paper's gains.
+* ``ucfas-integral``: the same with :class:`~ucfas_mav.control.ucfas.IntegralAction`
   (the paper's poles plus an integral pole at -2 1/s in each loop).
-* ``geometric``: :class:`ucfas_mav.baselines.GeometricController` (Lee et al. 2010).
-* ``cascade``: :class:`ucfas_mav.baselines.CascadeController` (PX4-style cascade).
+* ``geometric``: :class:`ucfas_mav.control.GeometricController` (Lee et al. 2010).
+* ``cascade``: :class:`ucfas_mav.control.CascadeController` (PX4-style cascade).
 
 All four are designed for the same linearised closed-loop poles (UC-FAS's
 {-5, -6, -7, -8} on x and y, {-4, -5} on z and yaw; the baselines' docstrings say how).
 
 References (:data:`REFERENCE_NAMES`, NED, all starting 1.5 m up or higher):
 
-* ``spiral``: the paper's spiral (:class:`ucfas_mav.trajectories.PaperSpiral` defaults:
+* ``spiral``: the paper's spiral (:class:`ucfas_mav.reference.trajectories.PaperSpiral` defaults:
   radius 3 m, 20 s a turn, climbing 0.05 m/s, yaw wave 30 deg at 0.1 Hz).
 * ``circle``: radius 2 m, 8 s a turn (1.57 m/s, 1.23 m/s^2), constant yaw.
 * ``figure8``: 2 m x 1 m figure-eight, 10 s period (up to 1.6 m/s^2), yaw wave 0.5 rad at 0.05 Hz.
@@ -45,11 +45,11 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics
-from ucfas_mav.params import VehicleParams
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import Controller
+from ucfas_mav.reference.trajectories import FigureEight, Helix, MinimumSnap, PaperSpiral, Trajectory
 from ucfas_mav.simulation import Scenario
-from ucfas_mav.trajectories import FigureEight, Helix, MinimumSnap, PaperSpiral, Trajectory
-from ucfas_mav.types import Controller
 
 CONTROLLER_NAMES = ("ucfas", "ucfas-integral", "geometric", "cascade")
 REFERENCE_NAMES = ("spiral", "circle", "figure8", "minsnap", "large-error")
@@ -76,20 +76,20 @@ class BenchError(ValueError):
 def make_controller(name: str, params: VehicleParams) -> Controller:
     """A fresh controller by bench name (see :data:`CONTROLLER_NAMES`) for the vehicle ``params``."""
     if name == "ucfas":
-        from ucfas_mav.controller import UCFASController
+        from ucfas_mav.control.ucfas import UCFASController
 
         return UCFASController(params)
     if name == "ucfas-integral":
-        from ucfas_mav.controller import IntegralAction, UCFASController
-        from ucfas_mav.gains import UCFASGains
+        from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+        from ucfas_mav.core.gains import UCFASGains
 
         return UCFASController(params, integral=IntegralAction.augment(UCFASGains.paper()))
     if name == "geometric":
-        from ucfas_mav.baselines.geometric import GeometricController
+        from ucfas_mav.control.geometric import GeometricController
 
         return GeometricController(params)
     if name == "cascade":
-        from ucfas_mav.baselines.cascade import CascadeController
+        from ucfas_mav.control.cascade import CascadeController
 
         return CascadeController(params)
     raise BenchError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
@@ -156,7 +156,7 @@ class BenchCase:
         scenario: disturbances and mismatches (the reference adds its initial errors).
         duration_s, rate_hz, settle_s: run length [s], control rate [Hz], excluded transient [s].
         transport: ``"in-process"`` (:func:`ucfas_mav.simulation.simulate`) or ``"mavlink"``
-            (the bundled vehicle in lockstep through :class:`ucfas_mav.bridge.Bridge`).
+            (the bundled vehicle in lockstep through :class:`ucfas_mav.flight.bridge.Bridge`).
     """
 
     controller: str
@@ -430,12 +430,12 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
 
     import numpy as np
 
-    from ucfas_mav.autopilot import Autopilot, VehicleSetup
-    from ucfas_mav.bridge import Bridge, BridgeConfig
     from ucfas_mav.commands.fly import BundledVehicle
-    from ucfas_mav.link import MavLink, mavlink
-    from ucfas_mav.setpoints import ThrustTorqueEncoder
-    from ucfas_mav.types import FlightPhase, StepRecord
+    from ucfas_mav.core.types import FlightPhase, StepRecord
+    from ucfas_mav.flight.bridge import Bridge, BridgeConfig
+    from ucfas_mav.mavlink.autopilot import Autopilot, VehicleSetup
+    from ucfas_mav.mavlink.link import MavLink, mavlink
+    from ucfas_mav.mavlink.setpoints import ThrustTorqueEncoder
 
     trajectory, extra = make_reference(case.reference, case.duration_s)
     if extra:

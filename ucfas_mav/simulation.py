@@ -1,6 +1,6 @@
 """In-process simulation of a controller flying a reference: the paper's experiment.
 
-Plant: :class:`sim_vehicle.rigid_body.RigidBody` (NED/FRD, quaternion attitude,
+Plant: :class:`ucfas_mav.core.rigid_body.RigidBody` (NED/FRD, quaternion attitude,
 fixed-step RK4). The controller runs every control period ``1 / rate_hz`` on the state
 at that instant; its command is held (zero-order hold) for the period, over which the
 plant takes ``physics_substeps`` RK4 steps. Between controller and plant
@@ -30,12 +30,12 @@ from typing import Literal
 
 import numpy as np
 
-from sim_vehicle.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx, wrap_pi
-from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.trajectories import Trajectory
-from ucfas_mav.types import ZERO3, Controller, ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx, wrap_pi
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
+from ucfas_mav.core.types import ZERO3, Controller, ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.reference.trajectories import Trajectory
 
 _SATURATION_BITS = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -207,7 +207,7 @@ class SimulationResult:
         thrust_n, torque_frd_nm: (N,), (N, 3) the controller's commands [N, N m FRD].
         applied_thrust_n, applied_torque_frd_nm: what the plant produced, mean over each
             control period (after clamp, delay, lag and scale) [N, N m FRD].
-        limits: (N,) int bit sets of :class:`ucfas_mav.types.Limit` (the controller's, plus
+        limits: (N,) int bit sets of :class:`ucfas_mav.core.types.Limit` (the controller's, plus
             the vehicle's clamp).
         diagnostics: one array per numeric field of the controller's diagnostics
             dataclass (e.g. "u0", "u2"), empty if it has none.
@@ -281,7 +281,7 @@ class SimulationResult:
         return out
 
     def metrics(self, settle_s: float = DEFAULT_SETTLE_S) -> TrackingMetrics:
-        """Tracking metrics (errors after ``settle_s`` [s]) via :func:`ucfas_mav.metrics.tracking_metrics`."""
+        """Tracking metrics (errors after ``settle_s`` [s]); see :mod:`ucfas_mav.core.metrics`."""
         if self.steps == 0:
             raise ValueError("the run has no samples")
         return tracking_metrics(
@@ -326,7 +326,7 @@ def simulate(
     """Fly ``trajectory`` with ``controller`` on the simulated vehicle ``params``.
 
     Args:
-        controller: any :class:`ucfas_mav.types.Controller` (reset before the run).
+        controller: any :class:`ucfas_mav.core.types.Controller` (reset before the run).
         trajectory: the reference (NED).
         params: the vehicle: its mass, inertia and gravity (times the scenario's scales)
             make the plant, its thrust and torque limits clamp the commands.

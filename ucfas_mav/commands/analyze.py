@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from ucfas_mav.metrics import DEFAULT_SETTLE_S
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 
 
 class ProgressLine:
@@ -93,8 +93,8 @@ def _error(text: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``ucfas-mav analyze``; returns the exit code (0 ok, 1 a bad log or unwritable output)."""
-    from ucfas_mav.analysis import LogError, analyze
-    from ucfas_mav.report import default_report_dir, summary_table, write_comparison, write_report
+    from ucfas_mav.analysis.report import default_report_dir, summary_table, write_comparison, write_report
+    from ucfas_mav.analysis.run import LogError, analyze
 
     logs: list[Path] = list(args.logs)
     show_progress = bool(args.progress) or sys.stderr.isatty()

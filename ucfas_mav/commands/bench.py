@@ -14,7 +14,7 @@ import math
 import sys
 from pathlib import Path
 
-from ucfas_mav.metrics import DEFAULT_SETTLE_S
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 
 
 def _number(text: str, *, strictly_positive: bool) -> float:
@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         results_to_json,
         run_bench,
     )
-    from ucfas_mav.params import ParamsError, VehicleParams
+    from ucfas_mav.core.params import ParamsError, VehicleParams
 
     try:
         params = VehicleParams.load_toml(args.params) if args.params else VehicleParams.paper()

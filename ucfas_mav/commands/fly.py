@@ -28,15 +28,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ucfas_mav.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
-from ucfas_mav.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
-from ucfas_mav.link import LinkError, MavLink, load_signing_key, mavlink
-from ucfas_mav.metrics import DEFAULT_SETTLE_S
-from ucfas_mav.params import ParamsError, VehicleParams
-from ucfas_mav.plan import PlanOptions
-from ucfas_mav.recorder import Direction, Recorder, RecorderError, RunMetadata, new_log_recorder
-from ucfas_mav.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
-from ucfas_mav.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
+from ucfas_mav.core.params import ParamsError, VehicleParams
+from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
+from ucfas_mav.log.recorder import Direction, Recorder, RecorderError, RunMetadata, new_log_recorder
+from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
+from ucfas_mav.mavlink.link import LinkError, MavLink, load_signing_key, mavlink
+from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
+from ucfas_mav.reference.plan import PlanOptions
+from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
 
 EXIT_USAGE = 2
 _BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
@@ -547,8 +547,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         except (HandshakeError, LinkError) as exc:
             refused = _record_refusal(args, tap, console, url, ap, str(exc))
             return _fail(args, EXIT_HANDSHAKE, str(exc), json_out, refused)
-        from ucfas_mav.controller import UCFASController
-        from ucfas_mav.gains import UCFASGains
+        from ucfas_mav.control.ucfas import UCFASController
+        from ucfas_mav.core.gains import UCFASGains
 
         controller = UCFASController(res.params, UCFASGains.paper())
         bridge_cfg = BridgeConfig(

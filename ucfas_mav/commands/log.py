@@ -24,8 +24,8 @@ import os
 import sys
 from pathlib import Path
 
-from ucfas_mav.logfile import LogError, open_log
-from ucfas_mav.recorder import Direction
+from ucfas_mav.log.reader import LogError, open_log
+from ucfas_mav.log.recorder import Direction
 
 EXIT_OK = 0
 EXIT_FAIL = 1
@@ -113,7 +113,7 @@ def _guard(func):  # type: ignore[no-untyped-def]
 
 @_guard
 def _run_info(args: argparse.Namespace) -> int:
-    from ucfas_mav.logtools import format_info, log_info
+    from ucfas_mav.log.tools import format_info, log_info
 
     with open_log(args.log) as log:
         info = log_info(log, gap_threshold_s=args.gap)
@@ -131,7 +131,7 @@ def _run_info(args: argparse.Namespace) -> int:
 
 @_guard
 def _run_validate(args: argparse.Namespace) -> int:
-    from ucfas_mav.logtools import validate_log
+    from ucfas_mav.log.tools import validate_log
 
     report = validate_log(args.log)
     if args.json:
@@ -157,7 +157,7 @@ def _run_validate(args: argparse.Namespace) -> int:
 
 @_guard
 def _run_recover(args: argparse.Namespace) -> int:
-    from ucfas_mav.logtools import recover_log
+    from ucfas_mav.log.tools import recover_log
 
     output = args.output or args.log.with_name(args.log.stem + ".recovered.mcap")
     report = recover_log(args.log, output, overwrite=args.force)
@@ -167,7 +167,7 @@ def _run_recover(args: argparse.Namespace) -> int:
 
 @_guard
 def _run_export(args: argparse.Namespace) -> int:
-    from ucfas_mav.logtools import export_csv, export_tlog
+    from ucfas_mav.log.tools import export_csv, export_tlog
 
     csv_dir, tlog = args.csv, args.tlog
     if csv_dir is None and tlog is None:

@@ -19,8 +19,8 @@ import sys
 from pathlib import Path
 
 from ucfas_mav.commands.log import positive_number
-from ucfas_mav.logfile import LogError, open_log
-from ucfas_mav.recorder import Direction
+from ucfas_mav.log.reader import LogError, open_log
+from ucfas_mav.log.recorder import Direction
 
 EXIT_OK = 0
 EXIT_FAIL = 1
@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ucfas_mav.replay import ReplayError
+    from ucfas_mav.log.replay import ReplayError
 
     try:
         if args.verify:
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from ucfas_mav.replay import verify_log
+    from ucfas_mav.log.replay import verify_log
 
     with open_log(args.log, allow_unfinished=False) as log:
         result = verify_log(log)
@@ -89,7 +89,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _resend(args: argparse.Namespace) -> int:
-    from ucfas_mav.replay import resend_log
+    from ucfas_mav.log.replay import resend_log
 
     def progress(n: int) -> None:
         if not args.quiet:

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
 
@@ -52,7 +52,7 @@ class _UserError(Exception):
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``simulate`` sub-command."""
-    from ucfas_mav.trajectories import TRAJECTORY_NAMES
+    from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES
 
     p = subparsers.add_parser(
         "simulate",
@@ -213,11 +213,11 @@ MAX_PHYSICS_RATE_HZ = 1e6
 
 
 def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
-    from ucfas_mav.controller import IntegralAction, UCFASController
-    from ucfas_mav.gains import UCFASGains
-    from ucfas_mav.params import ParamsError, VehicleParams
+    from ucfas_mav.control.ucfas import IntegralAction, UCFASController
+    from ucfas_mav.core.gains import UCFASGains
+    from ucfas_mav.core.params import ParamsError, VehicleParams
+    from ucfas_mav.reference.trajectories import make_trajectory
     from ucfas_mav.simulation import simulate
-    from ucfas_mav.trajectories import make_trajectory
 
     _finite_positive("--duration", args.duration)
     _finite_positive("--rate", args.rate)
@@ -291,7 +291,7 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
         "steps": result.steps,
         "wall_time_s": wall,
         "steps_per_s": result.steps / wall if wall > 0 else None,
-        # the shared metric definition (ucfas_mav.metrics), same keys as fly / analyze
+        # the shared metric definition (ucfas_mav.core.metrics), same keys as fly / analyze
         **(metrics.to_dict() if metrics else dict.fromkeys(TrackingMetrics.__dataclass_fields__)),
         "settle_s": metrics.settle_s if metrics else args.settle,
         "duration_s": result.steps / result.rate_hz,
@@ -315,7 +315,7 @@ def _open_recorder(
     """The Recorder for ``--record`` (None without it)."""
     if args.record is None:
         return None
-    from ucfas_mav.recorder import Recorder, RecorderError, RunMetadata, new_log_recorder
+    from ucfas_mav.log.recorder import Recorder, RecorderError, RunMetadata, new_log_recorder
 
     meta = RunMetadata(
         vehicle="simulate",
@@ -348,7 +348,7 @@ def _step_recorder(recorder: Any) -> Any:
     Log clock = wall time at the start + simulated time; the setpoint is "sent" at the
     state's instant (no latency in process); ``compute_s`` is the measured wall time.
     """
-    from ucfas_mav.types import FlightPhase, StepRecord
+    from ucfas_mav.core.types import FlightPhase, StepRecord
 
     t0_ns = time.time_ns()
 
@@ -374,8 +374,7 @@ def _step_recorder(recorder: Any) -> Any:
 def _figures(result: Any, out: Path, name: str, settle_s: float) -> dict[str, str]:
     import numpy as np
 
-    from ucfas_mav import plots
-
+    from ucfas_mav.analysis import plots
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

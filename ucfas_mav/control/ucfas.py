@@ -1,11 +1,11 @@
 """The UC-FAS tracking controller of the seed paper, at MAVLink frames on its boundary.
 
-Boundary (``types.Controller``): a :class:`~ucfas_mav.types.VehicleState` (NED position
+Boundary (``types.Controller``): a :class:`~ucfas_mav.core.types.VehicleState` (NED position
 and velocity, Z-Y-X Euler angles of the FRD body, FRD body rates) and a
-:class:`~ucfas_mav.types.ReferenceSample` (NED position and derivatives 1-4, yaw and
-derivatives 1-2) in; a :class:`~ucfas_mav.types.Command` (collective thrust [N], FRD
+:class:`~ucfas_mav.core.types.ReferenceSample` (NED position and derivatives 1-4, yaw and
+derivatives 1-2) in; a :class:`~ucfas_mav.core.types.Command` (collective thrust [N], FRD
 body torques [N m]) out. Inside, everything is in the paper's z-up model frame
-(:mod:`ucfas_mav.frames`: ``y_m = -y_E, z_m = -z_D, theta_m = -theta, psi_m = -psi,
+(:mod:`ucfas_mav.core.frames`: ``y_m = -y_E, z_m = -z_D, theta_m = -theta, psi_m = -psi,
 q_m = -q, r_m = -r``; torque back to FRD ``(tau_x, -tau_y, -tau_z)``). The hot path
 inlines these sign flips (tests/test_controller_consistency.py checks them against
 frames.py) and uses plain floats only: about 13 us per call here
@@ -52,11 +52,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ucfas_mav.frames import wrap_pi
-from ucfas_mav.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
-from ucfas_mav.kinematics import CONVENTIONS
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Command, ControlOutput, Limit, ReferenceSample, Vec2, Vec3, VehicleState
+from ucfas_mav.core.frames import wrap_pi
+from ucfas_mav.core.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
+from ucfas_mav.core.kinematics import CONVENTIONS
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import Command, ControlOutput, Limit, ReferenceSample, Vec2, Vec3, VehicleState
 
 __all__ = [
     "ControllerConfigError",

@@ -1,6 +1,6 @@
 """Closed forms of the paper's UC-FAS quadrotor model, in the paper's z-up model frame.
 
-Model frame (see :mod:`ucfas_mav.frames`): world x, y, z with z up; body z along the
+Model frame (see :mod:`ucfas_mav.core.frames`): world x, y, z with z up; body z along the
 thrust; ``Phi = (phi, theta, psi)`` the Z-Y-X Euler angles of the body [rad];
 ``Lambda = (p, q, r)`` the body rates [rad/s]; torques about the body axes [N m];
 ``u0 = (T/m) cos(phi) cos(theta)`` [m/s^2]. Model (a1)-(a3) and the UC-FAS form::

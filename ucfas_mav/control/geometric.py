@@ -42,9 +42,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ucfas_mav.baselines._common import clamp_command, hover_thrust_n, reference_is_finite
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.control._common import clamp_command, hover_thrust_n, reference_is_finite
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
 
 Mat3 = tuple[Vec3, Vec3, Vec3]  # three column vectors (b1, b2, b3)
 

@@ -1,9 +1,9 @@
 """The flight plan: take off to the reference's start, fly it, hold, land.
 
 One :class:`FlightPlan` is a sequence of trajectories in plan time (0 = the step the
-vehicle was armed), each tagged with its :class:`~ucfas_mav.types.FlightPhase`:
+vehicle was armed), each tagged with its :class:`~ucfas_mav.core.types.FlightPhase`:
 
-1. ``TAKEOFF``: :class:`~ucfas_mav.trajectories.Transition` from the vehicle's current
+1. ``TAKEOFF``: :class:`~ucfas_mav.reference.trajectories.Transition` from the vehicle's current
    position and yaw (at rest) to the reference's first sample, matching its velocity,
    acceleration, jerk, snap and yaw derivatives, so the reference starts on a C^4 join;
 2. ``TRACK``: the reference itself;
@@ -22,8 +22,8 @@ import bisect
 import math
 from dataclasses import dataclass
 
-from ucfas_mav.trajectories import Hover, Trajectory, Transition
-from ucfas_mav.types import FlightPhase, ReferenceSample, Vec3
+from ucfas_mav.core.types import FlightPhase, ReferenceSample, Vec3
+from ucfas_mav.reference.trajectories import Hover, Trajectory, Transition
 
 #: Peak speed of a degree-9 rest-to-rest transition of length d over T is about 2.46 d / T.
 _PEAK_SPEED_FACTOR = 2.46

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import tomli_w
 
-from ucfas_mav.types import Vec3, vec3
+from ucfas_mav.core.types import Vec3, vec3
 
 if sys.version_info >= (3, 11):
     import tomllib

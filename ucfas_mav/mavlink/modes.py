@@ -1,7 +1,7 @@
 """Flight-mode numbers of PX4 and ArduCopter as they appear in HEARTBEAT.custom_mode.
 
-One table for the bridge (``ucfas_mav.autopilot``: handshake messages) and the log
-analysis (``ucfas_mav.analysis``: the mode timeline).
+One table for the bridge (``ucfas_mav.mavlink.autopilot``: handshake messages) and the log
+analysis (``ucfas_mav.analysis.run``: the mode timeline).
 """
 
 from __future__ import annotations

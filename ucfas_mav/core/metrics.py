@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ucfas_mav.frames import TWO_PI
+from ucfas_mav.core.frames import TWO_PI
 
 DEFAULT_SETTLE_S = 10.0
 

@@ -1,19 +1,19 @@
 """The offboard control loop: vehicle state in, controller, setpoint out, every step recorded.
 
 :class:`Bridge` drives one flight on an open link whose handshake up to streaming is done
-(:class:`~ucfas_mav.autopilot.VehicleSetup`):
+(:class:`~ucfas_mav.mavlink.autopilot.VehicleSetup`):
 
 1. **Preflight**: answers every state with an idle setpoint (zero thrust, zero torque /
    rates) for ``preflight_s`` of vehicle time, then asks for the control mode (PX4
    OFFBOARD needs the stream first; ArduPilot GUIDED / GUIDED_NOGPS) and arms, every
    COMMAND_ACK checked, while the stream goes on.
-2. **Flight**: builds a :class:`~ucfas_mav.types.VehicleState` from ATTITUDE and
+2. **Flight**: builds a :class:`~ucfas_mav.core.types.VehicleState` from ATTITUDE and
    LOCAL_POSITION_NED (in lockstep the pair with the same ``time_boot_ms``, the state
    time then being the exact multiple of the control period; in real time the newest
    ATTITUDE with the newest LOCAL_POSITION_NED, waiting up to a third of a period for the
    matching one when the vehicle sends them in pairs), samples the
-   :class:`~ucfas_mav.plan.FlightPlan` at the state's time, runs the controller and sends
-   the setpoint. A :class:`~ucfas_mav.types.StepRecord` per step goes to the recorder:
+   :class:`~ucfas_mav.reference.plan.FlightPlan` at the state's time, runs the controller and sends
+   the setpoint. A :class:`~ucfas_mav.core.types.StepRecord` per step goes to the recorder:
    state age, compute time, state-received-to-setpoint-sent latency.
 3. **End**: after touchdown, idle setpoints and DISARM.
 
@@ -23,7 +23,7 @@ Faults:
   (re-sends the current state without advancing time), and the last setpoint is sent
   again if the vehicle is still at the state it answered.
 * State older than ``stale_s`` -> hold-level fallback setpoints (phase FALLBACK,
-  dead-reckoned levelling, :class:`~ucfas_mav.setpoints.HoldLevel`) at the control rate;
+  dead-reckoned levelling, :class:`~ucfas_mav.mavlink.setpoints.HoldLevel`) at the control rate;
   state back within ``stale_abort_s`` -> rejoin the plan through a recovery transition;
   else :class:`FlightAbortError` (clear message, exit code 3).
 * The vehicle leaves the control mode: from the offboard-loss failsafe hold (PX4
@@ -50,14 +50,9 @@ from typing import Any
 
 import numpy as np
 
-from ucfas_mav.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup, px4_mode_name
-from ucfas_mav.link import MavLink, mavlink
-from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.plan import FlightPlan, PlanOptions, recovery_transition, retimed
-from ucfas_mav.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
-from ucfas_mav.trajectories import Trajectory, Transition
-from ucfas_mav.types import (
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import (
     ZERO3,
     Command,
     Controller,
@@ -68,6 +63,11 @@ from ucfas_mav.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup, px4_mode_name
+from ucfas_mav.mavlink.link import MavLink, mavlink
+from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
+from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
+from ucfas_mav.reference.trajectories import Trajectory, Transition
 
 EXIT_OK = 0
 EXIT_HANDSHAKE = 1
@@ -244,7 +244,7 @@ class Bridge:
     Args:
         autopilot: identified vehicle, streams set, parameters read.
         setup: what the handshake learnt (identity, lockstep, period).
-        controller: any :class:`~ucfas_mav.types.Controller` (UC-FAS by default in ``fly``).
+        controller: any :class:`~ucfas_mav.core.types.Controller` (UC-FAS by default in ``fly``).
         params: the vehicle parameters the controller uses (mass, inertia, limits).
         encoder: thrust-torque or rates-thrust setpoint encoder.
         reference: the trajectory to fly (plan: takeoff, this, hold, land).

@@ -35,9 +35,9 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from ucfas_mav import schemas
-from ucfas_mav.logfile import LogError, LogFile, ScanReport, open_log, scan_records
-from ucfas_mav.recorder import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
+from ucfas_mav.log import schemas
+from ucfas_mav.log.reader import LogError, LogFile, ScanReport, open_log, scan_records
+from ucfas_mav.log.recorder import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
 
 # --- info ---------------------------------------------------------------------------
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import Command, Limit, ReferenceSample, Vec3
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import Command, Limit, ReferenceSample, Vec3
 
 _TORQUE_FLAGS = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
 

@@ -1,7 +1,7 @@
-"""Plots and a self-contained HTML report of analysed runs (:mod:`ucfas_mav.analysis`).
+"""Plots and a self-contained HTML report of analysed runs (:mod:`ucfas_mav.analysis.run`).
 
 ``write_report(analysis, out_dir)`` writes PNGs (3-D path against the reference and the
-six-DOF tracking responses as in the paper's figures, drawn by :mod:`ucfas_mav.plots`;
+six-DOF tracking responses as in the paper's figures, drawn by :mod:`ucfas_mav.analysis.plots`;
 errors, commands, latency, mode timeline) and ``report.html`` with the images embedded
 (base64), the metrics, the timeline and the run metadata.
 ``write_comparison(analyses, out_dir)`` does the same for several runs side by side;
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.analysis import RunAnalysis
+from ucfas_mav.analysis.run import RunAnalysis
 
 MAX_PLOT_POINTS = 20_000
 DPI = 100
@@ -134,8 +134,8 @@ def _mark_phases(ax, a: RunAnalysis) -> None:
 
 
 def write_path_3d(a: RunAnalysis, path: Path) -> Path:
-    """Flown path against the reference in 3-D (:func:`ucfas_mav.plots.plot_trajectory_3d`)."""
-    from ucfas_mav.plots import plot_trajectory_3d
+    """Flown path against the reference in 3-D (:func:`ucfas_mav.analysis.plots.plot_trajectory_3d`)."""
+    from ucfas_mav.analysis.plots import plot_trajectory_3d
 
     s = a.series
     k = _thin(len(s))
@@ -157,8 +157,8 @@ def reference_roll_pitch(acceleration_ned_mps2: np.ndarray, yaw_rad: np.ndarray,
     """Roll and pitch [rad] (Z-Y-X, FRD in NED) that fly each reference acceleration at its yaw
     (differential flatness, :func:`ucfas_mav.simulation.reference_attitude`); (N, 2), NaN
     where the reference asks for no upright thrust or a value is not finite."""
+    from ucfas_mav.core.types import ReferenceSample
     from ucfas_mav.simulation import reference_attitude
-    from ucfas_mav.types import ReferenceSample
 
     out = np.full((len(yaw_rad), 2), np.nan)
     zero = (0.0, 0.0, 0.0)
@@ -179,10 +179,10 @@ def reference_roll_pitch(acceleration_ned_mps2: np.ndarray, yaw_rad: np.ndarray,
 
 def write_tracking(a: RunAnalysis, path: Path) -> Path:
     """Six-DOF tracking responses as in the paper's figure
-    (:func:`ucfas_mav.plots.plot_tracking_responses`); the roll and pitch references are
+    (:func:`ucfas_mav.analysis.plots.plot_tracking_responses`); the roll and pitch references are
     those that fly the logged reference acceleration (:func:`reference_roll_pitch`, needs the
     logged gravity), else left out."""
-    from ucfas_mav.plots import plot_tracking_responses
+    from ucfas_mav.analysis.plots import plot_tracking_responses
 
     s = a.series
     k = _thin(len(s))

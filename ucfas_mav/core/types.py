@@ -137,7 +137,7 @@ class ControlOutput:
         command: the saturated, finite command to send.
         limits: which limits or guards shaped it.
         diagnostics: controller-specific internals (for UC-FAS a
-            :class:`ucfas_mav.controller.UCFASDiagnostics`), or None.
+            :class:`ucfas_mav.control.ucfas.UCFASDiagnostics`), or None.
     """
 
     command: Command

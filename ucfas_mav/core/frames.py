@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from ucfas_mav.types import Vec3
+from ucfas_mav.core.types import Vec3
 
 Quat = tuple[float, float, float, float]
 

@@ -1,4 +1,4 @@
-"""Analysis of a recorded run (an MCAP log written by :mod:`ucfas_mav.recorder`).
+"""Analysis of a recorded run (an MCAP log written by :mod:`ucfas_mav.log.recorder`).
 
 ``analyze(path)`` reads only the topics it needs and returns a :class:`RunAnalysis`:
 
@@ -6,7 +6,7 @@
   effort, from ``/ucfas/step`` records of the **tracking phase only** (``phase ==
   "track"``; takeoff, hold and landing are excluded), after ``settle_s`` seconds of
   vehicle time from the first tracking step, computed by
-  :func:`ucfas_mav.metrics.tracking_metrics` so the keys and numbers match
+  :func:`ucfas_mav.core.metrics.tracking_metrics` so the keys and numbers match
   ``ucfas-mav fly --json``;
 * loop timing over all steps: state-received-to-setpoint-sent latency percentiles,
   setpoint period and its jitter, missed periods (setpoint intervals longer than 1.5
@@ -41,10 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.logfile import LogError
-from ucfas_mav.mavmodes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
-from ucfas_mav.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
-from ucfas_mav.types import FlightPhase, Limit
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.types import FlightPhase, Limit
+from ucfas_mav.log.reader import LogError
+from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
 __all__ = [
     "ARDUCOPTER_MODES",
@@ -956,7 +956,7 @@ _E = rb"[^,\]\n]*"  # an array element
 _V3 = rb"\[(" + _E + b"," + _E + b"," + _E + rb")\]"  # a captured array of exactly 3 scalars
 _V3X = rb"\[" + _E + b"," + _E + b"," + _E + rb"\]"  # a skipped one
 #: The fields analysis needs from a ``/ucfas/step`` message in the recorder's exact compact
-#: layout (``ucfas_mav.recorder.step_to_dict`` key order); the timing object must end the
+#: layout (``ucfas_mav.log.recorder.step_to_dict`` key order); the timing object must end the
 #: message. Groups: step, phase, state time, position, euler, reference position,
 #: reference acceleration, reference yaw, thrust, torque, limits, state_received_ns,
 #: setpoint_sent_ns, compute_s.
@@ -1222,7 +1222,7 @@ def analyze(
     """Analyse one recorded run.
 
     Args:
-        path: MCAP log written by :class:`ucfas_mav.recorder.Recorder`.
+        path: MCAP log written by :class:`ucfas_mav.log.recorder.Recorder`.
         settle_s: vehicle time after the first tracking step excluded from the tracking
             error statistics [s].
         progress: called now and then during the scan with (fraction of the file read,

@@ -29,14 +29,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from ucfas_mav.logfile import LogError, LogFile
-from ucfas_mav.recorder import Direction, RunMetadata
-from ucfas_mav.types import FlightPhase, StepRecord
+from ucfas_mav.core.types import FlightPhase, StepRecord
+from ucfas_mav.log.reader import LogError, LogFile
+from ucfas_mav.log.recorder import Direction, RunMetadata
 
 #: Controller classes a log may name (``module:QualName``) are imported only from these packages.
 ALLOWED_CONTROLLER_MODULES = ("ucfas_mav.", "sim_vehicle.")
 #: ``to_config()["type"]`` of a known controller -> its class, for logs without ``controller_class``.
-KNOWN_CONFIG_TYPES = {"UCFASController": "ucfas_mav.controller:UCFASController"}
+KNOWN_CONFIG_TYPES = {"UCFASController": "ucfas_mav.control.ucfas:UCFASController"}
 
 _NOT_CONTROLLER_PHASES = (FlightPhase.PREFLIGHT, FlightPhase.FALLBACK)
 

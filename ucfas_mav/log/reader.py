@@ -37,9 +37,9 @@ from mcap.records import (
 from mcap.stream_reader import breakup_chunk
 from mcap.summary import Summary
 
-from ucfas_mav import schemas
-from ucfas_mav.recorder import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
-from ucfas_mav.types import StepRecord
+from ucfas_mav.core.types import StepRecord
+from ucfas_mav.log import schemas
+from ucfas_mav.log.recorder import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4
@@ -84,7 +84,7 @@ class LogMessage:
     data: bytes
 
     def json(self) -> Any:
-        """The message decoded from JSON (non-finite floats stay strings: see ucfas_mav.schemas)."""
+        """The message decoded from JSON (non-finite floats stay strings: see ucfas_mav.log.schemas)."""
         return json.loads(self.data)
 
 

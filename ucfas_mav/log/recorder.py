@@ -31,10 +31,10 @@ Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host tim
 
 * ``/mavlink/raw``: every frame byte-exact (``frame_b64``) with ``dir`` rx/tx and its header.
 * ``/mavlink/rx/<NAME>``, ``/mavlink/tx/<NAME>``: the decoded fields (+ ``_sysid``,
-  ``_compid``, ``_seq``), schema generated from the MAVLink definition (:mod:`ucfas_mav.schemas`).
+  ``_compid``, ``_seq``), schema generated from the MAVLink definition (:mod:`ucfas_mav.log.schemas`).
 * ``/mavlink/rejected``: bytes the MAVLink parser rejected (bad CRC, bad signature,
   garbage), byte-exact (``bytes_b64``) with its ``reason`` and what the header says.
-* ``/ucfas/step``: one :class:`ucfas_mav.types.StepRecord` per control step (:func:`step_to_dict`).
+* ``/ucfas/step``: one :class:`ucfas_mav.core.types.StepRecord` per control step (:func:`step_to_dict`).
 * ``/foxglove/tf`` (``foxglove.FrameTransform`` ``enu`` -> ``base_link``, FLU body),
   ``/foxglove/setpoint`` (``foxglove.PoseInFrame``: reference position and yaw),
   ``/foxglove/path_flown``, ``/foxglove/path_reference`` (``foxglove.PosesInFrame``, ENU),
@@ -78,8 +78,8 @@ from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
-from ucfas_mav import frames, schemas
-from ucfas_mav.types import (
+from ucfas_mav.core import frames
+from ucfas_mav.core.types import (
     Command,
     ControlOutput,
     FlightPhase,
@@ -88,6 +88,7 @@ from ucfas_mav.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.log import schemas
 
 PROFILE = "ucfas-mav"
 
@@ -156,7 +157,6 @@ def _package_version(name: str) -> str:
 def collect_versions() -> dict[str, str]:
     """Versions of Python and of the packages a log depends on."""
     from ucfas_mav import __version__
-
     return {
         "python": sys.version.split()[0],
         "ucfas-mav": __version__,
@@ -333,7 +333,7 @@ def _jsonable(value: Any) -> Any:
 
 @lru_cache(maxsize=1024)
 def limit_names(limits: int) -> tuple[str, ...]:
-    """Names of the :class:`ucfas_mav.types.Limit` flags set in ``limits``."""
+    """Names of the :class:`ucfas_mav.core.types.Limit` flags set in ``limits``."""
     return tuple(flag.name for flag in Limit if flag.value and (limits & flag.value) == flag.value)
 
 

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.linalg
 
-from ucfas_mav.types import ZERO3, ReferenceSample, Vec3
+from ucfas_mav.core.types import ZERO3, ReferenceSample, Vec3
 
 TRAJECTORY_NAMES = ("spiral", "hover", "circle", "helix", "figure8", "minsnap")
 

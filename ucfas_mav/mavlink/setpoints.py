@@ -1,4 +1,4 @@
-"""From a thrust/torque :class:`~ucfas_mav.types.Command` to a MAVLink setpoint.
+"""From a thrust/torque :class:`~ucfas_mav.core.types.Command` to a MAVLink setpoint.
 
 Two output modes:
 
@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from ucfas_mav.types import Command, Vec3, VehicleState
+from ucfas_mav.core.types import Command, Vec3, VehicleState
 
 #: SET_ATTITUDE_TARGET type_mask: ignore the attitude quaternion, use body rates + thrust.
 ATTITUDE_IGNORE = 128

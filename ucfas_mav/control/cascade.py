@@ -7,7 +7,7 @@ prioritisation, PX4 ``AttitudeControl``) and ``RateController`` (rate PID, PX4
 ``RateControl``, physical units: torque = J x angular acceleration). This module adapts
 them: ``VehicleState`` (NED/FRD, Z-Y-X Euler) to their inputs, the reference to a
 ``PositionSetpoint`` with velocity, acceleration and yaw-rate feed-forward, their thrust
-[N] and torque [N m] to a :class:`~ucfas_mav.types.Command` with limit flags.
+[N] and torque [N m] to a :class:`~ucfas_mav.core.types.Command` with limit flags.
 
 Gains (method): linearised about hover, with rate I and D and velocity D at zero, a
 horizontal axis closes to
@@ -46,10 +46,10 @@ from sim_vehicle.flight_control import (
     RateController,
     RateGains,
 )
-from ucfas_mav.baselines._common import clamp_command, hover_thrust_n, reference_is_finite
-from ucfas_mav.frames import euler_zyx_to_quat
-from ucfas_mav.params import VehicleParams
-from ucfas_mav.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.control._common import clamp_command, hover_thrust_n, reference_is_finite
+from ucfas_mav.core.frames import euler_zyx_to_quat
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
 
 __all__ = [
     "CascadeController",

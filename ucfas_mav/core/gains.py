@@ -7,7 +7,7 @@ Every UC-FAS loop closes to a linear error ODE
 written, as in the paper, with the gain row ``A = [a_0, a_1, ..., a_{m-1}]`` (so
 ``A0 = [20 9]`` means ``e'' + 9 e' + 20 e = 0``). The z and yaw loops have m = 2,
 the x and y loops m = 4 (the integral option adds one order to each, see
-:mod:`ucfas_mav.controller`).
+:mod:`ucfas_mav.control.ucfas`).
 
 Parametric design lemma (Duan, quoted by the paper): for any ``F`` (m r x m r) and
 ``Z`` (r x m r) with ``V = [Z; Z F; ...; Z F^(m-1)]`` non-singular,

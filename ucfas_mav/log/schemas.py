@@ -660,7 +660,7 @@ STEP_SCHEMA: dict[str, Any] = {
                 "torque_frd_nm": _vec3("body torque FRD [N m]"),
             },
         },
-        "limits": {"type": "integer", "minimum": 0, "description": "ucfas_mav.types.Limit bit set"},
+        "limits": {"type": "integer", "minimum": 0, "description": "ucfas_mav.core.types.Limit bit set"},
         "limit_names": {"type": "array", "items": {"type": "string"}},
         "diagnostics": {
             "anyOf": [{"type": "object"}, {"type": "null"}],

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ucfas_mav.link import MavLink, mavlink
-from ucfas_mav.mavmodes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
+from ucfas_mav.mavlink.link import MavLink, mavlink
+from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
 
 BUNDLED_VENDOR_ID = 0x5543
 BUNDLED_PRODUCT_ID = 0x4653
@@ -164,7 +164,7 @@ class Autopilot:
     """The vehicle side of the link: identity, status, commands, parameters.
 
     Args:
-        link: an open :class:`~ucfas_mav.link.MavLink`.
+        link: an open :class:`~ucfas_mav.mavlink.link.MavLink`.
         log: ``log(level, text)`` for progress and warnings (e.g. the recorder's log).
         ack_timeout_s: wait for a COMMAND_ACK before resending [s].
         max_attempts: sends of one command without an ACK before giving up.
