@@ -41,6 +41,8 @@ from pathlib import Path
 
 import tomli_w
 
+from ucfas_mav.core.aerodynamics import AeroCoefficients, QuadXGeometry
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
@@ -55,7 +57,7 @@ class ConfigError(ValueError):
     """Raised for a vehicle configuration that is missing, malformed or non-physical."""
 
 
-_VEC3_FIELDS = ("inertia_kgm2", "wind_ned_mps")
+_VEC3_FIELDS = ("inertia_kgm2", "wind_ned_mps", "parasitic_drag_coeff_kgpm")
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +74,12 @@ class VehicleConfig:
         rotor_speed_min_radps, rotor_speed_max_radps: rotor speed limits [rad/s].
         motor_time_constant_s: first-order lag of rotor speed to its command [s]; 0 = none.
         drag_coeff_nspm: linear drag c, force_ned = -c (v_ned - wind_ned) [N/(m/s)]; 0 = none.
+        rotor_drag_coeff_kgprad, rotor_inflow_coeff_kgprad, translational_lift_coeff_kgpm,
+        parasitic_drag_coeff_kgpm, ground_effect_rotor_radius_m: the aerodynamic model of
+            :mod:`ucfas_mav.core.aerodynamics` (rotor H-force k_d and inflow k_z per rotor
+            speed per airspeed [kg/rad], translational lift k_h [kg/m], frame drag
+            (c_Dx, c_Dy, c_Dz) [kg/m] on the FRD airspeed, rotor radius R for the ground
+            effect [m]); all 0 = ideal rotors.
         wind_ned_mps: constant (mean) wind in NED [m/s].
         dryden_enabled: add Dryden gusts (MIL-F-8785C, low altitude) to the mean wind.
         dryden_w20_mps: wind speed at 20 ft setting the gust intensity, sigma_w = 0.1 W20
@@ -96,6 +104,11 @@ class VehicleConfig:
     rotor_speed_max_radps: float = 1100.0
     motor_time_constant_s: float = 0.0
     drag_coeff_nspm: float = 0.0
+    rotor_drag_coeff_kgprad: float = 0.0
+    rotor_inflow_coeff_kgprad: float = 0.0
+    translational_lift_coeff_kgpm: float = 0.0
+    parasitic_drag_coeff_kgpm: Vec3 = (0.0, 0.0, 0.0)
+    ground_effect_rotor_radius_m: float = 0.0
     wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
     dryden_enabled: bool = False
     dryden_w20_mps: float = 0.0
@@ -147,7 +160,11 @@ class VehicleConfig:
         jx, jy, jz = self.inertia_kgm2
         if jx + jy < jz or jy + jz < jx or jz + jx < jy:
             raise ConfigError(f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality")
+        if any(c < 0.0 for c in self.parasitic_drag_coeff_kgpm):
+            raise ConfigError(f"parasitic_drag_coeff_kgpm must be >= 0, got {self.parasitic_drag_coeff_kgpm}")
         non_negative = ("rotor_speed_min_radps", "motor_time_constant_s", "drag_coeff_nspm",
+                        "rotor_drag_coeff_kgprad", "rotor_inflow_coeff_kgprad",
+                        "translational_lift_coeff_kgpm", "ground_effect_rotor_radius_m",
                         "dryden_w20_mps", "position_noise_std_m", "velocity_noise_std_mps",
                         "attitude_noise_std_rad", "rates_noise_std_radps", "accel_noise_std_mps2",
                         "rates_bias_std_radps")
@@ -218,6 +235,20 @@ class VehicleConfig:
         margin = min(self.rotor_thrust_max_n - f_hover, f_hover - self.rotor_thrust_min_n)
         a = self.arm_length_m / math.sqrt(2.0)
         return (4.0 * a * margin, 4.0 * a * margin, 4.0 * self.yaw_moment_ratio_m * margin)
+
+    def rotor_geometry(self) -> QuadXGeometry:
+        """The Quad-X geometry and rotor coefficients, for :mod:`ucfas_mav.core.aerodynamics`."""
+        return QuadXGeometry(self.arm_length_m, self.rotor_thrust_coeff_nps2, self.rotor_moment_coeff_nmps2)
+
+    def aero_coefficients(self) -> AeroCoefficients:
+        """The aerodynamic coefficients (all zero: ideal rotors)."""
+        return AeroCoefficients(
+            rotor_drag_coeff_kgprad=self.rotor_drag_coeff_kgprad,
+            rotor_inflow_coeff_kgprad=self.rotor_inflow_coeff_kgprad,
+            translational_lift_coeff_kgpm=self.translational_lift_coeff_kgpm,
+            parasitic_drag_coeff_kgpm=self.parasitic_drag_coeff_kgpm,
+            ground_effect_rotor_radius_m=self.ground_effect_rotor_radius_m,
+        )
 
     @property
     def physics_dt_s(self) -> float:

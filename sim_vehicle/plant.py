@@ -10,7 +10,11 @@ substeps a control period) with a (thrust [N], torque FRD [N m]) command held ov
    :attr:`produced_torque_frd_nm`) drives the body.
 3. Wind (mean + Dryden gusts) advances; linear drag force_ned = -c (v_ned - wind_ned),
    evaluated at the mid-step velocity predicted from the start-of-step acceleration and held
-   over the RK4 step (second-order accurate in dt).
+   over the RK4 step (second-order accurate in dt). The aerodynamic wrench of
+   :mod:`ucfas_mav.core.aerodynamics` (rotor H-force and inflow, translational lift, frame
+   drag, ground effect; off when its coefficients are zero) is evaluated at the start of
+   the step from the airspeed, body rates, rotor speeds and height, and held over it
+   (:attr:`aero_force_ned_n`, :attr:`aero_moment_frd_nm`).
 4. Ground (z_ned = 0 is the ground surface, altitude is -z): while resting, the vehicle stays
    put, level and still, as long as the net vertical force (weight, thrust, drag) does not
    lift it; it takes off as soon as it does. Airborne, the RK4 rigid body integrates; a step
@@ -33,7 +37,8 @@ from sim_vehicle.config import VehicleConfig
 from sim_vehicle.rotors import QuadXRotors
 from sim_vehicle.sensors import PlantState, Sensors
 from sim_vehicle.wind import Wind
-from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.aerodynamics import Aerodynamics
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 
 Vec3 = tuple[float, float, float]
@@ -64,6 +69,9 @@ class Plant:
     """
 
     __slots__ = (
+        "_aero",
+        "_aero_force_ned",
+        "_aero_moment",
         "_body",
         "_c_drag",
         "_force_ned",
@@ -94,6 +102,8 @@ class Plant:
         self._c_drag = cfg.drag_coeff_nspm
         self._body = RigidBody(cfg.mass_kg, cfg.inertia_kgm2, cfg.gravity_mps2)
         self.rotors = QuadXRotors(cfg)
+        aero = Aerodynamics(cfg.rotor_geometry(), cfg.aero_coefficients())
+        self._aero = None if aero.is_ideal else aero
         self._seed = cfg.seed if seed is None else int(seed)
         wind_seed, sensor_seed = self._sub_seeds(self._seed)
         self.wind = Wind(cfg, wind_seed)
@@ -163,6 +173,8 @@ class Plant:
         self._thrust, t1, t2, t3 = self.rotors.produced()
         self._torque = (t1, t2, t3)
         self._force_ned = _ZERO
+        self._aero_force_ned: Vec3 = _ZERO
+        self._aero_moment: Vec3 = _ZERO
         self._snap: PlantState | None = None
         self._meas: PlantState | None = None
 
@@ -192,9 +204,13 @@ class Plant:
         c = self._c_drag
         self._time_s += dt_s
         self.step_count += 1
+        aero = self._aero
         if self._on_ground:
             # At rest, level: drag from the wind only; lift off when the net force points up.
             force = (c * wn, c * we, c * wd)
+            if aero is not None:
+                fa = self._aero_wrench(st, wn, we, wd)
+                force = (force[0] + fa[0], force[1] + fa[1], force[2] + fa[2])
             self._force_ned = force
             if force[2] - T + self._m * self._g >= 0.0:
                 return
@@ -213,6 +229,11 @@ class Plant:
             self._force_ned = force = (-c * (vx - wn), -c * (vy - we), -c * (vz - wd))
         else:
             self._force_ned = force = _ZERO
+        if aero is not None and not self._on_ground:
+            fa = self._aero_wrench(st, wn, we, wd)
+            ma = self._aero_moment
+            self._force_ned = force = (force[0] + fa[0], force[1] + fa[1], force[2] + fa[2])
+            torque = (torque[0] + ma[0], torque[1] + ma[1], torque[2] + ma[2])
         new = body.step(dt_s, T, torque, force)
         nx, ny, nz = new.position_ned_m
         p, q, r = new.rates_frd_radps
@@ -232,6 +253,20 @@ class Plant:
             body.state = RigidBodyState((nx, ny, 0.0), _ZERO, _level_quat(new.quat_frd_to_ned), _ZERO)
             self._on_ground = True
             self._force_ned = (c * wn, c * we, c * wd)
+            self._aero_force_ned = self._aero_moment = _ZERO
+
+    def _aero_wrench(self, st: RigidBodyState, wn: float, we: float, wd: float) -> Vec3:
+        """Aerodynamic force in NED [N] at the state ``st`` (moment kept in ``_aero_moment``)."""
+        q = st.quat_frd_to_ned
+        vx, vy, vz = st.velocity_ned_mps
+        w, x, y, z = q
+        air_frd = quat_rotate((w, -x, -y, -z), (vx - wn, vy - we, vz - wd))
+        f_frd, m_frd = self._aero.wrench(  # type: ignore[union-attr]
+            air_frd, st.rates_frd_radps, self.rotors.rotor_speeds_radps, -st.position_ned_m[2]
+        )
+        self._aero_moment = m_frd
+        self._aero_force_ned = f = quat_rotate(q, f_frd)
+        return f
 
     # --- true state ----------------------------------------------------------------------
 
@@ -271,8 +306,9 @@ class Plant:
         return self._body.state.rates_frd_radps
 
     def _accel_and_specific_force(self) -> tuple[Vec3, Vec3]:
-        """(acceleration NED [m/s^2], specific force FRD [m/s^2]) now: thrust held, drag at the
-        current velocity and wind. Resting on the ground: (0, 0, 0) and (0, 0, -g)."""
+        """(acceleration NED [m/s^2], specific force FRD [m/s^2]) now: thrust and the aerodynamic
+        force of the last step held, drag at the current velocity and wind. Resting on the
+        ground: (0, 0, 0) and (0, 0, -g)."""
         if self._on_ground:
             return _ZERO, (0.0, 0.0, -self._g)
         st = self._body.state
@@ -286,6 +322,10 @@ class Plant:
             fx, fy, fz = -c * (vx - wn), -c * (vy - we), -c * (vz - wd)
         else:
             fx = fy = fz = 0.0
+        ax_, ay_, az_ = self._aero_force_ned
+        fx += ax_
+        fy += ay_
+        fz += az_
         acc = (
             (-T * 2.0 * (x * z + w * y) + fx) * inv_m,
             (-T * 2.0 * (y * z - w * x) + fy) * inv_m,
@@ -344,6 +384,17 @@ class Plant:
     def produced_torque_frd_nm(self) -> Vec3:
         """Torque the rotors produced over the last step, FRD [N m]."""
         return self._torque
+
+    @property
+    def aero_force_ned_n(self) -> Vec3:
+        """Aerodynamic force of the last step (rotor drag, inflow, lift, frame drag, ground
+        effect) in NED [N]; zero for ideal rotors."""
+        return self._aero_force_ned
+
+    @property
+    def aero_moment_frd_nm(self) -> Vec3:
+        """Aerodynamic moment of the last step in FRD [N m]; zero for ideal rotors."""
+        return self._aero_moment
 
     @property
     def wind_ned_mps(self) -> Vec3:

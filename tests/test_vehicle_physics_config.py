@@ -69,7 +69,9 @@ def test_shipped_profiles() -> None:
     assert {"default", "realistic"} <= set(profile_names())
     r = VehicleConfig.profile("realistic")
     assert 0.02 <= r.motor_time_constant_s <= 0.03
-    assert r.drag_coeff_nspm > 0 and r.dryden_enabled and any(r.wind_ned_mps)
+    assert r.dryden_enabled and any(r.wind_ned_mps)
+    assert not r.aero_coefficients().is_ideal and r.rotor_drag_coeff_kgprad > 0
+    assert VehicleConfig.profile("default").aero_coefficients().is_ideal
     assert r.position_noise_std_m > 0 and r.rates_noise_std_radps > 0
     assert r.mass_kg == 0.625 and r.inertia_kgm2 == VehicleConfig().inertia_kgm2
 

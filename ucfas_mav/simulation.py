@@ -9,7 +9,12 @@ sit the actuator model and the scenario's disturbances (:class:`Scenario`):
     command -> clamp to the vehicle's limits (VehicleParams) -> delay (latency_steps)
             -> first-order motor lag -> x thrust_scale / torque_scale -> rigid body
 
-Wind acts through linear drag on the air-relative velocity, F = -drag (v - wind).
+Wind acts through linear drag on the air-relative velocity, F = -drag (v - wind), and
+through the aerodynamic model of :mod:`ucfas_mav.core.aerodynamics` when the scenario
+gives it coefficients (rotor H-force and inflow, translational lift, frame drag, ground
+effect), evaluated at the start of each physics step from the airspeed, the body rates and
+the rotor speeds of the exact Quad-X inverse mix of the produced thrust and torque
+(geometry ``arm_length_m``, ``rotor_thrust_coeff_nps2``, ``rotor_moment_coeff_nmps2``).
 The state the controller sees may carry seeded Gaussian sensor noise; the arrays in
 :class:`SimulationResult` are the true state.
 
@@ -30,6 +35,7 @@ from typing import Literal
 
 import numpy as np
 
+from ucfas_mav.core.aerodynamics import AeroCoefficients, Aerodynamics, QuadXGeometry
 from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx, wrap_pi
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.core.params import VehicleParams
@@ -69,7 +75,13 @@ class Scenario:
         wind_ned_mps: constant wind [m/s, NED].
         gust_std_mps, gust_time_constant_s: Gauss-Markov gusts per NED axis (standard
             deviation [m/s], correlation time [s]), seeded.
-        drag_nspm: linear drag on the air-relative velocity [N s/m]; wind needs it > 0.
+        drag_nspm: linear drag on the air-relative velocity [N s/m]; wind needs it (or the
+            aerodynamic model) > 0.
+        rotor_drag_coeff_kgprad, rotor_inflow_coeff_kgprad, translational_lift_coeff_kgpm,
+        parasitic_drag_coeff_kgpm, ground_effect_rotor_radius_m: the aerodynamic model
+            (:class:`ucfas_mav.core.aerodynamics.AeroCoefficients`); all 0 = none.
+        arm_length_m, rotor_thrust_coeff_nps2, rotor_moment_coeff_nmps2: the Quad-X
+            geometry the aerodynamic model's rotor speeds come from (the bundled vehicle's).
         position_noise_std_m, velocity_noise_std_mps, euler_noise_std_rad,
         rates_noise_std_radps: white Gaussian noise on the state the controller sees
             [m, m/s, rad, rad/s], seeded.
@@ -93,6 +105,14 @@ class Scenario:
     gust_std_mps: float = 0.0
     gust_time_constant_s: float = 2.0
     drag_nspm: float = 0.0
+    rotor_drag_coeff_kgprad: float = 0.0
+    rotor_inflow_coeff_kgprad: float = 0.0
+    translational_lift_coeff_kgpm: float = 0.0
+    parasitic_drag_coeff_kgpm: Vec3 = ZERO3
+    ground_effect_rotor_radius_m: float = 0.0
+    arm_length_m: float = 0.17
+    rotor_thrust_coeff_nps2: float = 3.0e-6
+    rotor_moment_coeff_nmps2: float = 4.8e-8
     position_noise_std_m: float = 0.0
     velocity_noise_std_mps: float = 0.0
     euler_noise_std_rad: float = 0.0
@@ -114,6 +134,13 @@ class Scenario:
             "gust_time_constant_s": (self.gust_time_constant_s, True),
             "gust_std_mps": (self.gust_std_mps, False),
             "drag_nspm": (self.drag_nspm, False),
+            "rotor_drag_coeff_kgprad": (self.rotor_drag_coeff_kgprad, False),
+            "rotor_inflow_coeff_kgprad": (self.rotor_inflow_coeff_kgprad, False),
+            "translational_lift_coeff_kgpm": (self.translational_lift_coeff_kgpm, False),
+            "ground_effect_rotor_radius_m": (self.ground_effect_rotor_radius_m, False),
+            "arm_length_m": (self.arm_length_m, True),
+            "rotor_thrust_coeff_nps2": (self.rotor_thrust_coeff_nps2, True),
+            "rotor_moment_coeff_nmps2": (self.rotor_moment_coeff_nmps2, True),
             "position_noise_std_m": (self.position_noise_std_m, False),
             "velocity_noise_std_mps": (self.velocity_noise_std_mps, False),
             "euler_noise_std_rad": (self.euler_noise_std_rad, False),
@@ -133,8 +160,9 @@ class Scenario:
         if any(v <= 0 for v in inertia):
             raise ValueError(f"Scenario.inertia_scale must be > 0, got {inertia}")
         object.__setattr__(self, "inertia_scale", inertia)
-        for name in ("wind_ned_mps", "initial_position_error_ned_m", "initial_velocity_error_ned_mps",
-                     "initial_euler_error_rad", "initial_rates_error_frd_radps"):
+        for name in ("wind_ned_mps", "parasitic_drag_coeff_kgpm", "initial_position_error_ned_m",
+                     "initial_velocity_error_ned_mps", "initial_euler_error_rad",
+                     "initial_rates_error_frd_radps"):
             object.__setattr__(self, name, _finite_vec3(f"Scenario.{name}", getattr(self, name)))
         lat = self.latency_steps
         if isinstance(lat, bool) or not isinstance(lat, int) or lat < 0:
@@ -143,10 +171,32 @@ class Scenario:
             raise ValueError(f"Scenario.start must be 'reference' or 'rest', got {self.start!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"Scenario.seed must be an integer >= 0, got {self.seed!r}")
-        if (any(self.wind_ned_mps) or self.gust_std_mps > 0) and self.drag_nspm <= 0:
+        if any(v < 0 for v in self.parasitic_drag_coeff_kgpm):
             raise ValueError(
-                "wind acts on the vehicle through drag: set Scenario.drag_nspm > 0 (e.g. 0.1 N s/m)"
+                f"Scenario.parasitic_drag_coeff_kgpm must be >= 0, got {self.parasitic_drag_coeff_kgpm}"
             )
+        windy = any(self.wind_ned_mps) or self.gust_std_mps > 0
+        if windy and self.drag_nspm <= 0 and self.aero_coefficients().is_ideal:
+            raise ValueError(
+                "wind acts on the vehicle through drag: set Scenario.drag_nspm > 0 (e.g. 0.1 N s/m) or "
+                "the aerodynamic coefficients"
+            )
+
+    def aero_coefficients(self) -> AeroCoefficients:
+        """The scenario's aerodynamic coefficients (all zero: none)."""
+        return AeroCoefficients(
+            rotor_drag_coeff_kgprad=self.rotor_drag_coeff_kgprad,
+            rotor_inflow_coeff_kgprad=self.rotor_inflow_coeff_kgprad,
+            translational_lift_coeff_kgpm=self.translational_lift_coeff_kgpm,
+            parasitic_drag_coeff_kgpm=self.parasitic_drag_coeff_kgpm,
+            ground_effect_rotor_radius_m=self.ground_effect_rotor_radius_m,
+        )
+
+    def rotor_geometry(self) -> QuadXGeometry:
+        """The Quad-X geometry of the aerodynamic model."""
+        return QuadXGeometry(
+            self.arm_length_m, self.rotor_thrust_coeff_nps2, self.rotor_moment_coeff_nmps2
+        )
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form (tuples become lists)."""
@@ -406,6 +456,9 @@ def simulate(
         gust_rows = gust.tolist()
     drag = sc.drag_nspm
     wind = sc.wind_ned_mps
+    aero_model = Aerodynamics(sc.rotor_geometry(), sc.aero_coefficients())
+    aero = None if aero_model.is_ideal else aero_model
+    speeds_of = sc.rotor_geometry().rotor_speeds_radps
 
     # --- actuator chain -------------------------------------------------------------------
     t_lo, t_hi = params.thrust_min_n, params.thrust_max_n
@@ -508,7 +561,18 @@ def simulate(
                 u = applied
             f_thrust = u[0] * k_thrust
             f_tx, f_ty, f_tz = u[1] * k_torque, u[2] * k_torque, u[3] * k_torque
-            if drag > 0.0:
+            if aero is not None:
+                gw = gust_rows[k] if gust_rows else ZERO3
+                bs = body.state
+                v = bs.velocity_ned_mps
+                qw, qx, qy, qz = q_b = bs.quat_frd_to_ned
+                air = (v[0] - wind[0] - gw[0], v[1] - wind[1] - gw[1], v[2] - wind[2] - gw[2])
+                fa, ma = aero.wrench(quat_rotate((qw, -qx, -qy, -qz), air), bs.rates_frd_radps,
+                                     speeds_of(f_thrust, (f_tx, f_ty, f_tz)), -bs.position_ned_m[2])
+                fn = quat_rotate(q_b, fa)
+                step(h, f_thrust, (f_tx + ma[0], f_ty + ma[1], f_tz + ma[2]),
+                     (fn[0] - drag * air[0], fn[1] - drag * air[1], fn[2] - drag * air[2]))
+            elif drag > 0.0:
                 gw = gust_rows[k] if gust_rows else ZERO3
                 v = body.state.velocity_ned_mps
                 step(h, f_thrust, (f_tx, f_ty, f_tz), (-drag * (v[0] - wind[0] - gw[0]),
