@@ -73,26 +73,17 @@ class BenchError(ValueError):
     """Bad benchmark input (unknown controller or reference, bad numbers): a clear message."""
 
 
-def make_controller(name: str, params: VehicleParams) -> Controller:
+def make_controller(name: str, params: VehicleParams, rate_hz: float = 250.0) -> Controller:
     """A fresh controller by bench name (see :data:`CONTROLLER_NAMES`) for the vehicle ``params``."""
-    if name == "ucfas":
-        from ucfas_mav.control.ucfas import UCFASController
+    from ucfas_mav.control.factory import ControllerChoiceError
+    from ucfas_mav.control.factory import make_controller as build
 
-        return UCFASController(params)
-    if name == "ucfas-integral":
-        from ucfas_mav.control.ucfas import IntegralAction, UCFASController
-        from ucfas_mav.core.gains import UCFASGains
-
-        return UCFASController(params, integral=IntegralAction.augment(UCFASGains.paper()))
-    if name == "geometric":
-        from ucfas_mav.control.geometric import GeometricController
-
-        return GeometricController(params)
-    if name == "cascade":
-        from ucfas_mav.control.cascade import CascadeController
-
-        return CascadeController(params)
-    raise BenchError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
+    if name not in CONTROLLER_NAMES:
+        raise BenchError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
+    try:
+        return build(name, params, rate_hz=rate_hz)
+    except ControllerChoiceError as exc:
+        raise BenchError(str(exc)) from None
 
 
 def make_reference(name: str, duration_s: float) -> tuple[Trajectory, dict[str, object]]:
@@ -287,7 +278,7 @@ def run_case(case: BenchCase) -> BenchResult:
 
         trajectory, extra = make_reference(case.reference, case.duration_s)
         scenario = replace(case.scenario, **extra) if extra else case.scenario
-        controller = make_controller(case.controller, case.params)
+        controller = make_controller(case.controller, case.params, case.rate_hz)
         result = simulate(
             controller,
             trajectory,
@@ -483,7 +474,7 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
                 identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
             )
             encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
-            controller = make_controller(case.controller, params)
+            controller = make_controller(case.controller, params, case.rate_hz)
             bridge = Bridge(
                 ap,
                 setup,

@@ -1,4 +1,4 @@
-"""``ucfas-mav fly``: fly a reference with the UC-FAS controller over MAVLink.
+"""``ucfas-mav fly``: fly a reference with the UC-FAS controller (or another, ``--controller``) over MAVLink.
 
 With no arguments: starts the bundled vehicle (``python -m sim_vehicle``) as a
 subprocess in lockstep on free local UDP ports, flies the paper's spiral (100 s at
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
@@ -106,6 +107,26 @@ def register(subparsers: Any) -> None:
         metavar="FILE.toml",
         help="vehicle parameters for the controller (mass, gravity, inertia, limits); "
         "required with --connect",
+    )
+    p.add_argument(
+        "--controller",
+        default="ucfas",
+        choices=CONTROLLER_CHOICES,
+        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; geometric "
+        "and cascade are the baselines)",
+    )
+    gains = p.add_mutually_exclusive_group()
+    gains.add_argument(
+        "--gains",
+        metavar="FILE.toml",
+        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] table; see "
+        "ucfas_mav.control.factory)",
+    )
+    gains.add_argument(
+        "--poles",
+        metavar="SPEC",
+        help="closed-loop poles [1/s], e.g. 'z=-4,-5 yaw=-4,-5 x=-5,-6,-7,-8' (keys per controller: "
+        "ucfas_mav.control.factory); keys not given keep their defaults",
     )
     p.add_argument("--logs", default="logs", metavar="DIR", help="log directory (default logs/)")
     p.add_argument("--no-record", action="store_true", help="do not write a log")
@@ -328,6 +349,16 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--realtime is for the bundled vehicle; --connect endpoints always run in real time")
 
 
+def _make_controller(args: argparse.Namespace, params: VehicleParams) -> Any:
+    """The ``--controller`` with its ``--gains`` / ``--poles`` for ``params`` (errors: UsageError)."""
+    try:
+        return make_controller(
+            args.controller, params, gains_path=args.gains, poles_text=args.poles, rate_hz=args.rate
+        )
+    except ControllerChoiceError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _reference(args: argparse.Namespace) -> Trajectory:
     opts: dict[str, object] = {}
     if args.duration is not None:
@@ -494,6 +525,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         if args.config:
             user_params = VehicleParams.load_toml(args.config)
             config_text = Path(args.config).read_text()
+        _make_controller(args, user_params or VehicleParams.paper())  # bad gains fail before connecting
         key = load_signing_key(args.signing_key) if args.signing_key else None
     except (UsageError, ParamsError, LinkError) as exc:
         return _fail(args, EXIT_USAGE, str(exc), json_out)
@@ -547,10 +579,10 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         except (HandshakeError, LinkError) as exc:
             refused = _record_refusal(args, tap, console, url, ap, str(exc))
             return _fail(args, EXIT_HANDSHAKE, str(exc), json_out, refused)
-        from ucfas_mav.control.ucfas import UCFASController
-        from ucfas_mav.core.gains import UCFASGains
-
-        controller = UCFASController(res.params, UCFASGains.paper())
+        try:
+            controller = _make_controller(args, res.params)
+        except UsageError as exc:
+            return _fail(args, EXIT_USAGE, str(exc), json_out)
         bridge_cfg = BridgeConfig(
             rate_hz=args.rate,
             guided_nogps=args.guided_nogps,
@@ -565,6 +597,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 "period_us": str(res.setup.period_us),
                 "vehicle_parameters": json.dumps(res.setup.params),
                 "settle_s": repr(args.settle),
+                "controller": args.controller,
             }
             seed = _bundled_vehicle_config(args, extra) if vehicle is not None else None
             meta = RunMetadata(
@@ -680,6 +713,7 @@ def _report(
         "ok": r.exit_code == 0,
         "exit_code": r.exit_code,
         "message": r.message,
+        "controller": args.controller,
         "position_rms_m": m.position_rms_m if m else None,
         "position_max_m": m.position_max_m if m else None,
         "axis_rms_m": list(m.axis_rms_m) if m else None,
