@@ -1,6 +1,6 @@
 """Analysis throughput: ``ucfas_mav.analysis.run.analyze`` on a synthetic log recorded by the real
 recorder (the scripted run of ``tests/test_analysis_synth.py``, stretched to about
-``--messages`` messages). Floor (issue 5): 50,000 messages per second.
+``--messages`` messages). Floor: 50,000 messages per second.
 
 Prints one JSON object (median of ``--runs`` runs; wall time, and CPU time of this process,
 which a loaded machine inflates less) and a human line.

@@ -4,7 +4,7 @@ Realistic inputs: the states and reference samples of a closed-loop flight of a 
 with a yaw wave (sim_vehicle's RigidBody at 250 Hz), replayed in order, so every call
 does the full law (no guard, no saturation). Reports the median over ``--repeats``
 blocks of ``--calls`` calls, for the plain law and with integral action, plus the
-guard (fallback) path. Floor (issue 2): 20 us per call on this machine class. Also
+guard (fallback) path. Floor: 20 us per call on this machine class. Also
 reports thread CPU time per call, which stays meaningful when other jobs share the cores.
 
 Prints a human line and one JSON object on a line of its own.

@@ -15,7 +15,7 @@ throughput, and the overhead recording puts on a CPU-bound control loop.
   370 us) pays the same few tens of microseconds, so this is not the floor's figure.
 * ``loop_steps_per_s_recording_off/on``: the same loop flat out (wall clock, both
   processes competing for the cores; informative on a busy machine).
-* ``lockstep_*``: the real thing, issue 5's floor: ``ucfas-mav fly`` on the bundled
+* ``lockstep_*``: the real thing, the recording-overhead floor: ``ucfas-mav fly`` on the bundled
   lockstep vehicle (``--e2e-duration`` s of hover), ``--no-record`` against recording,
   alternating, steps per second of the control loop (``steps_per_s`` of ``fly --json``);
   ``lockstep_overhead`` = 1 - on / off (floor 15 %). ``--e2e-runs 0`` skips it.
@@ -42,7 +42,8 @@ from pymavlink import mavutil
 from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import FlightPhase, StepRecord, VehicleState
-from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.format import Direction, RunMetadata
+from ucfas_mav.log.recorder import Recorder
 from ucfas_mav.reference.trajectories import PaperSpiral
 
 mavlink = mavutil.mavlink

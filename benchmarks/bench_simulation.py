@@ -1,6 +1,6 @@
 """In-process simulation speed: control steps per second (UC-FAS + plant + reference + recording).
 
-Floor (issue 2): >= 10,000 control steps per second on this machine class. Cases: the
+Floor: >= 10,000 control steps per second on this machine class. Cases: the
 paper's set-up (spiral, UC-FAS, 250 Hz, 1 RK4 substep), with 4 substeps, with every scenario
 knob on (noise, gusts, latency, motor lag), and the pieces of one step: ``RigidBody.step``,
 one spiral sample and one UC-FAS compute (the rest is the loop's own bookkeeping).

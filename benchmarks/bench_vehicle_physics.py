@@ -1,6 +1,6 @@
 """Vehicle physics cost: microseconds per ``Plant.step`` (1 kHz physics) and per cascade call.
 
-Budget (issue 3): the lockstep vehicle must do >= 3,000 control periods per second through
+Budget: the lockstep vehicle must do >= 3,000 control periods per second through
 UDP, each period e.g. 4 physics substeps, so a Plant.step must cost a few microseconds up to
 about 15 us. Cases: default (ideal) and realistic (lag, drag, gusts) profiles airborne, the
 vehicle resting on the ground, ``measured()`` with and without noise, and the flight

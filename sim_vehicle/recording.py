@@ -1,4 +1,4 @@
-"""``sim-vehicle --record [DIR]``: record the vehicle's side of the link with R's recorder.
+"""``sim-vehicle --record [DIR]``: record the vehicle's side of the link with the project's recorder.
 
 Every frame the vehicle sends (TX) and every well-formed frame it accepts from the
 parser (RX), byte-exact (bytes the parser rejects go to ``/mavlink/rejected``), into
@@ -39,7 +39,8 @@ class VehicleRecording:
         cls, logs_dir: Path, config: VehicleConfig, args: argparse.Namespace, argv: list[str]
     ) -> VehicleRecording:
         """Create the MCAP file in ``logs_dir`` for this run."""
-        from ucfas_mav.log.recorder import Direction, RecorderError, RunMetadata, new_log_recorder
+        from ucfas_mav.log.format import Direction, RunMetadata
+        from ucfas_mav.log.recorder import RecorderError, new_log_recorder
 
         if logs_dir.exists() and not logs_dir.is_dir():
             raise RecordingError(f"--record: {logs_dir} is not a directory")

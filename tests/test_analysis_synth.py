@@ -26,7 +26,8 @@ from ucfas_mav.core.types import (
     StepRecord,
     VehicleState,
 )
-from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.format import Direction, RunMetadata
+from ucfas_mav.log.recorder import Recorder
 
 T0_NS = 1_765_000_000_000_000_000  # host wall time of the first step [ns since epoch]
 

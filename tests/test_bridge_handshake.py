@@ -530,8 +530,9 @@ def test_rejected_bytes_are_recorded_byte_exact_and_not_delivered(
     import socket
 
     from ucfas_mav.analysis.run import analyze
+    from ucfas_mav.log.format import RunMetadata
     from ucfas_mav.log.reader import open_log
-    from ucfas_mav.log.recorder import Recorder, RunMetadata
+    from ucfas_mav.log.recorder import Recorder
     from ucfas_mav.log.tools import validate_log
 
     log_path = tmp_path / "rejected.mcap"

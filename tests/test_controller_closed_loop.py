@@ -334,7 +334,7 @@ def _spiral_rms(kinematics: str, rate_hz: float = 250.0, seconds: float = 30.0) 
 
 
 def test_spiral_at_250_hz_tracks_below_a_micrometre() -> None:
-    """Issue 2: with the correct model, the spiral's position RMS is at the integrator's precision."""
+    """With the correct model, the spiral's position RMS is at the integrator's precision."""
     assert _spiral_rms("zyx") < 1e-6
     # the printed (a2) matrix is not the physical one: on the real rigid body it is visibly worse
     assert _spiral_rms("as-printed", seconds=15.0) > 1e-5

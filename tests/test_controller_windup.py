@@ -1,6 +1,6 @@
-"""Integral action through a large transient under motor lag (issue 6 benchmark regression).
+"""Integral action through a large transient under motor lag (the bench's large-error case).
 
-G's case: ``ucfas-mav bench --controllers ucfas ucfas-integral --references large-error
+The case: ``ucfas-mav bench --controllers ucfas ucfas-integral --references large-error
 --motor-lag 0.03 --duration 10``: plain UC-FAS recovered, UC-FAS with integral action
 tumbled and diverged at about 3 s (the augmented rows' extra gain on the 3 m / 1 rad
 initial error). Reproduced in process with the bench's own reference and controller.
@@ -56,7 +56,7 @@ def test_integral_recovers_from_the_large_error_start_under_motor_lag(lag_s: flo
 
 def test_the_band_and_the_correction_clip_are_both_needed() -> None:
     """Switched off (out of reach) they give the unconditioned augmented law, which fails in
-    G's case (no recovery at 30 ms, divergence at 50 ms); with only the error band off it still
+    The case (no recovery at 30 ms, divergence at 50 ms); with only the error band off it still
     diverges at 50 ms. So the test above is not vacuous."""
     big = {"z_limit_mps2": 1e6, "yaw_limit_radps2": 1e6, "xy_limit_mps2": 1e6}
     wide = {"engage_position_m": 1e6, "engage_yaw_rad": 4.0}

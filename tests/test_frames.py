@@ -1,4 +1,4 @@
-"""Frame conversions: the NED/FRD <-> model map of DESIGN.md section 2, checked on rotation matrices."""
+"""Frame conversions: the NED/FRD <-> model map (a rotation by pi about x), checked on rotation matrices."""
 
 from __future__ import annotations
 

@@ -26,8 +26,9 @@ from test_recorder_roundtrip import T0_NS, FlightLog, make_flight_log
 
 from ucfas_mav import cli
 from ucfas_mav.log import schemas
+from ucfas_mav.log.format import Direction, RunMetadata
 from ucfas_mav.log.reader import LogError, open_log
-from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.recorder import Recorder
 from ucfas_mav.log.tools import log_info, recover_log, validate_log
 
 REPO = Path(__file__).resolve().parent.parent

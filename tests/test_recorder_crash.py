@@ -35,7 +35,8 @@ CHILD = textwrap.dedent(
     import os, signal, sys, time
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
-    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.log.format import Direction, RunMetadata
+    from ucfas_mav.log.recorder import Recorder
     from ucfas_mav.core.types import (
         Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
     )
@@ -265,7 +266,8 @@ def test_writer_process_killed_the_loop_goes_on(tmp_path: Path) -> None:
 
     from pymavlink import mavutil
 
-    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.log.format import Direction, RunMetadata
+    from ucfas_mav.log.recorder import Recorder
     from ucfas_mav.log.tools import recover_log
 
     mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -305,7 +307,8 @@ def _spawn(script: Path, log: Path) -> subprocess.Popen:
 TIGHT_LOOP = textwrap.dedent(
     """
     import sys
-    from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+    from ucfas_mav.log.format import Direction, RunMetadata
+    from ucfas_mav.log.recorder import Recorder
     from ucfas_mav.core.types import (
         Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
     )
@@ -357,7 +360,8 @@ def test_sigterm_inside_frame_or_step_never_deadlocks(tmp_path: Path) -> None:
 CLOSING = textwrap.dedent(
     """
     import sys
-    from ucfas_mav.log.recorder import Recorder, RunMetadata
+    from ucfas_mav.log.format import RunMetadata
+    from ucfas_mav.log.recorder import Recorder
     from ucfas_mav.core.types import (
         Command, ControlOutput, FlightPhase, ReferenceSample, StepRecord, VehicleState,
     )

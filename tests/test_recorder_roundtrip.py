@@ -41,15 +41,9 @@ from ucfas_mav.core.types import (
     VehicleState,
 )
 from ucfas_mav.log import schemas
+from ucfas_mav.log.format import Direction, RunMetadata, step_from_dict, step_to_dict
 from ucfas_mav.log.reader import open_log
-from ucfas_mav.log.recorder import (
-    Direction,
-    Recorder,
-    RecorderError,
-    RunMetadata,
-    step_from_dict,
-    step_to_dict,
-)
+from ucfas_mav.log.recorder import Recorder, RecorderError
 from ucfas_mav.log.replay import verify_log
 from ucfas_mav.log.tools import validate_log
 from ucfas_mav.reference.trajectories import PaperSpiral

@@ -31,8 +31,9 @@ from ucfas_mav.core.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.log.format import Direction, RunMetadata
 from ucfas_mav.log.reader import open_log
-from ucfas_mav.log.recorder import Direction, Recorder, RunMetadata
+from ucfas_mav.log.recorder import Recorder
 from ucfas_mav.log.replay import ReplayError, controller_from_run, resend_log, verify_log
 
 REPO = Path(__file__).resolve().parent.parent

@@ -21,8 +21,8 @@ vehicle = harness.vehicle  # the fixture
 
 
 def test_record_writes_a_finished_mcap_with_both_directions(vehicle, tmp_path: Path) -> None:
+    from ucfas_mav.log.format import Direction
     from ucfas_mav.log.reader import LogFile
-    from ucfas_mav.log.recorder import Direction
 
     logs = tmp_path / "logs"
     proc, client = vehicle("--lockstep", "--record", str(logs))

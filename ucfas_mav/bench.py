@@ -419,7 +419,7 @@ def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim
 
 
 def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
-    """Fly one case over MAVLink: bundled vehicle subprocess (lockstep), B's handshake and bridge.
+    """Fly one case over MAVLink: bundled vehicle subprocess (lockstep), the handshake and the bridge.
 
     The controller's model is the nominal vehicle (``case.params``' mass, gravity, inertia
     with the nominal rotors' thrust and torque limits); the vehicle is the nominal one

@@ -37,10 +37,6 @@ def _f(value: float | None, fmt: str) -> str:
     return format(value, fmt)
 
 
-def _tracking(a: RunAnalysis, get: Callable[..., object]) -> str:
-    return "-" if a.tracking is None else str(get(a.tracking))
-
-
 def _modes_text(a: RunAnalysis) -> str:
     if not a.modes:
         return "-"

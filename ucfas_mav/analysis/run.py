@@ -42,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
-from ucfas_mav.core.types import FlightPhase, Limit
+from ucfas_mav.core.types import Direction, FlightPhase, Limit
+from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
@@ -68,10 +69,10 @@ TRACK_PHASE = FlightPhase.TRACK.value
 #: Setpoint intervals longer than this many nominal control periods count as missed.
 MISSED_PERIOD_FACTOR = 1.5
 
-STEP_TOPIC = "/ucfas/step"
-RAW_TOPIC = "/mavlink/raw"
-REJECTED_TOPIC = "/mavlink/rejected"
-HEARTBEAT_TOPICS = ("/mavlink/rx/HEARTBEAT", "/mavlink/tx/HEARTBEAT")
+STEP_TOPIC = TOPIC_STEP
+RAW_TOPIC = TOPIC_RAW
+REJECTED_TOPIC = TOPIC_REJECTED
+HEARTBEAT_TOPICS = tuple(decoded_topic(d, "HEARTBEAT") for d in Direction)
 
 _SATURATION_MASK = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z

@@ -31,7 +31,8 @@ from typing import Any
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
-from ucfas_mav.log.recorder import Direction, Recorder, RecorderError, RunMetadata, new_log_recorder
+from ucfas_mav.log.format import Direction, RunMetadata
+from ucfas_mav.log.recorder import Recorder, RecorderError, new_log_recorder
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
 from ucfas_mav.mavlink.link import LinkError, MavLink, load_signing_key, mavlink
 from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
@@ -41,7 +42,6 @@ from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES, Trajectory, make_
 EXIT_USAGE = 2
 _BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 _BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
-_BUNDLED_OPTIONAL = _BUNDLED_MODEL
 
 
 class UsageError(ValueError):
@@ -348,7 +348,7 @@ def _resolve(
     """Parameters, output mode, encoder and streams for the identified vehicle."""
     period_us = round(1e6 / args.rate)
     if ident.bundled:
-        vp = ap.read_params(_BUNDLED_REQUIRED, optional=_BUNDLED_OPTIONAL)
+        vp = ap.read_params(_BUNDLED_REQUIRED, optional=_BUNDLED_MODEL)
         lockstep = vp["SIM_LOCKSTEP"] >= 0.5
         thr_max = vp["UCF_THR_MAX"]
         trq_max = (vp["UCF_TRQ_MAX_X"], vp["UCF_TRQ_MAX_Y"], vp["UCF_TRQ_MAX_Z"])

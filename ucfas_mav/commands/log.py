@@ -24,8 +24,8 @@ import os
 import sys
 from pathlib import Path
 
+from ucfas_mav.log.format import Direction
 from ucfas_mav.log.reader import LogError, open_log
-from ucfas_mav.log.recorder import Direction
 
 EXIT_OK = 0
 EXIT_FAIL = 1

@@ -19,8 +19,8 @@ import sys
 from pathlib import Path
 
 from ucfas_mav.commands.log import positive_number
+from ucfas_mav.log.format import Direction
 from ucfas_mav.log.reader import LogError, open_log
-from ucfas_mav.log.recorder import Direction
 
 EXIT_OK = 0
 EXIT_FAIL = 1

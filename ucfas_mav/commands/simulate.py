@@ -315,7 +315,8 @@ def _open_recorder(
     """The Recorder for ``--record`` (None without it)."""
     if args.record is None:
         return None
-    from ucfas_mav.log.recorder import Recorder, RecorderError, RunMetadata, new_log_recorder
+    from ucfas_mav.log.format import RunMetadata
+    from ucfas_mav.log.recorder import Recorder, RecorderError, new_log_recorder
 
     meta = RunMetadata(
         vehicle="simulate",

@@ -143,7 +143,7 @@ class IntegralAction:
     Why: the augmented rows carry larger proportional and derivative gains than the plain
     rows (with the default integral pole -2 1/s about twice the x gains); applied to a
     large initial error under motor lag that extra gain tumbled the vehicle although plain
-    UC-FAS recovers (issue 6 benchmark, ``large-error`` with 30 ms lag).
+    UC-FAS recovers (the bench's ``large-error`` case with 30 ms lag).
 
     Attributes:
         z, yaw: 3-entry rows [1/s^3, 1/s^2, 1/s].

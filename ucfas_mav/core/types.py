@@ -206,3 +206,10 @@ class StepRecord:
     def latency_s(self) -> float:
         """State-received-to-setpoint-sent latency [s]."""
         return (self.setpoint_sent_ns - self.state_received_ns) * 1e-9
+
+
+class Direction(enum.Enum):
+    """Direction of a MAVLink frame as seen from the recording host."""
+
+    RX = "rx"
+    TX = "tx"

@@ -63,7 +63,7 @@ from ucfas_mav.core.types import (
     StepRecord,
     VehicleState,
 )
-from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup, px4_mode_name
+from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
@@ -847,8 +847,3 @@ class Bridge:
                 "setpoints_nonfinite": enc.nonfinite,
             },
         )
-
-
-def mode_text(custom_mode: int) -> str:
-    """PX4 mode name of a HEARTBEAT custom_mode (re-exported for messages and tests)."""
-    return px4_mode_name(custom_mode)

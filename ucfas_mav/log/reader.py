@@ -39,7 +39,7 @@ from mcap.summary import Summary
 
 from ucfas_mav.core.types import StepRecord
 from ucfas_mav.log import schemas
-from ucfas_mav.log.recorder import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
+from ucfas_mav.log.format import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4

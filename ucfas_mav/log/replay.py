@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ucfas_mav.core.types import FlightPhase, StepRecord
+from ucfas_mav.log.format import Direction, RunMetadata
 from ucfas_mav.log.reader import LogError, LogFile
-from ucfas_mav.log.recorder import Direction, RunMetadata
 
 #: Controller classes a log may name (``module:QualName``) are imported only from these packages.
 ALLOWED_CONTROLLER_MODULES = ("ucfas_mav.", "sim_vehicle.")

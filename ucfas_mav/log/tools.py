@@ -36,8 +36,8 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav.log import schemas
+from ucfas_mav.log.format import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
 from ucfas_mav.log.reader import LogError, LogFile, ScanReport, open_log, scan_records
-from ucfas_mav.log.recorder import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
 
 # --- info ---------------------------------------------------------------------------
 

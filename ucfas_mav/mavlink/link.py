@@ -31,7 +31,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from ucfas_mav.log.recorder import Direction
+from ucfas_mav.core.types import Direction
 
 mavlink = mavutil.mavlink
 

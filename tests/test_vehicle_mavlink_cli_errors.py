@@ -1,4 +1,4 @@
-"""Audit: sim-vehicle CLI errors found by running it as a user (no traceback, clear one-line error)."""
+"""sim-vehicle CLI errors found by running it as a user (no traceback, clear one-line error)."""
 
 from __future__ import annotations
 

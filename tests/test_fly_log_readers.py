@@ -1,4 +1,4 @@
-"""Audit: a real ``ucfas-mav fly`` log read the way users' tools read it.
+"""A real ``ucfas-mav fly`` log read the way users' tools read it.
 
 * ``ucfas-mav analyze --json``: the mode / arming timeline ends disarmed (the bridge waits for
   a HEARTBEAT confirming the disarm before it closes the log).

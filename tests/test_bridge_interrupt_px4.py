@@ -1,4 +1,4 @@
-"""Audit: Ctrl-C while flying a PX4 endpoint (not the bundled vehicle).
+"""Ctrl-C while flying a PX4 endpoint (not the bundled vehicle).
 
 The documented behaviour: stop streaming and leave the vehicle to its offboard-loss failsafe
 (no LAND command, no disarm), exit 130, the log finished. The vehicle is the scripted PX4 of

@@ -1,4 +1,4 @@
-"""Audit: ``ucfas-mav analyze`` tracking figure shows the roll/pitch references (as simulate does),
+"""``ucfas-mav analyze`` tracking figure shows the roll/pitch references (as simulate does),
 from the logged reference acceleration; fast and JSON step decoding agree on that column."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 12 s paper-spiral run recorded by ``ucfas-mav simulate --record`` (a real subprocess)."""
-    path = tmp_path_factory.mktemp("audit") / "spiral.mcap"
+    path = tmp_path_factory.mktemp("reference-attitude") / "spiral.mcap"
     out = subprocess.run(
         [sys.executable, "-m", "ucfas_mav", "simulate", "--duration", "12", "--no-plots", "--json",
          "--record", str(path)],

@@ -1,8 +1,9 @@
-"""Audit: HEARTBEAT base_mode as each impersonated autopilot sends it.
+"""HEARTBEAT base_mode as each impersonated autopilot sends it.
 
 ArduCopter (ArduCopter/GCS_Mavlink.cpp, GCS_MAVLINK_Copter::base_mode): STABILIZE_ENABLED and
 MANUAL_INPUT_ENABLED always, GUIDED_ENABLED in GUIDED/LOITER/BRAKE (not GUIDED_NOGPS),
-CUSTOM_MODE_ENABLED, SAFETY_ARMED when armed. PX4 profile: as DESIGN.md says.
+CUSTOM_MODE_ENABLED, SAFETY_ARMED when armed. PX4 profile (src/modules/mavlink/streams/HEARTBEAT.hpp):
+CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed.
 """
 
 from __future__ import annotations

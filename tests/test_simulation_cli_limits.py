@@ -1,4 +1,4 @@
-"""Audit: ``ucfas-mav simulate`` refuses a physics rate that would run for hours (clear error)."""
+"""``ucfas-mav simulate`` refuses a physics rate that would run for hours (clear error)."""
 
 from __future__ import annotations
 
