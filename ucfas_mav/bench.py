@@ -430,9 +430,9 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
 
     import numpy as np
 
-    from ucfas_mav.commands.fly import BundledVehicle
     from ucfas_mav.core.types import FlightPhase, StepRecord
     from ucfas_mav.flight.bridge import Bridge, BridgeConfig
+    from ucfas_mav.flight.session import BundledVehicle
     from ucfas_mav.mavlink.autopilot import Autopilot, VehicleSetup
     from ucfas_mav.mavlink.link import MavLink, mavlink
     from ucfas_mav.mavlink.setpoints import ThrustTorqueEncoder

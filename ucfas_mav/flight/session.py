@@ -1,0 +1,236 @@
+"""A flight session: the bundled vehicle's process, and the set-up that follows the handshake.
+
+:class:`BundledVehicle` starts ``python -m sim_vehicle`` on free loopback ports;
+:func:`configure_session` turns an identified vehicle into what the bridge flies with: the
+controller's vehicle parameters (read over the PARAM protocol from the bundled vehicle, from
+the user's TOML for a real autopilot), the output mode and its setpoint encoder, and the
+message intervals at the control rate. ``ucfas-mav fly``, ``bench --mavlink`` and the tests
+share them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shlex
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+from ucfas_mav.core.params import ParamsError, VehicleParams
+from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
+from ucfas_mav.mavlink.link import LinkError, mavlink
+from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
+
+BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
+BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
+
+
+class SessionUsageError(ValueError):
+    """The options cannot fly this vehicle (a usage error: the user must change them)."""
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the bridge process dies, even by SIGKILL."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class BundledVehicle:
+    """``python -m sim_vehicle`` in a subprocess on free local ports (own session, so a
+    Ctrl-C reaches only the bridge, which then commands LAND).
+
+    Args:
+        client_port: the UDP port the bridge listens on (the vehicle sends there).
+        lockstep: start with ``--lockstep``.
+        signing_key_file: passed as ``--signing-key``.
+        extra_args: more ``sim_vehicle`` arguments.
+    """
+
+    def __init__(
+        self,
+        client_port: int,
+        *,
+        lockstep: bool,
+        signing_key_file: str | None = None,
+        extra_args: tuple[str, ...] = (),
+    ) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
+            "--bind-port",
+            "0",
+            "--remote-host",
+            "127.0.0.1",
+            "--remote-port",
+            str(client_port),
+            "--quiet",
+        ]
+        if lockstep:
+            cmd.append("--lockstep")
+        if signing_key_file:
+            cmd += ["--signing-key", signing_key_file]
+        cmd += list(extra_args)
+        self.command = cmd
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
+        try:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=self._stderr,
+                start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            )
+        except OSError as exc:
+            self._stderr.close()
+            raise LinkError(f"cannot start the bundled vehicle ({shlex.join(cmd)}): {exc}") from exc
+
+    def stderr_tail(self, lines: int = 5) -> str:
+        """The last lines the vehicle wrote to stderr."""
+        try:
+            self._stderr.seek(0)
+            text = self._stderr.read().decode("utf-8", "replace").strip().splitlines()
+        except (OSError, ValueError):
+            return ""
+        return " | ".join(text[-lines:])
+
+    def startup_failure(self) -> str | None:
+        """A message if the vehicle process has already exited (before the handshake), else None."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        return f"the bundled vehicle exited with code {code}: {self.stderr_tail() or 'no output'}"
+
+    def watchdog(self) -> str | None:
+        """A message if the vehicle process has exited, else None."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        how = f"was killed by signal {-code}" if code < 0 else f"exited with code {code}"
+        tail = self.stderr_tail(2)
+        return f"the bundled vehicle {how} mid-flight" + (f" ({tail})" if tail and code > 0 else "")
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """SIGTERM, then SIGKILL if it does not exit (idempotent)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        with contextlib.suppress(OSError):
+            self._stderr.close()
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """What the bridge flies with, once the vehicle is identified and configured."""
+
+    params: VehicleParams
+    encoder: SetpointEncoder
+    mode: OutputMode
+    setup: VehicleSetup
+    config_text: str | None
+
+
+def configure_session(
+    ap: Autopilot,
+    ident: VehicleIdentity,
+    *,
+    rate_hz: float,
+    output_mode: str | None = None,
+    user_params: VehicleParams | None = None,
+    config_text: str | None = None,
+) -> Session:
+    """Parameters, output mode, encoder and message intervals for the identified vehicle.
+
+    Args:
+        ap: the autopilot link, after the heartbeat.
+        ident: the vehicle's identity (:meth:`Autopilot.identify`).
+        rate_hz: control rate [Hz]; ATTITUDE and LOCAL_POSITION_NED are requested at it.
+        output_mode: ``thrust-torque`` or ``rates-thrust``; None takes the vehicle's default.
+        user_params: the controller's model from the user's TOML (required for a real
+            autopilot; on the bundled vehicle it overrides the reported mass and inertia).
+        config_text: that TOML's text, kept for the log.
+
+    Raises:
+        SessionUsageError: the options cannot fly this vehicle.
+        HandshakeError: the vehicle's answers are unusable.
+    """
+    period_us = round(1e6 / rate_hz)
+    if ident.bundled:
+        vp = ap.read_params(BUNDLED_REQUIRED, optional=BUNDLED_MODEL)
+        lockstep = vp["SIM_LOCKSTEP"] >= 0.5
+        thr_max = vp["UCF_THR_MAX"]
+        trq_max = (vp["UCF_TRQ_MAX_X"], vp["UCF_TRQ_MAX_Y"], vp["UCF_TRQ_MAX_Z"])
+        hover_name = "MOT_THST_HOVER" if ident.flavor is Flavor.ARDUPILOT else "MPC_THR_HOVER"
+        hover = ap.read_params((hover_name,))[hover_name]
+        vp[hover_name] = hover
+        if user_params is not None:
+            mass, g, inertia = user_params.mass_kg, user_params.gravity_mps2, user_params.inertia_kgm2
+        elif all(k in vp for k in BUNDLED_MODEL):
+            mass, g = vp["UCF_MASS"], vp["UCF_GRAVITY"]
+            inertia = (vp["UCF_IXX"], vp["UCF_IYY"], vp["UCF_IZZ"])
+        else:
+            raise HandshakeError("the bundled vehicle did not report UCF_MASS / UCF_I*; pass --config")
+        try:
+            params = VehicleParams(
+                mass_kg=mass,
+                gravity_mps2=g,
+                inertia_kgm2=inertia,
+                thrust_min_n=0.0,
+                thrust_max_n=thr_max,
+                torque_max_nm=trq_max,
+            )
+        except ParamsError as exc:
+            raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None
+        mode = OutputMode(output_mode or OutputMode.THRUST_TORQUE.value)
+    else:
+        lockstep = False
+        if user_params is None:
+            raise SessionUsageError(
+                f"--config FILE.toml (mass, inertia, thrust and torque limits) is required to fly "
+                f"{ident.flavor.value}: the bridge cannot read them from the autopilot"
+            )
+        params = user_params
+        if ident.flavor is Flavor.PX4:
+            vp = ap.read_params(("MPC_THR_HOVER",))
+            hover = vp["MPC_THR_HOVER"]
+        else:
+            vp = ap.read_params(("MOT_THST_HOVER", "GUID_OPTIONS"))
+            hover = vp["MOT_THST_HOVER"]
+            if not int(vp["GUID_OPTIONS"]) & 8:
+                raise HandshakeError(
+                    "ArduPilot GUID_OPTIONS bit 3 is not set: SET_ATTITUDE_TARGET thrust would "
+                    "mean climb rate; set GUID_OPTIONS |= 8 (thrust as thrust) and retry"
+                )
+        mode = OutputMode(output_mode or OutputMode.RATES_THRUST.value)
+        if mode is OutputMode.THRUST_TORQUE:
+            raise SessionUsageError(
+                "thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, "
+                "UCF_TRQ_MAX_*); PX4 >= 1.14 and ArduPilot take --output-mode rates-thrust"
+            )
+        thr_max, trq_max = params.thrust_max_n, params.torque_max_nm
+    if lockstep and period_us < 1000:
+        raise SessionUsageError("lockstep runs at most 1000 Hz (time_boot_ms has millisecond resolution)")
+    if not 0.0 < hover < 1.0:
+        raise HandshakeError(f"vehicle hover thrust {hover} is not in (0, 1)")
+    encoder: SetpointEncoder
+    if mode is OutputMode.THRUST_TORQUE:
+        encoder = ThrustTorqueEncoder(thr_max, trq_max, params.weight_n)
+    else:
+        encoder = RatesThrustEncoder(
+            params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
+        )
+    ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
+    ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
+    setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)
+    return Session(params, encoder, mode, setup, config_text)
