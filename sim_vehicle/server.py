@@ -99,6 +99,7 @@ from sim_vehicle.telemetry import (
     MSG_ATTITUDE,
     MSG_HEARTBEAT,
     MSG_LOCAL_POSITION_NED,
+    MSG_ODOMETRY,
     StreamScheduler,
     TelemetrySnapshot,
 )
@@ -314,6 +315,7 @@ class VehicleServer:
         defaults = dict(DEFAULT_INTERVALS_US)
         if options.lockstep:
             defaults[MSG_ATTITUDE] = LOCKSTEP_ATTITUDE_INTERVAL_US
+            defaults[MSG_ODOMETRY] = LOCKSTEP_ATTITUDE_INTERVAL_US
         self.streams = StreamScheduler(defaults)
         self.heartbeat_interval_us = HEARTBEAT_INTERVAL_US
         self.t_us = 0
@@ -429,6 +431,8 @@ class VehicleServer:
         period = max(MIN_INTERVAL_US, round(1e6 / rate_hz))
         if self.options.lockstep:
             self.streams.set_interval_us(MSG_ATTITUDE, period, self.t_us)
+            if self.streams.interval_us(MSG_ODOMETRY) > 0:  # ground truth at the control period
+                self.streams.set_interval_us(MSG_ODOMETRY, period, self.t_us)
         else:
             self.rt_ctrl_period_us = period
         self.params.set_internal("SIM_CTRL_RATE", 1e6 / period)
@@ -494,6 +498,7 @@ class VehicleServer:
             target_thrust=thrust_sp,
             target_type_mask=mask,
             load_permille=0 if self.options.lockstep else self._load_permille,
+            truth=self.plant.state(),
         )
 
     def send_streams(self, ids: list[int], snap: TelemetrySnapshot | None = None) -> None:

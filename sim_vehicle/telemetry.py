@@ -14,12 +14,26 @@ Default stream rates are PX4's onboard-link rates (``mavlink_main.cpp``, MAVLINK
 where PX4 has the stream; GPS_RAW_INT (PX4: on every GPS update) is 10 Hz,
 ACTUATOR_OUTPUT_STATUS 10 Hz. In lockstep ATTITUDE defaults to 250 Hz (its interval is the
 control period). HEARTBEAT is 1 Hz of wall-clock time and is not scheduled here.
+
+Ground truth (:func:`build_ground_truth_odometry`): the true state (never the published,
+noisy one) as ODOMETRY (#331), 50 Hz by default, at the control period in lockstep. PX4
+SITL streams its ground truth as HIL_STATE_QUATERNION (``src/modules/mavlink/streams/
+HIL_STATE_QUATERNION.hpp``: the ``*_groundtruth`` topics) and ArduPilot SITL as SIMSTATE /
+SIM_STATE, but all three carry position as latitude/longitude in 1e-7 deg (1.1 cm at
+the equator) or float32 degrees (0.4 m at 47 deg), and HIL_STATE_QUATERNION velocity in
+cm/s: too coarse to measure millimetre tracking. ODOMETRY carries float32 local NED
+position (0.2 um at a few metres), the attitude quaternion, and body velocity and rates:
+frame_id MAV_FRAME_LOCAL_NED, child_frame_id MAV_FRAME_BODY_FRD (velocity in FRD, as PX4's
+own ODOMETRY stream sends it), covariances unknown (NaN), estimator_type UNKNOWN (it is no
+estimator), quality 100. It comes only from the bundled vehicle; the bridge and the
+analysis treat ODOMETRY as truth only when the vehicle is the bundled one.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from sim_vehicle.mavlink_io import mavlink2
 from ucfas_mav.core.frames import quat_rotate
@@ -47,6 +61,7 @@ MSG_HOME_POSITION = M.MAVLINK_MSG_ID_HOME_POSITION
 MSG_ACTUATOR_OUTPUT_STATUS = M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
 MSG_ATTITUDE_TARGET = M.MAVLINK_MSG_ID_ATTITUDE_TARGET
 MSG_HEARTBEAT = M.MAVLINK_MSG_ID_HEARTBEAT
+MSG_ODOMETRY = M.MAVLINK_MSG_ID_ODOMETRY
 
 #: Default stream intervals [us] (real-time mode; PX4 onboard link).
 DEFAULT_INTERVALS_US: dict[int, int] = {
@@ -61,6 +76,7 @@ DEFAULT_INTERVALS_US: dict[int, int] = {
     MSG_ACTUATOR_OUTPUT_STATUS: 100_000,  # 10 Hz
     MSG_ATTITUDE: 10_000,  # 100 Hz
     MSG_LOCAL_POSITION_NED: 33_333,  # 30 Hz
+    MSG_ODOMETRY: 20_000,  # 50 Hz: ground truth (lockstep: the control period)
 }
 #: The lockstep control period by default [us] (ATTITUDE at 250 Hz).
 LOCKSTEP_ATTITUDE_INTERVAL_US = 4_000
@@ -106,6 +122,8 @@ class TelemetrySnapshot:
         target_thrust: normalized thrust setpoint [0, 1].
         target_type_mask: ATTITUDE_TARGET type_mask describing which fields are set.
         load_permille: main-loop load [d%] (0 in lockstep, which has no wall-clock budget).
+        truth: the true state (:class:`sim_vehicle.sensors.PlantState`) for the ground-truth
+            stream; None: the published state is the truth (exact sensors).
     """
 
     time_us: int
@@ -123,6 +141,7 @@ class TelemetrySnapshot:
     target_thrust: float
     target_type_mask: int
     load_permille: int = 0
+    truth: Any = None
 
 
 def ned_to_global(position_ned_m: Vec3) -> tuple[float, float, float]:
@@ -299,6 +318,41 @@ def build_attitude_target(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
     )
 
 
+_NAN_COVARIANCE = [math.nan] + [0.0] * 20
+
+
+def build_ground_truth_odometry(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
+    """ODOMETRY of the true state (see the module docstring): position NED [m], attitude,
+    velocity and rates in FRD [m/s, rad/s]."""
+    t = s.truth
+    if t is None:
+        pos, vel, q, rates = s.position_ned_m, s.velocity_ned_mps, s.quat_frd_to_ned, s.rates_frd_radps
+    else:
+        pos, vel, q, rates = t.position_ned_m, t.velocity_ned_mps, t.quat_frd_to_ned, t.rates_frd_radps
+    w, x, y, z = q
+    vb = quat_rotate((w, -x, -y, -z), vel)
+    return M.MAVLink_odometry_message(
+        s.time_us,
+        M.MAV_FRAME_LOCAL_NED,
+        M.MAV_FRAME_BODY_FRD,
+        pos[0],
+        pos[1],
+        pos[2],
+        [w, x, y, z],
+        vb[0],
+        vb[1],
+        vb[2],
+        rates[0],
+        rates[1],
+        rates[2],
+        _NAN_COVARIANCE,
+        _NAN_COVARIANCE,
+        0,
+        M.MAV_ESTIMATOR_TYPE_UNKNOWN,
+        100,
+    )
+
+
 BUILDERS = {
     MSG_ATTITUDE: build_attitude,
     MSG_ATTITUDE_QUATERNION: build_attitude_quaternion,
@@ -311,6 +365,7 @@ BUILDERS = {
     MSG_HOME_POSITION: build_home_position,
     MSG_ACTUATOR_OUTPUT_STATUS: build_actuator_output_status,
     MSG_ATTITUDE_TARGET: build_attitude_target,
+    MSG_ODOMETRY: build_ground_truth_odometry,
 }
 
 

@@ -84,7 +84,10 @@ def test_tracking_metrics_exact(synth: tuple[Path, SynthSpec], synth_json: dict)
     assert d["steps"] == spec.steps == 5050
     assert d["track_samples"] == d["samples"]
     # the keys of `ucfas-mav fly --json` (TrackingMetrics) are all there
-    assert set(TrackingMetrics.__slots__) <= set(d)
+    # (the true-error keys only with ground truth, which a synthetic log does not have)
+    truth_keys = {"true_position_rms_m", "true_position_max_m", "true_samples"}
+    assert set(TrackingMetrics.__slots__) - truth_keys <= set(d)
+    assert "true_position_rms_m" not in d
 
 
 def test_settle_option_changes_window(

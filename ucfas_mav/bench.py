@@ -470,6 +470,7 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
             ap.set_message_interval(
                 mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED"
             )
+            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (truth)")
             setup = VehicleSetup(
                 identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
             )

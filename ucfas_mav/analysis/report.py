@@ -56,6 +56,9 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
         ("tracking window", "-" if t is None else
          f"track phase ({t.duration_s:.2f} s) after {t.settle_s:.1f} s: {t.samples} samples"),
         ("position RMS / max", "-" if t is None else f"{t.position_rms_m:.4g} / {t.position_max_m:.4g} m"),
+        *(() if t is None or t.true_position_rms_m is None else (
+            ("true position RMS / max", f"{t.true_position_rms_m:.4g} / {t.true_position_max_m:.4g} m "
+             f"(ground truth, {t.true_samples} samples)"),)),
         ("axis RMS N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_rms_m) + " m"),
         ("axis max N / E / D", "-" if t is None else " / ".join(f"{v:.4g}" for v in t.axis_max_m) + " m"),
         ("yaw RMS / max", "-" if t is None else f"{t.yaw_rms_rad:.4g} / {t.yaw_max_rad:.4g} rad"),

@@ -41,10 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics, truth_at
 from ucfas_mav.core.types import Direction, FlightPhase, Limit
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic
 from ucfas_mav.log.reader import LogError
+from ucfas_mav.log.schemas import decode_float
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
 __all__ = [
@@ -73,6 +74,9 @@ STEP_TOPIC = TOPIC_STEP
 RAW_TOPIC = TOPIC_RAW
 REJECTED_TOPIC = TOPIC_REJECTED
 HEARTBEAT_TOPICS = tuple(decoded_topic(d, "HEARTBEAT") for d in Direction)
+_MAV_FRAME_LOCAL_NED = 1  # common.xml MAV_FRAME
+#: The bundled vehicle's ground truth (sim_vehicle.telemetry.build_ground_truth_odometry).
+TRUTH_TOPIC = decoded_topic(Direction.RX, "ODOMETRY")
 
 _SATURATION_MASK = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -1010,6 +1014,8 @@ class _Collector:
         self.raw_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rx sysid, compid, seq
         # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
         self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
+        # ground truth: (sysid, compid, frame_id, time_usec, x, y, z)
+        self.truth: list[tuple[int, int, int, int, float, float, float]] = []
 
     def __call__(self, topic: str, log_times: list[int] | None, datas: list[bytes]) -> None:
         if FAST_PATHS and topic == RAW_TOPIC and self._raw_fast(datas):
@@ -1022,6 +1028,8 @@ class _Collector:
             self._steps(msgs)
         elif topic == RAW_TOPIC:
             self._raw(msgs)
+        elif topic == TRUTH_TOPIC:
+            self._truth(msgs)
         elif log_times is None:
             return
         elif bad == 0:
@@ -1128,6 +1136,19 @@ class _Collector:
             return empty, empty, empty
         return tuple(np.concatenate(col) for col in zip(*self.raw_parts))  # type: ignore[return-value]
 
+    def _truth(self, msgs: Iterable[object]) -> None:
+        for m in msgs:
+            try:
+                row = (
+                    int(m["_sysid"]), int(m["_compid"]), int(m["frame_id"]),  # type: ignore[index]
+                    int(m["time_usec"]), decode_float(m["x"]), decode_float(m["y"]),  # type: ignore[index]
+                    decode_float(m["z"]),  # type: ignore[index]
+                )
+            except (KeyError, TypeError, ValueError):
+                self.decode_errors += 1
+                continue
+            self.truth.append(row)
+
     def _heartbeats(self, log_times: list[int], msgs: list[object]) -> None:
         for t, m in zip(log_times, msgs):
             try:
@@ -1143,7 +1164,21 @@ class _Collector:
 
 
 def _wanted(topic: str) -> bool:
-    return topic in (STEP_TOPIC, RAW_TOPIC) or topic in HEARTBEAT_TOPICS
+    return topic in (STEP_TOPIC, RAW_TOPIC, TRUTH_TOPIC) or topic in HEARTBEAT_TOPICS
+
+
+def _true_positions(c: _Collector, metadata: dict[str, str], vehicle: tuple[int, int] | None,
+                    time_s: np.ndarray) -> np.ndarray | None:
+    """True positions at ``time_s`` from the bundled vehicle's ground-truth ODOMETRY
+    (metadata ``vehicle`` "sim", from the vehicle's own ids, LOCAL_NED); None without."""
+    if metadata.get("vehicle") != "sim" or not c.truth:
+        return None
+    rows = [r for r in c.truth if r[2] == _MAV_FRAME_LOCAL_NED
+            and (vehicle is None or (r[0], r[1]) == vehicle)]
+    if not rows:
+        return None
+    arr = np.array([r[3:] for r in rows], dtype=float)
+    return truth_at(time_s, arr[:, 0] * 1e-6, arr[:, 1:4])
 
 
 def _nominal_period_s(metadata: dict[str, str]) -> float | None:
@@ -1271,6 +1306,7 @@ def analyze(
         & np.isfinite(series.torque_frd_nm).all(axis=1)
     )
     track = series.tracking & finite
+    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
     if np.count_nonzero(track) >= 2:  # as ``ucfas-mav fly``: no metrics from a single sample
         tracking = tracking_metrics(
             series.time_s[track],
@@ -1282,6 +1318,7 @@ def analyze(
             thrust_n=series.thrust_n[track],
             torque_frd_nm=series.torque_frd_nm[track],
             settle_s=settle_s,
+            true_position_ned_m=_true_positions(collector, metadata, vehicle, series.time_s[track]),
         )
         t_track = series.time_s[track]
         window = t_track >= t_track[0] + tracking.settle_s
@@ -1306,7 +1343,6 @@ def analyze(
             lockstep=_lockstep(metadata),
         )
     loss = message_loss(*collector.raw_columns())
-    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
     modes = ()
     if len(hb):
         modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7])

@@ -534,6 +534,12 @@ def _report(
         "saturated_s": m.saturated_s if m else None,
         "settle_s": m.settle_s if m else args.settle,
         "track_samples": m.samples if m else 0,
+        **(
+            {"true_position_rms_m": m.true_position_rms_m, "true_position_max_m": m.true_position_max_m,
+             "true_samples": m.true_samples}
+            if m is not None and m.true_position_rms_m is not None
+            else {}
+        ),
         "latency_p50_ms": r.latency_percentile_ms(50),
         "latency_p99_ms": r.latency_percentile_ms(99),
         "latency_max_ms": r.latency_percentile_ms(100),
@@ -563,6 +569,11 @@ def _report(
                 f"{_fmt(m.position_rms_m, 'm')}, max {_fmt(m.position_max_m, 'm')}; yaw RMS "
                 f"{_fmt(m.yaw_rms_rad, 'rad')}; saturated {m.saturated_s:.2f} s"
             )
+            if m.true_position_rms_m is not None:
+                print(
+                    f"true tracking (ground truth, {m.true_samples} samples): position RMS "
+                    f"{_fmt(m.true_position_rms_m, 'm')}, max {_fmt(m.true_position_max_m, 'm')}"
+                )
         print(
             f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "

@@ -2,6 +2,12 @@
 
 One definition, so the numbers that ``ucfas-mav fly --json`` prints and those
 ``ucfas-mav analyze --json`` computes from the log are the same numbers.
+
+Perceived and true error: the bridge sees only the vehicle's published (estimated) state,
+so ``position_rms_m`` is the error the controller perceives. When the vehicle also streams
+its ground truth (the bundled vehicle does), :func:`truth_at` puts the true position at each
+step's time and ``true_position_rms_m`` / ``true_position_max_m`` are the true tracking
+error over the same window.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ class TrackingMetrics:
         samples: number of samples the errors were taken over.
         effort_thrust_n_rms: RMS collective thrust over the window [N] (nan if unknown).
         effort_torque_nm_rms: RMS torque norm over the window [N m] (nan if unknown).
+        true_position_rms_m, true_position_max_m: RMS and max of the 3-D error of the true
+            position over the window's samples that have one [m]; None without ground truth.
+        true_samples: number of window samples with a true position (0 without).
     """
 
     position_rms_m: float
@@ -49,13 +58,47 @@ class TrackingMetrics:
     samples: int
     effort_thrust_n_rms: float = float("nan")
     effort_torque_nm_rms: float = float("nan")
+    true_position_rms_m: float | None = None
+    true_position_max_m: float | None = None
+    true_samples: int = 0
 
     def to_dict(self) -> dict[str, object]:
-        """JSON-ready form (tuples become lists)."""
+        """JSON-ready form (tuples become lists; the true-error keys only with ground truth)."""
         d = asdict(self)
         d["axis_rms_m"] = list(self.axis_rms_m)
         d["axis_max_m"] = list(self.axis_max_m)
+        if self.true_position_rms_m is None:
+            for k in ("true_position_rms_m", "true_position_max_m", "true_samples"):
+                del d[k]
         return d
+
+
+def truth_at(
+    time_s: ArrayLike, truth_time_s: ArrayLike, truth_position_ned_m: ArrayLike, max_gap_s: float = 0.05
+) -> np.ndarray:
+    """True positions at the sample times ``time_s`` (N,), linearly interpolated between the
+    ground-truth samples (M,) / (M, 3) around each; NaN rows where no truth sample lies within
+    ``max_gap_s`` [s] on both sides. A sample at exactly a truth time gets that truth exactly."""
+    t = np.asarray(time_s, dtype=float).reshape(-1)
+    tt = np.asarray(truth_time_s, dtype=float).reshape(-1)
+    tp = np.asarray(truth_position_ned_m, dtype=float).reshape(-1, 3)
+    out = np.full((t.size, 3), np.nan)
+    if tt.size == 0 or t.size == 0:
+        return out
+    order = np.argsort(tt, kind="stable")
+    tt, tp = tt[order], tp[order]
+    hi = np.searchsorted(tt, t, side="left")
+    exact = (hi < tt.size) & (tt[np.minimum(hi, tt.size - 1)] == t)
+    out[exact] = tp[hi[exact]]
+    inner = ~exact & (hi > 0) & (hi < tt.size)
+    if inner.any():
+        i1 = hi[inner]
+        i0 = i1 - 1
+        t0, t1 = tt[i0], tt[i1]
+        ok = (t[inner] - t0 <= max_gap_s) & (t1 - t[inner] <= max_gap_s) & (t1 > t0)
+        w = np.where(ok, (t[inner] - t0) / np.where(t1 > t0, t1 - t0, 1.0), np.nan)[:, None]
+        out[inner] = tp[i0] + w * (tp[i1] - tp[i0])
+    return out
 
 
 def tracking_metrics(
@@ -69,6 +112,7 @@ def tracking_metrics(
     thrust_n: ArrayLike | None = None,
     torque_frd_nm: ArrayLike | None = None,
     settle_s: float = DEFAULT_SETTLE_S,
+    true_position_ned_m: ArrayLike | None = None,
 ) -> TrackingMetrics:
     """Compute :class:`TrackingMetrics` from time series.
 
@@ -80,6 +124,8 @@ def tracking_metrics(
             with each sample holding until the next one.
         thrust_n, torque_frd_nm: commands (N,) and (N, 3), for the effort figures.
         settle_s: time after the first sample excluded from the error statistics [s].
+        true_position_ned_m: true positions at the sample times, shape (N, 3) [m], NaN rows
+            where unknown (:func:`truth_at`); None: no ground truth.
     """
     t = np.asarray(time_s, dtype=float)
     if t.ndim != 1 or t.size == 0:
@@ -108,6 +154,19 @@ def tracking_metrics(
     if torque_frd_nm is not None:
         tq = np.asarray(torque_frd_nm, dtype=float).reshape(-1, 3)[window]
         torque_rms = float(np.sqrt(np.mean(np.sum(tq**2, axis=1))))
+    true_rms = true_max = None
+    true_n = 0
+    if true_position_ned_m is not None:
+        tp = np.asarray(true_position_ned_m, dtype=float).reshape(-1, 3)
+        if len(tp) != len(t):
+            raise ValueError("true_position_ned_m must have one row per sample")
+        terr = tp[window] - r[window]
+        known = np.all(np.isfinite(terr), axis=1)
+        true_n = int(known.sum())
+        if true_n:
+            tnorm = np.linalg.norm(terr[known], axis=1)
+            true_rms = float(np.sqrt(np.mean(tnorm**2)))
+            true_max = float(tnorm.max())
     return TrackingMetrics(
         position_rms_m=float(np.sqrt(np.mean(norm**2))),
         position_max_m=float(norm.max()),
@@ -121,4 +180,7 @@ def tracking_metrics(
         samples=int(window.sum()),
         effort_thrust_n_rms=thrust_rms,
         effort_torque_nm_rms=torque_rms,
+        true_position_rms_m=true_rms,
+        true_position_max_m=true_max,
+        true_samples=true_n,
     )

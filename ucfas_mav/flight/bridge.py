@@ -14,7 +14,9 @@
    matching one when the vehicle sends them in pairs), samples the
    :class:`~ucfas_mav.reference.plan.FlightPlan` at the state's time, runs the controller and sends
    the setpoint. A :class:`~ucfas_mav.core.types.StepRecord` per step goes to the recorder:
-   state age, compute time, state-received-to-setpoint-sent latency.
+   state age, compute time, state-received-to-setpoint-sent latency. On the bundled vehicle
+   the ground-truth ODOMETRY stream is kept beside (never given to the controller) and the
+   end-of-flight metrics carry the true error too (``true_position_rms_m``).
 3. **End**: after touchdown, idle setpoints and DISARM.
 
 Faults:
@@ -50,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics, truth_at
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
     ZERO3,
@@ -61,6 +63,7 @@ from ucfas_mav.core.types import (
     Limit,
     ReferenceSample,
     StepRecord,
+    Vec3,
     VehicleState,
 )
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
@@ -75,6 +78,7 @@ EXIT_ABORTED = 3
 EXIT_INTERRUPTED = 130
 
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
@@ -219,9 +223,12 @@ class _TrackLog:
         self.thrust.append(out.command.thrust_n)
         self.torque.append(out.command.torque_frd_nm)
 
-    def metrics(self, settle_s: float) -> TrackingMetrics | None:
+    def metrics(
+        self, settle_s: float, truth_t: list[float] | None = None, truth_pos: list[Vec3] | None = None
+    ) -> TrackingMetrics | None:
         if len(self.t) < 2:
             return None
+        true_pos = truth_at(self.t, truth_t, truth_pos) if truth_t else None
         return tracking_metrics(
             self.t,
             self.pos,
@@ -232,6 +239,7 @@ class _TrackLog:
             thrust_n=self.thrust,
             torque_frd_nm=self.torque,
             settle_s=settle_s,
+            true_position_ned_m=true_pos,
         )
 
 
@@ -334,6 +342,11 @@ class Bridge:
         self._wall_start = time.monotonic()
         self._wall_end: float | None = None
         self._prev_att_ms = -1
+        # Ground truth (ODOMETRY from the bundled vehicle only): kept for the metrics, never
+        # shown to the controller.
+        self._truth_on = setup.identity.bundled
+        self.truth_time_s: list[float] = []
+        self.truth_position_ned_m: list[Vec3] = []
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -380,6 +393,11 @@ class Bridge:
                 self._lpn_ns = m._host_rx_ns
                 if self._att is not None and m.time_boot_ms == self._att.time_boot_ms:
                     self._paired = True
+            elif mtype == "ODOMETRY" and self._truth_on:
+                if m.get_srcSystem() != ts or m.get_srcComponent() != tc or m.frame_id != _LOCAL_NED:
+                    continue
+                self.truth_time_s.append(m.time_usec * 1e-6)
+                self.truth_position_ned_m.append((m.x, m.y, m.z))
 
     def _ready_state(self, now_ns: int) -> tuple[VehicleState, int] | None:
         """The state to answer now (and its receive time), or None to keep waiting."""
@@ -817,7 +835,7 @@ class Bridge:
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
-        metrics = self._track.metrics(self.config.settle_s)
+        metrics = self._track.metrics(self.config.settle_s, self.truth_time_s, self.truth_position_ned_m)
         flight_time = 0.0
         if self._t_arm is not None and self._last_state is not None:
             flight_time = self._last_state.time_s - self._t_arm

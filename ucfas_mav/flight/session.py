@@ -232,5 +232,7 @@ def configure_session(
         )
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
+    if ident.bundled:  # ground truth for the metrics, at the state's times
+        ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (ground truth)")
     setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)
     return Session(params, encoder, mode, setup, config_text)
