@@ -72,9 +72,10 @@ def test_metrics_on_a_synthetic_case_and_their_presentation() -> None:
     assert len({len(line) for line in lines[:2]}) == 1  # header and rule aligned
     row = lines[2].split()
     assert row[:2] == ["ucfas", "spiral"]
-    assert row[2] == "0.0141" and row[3] == "0.02" and row[4] == "0.02"
-    assert row[5] == "0.00" and row[6] == "12.8"  # never above 10 cm; acos(cos 0.1 cos 0.2)
-    assert row[7] == "5.73" and row[9] == "2.00"
+    assert row[2] == "0.0141" and row[3] == "0.02" and row[5] == "0.02"
+    assert row[4] == "-"  # no ground truth in process (the simulated state is the truth)
+    assert row[6] == "0.00" and row[7] == "12.8"  # never above 10 cm; acos(cos 0.1 cos 0.2)
+    assert row[8] == "5.73" and row[10] == "2.00"
     assert row[-1] == "ok"
     assert lines[3].split()[:3] == ["cascade", "circle", "0.354"]
     # Columns line up: every value ends where its header ends (right-aligned numbers).

@@ -22,7 +22,9 @@ References (:data:`REFERENCE_NAMES`, NED, all starting 1.5 m up or higher):
 * ``large-error``: the spiral, started 2 m north, 2 m west and 1 m below the reference
   with 1 rad of yaw error (``Scenario.initial_*_error``).
 
-Per run (:class:`BenchResult`): RMS and max position error after ``settle_s``, yaw
+Per run (:class:`BenchResult`): RMS and max position error after ``settle_s`` (in process
+the simulated true state; over MAVLink the published state the bridge saw, with the true
+error from the vehicle's ground truth beside it, ``true rms``), yaw
 error, saturation time, control effort (RMS thrust and torque), the peak error over the
 whole run, the recovery time (until the error stays under 10 cm), the largest tilt,
 divergence. :func:`run_bench` runs the cases in parallel processes
@@ -520,6 +522,7 @@ TABLE_COLUMNS = (
     "reference",
     "rms [m]",
     "max [m]",
+    "true rms [m]",
     "peak [m]",
     "t<10cm [s]",
     "tilt max [deg]",
@@ -549,6 +552,7 @@ def table_rows(results: Sequence[BenchResult]) -> list[list[str]]:
                 r.case.reference,
                 _num(m.position_rms_m if m else None),
                 _num(m.position_max_m if m else None),
+                _num(m.true_position_rms_m if m else None),
                 _num(r.peak_position_error_m),
                 _num(r.recovery_s, ".2f"),
                 _num(r.max_tilt_deg, ".1f"),
