@@ -46,6 +46,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign everything sent, "
         "refuse unsigned or wrongly signed setpoints, commands, SET_MODE, PARAM_SET",
     )
+    lossy = p.add_argument_group(
+        "lossy link",
+        "A seeded model of an imperfect network between the vehicle and its client. Each option "
+        "takes VALUE (both directions) or DOWN,UP (DOWN: vehicle->client telemetry, UP: "
+        "client->vehicle setpoints and commands). Delays run on vehicle time in lockstep "
+        "(reproducible), on the wall clock in real time. All zero (the default): a perfect link.",
+    )
+    lossy.add_argument("--link-latency-ms", metavar="MS", help="one-way delay [ms]")
+    lossy.add_argument(
+        "--link-jitter-ms", metavar="MS", help="delay spread: uniform in latency +- jitter [ms], in order"
+    )
+    lossy.add_argument("--link-loss", metavar="P", help="probability a datagram is lost [0, 1]")
+    lossy.add_argument("--link-duplicate", metavar="P", help="probability a datagram arrives twice [0, 1]")
+    lossy.add_argument(
+        "--link-reorder", metavar="P", help="probability a datagram arrives after the next one [0, 1]"
+    )
+    lossy.add_argument("--link-seed", type=int, default=0, metavar="N", help="seed of the link's draws")
     veh = p.add_argument_group("vehicle")
     veh.add_argument(
         "--config", metavar="FILE.toml", type=Path, help="vehicle configuration (VehicleConfig TOML)"
@@ -106,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from sim_vehicle.config import ConfigError, VehicleConfig
     from sim_vehicle.mavlink_io import (
+        ImpairedTransport,
         LinkCounters,
         MavEndpoint,
         PymavlinkTransport,
@@ -142,6 +160,19 @@ def main(argv: list[str] | None = None) -> int:
             socket.getaddrinfo(args.remote_host, args.remote_port, socket.AF_INET, socket.SOCK_DGRAM)
         except (OSError, UnicodeError) as exc:
             return _error(f"--remote-host: cannot resolve {args.remote_host}: {exc}")
+    from sim_vehicle.link_impairment import ImpairmentError, impairment_from_options
+
+    try:
+        impairment = impairment_from_options(
+            args.link_latency_ms,
+            args.link_jitter_ms,
+            args.link_loss,
+            args.link_duplicate,
+            args.link_reorder,
+            args.link_seed,
+        )
+    except ImpairmentError as exc:
+        return _error(str(exc))
     key = None
     if args.signing_key is not None:
         try:
@@ -157,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         where = args.connection or f"udp {args.bind_host}:{args.bind_port}"
         return _error(f"cannot open {where}: {exc}")
+    if impairment.active:
+        transport = ImpairedTransport(transport, impairment)  # type: ignore[assignment]
 
     counters = LinkCounters()
     recording = None
@@ -196,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"sim-vehicle: {args.autopilot} profile, {mode}, physics {server.physics_rate_hz:g} Hz"
             + (", signing on" if key else "")
+            + (", lossy link" if impairment.active else "")
             + (f", recording to {recording.path}" if recording else ""),
             file=sys.stderr,
             flush=True,

@@ -46,6 +46,8 @@ import contextlib
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from sim_vehicle.link_impairment import ImpairedQueue, LinkImpairment
+
 _HDR2 = struct.Struct("<BBBBBBBHB")
 _U16 = struct.Struct("<H")
 _MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
@@ -378,6 +380,158 @@ class PymavlinkTransport:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
+
+
+#: Messages paced by the wall clock (drawn from their own impairment stream, see link_impairment).
+_WALL_PACED_IDS = frozenset(
+    {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_TIMESYNC, mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME}
+)
+#: Client messages that answer a state group in lockstep (one control period each).
+_SETPOINT_IDS = frozenset(
+    {mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET, mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET}
+)
+
+
+def frame_ids(data: bytes, *, check_crc: bool = False) -> list[tuple[int, int, int]] | None:
+    """(message id, payload start, payload length) of every MAVLink 2 frame of a datagram.
+
+    None when the datagram is not a clean sequence of MAVLink 2 frames (or, with
+    ``check_crc``, a frame of a known message has a wrong checksum). Never raises.
+    """
+    out: list[tuple[int, int, int]] = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i < 12 or data[i] != 0xFD:
+            return None
+        plen = data[i + 1]
+        end = i + 12 + plen + (13 if data[i + 2] & 1 else 0)
+        if end > n:
+            return None
+        mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        if check_crc:
+            cls = mavlink2.mavlink_map.get(mid)
+            if cls is None:
+                return None
+            crc_at = i + 10 + plen
+            crc = data[crc_at] | (data[crc_at + 1] << 8)
+            if crc16_x25(data[i + 1 : crc_at] + bytes((cls.crc_extra,))) != crc:
+                return None
+        out.append((mid, i + 10, plen))
+        i = end
+    return out
+
+
+class ImpairedTransport:
+    """A transport behind a seeded lossy link (:mod:`sim_vehicle.link_impairment`).
+
+    Sends go into the vehicle->client queue and leave when due (:meth:`release`, also
+    called on every send); datagrams read from the socket go into the client->vehicle
+    queue and are returned by :meth:`recv_all` when due. The link clock [us] is the
+    callable :attr:`clock_us` (the server sets it: vehicle time in lockstep, wall time
+    otherwise). Everything else is the wrapped transport's.
+
+    Lockstep bookkeeping for the server: :attr:`newest_state_ms` is the newest ATTITUDE
+    time released to the client and :attr:`newest_state_due_us` its due time;
+    :meth:`take_response` says whether a setpoint datagram was read since the last call.
+    """
+
+    def __init__(self, inner: UdpTransport | PymavlinkTransport, impairment: LinkImpairment) -> None:
+        self.inner = inner
+        self.datagram = inner.datagram
+        self.impairment = impairment
+        self.down = ImpairedQueue(impairment.down, impairment.seed, "down")
+        self.up = ImpairedQueue(impairment.up, impairment.seed, "up")
+        self.clock_us: Callable[[], int] = lambda: time.monotonic_ns() // 1000
+        #: The link clock runs with the wall clock (waiting lets datagrams fall due).
+        self.clock_is_wall = True
+        #: Read the socket on every :meth:`recv_all` (the server turns it off while it runs ahead).
+        self.auto_pull = True
+        #: Where delays of client datagrams count from (lockstep: when the client got its state).
+        self.up_sent_us: int | None = None
+        self.newest_state_ms = -1
+        self.newest_state_due_us = 0
+        self._response = False
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+    @staticmethod
+    def _wall_paced(ids: list[tuple[int, int, int]] | None) -> bool:
+        return ids is not None and bool(ids) and all(mid in _WALL_PACED_IDS for mid, _, _ in ids)
+
+    def send(self, data: bytes) -> None:
+        now = self.clock_us()
+        ids = frame_ids(data)
+        state_ms = -1
+        for mid, start, plen in ids or ():
+            if mid == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
+                head = data[start : start + min(plen, 4)] + bytes(4 - min(plen, 4))
+                state_ms = struct.unpack("<I", head)[0]
+        self.down.push(now, (data, state_ms), wall_paced=self._wall_paced(ids))
+        self.release()
+
+    def release(self) -> None:
+        """Send every vehicle->client datagram due now."""
+        q = self.down
+        nxt = q.next_due_us()
+        if nxt is None:
+            return
+        now = self.clock_us()
+        if nxt > now:
+            return
+        for due, (data, state_ms) in q.pop_due(now):
+            if state_ms > self.newest_state_ms:
+                self.newest_state_ms = state_ms
+                self.newest_state_due_us = due
+            self.inner.send(data)
+
+    def pull(self) -> None:
+        """Read the socket into the client->vehicle queue."""
+        now = self.clock_us()
+        for data, addr in self.inner.recv_all():
+            ids = frame_ids(data, check_crc=True)
+            if ids and any(mid in _SETPOINT_IDS for mid, _, _ in ids):
+                self._response = True
+            self.up.push(now, (data, addr), wall_paced=self._wall_paced(ids), sent_us=self.up_sent_us)
+
+    def take_response(self) -> bool:
+        """True once per setpoint datagram batch read since the last call."""
+        r = self._response
+        self._response = False
+        return r
+
+    def recv_all(self, limit: int = 256) -> list[tuple[bytes, object]]:
+        if self.auto_pull:
+            self.pull()
+        if self.up.next_due_us() is None:
+            return []
+        return [item for _, item in self.up.pop_due(self.clock_us())]
+
+    def next_due_us(self) -> int | None:
+        """The link time of the next datagram due in either direction [us], or None."""
+        a, b = self.down.next_due_us(), self.up.next_due_us()
+        if a is None:
+            return b
+        return a if b is None else min(a, b)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait for the socket or the next due datagram (whichever first); True if either."""
+        nxt = self.next_due_us() if self.clock_is_wall else None
+        if nxt is not None:
+            left_s = (nxt - self.clock_us()) * 1e-6
+            if left_s <= 0.0:
+                return True
+            if left_s < timeout_s:
+                self.inner.wait(left_s)
+                return True
+        return self.inner.wait(timeout_s)
+
+    def counters_dict(self) -> dict[str, dict[str, int]]:
+        """The counters of both directions (``down``: vehicle->client, ``up``: client->vehicle)."""
+        return {"down": self.down.counters.as_dict(), "up": self.up.counters.as_dict()}
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 def load_signing_key(path: str) -> bytes:

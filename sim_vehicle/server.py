@@ -75,7 +75,7 @@ from pathlib import Path
 
 from sim_vehicle import flight_control as fc
 from sim_vehicle.config import VehicleConfig
-from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, mavlink2
+from sim_vehicle.mavlink_io import ImpairedTransport, LinkCounters, MavEndpoint, mavlink2
 from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
 from sim_vehicle.plant import Plant
 from sim_vehicle.services import (
@@ -156,6 +156,12 @@ def set_timer_slack_ns(slack_ns: int) -> bool:
 
 
 _PR_SET_TIMERSLACK = 29
+#: Lockstep behind a lossy link: wall time the vehicle lets the rest of a client's answer
+#: arrive before it runs on past the earliest time that answer could arrive [s].
+_LINK_ANSWER_GRACE_S = 0.0005
+#: Lockstep behind a lossy link: vehicle time the vehicle runs on without a state group
+#: reaching the client before it waits for the client anyway [us].
+_LINK_MAX_RUNAHEAD_US = 1_000_000
 #: Real time under SCHED_FIFO: a busy share above this (per mille of one second, waits and
 #: spins excluded) drops the loop back to SCHED_OTHER (a runaway never hogs a core).
 RT_PRIORITY_MAX_LOAD_PERMILLE = 500
@@ -266,6 +272,7 @@ class VehicleStats:
     plant_nonfinite_state_resets: int = 0
     plant_rate_clamps: int = 0
     state_finite: bool = True
+    link_impairment: dict[str, dict[str, int]] | None = None
     events: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, object]:
@@ -352,6 +359,19 @@ class VehicleServer:
         self._load_permille = 0
         self._events_sent = 0
         self.stop_requested = False
+        # Lossy link (sim_vehicle.link_impairment): its clock, and the lockstep barrier on it.
+        tr = endpoint.transport
+        self._link = tr if isinstance(tr, ImpairedTransport) else None
+        self._link_on_vehicle_time = False
+        self._link_base_us = 0
+        self._link_wall_ref_ns = time.monotonic_ns()
+        self._link_t_ref_us = 0
+        self._link_sub_us = 0
+        self._link_waiting = False
+        self._link_grace = False
+        self._link_runahead_us = 0
+        if self._link is not None:
+            self._link.clock_us = self._link_clock_us
         self._router = self._make_router()
         self._handlers: dict[int, Callable[[object], None]] = {
             M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: self._on_actuator_target,
@@ -448,6 +468,67 @@ class VehicleServer:
             )
             self._rate_ctrl_period_us = period
         return self._rate_ctrl
+
+    # ================================================================ lossy link
+    def _link_clock_us(self) -> int:
+        """The lossy link's clock [us]: vehicle time while lockstep runs, else the wall clock."""
+        if self._link_on_vehicle_time:
+            return self._link_base_us + self.t_us + self._link_sub_us - self._link_t_ref_us
+        return self._link_base_us + (time.monotonic_ns() - self._link_wall_ref_ns) // 1000
+
+    def _link_rebase(self, vehicle_time: bool) -> None:
+        """Switch the link clock between vehicle and wall time, continuously."""
+        if self._link is None or vehicle_time == self._link_on_vehicle_time:
+            return
+        now = self._link_clock_us()
+        self._link_base_us = now
+        self._link_wall_ref_ns = time.monotonic_ns()
+        self._link_t_ref_us = self.t_us + self._link_sub_us
+        self._link_on_vehicle_time = vehicle_time
+        self._link.clock_is_wall = not vehicle_time
+
+    def _link_deliver(self) -> None:
+        """Lockstep, inside a period: hand over the client datagrams due at this physics step."""
+        link = self._link
+        if link is None or link.up.next_due_us() is None:
+            return
+        link.auto_pull = False
+        try:
+            msgs = self.endpoint.receive()
+        finally:
+            link.auto_pull = True
+        for m in msgs:
+            self.handle(m)
+
+    def _link_lockstep_tick(self) -> None:
+        """Lockstep with a lossy link: one period, then wait for the client only if it got a
+        new state group (else it has nothing to answer: the vehicle runs on at once)."""
+        link = self._link
+        assert link is not None
+        if self._link_grace:
+            # The client may still be sending the rest of its answer (a command right after
+            # the setpoint): before the vehicle passes the earliest time it could arrive,
+            # let it in, so its arrival time does not depend on the wall clock.
+            up = link.impairment.up
+            earliest = link.newest_state_due_us + max(0, up.latency_us - up.jitter_us)
+            if self._link_clock_us() + self.control_period_us > earliest:
+                self._link_grace = False
+                link.inner.wait(_LINK_ANSWER_GRACE_S)
+                link.up_sent_us = link.newest_state_due_us
+                link.pull()
+        before = link.newest_state_ms
+        self.advance_period()
+        self._link_runahead_us += self.control_period_us
+        if link.newest_state_ms > before:
+            self._link_waiting = True
+            self._link_runahead_us = 0
+            self._last_setpoint_wall = time.monotonic()
+        elif self._link_runahead_us >= _LINK_MAX_RUNAHEAD_US:
+            # A second of vehicle time without a state reaching the client: wait for it
+            # (it repolls or falls back); the lockstep timeout then applies as usual.
+            self._link_waiting = True
+            self._link_runahead_us = 0
+            self._last_setpoint_wall = time.monotonic()
 
     # ================================================================== events
     def _event(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
@@ -661,7 +742,16 @@ class VehicleServer:
         n = max(1, round(period * 1e-6 * self.physics_rate_hz))
         self._update_behaviour()
         self._control_tick()
-        self._physics(n, period * 1e-6 / n, self.t_us * 1e-6)
+        if self._link is None:
+            self._physics(n, period * 1e-6 / n, self.t_us * 1e-6)
+        else:  # client datagrams take effect at the physics step they arrive in
+            dt_s = period * 1e-6 / n
+            t0_s = self.t_us * 1e-6
+            for k in range(n):
+                self._link_sub_us = period * k // n
+                self._link_deliver()
+                self._physics(1, dt_s, t0_s + k * dt_s)
+            self._link_sub_us = 0
         self.t_us += period
         self.stats.lockstep_periods += 1
         self._update_behaviour()
@@ -776,6 +866,13 @@ class VehicleServer:
             if self._free_running:
                 self._free_running = False
             self._lockstep_started = True
+            if self._link is not None:
+                # Behind a lossy link the barrier is the run loop's (_link_lockstep_tick);
+                # the setpoint applies from the physics step it arrives in.
+                self._link_rebase(True)
+                if sp is not None and self._behaviour is Behaviour.SETPOINT:
+                    self._control_tick()
+                return
             self.advance_period()
 
     def _clamp(self, v: float, lo: float, hi: float) -> float:
@@ -1121,8 +1218,11 @@ class VehicleServer:
         self._anchor_us = self.t_us
         next_hb = wall0
         self._load_window_start = wall0
+        link = self._link
         while not self.stop_requested and not (should_stop is not None and should_stop()):
             ep.flush()
+            if link is not None:
+                link.release()
             ep.begin_batch()
             now = time.monotonic()
             if now >= next_hb:
@@ -1134,23 +1234,43 @@ class VehicleServer:
                 timeout = next_hb - now
                 if self._lockstep_started:
                     timeout = min(timeout, self._last_setpoint_wall + self.options.lockstep_timeout_s - now)
+                if link is not None and self._lockstep_started and not self._link_waiting:
+                    timeout = 0.0  # the client has nothing to answer: run on
                 readable = tr.wait(max(0.0, min(timeout, 0.05)))
             else:
                 readable = self._wait_realtime(max(0.0, min(next_hb - now, 0.05)))
             t_busy = time.monotonic()
             if self._free_running:
                 self.advance_realtime(time.monotonic_ns())
-            if readable:
+            if readable or link is not None:
+                if link is not None:
+                    # Lockstep: the client's answer left when its state group reached it.
+                    link.up_sent_us = link.newest_state_due_us if self._link_on_vehicle_time else None
                 msgs = ep.receive()
+                if link is not None and link.take_response() and lockstep:
+                    self._link_waiting = False
+                    self._link_grace = True
+                    self._last_setpoint_wall = time.monotonic()
                 if lockstep and tr.peer_generation != self._peer_generation:
                     self._peer_generation = tr.peer_generation
                     self.send_state_group()
                 for m in msgs:
                     self.handle(m)
-            if lockstep and not self._free_running and self._lockstep_started:
+            if (
+                link is not None
+                and lockstep
+                and self._lockstep_started
+                and not self._free_running
+                and not self._link_waiting
+            ):
+                self._link_lockstep_tick()
+            if lockstep and not self._free_running and self._lockstep_started and (
+                link is None or self._link_waiting
+            ):
                 now2 = time.monotonic()
                 if now2 - self._last_setpoint_wall > self.options.lockstep_timeout_s:
                     self._free_running = True
+                    self._link_rebase(False)
                     self.stats.free_run_episodes += 1
                     self._anchor_ns = time.monotonic_ns()
                     self._anchor_us = self.t_us
@@ -1184,6 +1304,8 @@ class VehicleServer:
         st.plant_nonfinite_state_resets = self.plant.nonfinite_state_resets
         st.plant_rate_clamps = self.plant.rate_clamps
         st.link.send_errors = getattr(self.endpoint.transport, "send_errors", 0)
+        if self._link is not None:
+            st.link_impairment = self._link.counters_dict()
         self._check_state()
         c = st.link
         summary = (

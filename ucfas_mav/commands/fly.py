@@ -39,6 +39,25 @@ from ucfas_mav.reference.plan import PlanOptions
 from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
 
 EXIT_USAGE = 2
+#: The bundled vehicle's lossy-link options ``fly`` passes through (name, metavar, help).
+_LINK_OPTIONS = (
+    ("link-latency-ms", "MS", "one-way delay [ms]"),
+    ("link-jitter-ms", "MS", "delay spread, uniform in latency +- jitter [ms] (in order)"),
+    ("link-loss", "P", "probability a datagram is lost [0, 1]"),
+    ("link-duplicate", "P", "probability a datagram arrives twice [0, 1]"),
+    ("link-reorder", "P", "probability a datagram arrives after the next one [0, 1]"),
+    ("link-seed", "N", "seed of the link's draws (default 0)"),
+)
+
+
+def _link_args(args: argparse.Namespace) -> tuple[str, ...]:
+    """The lossy-link options given to ``fly``, as ``sim_vehicle`` arguments."""
+    out: list[str] = []
+    for name, _, _ in _LINK_OPTIONS:
+        v = getattr(args, name.replace("-", "_"), None)
+        if v is not None:
+            out += [f"--{name}", str(v)]
+    return tuple(out)
 _BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 _BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
 _BUNDLED_OPTIONAL = _BUNDLED_MODEL
@@ -134,6 +153,14 @@ def register(subparsers: Any) -> None:
         metavar="S",
         help="state age that starts the hold-level fallback [s] (default 0.1 real time, 0.6 lockstep)",
     )
+    lossy = p.add_argument_group(
+        "lossy link (bundled vehicle)",
+        "Passed to the bundled vehicle's seeded link model: VALUE for both directions or DOWN,UP "
+        "(DOWN: vehicle->bridge telemetry, UP: bridge->vehicle setpoints). Delays run on vehicle "
+        "time in lockstep (reproducible), on the wall clock with --realtime.",
+    )
+    for name, metavar, text in _LINK_OPTIONS:
+        lossy.add_argument(f"--{name}", metavar=metavar, help=text)
     p.add_argument("--json", action="store_true", help="print one JSON object with the results")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress messages")
     p.set_defaults(func=run)
@@ -326,6 +353,26 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--profile selects the bundled vehicle's profile; it cannot go with --connect")
     if args.realtime and args.connect:
         raise UsageError("--realtime is for the bundled vehicle; --connect endpoints always run in real time")
+    if args.connect and _link_args(args):
+        raise UsageError("--link-* options model the bundled vehicle's link; they cannot go with --connect")
+    if _link_args(args):
+        from sim_vehicle.link_impairment import ImpairmentError, impairment_from_options
+
+        try:
+            seed = int(args.link_seed) if args.link_seed is not None else 0
+        except ValueError:
+            raise UsageError(f"--link-seed must be an integer >= 0, got {args.link_seed!r}") from None
+        try:
+            impairment_from_options(
+                args.link_latency_ms,
+                args.link_jitter_ms,
+                args.link_loss,
+                args.link_duplicate,
+                args.link_reorder,
+                seed,
+            )
+        except ImpairmentError as exc:
+            raise UsageError(str(exc)) from None
 
 
 def _reference(args: argparse.Namespace) -> Trajectory:
@@ -521,7 +568,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                     link.local_port or 0,
                     lockstep=not args.realtime,
                     signing_key_file=args.signing_key,
-                    extra_args=("--profile", args.profile) if args.profile else (),
+                    extra_args=(("--profile", args.profile) if args.profile else ()) + _link_args(args),
                 )
                 console(
                     "info",
