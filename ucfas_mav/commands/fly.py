@@ -691,7 +691,9 @@ def _report(
         "latency_p50_ms": r.latency_percentile_ms(50),
         "latency_p99_ms": r.latency_percentile_ms(99),
         "latency_max_ms": r.latency_percentile_ms(100),
-        "compute_p99_ms": float(_pct(r.compute_s, 99) * 1e3),
+        "compute_p99_ms": r.compute_percentile_ms(99),
+        "max_setpoint_gap_armed_ms": r.max_setpoint_gap_s * 1e3,
+        "max_setpoint_gap_phase": r.max_setpoint_gap_phase or None,
         "steps": r.steps,
         "missed_periods": r.missed_periods,
         "state_gaps": r.state_gaps,
@@ -720,7 +722,8 @@ def _report(
         print(
             f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "
-            f"missed periods {r.missed_periods}"
+            f"missed periods {r.missed_periods}; longest setpoint gap while armed "
+            f"{r.max_setpoint_gap_s * 1e3:.1f} ms"
         )
         if log_path is not None:
             print(f"log: {log_path}" + ("" if finished else " (NOT finished: run `ucfas-mav log recover`)"))
@@ -728,9 +731,3 @@ def _report(
         print(f"error: {r.message}", file=sys.stderr)
     elif not args.json and not args.quiet:
         print(r.message, file=sys.stderr)
-
-
-def _pct(a: Any, q: float) -> float:
-    import numpy as np
-
-    return float(np.percentile(a, q)) if len(a) else float("nan")

@@ -6,6 +6,7 @@ One definition, so the numbers that ``ucfas-mav fly --json`` prints and those
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -122,3 +123,231 @@ def tracking_metrics(
         effort_thrust_n_rms=thrust_rms,
         effort_torque_nm_rms=torque_rms,
     )
+
+
+class StreamingTrackingMetrics:
+    """:func:`tracking_metrics` computed one sample at a time, in bounded memory.
+
+    The same definition as the batch function (window ``t >= t0 + settle_s``, wrapped yaw
+    error, saturated time with each sample holding until the next): running sums and maxima
+    over the window. Samples before the window are kept only until the window holds two
+    (at most ``settle_s`` times the rate), because a run shorter than that falls back to
+    its last half, which the batch function then computes from them. Sums are plain
+    running sums: results match the batch ones to rounding (about 1e-12 relative).
+
+    Args:
+        settle_s: time after the first sample excluded from the error statistics [s].
+    """
+
+    __slots__ = (
+        "_max_axis",
+        "_max_norm",
+        "_n",
+        "_pre",
+        "_prev_sat",
+        "_sat_s",
+        "_sq_axis",
+        "_sq_norm",
+        "_sq_thrust",
+        "_sq_torque",
+        "_sq_yaw",
+        "_t0",
+        "_t_last",
+        "_t_window",
+        "_yaw_max",
+        "settle_s",
+    )
+
+    def __init__(self, settle_s: float = DEFAULT_SETTLE_S) -> None:
+        self.settle_s = float(settle_s)
+        self._t0: float | None = None
+        self._t_window = math.inf
+        self._t_last = 0.0
+        self._prev_sat = False
+        self._sat_s = 0.0
+        self._pre: (
+            list[
+                tuple[
+                    float, tuple[float, ...], tuple[float, ...], float, float, bool, float, tuple[float, ...]
+                ]
+            ]
+            | None
+        ) = []
+        self._n = 0
+        self._sq_norm = 0.0
+        self._sq_axis = [0.0, 0.0, 0.0]
+        self._max_norm = 0.0
+        self._max_axis = [0.0, 0.0, 0.0]
+        self._sq_yaw = 0.0
+        self._yaw_max = 0.0
+        self._sq_thrust = 0.0
+        self._sq_torque = 0.0
+
+    @property
+    def samples(self) -> int:
+        """Samples taken in so far (all, not only the window's)."""
+        return self._n if self._pre is None else len(self._pre)
+
+    def add(
+        self,
+        time_s: float,
+        position_ned_m: tuple[float, ...],
+        reference_ned_m: tuple[float, ...],
+        yaw_rad: float,
+        reference_yaw_rad: float,
+        saturated: bool,
+        thrust_n: float,
+        torque_frd_nm: tuple[float, ...],
+    ) -> None:
+        """One sample (times non-decreasing): the quantities of :func:`tracking_metrics`."""
+        if self._t0 is None:
+            self._t0 = time_s
+            self._t_window = time_s + self.settle_s
+        elif self._prev_sat:
+            self._sat_s += time_s - self._t_last
+        self._t_last = time_s
+        self._prev_sat = saturated
+        pre = self._pre
+        if pre is not None:
+            pre.append(
+                (
+                    time_s,
+                    position_ned_m,
+                    reference_ned_m,
+                    yaw_rad,
+                    reference_yaw_rad,
+                    saturated,
+                    thrust_n,
+                    torque_frd_nm,
+                )
+            )
+        if time_s < self._t_window:
+            return
+        ex = position_ned_m[0] - reference_ned_m[0]
+        ey = position_ned_m[1] - reference_ned_m[1]
+        ez = position_ned_m[2] - reference_ned_m[2]
+        sq = ex * ex + ey * ey + ez * ez
+        self._sq_norm += sq
+        if sq > self._max_norm:
+            self._max_norm = sq
+        sa, ma = self._sq_axis, self._max_axis
+        sa[0] += ex * ex
+        sa[1] += ey * ey
+        sa[2] += ez * ez
+        ax, ay, az = abs(ex), abs(ey), abs(ez)
+        if ax > ma[0]:
+            ma[0] = ax
+        if ay > ma[1]:
+            ma[1] = ay
+        if az > ma[2]:
+            ma[2] = az
+        ye = (yaw_rad - reference_yaw_rad + math.pi) % TWO_PI - math.pi
+        self._sq_yaw += ye * ye
+        if abs(ye) > self._yaw_max:
+            self._yaw_max = abs(ye)
+        self._sq_thrust += thrust_n * thrust_n
+        tx, ty, tz = torque_frd_nm
+        self._sq_torque += tx * tx + ty * ty + tz * tz
+        self._n += 1
+        if self._n >= 2:
+            self._pre = None  # the batch fallback can no longer apply
+
+    def result(self) -> TrackingMetrics | None:
+        """The metrics so far (None with fewer than two samples)."""
+        pre = self._pre
+        if pre is not None:
+            if len(pre) < 2:
+                return None
+            cols = list(zip(*pre, strict=True))
+            return tracking_metrics(
+                cols[0],
+                cols[1],
+                cols[2],
+                cols[3],
+                cols[4],
+                saturated=cols[5],
+                thrust_n=cols[6],
+                torque_frd_nm=cols[7],
+                settle_s=self.settle_s,
+            )
+        n = self._n
+        assert self._t0 is not None
+        return TrackingMetrics(
+            position_rms_m=math.sqrt(self._sq_norm / n),
+            position_max_m=math.sqrt(self._max_norm),
+            axis_rms_m=(
+                math.sqrt(self._sq_axis[0] / n),
+                math.sqrt(self._sq_axis[1] / n),
+                math.sqrt(self._sq_axis[2] / n),
+            ),
+            axis_max_m=(self._max_axis[0], self._max_axis[1], self._max_axis[2]),
+            yaw_rms_rad=math.sqrt(self._sq_yaw / n),
+            yaw_max_rad=self._yaw_max,
+            saturated_s=self._sat_s,
+            settle_s=self.settle_s,
+            duration_s=self._t_last - self._t0,
+            samples=n,
+            effort_thrust_n_rms=math.sqrt(self._sq_thrust / n),
+            effort_torque_nm_rms=math.sqrt(self._sq_torque / n),
+        )
+
+
+class StreamingDistribution:
+    """Count, maximum and percentiles of a non-negative quantity in bounded memory.
+
+    Values are counted in bins of ``bin_width`` from 0 to ``bin_width * bins``; the maximum
+    is kept exactly. :meth:`percentile` follows numpy's default (linear) definition with each
+    value taken at its bin's centre, so it is within half a bin of ``np.percentile`` (exact for
+    q = 100); a rank that falls among values beyond the last bin is reported as the maximum.
+
+    Args:
+        bin_width: bin width, in the quantity's unit (e.g. 1e-6 s).
+        bins: number of bins.
+    """
+
+    __slots__ = ("_counts", "_inv", "_over", "bin_width", "count", "maximum")
+
+    def __init__(self, bin_width: float, bins: int) -> None:
+        if not (bin_width > 0 and bins > 0):
+            raise ValueError("bin_width and bins must be positive")
+        self.bin_width = float(bin_width)
+        self._inv = 1.0 / self.bin_width
+        self._counts = [0] * int(bins)
+        self._over = 0
+        self.count = 0
+        self.maximum = -math.inf
+
+    def add(self, value: float) -> None:
+        """One value (negative values count in the first bin, non-finite ones beyond the last)."""
+        self.count += 1
+        if value > self.maximum:
+            self.maximum = value
+        if value < 0.0:
+            self._counts[0] += 1
+            return
+        k = int(value * self._inv) if value < 1e300 else len(self._counts)
+        if k < len(self._counts):
+            self._counts[k] += 1
+        else:
+            self._over += 1
+
+    def percentile(self, q: float) -> float:
+        """Percentile ``q`` (0-100) of the values added (nan without values)."""
+        n = self.count
+        if n == 0:
+            return math.nan
+        if q >= 100.0:
+            return self.maximum
+        h = (n - 1) * q / 100.0
+        lo = math.floor(h)
+        a = self._value_at(lo)
+        b = self._value_at(min(lo + 1, n - 1))
+        return a if a == b else a + (h - lo) * (b - a)
+
+    def _value_at(self, rank: int) -> float:
+        seen = 0
+        for k, c in enumerate(self._counts):
+            seen += c
+            if seen > rank:
+                return min((k + 0.5) * self.bin_width, self.maximum)
+        return self.maximum

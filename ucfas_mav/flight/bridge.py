@@ -48,9 +48,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import (
+    DEFAULT_SETTLE_S,
+    StreamingDistribution,
+    StreamingTrackingMetrics,
+    TrackingMetrics,
+)
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
     ZERO3,
@@ -157,14 +160,18 @@ class FlightResult:
         message: one line for the user.
         steps: control steps sent (all phases).
         metrics: tracking metrics over the TRACK phase (None if it never started).
-        latency_s, compute_s: per-step state-received-to-setpoint-sent latency and
-            controller compute time [s] (flight phases, not preflight).
+        latency_s, compute_s: distributions of the per-step state-received-to-setpoint-sent
+            latency and of the controller compute time [s] (flight phases, not preflight;
+            1 us bins, exact maximum).
         missed_periods: the bridge's own misses: states that waited over half a period
             unanswered until a newer one arrived.
         superseded_states: states that arrived in one burst with a newer one (the vehicle
             batched periods); only the newest is answered.
         setpoint_gaps: control periods without a setpoint on the host clock (intervals
             between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
+            the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
+            ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
         state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
@@ -177,8 +184,8 @@ class FlightResult:
     message: str
     steps: int
     metrics: TrackingMetrics | None
-    latency_s: np.ndarray
-    compute_s: np.ndarray
+    latency_s: StreamingDistribution
+    compute_s: StreamingDistribution
     missed_periods: int
     state_gaps: int
     fallback_steps: int
@@ -187,52 +194,22 @@ class FlightResult:
     loop_wall_s: float = 0.0
     superseded_states: int = 0
     setpoint_gaps: int = 0
+    max_setpoint_gap_s: float = 0.0
+    max_setpoint_gap_phase: str = ""
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
         """Percentile ``q`` (0-100) of the latency [ms] (nan without steps)."""
-        return float(np.percentile(self.latency_s, q) * 1e3) if self.latency_s.size else float("nan")
+        return self.latency_s.percentile(q) * 1e3
+
+    def compute_percentile_ms(self, q: float) -> float:
+        """Percentile ``q`` (0-100) of the controller compute time [ms] (nan without steps)."""
+        return self.compute_s.percentile(q) * 1e3
 
 
-class _TrackLog:
-    """Per-step series of the TRACK phase, for the end-of-flight metrics."""
-
-    __slots__ = ("pos", "ref", "sat", "t", "thrust", "torque", "yaw", "yaw_ref")
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.pos: list[tuple[float, float, float]] = []
-        self.ref: list[tuple[float, float, float]] = []
-        self.yaw: list[float] = []
-        self.yaw_ref: list[float] = []
-        self.sat: list[bool] = []
-        self.thrust: list[float] = []
-        self.torque: list[tuple[float, float, float]] = []
-
-    def add(self, state: VehicleState, ref: ReferenceSample, out: ControlOutput) -> None:
-        self.t.append(state.time_s)
-        self.pos.append(state.position_ned_m)
-        self.ref.append(ref.position_ned_m)
-        self.yaw.append(state.euler_rad[2])
-        self.yaw_ref.append(ref.yaw_rad)
-        self.sat.append(bool(out.limits & _SATURATION))
-        self.thrust.append(out.command.thrust_n)
-        self.torque.append(out.command.torque_frd_nm)
-
-    def metrics(self, settle_s: float) -> TrackingMetrics | None:
-        if len(self.t) < 2:
-            return None
-        return tracking_metrics(
-            self.t,
-            self.pos,
-            self.ref,
-            self.yaw,
-            self.yaw_ref,
-            saturated=self.sat,
-            thrust_n=self.thrust,
-            torque_frd_nm=self.torque,
-            settle_s=settle_s,
-        )
+def _timing_distribution() -> StreamingDistribution:
+    """1 us bins up to 0.2 s (beyond: counted, maximum exact)."""
+    return StreamingDistribution(1e-6, 200_000)
 
 
 _SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -320,9 +297,11 @@ class Bridge:
         # statistics
         self.steps = 0
         self._flight_steps = 0
-        self._latency: list[float] = []
-        self._compute: list[float] = []
-        self._track = _TrackLog()
+        self._latency = _timing_distribution()
+        self._compute = _timing_distribution()
+        self._track = StreamingTrackingMetrics(self.config.settle_s)
+        self.max_setpoint_gap_s = 0.0
+        self.max_setpoint_gap_phase = ""
         self.missed_periods = 0
         self.superseded_states = 0
         self.setpoint_gaps = 0
@@ -474,17 +453,22 @@ class Bridge:
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
+        self._note_sent(sent_ns, phase)
         if self.flying:
-            if self._prev_sent_ns and not self.lockstep:
-                gap = round((sent_ns - self._prev_sent_ns) * 1e-9 / self.period_s) - 1
-                if gap > 0:
-                    self.setpoint_gaps += gap
-            self._prev_sent_ns = sent_ns
             self._flight_steps += 1
-            self._latency.append((sent_ns - rx_ns) * 1e-9)
-            self._compute.append(t1 - t0)
+            self._latency.add((sent_ns - rx_ns) * 1e-9)
+            self._compute.add(t1 - t0)
             if phase is FlightPhase.TRACK:
-                self._track.add(state, ref, out)
+                self._track.add(
+                    state.time_s,
+                    state.position_ned_m,
+                    ref.position_ned_m,
+                    state.euler_rad[2],
+                    ref.yaw_rad,
+                    bool(out.limits & _SATURATION),
+                    out.command.thrust_n,
+                    out.command.torque_frd_nm,
+                )
             if self._progress is not None and self._last_send_mono >= self._next_progress:
                 self._next_progress = self._last_send_mono + 0.25
                 err = math.dist(state.position_ned_m, ref.position_ned_m)
@@ -492,6 +476,23 @@ class Bridge:
                 self._progress(phase, state.time_s - self._t_arm, self.plan.duration_s, err)
         if self._record is not None:
             self._record(rec)
+
+    def _note_sent(self, sent_ns: int, phase: FlightPhase) -> None:
+        """Setpoint-interval bookkeeping on the host clock: periods without a setpoint (real
+        time) and the longest interval while armed, the one ending with the first setpoint
+        after the ARM acknowledgement included."""
+        prev = self._prev_sent_ns
+        self._prev_sent_ns = sent_ns
+        if not self.flying or not prev:
+            return
+        interval_s = (sent_ns - prev) * 1e-9
+        if interval_s > self.max_setpoint_gap_s:
+            self.max_setpoint_gap_s = interval_s
+            self.max_setpoint_gap_phase = phase.value
+        if not self.lockstep:
+            gap = round(interval_s / self.period_s) - 1
+            if gap > 0:
+                self.setpoint_gaps += gap
 
     def _start_plan(self, state: VehicleState) -> None:
         self._t_arm = state.time_s
@@ -539,6 +540,7 @@ class Bridge:
         out = ControlOutput(cmd, Limit.NONE)
         msg = self.encoder.encode(self.link.mav, self._ts, self._tc, round(pseudo.time_s * 1e6), pseudo, cmd)
         sent_ns = self.link.send(msg)
+        self._note_sent(sent_ns, FlightPhase.FALLBACK)
         self._last_setpoint = msg
         self.fallback_steps += 1
         ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
@@ -817,7 +819,7 @@ class Bridge:
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
-        metrics = self._track.metrics(self.config.settle_s)
+        metrics = self._track.result()
         flight_time = 0.0
         if self._t_arm is not None and self._last_state is not None:
             flight_time = self._last_state.time_s - self._t_arm
@@ -828,8 +830,10 @@ class Bridge:
             message=message,
             steps=self.steps,
             metrics=metrics,
-            latency_s=np.asarray(self._latency),
-            compute_s=np.asarray(self._compute),
+            latency_s=self._latency,
+            compute_s=self._compute,
+            max_setpoint_gap_s=self.max_setpoint_gap_s,
+            max_setpoint_gap_phase=self.max_setpoint_gap_phase,
             missed_periods=self.missed_periods,
             state_gaps=self.state_gaps,
             superseded_states=self.superseded_states,

@@ -1,0 +1,84 @@
+"""Streaming tracking metrics and distributions against the batch definitions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ucfas_mav.core.metrics import StreamingDistribution, StreamingTrackingMetrics, tracking_metrics
+
+
+def _series(n: int, dt: float, seed: int) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt + 3.7
+    pos = rng.normal(0.0, 0.3, (n, 3))
+    ref = rng.normal(0.0, 0.3, (n, 3))
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    yaw_ref = rng.uniform(-math.pi, math.pi, n)
+    sat = rng.random(n) < 0.2
+    thrust = rng.uniform(0.0, 12.0, n)
+    torque = rng.normal(0.0, 0.1, (n, 3))
+    return t, pos, ref, yaw, yaw_ref, sat, thrust, torque
+
+
+def _stream(settle_s: float, cols: tuple[np.ndarray, ...]) -> StreamingTrackingMetrics:
+    acc = StreamingTrackingMetrics(settle_s)
+    t, pos, ref, yaw, yaw_ref, sat, thrust, torque = cols
+    for k in range(t.size):
+        acc.add(
+            float(t[k]),
+            tuple(pos[k].tolist()),
+            tuple(ref[k].tolist()),
+            float(yaw[k]),
+            float(yaw_ref[k]),
+            bool(sat[k]),
+            float(thrust[k]),
+            tuple(torque[k].tolist()),
+        )
+    return acc
+
+
+@pytest.mark.parametrize(
+    ("n", "settle_s"),
+    [(5000, 10.0), (5000, 0.0), (700, 10.0), (1001, 9.996), (1002, 9.996), (2, 10.0), (3, 0.0)],
+)
+def test_streaming_equals_batch(n: int, settle_s: float) -> None:
+    """Long runs (running sums), runs shorter than the settling time (last-half fallback) and
+    the boundary where the window holds exactly one or two samples."""
+    cols = _series(n, 0.01, n)
+    t, pos, ref, yaw, yaw_ref, sat, thrust, torque = cols
+    batch = tracking_metrics(
+        t, pos, ref, yaw, yaw_ref, saturated=sat, thrust_n=thrust, torque_frd_nm=torque, settle_s=settle_s
+    )
+    got = _stream(settle_s, cols).result()
+    assert got is not None
+    b, s = batch.to_dict(), got.to_dict()
+    assert s["samples"] == b["samples"]
+    for key, want in b.items():
+        assert np.allclose(s[key], want, rtol=1e-11, atol=1e-14), key
+
+
+def test_streaming_memory_is_bounded() -> None:
+    """Past the settling window no sample is kept."""
+    acc = _stream(1.0, _series(3000, 0.01, 1))
+    assert acc._pre is None
+    assert StreamingTrackingMetrics(1.0).result() is None
+
+
+def test_distribution_percentiles_within_half_a_bin() -> None:
+    rng = np.random.default_rng(3)
+    values = np.concatenate([rng.exponential(2e-4, 20000), [0.35, 1e-9, 0.0]])
+    d = StreamingDistribution(1e-6, 200_000)
+    for v in values:
+        d.add(float(v))
+    assert d.count == values.size
+    assert d.percentile(100) == values.max()
+    for q in (0, 1, 50, 90, 99, 99.9):
+        assert abs(d.percentile(q) - np.percentile(values, q)) <= 0.5e-6 + 1e-12, q
+    assert math.isnan(StreamingDistribution(1e-6, 10).percentile(50))
+    over = StreamingDistribution(1e-3, 2)
+    for v in (0.0005, 5.0, 7.0, float("inf")):
+        over.add(v)
+    assert over.percentile(99) == math.inf  # a rank beyond the bins is reported as the maximum
