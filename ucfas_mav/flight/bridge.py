@@ -66,6 +66,8 @@ from ucfas_mav.core.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
+from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup, px4_mode_name
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
@@ -103,6 +105,10 @@ class FlightAbortError(RuntimeError):
         self.exit_code = exit_code
 
 
+class EnvelopeError(FlightAbortError):
+    """The flight left its envelope: the bridge takes the safe action, then ends (exit 3)."""
+
+
 @dataclass(frozen=True, slots=True)
 class BridgeConfig:
     """Timing and fault-handling knobs of the loop.
@@ -120,6 +126,10 @@ class BridgeConfig:
         land_wait_s: after Ctrl-C with the bundled vehicle, wait this long for it to land [s].
         plan: flight-plan options.
         settle_s: settling time excluded from the tracking metrics [s].
+        envelope: tilt, altitude and tracking-error limits that end the flight
+            (:class:`~ucfas_mav.flight.supervision.FlightEnvelope`).
+        safe_hold_s: after an envelope violation, the bundled vehicle gets hold-level
+            setpoints this long before LAND is commanded [s].
         realtime_priority: real time only: SCHED_FIFO priority (1-99) of the loop thread
             while it flies, so other processes cannot delay an answer by a scheduler slice
             (default 5: below the bundled vehicle's 10); 0 = normal scheduling. Where the OS
@@ -137,6 +147,8 @@ class BridgeConfig:
     land_wait_s: float = 30.0
     plan: PlanOptions = field(default_factory=PlanOptions)
     settle_s: float = DEFAULT_SETTLE_S
+    envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
+    safe_hold_s: float = 0.5
     realtime_priority: int = 5
 
     def __post_init__(self) -> None:
@@ -313,6 +325,15 @@ class Bridge:
         self._wall_start = time.monotonic()
         self._wall_end: float | None = None
         self._prev_att_ms = -1
+        # telemetry plausibility and flight supervision
+        self._filter = TelemetryFilter(
+            PlausibilityLimits.for_vehicle(params), lockstep=self.lockstep, period_s=self.period_s
+        )
+        self._sent_since_accept = 0
+        self._next_reject_log = 0.0
+        self._supervisor: FlightSupervisor | None = None
+        self._plan_end_wait: float | None = None
+        self._aborting = False
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -387,7 +408,7 @@ class Bridge:
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
     def _on_heartbeat(self, st: Any) -> None:
-        if not self.flying or self._plan_done:
+        if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
             return
@@ -419,6 +440,28 @@ class Bridge:
             self._plan_done = True
         return phase, ref
 
+    def _plan_end_reached(self, state: VehicleState) -> bool:
+        """At the plan's end: done only on a consistent on-ground state (never because the
+        vehicle's clock says so); until then the touchdown reference is flown on, and past
+        ``landing_timeout_s`` the flight is abandoned."""
+        assert self.plan is not None
+        if on_ground(state, self.plan.ground_down_m):
+            return True
+        now = state.time_s
+        if self._plan_end_wait is None:
+            self._plan_end_wait = now
+            self._log(
+                "warning",
+                f"plan ended but the vehicle is {self.plan.ground_down_m - state.position_ned_m[2]:.2f} m "
+                f"above the ground at {math.hypot(*state.velocity_ned_mps):.2f} m/s: not disarming",
+            )
+        elif now - self._plan_end_wait > self.config.envelope.landing_timeout_s:
+            raise EnvelopeError(
+                f"flight supervision: no on-ground state within {self.config.envelope.landing_timeout_s:g} s "
+                "of the plan's end"
+            )
+        return False
+
     def _step(self, state: VehicleState, rx_ns: int) -> None:
         t0_ns = time.time_ns()
         t0 = time.perf_counter()
@@ -426,9 +469,18 @@ class Bridge:
             if self._t_arm is None:
                 self._start_plan(state)
             phase, ref = self._reference(state.time_s)
+            if self._plan_done and not self._plan_end_reached(state):
+                self._plan_done = False  # the plan holds its touchdown point past its end
             if self._plan_done:
                 phase, out = FlightPhase.LAND, _IDLE
             else:
+                sup = self._supervisor
+                if sup is not None:
+                    why = sup.check(phase, state, ref)
+                    if why is not None:
+                        raise EnvelopeError(
+                            f"flight supervision: {why} at plan time {state.time_s - self._t_arm:.2f} s"
+                        )
                 out = self.controller.compute(state, ref)
         else:
             phase = FlightPhase.PREFLIGHT
@@ -483,6 +535,7 @@ class Bridge:
         after the ARM acknowledgement included."""
         prev = self._prev_sent_ns
         self._prev_sent_ns = sent_ns
+        self._sent_since_accept += 1
         if not self.flying or not prev:
             return
         interval_s = (sent_ns - prev) * 1e-9
@@ -507,6 +560,7 @@ class Bridge:
             options=self.config.plan,
         )
         self.controller.reset()
+        self._supervisor = FlightSupervisor(self.config.envelope, ground)
         self._log(
             "info",
             f"takeoff from ({state.position_ned_m[0]:.2f}, {state.position_ned_m[1]:.2f}, "
@@ -575,6 +629,11 @@ class Bridge:
             if not state.is_finite():
                 self._log("warning", f"non-finite vehicle state at t = {state.time_s:.3f} s ignored")
                 return
+            why = self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept)
+            if why is not None:
+                self._rejected(state, why, now)
+                return
+            self._sent_since_accept = 0
             last = self._last_state
             if last is None or state.time_s != last.time_s:  # a re-delivered state is not fresh
                 if self._fallback is not None:
@@ -604,6 +663,16 @@ class Bridge:
                     f"no vehicle state for {age:.1f} s (limit {limit:.1f} s): link lost; flight abandoned"
                 )
             self._fallback_step(now)
+
+    def _rejected(self, state: VehicleState, why: str, now: float) -> None:
+        """A state the plausibility check refused: counted, logged at most once a second."""
+        if now >= self._next_reject_log:
+            self._next_reject_log = now + 1.0
+            self._log(
+                "warning",
+                f"implausible vehicle state at t = {state.time_s:.3f} s rejected ({why.replace('_', ' ')}; "
+                f"{self._filter.rejected_total} rejected so far)",
+            )
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
@@ -680,6 +749,14 @@ class Bridge:
             self._preflight()
             self._fly()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
+        except EnvelopeError as exc:
+            self._log("error", str(exc))
+            try:
+                action = self._safe_action()
+            except KeyboardInterrupt:
+                action = "safe action interrupted"
+            self._log("warning", action)
+            code, message = EXIT_ABORTED, f"{exc}; {action}"
         except FlightAbortError as exc:
             code, message = exc.exit_code, str(exc)
             self._log("error", message)
@@ -786,6 +863,86 @@ class Bridge:
         if not self.ap.confirm_armed_state(False, idle=self.service):
             self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
+    def _safe_action(self) -> str:
+        """After an envelope violation. The bundled vehicle: hold-level setpoints for
+        ``safe_hold_s`` (restarted from every accepted state), then LAND and wait for the
+        disarm, levelling on while the LAND is acknowledged. PX4 / ArduPilot: stop streaming
+        and leave the vehicle to its offboard-loss failsafe, as for Ctrl-C."""
+        self._aborting = True
+        ident = self.setup.identity
+        if not ident.bundled:
+            if ident.flavor is Flavor.PX4:
+                return (
+                    "stopped streaming setpoints; PX4 applies its offboard-loss failsafe (COM_OBL_RC_ACT) "
+                    "after COM_OF_LOSS_T"
+                )
+            return "stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
+        p = self.params
+        hold = HoldLevel(
+            p.mass_kg, p.gravity_mps2, p.inertia_kgm2, p.thrust_max_n, p.torque_max_nm, self.period_s
+        )
+        hold.start(self._last_state or VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
+        seen = [self._last_state]
+
+        def level(msgs: list[Any]) -> None:
+            if msgs:
+                self._ingest(msgs)
+            ready = self._ready_state(time.time_ns())
+            if ready is not None:
+                state, rx_ns = ready
+                self._last_stepped_ms = self._att.time_boot_ms
+                if (
+                    state.is_finite()
+                    and self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept) is None
+                ):
+                    self._sent_since_accept = 0
+                    self._last_state = state
+            if self._last_state is not seen[0]:
+                seen[0] = self._last_state
+                hold.start(self._last_state)
+            self._send_hold(hold)
+
+        deadline = time.monotonic() + self.config.safe_hold_s
+        while time.monotonic() < deadline:
+            level(self.ap.pump(self.period_s))
+        try:
+            res = self.ap.land(idle=level)
+        except HandshakeError as exc:
+            return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"
+        if not res.accepted:
+            return "hold-level, then LAND refused: stopped streaming"
+        deadline = time.monotonic() + self.config.land_wait_s
+        while time.monotonic() < deadline and self.ap.status.armed:
+            self.ap.pump(0.1)
+        if self.ap.status.armed:
+            return f"hold-level, then LAND commanded; still armed after {self.config.land_wait_s:g} s"
+        return "hold-level, then LAND commanded: landed and disarmed"
+
+    def _send_hold(self, hold: HoldLevel) -> None:
+        """One hold-level setpoint, recorded as a FALLBACK step."""
+        t0_ns = time.time_ns()
+        pseudo, cmd = hold.step()
+        msg = self.encoder.encode(self.link.mav, self._ts, self._tc, round(pseudo.time_s * 1e6), pseudo, cmd)
+        sent_ns = self.link.send(msg)
+        self._note_sent(sent_ns, FlightPhase.FALLBACK)
+        self.fallback_steps += 1
+        if self._record is not None:
+            ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
+            self._record(
+                StepRecord(
+                    self.steps,
+                    FlightPhase.FALLBACK,
+                    pseudo,
+                    ref,
+                    ControlOutput(cmd, Limit.NONE),
+                    t0_ns,
+                    sent_ns,
+                    0.0,
+                    0.0,
+                )
+            )
+        self.steps += 1
+
     def _interrupted(self) -> str:
         ident = self.setup.identity
         if not self.flying:
@@ -849,6 +1006,9 @@ class Bridge:
                 "rx_bad_signature": c.rx_bad_signature,
                 "setpoints_clamped": enc.clamped,
                 "setpoints_nonfinite": enc.nonfinite,
+                "states_rejected": self._filter.rejected_total,
+                **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
+                "states_reanchored": self._filter.reanchored,
             },
         )
 
