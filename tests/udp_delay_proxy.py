@@ -68,3 +68,9 @@ class DelayProxy:
         self._stop.set()
         self._thread.join(2.0)
         self.sock.close()
+
+
+def inject(proxy: DelayProxy, data: bytes) -> None:
+    """Send ``data`` to the bridge from the proxy's address, as if the vehicle had sent it
+    (an unsigned link cannot tell them apart)."""
+    proxy.sock.sendto(data, proxy.bridge)

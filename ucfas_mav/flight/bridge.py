@@ -48,6 +48,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from ucfas_mav.core.metrics import (
     DEFAULT_SETTLE_S,
     StreamingDistribution,
@@ -729,7 +731,13 @@ class Bridge:
         long (the default 5 ms would show up directly in the loop latency), and the objects
         made during set-up are frozen out of the garbage collector. In real time the loop
         thread runs at ``config.realtime_priority`` (SCHED_FIFO) where the OS allows it.
+
+        BLAS runs single-threaded meanwhile: the plan's and the recovery transitions' small
+        linear solves gain nothing from threads, and OpenBLAS worker threads started from (or
+        waited on by) the SCHED_FIFO loop thread spin and get preempted at the wrong priority:
+        that stalled the first armed step (plan construction) by up to 0.13 s here.
         """
+        blas = threadpool_limits(limits=1, user_api="blas")
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
@@ -742,6 +750,7 @@ class Bridge:
                 _set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
+            blas.restore_original_limits()
 
     def _run(self) -> FlightResult:
         self._wall_start = time.monotonic()
