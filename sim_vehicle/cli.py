@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import socket
 import sys
@@ -62,6 +63,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="which autopilot to impersonate (heartbeat id, modes, timeouts)",
     )
     veh.add_argument(
+        "--autopilot-version",
+        metavar="X.Y.Z",
+        help="firmware version reported in AUTOPILOT_VERSION and acted as (default: PX4 1.16.2, "
+        "ArduCopter 4.6.3; suffixes -rcN, -betaN, -alphaN, -dev)",
+    )
+    veh.add_argument(
+        "--identity",
+        choices=("bundled", "autopilot"),
+        default="bundled",
+        help="bundled (default): the bundled vehicle's own AUTOPILOT_VERSION ids, its thrust/torque "
+        "path (SET_ACTUATOR_CONTROL_TARGET) always on; autopilot: ids 0/0 as PX4 SITL and the message "
+        "handled as that firmware does (PX4 <= 1.13 acts on it, PX4 >= 1.14 and ArduCopter ignore it)",
+    )
+    veh.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a parameter at start-up (repeatable; read-only ones too), e.g. GUID_OPTIONS=8",
+    )
+    veh.add_argument(
         "--physics-rate", type=float, metavar="HZ", help="physics rate (default: the config's, 1000)"
     )
     veh.add_argument("--seed", type=int, help="seed of wind and sensor noise (default: the config's)")
@@ -94,6 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--quiet", action="store_true", help="print only the listening line and errors")
     p.add_argument("--version", action="version", version=f"sim-vehicle {__version__}")
     return p
+
+
+def _version_ok(text: str | None) -> bool:
+    from sim_vehicle.services import FirmwareVersion
+
+    if text is None:
+        return True
+    try:
+        FirmwareVersion.parse(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _error(text: str) -> int:
@@ -142,6 +176,18 @@ def main(argv: list[str] | None = None) -> int:
             socket.getaddrinfo(args.remote_host, args.remote_port, socket.AF_INET, socket.SOCK_DGRAM)
         except (OSError, UnicodeError) as exc:
             return _error(f"--remote-host: cannot resolve {args.remote_host}: {exc}")
+    if not _version_ok(args.autopilot_version):
+        return _error(f"--autopilot-version {args.autopilot_version!r}: expected X.Y.Z[-rcN|-betaN|-dev]")
+    overrides: list[tuple[str, float]] = []
+    for item in args.param:
+        name, sep, text = item.partition("=")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not sep or not name or not math.isfinite(value):
+            return _error(f"--param {item!r}: expected NAME=VALUE with a finite number")
+        overrides.append((name.strip(), value))
     key = None
     if args.signing_key is not None:
         try:
@@ -178,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
         profile=Profile(args.autopilot),
         physics_rate_hz=args.physics_rate,
         quiet=args.quiet,
+        autopilot_version=args.autopilot_version,
+        bundled_identity=args.identity == "bundled",
+        param_overrides=tuple(overrides),
     )
     try:
         server = VehicleServer(config, endpoint, options, log=log)

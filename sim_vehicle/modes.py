@@ -8,8 +8,12 @@ system_status).
 PX4 profile (custom_mode = main << 16 | sub << 24):
 
 * Boots in AUTO.LOITER (Hold), disarmed.
-* OFFBOARD (main 6) is accepted only while setpoints stream: no gap above 0.5 s (> 2 Hz)
-  for at least 1 s; otherwise COMMAND_ACK TEMPORARILY_REJECTED.
+* OFFBOARD (main 6) is accepted while the offboard signal is live: the last setpoint
+  (proof of life) is younger than COM_OF_LOSS_T, as commander's ``offboardCheck.cpp``
+  has it (``now < offboard_control_mode.timestamp + COM_OF_LOSS_T``). There is no minimum
+  stream duration: one setpoint just before the mode switch suffices (MAVSDK's
+  ``offboard.set_*()`` then ``offboard.start()``); the docs' "2 Hz" is only the rate that
+  stays inside COM_OF_LOSS_T. Otherwise COMMAND_ACK TEMPORARILY_REJECTED.
 * In OFFBOARD, setpoints lost for COM_OF_LOSS_T -> failsafe AUTO.LOITER (hold position,
   system_status CRITICAL while armed) -> after UCF_FS_HOLD_T in AUTO.LAND -> disarm
   COM_DISARM_LAND after touchdown. Setpoints resuming do not bring OFFBOARD back: the
@@ -17,8 +21,17 @@ PX4 profile (custom_mode = main << 16 | sub << 24):
 * POSCTL (3), AUTO.LOITER (4/3), AUTO.TAKEOFF (4/2), AUTO.LAND (4/6) are available;
   MANUAL, ALTCTL, ACRO, STABILIZED, RATTITUDE need a remote control and are DENIED;
   anything else is UNSUPPORTED.
-* Arming (COMPONENT_ARM_DISARM, param2 21196 forces): DENIED in AUTO.LAND, in the air,
-  in OFFBOARD without a live setpoint stream; disarming DENIED in the air.
+* Arming (COMPONENT_ARM_DISARM, param2 21196 forces): refused in AUTO.LAND (its mode
+  requirement ``mode_req_prevent_arming``, ``ModeUtil/mode_requirements.cpp``), in the air,
+  in OFFBOARD without the offboard signal; disarming refused in the air. Commander answers a
+  refused arm or disarm TEMPORARILY_REJECTED (``Commander.cpp``: ``arming_res ==
+  TRANSITION_DENIED``); a param1 other than 0 / 1 DENIED.
+* NAV_TAKEOFF only switches to AUTO.TAKEOFF (``Commander.cpp``), armed or not; arming in
+  AUTO.TAKEOFF starts the climb. On disarm the mode returns to the last mode the user asked
+  for that does not prevent arming and is not a takeoff (``UserModeIntention::onDisarm``),
+  AUTO.LOITER at boot: after a landing the vehicle can be armed again at once (OFFBOARD is
+  restored only while its signal is live, else AUTO.LOITER: a simplification of PX4's
+  fallback for a mode that cannot run).
 
 ArduPilot (ArduCopter) profile (custom_mode = mode number):
 
@@ -43,10 +56,6 @@ M = mavlink2
 
 #: COMPONENT_ARM_DISARM param2 that forces arming/disarming (PX4 and ArduPilot).
 FORCE_MAGIC = 21196.0
-#: Largest gap between setpoints that still counts as a stream (PX4: > 2 Hz) [s].
-STREAM_MAX_GAP_S = 0.5
-#: How long a stream must have lasted before OFFBOARD is accepted [s].
-STREAM_MIN_DURATION_S = 1.0
 
 
 class Profile(enum.Enum):
@@ -170,12 +179,13 @@ class ModeMachine:
         self.timeouts = timeouts or Timeouts()
         self.modes = PX4_MODES if profile is Profile.PX4 else AP_MODES
         self.mode: ModeSpec = self.modes["AUTO.LOITER" if profile is Profile.PX4 else "STABILIZE"]
+        #: PX4: where the mode goes on disarm (UserModeIntention::_nav_state_after_disarming).
+        self._mode_after_disarm: ModeSpec = self.mode
         self.armed = False
         #: PX4 offboard-loss failsafe in progress (hold, then land).
         self.failsafe = False
         self._failsafe_since_s = 0.0
         self._landed_since_s: float | None = None
-        self._stream_start_s: float | None = None
         self._last_setpoint_s: float | None = None
         #: Bumped whenever the behaviour's target must be recaptured (mode change, etc.).
         self.epoch = 0
@@ -218,16 +228,23 @@ class ModeMachine:
         if self.takeoff_pending and self.profile is Profile.ARDUPILOT:
             self.takeoff_pending = False  # attitude targets take over from the takeoff
             self.epoch += 1
-        if self._last_setpoint_s is None or t_s - self._last_setpoint_s > STREAM_MAX_GAP_S:
-            self._stream_start_s = t_s
         self._last_setpoint_s = t_s
 
-    def stream_live(self, t_s: float) -> bool:
-        """Setpoints streaming above 2 Hz for at least 1 s (PX4's offboard condition)."""
-        last, start = self._last_setpoint_s, self._stream_start_s
-        if last is None or start is None:
-            return False
-        return t_s - last <= STREAM_MAX_GAP_S and t_s - start >= STREAM_MIN_DURATION_S - 1e-9
+    def guided_reinit(self) -> None:
+        """ArduCopter ``mode_guided.init(true)`` after an invalid attitude target: the setpoint
+        is dropped, GUIDED holds position, GUIDED_NOGPS levels and holds altitude."""
+        if self._last_setpoint_s is not None:
+            self._last_setpoint_s = None
+            self.epoch += 1
+
+    def offboard_signal(self, t_s: float) -> bool:
+        """PX4's offboard signal: the last setpoint is younger than COM_OF_LOSS_T.
+
+        commander ``HealthAndArmingChecks/checks/offboardCheck.cpp``: ``data_is_recent =
+        now < timestamp + COM_OF_LOSS_T`` (strict).
+        """
+        last = self._last_setpoint_s
+        return last is not None and t_s - last < self.timeouts.offboard_loss_s
 
     def setpoint_age_s(self, t_s: float) -> float:
         """Time since the last setpoint [s] (inf if none ever)."""
@@ -267,14 +284,17 @@ class ModeMachine:
                 if main in _PX4_RC_MAINS:
                     return Answer(M.MAV_RESULT_DENIED, "mode needs a remote control")
                 return Answer(M.MAV_RESULT_UNSUPPORTED, f"mode main {main} sub {sub} not available")
-            if spec.name == "OFFBOARD" and not self.stream_live(t_s):
+            if spec.name == "OFFBOARD" and not self.offboard_signal(t_s):
                 return Answer(
-                    M.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD needs a setpoint stream (> 2 Hz, 1 s)"
+                    M.MAV_RESULT_TEMPORARILY_REJECTED,
+                    "OFFBOARD needs a setpoint younger than COM_OF_LOSS_T",
                 )
         elif spec is None:
             return Answer(M.MAV_RESULT_UNSUPPORTED, f"mode {custom_mode} not available")
         if spec is not self.mode:
             self.failsafe = False
+        if spec.armable and spec.behaviour is not Behaviour.TAKEOFF:
+            self._mode_after_disarm = spec
         self._set_mode(spec, "requested")
         return ACCEPTED
 
@@ -283,13 +303,14 @@ class ModeMachine:
         return self.request_mode(spec.custom_mode, t_s)
 
     def _refuse(self, why: str) -> Answer:
-        code = M.MAV_RESULT_DENIED if self.profile is Profile.PX4 else M.MAV_RESULT_FAILED
+        code = M.MAV_RESULT_TEMPORARILY_REJECTED if self.profile is Profile.PX4 else M.MAV_RESULT_FAILED
         return Answer(code, why)
 
     def request_arm(self, arm: float, force: bool, landed: bool, t_s: float) -> Answer:
         """COMPONENT_ARM_DISARM: param1 1 arms, 0 disarms; ``force`` skips the checks."""
         if not math.isfinite(arm) or arm not in (0.0, 1.0):
-            return self._refuse(f"arm param1 must be 0 or 1, got {arm}")
+            code = M.MAV_RESULT_DENIED if self.profile is Profile.PX4 else M.MAV_RESULT_FAILED
+            return Answer(code, f"arm param1 must be 0 or 1, got {arm}")
         if arm == 1.0:
             if self.armed:
                 return ACCEPTED
@@ -298,8 +319,8 @@ class ModeMachine:
                     return self._refuse(f"arming denied in {self.mode.name}")
                 if not landed:
                     return self._refuse("arming denied: not landed")
-                if self.profile is Profile.PX4 and self.mode.accepts_setpoints and not self.stream_live(t_s):
-                    return self._refuse("arming denied: no offboard setpoint stream")
+                if self._lacks_offboard_signal(t_s):
+                    return self._refuse("arming denied: no offboard signal")
             self.armed = True
             self._landed_since_s = None
             self.epoch += 1
@@ -309,25 +330,45 @@ class ModeMachine:
             return ACCEPTED
         if not force and not landed:
             return self._refuse("disarming denied: not landed")
-        self.disarm("requested" + (" (forced)" if force else ""))
+        self.disarm("requested" + (" (forced)" if force else ""), t_s)
         return ACCEPTED
 
-    def disarm(self, why: str) -> None:
+    def prearm_ok(self, landed: bool, t_s: float) -> bool:
+        """Arming without force would be accepted now (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK health).
+
+        PX4 reports its arming checks for the current mode there (MAVSDK's
+        ``health.is_armable``, QGC's "ready to fly"); this is the same test
+        :meth:`request_arm` makes, evaluated whether armed or not.
+        """
+        if not self.mode.armable or (not landed and not self.armed):
+            return False
+        return not self._lacks_offboard_signal(t_s)
+
+    def _lacks_offboard_signal(self, t_s: float) -> bool:
+        """PX4 OFFBOARD's mode requirement (mode_req_offboard_signal) is not met."""
+        return self.profile is Profile.PX4 and self.mode.accepts_setpoints and not self.offboard_signal(t_s)
+
+    def disarm(self, why: str, t_s: float | None = None) -> None:
         if self.armed:
             self.armed = False
             self.failsafe = False
             self.epoch += 1
             self.events.append(f"disarmed: {why}")
+            if self.profile is Profile.PX4:
+                back = self._mode_after_disarm
+                if back.name == "OFFBOARD" and (t_s is None or not self.offboard_signal(t_s)):
+                    back = self.modes["AUTO.LOITER"]
+                self._set_mode(back, "after disarm")
 
     def request_takeoff(self) -> Answer:
-        """NAV_TAKEOFF: PX4 switches to AUTO.TAKEOFF; ArduPilot climbs in GUIDED."""
-        if not self.armed:
-            return self._refuse("takeoff denied: disarmed")
+        """NAV_TAKEOFF: PX4 switches to AUTO.TAKEOFF (armed or not); ArduPilot climbs in GUIDED."""
         if self.profile is Profile.PX4:
             self.failsafe = False
             self._set_mode(self.modes["AUTO.TAKEOFF"], "takeoff")
             self.epoch += 1
             return ACCEPTED
+        if not self.armed:
+            return self._refuse("takeoff denied: disarmed")
         if self.mode.name != "GUIDED":
             return self._refuse("takeoff needs GUIDED")
         self.takeoff_pending = True
@@ -367,7 +408,7 @@ class ModeMachine:
             if self._landed_since_s is None:
                 self._landed_since_s = t_s
             elif t_s - self._landed_since_s >= self.timeouts.disarm_after_land_s:
-                self.disarm("landed")
+                self.disarm("landed", t_s)
                 self._landed_since_s = None
         else:
             self._landed_since_s = None

@@ -74,14 +74,18 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from sim_vehicle import flight_control as fc
+from sim_vehicle.battery import Battery, rotor_power_w
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, mavlink2
 from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
 from sim_vehicle.plant import Plant
 from sim_vehicle.services import (
+    INT16,
+    INT32,
     CommandArgs,
     CommandResult,
     CommandRouter,
+    FirmwareVersion,
     ParamDef,
     ParamStore,
     autopilot_version,
@@ -127,7 +131,13 @@ PROTECTED_IDS = frozenset(
 )
 _ATT_IGNORE = 128
 _THRUST_IGNORE = 64
+_THRUST_BODY_SET = 32
 _RATES_IGNORE = 7
+#: Firmware the vehicle reports and acts as by default (AUTOPILOT_VERSION, ``--autopilot-version``).
+DEFAULT_PX4_VERSION = "1.16.2"
+DEFAULT_ARDUCOPTER_VERSION = "4.6.3"
+#: ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.
+GUID_OPTIONS_THRUST = 8
 _ID_QUAT: Quat = (1.0, 0.0, 0.0, 0.0)
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
 #: Real time: a wake-up more than this many physics steps behind the wall clock is a stall
@@ -194,6 +204,8 @@ class Setpoint:
         torque_norm: normalized FRD torque [-1, 1] per axis (ACTUATOR).
         rates_frd_radps: body-rate setpoint FRD [rad/s] (RATES).
         quat_frd_to_ned: attitude setpoint (ATTITUDE).
+        climb_rate_mps: ArduCopter climb-rate mode: the vertical speed up [m/s] a climb-rate
+            loop turns into thrust (None: ``thrust_norm`` is the thrust).
     """
 
     kind: SetpointKind
@@ -201,6 +213,11 @@ class Setpoint:
     torque_norm: Vec3 = _ZERO
     rates_frd_radps: Vec3 = _ZERO
     quat_frd_to_ned: Quat = _ID_QUAT
+    climb_rate_mps: float | None = None
+
+
+#: Marks a setpoint message the autopilot drops without a trace (counted in ``ignored_setpoints``).
+_IGNORED = object()
 
 
 @dataclass(slots=True)
@@ -213,6 +230,14 @@ class ServerOptions:
         profile: PX4 or ArduPilot.
         physics_rate_hz: physics rate [Hz] (None: the config's).
         quiet: no event lines on stderr.
+        autopilot_version: the PX4 / ArduCopter version reported in AUTOPILOT_VERSION and
+            acted as (None: :data:`DEFAULT_PX4_VERSION` / :data:`DEFAULT_ARDUCOPTER_VERSION`).
+        bundled_identity: report the bundled vehicle's vendor/product ids and keep its
+            thrust/torque path (SET_ACTUATOR_CONTROL_TARGET) on whatever the version; False
+            (``--identity autopilot``): ids 0 / 0 as PX4 SITL, and the message does what that
+            autopilot version does with it (PX4 <= 1.13 acts on it; PX4 >= 1.14 and
+            ArduCopter ignore it).
+        param_overrides: (name, value) set at start-up (``--param``), read-only ones too.
         realtime_priority: real time only: SCHED_FIFO priority (1-99) the loop asks for, so
             the vehicle keeps its schedule like an autopilot on its own hardware whatever
             the client's processes do; 0 = normal scheduling. Refused by the OS (not root,
@@ -227,10 +252,20 @@ class ServerOptions:
     physics_rate_hz: float | None = None
     quiet: bool = True
     realtime_priority: int = 10
+    autopilot_version: str | None = None
+    bundled_identity: bool = True
+    param_overrides: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"real-time priority must be in [0, 99], got {self.realtime_priority}")
+        FirmwareVersion.parse(self.firmware_text)  # ValueError on a malformed version
+
+    @property
+    def firmware_text(self) -> str:
+        if self.autopilot_version is not None:
+            return self.autopilot_version
+        return DEFAULT_PX4_VERSION if self.profile is Profile.PX4 else DEFAULT_ARDUCOPTER_VERSION
 
 
 @dataclass(slots=True)
@@ -243,6 +278,10 @@ class VehicleStats:
     worst wake-up lateness after a stream deadline [us], ``realtime_stalls`` re-anchorings of
     sim time after a stall longer than ``_MAX_CATCHUP_STEPS`` physics steps,
     ``realtime_priority`` the SCHED_FIFO priority the loop got (0: normal scheduling).
+    ``ignored_setpoints``: SET_ATTITUDE_TARGETs the autopilot drops without a trace (PX4:
+    THROTTLE_IGNORE without thrust_body, a zero or non-finite quaternion, rates without roll
+    and pitch; ArduCopter: outside a guided mode). ``actuator_targets_ignored``:
+    SET_ACTUATOR_CONTROL_TARGETs accepted and ignored (PX4 >= 1.14, ArduCopter).
     """
 
     link: LinkCounters
@@ -254,6 +293,9 @@ class VehicleStats:
     commands: int = 0
     commands_unsupported: int = 0
     invalid_setpoints: int = 0
+    ignored_setpoints: int = 0
+    actuator_targets_ignored: int = 0
+    pings_answered: int = 0
     params_refused: int = 0
     params_unknown: int = 0
     free_run_episodes: int = 0
@@ -308,6 +350,13 @@ class VehicleServer:
         self.rt_dt_us = max(1, round(1e6 / self.physics_rate_hz))
         self.plant = Plant(config)
         self.plant.reset()
+        self.battery = Battery()
+        self.firmware = FirmwareVersion.parse(options.firmware_text)
+        #: SET_ACTUATOR_CONTROL_TARGET acts: the bundled identity, or PX4 <= 1.13 (PX4 PR #20837
+        #: removed the actuator_controls interface in v1.14; ArduCopter has no handler).
+        self.actuator_path = self.profile is Profile.PX4 and (
+            options.bundled_identity or not self.firmware.at_least(1, 14)
+        )
         self.flight = fc.FlightController(config)
         self.timeouts = Timeouts()
         self.modes = ModeMachine(self.profile, self.timeouts)
@@ -353,7 +402,15 @@ class VehicleServer:
         self._events_sent = 0
         self.stop_requested = False
         self._router = self._make_router()
+        for name, value in options.param_overrides:
+            if name not in self.params:
+                raise ValueError(f"--param {name}: no such parameter")
+            res = self.params.set(name, value, self.params.param_type(name), force=True)
+            if not res.accepted:
+                raise ValueError(f"--param {name}={value:g}: {res.reason}")
+        self.thr_max_n = self.params.get("UCF_THR_MAX")
         self._handlers: dict[int, Callable[[object], None]] = {
+            M.MAVLINK_MSG_ID_PING: self._on_ping,
             M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: self._on_actuator_target,
             M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_attitude_target,
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command,
@@ -372,6 +429,7 @@ class VehicleServer:
         cfg = self.config
         tx, ty, tz = cfg.max_torque_nm
         jx, jy, jz = cfg.inertia_kgm2
+        bat = self.battery.config
         ro = True
         defs = [
             ParamDef("UCF_THR_MAX", cfg.max_thrust_n, ro),
@@ -384,27 +442,38 @@ class VehicleServer:
             ParamDef("UCF_IZZ", jz, ro),
             ParamDef("UCF_GRAVITY", cfg.gravity_mps2, ro),
             ParamDef("MPC_THR_HOVER", cfg.hover_throttle, ro),
-            ParamDef("SIM_LOCKSTEP", 1.0 if self.options.lockstep else 0.0, ro),
+            ParamDef("SIM_LOCKSTEP", 1 if self.options.lockstep else 0, ro, param_type=INT32),
             ParamDef("SIM_PHYS_RATE", self.physics_rate_hz, ro),
             ParamDef("SIM_CTRL_RATE", self._ctrl_rate_hz(), False, 1.0, 1000.0, self._on_ctrl_rate),
             ParamDef("MIS_TAKEOFF_ALT", 2.5, False, 0.3, 100.0),
             ParamDef("MPC_TKO_SPEED", 1.5, False, 0.2, 5.0),
             ParamDef("MPC_LAND_SPEED", 0.7, False, 0.2, 3.0),
             ParamDef("COM_DISARM_LAND", 2.0, False, 0.0, 60.0, self._sync_timeouts),
+            # The battery (PX4 battery_params.c names; ArduPilot's BATT_* differ, one set serves both).
+            ParamDef("BAT1_N_CELLS", bat.cells, ro, param_type=INT32),
+            ParamDef("BAT1_CAPACITY", bat.capacity_ah * 1000.0, ro),
+            ParamDef("BAT1_V_CHARGED", bat.v_charged_cell_v, ro),
+            ParamDef("BAT1_V_EMPTY", bat.v_empty_cell_v, ro),
+            ParamDef("BAT1_R_INTERNAL", bat.internal_resistance_ohm, ro),
         ]
         if self.profile is Profile.PX4:
             defs += [
-                ParamDef("MAV_SYS_ID", SYSTEM_ID, ro),
+                ParamDef("MAV_SYS_ID", SYSTEM_ID, ro, param_type=INT32),
                 ParamDef("COM_OF_LOSS_T", 1.0, False, 0.05, 60.0, self._sync_timeouts),
                 ParamDef("UCF_FS_HOLD_T", 5.0, False, 0.0, 600.0, self._sync_timeouts),
             ]
         else:
             defs += [
-                ParamDef("SYSID_THISMAV", SYSTEM_ID, ro),
+                ParamDef("SYSID_THISMAV", SYSTEM_ID, ro, param_type=INT16),
                 ParamDef("GUID_TIMEOUT", 3.0, False, 0.1, 60.0, self._sync_timeouts),
+                # ArduCopter defaults (mode_guided.cpp GUID_OPTIONS 0; AC_WPNav WPNAV_SPEED_UP
+                # 250 cm/s, WPNAV_SPEED_DN 150 cm/s).
+                ParamDef("GUID_OPTIONS", 0, False, 0, 2**31 - 1, param_type=INT32),
+                ParamDef("WPNAV_SPEED_UP", 250.0, False, 10.0, 1000.0),
+                ParamDef("WPNAV_SPEED_DN", 150.0, False, 10.0, 500.0),
                 ParamDef("MOT_THST_HOVER", cfg.hover_throttle, ro),
             ]
-        store = ParamStore(defs)
+        store = ParamStore(defs, bytewise=self.profile is Profile.PX4)
         self.params = store
         self._sync_timeouts(0.0)
         return store
@@ -494,6 +563,11 @@ class VehicleServer:
             target_thrust=thrust_sp,
             target_type_mask=mask,
             load_permille=0 if self.options.lockstep else self._load_permille,
+            prearm_ok=self.modes.prearm_ok(self.plant.on_ground, t_s),
+            battery_voltage_v=self.battery.voltage_v,
+            battery_current_a=self.battery.current_a,
+            battery_remaining=self.battery.remaining,
+            battery_consumed_mah=self.battery.consumed_ah * 1000.0,
         )
 
     def send_streams(self, ids: list[int], snap: TelemetrySnapshot | None = None) -> None:
@@ -557,9 +631,14 @@ class VehicleServer:
             if sp.kind is SetpointKind.ACTUATOR:
                 return sp.thrust_norm * self.thr_max_n, self._held_torque
             if sp.kind is SetpointKind.RATES:
+                if sp.climb_rate_mps is not None:
+                    return self._climb_rate_thrust_n(dt_s, sp.climb_rate_mps), self._held_torque
                 return sp.thrust_norm * self.thr_max_n, self._held_torque
             s = self.plant.measured()
-            out = self.flight.attitude_control(dt_s, s, sp.quat_frd_to_ned, sp.thrust_norm * self.thr_max_n)
+            thrust_n = sp.thrust_norm * self.thr_max_n
+            if sp.climb_rate_mps is not None:
+                thrust_n = self._climb_rate_thrust_n(dt_s, sp.climb_rate_mps)
+            out = self.flight.attitude_control(dt_s, s, sp.quat_frd_to_ned, thrust_n)
             self._target = (sp.quat_frd_to_ned, out.rates_sp_frd_radps, sp.thrust_norm, 0)
             return out.thrust_n, out.torque_frd_nm
         s = self.plant.measured()
@@ -620,6 +699,26 @@ class VehicleServer:
         self._target = (q_sp, out.rates_sp_frd_radps, out.thrust_n / self.thr_max_n, 0)
         return out.thrust_n, out.torque_frd_nm
 
+    def _climb_rate_thrust_n(self, dt_s: float, climb_rate_mps: float) -> float:
+        """ArduCopter's climb-rate mode of SET_ATTITUDE_TARGET: collective thrust [N] from the
+        vertical velocity loop (the vehicle's own PI on the climb-rate error, acceleration up
+        over the tilt: T = m (g + a_up) / cos(tilt)), bounded to the position controller's range.
+
+        The climb rate is held over a control period like the rest of the setpoint; the loop's
+        integrator is the flight controller's, reset on every behaviour change.
+        """
+        s = self.plant.measured()
+        pc = self.flight.position
+        g = pc.gains
+        err = -climb_rate_mps - s.velocity_ned_mps[2]  # NED down error
+        ii = pc.vel_integral_mps2
+        ii[2] = max(-pc.gravity_mps2, min(pc.gravity_mps2, ii[2] + g.vel_i_z * err * dt_s))
+        az = g.vel_p_z * err + ii[2]
+        _, x, y, _ = s.quat_frd_to_ned
+        cos_tilt = max(0.5, 1.0 - 2.0 * (x * x + y * y))  # R33: body z against NED z
+        thrust = pc.mass_kg * (pc.gravity_mps2 - az) / cos_tilt
+        return max(g.thrust_min_frac * pc.max_thrust_n, min(g.thrust_max_frac * pc.max_thrust_n, thrust))
+
     def _control_tick(self) -> None:
         """Start of a control period: the rate-setpoint path computes and holds its torque."""
         sp = self.setpoint
@@ -644,6 +743,7 @@ class VehicleServer:
             b is Behaviour.SETPOINT
             and self.setpoint is not None
             and self.setpoint.kind is not SetpointKind.ATTITUDE
+            and self.setpoint.climb_rate_mps is None
         ):
             thrust, torque = self._command(dt_s, t0_s)
             step = plant.step
@@ -654,6 +754,11 @@ class VehicleServer:
                 thrust, torque = self._command(dt_s, t0_s + k * dt_s)
                 plant.step(dt_s, thrust, torque)
         self.stats.physics_steps += n
+        # The battery follows the rotors at the end of the call (one load per control period).
+        kf = self.config.rotor_thrust_coeff_nps2
+        thrusts = tuple(kf * w * w for w in plant.rotor_speeds_radps)
+        bc = self.battery.config
+        self.battery.step(n * dt_s, rotor_power_w(bc, thrusts) + bc.avionics_power_w)
 
     def advance_period(self) -> None:
         """Lockstep: one control period with the current setpoint, then the due streams."""
@@ -788,11 +893,19 @@ class VehicleServer:
         return v
 
     def _on_actuator_target(self, m: object) -> None:
+        """SET_ACTUATOR_CONTROL_TARGET group 0: normalized torque and throttle.
+
+        Acts only where :attr:`actuator_path` (the bundled identity, or PX4 <= 1.13). PX4 >= 1.14
+        and ArduCopter have no handler for it: the frame is accepted and ignored (no ACK, no
+        effect, no proof of life), counted in ``actuator_targets_ignored``.
+        """
         if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
             return
         sp = None
         c = m.controls  # type: ignore[attr-defined]
-        if m.group_mlx != 0:  # type: ignore[attr-defined]
+        if not self.actuator_path:
+            self.stats.actuator_targets_ignored += 1
+        elif m.group_mlx != 0:  # type: ignore[attr-defined]
             self.stats.invalid_setpoints += 1
         elif not (
             math.isfinite(c[0]) and math.isfinite(c[1]) and math.isfinite(c[2]) and math.isfinite(c[3])
@@ -809,53 +922,116 @@ class VehicleServer:
         self._setpoint_received(sp)
 
     def _on_attitude_target(self, m: object) -> None:
+        """SET_ATTITUDE_TARGET as the impersonated autopilot takes it.
+
+        PX4 (``mavlink_receiver.cpp`` ``handle_message_set_attitude_target``, with PR #27627):
+        attitude enabled -> attitude setpoint; else roll and pitch rates both set -> rate
+        setpoint (an ignored yaw rate flies 0 here). THROTTLE_IGNORE without THRUST_BODY_SET,
+        a zero or non-finite quaternion with the attitude enabled, or rates without roll and
+        pitch: the message is ignored whole (no setpoint, no proof of life). A finite non-unit
+        quaternion is normalized. ``thrust`` is normalized thrust [0, 1].
+
+        ArduCopter (``GCS_Mavlink.cpp`` ``handle_message_set_attitude_target``): ignored outside
+        GUIDED / GUIDED_NOGPS; THROTTLE_IGNORE, a quaternion off unit length by more than 1e-3,
+        or a partial rate mask re-initialise guided mode (the setpoint is dropped: GUIDED holds
+        position, GUIDED_NOGPS levels and holds altitude). ``thrust`` is a climb rate (0.5
+        holds altitude; above, up to WPNAV_SPEED_UP; below, down to WPNAV_SPEED_DN) unless
+        GUID_OPTIONS bit 3 makes it normalized thrust.
+
+        Non-finite rates or thrust are refused (counted, the previous setpoint held) by both.
+        """
         if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
             return
-        sp = None
         mask = int(m.type_mask)  # type: ignore[attr-defined]
         rates = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate)  # type: ignore[attr-defined]
-        thrust = m.thrust  # type: ignore[attr-defined]
         q = tuple(m.q)  # type: ignore[attr-defined]
         rate_bits = mask & _RATES_IGNORE
         use_att = not (mask & _ATT_IGNORE)
         before = self.counters.clamped
-        if (
-            not use_att
-            and rate_bits != 0
-            and (self.profile is Profile.ARDUPILOT or rate_bits == _RATES_IGNORE)
-        ):
-            # ArduPilot: all three rates or none; PX4: attitude ignored needs rates.
-            self.stats.invalid_setpoints += 1
-        elif self.profile is Profile.ARDUPILOT and use_att and rate_bits not in (0, _RATES_IGNORE):
-            self.stats.invalid_setpoints += 1
+        if self.profile is Profile.PX4:
+            sp = self._px4_attitude_target(m, mask, rates, q, rate_bits, use_att)
         else:
-            thrust_used = not (mask & _THRUST_IGNORE)
-            vals = [*rates] if not use_att else []
-            if use_att:
-                vals += list(q)
-            if thrust_used:
-                vals.append(thrust)
-            if not all(math.isfinite(v) for v in vals):
-                self.counters.non_finite_refused += 1
-            else:
-                prev = self.setpoint.thrust_norm if self.setpoint is not None else self.config.hover_throttle
-                th = self._clamp(thrust, 0.0, 1.0) if thrust_used else prev
-                if use_att:
-                    n = math.sqrt(sum(v * v for v in q))
-                    if not 0.5 <= n <= 1.5:
-                        self.stats.invalid_setpoints += 1
-                    else:
-                        qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-                        sp = Setpoint(SetpointKind.ATTITUDE, th, quat_frd_to_ned=qn)  # type: ignore[arg-type]
-                else:
-                    lim = RATE_SETPOINT_MAX_RADPS
-                    r = tuple(
-                        0.0 if rate_bits & (1 << k) else self._clamp(rates[k], -lim, lim) for k in range(3)
-                    )
-                    sp = Setpoint(SetpointKind.RATES, th, rates_frd_radps=r)  # type: ignore[arg-type]
+            sp = self._ap_attitude_target(m, mask, rates, q, rate_bits, use_att)
+        if sp is _IGNORED:
+            self.stats.ignored_setpoints += 1
+            sp = None
         if self.counters.clamped > before + 1:
             self.counters.clamped = before + 1
-        self._setpoint_received(sp)
+        self._setpoint_received(sp)  # type: ignore[arg-type]
+
+    def _rates_setpoint(self, rates: tuple[float, float, float], rate_bits: int) -> Vec3:
+        lim = RATE_SETPOINT_MAX_RADPS
+        return tuple(  # type: ignore[return-value]
+            0.0 if rate_bits & (1 << k) else self._clamp(rates[k], -lim, lim) for k in range(3)
+        )
+
+    def _px4_attitude_target(self, m, mask, rates, q, rate_bits, use_att):  # type: ignore[no-untyped-def]
+        thrust_body = bool(mask & _THRUST_BODY_SET)
+        if thrust_body:
+            tb = getattr(m, "thrust_body", None)  # absent from older pymavlink dialects
+            if tb is None:
+                return _IGNORED
+            thrust = -float(tb[2])
+        elif mask & _THRUST_IGNORE:
+            return _IGNORED  # no thrust source: no proof of life (PX4 PR #27627)
+        else:
+            thrust = float(m.thrust)
+        if use_att:
+            if not all(math.isfinite(v) for v in q):
+                self.counters.non_finite_refused += 1
+                return _IGNORED
+            n = math.sqrt(sum(v * v for v in q))
+            if n == 0.0:
+                return _IGNORED
+            if not math.isfinite(thrust):
+                self.counters.non_finite_refused += 1
+                return None
+            qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+            return Setpoint(SetpointKind.ATTITUDE, self._clamp(thrust, 0.0, 1.0), quat_frd_to_ned=qn)
+        if rate_bits & 3:
+            self.stats.invalid_setpoints += 1
+            return _IGNORED  # neither attitude nor roll+pitch rates: PX4 publishes nothing
+        if not all(math.isfinite(v) for v in (*rates, thrust)):
+            self.counters.non_finite_refused += 1
+            return None
+        r = self._rates_setpoint(rates, rate_bits)
+        return Setpoint(SetpointKind.RATES, self._clamp(thrust, 0.0, 1.0), rates_frd_radps=r)
+
+    def _ap_attitude_target(self, m, mask, rates, q, rate_bits, use_att):  # type: ignore[no-untyped-def]
+        if not self.modes.mode.accepts_setpoints:
+            return _IGNORED
+        thrust = float(m.thrust)
+        invalid = bool(mask & _THRUST_IGNORE) or rate_bits not in (0, _RATES_IGNORE)
+        if use_att and not invalid:
+            if not all(math.isfinite(v) for v in q):
+                self.counters.non_finite_refused += 1
+                invalid = True
+            elif abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-3:
+                invalid = True  # Quaternion::is_unit_length
+        if invalid:
+            self.stats.invalid_setpoints += 1
+            self.setpoint = None
+            self.modes.guided_reinit()
+            return None
+        if not all(math.isfinite(v) for v in (*rates, thrust)):
+            self.counters.non_finite_refused += 1
+            return None
+        climb = None
+        if int(self.params.get("GUID_OPTIONS")) & GUID_OPTIONS_THRUST:
+            th = self._clamp(thrust, 0.0, 1.0)  # ArduCopter clips to [-1, 1]; rotors cannot reverse
+        else:
+            t = self._clamp(thrust, 0.0, 1.0)
+            if t >= 0.5:
+                climb = (t - 0.5) * 2.0 * self.params.get("WPNAV_SPEED_UP") * 0.01
+            else:
+                climb = -(0.5 - t) * 2.0 * self.params.get("WPNAV_SPEED_DN") * 0.01
+            th = self.config.hover_throttle
+        if use_att:
+            n = math.sqrt(sum(v * v for v in q))
+            qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+            return Setpoint(SetpointKind.ATTITUDE, th, quat_frd_to_ned=qn, climb_rate_mps=climb)
+        r = self._rates_setpoint(rates, rate_bits)
+        return Setpoint(SetpointKind.RATES, th, rates_frd_radps=r, climb_rate_mps=climb)
 
     # commands ---------------------------------------------------------------
     def _on_command(self, m: object) -> None:
@@ -897,7 +1073,7 @@ class VehicleServer:
         r.register(M.MAV_CMD_REQUEST_MESSAGE, self._cmd_request_message)
         r.register(
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-            lambda a: CommandResult(M.MAV_RESULT_ACCEPTED, followups=(autopilot_version(),)),
+            lambda a: CommandResult(M.MAV_RESULT_ACCEPTED, followups=(self.autopilot_version(),)),
         )
         return r
 
@@ -946,15 +1122,22 @@ class VehicleServer:
         self._update_behaviour_passive()
 
     def _cmd_takeoff(self, a: CommandArgs) -> CommandResult:
+        """NAV_TAKEOFF. PX4 (navigator ``takeoff.cpp`` ``set_takeoff_position``): param7 is the
+        altitude AMSL; NaN means MIS_TAKEOFF_ALT; the goal is at least MIS_TAKEOFF_ALT above
+        the current altitude ("Using minimum takeoff altitude"). ArduPilot: param7 is the
+        altitude above home, MIS_TAKEOFF_ALT when not positive. Capped at 100 m here."""
         alt_param = a.params[6]
-        default = self.params.get("MIS_TAKEOFF_ALT")
+        min_alt = self.params.get("MIS_TAKEOFF_ALT")
         if self.profile is Profile.PX4:
-            # PX4: param7 is AMSL; NaN (or not above home) -> MIS_TAKEOFF_ALT above home.
-            rel = alt_param - HOME_ALT_AMSL_M if math.isfinite(alt_param) else math.nan
+            here_m = -self.plant.measured().position_ned_m[2]  # above home
+            floor = here_m + min_alt
+            rel = alt_param - HOME_ALT_AMSL_M if math.isfinite(alt_param) else floor
+            if rel < floor:
+                if rel < floor - 0.1:
+                    self._event(f"Using minimum takeoff altitude: {min_alt:.2f} m", M.MAV_SEVERITY_WARNING)
+                rel = floor
         else:
-            rel = alt_param  # ArduPilot: param7 is the altitude above home
-        if not (math.isfinite(rel) and rel > 0.0):
-            rel = default
+            rel = alt_param if math.isfinite(alt_param) and alt_param > 0.0 else min_alt
         ans = self.modes.request_takeoff()
         if ans.accepted:
             self._takeoff_alt_m = min(rel, 100.0)
@@ -1007,7 +1190,7 @@ class VehicleServer:
             return self._nonfinite("REQUEST_MESSAGE")
         mid = int(a.params[0])
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(autopilot_version(),))
+            return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(self.autopilot_version(),))
         if mid == MSG_HEARTBEAT:
             m = self.modes
             hb = M.MAVLink_heartbeat_message(
@@ -1055,8 +1238,9 @@ class VehicleServer:
             self.stats.params_unknown += 1
             self._event(f"unknown parameter {name}", M.MAV_SEVERITY_WARNING)
             return
-        value = float(m.param_value)  # type: ignore[attr-defined]
-        res = self.params.set(name, value, int(m.param_type))  # type: ignore[attr-defined]
+        ptype = int(m.param_type)  # type: ignore[attr-defined]
+        value = self.params.decode(name, float(m.param_value), ptype)  # type: ignore[attr-defined]
+        res = self.params.set(name, value, ptype)
         if not res.accepted:
             self.stats.params_refused += 1
             if not math.isfinite(value):
@@ -1072,6 +1256,26 @@ class VehicleServer:
         self.endpoint.send(
             M.MAVLink_mission_count_message(hdr.srcSystem, hdr.srcComponent, 0, m.mission_type)  # type: ignore[attr-defined]
         )
+
+    def autopilot_version(self) -> object:
+        """AUTOPILOT_VERSION: the firmware version acted as, the identity's ids."""
+        return autopilot_version(
+            self.firmware,
+            bundled=self.options.bundled_identity,
+            actuator_target=self.actuator_path,
+            bytewise=self.profile is Profile.PX4,
+        )
+
+    def _on_ping(self, m: object) -> None:
+        """PING as PX4's ``handle_message_ping``: a request (target 0/0) goes back to its sender
+        with the same time_usec and seq; a PING addressed to us is a reply (nothing to send)."""
+        if m.target_system != 0 or m.target_component != 0:  # type: ignore[attr-defined]
+            return
+        hdr = m.get_header()  # type: ignore[attr-defined]
+        self.endpoint.send(
+            M.MAVLink_ping_message(m.time_usec, m.seq, hdr.srcSystem, hdr.srcComponent)  # type: ignore[attr-defined]
+        )
+        self.stats.pings_answered += 1
 
     def _on_timesync(self, m: object) -> None:
         reply = timesync_reply(m, self.t_us * 1000)

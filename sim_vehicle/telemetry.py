@@ -46,11 +46,13 @@ MSG_GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 MSG_HOME_POSITION = M.MAVLINK_MSG_ID_HOME_POSITION
 MSG_ACTUATOR_OUTPUT_STATUS = M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
 MSG_ATTITUDE_TARGET = M.MAVLINK_MSG_ID_ATTITUDE_TARGET
+MSG_BATTERY_STATUS = M.MAVLINK_MSG_ID_BATTERY_STATUS
 MSG_HEARTBEAT = M.MAVLINK_MSG_ID_HEARTBEAT
 
 #: Default stream intervals [us] (real-time mode; PX4 onboard link).
 DEFAULT_INTERVALS_US: dict[int, int] = {
     MSG_SYS_STATUS: 200_000,  # 5 Hz
+    MSG_BATTERY_STATUS: 2_000_000,  # 0.5 Hz
     MSG_EXTENDED_SYS_STATE: 200_000,  # 5 Hz
     MSG_HOME_POSITION: 2_000_000,  # 0.5 Hz
     MSG_GPS_RAW_INT: 100_000,  # 10 Hz
@@ -68,7 +70,10 @@ LOCKSTEP_ATTITUDE_INTERVAL_US = 4_000
 MIN_INTERVAL_US = 1_000
 HEARTBEAT_INTERVAL_US = 1_000_000
 
-# MAV_SYS_STATUS_SENSOR bits the simulated vehicle has (all present, enabled, healthy).
+# MAV_SYS_STATUS_SENSOR bits the simulated vehicle has (all present, enabled, healthy), the
+# battery among them; MAV_SYS_STATUS_PREARM_CHECK is present and enabled always and healthy
+# while arming would be accepted (PX4 reports its arming checks there: MAVSDK's
+# ``health.is_armable`` and QGC's "ready to fly" read that health bit).
 _SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -82,7 +87,9 @@ _SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
 )
+_PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 _IMU_FIELDS_UPDATED = 0x1FFF  # xacc .. temperature (HIGHRES_IMU_UPDATED_ALL without the id bit)
 
 
@@ -106,6 +113,9 @@ class TelemetrySnapshot:
         target_thrust: normalized thrust setpoint [0, 1].
         target_type_mask: ATTITUDE_TARGET type_mask describing which fields are set.
         load_permille: main-loop load [d%] (0 in lockstep, which has no wall-clock budget).
+        prearm_ok: arming would be accepted now (SYS_STATUS pre-arm-check health).
+        battery_voltage_v, battery_current_a: pack terminal voltage [V] and current [A].
+        battery_remaining: state of charge [0, 1]; battery_consumed_mah: charge drawn [mAh].
     """
 
     time_us: int
@@ -123,6 +133,11 @@ class TelemetrySnapshot:
     target_thrust: float
     target_type_mask: int
     load_permille: int = 0
+    prearm_ok: bool = False
+    battery_voltage_v: float = math.nan
+    battery_current_a: float = math.nan
+    battery_remaining: float = math.nan
+    battery_consumed_mah: float = math.nan
 
 
 def ned_to_global(position_ned_m: Vec3) -> tuple[float, float, float]:
@@ -195,23 +210,65 @@ def build_highres_imu(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
 
 
 def build_sys_status(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
-    # No battery model: voltage/current/remaining carry MAVLink's "not sent" values.
+    """SYS_STATUS: sensors, pre-arm check, load, battery (voltage mV, current cA, remaining %;
+    MAVLink's "not sent" values 65535 / -1 / -1 where the battery reads non-finite)."""
+    health = _SENSORS | (_PREARM if s.prearm_ok else 0)
+    v = s.battery_voltage_v
     return M.MAVLink_sys_status_message(
-        _SENSORS,
-        _SENSORS,
-        _SENSORS,
+        _SENSORS | _PREARM,
+        _SENSORS | _PREARM,
+        health,
         max(0, min(1000, s.load_permille)),
-        0xFFFF,
+        _clamp_int(v * 1000.0, 0, 0xFFFE) if math.isfinite(v) else 0xFFFF,
+        _clamp_int(s.battery_current_a * 100.0, 0, 32767) if math.isfinite(s.battery_current_a) else -1,
+        _clamp_int(s.battery_remaining * 100.0, 0, 100) if math.isfinite(s.battery_remaining) else -1,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+def _charge_state(remaining: float) -> int:
+    """PX4's battery warning levels at its defaults BAT_LOW_THR 0.15, BAT_CRIT_THR 0.07,
+    BAT_EMERGEN_THR 0.05 (``battery.cpp`` ``determineWarning``)."""
+    if not math.isfinite(remaining):
+        return M.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+    if remaining < 0.05:
+        return M.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    if remaining < 0.07:
+        return M.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    if remaining < 0.15:
+        return M.MAV_BATTERY_CHARGE_STATE_LOW
+    return M.MAV_BATTERY_CHARGE_STATE_OK
+
+
+def build_battery_status(s: TelemetrySnapshot) -> mavlink2.MAVLink_message:
+    """BATTERY_STATUS as PX4's stream sends a battery without cell voltages (``BATTERY_STATUS.hpp``):
+    id 0, function ALL, type LIPO, the total voltage in voltages[0] (others UINT16_MAX,
+    extension cells 0), current cA, consumed mAh, remaining %, temperature unknown (INT16_MAX)."""
+    cells = [0xFFFF] * 10
+    v = s.battery_voltage_v
+    cells[0] = _clamp_int(v * 1000.0, 0, 0xFFFE) if math.isfinite(v) else 0xFFFF
+    return M.MAVLink_battery_status_message(
+        0,
+        M.MAV_BATTERY_FUNCTION_ALL,
+        M.MAV_BATTERY_TYPE_LIPO,
+        32767,
+        cells,
+        _clamp_int(s.battery_current_a * 100.0, 0, 32767) if math.isfinite(s.battery_current_a) else -1,
+        _clamp_int(s.battery_consumed_mah, 0, 2**31 - 1) if math.isfinite(s.battery_consumed_mah) else -1,
         -1,
-        -1,
+        _clamp_int(s.battery_remaining * 100.0, 0, 100) if math.isfinite(s.battery_remaining) else -1,
         0,
-        0,
-        0,
-        0,
-        0,
-        0,
-        0,
-        0,
+        _charge_state(s.battery_remaining),
+        [0, 0, 0, 0],
+        M.MAV_BATTERY_MODE_UNKNOWN,
         0,
     )
 
@@ -305,6 +362,7 @@ BUILDERS = {
     MSG_LOCAL_POSITION_NED: build_local_position_ned,
     MSG_HIGHRES_IMU: build_highres_imu,
     MSG_SYS_STATUS: build_sys_status,
+    MSG_BATTERY_STATUS: build_battery_status,
     MSG_EXTENDED_SYS_STATE: build_extended_sys_state,
     MSG_GPS_RAW_INT: build_gps_raw_int,
     MSG_GLOBAL_POSITION_INT: build_global_position_int,

@@ -391,6 +391,8 @@ def test_ardupilot_profile_over_tcp_guided_rates_thrust(tmp_path: Path) -> None:
         "--quiet",
         "--autopilot",
         "ardupilot",
+        "--param",
+        "GUID_OPTIONS=8",  # SET_ATTITUDE_TARGET thrust is thrust (ArduCopter's default: climb rate)
     ]
     vehicle = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

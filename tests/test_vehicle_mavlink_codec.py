@@ -9,7 +9,7 @@ import pytest
 
 from sim_vehicle import telemetry as tm
 from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, fast_decode, fast_pack, mavlink2
-from sim_vehicle.services import autopilot_version, statustext
+from sim_vehicle.services import FirmwareVersion, autopilot_version, statustext
 
 M = mavlink2
 
@@ -61,7 +61,7 @@ def _messages(rng: random.Random) -> list[M.MAVLink_message]:
     )
     out += [b(zero) for b in tm.BUILDERS.values()]
     out += [
-        autopilot_version(),
+        autopilot_version(FirmwareVersion.parse('1.16.2'), bundled=True, actuator_target=True, bytewise=True),
         statustext(M.MAV_SEVERITY_WARNING, "offboard setpoints lost"),
         M.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3),
         M.MAVLink_command_ack_message(176, 1, 0, 0, 255, 190),

@@ -15,6 +15,7 @@ import re
 import select
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -135,6 +136,8 @@ class Client:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.mav = self.conn.mav
         self.log: list[M.MAVLink_message] = []
+        #: Integer parameters arrive byte-wise (PX4); set False for the ArduPilot profile (C-cast).
+        self.bytewise = True
 
     def close(self) -> None:
         self.conn.close()
@@ -243,6 +246,10 @@ class Client:
     def rates(self, p: float, q: float, r: float, thrust: float, type_mask: int = 128) -> None:
         self.mav.set_attitude_target_send(0, 1, 1, type_mask, [1.0, 0.0, 0.0, 0.0], p, q, r, thrust)
 
+    def value(self, name: str, timeout_s: float = 3.0) -> float:
+        """A parameter's value, integers decoded (PX4 byte-wise, ArduPilot C-cast)."""
+        return decoded(self.param(name, timeout_s), bytewise=self.bytewise)
+
     def param(self, name: str, timeout_s: float = 3.0) -> M.MAVLink_message:
         self.mav.param_request_read_send(1, 1, name.encode(), -1)
         return self.wait("PARAM_VALUE", timeout_s, cond=lambda m: m.param_id == name)
@@ -323,6 +330,18 @@ class Lockstep:
 
 def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+_INT_CODES = {M.MAV_PARAM_TYPE_INT32: "<i", M.MAV_PARAM_TYPE_INT16: "<h", M.MAV_PARAM_TYPE_UINT8: "<B"}
+
+
+def decoded(msg: M.MAVLink_message, bytewise: bool = True) -> float:
+    """A PARAM_VALUE's value: REAL32 as is, integers byte-wise (PX4) or C-cast (ArduPilot)."""
+    code = _INT_CODES.get(msg.param_type)
+    if code is None or not bytewise:
+        return float(msg.param_value)
+    raw = struct.pack("<f", msg.param_value)[: struct.calcsize(code)]
+    return float(struct.unpack(code, raw)[0])
 
 
 @pytest.fixture

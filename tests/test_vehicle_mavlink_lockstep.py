@@ -18,7 +18,7 @@ def f32(v: float) -> float:
 
 
 def params(client, *names: str) -> dict[str, float]:
-    return {n: client.param(n).param_value for n in names}
+    return {n: client.value(n) for n in names}
 
 
 def quat_rotate(q, v):
@@ -228,7 +228,7 @@ def test_free_run_after_lockstep_timeout_then_resume(vehicle) -> None:
 def test_attitude_quaternion_setpoint_is_tracked(vehicle) -> None:
     from ucfas_mav.core.frames import euler_zyx_to_quat
 
-    _, client = vehicle("--lockstep", "--autopilot", "ardupilot")
+    _, client = vehicle("--lockstep", "--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8")
     ls = Lockstep(client)
     ls.start()
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 20).result == M.MAV_RESULT_ACCEPTED  # GUIDED_NOGPS
@@ -236,7 +236,8 @@ def test_attitude_quaternion_setpoint_is_tracked(vehicle) -> None:
     hover = client.param("MOT_THST_HOVER").param_value
     # Yaw kept at its current 0 (PX4-style yaw weighting turns yaw slowly, ~1 s time constant).
     q = list(euler_zyx_to_quat(math.radians(10.0), math.radians(-5.0), 0.0))
-    ls.run(100, throttle=0.6)  # actuator setpoints lift it off the ground first
+    for _ in range(100):  # lift off the ground first (level, GUID_OPTIONS bit 3: thrust is thrust)
+        ls.step(lambda: client.mav.set_attitude_target_send(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.6))
     for _ in range(400):  # rates ignored (type_mask 7): attitude + thrust
         att, _ = ls.step(lambda: client.mav.set_attitude_target_send(0, 1, 1, 7, q, 0, 0, 0, hover))
     assert math.degrees(att.roll) == pytest.approx(10.0, abs=0.05)

@@ -17,14 +17,22 @@ def heartbeat(client, cond=None, timeout_s: float = 3.0):
     return client.wait("HEARTBEAT", timeout_s, cond=cond)
 
 
-def test_offboard_needs_one_second_of_setpoints(vehicle) -> None:
+def test_offboard_needs_a_setpoint_younger_than_com_of_loss_t(vehicle) -> None:
+    """PX4 (commander offboardCheck.cpp): OFFBOARD while the last setpoint is younger than
+    COM_OF_LOSS_T; one setpoint right before the switch suffices (MAVSDK's example order)."""
     _, client = vehicle("--lockstep")
     ls = Lockstep(client)
     ls.start()
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
-    ls.run(125)  # 0.5 s of setpoints: not yet
+    ls.run(1)  # one setpoint
+    assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    assert client.set_mode_px4(PX4_LOITER) == M.MAV_RESULT_ACCEPTED
+    # Refused (NaN) setpoints advance lockstep time but are no proof of life: 1.0 s after the
+    # last good one the signal is gone.
+    for _ in range(249):
+        ls.actuator(math.nan, 0, 0, 0)
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
-    ls.run(130)  # 1.02 s
+    ls.run(1)
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
     assert client.heartbeat_now().custom_mode == PX4_OFFBOARD
     assert client.arm() == M.MAV_RESULT_ACCEPTED
@@ -50,10 +58,16 @@ def test_arming_refusals_and_force(vehicle) -> None:
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 2.0).result == M.MAV_RESULT_DENIED
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, math.nan).result == M.MAV_RESULT_DENIED
     assert client.set_mode_px4(PX4_LAND) == M.MAV_RESULT_ACCEPTED
-    assert client.arm() == M.MAV_RESULT_DENIED  # not armable in AUTO.LAND
+    # Commander answers a refused arm TEMPORARILY_REJECTED (AUTO.LAND prevents arming).
+    assert client.arm() == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert client.arm(force=True) == M.MAV_RESULT_ACCEPTED
     assert client.arm(False, force=True) == M.MAV_RESULT_ACCEPTED
-    assert client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan).result == M.MAV_RESULT_DENIED
+    # Disarmed, the vehicle went back to the last user mode that allows arming (AUTO.LOITER).
+    assert client.heartbeat_now().custom_mode == PX4_LOITER
+    # NAV_TAKEOFF disarmed only selects AUTO.TAKEOFF (PX4 Commander.cpp); nothing flies.
+    assert client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan).result == M.MAV_RESULT_ACCEPTED
+    assert client.heartbeat_now().custom_mode == PX4_TAKEOFF
+    assert ls.run(50)[-1][1].z == 0.0
     # In the air: disarm refused without force.
     assert client.set_mode_px4(PX4_LOITER) == M.MAV_RESULT_ACCEPTED
     ls.run(260)
@@ -61,7 +75,7 @@ def test_arming_refusals_and_force(vehicle) -> None:
     assert client.arm() == M.MAV_RESULT_ACCEPTED
     _, lpn = ls.run(150, throttle=0.7)[-1]
     assert lpn.z < -0.5
-    assert client.arm(False) == M.MAV_RESULT_DENIED
+    assert client.arm(False) == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert client.heartbeat_now().base_mode & ARMED
     assert client.arm(False, force=True) == M.MAV_RESULT_ACCEPTED
     hb = client.heartbeat_now()
@@ -77,16 +91,20 @@ def test_arming_in_offboard_needs_a_live_stream(vehicle) -> None:
     _, client = vehicle("--lockstep")
     ls = Lockstep(client)
     ls.start()
-    ls.run(260)
+    ls.run(1)
     assert client.set_mode_px4(PX4_OFFBOARD) == M.MAV_RESULT_ACCEPTED
-    # Refused (NaN) setpoints advance lockstep time but are no proof of life: the stream goes
-    # stale (> 0.5 s) while still within COM_OF_LOSS_T (1 s).
-    for _ in range(150):
+    assert client.set_param("COM_OF_LOSS_T", 2.0).param_value == 2.0
+    # Refused (NaN) setpoints advance lockstep time but are no proof of life: after 1.0 s the
+    # signal still holds (COM_OF_LOSS_T 2 s), arming is fine; disarm again.
+    for _ in range(250):
         ls.actuator(math.nan, 0, 0, 0)
-    assert client.heartbeat_now().custom_mode == PX4_OFFBOARD
-    assert client.arm() == M.MAV_RESULT_DENIED
-    # After COM_OF_LOSS_T the vehicle leaves OFFBOARD (disarmed: no failsafe land).
-    for _ in range(110):
+    assert client.arm() == M.MAV_RESULT_ACCEPTED
+    assert client.arm(False) == M.MAV_RESULT_ACCEPTED
+    # COM_OF_LOSS_T back to 1 s: the same 1 s-old setpoint is a lost signal, arming refused
+    # (OFFBOARD's mode requirement), and the vehicle leaves OFFBOARD (disarmed: no failsafe land).
+    assert client.set_param("COM_OF_LOSS_T", 1.0).param_value == 1.0
+    assert client.arm() == M.MAV_RESULT_TEMPORARILY_REJECTED
+    for _ in range(2):
         ls.actuator(math.inf, 0, 0, 0)
     hb = client.heartbeat_now()
     assert hb.custom_mode == PX4_LOITER and hb.system_status == M.MAV_STATE_STANDBY
@@ -137,7 +155,11 @@ def test_takeoff_hold_and_land_then_disarm(vehicle) -> None:
             break
     assert modes and "landed" in modes[0].text
     hb = client.heartbeat_now()
-    assert not hb.base_mode & ARMED and hb.custom_mode == PX4_LAND
+    # PX4 UserModeIntention::onDisarm: back to the last mode asked for that allows arming
+    # (AUTO.LOITER, the boot mode: AUTO.TAKEOFF does not count), so it can be armed again.
+    assert not hb.base_mode & ARMED and hb.custom_mode == PX4_LOITER
+    assert client.arm() == M.MAV_RESULT_ACCEPTED
+    assert client.arm(False) == M.MAV_RESULT_ACCEPTED
     assert ls.t_ms is not None and lpn is not None
     _, lpn = ls.actuator(0, 0, 0, 0)
     assert lpn.z == 0.0
@@ -173,7 +195,8 @@ def test_failsafe_on_setpoint_loss_hold_land_disarm(vehicle) -> None:
     assert seq[0] == (PX4_OFFBOARD, M.MAV_STATE_ACTIVE, True)
     assert (PX4_LOITER, M.MAV_STATE_CRITICAL, True) in seq
     assert (PX4_LAND, M.MAV_STATE_CRITICAL, True) in seq
-    assert seq[-1] == (PX4_LAND, M.MAV_STATE_STANDBY, False), seq
+    # Disarmed after the failsafe landing: OFFBOARD (the mode asked for) has no signal, so AUTO.LOITER.
+    assert seq[-1] == (PX4_LOITER, M.MAV_STATE_STANDBY, False), seq
     assert seq.index((PX4_LOITER, M.MAV_STATE_CRITICAL, True)) < seq.index(
         (PX4_LAND, M.MAV_STATE_CRITICAL, True)
     )
@@ -205,16 +228,16 @@ def test_ardupilot_profile_modes_and_params(vehicle) -> None:
 
 
 def test_ardupilot_rates_need_all_three_or_none(vehicle) -> None:
-    proc, client = vehicle("--autopilot", "ardupilot", "--lockstep")
+    proc, client = vehicle("--autopilot", "ardupilot", "--lockstep", "--param", "GUID_OPTIONS=8")
     ls = Lockstep(client)
     ls.start()
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 20).result == M.MAV_RESULT_ACCEPTED
     assert client.arm() == M.MAV_RESULT_ACCEPTED
     for _ in range(100):
         ls.step(lambda: client.rates(0.0, 0.0, 0.0, 0.6))
-    for _ in range(20):  # roll rate only (pitch, yaw ignored): refused, previous setpoint held
+    for _ in range(20):  # roll rate only (pitch, yaw ignored): guided re-initialised (levels)
         att, _ = ls.step(lambda: client.rates(0.5, 0.0, 0.0, 0.6, type_mask=128 | 2 | 4))
-    assert abs(att.rollspeed) < 1e-6
+    assert abs(att.rollspeed) < 1e-3
     for _ in range(3):
         att, _ = ls.step(lambda: client.rates(0.5, 0.0, 0.0, 0.6))
     assert abs(att.rollspeed - 0.5) < 1e-3
@@ -224,7 +247,7 @@ def test_ardupilot_rates_need_all_three_or_none(vehicle) -> None:
 
 @pytest.mark.slow
 def test_ardupilot_guided_timeout_levels_and_holds(vehicle) -> None:
-    _, client = vehicle("--autopilot", "ardupilot")
+    _, client = vehicle("--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8")
     client.hello()
     assert client.set_param("GUID_TIMEOUT", 0.3).param_value == pytest.approx(0.3)
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 20).result == M.MAV_RESULT_ACCEPTED

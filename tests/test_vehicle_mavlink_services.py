@@ -73,9 +73,14 @@ def test_param_list_read_and_values_match_the_config(vehicle) -> None:
                 break
     count = next(iter(got.values())).param_count
     assert len(got) == count and sorted(m.param_index for m in got.values()) == list(range(count))
-    assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 for m in got.values())
+    # Types as PX4 declares them; integers byte-wise in param_value (PARAM_ENCODE_BYTEWISE).
+    ints = {"MAV_SYS_ID", "SIM_LOCKSTEP", "BAT1_N_CELLS"}
+    assert {k for k, m in got.items() if m.param_type == M.MAV_PARAM_TYPE_INT32} == ints
+    assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 for k, m in got.items() if k not in ints)
+    assert got["MAV_SYS_ID"].param_value == struct.unpack("<f", struct.pack("<i", 1))[0]
     cfg = VehicleConfig()
-    v = {k: m.param_value for k, m in got.items()}
+    v = {k: harness.decoded(m) for k, m in got.items()}
+    assert v["MAV_SYS_ID"] == 1.0 and v["BAT1_N_CELLS"] == 3.0
     assert v["UCF_THR_MAX"] == f32(cfg.max_thrust_n)
     assert (v["UCF_TRQ_MAX_X"], v["UCF_TRQ_MAX_Y"], v["UCF_TRQ_MAX_Z"]) == tuple(
         f32(t) for t in cfg.max_torque_nm

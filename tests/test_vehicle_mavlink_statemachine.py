@@ -36,23 +36,34 @@ def test_px4_custom_mode_encoding() -> None:
     assert PX4_MODES["POSCTL"].custom_mode == 3 << 16
 
 
-def test_stream_live_needs_one_second_without_gaps_over_half_a_second() -> None:
+def test_offboard_signal_is_a_setpoint_younger_than_com_of_loss_t() -> None:
+    """commander offboardCheck.cpp: now < last setpoint + COM_OF_LOSS_T; no minimum duration."""
+    mm = ModeMachine(Profile.PX4, Timeouts(offboard_loss_s=1.0))
+    assert not mm.offboard_signal(0.0)
+    assert mm.request_mode(OFFBOARD, 0.0).result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    mm.note_setpoint(5.0)  # one setpoint is enough (MAVSDK: set_*() then offboard.start())
+    assert mm.offboard_signal(5.0) and mm.offboard_signal(5.999)
+    assert not mm.offboard_signal(6.0)  # strict: age == COM_OF_LOSS_T is lost
+    assert mm.request_mode(OFFBOARD, 6.0).result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert mm.request_mode(OFFBOARD, 5.5).accepted
+    # A slow stream (0.9 s gaps, ~1.1 Hz) stays inside COM_OF_LOSS_T: the signal holds.
+    for k in range(1, 6):
+        mm.note_setpoint(5.0 + 0.9 * k)
+        mm.update(5.0 + 0.9 * k + 0.85, landed=True)
+        assert mm.mode.name == "OFFBOARD"
+    mm.timeouts.offboard_loss_s = 0.5  # COM_OF_LOSS_T changed: the same gap is now a loss
+    assert not mm.offboard_signal(9.5 + 0.6)
+
+
+def test_prearm_check_follows_the_arming_checks() -> None:
     mm = ModeMachine(Profile.PX4)
-    assert not mm.stream_live(0.0)
-    t = stream(mm, 0.0, 0.996)
-    assert not mm.stream_live(t)
-    t = stream(mm, 1.0, 1.0)
-    assert mm.stream_live(t)
-    assert mm.stream_live(t + 0.5) and not mm.stream_live(t + 0.5001)
-    # A gap above 0.5 s restarts the clock: one more second needed.
-    mm.note_setpoint(t + 0.6)
-    assert not mm.stream_live(t + 0.6)
-    stream(mm, t + 0.6, t + 1.6)
-    assert mm.stream_live(t + 1.6)
-    # 2.5 Hz (gaps of 0.4 s) counts as a stream.
-    mm2 = ModeMachine(Profile.PX4)
-    stream(mm2, 0.0, 1.2, dt=0.4)
-    assert mm2.stream_live(1.2)
+    assert mm.prearm_ok(landed=True, t_s=0.0)  # AUTO.LOITER on the ground
+    assert mm.request_land().accepted
+    assert not mm.prearm_ok(landed=True, t_s=0.0)  # AUTO.LAND prevents arming
+    mm.note_setpoint(1.0)
+    assert mm.request_mode(OFFBOARD, 1.0).accepted
+    assert mm.prearm_ok(landed=True, t_s=1.5) and not mm.prearm_ok(landed=True, t_s=2.0)
+    assert not mm.prearm_ok(landed=False, t_s=1.5)
 
 
 def test_offboard_loss_failsafe_hold_then_land_then_disarm() -> None:
@@ -82,6 +93,7 @@ def test_offboard_loss_failsafe_hold_then_land_then_disarm() -> None:
         "mode AUTO.LOITER",
         "mode AUTO.LAND",
         "disarmed",
+        "mode AUTO.LOITER",  # after disarm: OFFBOARD (asked for) has no signal
     ]
 
 
@@ -90,14 +102,35 @@ def test_px4_refusals() -> None:
     assert mm.request_mode(OFFBOARD, 0.0).result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert mm.request_mode(px4_custom_mode(1), 0.0).result == M.MAV_RESULT_DENIED
     assert mm.request_mode(px4_custom_mode(4, 4), 0.0).result == M.MAV_RESULT_UNSUPPORTED
+    temp = M.MAV_RESULT_TEMPORARILY_REJECTED  # Commander: a refused arm / disarm
     assert mm.request_arm(2.0, False, True, 0.0).result == M.MAV_RESULT_DENIED
-    assert mm.request_arm(1.0, False, False, 0.0).result == M.MAV_RESULT_DENIED  # in the air
-    assert mm.request_takeoff().result == M.MAV_RESULT_DENIED  # disarmed
+    assert mm.request_arm(1.0, False, False, 0.0).result == temp  # in the air
     assert mm.request_arm(1.0, True, False, 0.0).accepted  # forced
-    assert mm.request_arm(0.0, False, False, 0.0).result == M.MAV_RESULT_DENIED  # disarm in the air
+    assert mm.request_arm(0.0, False, False, 0.0).result == temp  # disarm in the air
     assert mm.request_arm(0.0, True, False, 0.0).accepted
     assert mm.request_land().accepted
-    assert mm.request_arm(1.0, False, True, 0.0).result == M.MAV_RESULT_DENIED  # AUTO.LAND
+    assert mm.request_arm(1.0, False, True, 0.0).result == temp  # AUTO.LAND
+
+
+def test_px4_takeoff_disarmed_and_the_mode_after_disarm() -> None:
+    mm = ModeMachine(Profile.PX4)
+    assert mm.request_takeoff().accepted  # disarmed: only the mode changes
+    assert mm.mode.name == "AUTO.TAKEOFF" and mm.behaviour(0.0) is Behaviour.IDLE
+    assert mm.request_arm(1.0, False, True, 0.0).accepted
+    assert mm.behaviour(0.0) is Behaviour.TAKEOFF
+    mm.takeoff_done()
+    assert mm.request_land().accepted
+    mm.update(1.0, landed=True)
+    mm.update(3.5, landed=True)  # COM_DISARM_LAND 2 s
+    assert not mm.armed and mm.mode.name == "AUTO.LOITER"  # takeoff is never restored
+    mm.note_setpoint(4.0)
+    assert mm.request_mode(OFFBOARD, 4.0).accepted
+    assert mm.request_arm(1.0, False, True, 4.0).accepted
+    assert mm.request_arm(0.0, False, True, 4.5).accepted
+    assert mm.mode.name == "OFFBOARD"  # the user's mode, its signal still live
+    assert mm.request_arm(1.0, False, True, 4.6).accepted
+    assert mm.request_arm(0.0, False, True, 5.5).accepted
+    assert mm.mode.name == "AUTO.LOITER"  # OFFBOARD without a signal cannot run
 
 
 def test_px4_takeoff_goes_to_loiter_when_done() -> None:

@@ -373,7 +373,23 @@ def _resolve(
             )
         except ParamsError as exc:
             raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None
-        mode = OutputMode(args.output_mode or OutputMode.THRUST_TORQUE.value)
+        if ident.flavor is Flavor.ARDUPILOT:
+            # The bundled vehicle as ArduCopter: no SET_ACTUATOR_CONTROL_TARGET handler, and
+            # SET_ATTITUDE_TARGET thrust is a climb rate unless GUID_OPTIONS bit 3 is set.
+            mode = OutputMode(args.output_mode or OutputMode.RATES_THRUST.value)
+            if mode is OutputMode.THRUST_TORQUE:
+                raise UsageError(
+                    "ArduPilot has no SET_ACTUATOR_CONTROL_TARGET handler: use --output-mode rates-thrust"
+                )
+            opts = ap.read_params(("GUID_OPTIONS",))
+            vp.update(opts)
+            if not int(opts["GUID_OPTIONS"]) & 8:
+                raise HandshakeError(
+                    "ArduPilot GUID_OPTIONS bit 3 is not set: SET_ATTITUDE_TARGET thrust would "
+                    "mean climb rate; set GUID_OPTIONS |= 8 (thrust as thrust) and retry"
+                )
+        else:
+            mode = OutputMode(args.output_mode or OutputMode.THRUST_TORQUE.value)
     else:
         lockstep = False
         if user_params is None:

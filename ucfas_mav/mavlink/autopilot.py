@@ -437,7 +437,7 @@ class Autopilot:
         if ptype in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64):
             return float32_param(value)
         ident = self.identity
-        bytewise = ident is not None and ident.flavor is Flavor.PX4 and not ident.bundled
+        bytewise = ident is not None and ident.flavor is Flavor.PX4  # the bundled vehicle too
         if bytewise:  # PX4 sends integer params as their bytes reinterpreted as float
             raw = struct.pack("<f", value)
             fmt = {
