@@ -967,15 +967,18 @@ class VehicleServer:
 
     def _px4_attitude_target(self, m, mask, rates, q, rate_bits, use_att):  # type: ignore[no-untyped-def]
         thrust_body = bool(mask & _THRUST_BODY_SET)
-        if thrust_body:
-            tb = getattr(m, "thrust_body", None)  # absent from older pymavlink dialects
+        throttle_ignore = bool(mask & _THRUST_IGNORE)
+        if throttle_ignore and not thrust_body:
+            return _IGNORED  # no thrust source: no proof of life (PX4 PR #27627)
+        if thrust_body and (use_att or throttle_ignore):
+            # thrust_body[3] is a MAVLink 2 extension the vehicle's dialect (pymavlink's
+            # ardupilotmega) does not decode: such a setpoint cannot be read, so it is dropped.
+            tb = getattr(m, "thrust_body", None)
             if tb is None:
                 return _IGNORED
             thrust = -float(tb[2])
-        elif mask & _THRUST_IGNORE:
-            return _IGNORED  # no thrust source: no proof of life (PX4 PR #27627)
         else:
-            thrust = float(m.thrust)
+            thrust = float(m.thrust)  # PX4's rate branch takes the scalar thrust
         if use_att:
             if not all(math.isfinite(v) for v in q):
                 self.counters.non_finite_refused += 1
