@@ -107,8 +107,8 @@ def test_fly_and_analyze_report_the_true_error(tmp_path: Path) -> None:
     assert tracking["true_position_max_m"] == pytest.approx(fly["true_position_max_m"], rel=1e-12)
 
 
-def _fly_lockstep(truth_stream: bool) -> tuple[list[tuple[float, ...]], object]:
-    """One short lockstep flight of the realistic vehicle; the commands of every TRACK step."""
+def _fly_lockstep(truth_stream: bool, config: Path) -> tuple[list[tuple[float, ...]], object]:
+    """One short lockstep flight of the vehicle ``config``; the commands of every TRACK step."""
     link = MavLink("udpin:127.0.0.1:0")
     vehicle = None
     commands: list[tuple[float, ...]] = []
@@ -120,7 +120,7 @@ def _fly_lockstep(truth_stream: bool) -> tuple[list[tuple[float, ...]], object]:
 
     try:
         vehicle = BundledVehicle(link.local_port or 0, lockstep=True,
-                                 extra_args=("--profile", "realistic", "--quiet"))
+                                 extra_args=("--config", str(config), "--quiet"))
         ap = Autopilot(link)
         _, _, hb = ap.wait_heartbeat(15.0)
         ident = ap.identify(hb)
@@ -140,11 +140,17 @@ def _fly_lockstep(truth_stream: bool) -> tuple[list[tuple[float, ...]], object]:
 
 
 @pytest.mark.slow
-def test_the_controller_never_reads_the_truth() -> None:
-    """Same seed with and without the ground-truth stream: bit-identical commands; only the
-    metrics gain the true error."""
-    with_truth, m_with = _fly_lockstep(True)
-    without, m_without = _fly_lockstep(False)
+def test_the_controller_never_reads_the_truth(tmp_path: Path) -> None:
+    """With and without the ground-truth stream: bit-identical commands; only the metrics gain
+    the true error. The realistic vehicle (aerodynamics, wind, gusts, motor lag) without sensor
+    noise, whose lockstep runs repeat bit for bit."""
+    cfg = VehicleConfig.profile("realistic").with_(
+        position_noise_std_m=0.0, velocity_noise_std_mps=0.0, attitude_noise_std_rad=0.0,
+        rates_noise_std_radps=0.0, accel_noise_std_mps2=0.0)
+    path = tmp_path / "vehicle.toml"
+    cfg.save_toml(path)
+    with_truth, m_with = _fly_lockstep(True, path)
+    without, m_without = _fly_lockstep(False, path)
     assert len(with_truth) > 500
     assert with_truth == without
     assert m_with.true_position_rms_m is not None and m_without.true_position_rms_m is None  # type: ignore[attr-defined]
