@@ -87,7 +87,19 @@ class Battery:
 
     def __init__(self, config: BatteryConfig | None = None) -> None:
         self.config = config or BatteryConfig()
+        c = self.config
+        self._k_power = 1.0 / (math.sqrt(2.0 * AIR_DENSITY_KGPM3 * c.disk_area_m2) * c.propulsion_efficiency)
         self.reset()
+
+    def step_rotors(self, dt_s: float, rotor_speeds_radps: tuple[float, ...], kf_nps2: float) -> None:
+        """:meth:`step` with the rotors' power (thrust k_f w^2 each, ``kf_nps2`` = k_f, see
+        :func:`rotor_power_w`) plus the avionics draw: the vehicle's call once per control period."""
+        kf = kf_nps2
+        p = 0.0
+        for w in rotor_speeds_radps:
+            t = kf * w * w
+            p += t * math.sqrt(t)
+        self.step(dt_s, self._k_power * p + self.config.avionics_power_w)
 
     def reset(self, soc: float = 1.0) -> None:
         """Full (or ``soc`` in [0, 1]) and at rest."""

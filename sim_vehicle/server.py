@@ -74,7 +74,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from sim_vehicle import flight_control as fc
-from sim_vehicle.battery import Battery, rotor_power_w
+from sim_vehicle.battery import Battery
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import ImpairedTransport, LinkCounters, MavEndpoint, mavlink2
 from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
@@ -836,10 +836,7 @@ class VehicleServer:
                 plant.step(dt_s, thrust, torque)
         self.stats.physics_steps += n
         # The battery follows the rotors at the end of the call (one load per control period).
-        kf = self.config.rotor_thrust_coeff_nps2
-        thrusts = tuple(kf * w * w for w in plant.rotor_speeds_radps)
-        bc = self.battery.config
-        self.battery.step(n * dt_s, rotor_power_w(bc, thrusts) + bc.avionics_power_w)
+        self.battery.step_rotors(n * dt_s, plant.rotor_speeds_radps, self.config.rotor_thrust_coeff_nps2)
 
     def advance_period(self) -> None:
         """Lockstep: one control period with the current setpoint, then the due streams."""

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import subprocess
 import sys
-import time
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from typing import Any
@@ -100,22 +99,29 @@ def test_mavsdk_arm_takeoff_offboard_attitude_rate_land() -> None:
             await asyncio.wait_for(act.arm(), 10)
             await asyncio.wait_for(act.takeoff(), 10)
             await _first(tel.subscribe_position(), lambda p: p.relative_altitude_m > 1.9, 20)
-            yaw0 = (await _first(tel.subscribe_attitude_euler())).yaw_deg
             # The example's order: one setpoint, then start (PX4 needs no longer stream).
             await asyncio.wait_for(off.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.45)), 10)
             await asyncio.wait_for(off.start(), 10)
             assert await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD)
-            t0 = time.monotonic()
-            await asyncio.sleep(2.0)
+            await asyncio.sleep(0.5)  # the rate loop's transient
+            a1 = await _first(tel.subscribe_attitude_euler())
+            await asyncio.sleep(1.5)
             att = await _first(tel.subscribe_attitude_euler())
-            dt = time.monotonic() - t0
-            turned = (att.yaw_deg - yaw0) % 360.0
-            assert 30.0 * dt - 25.0 < turned < 30.0 * (dt + 0.5) + 5.0
+            # Yaw rate from the vehicle's own timestamps (the host may be loaded).
+            dt_s = (att.timestamp_us - a1.timestamp_us) * 1e-6
+            rate = ((att.yaw_deg - a1.yaw_deg + 180.0) % 360.0 - 180.0) / dt_s
+            assert dt_s > 1.0 and rate == pytest.approx(30.0, rel=0.1)
             assert abs(att.roll_deg) < 1.0 and abs(att.pitch_deg) < 1.0
+            bat = await _first(tel.subscribe_battery(), timeout_s=5)
+            assert 5.0 < bat.current_battery_a < 12.0 and bat.voltage_v < 12.0  # hovering: ~8 A, sag
             await asyncio.wait_for(off.stop(), 10)
             await asyncio.wait_for(act.land(), 10)
             await _first(tel.subscribe_in_air(), lambda a: not a, 30)
             await _first(tel.subscribe_armed(), lambda a: not a, 10)
+            # After the landing it can be armed again at once (PX4's mode after disarm).
+            await _first(tel.subscribe_health(), lambda h: h.is_armable)
+            await asyncio.wait_for(act.arm(), 10)
+            await asyncio.wait_for(act.disarm(), 10)
 
     with _vehicle() as (port, proc):
         asyncio.run(asyncio.wait_for(run(port), 80))

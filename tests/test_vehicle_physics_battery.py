@@ -55,6 +55,14 @@ def test_rotor_power_is_momentum_theory_over_efficiency() -> None:
     v, i = Battery(cfg).load(p)
     assert 80.0 < p < 95.0 and 7.0 < i < 8.5 and 11.8 < v < 12.0
     assert 10.0 < 1.5 / i * 60.0 < 13.0
+    # The vehicle's per-period call is the same power.
+    b1, b2 = Battery(cfg), Battery(cfg)
+    kf = VehicleConfig().rotor_thrust_coeff_nps2
+    speeds = (700.0, 710.0, 690.0, 705.0)
+    b1.step_rotors(0.004, speeds, kf)
+    b2.step(0.004, rotor_power_w(cfg, tuple(kf * w * w for w in speeds)) + cfg.avionics_power_w)
+    got = (b1.voltage_v, b1.current_a, b1.consumed_ah)
+    assert got == pytest.approx((b2.voltage_v, b2.current_a, b2.consumed_ah), rel=1e-12)
 
 
 def test_bad_configs_are_clear_errors() -> None:
