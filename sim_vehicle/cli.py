@@ -11,10 +11,12 @@ then serves until SIGINT or SIGTERM (exit 0, counters in a STATUSTEXT and in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import socket
 import sys
+import traceback
 from pathlib import Path
 
 from sim_vehicle import __version__
@@ -234,20 +236,36 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
             flush=True,
         )
+    code = 0
     try:
         server.run()
+    except Exception as exc:  # a bug, not input: say so, but still write the statistics
+        code = 1
+        server.stats.exit_reason = f"internal error: {type(exc).__name__}: {exc}"
+        traceback.print_exc()
+        print(f"error: sim-vehicle stopped by an internal error: {exc}", file=sys.stderr, flush=True)
+    except BaseException as exc:
+        server.stats.exit_reason = f"stopped by {type(exc).__name__}"
+        raise
     finally:
-        stats = server.finish(None)
-        if recording is not None:
-            recording.close(stats)
-        endpoint.close()
-    if args.stats_json is not None:
+        stats = server.stats
         try:
-            args.stats_json.write_text(json.dumps(stats.as_dict(), indent=2, sort_keys=True) + "\n")
-        except OSError as exc:
-            print(f"error: cannot write --stats-json {args.stats_json}: {exc.strerror or exc}",
-                  file=sys.stderr, flush=True)
-            return 1
+            stats = server.finish(None)
+        finally:
+            if recording is not None:
+                with contextlib.suppress(Exception):
+                    recording.close(stats)
+            with contextlib.suppress(OSError):
+                endpoint.close()
+            if args.stats_json is not None:
+                try:
+                    args.stats_json.write_text(json.dumps(stats.as_dict(), indent=2, sort_keys=True) + "\n")
+                except OSError as exc:
+                    print(f"error: cannot write --stats-json {args.stats_json}: {exc.strerror or exc}",
+                          file=sys.stderr, flush=True)
+                    code = code or 1
+    if code:
+        return code
     if not args.quiet:
         c = stats.link
         print(

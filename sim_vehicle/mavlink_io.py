@@ -36,6 +36,7 @@ import os
 import select
 import socket
 import struct
+import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
@@ -198,6 +199,9 @@ class LinkCounters:
         wrong_target: messages addressed to another system or component, ignored.
         unhandled: well-formed messages the vehicle has no use for (ignored silently).
         send_errors: sends the operating system refused (e.g. nobody listening).
+        pack_errors: messages that could not be encoded (a value outside its field's
+            range): dropped, counted, the first one logged.
+        handler_errors: messages whose handling raised: dropped, counted, the first logged.
     """
 
     rx_datagrams: int = 0
@@ -215,6 +219,8 @@ class LinkCounters:
     wrong_target: int = 0
     unhandled: int = 0
     send_errors: int = 0
+    pack_errors: int = 0
+    handler_errors: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a JSON-ready dict."""
@@ -534,6 +540,10 @@ class ImpairedTransport:
         self.inner.close()
 
 
+def _stderr_line(text: str) -> None:
+    print(f"sim-vehicle: {text}", file=sys.stderr, flush=True)
+
+
 def load_signing_key(path: str) -> bytes:
     """Read a MAVLink 2 signing key: a file of exactly 32 raw bytes or 64 hex digits.
 
@@ -595,6 +605,8 @@ class MavEndpoint:
         self.mav = mavlink2.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
         self.tap = tap
+        #: Where the first pack error is reported (stderr by default).
+        self.log_error: Callable[[str], None] = _stderr_line
         self._batch: list[bytes] | None = None
         self._batch_len = 0
         self.signing = signing_key is not None
@@ -688,8 +700,20 @@ class MavEndpoint:
         return buf
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
-        """Pack and send one message: one datagram, or appended to the open batch."""
-        buf = self.pack(msg)
+        """Pack and send one message: one datagram, or appended to the open batch.
+
+        A message that cannot be encoded (a field outside its wire type's range) is dropped
+        and counted in ``pack_errors`` (the first one is logged): the send boundary is where
+        no value taken from the wire may end the process.
+        """
+        try:
+            buf = self.pack(msg)
+        except (struct.error, ValueError, OverflowError, TypeError, AttributeError, IndexError) as exc:
+            c = self.counters
+            c.pack_errors += 1
+            if c.pack_errors == 1:
+                self.log_error(f"cannot encode {type(msg).__name__}: {exc} (dropped; further ones counted)")
+            return
         self.counters.tx_messages += 1
         if self.tap is not None:
             self.tap(True, buf, time.time_ns(), msg)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from sim_vehicle.mavlink_io import mavlink2
@@ -43,6 +44,8 @@ M = mavlink2
 
 #: COMPONENT_ARM_DISARM param2 that forces arming/disarming (PX4 and ArduPilot).
 FORCE_MAGIC = 21196.0
+#: Events the mode machine keeps (older ones drop out; a command flood never grows memory).
+EVENTS_KEPT = 1000
 #: Largest gap between setpoints that still counts as a stream (PX4: > 2 Hz) [s].
 STREAM_MAX_GAP_S = 0.5
 #: How long a stream must have lasted before OFFBOARD is accepted [s].
@@ -179,7 +182,9 @@ class ModeMachine:
         self._last_setpoint_s: float | None = None
         #: Bumped whenever the behaviour's target must be recaptured (mode change, etc.).
         self.epoch = 0
-        self.events: list[str] = []
+        #: The newest :data:`EVENTS_KEPT` events (a ring buffer); ``events_total`` counts all.
+        self.events: deque[str] = deque(maxlen=EVENTS_KEPT)
+        self.events_total = 0
         #: ArduPilot GUIDED takeoff in progress (climbing to the takeoff altitude).
         self.takeoff_pending = False
 
@@ -253,7 +258,11 @@ class ModeMachine:
             self.mode = spec
             self.takeoff_pending = False
             self.epoch += 1
-            self.events.append(f"mode {spec.name}{': ' + why if why else ''}")
+            self._note(f"mode {spec.name}{': ' + why if why else ''}")
+
+    def _note(self, text: str) -> None:
+        self.events.append(text)
+        self.events_total += 1
 
     def request_mode(self, custom_mode: int, t_s: float) -> Answer:
         """DO_SET_MODE / SET_MODE with the custom-mode flag: switch or refuse."""
@@ -303,7 +312,7 @@ class ModeMachine:
             self.armed = True
             self._landed_since_s = None
             self.epoch += 1
-            self.events.append("armed" + (" (forced)" if force else ""))
+            self._note("armed" + (" (forced)" if force else ""))
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -317,7 +326,7 @@ class ModeMachine:
             self.armed = False
             self.failsafe = False
             self.epoch += 1
-            self.events.append(f"disarmed: {why}")
+            self._note(f"disarmed: {why}")
 
     def request_takeoff(self) -> Answer:
         """NAV_TAKEOFF: PX4 switches to AUTO.TAKEOFF; ArduPilot climbs in GUIDED."""

@@ -69,6 +69,8 @@ import math
 import os
 import sys
 import time
+import traceback
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -76,7 +78,7 @@ from pathlib import Path
 from sim_vehicle import flight_control as fc
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import ImpairedTransport, LinkCounters, MavEndpoint, mavlink2
-from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
+from sim_vehicle.modes import EVENTS_KEPT, FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
 from sim_vehicle.plant import Plant
 from sim_vehicle.services import (
     CommandArgs,
@@ -139,6 +141,27 @@ RT_SPIN_MARGIN_NS = 100_000
 #: Real time: a state group that falls this many of its periods (or more) behind the wall
 #: clock is skipped, not sent late: only the newest period's group goes out (an overrun).
 RT_MAX_BEHIND_PERIODS = 1
+#: PARAM_REQUEST_LIST: values sent per pass of the loop (PX4 over UDP: 20 per
+#: MavlinkParametersManager::send() call; 3 on a serial radio).
+PARAM_LIST_BURST = 20
+#: PARAM_REQUEST_LIST: wall time between two passes [s] (PX4's mavlink loop runs about every 1 ms).
+PARAM_LIST_PASS_S = 0.001
+
+
+#: Ranges of wire fields command parameters end up in (MESSAGE_INTERVAL.message_id is uint16,
+#: interval_us int32; MAVLink 2 message ids are 24 bit; custom_mode is uint32).
+_MSG_ID_INTERVAL_MAX = 0xFFFF
+_MSG_ID_MAX = 0xFFFFFF
+_INT32_MAX = 0x7FFFFFFF
+_UINT32_MAX = 0xFFFFFFFF
+
+
+def _wire_int(value: float, lo: int, hi: int) -> int | None:
+    """``value`` as an int if it is finite and, truncated toward zero, within [lo, hi]; else None."""
+    if not math.isfinite(value):
+        return None
+    v = int(value)
+    return v if lo <= v <= hi else None
 
 
 def set_timer_slack_ns(slack_ns: int) -> bool:
@@ -261,6 +284,7 @@ class VehicleStats:
     commands_unsupported: int = 0
     invalid_setpoints: int = 0
     params_refused: int = 0
+    param_list_requests: int = 0
     params_unknown: int = 0
     free_run_episodes: int = 0
     realtime_overruns: int = 0
@@ -273,7 +297,9 @@ class VehicleStats:
     plant_rate_clamps: int = 0
     state_finite: bool = True
     link_impairment: dict[str, dict[str, int]] | None = None
-    events: list[str] = field(default_factory=list)
+    events_total: int = 0
+    exit_reason: str = ""
+    events: deque[str] = field(default_factory=lambda: deque(maxlen=EVENTS_KEPT))
 
     def as_dict(self) -> dict[str, object]:
         d: dict[str, object] = {
@@ -358,6 +384,8 @@ class VehicleServer:
         self._load_window_start = time.monotonic()
         self._load_permille = 0
         self._events_sent = 0
+        self._param_list_index = -1
+        self._param_list_next_s = 0.0
         self.stop_requested = False
         # Lossy link (sim_vehicle.link_impairment): its clock, and the lockstep barrier on it.
         tr = endpoint.transport
@@ -533,26 +561,38 @@ class VehicleServer:
     # ================================================================== events
     def _event(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         self.stats.events.append(f"{self.t_us * 1e-6:.3f} {text}")
+        self.stats.events_total += 1
         if self._log is not None:
             self._log(f"sim-vehicle: t={self.t_us * 1e-6:.3f} s: {text}")
         self.endpoint.send(statustext(severity, text))
 
     def _flush_mode_events(self) -> None:
-        ev = self.modes.events
-        while self._events_sent < len(ev):
-            text = ev[self._events_sent]
-            self._events_sent += 1
+        mm = self.modes
+        new = mm.events_total - self._events_sent
+        if new <= 0:
+            return
+        self._events_sent = mm.events_total
+        ev = mm.events
+        for text in list(ev)[max(0, len(ev) - new) :]:
             sev = M.MAV_SEVERITY_WARNING if ("lost" in text or "failsafe" in text) else M.MAV_SEVERITY_INFO
             self._event(text, sev)
 
     # ================================================================= sending
     def send_heartbeat(self) -> None:
         m = self.modes
-        self.endpoint.send(
-            M.MAVLink_heartbeat_message(
-                M.MAV_TYPE_QUADROTOR, m.autopilot, m.base_mode, m.custom_mode, m.system_status, 3
-            )
+        hb = M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, m.autopilot, m.base_mode, m.custom_mode, m.system_status, 3
         )
+        ep = self.endpoint
+        if self._link is not None and ep._batch is not None:
+            # Behind the lossy link the wall-clock heartbeat travels alone: riding in a period's
+            # datagram it would change where that datagram splits, and so the seeded draws.
+            ep.flush()
+            ep.send(hb)
+            ep.flush()
+            ep.begin_batch()
+            return
+        ep.send(hb)
 
     def snapshot(self) -> TelemetrySnapshot:
         """The vehicle's published state now."""
@@ -850,7 +890,17 @@ class VehicleServer:
         if h is None:
             self.counters.unhandled += 1
             return
-        h(msg)
+        try:
+            h(msg)
+        except Exception:  # one packet never ends the vehicle: counted, the first one logged
+            c = self.counters
+            c.handler_errors += 1
+            if c.handler_errors == 1:
+                sys.stderr.write(
+                    f"sim-vehicle: error handling {type(msg).__name__} (dropped; further ones counted):\n"
+                    + traceback.format_exc()
+                )
+                sys.stderr.flush()
 
     def _setpoint_received(self, sp: Setpoint | None) -> None:
         """Common tail of both setpoint messages (addressed to us)."""
@@ -1023,7 +1073,10 @@ class VehicleServer:
                 return CommandResult(M.MAV_RESULT_DENIED, "mode out of range")
             custom = (main << 16) | (sub << 24)
         else:
-            custom = int(a.params[1])
+            got = _wire_int(a.params[1], 0, _UINT32_MAX)
+            if got is None:
+                return CommandResult(M.MAV_RESULT_DENIED, "mode out of range")
+            custom = got
         ans = self.modes.request_mode(custom, self.t_us * 1e-6)
         return CommandResult(ans.result, ans.reason)
 
@@ -1065,7 +1118,17 @@ class VehicleServer:
         mid_f, iv_f = a.params[0], a.params[1]
         if not (math.isfinite(mid_f) and math.isfinite(iv_f)):
             return self._nonfinite("SET_MESSAGE_INTERVAL")
-        mid, iv = int(mid_f), int(iv_f)
+        mid_or_none = _wire_int(mid_f, 0, _MSG_ID_INTERVAL_MAX)
+        iv_or_none = _wire_int(iv_f, -1, _INT32_MAX)
+        if mid_or_none is None or iv_or_none is None:
+            # MESSAGE_INTERVAL reports the interval as int32 [us] and the id as uint16:
+            # anything it could not carry back is refused (PX4: MAV_RESULT_FAILED for an
+            # interval it cannot configure).
+            return CommandResult(
+                M.MAV_RESULT_DENIED,
+                f"SET_MESSAGE_INTERVAL: message {mid_f:g} / interval {iv_f:g} us out of range",
+            )
+        mid, iv = mid_or_none, iv_or_none
         if mid == MSG_HEARTBEAT:
             if iv == 0:
                 iv = HEARTBEAT_INTERVAL_US
@@ -1091,7 +1154,14 @@ class VehicleServer:
     def _cmd_get_interval(self, a: CommandArgs) -> CommandResult:
         if not math.isfinite(a.params[0]):
             return self._nonfinite("GET_MESSAGE_INTERVAL")
-        mid = int(a.params[0])
+        mid = _wire_int(a.params[0], 0, _MSG_ID_INTERVAL_MAX)
+        if mid is None:
+            # PX4 casts param1 to int and answers MESSAGE_INTERVAL(uint16 id) regardless
+            # (mavlink_receiver.cpp get_message_interval); an id that MESSAGE_INTERVAL cannot
+            # carry is refused here instead of truncated.
+            return CommandResult(
+                M.MAV_RESULT_DENIED, f"GET_MESSAGE_INTERVAL: message id {a.params[0]:g} out of range"
+            )
         if mid == MSG_HEARTBEAT:
             iv = self.heartbeat_interval_us
         else:
@@ -1102,7 +1172,12 @@ class VehicleServer:
     def _cmd_request_message(self, a: CommandArgs) -> CommandResult:
         if not math.isfinite(a.params[0]):
             return self._nonfinite("REQUEST_MESSAGE")
-        mid = int(a.params[0])
+        mid_or_none = _wire_int(a.params[0], 0, _MSG_ID_MAX)
+        if mid_or_none is None:
+            return CommandResult(
+                M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message id {a.params[0]:g} out of range"
+            )
+        mid = mid_or_none
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return CommandResult(M.MAV_RESULT_ACCEPTED, followups=(autopilot_version(),))
         if mid == MSG_HEARTBEAT:
@@ -1128,10 +1203,26 @@ class VehicleServer:
 
     # params -----------------------------------------------------------------
     def _on_param_request_list(self, m: object) -> None:
+        """PX4's pacing (mavlink_parameters.cpp): a request (re)starts one cursor over the
+        list; the loop sends at most :data:`PARAM_LIST_BURST` values per pass
+        (:meth:`_pump_param_list`), so requests restart the list instead of multiplying it."""
         if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
             return
-        for name in self.params.names():
+        self._param_list_index = 0
+        self.stats.param_list_requests += 1
+
+    def _pump_param_list(self, now_s: float) -> None:
+        """Send the next burst of a requested parameter list (at most one burst per
+        :data:`PARAM_LIST_PASS_S` of wall clock)."""
+        idx = self._param_list_index
+        if idx < 0 or now_s < self._param_list_next_s:
+            return
+        self._param_list_next_s = now_s + PARAM_LIST_PASS_S
+        names = self.params.names()
+        end = min(len(names), idx + PARAM_LIST_BURST)
+        for name in names[idx:end]:
             self.endpoint.send(self.params.value_message(name))
+        self._param_list_index = end if end < len(names) else -1
 
     def _on_param_request_read(self, m: object) -> None:
         if not self._for_us(m.target_system, m.target_component):  # type: ignore[attr-defined]
@@ -1225,6 +1316,8 @@ class VehicleServer:
                 link.release()
             ep.begin_batch()
             now = time.monotonic()
+            if self._param_list_index >= 0:
+                self._pump_param_list(now)
             if now >= next_hb:
                 self.send_heartbeat()
                 next_hb += self.heartbeat_interval_us * 1e-6
@@ -1236,9 +1329,12 @@ class VehicleServer:
                     timeout = min(timeout, self._last_setpoint_wall + self.options.lockstep_timeout_s - now)
                 if link is not None and self._lockstep_started and not self._link_waiting:
                     timeout = 0.0  # the client has nothing to answer: run on
+                if self._param_list_index >= 0:
+                    timeout = min(timeout, PARAM_LIST_PASS_S)
                 readable = tr.wait(max(0.0, min(timeout, 0.05)))
             else:
-                readable = self._wait_realtime(max(0.0, min(next_hb - now, 0.05)))
+                cap = PARAM_LIST_PASS_S if self._param_list_index >= 0 else 0.05
+                readable = self._wait_realtime(max(0.0, min(next_hb - now, cap)))
             t_busy = time.monotonic()
             if self._free_running:
                 self.advance_realtime(time.monotonic_ns())
