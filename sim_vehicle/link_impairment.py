@@ -213,6 +213,20 @@ class ImpairedQueue:
             st.held = None
             self._enqueue(st, held.due_us, held.sent_us, held.item)
 
+    def expedite(self, now_us: int) -> None:
+        """Make everything in flight due now, in its order (a change of clock: what was sent
+        on the old one must not decide when the traffic on the new one arrives)."""
+        items = sorted(self._heap, key=lambda e: (e[0], e[1]))
+        self._heap = []
+        for st in (self._main, self._wall):
+            if st.held is not None:
+                items.append((now_us, self._seq, st.held.sent_us, st.held.item))
+                self._seq += 1
+                st.held = None
+            st.last_due_us = now_us
+        for due, seq, sent, item in items:
+            heapq.heappush(self._heap, (min(due, now_us), seq, sent, item))
+
     def next_due_us(self) -> int | None:
         """The link time at which the next datagram falls due [us], or None if nothing is in flight."""
         due = self._heap[0][0] if self._heap else None

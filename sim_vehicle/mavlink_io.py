@@ -457,6 +457,9 @@ class ImpairedTransport:
         self.newest_state_ms = -1
         self.newest_state_due_us = 0
         self._response = False
+        #: Pass traffic through unimpaired (lockstep before the first setpoint: no vehicle
+        #: time to delay on yet).
+        self.bypass = False
 
     def __getattr__(self, name: str) -> object:
         return getattr(self.inner, name)
@@ -466,6 +469,9 @@ class ImpairedTransport:
         return ids is not None and bool(ids) and all(mid in _WALL_PACED_IDS for mid, _, _ in ids)
 
     def send(self, data: bytes) -> None:
+        if self.bypass:
+            self.inner.send(data)
+            return
         now = self.clock_us()
         ids = frame_ids(data)
         state_ms = -1
@@ -507,6 +513,8 @@ class ImpairedTransport:
         return r
 
     def recv_all(self, limit: int = 256) -> list[tuple[bytes, object]]:
+        if self.bypass:
+            return self.inner.recv_all(limit)
         if self.auto_pull:
             self.pull()
         if self.up.next_due_us() is None:

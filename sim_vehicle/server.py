@@ -400,6 +400,9 @@ class VehicleServer:
         self._link_runahead_us = 0
         if self._link is not None:
             self._link.clock_us = self._link_clock_us
+            # Lockstep: vehicle time stands still until the first setpoint, so there is no
+            # clock to delay the handshake on; the link model starts with that setpoint.
+            self._link.bypass = options.lockstep
         self._router = self._make_router()
         self._handlers: dict[int, Callable[[object], None]] = {
             M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: self._on_actuator_target,
@@ -514,6 +517,11 @@ class VehicleServer:
         self._link_t_ref_us = self.t_us + self._link_sub_us
         self._link_on_vehicle_time = vehicle_time
         self._link.clock_is_wall = not vehicle_time
+        self._link.bypass = False
+        # What is in flight was timed on the other clock: it arrives now, so that the
+        # lockstep flight after the switch does not depend on wall-clock timing before it.
+        self._link.down.expedite(now)
+        self._link.up.expedite(now)
 
     def _link_deliver(self) -> None:
         """Lockstep, inside a period: hand over the client datagrams due at this physics step."""

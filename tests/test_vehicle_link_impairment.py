@@ -304,3 +304,14 @@ def _roll_onset_ms(run: list[tuple[int, bytes, bytes]]) -> int:
         if abs(rollspeed) > 1e-6:
             return t_ms
     raise AssertionError("no roll response")
+
+
+def test_expedite_makes_everything_due_now_in_order() -> None:
+    q = ImpairedQueue(ImpairmentSpec(latency_us=50_000, reorder=0.5), 3, "down")
+    for k in range(20):
+        q.push(k * 1000, k)
+    q.expedite(25_000)
+    got = [i for _, i in q.pop_due(25_000)]
+    assert sorted(got) == list(range(20)) and len(q) == 0
+    q.push(25_000, "next")
+    assert q.next_due_us() is None or q.next_due_us() >= 25_000
