@@ -84,7 +84,9 @@ def test_every_command_with_extreme_parameters_leaves_the_vehicle_answering(vehi
 def test_a_message_that_cannot_be_encoded_is_dropped_and_counted_not_raised() -> None:
     class _Sink:
         datagram = True
-        sent: list[bytes] = []
+
+        def __init__(self) -> None:
+            self.sent: list[bytes] = []
 
         def send(self, data: bytes) -> None:
             self.sent.append(data)
