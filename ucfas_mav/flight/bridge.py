@@ -48,9 +48,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+from threadpoolctl import threadpool_limits
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import (
+    DEFAULT_SETTLE_S,
+    StreamingDistribution,
+    StreamingTrackingMetrics,
+    TrackingMetrics,
+)
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
     ZERO3,
@@ -63,6 +68,8 @@ from ucfas_mav.core.types import (
     StepRecord,
     VehicleState,
 )
+from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
+from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
@@ -100,6 +107,10 @@ class FlightAbortError(RuntimeError):
         self.exit_code = exit_code
 
 
+class EnvelopeError(FlightAbortError):
+    """The flight left its envelope: the bridge takes the safe action, then ends (exit 3)."""
+
+
 @dataclass(frozen=True, slots=True)
 class BridgeConfig:
     """Timing and fault-handling knobs of the loop.
@@ -117,6 +128,10 @@ class BridgeConfig:
         land_wait_s: after Ctrl-C with the bundled vehicle, wait this long for it to land [s].
         plan: flight-plan options.
         settle_s: settling time excluded from the tracking metrics [s].
+        envelope: tilt, altitude and tracking-error limits that end the flight
+            (:class:`~ucfas_mav.flight.supervision.FlightEnvelope`).
+        safe_hold_s: after an envelope violation, the bundled vehicle gets hold-level
+            setpoints this long before LAND is commanded [s].
         realtime_priority: real time only: SCHED_FIFO priority (1-99) of the loop thread
             while it flies, so other processes cannot delay an answer by a scheduler slice
             (default 5: below the bundled vehicle's 10); 0 = normal scheduling. Where the OS
@@ -134,6 +149,8 @@ class BridgeConfig:
     land_wait_s: float = 30.0
     plan: PlanOptions = field(default_factory=PlanOptions)
     settle_s: float = DEFAULT_SETTLE_S
+    envelope: FlightEnvelope = field(default_factory=FlightEnvelope)
+    safe_hold_s: float = 0.5
     realtime_priority: int = 5
 
     def __post_init__(self) -> None:
@@ -157,14 +174,18 @@ class FlightResult:
         message: one line for the user.
         steps: control steps sent (all phases).
         metrics: tracking metrics over the TRACK phase (None if it never started).
-        latency_s, compute_s: per-step state-received-to-setpoint-sent latency and
-            controller compute time [s] (flight phases, not preflight).
+        latency_s, compute_s: distributions of the per-step state-received-to-setpoint-sent
+            latency and of the controller compute time [s] (flight phases, not preflight;
+            1 us bins, exact maximum).
         missed_periods: the bridge's own misses: states that waited over half a period
             unanswered until a newer one arrived.
         superseded_states: states that arrived in one burst with a newer one (the vehicle
             batched periods); only the newest is answered.
         setpoint_gaps: control periods without a setpoint on the host clock (intervals
             between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
+            the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
+            ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
         state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
@@ -177,8 +198,8 @@ class FlightResult:
     message: str
     steps: int
     metrics: TrackingMetrics | None
-    latency_s: np.ndarray
-    compute_s: np.ndarray
+    latency_s: StreamingDistribution
+    compute_s: StreamingDistribution
     missed_periods: int
     state_gaps: int
     fallback_steps: int
@@ -187,52 +208,22 @@ class FlightResult:
     loop_wall_s: float = 0.0
     superseded_states: int = 0
     setpoint_gaps: int = 0
+    max_setpoint_gap_s: float = 0.0
+    max_setpoint_gap_phase: str = ""
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
         """Percentile ``q`` (0-100) of the latency [ms] (nan without steps)."""
-        return float(np.percentile(self.latency_s, q) * 1e3) if self.latency_s.size else float("nan")
+        return self.latency_s.percentile(q) * 1e3
+
+    def compute_percentile_ms(self, q: float) -> float:
+        """Percentile ``q`` (0-100) of the controller compute time [ms] (nan without steps)."""
+        return self.compute_s.percentile(q) * 1e3
 
 
-class _TrackLog:
-    """Per-step series of the TRACK phase, for the end-of-flight metrics."""
-
-    __slots__ = ("pos", "ref", "sat", "t", "thrust", "torque", "yaw", "yaw_ref")
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.pos: list[tuple[float, float, float]] = []
-        self.ref: list[tuple[float, float, float]] = []
-        self.yaw: list[float] = []
-        self.yaw_ref: list[float] = []
-        self.sat: list[bool] = []
-        self.thrust: list[float] = []
-        self.torque: list[tuple[float, float, float]] = []
-
-    def add(self, state: VehicleState, ref: ReferenceSample, out: ControlOutput) -> None:
-        self.t.append(state.time_s)
-        self.pos.append(state.position_ned_m)
-        self.ref.append(ref.position_ned_m)
-        self.yaw.append(state.euler_rad[2])
-        self.yaw_ref.append(ref.yaw_rad)
-        self.sat.append(bool(out.limits & _SATURATION))
-        self.thrust.append(out.command.thrust_n)
-        self.torque.append(out.command.torque_frd_nm)
-
-    def metrics(self, settle_s: float) -> TrackingMetrics | None:
-        if len(self.t) < 2:
-            return None
-        return tracking_metrics(
-            self.t,
-            self.pos,
-            self.ref,
-            self.yaw,
-            self.yaw_ref,
-            saturated=self.sat,
-            thrust_n=self.thrust,
-            torque_frd_nm=self.torque,
-            settle_s=settle_s,
-        )
+def _timing_distribution() -> StreamingDistribution:
+    """1 us bins up to 0.2 s (beyond: counted, maximum exact)."""
+    return StreamingDistribution(1e-6, 200_000)
 
 
 _SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -320,9 +311,11 @@ class Bridge:
         # statistics
         self.steps = 0
         self._flight_steps = 0
-        self._latency: list[float] = []
-        self._compute: list[float] = []
-        self._track = _TrackLog()
+        self._latency = _timing_distribution()
+        self._compute = _timing_distribution()
+        self._track = StreamingTrackingMetrics(self.config.settle_s)
+        self.max_setpoint_gap_s = 0.0
+        self.max_setpoint_gap_phase = ""
         self.missed_periods = 0
         self.superseded_states = 0
         self.setpoint_gaps = 0
@@ -334,6 +327,15 @@ class Bridge:
         self._wall_start = time.monotonic()
         self._wall_end: float | None = None
         self._prev_att_ms = -1
+        # telemetry plausibility and flight supervision
+        self._filter = TelemetryFilter(
+            PlausibilityLimits.for_vehicle(params), lockstep=self.lockstep, period_s=self.period_s
+        )
+        self._sent_since_accept = 0
+        self._next_reject_log = 0.0
+        self._supervisor: FlightSupervisor | None = None
+        self._plan_end_wait: float | None = None
+        self._aborting = False
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -408,7 +410,7 @@ class Bridge:
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
     def _on_heartbeat(self, st: Any) -> None:
-        if not self.flying or self._plan_done:
+        if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
             return
@@ -440,6 +442,28 @@ class Bridge:
             self._plan_done = True
         return phase, ref
 
+    def _plan_end_reached(self, state: VehicleState) -> bool:
+        """At the plan's end: done only on a consistent on-ground state (never because the
+        vehicle's clock says so); until then the touchdown reference is flown on, and past
+        ``landing_timeout_s`` the flight is abandoned."""
+        assert self.plan is not None
+        if on_ground(state, self.plan.ground_down_m):
+            return True
+        now = state.time_s
+        if self._plan_end_wait is None:
+            self._plan_end_wait = now
+            self._log(
+                "warning",
+                f"plan ended but the vehicle is {self.plan.ground_down_m - state.position_ned_m[2]:.2f} m "
+                f"above the ground at {math.hypot(*state.velocity_ned_mps):.2f} m/s: not disarming",
+            )
+        elif now - self._plan_end_wait > self.config.envelope.landing_timeout_s:
+            raise EnvelopeError(
+                f"flight supervision: no on-ground state within {self.config.envelope.landing_timeout_s:g} s "
+                "of the plan's end"
+            )
+        return False
+
     def _step(self, state: VehicleState, rx_ns: int) -> None:
         t0_ns = time.time_ns()
         t0 = time.perf_counter()
@@ -447,9 +471,18 @@ class Bridge:
             if self._t_arm is None:
                 self._start_plan(state)
             phase, ref = self._reference(state.time_s)
+            if self._plan_done and not self._plan_end_reached(state):
+                self._plan_done = False  # the plan holds its touchdown point past its end
             if self._plan_done:
                 phase, out = FlightPhase.LAND, _IDLE
             else:
+                sup = self._supervisor
+                if sup is not None:
+                    why = sup.check(phase, state, ref)
+                    if why is not None:
+                        raise EnvelopeError(
+                            f"flight supervision: {why} at plan time {state.time_s - self._t_arm:.2f} s"
+                        )
                 out = self.controller.compute(state, ref)
         else:
             phase = FlightPhase.PREFLIGHT
@@ -474,17 +507,22 @@ class Bridge:
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
+        self._note_sent(sent_ns, phase)
         if self.flying:
-            if self._prev_sent_ns and not self.lockstep:
-                gap = round((sent_ns - self._prev_sent_ns) * 1e-9 / self.period_s) - 1
-                if gap > 0:
-                    self.setpoint_gaps += gap
-            self._prev_sent_ns = sent_ns
             self._flight_steps += 1
-            self._latency.append((sent_ns - rx_ns) * 1e-9)
-            self._compute.append(t1 - t0)
+            self._latency.add((sent_ns - rx_ns) * 1e-9)
+            self._compute.add(t1 - t0)
             if phase is FlightPhase.TRACK:
-                self._track.add(state, ref, out)
+                self._track.add(
+                    state.time_s,
+                    state.position_ned_m,
+                    ref.position_ned_m,
+                    state.euler_rad[2],
+                    ref.yaw_rad,
+                    bool(out.limits & _SATURATION),
+                    out.command.thrust_n,
+                    out.command.torque_frd_nm,
+                )
             if self._progress is not None and self._last_send_mono >= self._next_progress:
                 self._next_progress = self._last_send_mono + 0.25
                 err = math.dist(state.position_ned_m, ref.position_ned_m)
@@ -492,6 +530,24 @@ class Bridge:
                 self._progress(phase, state.time_s - self._t_arm, self.plan.duration_s, err)
         if self._record is not None:
             self._record(rec)
+
+    def _note_sent(self, sent_ns: int, phase: FlightPhase) -> None:
+        """Setpoint-interval bookkeeping on the host clock: periods without a setpoint (real
+        time) and the longest interval while armed, the one ending with the first setpoint
+        after the ARM acknowledgement included."""
+        prev = self._prev_sent_ns
+        self._prev_sent_ns = sent_ns
+        self._sent_since_accept += 1
+        if not self.flying or not prev:
+            return
+        interval_s = (sent_ns - prev) * 1e-9
+        if interval_s > self.max_setpoint_gap_s:
+            self.max_setpoint_gap_s = interval_s
+            self.max_setpoint_gap_phase = phase.value
+        if not self.lockstep:
+            gap = round(interval_s / self.period_s) - 1
+            if gap > 0:
+                self.setpoint_gaps += gap
 
     def _start_plan(self, state: VehicleState) -> None:
         self._t_arm = state.time_s
@@ -506,6 +562,7 @@ class Bridge:
             options=self.config.plan,
         )
         self.controller.reset()
+        self._supervisor = FlightSupervisor(self.config.envelope, ground)
         self._log(
             "info",
             f"takeoff from ({state.position_ned_m[0]:.2f}, {state.position_ned_m[1]:.2f}, "
@@ -539,6 +596,7 @@ class Bridge:
         out = ControlOutput(cmd, Limit.NONE)
         msg = self.encoder.encode(self.link.mav, self._ts, self._tc, round(pseudo.time_s * 1e6), pseudo, cmd)
         sent_ns = self.link.send(msg)
+        self._note_sent(sent_ns, FlightPhase.FALLBACK)
         self._last_setpoint = msg
         self.fallback_steps += 1
         ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
@@ -573,6 +631,11 @@ class Bridge:
             if not state.is_finite():
                 self._log("warning", f"non-finite vehicle state at t = {state.time_s:.3f} s ignored")
                 return
+            why = self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept)
+            if why is not None:
+                self._rejected(state, why, now)
+                return
+            self._sent_since_accept = 0
             last = self._last_state
             if last is None or state.time_s != last.time_s:  # a re-delivered state is not fresh
                 if self._fallback is not None:
@@ -602,6 +665,16 @@ class Bridge:
                     f"no vehicle state for {age:.1f} s (limit {limit:.1f} s): link lost; flight abandoned"
                 )
             self._fallback_step(now)
+
+    def _rejected(self, state: VehicleState, why: str, now: float) -> None:
+        """A state the plausibility check refused: counted, logged at most once a second."""
+        if now >= self._next_reject_log:
+            self._next_reject_log = now + 1.0
+            self._log(
+                "warning",
+                f"implausible vehicle state at t = {state.time_s:.3f} s rejected ({why.replace('_', ' ')}; "
+                f"{self._filter.rejected_total} rejected so far)",
+            )
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
@@ -658,7 +731,13 @@ class Bridge:
         long (the default 5 ms would show up directly in the loop latency), and the objects
         made during set-up are frozen out of the garbage collector. In real time the loop
         thread runs at ``config.realtime_priority`` (SCHED_FIFO) where the OS allows it.
+
+        BLAS runs single-threaded meanwhile: the plan's and the recovery transitions' small
+        linear solves gain nothing from threads, and OpenBLAS worker threads started from (or
+        waited on by) the SCHED_FIFO loop thread spin and get preempted at the wrong priority:
+        that stalled the first armed step (plan construction) by up to 0.13 s here.
         """
+        blas = threadpool_limits(limits=1, user_api="blas")
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
@@ -671,6 +750,7 @@ class Bridge:
                 _set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
+            blas.restore_original_limits()
 
     def _run(self) -> FlightResult:
         self._wall_start = time.monotonic()
@@ -678,6 +758,14 @@ class Bridge:
             self._preflight()
             self._fly()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
+        except EnvelopeError as exc:
+            self._log("error", str(exc))
+            try:
+                action = self._safe_action()
+            except KeyboardInterrupt:
+                action = "safe action interrupted"
+            self._log("warning", action)
+            code, message = EXIT_ABORTED, f"{exc}; {action}"
         except FlightAbortError as exc:
             code, message = exc.exit_code, str(exc)
             self._log("error", message)
@@ -784,6 +872,86 @@ class Bridge:
         if not self.ap.confirm_armed_state(False, idle=self.service):
             self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
+    def _safe_action(self) -> str:
+        """After an envelope violation. The bundled vehicle: hold-level setpoints for
+        ``safe_hold_s`` (restarted from every accepted state), then LAND and wait for the
+        disarm, levelling on while the LAND is acknowledged. PX4 / ArduPilot: stop streaming
+        and leave the vehicle to its offboard-loss failsafe, as for Ctrl-C."""
+        self._aborting = True
+        ident = self.setup.identity
+        if not ident.bundled:
+            if ident.flavor is Flavor.PX4:
+                return (
+                    "stopped streaming setpoints; PX4 applies its offboard-loss failsafe (COM_OBL_RC_ACT) "
+                    "after COM_OF_LOSS_T"
+                )
+            return "stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
+        p = self.params
+        hold = HoldLevel(
+            p.mass_kg, p.gravity_mps2, p.inertia_kgm2, p.thrust_max_n, p.torque_max_nm, self.period_s
+        )
+        hold.start(self._last_state or VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
+        seen = [self._last_state]
+
+        def level(msgs: list[Any]) -> None:
+            if msgs:
+                self._ingest(msgs)
+            ready = self._ready_state(time.time_ns())
+            if ready is not None:
+                state, rx_ns = ready
+                self._last_stepped_ms = self._att.time_boot_ms
+                if (
+                    state.is_finite()
+                    and self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept) is None
+                ):
+                    self._sent_since_accept = 0
+                    self._last_state = state
+            if self._last_state is not seen[0]:
+                seen[0] = self._last_state
+                hold.start(self._last_state)
+            self._send_hold(hold)
+
+        deadline = time.monotonic() + self.config.safe_hold_s
+        while time.monotonic() < deadline:
+            level(self.ap.pump(self.period_s))
+        try:
+            res = self.ap.land(idle=level)
+        except HandshakeError as exc:
+            return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"
+        if not res.accepted:
+            return "hold-level, then LAND refused: stopped streaming"
+        deadline = time.monotonic() + self.config.land_wait_s
+        while time.monotonic() < deadline and self.ap.status.armed:
+            self.ap.pump(0.1)
+        if self.ap.status.armed:
+            return f"hold-level, then LAND commanded; still armed after {self.config.land_wait_s:g} s"
+        return "hold-level, then LAND commanded: landed and disarmed"
+
+    def _send_hold(self, hold: HoldLevel) -> None:
+        """One hold-level setpoint, recorded as a FALLBACK step."""
+        t0_ns = time.time_ns()
+        pseudo, cmd = hold.step()
+        msg = self.encoder.encode(self.link.mav, self._ts, self._tc, round(pseudo.time_s * 1e6), pseudo, cmd)
+        sent_ns = self.link.send(msg)
+        self._note_sent(sent_ns, FlightPhase.FALLBACK)
+        self.fallback_steps += 1
+        if self._record is not None:
+            ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
+            self._record(
+                StepRecord(
+                    self.steps,
+                    FlightPhase.FALLBACK,
+                    pseudo,
+                    ref,
+                    ControlOutput(cmd, Limit.NONE),
+                    t0_ns,
+                    sent_ns,
+                    0.0,
+                    0.0,
+                )
+            )
+        self.steps += 1
+
     def _interrupted(self) -> str:
         ident = self.setup.identity
         if not self.flying:
@@ -817,7 +985,7 @@ class Bridge:
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
-        metrics = self._track.metrics(self.config.settle_s)
+        metrics = self._track.result()
         flight_time = 0.0
         if self._t_arm is not None and self._last_state is not None:
             flight_time = self._last_state.time_s - self._t_arm
@@ -828,8 +996,10 @@ class Bridge:
             message=message,
             steps=self.steps,
             metrics=metrics,
-            latency_s=np.asarray(self._latency),
-            compute_s=np.asarray(self._compute),
+            latency_s=self._latency,
+            compute_s=self._compute,
+            max_setpoint_gap_s=self.max_setpoint_gap_s,
+            max_setpoint_gap_phase=self.max_setpoint_gap_phase,
             missed_periods=self.missed_periods,
             state_gaps=self.state_gaps,
             superseded_states=self.superseded_states,
@@ -845,5 +1015,8 @@ class Bridge:
                 "rx_bad_signature": c.rx_bad_signature,
                 "setpoints_clamped": enc.clamped,
                 "setpoints_nonfinite": enc.nonfinite,
+                "states_rejected": self._filter.rejected_total,
+                **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
+                "states_reanchored": self._filter.reanchored,
             },
         )
