@@ -48,6 +48,7 @@ import contextlib
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle.link_impairment import ImpairedQueue, LinkImpairment
+from ucfas_mav.core.mavlink_signing import install_signature_check
 
 _HDR2 = struct.Struct("<BBBBBBBHB")
 _U16 = struct.Struct("<H")
@@ -628,6 +629,9 @@ class MavEndpoint:
             sg.allow_unsigned_callback = policy.allow_unsigned
             sg.link_id = 0
             sg.timestamp = int((max(time.time(), _SIGNING_EPOCH_S) - _SIGNING_EPOCH_S) * 100_000)
+            # pymavlink stores a stream's timestamp before checking the signature (one forged
+            # far-future frame would lock the client out): the shared safe check instead.
+            install_signature_check(self.mav)
 
     # ------------------------------------------------------------------ receive
     def receive(self) -> list[mavlink2.MAVLink_message]:

@@ -1013,6 +1013,7 @@ class Bridge:
                 "tx_frames": c.tx_frames,
                 "rx_bad": c.rx_bad,
                 "rx_bad_signature": c.rx_bad_signature,
+                "rx_truncated": c.rx_truncated,
                 "setpoints_clamped": enc.clamped,
                 "setpoints_nonfinite": enc.nonfinite,
                 "states_rejected": self._filter.rejected_total,

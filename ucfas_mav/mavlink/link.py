@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from ucfas_mav.core.mavlink_signing import SigningCheckError, install_signature_check
 from ucfas_mav.core.types import Direction
 
 mavlink = mavutil.mavlink
@@ -77,12 +78,14 @@ class LinkCounters:
         rx_frames, tx_frames: MAVLink frames received and sent.
         rx_bad: bytes/frames the parser rejected (bad CRC, bad signature, garbage).
         rx_bad_signature: of those, frames refused by signing.
+        rx_truncated: datagrams whose last frame was cut short (dropped with the datagram's end).
     """
 
     rx_frames: int = 0
     tx_frames: int = 0
     rx_bad: int = 0
     rx_bad_signature: int = 0
+    rx_truncated: int = 0
 
 
 class _FastState:
@@ -208,9 +211,17 @@ class MavLink:
                 sign_outgoing=True,
                 allow_unsigned_callback=lambda _mav, msgid: msgid == mavlink.MAVLINK_MSG_ID_RADIO_STATUS,
             )
+            # pymavlink stores a stream's timestamp before checking the signature: one forged
+            # far-future frame would make every genuine one "too old". The shared safe check.
+            try:
+                install_signature_check(self.mav)
+            except SigningCheckError as exc:
+                self._conn.close()
+                raise LinkError(f"MAVLink signing unavailable with this pymavlink: {exc}") from exc
         self.signing = signing_key is not None
+        self._datagram = isinstance(self._conn, mavutil.mavudp)
         # Datagram transports only (one datagram = whole frames), and never with signing.
-        self._fast = _FastState() if isinstance(self._conn, mavutil.mavudp) and not self.signing else None
+        self._fast = _FastState() if self._datagram and not self.signing else None
 
     # -- properties ---------------------------------------------------------------
 
@@ -307,6 +318,11 @@ class MavLink:
                 msgs = parse(data)
                 if msgs:
                     self._accept(msgs, t_ns, out)
+                if self._datagram and self.mav.buf_len() > 0:
+                    # A datagram is a unit: its truncated tail must not swallow the next
+                    # datagram's first frame (with signing that destroyed genuine frames).
+                    self._reset_parser()
+                    self.counters.rx_truncated += 1
                 continue
             for start, end, msgid in frames:
                 frame = data[start:end]
@@ -318,6 +334,12 @@ class MavLink:
                 if msgs:
                     self._accept(msgs, t_ns, out)
         return out
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
     def _accept(self, msgs: list[Any], t_ns: int, out: list[Any]) -> None:
         tap = self.tap
