@@ -79,6 +79,7 @@ def plot_tracking_responses(
     path: str | Path,
     *,
     title: str = "Tracking responses for 6-DOF",
+    time_label: str = "time [s]",
 ) -> Path:
     """The paper's second figure: x, y, altitude, roll, pitch, yaw against their references.
 
@@ -119,8 +120,10 @@ def plot_tracking_responses(
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    axes[0, 0].legend(loc="upper right")
+        ax.set_xlabel(time_label)
+    # beside the title, outside every panel: a legend inside one would cover its curves
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper right", ncol=2, frameon=False)
     fig.suptitle(title)
     return _save(fig, path)
 

@@ -13,7 +13,7 @@ backend). Long series are thinned to at most ``MAX_PLOT_POINTS`` points per line
 
 from __future__ import annotations
 
-import base64
+import contextlib
 import html
 import json
 import math
@@ -25,7 +25,10 @@ import numpy as np
 
 from ucfas_mav.analysis.run import RunAnalysis
 
-MAX_PLOT_POINTS = 20_000
+#: Points per line at most where a line is thinned by stride (smooth curves).
+MAX_PLOT_POINTS = 3000
+#: Buckets of :func:`envelope` (lines whose spikes matter).
+ENVELOPE_BUCKETS = 1200
 DPI = 100
 
 # --- text table -------------------------------------------------------------------------
@@ -77,7 +80,8 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
          f"({tm.period_source})"),
         ("period jitter (std / max)", "-" if tm is None else
          f"{_f(tm.jitter_ms, '.3f')} / {_f(tm.jitter_max_ms, '.3f')} ms"),
-        ("missed periods (> 1.5 T)", "-" if tm is None else f"{tm.missed_periods} ({tm.period_clock} clock)"),
+        ("setpoint gaps", "-" if tm is None else
+         f"{tm.setpoint_gaps} periods without a setpoint ({tm.period_clock} clock)"),
         ("messages lost (rx)", f"{a.messages_lost} of {total_rx}"
          + (f" ({100.0 * a.messages_lost / total_rx:.2f} %)" if total_rx else "")),
         ("rejected frames (rx)", str(a.messages_rejected)),
@@ -91,21 +95,15 @@ def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
 
 
 def summary_table(analyses: Sequence[RunAnalysis]) -> str:
-    """Plain-text table: one column per run (a label/value list for one run)."""
+    """Plain-text summary: a label/value list for one run; for several, each run named by
+    what differs and one narrow row per run (:func:`comparison_table`)."""
     if not analyses:
         return ""
-    per_run = [_rows(a) for a in analyses]
-    labels = [label for label, _ in per_run[0]]
-    for rows in per_run[1:]:
-        labels += [label for label, _ in rows if label not in labels]
-    values = [dict(rows) for rows in per_run]
-    header = ["", *(_run_name(a, analyses) for a in analyses)]
-    table = [header] + [[label, *(v.get(label, "-") for v in values)] for label in labels]
-    if len(analyses) == 1:
-        table[0] = ["log", str(analyses[0].path)]
-    widths = [max(len(row[i]) for row in table) for i in range(len(table[0]))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in table]
-    return "\n".join(lines)
+    if len(analyses) > 1:
+        return comparison_table(analyses)
+    table = [["log", str(analyses[0].path)], *([label, value] for label, value in _rows(analyses[0]))]
+    width = max(len(row[0]) for row in table)
+    return "\n".join(f"{label.ljust(width)}  {value}".rstrip() for label, value in table)
 
 
 def _run_name(a: RunAnalysis, all_runs: Sequence[RunAnalysis]) -> str:
@@ -124,6 +122,34 @@ def _figure(width: float, height: float):  # -> matplotlib.figure.Figure
 
 def _thin(n: int) -> slice:
     return slice(None, None, max(1, math.ceil(n / MAX_PLOT_POINTS)))
+
+
+def envelope(*columns: np.ndarray, buckets: int = ENVELOPE_BUCKETS) -> np.ndarray:
+    """Indices that keep, per bucket of consecutive samples, the first sample and each
+    column's smallest and largest (NaN-aware): a thinned line keeps its spikes.
+
+    Args:
+        columns: (N,) or (N, k) arrays of one length.
+        buckets: number of buckets (about 2 x buckets x columns indices come back).
+    """
+    n = len(columns[0]) if columns else 0
+    if n <= 4 * buckets:
+        return np.arange(n)
+    b = math.ceil(n / buckets)
+    m = n // b
+    picks = [np.arange(0, n, b), np.arange(m * b, n)]
+    rows = np.arange(m) * b
+    for c in columns:
+        c2 = np.asarray(c, dtype=float).reshape(n, -1)
+        for j in range(c2.shape[1]):
+            block = c2[: m * b, j].reshape(m, b)
+            ok = np.isfinite(block)
+            if not ok.any():
+                continue
+            lo = np.where(ok, block, np.inf).argmin(axis=1)
+            hi = np.where(ok, block, -np.inf).argmax(axis=1)
+            picks += [rows + lo, rows + hi]
+    return np.unique(np.concatenate(picks))
 
 
 def _mark_phases(ax, a: RunAnalysis) -> None:
@@ -194,35 +220,84 @@ def write_tracking(a: RunAnalysis, path: Path) -> Path:
             s.reference_acceleration_ned_mps2[k], s.reference_yaw_rad[k], g
         )
     return plot_tracking_responses(s.time_s[k], s.position_ned_m[k], s.reference_ned_m[k], s.euler_rad[k],
-                                   ref_euler, path, title=f"Tracking responses: {a.path.name}")
+                                   ref_euler, path, title=f"Tracking responses: {a.path.name}",
+                                   time_label="vehicle time [s]")
+
+
+#: MAVLink ATTITUDE_TARGET_TYPEMASK bits: body roll, pitch, yaw rate ignored.
+_RATE_IGNORE_BITS = (1, 2, 4)
+_AXES_NED = ("north", "east", "down")
+_AXES_FRD = ("roll rate p", "pitch rate q", "yaw rate r")
+
+
+def _legend_outside(ax, ncol: int = 4) -> None:
+    """Legend above the axes, outside the data (never over a curve)."""
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=ncol, fontsize="small", frameon=False,
+              borderaxespad=0.2)
+
+
+def _host_axis(ax, a: RunAnalysis) -> None:
+    """Host time from log start on the top edge of a vehicle-time axis."""
+    s = a.series
+    if not len(s):
+        return
+    sec = ax.secondary_xaxis("top", functions=(s.host_time_of, s.vehicle_time_of))
+    sec.set_xlabel("host time from log start [s]", fontsize="small")
+    sec.tick_params(labelsize="small")
+
+
+def _tracking_scale(values: np.ndarray, tracking: np.ndarray) -> tuple[float, float] | None:
+    """y-limits that show the tracking phase's values (a 15 % margin); None without them."""
+    v = values[tracking]
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return None
+    lo, hi = float(v.min()), float(v.max())
+    pad = 0.15 * max(hi - lo, abs(hi), abs(lo), 1e-12)
+    return lo - pad, hi + pad
 
 
 def plot_errors(a: RunAnalysis):
     """Position error (flown minus reference) per NED axis and 3-D norm over the whole run,
-    then over the tracking phase alone (its own scale), and the wrapped yaw error there."""
+    then over the tracking phase alone, and the wrapped yaw error there; every panel is
+    scaled to the tracking phase (takeoff and touchdown transients beyond it are said, not
+    drawn to scale)."""
     s = a.series
-    fig = _figure(11.0, 8.5)
-    ax1, ax2, ax3 = fig.subplots(3, 1)
-    k = _thin(len(s))
+    fig = _figure(11.0, 9.0)
+    ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
+    err_all = s.position_ned_m - s.reference_ned_m
+    k = envelope(err_all, np.linalg.norm(err_all, axis=1))
     t = s.time_s[k]
-    err = s.position_ned_m[k] - s.reference_ned_m[k]
-    for i, name in enumerate(("north", "east", "down")):
+    err = err_all[k]
+    norm = np.linalg.norm(err, axis=1)
+    for i, name in enumerate(_AXES_NED):
         ax1.plot(t, err[:, i], lw=0.8, label=name)
-    ax1.plot(t, np.linalg.norm(err, axis=1), color="black", lw=1.0, label="3-D norm")
+    ax1.plot(t, norm, color="black", lw=1.0, label="3-D norm")
     _mark_phases(ax1, a)
     ax1.set_ylabel("position error [m]")
-    ax1.set_title("whole run (shaded: tracking phase)", fontsize="medium")
-    ax1.legend(loc="best", fontsize="small", ncol=4)
-    tr = s.tracking
-    if tr.any():
-        kt = _thin(int(tr.sum()))
-        tt = s.time_s[tr][kt]
-        et = s.position_ned_m[tr][kt] - s.reference_ned_m[tr][kt]
-        for i, name in enumerate(("north", "east", "down")):
+    title = "whole run (shaded: tracking phase)"
+    tr = s.tracking[k]
+    lim = _tracking_scale(np.concatenate([err, norm[:, None]], axis=1).ravel(), np.repeat(tr, 4))
+    if lim is not None:
+        ax1.set_ylim(*lim)
+        beyond = np.abs(norm) > max(abs(lim[0]), abs(lim[1]))
+        if beyond.any():
+            j = int(np.nanargmax(np.where(beyond, norm, -np.inf)))
+            title += (f"; scaled to the tracking phase, off scale outside it: up to {norm[j]:.3g} m "
+                      f"(t = {t[j]:.1f} s, {s.phase[k][j]})")
+    ax1.set_title(title, fontsize="medium")
+    _legend_outside(ax1)
+    trk = s.tracking
+    if trk.any():
+        et_all = s.position_ned_m[trk] - s.reference_ned_m[trk]
+        yaw_all = (s.euler_rad[trk, 2] - s.reference_yaw_rad[trk] + math.pi) % (2 * math.pi) - math.pi
+        kt = envelope(et_all, np.linalg.norm(et_all, axis=1), yaw_all)
+        tt = s.time_s[trk][kt]
+        et = et_all[kt]
+        for i, name in enumerate(_AXES_NED):
             ax2.plot(tt, et[:, i], lw=0.8, label=name)
         ax2.plot(tt, np.linalg.norm(et, axis=1), color="black", lw=1.0, label="3-D norm")
-        yaw_err = (s.euler_rad[tr, 2][kt] - s.reference_yaw_rad[tr][kt] + math.pi) % (2 * math.pi) - math.pi
-        ax3.plot(tt, yaw_err, color="tab:purple", lw=0.8)
+        ax3.plot(tt, yaw_all[kt], color="tab:purple", lw=0.8, label="yaw")
         if a.tracking is not None:
             for ax in (ax2, ax3):
                 ax.axvspan(tt[0] + a.tracking.settle_s, tt[-1], color="tab:green", alpha=0.07, lw=0)
@@ -232,7 +307,124 @@ def plot_errors(a: RunAnalysis):
     ax3.set_xlabel("vehicle time [s]")
     for ax in (ax1, ax2, ax3):
         ax.grid(alpha=0.3)
-    fig.suptitle("Tracking errors")
+    fig.suptitle(f"Tracking errors: {a.path.name}")
+    return fig
+
+
+def plot_velocity(a: RunAnalysis):
+    """Flown velocity against the reference per NED axis, and the velocity error."""
+    s = a.series
+    fig = _figure(11.0, 9.0)
+    axes = fig.subplots(4, 1, sharex=True)
+    k = _thin(len(s))
+    t = s.time_s[k]
+    v, vr = s.velocity_ned_mps[k], s.reference_velocity_ned_mps[k]
+    for i, name in enumerate(_AXES_NED):
+        ax = axes[i]
+        ax.plot(t, v[:, i], color="tab:blue", lw=2.2, alpha=0.55, label="flown")
+        ax.plot(t, vr[:, i], color="black", lw=0.8, ls="--", label="reference")
+        ax.set_ylabel(f"v {name} [m/s]")
+    ev = v - vr
+    for i, name in enumerate(_AXES_NED):
+        axes[3].plot(t, ev[:, i], lw=0.8, label=name)
+    axes[3].plot(t, np.linalg.norm(ev, axis=1), color="black", lw=1.0, label="3-D norm")
+    lim = _tracking_scale(np.concatenate([ev, np.linalg.norm(ev, axis=1)[:, None]], axis=1).ravel(),
+                          np.repeat(s.tracking[k], 4))
+    if lim is not None:
+        axes[3].set_ylim(*lim)
+    axes[3].set_ylabel("velocity error [m/s]")
+    axes[3].set_title("velocity error, scaled to the tracking phase", fontsize="medium")
+    axes[3].set_xlabel("vehicle time [s]")
+    _legend_outside(axes[0], 2)
+    _legend_outside(axes[3], 4)
+    for ax in axes:
+        _mark_phases(ax, a)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Velocity (NED) against the reference: {a.path.name}")
+    return fig
+
+
+def _rate_setpoint_columns(mask: np.ndarray) -> np.ndarray:
+    """(M, 3) per ATTITUDE_TARGET: the body-rate setpoint of that axis is valid."""
+    return np.stack([(mask & bit) == 0 for bit in _RATE_IGNORE_BITS], axis=1)
+
+
+def plot_rates(a: RunAnalysis):
+    """Body-rate setpoints against the measured rates (FRD): the rates the bridge sent
+    (SET_ATTITUDE_TARGET, rates-thrust output), the setpoint the vehicle's rate controller
+    reports using (ATTITUDE_TARGET, where its type_mask marks the rates valid), and the
+    rates measured in the states the bridge flew on."""
+    s, r = a.series, a.reports
+    fig = _figure(11.0, 8.0)
+    axes = fig.subplots(3, 1, sharex=True)
+    k = _thin(len(s))
+    notes = []
+    valid = _rate_setpoint_columns(r.target_type_mask) if r is not None and r.target_time_s.size else None
+    for i, name in enumerate(_AXES_FRD):
+        ax = axes[i]
+        ax.plot(s.time_s[k], s.rates_frd_radps[k, i], color="tab:blue", lw=2.0, alpha=0.55, label="measured")
+        if r is not None and r.sent_time_s.size:
+            ks = _thin(r.sent_time_s.size)
+            ax.plot(r.sent_time_s[ks], r.sent_rates_frd_radps[ks, i], color="tab:orange", lw=0.8,
+                    label="sent (SET_ATTITUDE_TARGET)")
+        if valid is not None and valid[:, i].any():
+            tt = np.where(valid[:, i], r.target_time_s, np.nan)
+            ax.plot(tt, np.where(valid[:, i], r.target_rates_frd_radps[:, i], np.nan), color="black",
+                    lw=0.8, ls="--", marker=".", ms=2, label="vehicle setpoint (ATTITUDE_TARGET)")
+        ax.set_ylabel(f"{name} [rad/s]")
+        _mark_phases(ax, a)
+        ax.grid(alpha=0.3)
+    if r is None or not r.target_time_s.size:
+        notes.append("no ATTITUDE_TARGET in the log")
+    elif valid is not None and not valid.any():
+        notes.append("the vehicle's ATTITUDE_TARGET marks its body rates unused (type_mask): no rate "
+                     "setpoint in this output mode")
+    if r is None or not r.sent_time_s.size:
+        notes.append("no SET_ATTITUDE_TARGET sent")
+    _legend_outside(axes[0], 3)
+    axes[-1].set_xlabel("vehicle time [s]")
+    fig.suptitle("Body rates: setpoint against measured (FRD)" + ("\n" + "; ".join(notes) if notes else ""),
+                 fontsize="medium")
+    return fig
+
+
+def plot_actuators(a: RunAnalysis):
+    """Actuator outputs the vehicle reports (ACTUATOR_OUTPUT_STATUS), with motor saturation
+    shaded (a motor at full output, or one at zero while another spins), and the thrust
+    setpoint the vehicle reports (ATTITUDE_TARGET)."""
+    r = a.reports
+    fig = _figure(11.0, 6.5)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    title = "Actuator outputs (ACTUATOR_OUTPUT_STATUS)"
+    if r is not None and r.output_time_s.size:
+        t = r.output_time_s
+        for j in range(r.outputs.shape[1]):
+            ax1.plot(t, r.outputs[:, j], lw=0.9, label=f"output {j + 1}")
+        sat = r.motors_saturated
+        if sat.any():
+            ax1.fill_between(t, 0, 1, where=sat, transform=ax1.get_xaxis_transform(), color="tab:red",
+                             alpha=0.15, lw=0, label="motor saturated")
+            dt = np.diff(t, append=t[-1])
+            title += f"; saturated {float(dt[sat].sum()):.2f} s"
+        if not r.outputs_normalised:
+            title += " (not normalised: saturation not judged)"
+        _legend_outside(ax1, 5)
+    else:
+        title += ": none in the log"
+    ax1.set_ylabel("output")
+    if r is not None and r.target_time_s.size:
+        ax2.plot(r.target_time_s, r.target_thrust, color="black", lw=0.9, label="vehicle thrust setpoint")
+    if r is not None and r.sent_time_s.size:
+        ks = _thin(r.sent_time_s.size)
+        ax2.plot(r.sent_time_s[ks], r.sent_thrust[ks], color="tab:orange", lw=0.8, label="thrust sent")
+    if ax2.lines:
+        _legend_outside(ax2, 2)
+    ax2.set_ylabel("normalised thrust")
+    ax2.set_xlabel("vehicle time [s]")
+    for ax in (ax1, ax2):
+        _mark_phases(ax, a)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize="medium")
     return fig
 
 
@@ -241,141 +433,306 @@ def plot_commands(a: RunAnalysis):
     s = a.series
     fig = _figure(11.0, 6.5)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    k = _thin(len(s))
+    k = envelope(s.thrust_n, s.torque_frd_nm)
     t = s.time_s[k]
-    ax1.plot(t, s.thrust_n[k], color="tab:blue", lw=0.9)
+    ax1.plot(t, s.thrust_n[k], color="tab:blue", lw=0.9, label="thrust")
     for i, name in enumerate(("x (roll)", "y (pitch)", "z (yaw)")):
         ax2.plot(t, s.torque_frd_nm[k, i], lw=0.8, label=name)
     sat = s.saturated[k]
     if sat.any():
         for ax in (ax1, ax2):
-            lo, hi = ax.get_ylim()
-            ax.fill_between(t, lo, hi, where=sat, color="tab:red", alpha=0.15, lw=0, label="saturated")
-            ax.set_ylim(lo, hi)
+            ax.fill_between(t, 0, 1, where=sat, transform=ax.get_xaxis_transform(), color="tab:red",
+                            alpha=0.15, lw=0, label="saturated")
     for ax in (ax1, ax2):
         _mark_phases(ax, a)
         ax.grid(alpha=0.3)
     ax1.set_ylabel("thrust [N]")
     ax2.set_ylabel("torque FRD [N m]")
     ax2.set_xlabel("vehicle time [s]")
-    ax2.legend(loc="best", fontsize="small", ncol=4)
+    _legend_outside(ax2, 4)
     fig.suptitle("Commands")
     return fig
 
 
+def _axis_limit(values: np.ndarray) -> float:
+    """Right edge of a distribution's axis: 1.3 x its 99.9th percentile (one outlier does
+    not squash the rest; what lies beyond is said)."""
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return 1.0
+    return float(max(1.3 * np.percentile(v, 99.9), 1e-9))
+
+
+def _hist_clipped(ax, values: np.ndarray, color: str, *, log: bool = False, unit: str = "ms") -> None:
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return
+    hi = _axis_limit(v)
+    inside = v[v <= hi]
+    ax.hist(inside, bins=np.linspace(0.0, hi, 101), color=color, alpha=0.8, log=log)
+    ax.set_xlim(0.0, hi)
+    beyond = v.size - inside.size
+    if beyond:
+        ax.text(0.99, 0.98, f"{beyond} beyond the axis (max {v.max():.3g} {unit})", transform=ax.transAxes,
+                ha="right", va="top", fontsize="small",
+                bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+
+
 def plot_latency(a: RunAnalysis):
-    """Histogram of state-to-setpoint latency and of the setpoint interval."""
+    """Histogram of state-to-setpoint latency (host clock) and of the setpoint interval on
+    the control clock (the vehicle's in lockstep, the host's in real time), each to 1.3 x
+    its 99.9th percentile; in lockstep also the host pace of the loop."""
     s = a.series
-    fig = _figure(11.0, 4.5)
-    ax1, ax2 = fig.subplots(1, 2)
-    lat = s.latency_ms[np.isfinite(s.latency_ms)]
-    if lat.size:
-        ax1.hist(lat, bins=min(100, max(10, lat.size // 20)), color="tab:blue", alpha=0.8)
     tm = a.timing
+    lockstep = tm is not None and tm.period_clock == "vehicle"
+    fig = _figure(12.0 if lockstep else 11.0, 4.5)
+    axes = fig.subplots(1, 3 if lockstep else 2)
+    ax1, ax2 = axes[0], axes[1]
+    flight = s.phase != "preflight"
+    if not flight.any():
+        flight = np.ones(len(s), dtype=bool)
+    _hist_clipped(ax1, s.latency_ms[flight], "tab:blue")
     if tm is not None:
-        for q, v in (("p50", tm.latency_p50_ms), ("p90", tm.latency_p90_ms), ("p99", tm.latency_p99_ms)):
-            ax1.axvline(v, color="black", ls=":", lw=1.0)
-            ax1.text(v, ax1.get_ylim()[1] * 0.95, q, rotation=90, va="top", ha="right", fontsize="small")
-    ax1.set_xlabel("state-to-setpoint latency [ms]")
+        marks = (("p50", tm.latency_p50_ms, "-", "black"), ("p90", tm.latency_p90_ms, "--", "tab:red"),
+                 ("p99", tm.latency_p99_ms, ":", "tab:purple"))
+        for q, v, ls, c in marks:
+            ax1.axvline(v, color=c, ls=ls, lw=1.2, label=f"{q} {v:.3f} ms")
+        ax1.legend(fontsize="small", loc="center right")
+    ax1.set_xlabel("state-to-setpoint latency [ms] (host clock)")
     ax1.set_ylabel("steps")
     ax1.grid(alpha=0.3)
-    intervals = np.diff(s.setpoint_sent_ns).astype(float) * 1e-6
-    if intervals.size:
-        ax2.hist(intervals, bins=min(100, max(10, intervals.size // 20)), color="tab:orange", alpha=0.8,
-                 log=True)
-        if tm is not None and math.isfinite(tm.period_nominal_ms):
-            ax2.axvline(tm.period_nominal_ms, color="black", ls="--", lw=1.0, label="nominal")
-            ax2.axvline(1.5 * tm.period_nominal_ms, color="tab:red", ls=":", lw=1.0, label="missed (1.5 T)")
-            ax2.legend(fontsize="small")
-    ax2.set_xlabel("setpoint interval [ms]")
+    if lockstep:
+        intervals = np.diff(s.time_s[flight]) * 1e3
+        clock = "vehicle clock"
+    else:
+        intervals = np.diff(s.setpoint_sent_ns[flight]).astype(float) * 1e-6
+        clock = "host clock"
+    _hist_clipped(ax2, intervals, "tab:orange", log=True)
+    if tm is not None and math.isfinite(tm.period_nominal_ms):
+        ax2.axvline(tm.period_nominal_ms, color="black", ls="--", lw=1.0,
+                    label=f"nominal {tm.period_nominal_ms:.3g} ms")
+        ax2.axvline(1.5 * tm.period_nominal_ms, color="tab:red", ls=":", lw=1.0,
+                    label=f"gap from 1.5 T ({tm.setpoint_gaps} periods)")
+        ax2.set_xlim(0.0, max(ax2.get_xlim()[1], 2.0 * tm.period_nominal_ms))
+        ax2.legend(fontsize="small", loc="center right")
+    ax2.set_xlabel(f"setpoint interval [ms] ({clock})")
     ax2.set_ylabel("intervals")
     ax2.grid(alpha=0.3)
-    fig.suptitle("Loop timing")
+    if lockstep:
+        ax3 = axes[2]
+        _hist_clipped(ax3, np.diff(s.setpoint_sent_ns[flight]).astype(float) * 1e-6, "tab:gray", log=True)
+        ax3.set_xlabel("setpoint interval [ms] (host clock)")
+        ax3.set_title("lockstep: the host runs as fast as it can", fontsize="small")
+        ax3.grid(alpha=0.3)
+    fig.suptitle("Loop timing (flight steps)")
     return fig
+
+
+def _armed_segments(a: RunAnalysis) -> list[tuple[float, float, str]]:
+    out: list[tuple[float, float, str]] = []
+    for m in a.modes:  # merge mode segments of equal arming state
+        name = "armed" if m.armed else "disarmed"
+        t0, t1 = _mode_span(a, m)
+        if out and out[-1][2] == name:
+            out[-1] = (out[-1][0], t1, name)
+        else:
+            out.append((t0, t1, name))
+    return out
+
+
+def _mode_span(a: RunAnalysis, m) -> tuple[float, float]:
+    """A mode segment on the figure's time axis (vehicle time when known)."""
+    if math.isfinite(m.start_time_s):
+        return m.start_time_s, m.end_time_s
+    return m.start_host_s, m.end_host_s
+
+
+def timeline_axis(a: RunAnalysis) -> str:
+    """The timeline's clock: "vehicle" when the log has control steps, else "host"."""
+    return "vehicle" if len(a.series) else "host"
 
 
 def plot_timeline(a: RunAnalysis):
-    """Vehicle mode, arming and flight-plan phase against host time."""
-    fig = _figure(11.0, 3.2)
+    """Vehicle mode, arming and flight-plan phase on vehicle time (host time on the top
+    edge), every segment in the legend, arming changes marked and labelled."""
+    from matplotlib.patches import Patch
+
+    fig = _figure(11.0, 4.6)
     ax = fig.add_subplot()
-    colors = [f"C{i}" for i in range(10)]
-    names: dict[str, str] = {}
+    vehicle_axis = timeline_axis(a) == "vehicle"
+    end = a.end_time_s if vehicle_axis else a.duration_s
+    start = 0.0
+    palettes = {"phase": "tab10", "mode": "Set2"}
+    from matplotlib import colormaps
 
-    def color(name: str) -> str:
-        if name not in names:
-            names[name] = colors[len(names) % len(colors)]
-        return names[name]
+    colors: dict[tuple[str, str], object] = {}
 
-    end = a.duration_s
-    armed: list[tuple[float, float, str]] = []
-    for m in a.modes:  # merge mode segments of equal arming state
-        name = "armed" if m.armed else "disarmed"
-        if armed and armed[-1][2] == name:
-            armed[-1] = (armed[-1][0], m.end_host_s, name)
-        else:
-            armed.append((m.start_host_s, m.end_host_s, name))
-    rows = [("phase", [(p.start_host_s, p.end_host_s, p.phase) for p in a.phases]),
-            ("armed", armed),
-            ("mode", [(m.start_host_s, m.end_host_s, m.mode) for m in a.modes])]
-    fixed = {"1:armed": "tab:green", "1:disarmed": "tab:gray"}
-    for y, (_, segs) in enumerate(rows):
+    def color(row: str, name: str):
+        if row == "armed":
+            return "tab:green" if name == "armed" else "tab:gray"
+        key = (row, name)
+        if key not in colors:
+            cmap = colormaps[palettes[row]]
+            colors[key] = cmap(sum(1 for r, _ in colors if r == row) % cmap.N)
+        return colors[key]
+
+    phases = [((p.start_time_s, p.end_time_s) if vehicle_axis else (p.start_host_s, p.end_host_s), p.phase)
+              for p in a.phases]
+    rows = [("phase", [(t0, t1, n) for (t0, t1), n in phases]),
+            ("armed", _armed_segments(a)),
+            ("mode", [(*_mode_span(a, m), m.mode) for m in a.modes])]
+    span = max(end - start, 1e-3)
+    handles = []
+    for y, (row, segs) in enumerate(rows):
+        seen = []
         for t0, t1, name in segs:
-            width = max(t1 - t0, end * 1e-3)
-            key = f"{y}:{name}"
-            ax.broken_barh([(t0, width)], (y - 0.4, 0.8), facecolors=fixed.get(key) or color(key), alpha=0.8)
-            if width > end * 0.012 * max(4, len(name)):
+            width = max(t1 - t0, span * 2e-3)  # a segment of one heartbeat stays visible
+            ax.broken_barh([(t0, width)], (y - 0.38, 0.76), facecolors=color(row, name), alpha=0.85,
+                           edgecolor="white", lw=0.5)
+            if width > span * 0.011 * max(4, len(name)):
                 ax.text(t0 + width / 2, y, name, ha="center", va="center", fontsize="small", clip_on=True)
+            if name not in seen:
+                seen.append(name)
+        handles += [Patch(facecolor=color(row, n), label=f"{row}: {n}") for n in seen]
+    for t0, _, name in _armed_segments(a)[1:]:  # every arming change, the final disarm included
+        ax.axvline(t0, color="tab:red" if name == "disarmed" else "tab:green", lw=1.2, ls="--")
+        ax.annotate(name, (t0, len(rows) - 0.5), xytext=(3, 2), textcoords="offset points", fontsize="small",
+                    color="tab:red" if name == "disarmed" else "tab:green", annotation_clip=False)
     ax.set_yticks(range(len(rows)), [r[0] for r in rows])
-    ax.set_xlim(0.0, max(end, 1e-3))
-    ax.set_xlabel("host time from log start [s]")
+    ax.set_ylim(-0.5, len(rows) - 0.5)
+    ax.set_xlim(start, start + span * 1.01)
+    ax.set_xlabel("vehicle time [s]" if vehicle_axis else "host time from log start [s] (no control steps)")
     ax.grid(axis="x", alpha=0.3)
-    ax.set_title("Mode, arming and phase timeline")
+    if vehicle_axis:
+        _host_axis(ax, a)
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(6, max(1, len(handles))),
+               fontsize="small", frameon=False)
+    fig.suptitle("Mode, arming and flight-plan phase")
     return fig
+
+
+# --- comparison --------------------------------------------------------------------------
+
+
+def _facets(a: RunAnalysis) -> dict[str, str]:
+    """What a run was: trajectory, vehicle profile, output mode, controller, connection, rate."""
+    md = a.metadata
+    extra = {}
+    with contextlib.suppress(ValueError):
+        extra = json.loads(md.get("extra", "{}"))
+    extra = extra if isinstance(extra, dict) else {}
+    traj = md.get("trajectory", "")
+    try:
+        tree = json.loads(traj)
+        traj = str(tree.get("name") or tree.get("type") or traj) if isinstance(tree, dict) else traj
+    except ValueError:
+        pass
+    controller = md.get("controller_class", "").rsplit(":", 1)[-1].replace("Controller", "")
+    try:
+        cfg = json.loads(md.get("controller_config", "{}"))
+        if isinstance(cfg, dict) and cfg.get("integral"):
+            controller += "+integral"
+    except ValueError:
+        pass
+    autopilot = md.get("autopilot", "")
+    lockstep = str(extra.get("lockstep", md.get("lockstep", ""))).lower() in ("true", "1")
+    if autopilot == "bundled":  # its ports are picked at random: the connection is how it ran
+        connection = "bundled " + ("lockstep" if lockstep else "real time")
+    else:
+        connection = f"{autopilot} {md.get('connection', '')}".strip()
+    return {"trajectory": traj, "profile": str(extra.get("vehicle_profile", "")),
+            "output": md.get("output_mode", ""), "controller": controller, "connection": connection,
+            "rate": f"{md['rate_hz']} Hz" if md.get("rate_hz") else ""}
+
+
+def run_labels(analyses: Sequence[RunAnalysis]) -> tuple[list[str], list[str]]:
+    """A name per run from what differs between the runs (trajectory, vehicle profile,
+    output mode, controller, connection, rate), made unique by the log's name where needed;
+    and the facets that differ. One run: its log's name."""
+    if len(analyses) < 2:
+        return [a.path.stem for a in analyses], []
+    facets = [_facets(a) for a in analyses]
+    differ = [k for k in facets[0] if len({f[k] for f in facets}) > 1]
+    labels = [", ".join(f[k] for k in differ if f[k]) for f in facets]
+    stems = [_run_name(a, analyses) for a in analyses]
+    out = []
+    for label, stem in zip(labels, stems):
+        out.append(stem if not label else (label if labels.count(label) == 1 else f"{label} ({stem})"))
+    return out, differ
+
+
+def run_colors(n: int) -> list[tuple[object, str]]:
+    """n distinct (colour, line style) pairs: tab10 up to 10, tab20 up to 20, beyond that
+    evenly spaced hues, with the line style cycling too."""
+    from matplotlib import colormaps
+
+    if n <= 10:
+        cols = [colormaps["tab10"](i) for i in range(n)]
+    elif n <= 20:
+        cols = [colormaps["tab20"](i) for i in range(n)]
+    else:
+        cols = [colormaps["turbo"](0.05 + 0.9 * i / (n - 1)) for i in range(n)]
+    styles = ("-", "--", "-.", ":")
+    return [(c, styles[(i // 10) % len(styles)] if n > 10 else "-") for i, c in enumerate(cols)]
 
 
 def plot_comparison(analyses: Sequence[RunAnalysis]):
     """Several runs: 3-D error norm over tracking time, latency distribution, key metrics."""
-    fig = _figure(12.0, 8.0)
+    fig = _figure(12.0, 9.0)
     gs = fig.add_gridspec(2, 2)
     ax_err = fig.add_subplot(gs[0, :])
     ax_lat = fig.add_subplot(gs[1, 0])
     ax_bar = fig.add_subplot(gs[1, 1])
-    labels = [_run_name(a, analyses) for a in analyses]
+    labels, differ = run_labels(analyses)
+    styles = run_colors(len(analyses))
     smallest = math.inf
-    for a, label in zip(analyses, labels):
+    lat_hi = 0.0
+    beyond = 0
+    for a, label, (c, ls) in zip(analyses, labels, styles):
         s = a.series
         tr = s.tracking
         if tr.any():
             t = s.time_s[tr]
             err = np.linalg.norm(s.position_ned_m[tr] - s.reference_ned_m[tr], axis=1)
             k = _thin(t.size)
-            ax_err.plot(t[k] - t[0], err[k], lw=0.9, label=label)
+            ax_err.plot(t[k] - t[0], err[k], lw=0.9, color=c, ls=ls, label=label)
             positive = err[err > 0]
             smallest = min(smallest, float(positive.min()) if positive.size else math.inf)
         lat = np.sort(s.latency_ms[np.isfinite(s.latency_ms)])
         if lat.size:
             k = _thin(lat.size)
-            ax_lat.plot(lat[k], (np.arange(lat.size)[k] + 1) / lat.size, lw=1.0, label=label)
-    ax_err.set_xlabel("time since tracking start [s]")
+            ax_lat.plot(lat[k], (np.arange(lat.size)[k] + 1) / lat.size, lw=1.0, color=c, ls=ls, label=label)
+            lat_hi = max(lat_hi, _axis_limit(lat))
+    for a in analyses:
+        lat = a.series.latency_ms
+        beyond += int(np.count_nonzero(lat[np.isfinite(lat)] > lat_hi))
+    ax_err.set_xlabel("vehicle time since tracking start [s]")
     ax_err.set_ylabel("3-D position error [m]")
     if math.isfinite(smallest):  # symlog: exact zeros stay drawable, tiny errors stay visible
         ax_err.set_yscale("symlog", linthresh=smallest)
     ax_err.grid(alpha=0.3)
-    ax_err.legend(fontsize="small")
+    if ax_err.lines:
+        _legend_outside(ax_err, min(3, len(analyses)))
     ax_lat.set_xlabel("state-to-setpoint latency [ms]")
     ax_lat.set_ylabel("fraction of steps")
+    if lat_hi > 0:
+        ax_lat.set_xlim(0.0, lat_hi)
+        if beyond:
+            ax_lat.set_title(f"to 1.3 x the largest p99.9; {beyond} steps beyond", fontsize="small")
     ax_lat.grid(alpha=0.3)
     metrics = [("position RMS [m]", lambda a: a.tracking.position_rms_m if a.tracking else np.nan),
                ("position max [m]", lambda a: a.tracking.position_max_m if a.tracking else np.nan),
                ("yaw RMS [rad]", lambda a: a.tracking.yaw_rms_rad if a.tracking else np.nan)]
     x = np.arange(len(metrics))
     width = 0.8 / max(1, len(analyses))
-    for i, (a, label) in enumerate(zip(analyses, labels)):
-        ax_bar.bar(x + i * width, [fn(a) for _, fn in metrics], width, label=label)
+    for i, (a, label, (c, _)) in enumerate(zip(analyses, labels, styles)):
+        ax_bar.bar(x + i * width, [fn(a) for _, fn in metrics], width, color=c, label=label)
     ax_bar.set_xticks(x + width * (len(analyses) - 1) / 2, [m for m, _ in metrics], fontsize="small")
     ax_bar.set_yscale("log")
     ax_bar.grid(axis="y", alpha=0.3)
-    fig.suptitle("Runs compared (tracking phase; statistics after each run's settling time)")
+    ax_bar.legend(fontsize="x-small", ncol=1 if len(analyses) <= 6 else 2, loc="lower right")
+    fig.suptitle("Runs compared (tracking phase; statistics after each run's settling time)"
+                 + (f"\nruns differ in: {', '.join(differ)}" if differ else ""), fontsize="medium")
     return fig
 
 
@@ -393,6 +750,9 @@ PLOTS: dict[str, Callable[[RunAnalysis, Path], Path]] = {
     "path_3d": write_path_3d,
     "tracking": write_tracking,
     "errors": _figure_writer(plot_errors),
+    "velocity": _figure_writer(plot_velocity),
+    "rates": _figure_writer(plot_rates),
+    "actuators": _figure_writer(plot_actuators),
     "commands": _figure_writer(plot_commands),
     "latency": _figure_writer(plot_latency),
     "timeline": _figure_writer(plot_timeline),
@@ -417,11 +777,6 @@ def _save(fig: object, path: Path) -> Path:
     return path
 
 
-def _img(path: Path, alt: str) -> str:
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></figure>'
-
-
 def _table(rows: Sequence[Sequence[object]], header: Sequence[str] | None = None) -> str:
     out = ["<table>"]
     if header:
@@ -432,15 +787,21 @@ def _table(rows: Sequence[Sequence[object]], header: Sequence[str] | None = None
     return "\n".join(out)
 
 
-_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
+_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1300px;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;
 text-align:left;vertical-align:top;font-size:0.9em}th{background:#f3f3f3}img{max-width:100%}
-pre{white-space:pre-wrap;word-break:break-all;font-size:0.8em;margin:0}figure{margin:1em 0}"""
+pre{white-space:pre-wrap;word-break:break-all;font-size:0.8em;margin:0}.plot{width:100%;margin:1em 0}
+.note{color:#555;font-size:0.9em}"""
 
 
-def _html_page(title: str, body: list[str]) -> str:
+def _html_page(title: str, body: list[str], *, plotly: bool = False) -> str:
+    script = ""
+    if plotly:
+        from ucfas_mav.analysis.interactive import plotly_script
+
+        script = f"<script>{plotly_script()}</script>"
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}"
-            f"</title><style>{_CSS}</style></head><body>\n<h1>{html.escape(title)}</h1>\n"
+            f"</title><style>{_CSS}</style>{script}</head><body>\n<h1>{html.escape(title)}</h1>\n"
             + "\n".join(body) + "\n</body></html>\n")
 
 
@@ -458,25 +819,58 @@ def _metadata_rows(metadata: dict[str, str]) -> list[tuple[str, str]]:
     return rows
 
 
-def _run_sections(a: RunAnalysis, images: dict[str, Path]) -> list[str]:
+def interactive_figures(a: RunAnalysis) -> list[dict[str, object]]:
+    """The report's interactive figures of one run (plotly figure dicts)."""
+    from ucfas_mav.analysis import interactive as ia
+
+    figs = []
+    if len(a.series):
+        s = a.series
+        ref_euler = None
+        g = _gravity_mps2(a)
+        if g is not None:
+            k = ia._k(len(s))
+            ref_euler = reference_roll_pitch(s.reference_acceleration_ned_mps2[k], s.reference_yaw_rad[k], g)
+        figs += [ia.figure_tracking(a, ref_euler), ia.figure_errors(a), ia.figure_velocity(a),
+                 ia.figure_rates(a)]
+        if a.reports is not None and a.reports.output_time_s.size:
+            figs.append(ia.figure_actuators(a))
+        figs += [ia.figure_commands(a), ia.figure_path_3d(a)]
+    if a.modes or a.phases:
+        figs.append(ia.figure_timeline(a))
+    return figs
+
+
+def _run_sections(a: RunAnalysis, images: dict[str, Path], figures: list[dict[str, object]],
+                  prefix: str = "fig") -> list[str]:
+    from ucfas_mav.analysis.interactive import html_figures
+
     body = [f"<p>Log <code>{html.escape(str(a.path))}</code>. Tracking statistics use the "
             f"<b>{html.escape(a.tracking_phase)}</b> phase only, after the settling time; "
-            "loop timing uses every step after preflight, message loss every received frame.</p>",
+            "loop timing uses every step after preflight, message loss every received frame. "
+            "Every time axis is vehicle time; hover a curve for its host time.</p>",
             "<h2>Summary</h2>", _table(_rows(a), ["metric", "value"])]
-    for name in ("path_3d", "tracking", "errors", "commands", "latency", "timeline"):
-        if name in images:
-            body.append(_img(images[name], name))
+    if figures:
+        body += ["<h2>Figures</h2>",
+                 "<p class=note>Drag to zoom, double-click to reset; the panels of a figure share their "
+                 "time axis. Long series are thinned to at most "
+                 f"{_max_html_points()} points per curve.</p>",
+                 html_figures(figures, prefix)]
+    if images:
+        links = [f'<a href="{html.escape(p.name)}">{html.escape(name)}</a>' for name, p in images.items()]
+        body += ["<h2>Static images</h2><p>" + " &middot; ".join(links) + "</p>"]
     if a.loss:
         body += ["<h2>Received frames per source</h2>",
                  _table([(s.sysid, s.compid, s.received, s.lost, f"{100 * s.loss_ratio:.3f} %")
                          for s in a.loss], ["sysid", "compid", "received", "lost", "loss"])]
     if a.modes:
         body += ["<h2>Mode and arming timeline</h2>",
-                 f"<p>Vehicle {a.vehicle}, autopilot {a.autopilot}; host time from log start.</p>",
-                 _table([(f"{m.start_host_s:.3f}", f"{m.end_host_s:.3f}", m.mode, "yes" if m.armed else "no",
+                 f"<p>Vehicle {a.vehicle}, autopilot {a.autopilot}.</p>",
+                 _table([(f"{m.start_time_s:.3f}", f"{m.end_time_s:.3f}", f"{m.start_host_s:.3f}",
+                          f"{m.end_host_s:.3f}", m.mode, "yes" if m.armed else "no",
                           m.custom_mode, m.base_mode, m.system_status, m.heartbeats) for m in a.modes],
-                        ["start [s]", "end [s]", "mode", "armed", "custom_mode", "base_mode", "system_status",
-                         "heartbeats"])]
+                        ["start vehicle [s]", "end vehicle [s]", "start host [s]", "end host [s]", "mode",
+                         "armed", "custom_mode", "base_mode", "system_status", "heartbeats"])]
     if a.phases:
         body += ["<h2>Flight-plan phases</h2>",
                  _table([(p.phase, p.first_step, p.last_step, p.steps, f"{p.start_time_s:.3f}",
@@ -493,10 +887,18 @@ def _run_sections(a: RunAnalysis, images: dict[str, Path]) -> list[str]:
     return body
 
 
+def _max_html_points() -> int:
+    from ucfas_mav.analysis.interactive import MAX_POINTS
+
+    return MAX_POINTS
+
+
 def write_report(a: RunAnalysis, out_dir: Path | None = None, *, plots: bool = True) -> ReportFiles:
     """Write the PNGs and ``report.html`` for one run into ``out_dir`` (created).
 
-    Default ``out_dir``: :func:`default_report_dir` of the log.
+    ``report.html`` is self-contained (plotly.js inlined): the summary, the interactive
+    figures and the tables; the PNGs beside it are linked. ``plots=False``: no PNGs and no
+    figures, tables only. Default ``out_dir``: :func:`default_report_dir` of the log.
     """
     out = Path(out_dir) if out_dir is not None else default_report_dir(a.path)
     out.mkdir(parents=True, exist_ok=True)
@@ -505,31 +907,71 @@ def write_report(a: RunAnalysis, out_dir: Path | None = None, *, plots: bool = T
         for name, write in PLOTS.items():
             if name == "timeline" and not (a.modes or a.phases):
                 continue
+            if name == "actuators" and (a.reports is None or not a.reports.output_time_s.size):
+                continue
             images[name] = write(a, out / f"{name}.png")
     elif plots and a.modes:
         images["timeline"] = PLOTS["timeline"](a, out / "timeline.png")
+    figures = interactive_figures(a) if plots else []
     page = out / "report.html"
-    page.write_text(_html_page(f"ucfas-mav run analysis: {a.path.name}", _run_sections(a, images)),
-                    encoding="utf-8")
+    page.write_text(_html_page(f"ucfas-mav run analysis: {a.path.name}", _run_sections(a, images, figures),
+                               plotly=bool(figures)), encoding="utf-8")
     return ReportFiles(html=page, images=images)
 
 
+def _compare_rows(analyses: Sequence[RunAnalysis]) -> tuple[list[str], list[list[str]]]:
+    header = ["run", "pos RMS [m]", "pos max [m]", "yaw RMS [rad]", "sat [s]", "lat p50 [ms]", "lat p99 [ms]",
+              "gaps", "lost", "steps"]
+    rows = []
+    for i, a in enumerate(analyses):
+        t, tm = a.tracking, a.timing
+        track = ["-"] * 4 if t is None else [f"{t.position_rms_m:.3g}", f"{t.position_max_m:.3g}",
+                                              f"{t.yaw_rms_rad:.3g}", f"{t.saturated_s:.2f}"]
+        timing = ["-"] * 3 if tm is None else [f"{tm.latency_p50_ms:.3f}", f"{tm.latency_p99_ms:.3f}",
+                                               str(tm.setpoint_gaps)]
+        rows.append([str(i + 1), *track, *timing, str(a.messages_lost), str(a.steps)])
+    return header, rows
+
+
+def comparison_table(analyses: Sequence[RunAnalysis]) -> str:
+    """Several runs: each run's name (what differs) and log, then one narrow row per run."""
+    labels, differ = run_labels(analyses)
+    lines = ["runs" + (f" (differ in: {', '.join(differ)})" if differ else "") + ":"]
+    lines += [f"  {i + 1}  {label}  [{a.path}]" for i, (a, label) in enumerate(zip(analyses, labels))]
+    header, rows = _compare_rows(analyses)
+    table = [header, *rows]
+    widths = [max(len(r[i]) for r in table) for i in range(len(header))]
+    lines.append("")
+    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)).rstrip() for r in table]
+    return "\n".join(lines)
+
+
 def write_comparison(analyses: Sequence[RunAnalysis], out_dir: Path, *, plots: bool = True) -> ReportFiles:
-    """Write ``comparison.png`` and ``comparison.html`` (side-by-side table) into ``out_dir``."""
+    """Write ``comparison.png`` and ``comparison.html`` (runs named by what differs, a table,
+    the interactive error figure) into ``out_dir``."""
+    from ucfas_mav.analysis.interactive import figure_comparison, html_figures
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     images: dict[str, Path] = {}
+    labels, differ = run_labels(analyses)
     if plots:
         images["comparison"] = _save(plot_comparison(analyses), out / "comparison.png")
     per_run = [_rows(a) for a in analyses]
-    labels = [label for label, _ in per_run[0]]
+    names = [label for label, _ in per_run[0]]
     values = [dict(r) for r in per_run]
-    body = ["<p>Tracking statistics use each run's tracking phase only, after its settling time.</p>",
-            _table([(label, *(v.get(label, "-") for v in values)) for label in labels],
-                   ["metric", *(_run_name(a, analyses) for a in analyses)])]
-    body += [_img(p, n) for n, p in images.items()]
-    body.append("<h2>Logs</h2>" + _table([(_run_name(a, analyses), str(a.path)) for a in analyses],
-                                          ["run", "file"]))
+    body = ["<p>Tracking statistics use each run's tracking phase only, after its settling time."
+            + (f" The runs differ in: {html.escape(', '.join(differ))}." if differ else "") + "</p>",
+            _table([(i + 1, label, str(a.path)) for i, (a, label) in enumerate(zip(analyses, labels))],
+                   ["run", "name", "log"]),
+            _table(_compare_rows(analyses)[1], _compare_rows(analyses)[0]),
+            "<h2>Every metric</h2>",
+            _table([(name, *(v.get(name, "-") for v in values)) for name in names],
+                   ["metric", *(str(i + 1) for i in range(len(analyses)))])]
+    if plots:
+        body.append(html_figures([figure_comparison(analyses, labels)], "cmp"))
+        body += [f'<p><a href="{html.escape(p.name)}">{html.escape(n)}.png</a></p>'
+                 for n, p in images.items()]
     page = out / "comparison.html"
-    page.write_text(_html_page("ucfas-mav runs compared", body), encoding="utf-8")
+    page.write_text(_html_page("ucfas-mav runs compared", body, plotly=plots), encoding="utf-8")
     return ReportFiles(html=page, images=images)

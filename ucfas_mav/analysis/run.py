@@ -9,16 +9,23 @@
   :func:`ucfas_mav.core.metrics.tracking_metrics` so the keys and numbers match
   ``ucfas-mav fly --json``;
 * loop timing over all steps: state-received-to-setpoint-sent latency percentiles,
-  setpoint period and its jitter, missed periods (setpoint intervals longer than 1.5
-  nominal control periods; the nominal period comes from the run metadata);
+  setpoint period and its jitter, setpoint gaps (control periods without a setpoint,
+  :func:`ucfas_mav.core.metrics.setpoint_gaps`, the number ``ucfas-mav fly --json`` prints
+  under the same name; the nominal period comes from the run metadata);
 * message loss from MAVLink sequence numbers of received frames (``/mavlink/raw``,
   ``dir == "rx"``), per (sysid, compid), gaps counted modulo 256 as pymavlink does;
 * the vehicle's mode and arming timeline from its HEARTBEATs (PX4 custom_mode
   main/sub decoding, ArduCopter mode numbers, the SAFETY_ARMED bit of base_mode);
-* the flight-plan phases of ``/ucfas/step``, step count, duration, message counts.
+* the flight-plan phases of ``/ucfas/step``, step count, duration, message counts;
+* what the vehicle reported doing with the setpoints: ATTITUDE_TARGET (the rate and
+  thrust setpoint its controller used), ACTUATOR_OUTPUT_STATUS (motor outputs), and the
+  SET_ATTITUDE_TARGET the bridge sent.
 
-Times on the host time line (``*_host_s``) are seconds from the first message of the
-log (MCAP log time, host send/receive time); ``time_s`` is vehicle time.
+Two clocks. ``time_s`` (``*_time_s``) is **vehicle time** (time since the vehicle's boot,
+from ``time_boot_ms`` / ``time_usec``), the one time axis of every figure. ``*_host_s`` is
+host time from the first message of the log (MCAP log time, host send/receive time). Host
+events without a vehicle timestamp (heartbeats) are put on vehicle time through the steps'
+(state received on the host, state's vehicle time) pairs (:meth:`RunSeries.vehicle_time_of`).
 
 Speed: the file is scanned once, record by record; only messages of the wanted
 topics are kept, and their JSON is decoded in one ``json.loads`` call per chunk; the
@@ -27,6 +34,7 @@ statistics are numpy vector operations.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import mmap
@@ -41,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, setpoint_gaps, tracking_metrics
 from ucfas_mav.core.types import FlightPhase, Limit
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
@@ -56,6 +64,7 @@ __all__ = [
     "PhaseSegment",
     "RunAnalysis",
     "RunSeries",
+    "VehicleReports",
     "analyze",
     "decode_mode",
     "loop_timing",
@@ -65,13 +74,19 @@ __all__ = [
 ]
 
 TRACK_PHASE = FlightPhase.TRACK.value
-#: Setpoint intervals longer than this many nominal control periods count as missed.
-MISSED_PERIOD_FACTOR = 1.5
+#: A setpoint interval from this many nominal control periods on holds a setpoint gap
+#: (:func:`ucfas_mav.core.metrics.setpoint_gap_periods`).
+GAP_PERIOD_FACTOR = 1.5
 
 STEP_TOPIC = "/ucfas/step"
 RAW_TOPIC = "/mavlink/raw"
 REJECTED_TOPIC = "/mavlink/rejected"
 HEARTBEAT_TOPICS = ("/mavlink/rx/HEARTBEAT", "/mavlink/tx/HEARTBEAT")
+ATTITUDE_TARGET_TOPIC = "/mavlink/rx/ATTITUDE_TARGET"
+ACTUATOR_OUTPUT_TOPIC = "/mavlink/rx/ACTUATOR_OUTPUT_STATUS"
+RATE_SETPOINT_TOPIC = "/mavlink/tx/SET_ATTITUDE_TARGET"
+#: Topics kept as decoded messages with their log times.
+MESSAGE_TOPICS = (ATTITUDE_TARGET_TOPIC, ACTUATOR_OUTPUT_TOPIC, RATE_SETPOINT_TOPIC)
 
 _SATURATION_MASK = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -139,11 +154,13 @@ class ModeSegment:
 
     Attributes:
         start_host_s, end_host_s: host time line [s from log start]; the end is the next
-            change or the last heartbeat of the segment.
+            change, or the end of the log for the last segment.
         mode: decoded mode name (:func:`decode_mode`).
         armed: SAFETY_ARMED bit of base_mode.
         custom_mode, base_mode, system_status: raw HEARTBEAT fields.
         heartbeats: number of heartbeats in the segment.
+        start_time_s, end_time_s: the same on vehicle time [s] (nan without control steps to
+            map host time to vehicle time).
     """
 
     start_host_s: float
@@ -154,9 +171,13 @@ class ModeSegment:
     base_mode: int
     system_status: int
     heartbeats: int
+    start_time_s: float = float("nan")
+    end_time_s: float = float("nan")
 
     def to_dict(self) -> dict[str, object]:
         return {
+            "start_time_s": self.start_time_s,
+            "end_time_s": self.end_time_s,
             "start_host_s": self.start_host_s,
             "end_host_s": self.end_host_s,
             "mode": self.mode,
@@ -249,9 +270,11 @@ class LoopTiming:
         period_mean_ms: mean setpoint interval [ms].
         jitter_ms: standard deviation of the setpoint interval [ms].
         jitter_max_ms: largest |interval - nominal period| [ms].
-        missed_periods: setpoint intervals longer than 1.5 nominal periods, on the control
-            clock: the host clock in real time, the vehicle clock (state times) in lockstep.
-        period_clock: "host" or "vehicle", the clock ``missed_periods`` used.
+        setpoint_gaps: control periods without a setpoint
+            (:func:`ucfas_mav.core.metrics.setpoint_gaps`), on the control clock: the host
+            clock in real time, the vehicle clock (state times) in lockstep; what
+            ``ucfas-mav fly --json`` prints as ``setpoint_gaps``.
+        period_clock: "host" or "vehicle", the clock ``setpoint_gaps`` used.
         longest_interval_ms: longest setpoint interval on the host clock [ms].
         steps: steps the timing was taken over (all but preflight, as ``ucfas-mav fly``).
     """
@@ -268,7 +291,7 @@ class LoopTiming:
     period_mean_ms: float
     jitter_ms: float
     jitter_max_ms: float
-    missed_periods: int
+    setpoint_gaps: int
     period_clock: str
     longest_interval_ms: float
     steps: int
@@ -289,7 +312,9 @@ class RunSeries:
         time_s: vehicle time [s].
         host_s: setpoint-sent host time [s from log start].
         position_ned_m, reference_ned_m: flown and reference position (N, 3) [m].
+        velocity_ned_mps, reference_velocity_ned_mps: flown and reference velocity (N, 3) [m/s].
         euler_rad: roll, pitch, yaw of FRD in NED (N, 3) [rad].
+        rates_frd_radps: measured body rates (N, 3) [rad/s] (FRD).
         reference_yaw_rad: reference yaw (N,) [rad].
         reference_acceleration_ned_mps2: reference acceleration (N, 3) [m/s^2] (NED).
         thrust_n: commanded thrust (N,) [N]; torque_frd_nm: commanded torque (N, 3) [N m].
@@ -316,9 +341,45 @@ class RunSeries:
     setpoint_sent_ns: np.ndarray
     state_received_ns: np.ndarray
     compute_s: np.ndarray
+    velocity_ned_mps: np.ndarray
+    reference_velocity_ned_mps: np.ndarray
+    rates_frd_radps: np.ndarray
+    state_host_s: np.ndarray
 
     def __len__(self) -> int:
         return int(self.step.size)
+
+    def vehicle_time_of(self, host_s: np.ndarray | float) -> np.ndarray:
+        """Vehicle time [s] of host times [s from log start]: linear between the steps'
+        (state received, state's vehicle time) pairs, at host pace (slope 1) before the first
+        and after the last step, never below 0; host time itself without steps."""
+        h = np.asarray(host_s, dtype=float)
+        hx, vx = self.state_host_s, self.time_s
+        ok = np.isfinite(hx) & np.isfinite(vx)
+        hx, vx = hx[ok], vx[ok]
+        if hx.size == 0:
+            return h.copy()
+        if np.any(np.diff(hx) < 0):
+            order = np.argsort(hx, kind="stable")
+            hx, vx = hx[order], vx[order]
+        v = np.interp(h, hx, vx)
+        v = np.where(h < hx[0], vx[0] - (hx[0] - h), v)
+        v = np.where(h > hx[-1], vx[-1] + (h - hx[-1]), v)
+        return np.maximum(v, 0.0)
+
+    def host_time_of(self, time_s: np.ndarray | float) -> np.ndarray:
+        """Host time [s from log start] of vehicle times [s] (the inverse of
+        :meth:`vehicle_time_of` where vehicle time advances)."""
+        t = np.asarray(time_s, dtype=float)
+        hx, vx = self.state_host_s, self.time_s
+        ok = np.isfinite(hx) & np.isfinite(vx)
+        hx, vx = hx[ok], vx[ok]
+        if hx.size == 0:
+            return t.copy()
+        vx = np.maximum.accumulate(vx)
+        h = np.interp(t, vx, hx)
+        h = np.where(t < vx[0], hx[0] - (vx[0] - t), h)
+        return np.where(t > vx[-1], hx[-1] + (t - vx[-1]), h)
 
     @property
     def saturated(self) -> np.ndarray:
@@ -329,6 +390,90 @@ class RunSeries:
     def tracking(self) -> np.ndarray:
         """Per step: the step belongs to the tracking phase."""
         return self.phase == TRACK_PHASE
+
+
+@dataclass(frozen=True)
+class VehicleReports:
+    """What the vehicle reported doing with the setpoints, and the rate setpoints sent.
+
+    Attributes:
+        target_time_s: ATTITUDE_TARGET time_boot_ms [s, vehicle time] (M,).
+        target_rates_frd_radps: body-rate setpoint the vehicle's controller used (M, 3) [rad/s].
+        target_thrust: its normalised thrust setpoint (M,) [0..1].
+        target_type_mask: ATTITUDE_TARGET type_mask (M,).
+        output_time_s: ACTUATOR_OUTPUT_STATUS time_usec [s, vehicle time] (K,).
+        outputs: actuator outputs (K, active) in the autopilot's units (the bundled vehicle
+            and PX4's normalised motors: 0..1); NaN past a message's ``active`` count.
+        sent_time_s: SET_ATTITUDE_TARGET time_boot_ms [s, vehicle time of the state answered] (S,).
+        sent_rates_frd_radps: body rates the bridge sent (S, 3) [rad/s].
+        sent_thrust: normalised thrust the bridge sent (S,) [0..1].
+    """
+
+    target_time_s: np.ndarray
+    target_rates_frd_radps: np.ndarray
+    target_thrust: np.ndarray
+    target_type_mask: np.ndarray
+    output_time_s: np.ndarray
+    outputs: np.ndarray
+    sent_time_s: np.ndarray
+    sent_rates_frd_radps: np.ndarray
+    sent_thrust: np.ndarray
+
+    @property
+    def outputs_normalised(self) -> bool:
+        """Every output lies in 0..1 (the bundled vehicle, PX4's normalised motor outputs)."""
+        finite = self.outputs[np.isfinite(self.outputs)]
+        return bool(finite.size) and finite.min() >= -1e-6 and finite.max() <= 1.0 + 1e-6
+
+    @property
+    def motors_saturated(self) -> np.ndarray:
+        """Per ACTUATOR_OUTPUT_STATUS: a motor at full output (>= 0.999), or one at zero
+        (<= 0.001) while another spins; all False when the outputs are not normalised (PWM
+        and the like: their range is the autopilot's configuration, not in the log)."""
+        o = self.outputs
+        if o.size == 0 or not self.outputs_normalised:
+            return np.zeros(o.shape[0], dtype=bool)
+        o = np.where(np.isfinite(o), o, 0.5)
+        high = np.any(o >= 1.0 - 1e-3, axis=1)
+        low = np.any(o <= 1e-3, axis=1) & np.any(o > 1e-3, axis=1)
+        return high | low
+
+
+def _vehicle_reports(messages: dict[str, list[tuple[int, object]]]) -> VehicleReports:
+    def rows(topic: str, fn: Callable[[dict], tuple]) -> list[tuple]:
+        out = []
+        for _, m in messages.get(topic, ()):
+            try:
+                out.append(fn(m))  # type: ignore[arg-type]
+            except (KeyError, TypeError, ValueError, IndexError):
+                continue
+        return out
+
+    def att(m: dict) -> tuple:
+        return (float(m["time_boot_ms"]) * 1e-3, float(m["body_roll_rate"]), float(m["body_pitch_rate"]),
+                float(m["body_yaw_rate"]), float(m["thrust"]), int(m["type_mask"]))
+
+    def out(m: dict) -> tuple:
+        active = max(0, min(32, int(m["active"])))
+        vals = [float(v) for v in m["actuator"][:active]]
+        return (float(m["time_usec"]) * 1e-6, vals)
+
+    a = np.array(rows(ATTITUDE_TARGET_TOPIC, att), dtype=float).reshape(-1, 6)
+    sent = np.array(rows(RATE_SETPOINT_TOPIC, att), dtype=float).reshape(-1, 6)
+    o = rows(ACTUATOR_OUTPUT_TOPIC, out)
+    width = max((len(v) for _, v in o), default=0)
+    outputs = np.full((len(o), width), np.nan)
+    for i, (_, v) in enumerate(o):
+        outputs[i, : len(v)] = v
+    a = a[np.argsort(a[:, 0], kind="stable")]
+    sent = sent[np.argsort(sent[:, 0], kind="stable")]
+    ot = np.array([t for t, _ in o], dtype=float)
+    order = np.argsort(ot, kind="stable")
+    return VehicleReports(
+        target_time_s=a[:, 0], target_rates_frd_radps=a[:, 1:4], target_thrust=a[:, 4],
+        target_type_mask=a[:, 5].astype(np.int64), output_time_s=ot[order], outputs=outputs[order],
+        sent_time_s=sent[:, 0], sent_rates_frd_radps=sent[:, 1:4], sent_thrust=sent[:, 4],
+    )
 
 
 @dataclass(frozen=True)
@@ -362,6 +507,8 @@ class RunAnalysis:
         nonfinite_steps: steps with a non-finite number in state, reference or command
             (left out of the tracking statistics).
         series: per-step time series for plots (not in :meth:`to_dict`).
+        reports: the vehicle's ATTITUDE_TARGET and ACTUATOR_OUTPUT_STATUS, the rate setpoints
+            sent (not in :meth:`to_dict`).
         analysis_s: wall time the analysis took [s].
     """
 
@@ -388,7 +535,13 @@ class RunAnalysis:
     decode_errors: int
     nonfinite_steps: int
     series: RunSeries = field(repr=False)
+    reports: VehicleReports | None = field(default=None, repr=False)
     analysis_s: float = 0.0
+
+    @property
+    def end_time_s(self) -> float:
+        """Vehicle time of the end of the log [s]."""
+        return float(self.series.vehicle_time_of(self.duration_s))
 
     @property
     def messages_lost(self) -> int:
@@ -504,7 +657,7 @@ def loop_timing(
     vehicle_time_s: np.ndarray | None = None,
     lockstep: bool = False,
 ) -> LoopTiming:
-    """Latency percentiles, setpoint period jitter and missed periods.
+    """Latency percentiles, setpoint period jitter and setpoint gaps.
 
     Args:
         state_received_ns, setpoint_sent_ns: host wall times per step [ns], in step order.
@@ -512,7 +665,7 @@ def loop_timing(
         nominal_period_s: the control period the run asked for [s]; None: the median
             interval on the control clock.
         vehicle_time_s: vehicle time of each step's state [s]; with ``lockstep`` the
-            missed periods are counted on it (the vehicle clock paces a lockstep loop, the
+            setpoint gaps are counted on it (the vehicle clock paces a lockstep loop, the
             host clock does not).
         lockstep: the run was flown in lockstep.
     """
@@ -530,18 +683,19 @@ def loop_timing(
         c50 = c99 = float("nan")
     host_ms = np.diff(tx).astype(np.float64) * 1e-6
     clock = "host"
-    control_ms = host_ms
+    control_s = np.diff(tx).astype(np.float64) * 1e-9  # the very intervals ``ucfas-mav fly`` sums
     if lockstep and vehicle_time_s is not None:
         clock = "vehicle"
-        control_ms = np.diff(np.asarray(vehicle_time_s, dtype=float)) * 1e3
-        control_ms = control_ms[np.isfinite(control_ms)]
+        control_s = np.diff(np.asarray(vehicle_time_s, dtype=float))
+        control_s = control_s[np.isfinite(control_s)]
     source = "metadata"
     if nominal_period_s is None or not (math.isfinite(nominal_period_s) and nominal_period_s > 0):
         source = "median"
-        nominal_ms = float(np.median(control_ms)) if control_ms.size else float("nan")
+        nominal_s = float(np.median(control_s)) if control_s.size else float("nan")
     else:
-        nominal_ms = nominal_period_s * 1e3
-    missed = int(np.count_nonzero(control_ms > MISSED_PERIOD_FACTOR * nominal_ms)) if control_ms.size else 0
+        nominal_s = float(nominal_period_s)
+    nominal_ms = nominal_s * 1e3
+    gaps = setpoint_gaps(control_s, nominal_s) if control_s.size else 0
     if host_ms.size:
         mean_ms = float(host_ms.mean())
         jitter = float(host_ms.std())
@@ -562,7 +716,7 @@ def loop_timing(
         period_mean_ms=mean_ms,
         jitter_ms=jitter,
         jitter_max_ms=jitter_max,
-        missed_periods=missed,
+        setpoint_gaps=gaps,
         period_clock=clock,
         longest_interval_ms=longest,
         steps=int(rx.size),
@@ -575,10 +729,13 @@ def mode_timeline(
     base_mode: np.ndarray,
     custom_mode: np.ndarray,
     system_status: np.ndarray,
+    *,
+    end_host_s: float | None = None,
 ) -> tuple[ModeSegment, ...]:
     """Segments of constant (mode, armed) from one vehicle's heartbeats, in time order.
 
-    A segment ends where the next one starts, or at its last heartbeat (the last one).
+    A segment ends where the next one starts; the last one at ``end_host_s`` (the end of the
+    log; default: its last heartbeat).
     """
     t = np.asarray(host_s, dtype=float)
     if t.size == 0:
@@ -594,7 +751,7 @@ def mode_timeline(
     ends = np.r_[starts[1:], t.size]
     segs = []
     for i, (a, b) in enumerate(zip(starts, ends)):
-        end_t = float(t[b]) if b < t.size else float(t[b - 1])
+        end_t = float(t[b]) if b < t.size else max(float(t[b - 1]), end_host_s or -math.inf)
         segs.append(
             ModeSegment(
                 start_host_s=float(t[a]),
@@ -958,13 +1115,13 @@ _V3X = rb"\[" + _E + b"," + _E + b"," + _E + rb"\]"  # a skipped one
 #: The fields analysis needs from a ``/ucfas/step`` message in the recorder's exact compact
 #: layout (``ucfas_mav.log.recorder.step_to_dict`` key order); the timing object must end the
 #: message. Groups: step, phase, state time, position, euler, reference position,
-#: reference acceleration, reference yaw, thrust, torque, limits, state_received_ns,
-#: setpoint_sent_ns, compute_s.
+#: velocity, rates, reference velocity, reference acceleration, reference yaw, thrust,
+#: torque, limits, state_received_ns, setpoint_sent_ns, compute_s.
 _STEP_FIELDS = re.compile(
     rb'^\{"step":(\d+),"phase":"([a-z_]+)","time_s":' + _X
-    + rb',"state":\{"time_s":' + _N + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
-    + rb',"euler_rad":' + _V3 + rb',"rates_frd_radps":' + _V3X
-    + rb'\},"reference":\{"time_s":' + _X + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3X
+    + rb',"state":\{"time_s":' + _N + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3
+    + rb',"euler_rad":' + _V3 + rb',"rates_frd_radps":' + _V3
+    + rb'\},"reference":\{"time_s":' + _X + rb',"position_ned_m":' + _V3 + rb',"velocity_ned_mps":' + _V3
     + rb',"acceleration_ned_mps2":' + _V3 + rb',"jerk_ned_mps3":' + _V3X + rb',"snap_ned_mps4":' + _V3X
     + rb',"yaw_rad":' + _N + rb',"yaw_rate_radps":' + _X + rb',"yaw_accel_radps2":' + _X
     + rb'\},"command":\{"thrust_n":' + _N + rb',"torque_frd_nm":' + _V3
@@ -996,7 +1153,11 @@ def _ints(column: tuple[bytes, ...]) -> np.ndarray:
 #: Per-step columns the collector keeps, in this order (one numpy array each per chunk).
 _STEP_COLUMNS = ("step", "phase", "time_s", "position_ned_m", "euler_rad", "reference_ned_m",
                  "reference_yaw_rad", "thrust_n", "torque_frd_nm", "limits", "state_received_ns",
-                 "setpoint_sent_ns", "compute_s", "reference_acceleration_ned_mps2")
+                 "setpoint_sent_ns", "compute_s", "reference_acceleration_ned_mps2", "velocity_ned_mps",
+                 "reference_velocity_ned_mps", "rates_frd_radps")
+_STEP_VECTORS = ("position_ned_m", "euler_rad", "reference_ned_m", "torque_frd_nm",
+                 "reference_acceleration_ned_mps2", "velocity_ned_mps", "reference_velocity_ned_mps",
+                 "rates_frd_radps")
 
 
 class _Collector:
@@ -1009,6 +1170,8 @@ class _Collector:
         self.raw_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rx sysid, compid, seq
         # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
         self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
+        # decoded messages of MESSAGE_TOPICS with their log times
+        self.messages: dict[str, list[tuple[int, object]]] = {}
 
     def __call__(self, topic: str, log_times: list[int] | None, datas: list[bytes]) -> None:
         if FAST_PATHS and topic == RAW_TOPIC and self._raw_fast(datas):
@@ -1023,15 +1186,21 @@ class _Collector:
             self._raw(msgs)
         elif log_times is None:
             return
-        elif bad == 0:
-            self._heartbeats(log_times, msgs)
-        else:  # cannot pair log times with messages after a decode failure: decode one by one
+        elif bad:  # cannot pair log times with messages after a decode failure: decode one by one
             for t, d in zip(log_times, datas):
                 try:
                     one = json.loads(d)
                 except (ValueError, UnicodeDecodeError):
                     continue
-                self._heartbeats([t], [one])
+                self._timed(topic, [t], [one])
+        else:
+            self._timed(topic, log_times, msgs)
+
+    def _timed(self, topic: str, log_times: list[int], msgs: list[object]) -> None:
+        if topic in HEARTBEAT_TOPICS:
+            self._heartbeats(log_times, msgs)
+        else:
+            self.messages.setdefault(topic, []).extend(zip(log_times, msgs))
 
     def _steps(self, msgs: Iterable[object]) -> None:
         rows = []
@@ -1049,8 +1218,10 @@ class _Collector:
                     int(m["limits"]),  # type: ignore[index]
                     int(tm["state_received_ns"]), int(tm["setpoint_sent_ns"]), float(tm["compute_s"]),
                     [float(v) for v in rf["acceleration_ned_mps2"]],
+                    [float(v) for v in st["velocity_ned_mps"]], [float(v) for v in rf["velocity_ned_mps"]],
+                    [float(v) for v in st["rates_frd_radps"]],
                 )
-                if any(len(row[i]) != 3 for i in (3, 4, 5, 8, 13)):
+                if any(len(row[i]) != 3 for i in (3, 4, 5, 8, 13, 14, 15, 16)):
                     raise ValueError("vector of wrong length")
             except (KeyError, TypeError, ValueError):
                 self.decode_errors += 1
@@ -1066,6 +1237,8 @@ class _Collector:
             np.array(c[7], dtype=float), np.array(c[8], dtype=float).reshape(-1, 3),
             np.array(c[9], dtype=np.int64), np.array(c[10], dtype=np.int64), np.array(c[11], dtype=np.int64),
             np.array(c[12], dtype=float), np.array(c[13], dtype=float).reshape(-1, 3),
+            np.array(c[14], dtype=float).reshape(-1, 3), np.array(c[15], dtype=float).reshape(-1, 3),
+            np.array(c[16], dtype=float).reshape(-1, 3),
         ))
 
     def _steps_fast(self, datas: list[bytes]) -> bool:
@@ -1078,10 +1251,13 @@ class _Collector:
             return False
         c = list(zip(*found))
         try:
+            # groups: 0 step, 1 phase, 2 time, 3 pos, 4 vel, 5 euler, 6 rates, 7 ref pos, 8 ref vel,
+            # 9 ref acc, 10 ref yaw, 11 thrust, 12 torque, 13 limits, 14 rx, 15 tx, 16 compute
             part = (
                 _ints(c[0]), np.array(c[1], dtype=bytes).astype(str), _floats(c[2]), _floats(c[3], 3),
-                _floats(c[4], 3), _floats(c[5], 3), _floats(c[7]), _floats(c[8]), _floats(c[9], 3),
-                _ints(c[10]), _ints(c[11]), _ints(c[12]), _floats(c[13]), _floats(c[6], 3),
+                _floats(c[5], 3), _floats(c[7], 3), _floats(c[10]), _floats(c[11]), _floats(c[12], 3),
+                _ints(c[13]), _ints(c[14]), _ints(c[15]), _floats(c[16]), _floats(c[9], 3),
+                _floats(c[4], 3), _floats(c[8], 3), _floats(c[6], 3),
             )
         except ValueError:
             return False
@@ -1142,13 +1318,17 @@ class _Collector:
 
 
 def _wanted(topic: str) -> bool:
-    return topic in (STEP_TOPIC, RAW_TOPIC) or topic in HEARTBEAT_TOPICS
+    return topic in (STEP_TOPIC, RAW_TOPIC) or topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS
+
+
+def _wants_times(topic: str) -> bool:
+    return topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS
 
 
 def _nominal_period_s(metadata: dict[str, str]) -> float | None:
-    """The control period the run asked for: 1 / ``rate_hz`` of the "run" metadata, else
-    ``extra.period_us``; None when neither is there."""
-    for raw, scale in ((metadata.get("rate_hz", ""), None), (_extra(metadata).get("period_us", ""), 1e-6)):
+    """The control period the run asked for: ``extra.period_us`` of the "run" metadata (the
+    integer period the bridge ran at), else 1 / ``rate_hz``; None when neither is there."""
+    for raw, scale in ((_extra(metadata).get("period_us", ""), 1e-6), (metadata.get("rate_hz", ""), None)):
         try:
             value = float(raw)  # type: ignore[arg-type]
         except (TypeError, ValueError):
@@ -1196,9 +1376,7 @@ def _series(c: _Collector, origin_ns: int) -> RunSeries:
     if c.step_parts:
         cols = {name: np.concatenate(col) for name, col in zip(_STEP_COLUMNS, zip(*c.step_parts))}
     else:
-        cols = {name: np.zeros((0, 3) if name in ("position_ned_m", "euler_rad", "reference_ned_m",
-                                                   "torque_frd_nm", "reference_acceleration_ned_mps2")
-                               else 0,
+        cols = {name: np.zeros((0, 3) if name in _STEP_VECTORS else 0,
                                dtype=np.int64 if name in ("step", "limits", "state_received_ns",
                                                           "setpoint_sent_ns") else float)
                 for name in _STEP_COLUMNS}
@@ -1208,6 +1386,7 @@ def _series(c: _Collector, origin_ns: int) -> RunSeries:
     tx_ns, rx_ns = cols["setpoint_sent_ns"], cols["state_received_ns"]
     return RunSeries(
         host_s=(tx_ns - origin_ns).astype(float) * 1e-9,
+        state_host_s=(rx_ns - origin_ns).astype(float) * 1e-9,
         latency_ms=(tx_ns - rx_ns).astype(float) * 1e-6,
         **cols,
     )
@@ -1240,7 +1419,7 @@ def analyze(
     if not (math.isfinite(settle_s) and settle_s >= 0):
         raise ValueError(f"settle_s must be finite and >= 0, got {settle_s}")
     collector = _Collector()
-    scan = _Scan(_wanted, lambda topic: topic in HEARTBEAT_TOPICS, collector)
+    scan = _Scan(_wanted, _wants_times, collector)
     try:
         scan.run(p, progress)
     except OSError as exc:
@@ -1306,9 +1485,15 @@ def analyze(
         )
     loss = message_loss(*collector.raw_columns())
     vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
-    modes = ()
+    modes: tuple[ModeSegment, ...] = ()
     if len(hb):
-        modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7])
+        modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7],
+                              end_host_s=duration)
+        if len(series):
+            ends = series.vehicle_time_of([x for m in modes for x in (m.start_host_s, m.end_host_s)])
+            modes = tuple(dataclasses.replace(m, start_time_s=float(ends[2 * i]),
+                                              end_time_s=float(ends[2 * i + 1]))
+                          for i, m in enumerate(modes))
     phases = phase_segments(series.step, series.phase, series.time_s, series.host_s)
     topics = {scan.topics.get(cid, f"<channel {cid}>"): n for cid, n in sorted(scan.counts.items())}
     return RunAnalysis(
@@ -1335,5 +1520,6 @@ def analyze(
         decode_errors=collector.decode_errors,
         nonfinite_steps=int(np.count_nonzero(~finite)),
         series=series,
+        reports=_vehicle_reports(collector.messages),
         analysis_s=time.perf_counter() - t_start,
     )

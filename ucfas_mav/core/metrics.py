@@ -122,3 +122,23 @@ def tracking_metrics(
         effort_thrust_n_rms=thrust_rms,
         effort_torque_nm_rms=torque_rms,
     )
+
+
+def setpoint_gap_periods(interval_s: float, period_s: float) -> int:
+    """Control periods without a setpoint in one interval between consecutive setpoints.
+
+    An interval of ``interval_s`` [s] at a control period of ``period_s`` [s] counts
+    ``round(interval_s / period_s) - 1`` periods (none below 1.5 periods). ``ucfas-mav fly``
+    sums it step by step and ``ucfas-mav analyze`` over the log (:func:`setpoint_gaps`),
+    on the clock that paces the loop: the host clock in real time, the vehicle clock in
+    lockstep.
+    """
+    gap = round(interval_s / period_s) - 1
+    return gap if gap > 0 else 0
+
+
+def setpoint_gaps(intervals_s: ArrayLike, period_s: float) -> int:
+    """:func:`setpoint_gap_periods` summed over many intervals [s] (non-finite ones skipped)."""
+    ratio = np.asarray(intervals_s, dtype=float) / period_s
+    gaps = np.rint(ratio[np.isfinite(ratio)]) - 1.0  # rint and round() both round half to even
+    return int(gaps[gaps > 0].sum())

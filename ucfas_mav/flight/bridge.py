@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
+from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, setpoint_gap_periods, tracking_metrics
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
     ZERO3,
@@ -163,8 +163,10 @@ class FlightResult:
             unanswered until a newer one arrived.
         superseded_states: states that arrived in one burst with a newer one (the vehicle
             batched periods); only the newest is answered.
-        setpoint_gaps: control periods without a setpoint on the host clock (intervals
-            between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        setpoint_gaps: control periods without a setpoint, whatever the cause
+            (:func:`ucfas_mav.core.metrics.setpoint_gap_periods` over the flight's setpoint
+            intervals, on the host clock in real time and the vehicle clock in lockstep; the
+            number ``ucfas-mav analyze`` computes from the log).
         state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
@@ -327,6 +329,7 @@ class Bridge:
         self.superseded_states = 0
         self.setpoint_gaps = 0
         self._prev_sent_ns = 0
+        self._prev_step_time_s = 0.0
         self.state_gaps = 0
         self.fallback_steps = 0
         self.reengagements = 0
@@ -475,10 +478,12 @@ class Bridge:
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
         if self.flying:
-            if self._prev_sent_ns and not self.lockstep:
-                gap = round((sent_ns - self._prev_sent_ns) * 1e-9 / self.period_s) - 1
-                if gap > 0:
-                    self.setpoint_gaps += gap
+            # on the clock that paces the loop: the vehicle's in lockstep, the host's in real time
+            if self._prev_sent_ns:
+                interval_s = (state.time_s - self._prev_step_time_s if self.lockstep
+                              else (sent_ns - self._prev_sent_ns) * 1e-9)
+                self.setpoint_gaps += setpoint_gap_periods(interval_s, self.period_s)
+            self._prev_step_time_s = state.time_s
             self._prev_sent_ns = sent_ns
             self._flight_steps += 1
             self._latency.append((sent_ns - rx_ns) * 1e-9)
