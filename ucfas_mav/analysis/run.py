@@ -50,7 +50,8 @@ from pathlib import Path
 import numpy as np
 
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, setpoint_gaps, tracking_metrics
-from ucfas_mav.core.types import FlightPhase, Limit
+from ucfas_mav.core.types import Direction, FlightPhase, Limit
+from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
@@ -78,13 +79,13 @@ TRACK_PHASE = FlightPhase.TRACK.value
 #: (:func:`ucfas_mav.core.metrics.setpoint_gap_periods`).
 GAP_PERIOD_FACTOR = 1.5
 
-STEP_TOPIC = "/ucfas/step"
-RAW_TOPIC = "/mavlink/raw"
-REJECTED_TOPIC = "/mavlink/rejected"
-HEARTBEAT_TOPICS = ("/mavlink/rx/HEARTBEAT", "/mavlink/tx/HEARTBEAT")
-ATTITUDE_TARGET_TOPIC = "/mavlink/rx/ATTITUDE_TARGET"
-ACTUATOR_OUTPUT_TOPIC = "/mavlink/rx/ACTUATOR_OUTPUT_STATUS"
-RATE_SETPOINT_TOPIC = "/mavlink/tx/SET_ATTITUDE_TARGET"
+STEP_TOPIC = TOPIC_STEP
+RAW_TOPIC = TOPIC_RAW
+REJECTED_TOPIC = TOPIC_REJECTED
+HEARTBEAT_TOPICS = tuple(decoded_topic(d, "HEARTBEAT") for d in Direction)
+ATTITUDE_TARGET_TOPIC = decoded_topic(Direction.RX, "ATTITUDE_TARGET")
+ACTUATOR_OUTPUT_TOPIC = decoded_topic(Direction.RX, "ACTUATOR_OUTPUT_STATUS")
+RATE_SETPOINT_TOPIC = decoded_topic(Direction.TX, "SET_ATTITUDE_TARGET")
 #: Topics kept as decoded messages with their log times.
 MESSAGE_TOPICS = (ATTITUDE_TARGET_TOPIC, ACTUATOR_OUTPUT_TOPIC, RATE_SETPOINT_TOPIC)
 
