@@ -3,7 +3,6 @@ a subprocess, every metric checked against the closed-form numbers of the script
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import subprocess
@@ -103,7 +102,8 @@ def test_settle_option_changes_window(
 
 
 def test_loop_timing_exact(synth_json: dict) -> None:
-    """Latency 100 + 10 (k % 100) us: percentiles in closed form; 3 missed, 2 near misses.
+    """Latency 100 + 10 (k % 100) us: percentiles in closed form; 3 intervals of 2.5 periods (one
+    setpoint gap each, round half to even), 2 near misses of 1.475 periods (none).
 
     Timing is taken over the flight (steps 250-5049; preflight excluded, as ``fly`` does)."""
     d = synth_json
@@ -117,7 +117,7 @@ def test_loop_timing_exact(synth_json: dict) -> None:
     assert d["latency_mean_ms"] == pytest.approx(0.595, abs=1e-9)
     assert d["period_nominal_ms"] == pytest.approx(4.0)
     assert d["period_source"] == "metadata" and d["period_clock"] == "host"
-    assert d["missed_periods"] == 3
+    assert d["setpoint_gaps"] == 3 and "missed_periods" not in d  # fly's name for another count
     assert d["longest_interval_ms"] == pytest.approx(10.0, abs=1e-9)
     intervals = np.full(4799, 4.0)  # between flight steps 250..5049: interval i ends at step 251 + i
     intervals[[700 - 251, 1800 - 251, 3001 - 251]] = 10.0
@@ -162,23 +162,28 @@ def test_mode_timeline_and_phases(synth_json: dict) -> None:
 
 
 def test_summary_table_and_report(synth: tuple[Path, SynthSpec], tmp_path: Path) -> None:
-    """Default output: a table on stdout; PNGs and one HTML embedding every PNG as base64."""
+    """Default output: a table on stdout; PNGs, and one self-contained HTML page with plotly.js
+    inlined, an interactive figure per subject and a link to every PNG."""
     path, _ = synth
     out = tmp_path / "report"
     res = analyze_cli(path, "--out", out)
     assert res.returncode == 0, res.stderr
     assert "position RMS / max" in res.stdout and "0.1 / 0.1 m" in res.stdout
-    assert "missed periods (> 1.5 T)   3 (host clock)" in res.stdout
+    assert "setpoint gaps              3 periods without a setpoint (host clock)" in res.stdout
     assert "POSCTL -> OFFBOARD (armed) -> AUTO.LOITER (armed) -> AUTO.LAND (armed)" in res.stdout
     assert "analyze" not in res.stderr  # stderr is no TTY: no progress line
     page = (out / "report.html").read_text()
     pngs = sorted(out.glob("*.png"))
-    assert {p.stem for p in pngs} == {"path_3d", "tracking", "errors", "commands", "latency", "timeline"}
+    # no ACTUATOR_OUTPUT_STATUS in the synthetic log: no actuator figure
+    assert {p.stem for p in pngs} == {"path_3d", "tracking", "errors", "velocity", "rates", "commands",
+                                      "latency", "timeline"}
     for p in pngs:
         data = p.read_bytes()
         assert data.startswith(b"\x89PNG") and len(data) > 5000
-        assert base64.b64encode(data).decode() in page
-    assert "<img" in page and 'src="http' not in page  # self-contained
+        assert f'href="{p.name}"' in page
+    assert "<script src" not in page and "<link" not in page  # self-contained: plotly.js inlined
+    assert page.count("Plotly.newPlot(") == 7  # tracking, errors, velocity, rates, commands, 3-D, timeline
+    assert "vehicle time [s]" in page and "host %{customdata" in page
     assert "AUTO.LOITER" in page and "rate_hz" in page
 
 
@@ -224,10 +229,12 @@ def test_compare_two_logs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert (d[0]["messages_lost"], d[1]["messages_lost"]) == (2, 0)
     res = analyze_main(capsys, a, b, "--no-plots", "--settle", "1", "--out", tmp_path / "cmp")
     assert res.returncode == 0, res.stderr
-    header = res.stdout.splitlines()[0].split()
-    assert header == ["run_a", "run_b"]
-    row = next(line for line in res.stdout.splitlines() if line.startswith("position RMS / max"))
-    assert "0.1 / 0.1 m" in row and "0.2 / 0.2 m" in row
+    lines = res.stdout.splitlines()
+    assert lines[0] == "runs:"  # the synthetic runs have the same metadata: named by their logs
+    assert lines[1].split()[:2] == ["1", "run_a"] and lines[2].split()[:2] == ["2", "run_b"]
+    header = next(i for i, line in enumerate(lines) if line.split()[:3] == ["run", "pos", "RMS"])
+    assert lines[header + 1].split()[:2] == ["1", "0.1"] and lines[header + 2].split()[:2] == ["2", "0.2"]
+    assert max(len(line) for line in lines[header:header + 3]) < 110
     assert (tmp_path / "cmp" / "comparison.html").is_file()
     assert (tmp_path / "cmp" / "run_a_report" / "report.html").is_file()
     assert (tmp_path / "cmp" / "run_b_report" / "report.html").is_file()
@@ -241,7 +248,8 @@ def test_compare_with_plots(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     png = (tmp_path / "cmp" / "comparison.png").read_bytes()
     assert png.startswith(b"\x89PNG")
-    assert base64.b64encode(png).decode() in (tmp_path / "cmp" / "comparison.html").read_text()
+    page = (tmp_path / "cmp" / "comparison.html").read_text()
+    assert 'href="comparison.png"' in page and page.count("Plotly.newPlot(") == 1
     assert (tmp_path / "cmp" / "run_b_report" / "tracking.png").is_file()
 
 
@@ -371,14 +379,14 @@ def test_real_flight_log_matches_fly_json(tmp_path: Path) -> None:
     ours = json.loads(res.stdout)
     shared = {"position_rms_m", "position_max_m", "axis_rms_m", "yaw_rms_rad", "yaw_max_rad", "saturated_s",
               "settle_s", "track_samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
-              "compute_p99_ms", "steps"}
+              "compute_p99_ms", "steps", "setpoint_gaps"}
     assert shared <= set(fly) & set(ours)
     assert {k: ours[k] for k in shared} == {k: fly[k] for k in shared}
     assert ours["messages_lost"] == 0 and ours["truncated"] is False
     assert [m["mode"] for m in ours["modes"]][-1:] in (["OFFBOARD"], ["AUTO.LAND"], ["AUTO.LOITER"])
     assert any(m["armed"] for m in ours["modes"])
     assert [p["phase"] for p in ours["phases"]][:3] == ["preflight", "takeoff", "track"]
-    assert ours["period_clock"] == "vehicle" and ours["missed_periods"] == fly["missed_periods"] == 0
+    assert ours["period_clock"] == "vehicle" and ours["setpoint_gaps"] == fly["setpoint_gaps"] == 0
 
 
 def test_vehicle_side_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -389,7 +397,7 @@ def test_vehicle_side_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert res.returncode == 0, res.stderr
     d = json.loads(res.stdout)
     assert d["steps"] == 0 and d["position_rms_m"] is None and d["tracking_phase"] == "track"
-    assert d["latency_p50_ms"] is None and d["missed_periods"] is None and d["timing_steps"] is None
+    assert d["latency_p50_ms"] is None and d["setpoint_gaps"] is None and d["timing_steps"] is None
     assert [(m["mode"], m["armed"]) for m in d["modes"]] == [
         ("POSCTL", False), ("OFFBOARD", True), ("AUTO.LOITER", True), ("AUTO.LAND", True)]
     loss = {(s["sysid"], s["compid"]): (s["received"], s["lost"]) for s in d["loss"]}

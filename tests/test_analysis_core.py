@@ -82,14 +82,14 @@ def test_message_loss_wraps_and_separates_sources() -> None:
 def test_loop_timing_without_metadata_uses_median_period() -> None:
     period = 2_000_000  # 500 Hz
     tx = np.cumsum(np.r_[0, np.full(99, period)])
-    tx[50:] += 5_000_000  # one interval of 7 ms: 3.5 periods
+    tx[50:] += 5_000_000  # one interval of 7 ms: 3.5 periods, 3 without a setpoint (4 - 1, half to even)
     rx = tx - 250_000
     t = loop_timing(rx, tx)
     assert t.period_source == "median" and t.period_nominal_ms == pytest.approx(2.0)
-    assert t.missed_periods == 1 and t.longest_interval_ms == pytest.approx(7.0)
+    assert t.setpoint_gaps == 3 and t.longest_interval_ms == pytest.approx(7.0)
     assert t.latency_p50_ms == t.latency_max_ms == pytest.approx(0.25)
-    t = loop_timing(rx, tx, nominal_period_s=0.001)  # asked for 1 kHz: every interval is missed
-    assert t.period_source == "metadata" and t.missed_periods == 99
+    t = loop_timing(rx, tx, nominal_period_s=0.001)  # asked for 1 kHz: every interval misses a period
+    assert t.period_source == "metadata" and t.setpoint_gaps == 98 * 1 + 6
     with pytest.raises(ValueError):
         loop_timing(np.array([]), np.array([]))
 
@@ -117,7 +117,7 @@ def test_phase_segments() -> None:
 
 
 @pytest.mark.parametrize("lockstep", [False, True])
-def test_missed_periods_on_the_control_clock(tmp_path, lockstep: bool) -> None:
+def test_setpoint_gaps_on_the_control_clock(tmp_path, lockstep: bool) -> None:
     """Real time: host setpoint intervals; lockstep: vehicle-time gaps between steps."""
     from test_analysis_synth import SynthSpec, write_synthetic_log
 
@@ -133,5 +133,5 @@ def test_missed_periods_on_the_control_clock(tmp_path, lockstep: bool) -> None:
     assert t.period_clock == ("vehicle" if lockstep else "host")
     assert t.period_nominal_ms == pytest.approx(4.0) and t.period_source == "metadata"
     # lockstep: steps 300 and 301 each follow a skipped state, so does 700 -> 3 gaps of 8 ms
-    assert t.missed_periods == (3 if lockstep else 1)
+    assert t.setpoint_gaps == (3 if lockstep else 1)
     assert t.longest_interval_ms == pytest.approx(10.0)  # host clock in both cases

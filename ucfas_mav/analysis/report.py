@@ -465,7 +465,7 @@ def _hist_clipped(ax, values: np.ndarray, color: str, *, log: bool = False, unit
         return
     hi = _axis_limit(v)
     inside = v[v <= hi]
-    ax.hist(inside, bins=np.linspace(0.0, hi, 101), color=color, alpha=0.8, log=log)
+    ax.hist(inside, bins=np.linspace(0.0, hi, 101), color=color, alpha=0.8, log=log, histtype="stepfilled")
     ax.set_xlim(0.0, hi)
     beyond = v.size - inside.size
     if beyond:
@@ -889,6 +889,60 @@ def _max_html_points() -> int:
     return MAX_POINTS
 
 
+_RENDER_JOB: RunAnalysis | None = None
+
+
+def _render_one(name: str, path: Path) -> Path:
+    assert _RENDER_JOB is not None
+    return PLOTS[name](_RENDER_JOB, path)
+
+
+def render_pngs(a: RunAnalysis, paths: dict[str, Path], *, workers: int | None = None) -> dict[str, Path]:
+    """Render the named :data:`PLOTS` to their paths, spread over up to ``workers`` processes
+    (default: the CPUs, at most 4). Rendering is CPU-bound Python, so processes, not threads;
+    the children are forked and inherit the analysis (where fork is unavailable, or for one
+    worker, the figures are rendered here in turn)."""
+    global _RENDER_JOB
+    import multiprocessing
+    import os
+
+    if workers is None:
+        workers = min(4, os.cpu_count() or 1, len(paths))
+    if workers <= 1 or len(paths) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return {name: PLOTS[name](a, path) for name, path in paths.items()}
+    from concurrent.futures import ProcessPoolExecutor
+
+    # the slowest first, so the last to finish is a short one
+    order = sorted(paths, key=lambda n: -_RENDER_COST.get(n, 1.0))
+    _warm_up()  # imports and fonts once here, not once per child
+    _RENDER_JOB = a
+    try:
+        ctx = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            done = {name: pool.submit(_render_one, name, paths[name]) for name in order}
+            return {name: done[name].result() for name in paths}
+    finally:
+        _RENDER_JOB = None
+
+
+def _warm_up() -> None:
+    import io
+
+    import mpl_toolkits.mplot3d  # noqa: F401  (the 3-D projection)
+
+    fig = _figure(1.0, 1.0)
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], label="x")
+    ax.legend()
+    ax.set_title("warm-up")
+    fig.savefig(io.BytesIO(), format="png")
+
+
+#: Relative rendering cost of the figures (measured on a 100 s flight), for scheduling.
+_RENDER_COST = {"tracking": 4.0, "latency": 2.5, "errors": 2.5, "path_3d": 2.0, "velocity": 2.0,
+                "rates": 1.5, "actuators": 1.0, "commands": 1.0, "timeline": 1.0}
+
+
 def write_report(a: RunAnalysis, out_dir: Path | None = None, *, plots: bool = True) -> ReportFiles:
     """Write the PNGs and ``report.html`` for one run into ``out_dir`` (created).
 
@@ -898,16 +952,13 @@ def write_report(a: RunAnalysis, out_dir: Path | None = None, *, plots: bool = T
     """
     out = Path(out_dir) if out_dir is not None else default_report_dir(a.path)
     out.mkdir(parents=True, exist_ok=True)
-    images: dict[str, Path] = {}
+    names: list[str] = []
     if plots and len(a.series):
-        for name, write in PLOTS.items():
-            if name == "timeline" and not (a.modes or a.phases):
-                continue
-            if name == "actuators" and (a.reports is None or not a.reports.output_time_s.size):
-                continue
-            images[name] = write(a, out / f"{name}.png")
+        names = [n for n in PLOTS if not (n == "timeline" and not (a.modes or a.phases))
+                 and not (n == "actuators" and (a.reports is None or not a.reports.output_time_s.size))]
     elif plots and a.modes:
-        images["timeline"] = PLOTS["timeline"](a, out / "timeline.png")
+        names = ["timeline"]
+    images = render_pngs(a, {n: out / f"{n}.png" for n in names})
     figures = interactive_figures(a) if plots else []
     page = out / "report.html"
     page.write_text(_html_page(f"ucfas-mav run analysis: {a.path.name}", _run_sections(a, images, figures),
