@@ -347,3 +347,20 @@ def test_validate_checks_the_summary_crc(flight: FlightLog, tmp_path: Path) -> N
     path.write_bytes(bytes(data))
     report = validate_log(path)
     assert report.problem_count == 1 and "summary CRC mismatch" in report.problems[0]
+
+
+def test_export_of_a_log_without_frames_says_so(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """No raw MAVLink frames: exit 1 with the reason, no .tlog written, an existing FILE untouched."""
+    path = tmp_path / "lines.mcap"
+    rec = Recorder(path, RunMetadata(vehicle="lines"), writer="thread")
+    for i in range(3):
+        rec.log("info", f"line {i}", T0_NS + i * 1_000_000)
+    assert rec.close().finished
+    tlog = tmp_path / "out.tlog"
+    assert cli.main(["log", "export", str(path), "--tlog", str(tlog)]) == 1
+    err = capsys.readouterr().err
+    assert "no MAVLink frames on /mavlink/raw: no .tlog written" in err and err.count("\n") == 1
+    assert not tlog.exists() and not list(tmp_path.glob("*.part"))
+    tlog.write_bytes(b"keep")
+    assert cli.main(["log", "export", str(path), "--tlog", str(tlog)]) == 1
+    assert tlog.read_bytes() == b"keep"

@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
+from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
@@ -73,6 +75,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference (default spiral)"
     )
+    p.add_argument("--trajectory-options", metavar="JSON", default=None, help=TRAJECTORY_OPTIONS_HELP)
     p.add_argument(
         "--duration",
         type=float,
@@ -244,13 +247,18 @@ def _make_controller(args: argparse.Namespace, params: VehicleParams) -> Any:
 
 
 def _reference(args: argparse.Namespace) -> Trajectory:
-    opts: dict[str, object] = {}
-    if args.duration is not None:
+    try:
+        opts = parse_trajectory_options(args.trajectory_options)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    # a minimum-snap path's length is its segment times (or its speed), not --duration
+    if args.duration is not None and args.trajectory != "minsnap" and "duration_s" not in opts:
         opts["duration_s"] = args.duration
     try:
         return make_trajectory(args.trajectory, **opts)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        hint = " (give options with --trajectory-options JSON)" if args.trajectory_options is None else ""
+        raise UsageError(f"trajectory {args.trajectory}: {exc}{hint}") from None
 
 
 def _sigterm(signum: int, frame: object) -> None:

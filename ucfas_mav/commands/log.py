@@ -50,7 +50,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sub = p.add_subparsers(dest="log_command", metavar="ACTION")
 
-    q = sub.add_parser("info", help="topics, counts, rates, duration, gaps, metadata")
+    q = sub.add_parser(
+        "info", help="topics, counts, rates, duration, gaps, metadata",
+        description="Summarise a log: every topic with its message count, rate, longest gap and schema; "
+        "the duration; link gaps longer than --gap; the MAVLink message types per direction; the run "
+        "metadata (versions, controller, trajectory, connection). Exit 1, after printing what is "
+        "readable, for an unfinished or damaged file.",
+    )
     q.add_argument("log", type=Path, help="MCAP log file")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.add_argument(
@@ -58,18 +64,34 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     q.set_defaults(func=_run_info)
 
-    q = sub.add_parser("validate", help="structural and content checks (exit 1 if invalid)")
+    q = sub.add_parser(
+        "validate", help="structural and content checks (exit 1 if invalid)",
+        description="Check a log: MCAP structure (summary, indexes, chunk CRCs), every channel's schema, "
+        "time order, every raw MAVLink frame's CRC, and that decoded messages match their raw frames. "
+        "Exit 0 when valid, 1 with the list of problems otherwise.",
+    )
     q.add_argument("log", type=Path, help="MCAP log file")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=_run_validate)
 
-    q = sub.add_parser("recover", help="a finished, readable copy of a truncated or killed recording")
+    q = sub.add_parser(
+        "recover", help="a finished, readable copy of a truncated or killed recording",
+        description="Write a finished, indexed copy of a recording that was cut short (killed process, "
+        "full disk, power loss): every complete message is kept; the report says what was recovered and "
+        "what was lost. The damaged file is left as it is.",
+    )
     q.add_argument("log", type=Path, help="damaged MCAP log file")
     q.add_argument("-o", "--output", type=Path, help="output file (default <stem>.recovered.mcap)")
     q.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     q.set_defaults(func=_run_recover)
 
-    q = sub.add_parser("export", help="CSV per message type and steps, and/or .tlog")
+    q = sub.add_parser(
+        "export", help="CSV per message type and steps, and/or .tlog",
+        description="Convert a log: one CSV file per decoded MAVLink message type and one for the control "
+        "steps (--csv DIR, default <stem>_csv/), and/or the raw MAVLink frames as a .tlog for MAVExplorer "
+        "and QGroundControl (--tlog FILE, default <stem>.tlog); with neither option, both. A log without "
+        "raw MAVLink frames gives no .tlog (exit 1, and nothing is written).",
+    )
     q.add_argument("log", type=Path, help="MCAP log file")
     q.add_argument("--csv", type=Path, metavar="DIR", help="write CSV files into DIR")
     q.add_argument("--tlog", type=Path, metavar="FILE", help="write a MAVLink .tlog")
@@ -179,6 +201,15 @@ def _run_export(args: argparse.Namespace) -> int:
             print(f"wrote {len(files)} CSV files into {csv_dir}")
         if tlog is not None:
             direction = Direction(args.direction) if args.direction else None
-            n = export_tlog(log, tlog, direction=direction)
+            part = tlog.with_name(tlog.name + ".part")  # an existing FILE stays as it is until the end
+            try:
+                n = export_tlog(log, part, direction=direction)
+                if n:
+                    part.replace(tlog)
+            finally:
+                part.unlink(missing_ok=True)
+            if n == 0:
+                which = f"{direction.value} " if direction else ""
+                return _error(f"{args.log}: no {which}MAVLink frames on /mavlink/raw: no .tlog written")
             print(f"wrote {n} frames to {tlog}")
     return EXIT_OK

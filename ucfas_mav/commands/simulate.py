@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
+from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
@@ -66,8 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--trajectory-options",
         metavar="JSON",
         default=None,
-        help="options of the trajectory as a JSON object (or @FILE.json), e.g. '{\"radius_m\": 2}'; "
-        "minsnap needs waypoints_ned_m and segment_times_s or average_speed_mps",
+        help=TRAJECTORY_OPTIONS_HELP,
     )
     p.add_argument(
         "--duration",
@@ -151,22 +152,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def _trajectory_options(text: str | None) -> dict[str, Any]:
-    if text is None:
-        return {}
-    source = "--trajectory-options"
-    if text.startswith("@"):
-        source = text[1:]
-        try:
-            text = Path(source).read_text()
-        except OSError as exc:
-            raise _UserError(f"cannot read trajectory options {source}: {exc.strerror or exc}") from None
     try:
-        opts = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise _UserError(f"{source}: not valid JSON: {exc}") from None
-    if not isinstance(opts, dict):
-        raise _UserError(f"{source}: expected a JSON object of trajectory options")
-    return opts
+        return parse_trajectory_options(text)
+    except ValueError as exc:
+        raise _UserError(str(exc)) from None
 
 
 def _scenario(args: argparse.Namespace) -> Any:
