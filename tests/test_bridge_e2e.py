@@ -307,6 +307,7 @@ def test_ctrl_c_lands_the_bundled_vehicle(tmp_path: Path, sig: signal.Signals) -
     proc, out, err, _ = _fly_and_signal(tmp_path, sig, 0.5)
     assert proc.returncode == 130, err
     assert "interrupted: LAND commanded and landed" in err and "Traceback" not in err
+    assert err.count("interrupted: LAND commanded and landed") == 1, err  # one message per event
     res = json.loads(out)
     assert res["log_finished"] is True
     assert not _children(proc.pid)

@@ -133,7 +133,7 @@ def envelope(*columns: np.ndarray, buckets: int = ENVELOPE_BUCKETS) -> np.ndarra
         return np.arange(n)
     b = math.ceil(n / buckets)
     m = n // b
-    picks = [np.arange(0, n, b), np.arange(m * b, n)]
+    picks = [np.arange(0, n, b), np.arange(m * b, n), np.array([n - 1])]
     rows = np.arange(m) * b
     for c in columns:
         c2 = np.asarray(c, dtype=float).reshape(n, -1)
@@ -654,7 +654,8 @@ def run_labels(analyses: Sequence[RunAnalysis]) -> tuple[list[str], list[str]]:
     out = []
     for label, stem in zip(labels, stems):
         out.append(stem if not label else (label if labels.count(label) == 1 else f"{label} ({stem})"))
-    return out, differ
+    # the same log given twice: its place on the command line tells them apart
+    return [f"{x} #{i + 1}" if out.count(x) > 1 else x for i, x in enumerate(out)], differ
 
 
 def run_colors(n: int) -> list[tuple[object, str]]:

@@ -818,7 +818,8 @@ class Bridge:
             )
         else:
             msg = "interrupted: stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
-        self._log("warning", msg)
+        # the outcome of the flight: logged as its error line, which the command prints once
+        self._log("error", msg)
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
