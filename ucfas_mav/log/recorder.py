@@ -510,7 +510,11 @@ class _WriterCore:
         opt = self.opt
         if not (
             (opt.fox_period_ns and t_ns >= self.next_fox_ns)
-            or (opt.path_period_ns and t_ns >= self.next_path_sample_ns)
+            # the paths are sampled on vehicle time (a lockstep flight runs faster than the host's
+            # clock; on host time its spiral would be a coarse polygon); a vehicle clock that went
+            # back (a reboot) starts sampling afresh
+            or (opt.path_period_ns and not (
+                self.next_path_sample_ns - 2 * opt.path_period_ns <= f[0] * 1e9 < self.next_path_sample_ns))
             or (self.paths_dirty and t_ns >= self.next_path_publish_ns)
         ):
             return
@@ -540,8 +544,11 @@ class _WriterCore:
             self._add_fixed(
                 TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
             )
-        if opt.path_period_ns and t_ns >= self.next_path_sample_ns:
-            self.next_path_sample_ns = t_ns + opt.path_period_ns
+        vehicle_ns = f[0] * 1e9
+        if opt.path_period_ns and not (
+            self.next_path_sample_ns - 2 * opt.path_period_ns <= vehicle_ns < self.next_path_sample_ns
+        ):
+            self.next_path_sample_ns = vehicle_ns + opt.path_period_ns
             self.path_flown.append(_pose_json(position, euler))
             self.path_reference.append(_pose_json(ref_position, (0.0, 0.0, yaw)))
             self.paths_dirty = True
@@ -1001,7 +1008,8 @@ class Recorder:
             the process writer, when the writer lags, records wait in the queue once the
             feeder holds 1 MiB for the pipe).
         foxglove_rate_hz: rate of ``/foxglove/tf`` and ``/foxglove/setpoint`` [Hz] (0: off).
-        path_sample_hz: sampling of the flown / reference paths [Hz].
+        path_sample_hz: sampling of the flown / reference paths [Hz of vehicle time: a lockstep
+            flight, faster than real time, still gets a pose every 1 / path_sample_hz s of flight].
         path_publish_interval_s: how often the paths are published [s].
         path_max_poses: most recent poses kept in a published path.
         writer: ``"process"``, ``"thread"`` or ``"auto"`` (process where fork exists).
