@@ -360,7 +360,7 @@ def test_export_of_a_log_without_frames_says_so(tmp_path: Path, capsys: pytest.C
     assert cli.main(["log", "export", str(path), "--tlog", str(tlog)]) == 1
     err = capsys.readouterr().err
     assert "no MAVLink frames on /mavlink/raw: no .tlog written" in err and err.count("\n") == 1
-    assert not tlog.exists() and not list(tmp_path.glob("*.part"))
+    assert not tlog.exists()
     tlog.write_bytes(b"keep")
     assert cli.main(["log", "export", str(path), "--tlog", str(tlog)]) == 1
     assert tlog.read_bytes() == b"keep"

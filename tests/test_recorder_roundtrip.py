@@ -439,7 +439,7 @@ def test_foxglove_topics_enu_flu(flight: FlightLog) -> None:
     by_time = {r.setpoint_sent_ns: r for r in flight.steps}
     for m in tfs[::7]:
         tf = m.json()
-        rec = by_time[m.log_time_ns]
+        rec = by_time[m.publish_time_ns]  # host time (a lockstep log's log time is the vehicle's)
         assert tf["parent_frame_id"] == "enu" and tf["child_frame_id"] == "base_link"
         n, e, d = rec.state.position_ned_m
         assert (tf["translation"]["x"], tf["translation"]["y"], tf["translation"]["z"]) == (e, n, -d)

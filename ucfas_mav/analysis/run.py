@@ -23,7 +23,9 @@
 
 Two clocks. ``time_s`` (``*_time_s``) is **vehicle time** (time since the vehicle's boot,
 from ``time_boot_ms`` / ``time_usec``), the one time axis of every figure. ``*_host_s`` is
-host time from the first message of the log (MCAP log time, host send/receive time). Host
+host time from the first message of the log (MCAP publish time: the host's send/receive
+time; lockstep logs put their log times on the vehicle's clock, see
+:data:`ucfas_mav.log.format.CLOCK_METADATA`). Host
 events without a vehicle timestamp (heartbeats) are put on vehicle time through the steps'
 (state received on the host, state's vehicle time) pairs (:meth:`RunSeries.vehicle_time_of`).
 
@@ -51,7 +53,7 @@ import numpy as np
 
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, setpoint_gaps, tracking_metrics
 from ucfas_mav.core.types import Direction, FlightPhase, Limit
-from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic
+from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic, log_time_clock
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
@@ -510,6 +512,8 @@ class RunAnalysis:
         series: per-step time series for plots (not in :meth:`to_dict`).
         reports: the vehicle's ATTITUDE_TARGET and ACTUATOR_OUTPUT_STATUS, the rate setpoints
             sent (not in :meth:`to_dict`).
+        log_time_clock: the clock of the log's MCAP log times, "vehicle" (lockstep logs) or
+            "host"; host times here come from publish times, which are the host's in both.
         analysis_s: wall time the analysis took [s].
     """
 
@@ -537,6 +541,7 @@ class RunAnalysis:
     nonfinite_steps: int
     series: RunSeries = field(repr=False)
     reports: VehicleReports | None = field(default=None, repr=False)
+    log_time_clock: str = "host"
     analysis_s: float = 0.0
 
     @property
@@ -607,6 +612,7 @@ class RunAnalysis:
         d["log_duration_s"] = self.duration_s
         d["messages"] = self.messages
         d["topics"] = dict(self.topics)
+        d["log_time_clock"] = self.log_time_clock
         d["finished"] = self.finished
         d["truncated"] = self.truncated
         d["corrupt_chunks"] = self.corrupt_chunks
@@ -900,7 +906,7 @@ class _Scan:
                 entry = got.get(cid)
                 if entry is None:
                     entry = got[cid] = ([], [])
-                entry[0].append(unpack_u64(data, body + 6)[0])
+                entry[0].append(unpack_u64(data, body + 14)[0])  # publish time: the host's
                 entry[1].append(data[body + 22 : pos])
             elif op == _OP_CHANNEL:
                 self._channel(data, body)
@@ -987,12 +993,16 @@ class _Scan:
             datas = []
             append = datas.append
             lo, hi = cid & 0xFF, cid >> 8
-            for off in entries[:, 1].tolist():
+            offsets = entries[:, 1].tolist()
+            for off in offsets:
                 if data[off] != _OP_MESSAGE or data[off + 9] != lo or data[off + 10] != hi:
                     raise ValueError("message index does not point at a message of its channel")
                 (length,) = unpack_u64(data, off + 1)
                 append(data[off + 31 : off + 9 + length])
-            got[cid] = (entries[:, 0].tolist(), datas)
+            # publish times (the host's; the index holds log times, the vehicle's in lockstep logs)
+            timed = self.wants_times(self.topics[cid])
+            times = [unpack_u64(data, off + 23)[0] for off in offsets] if timed else []
+            got[cid] = (times, datas)
         for cid, n in counts.items():  # counted only once the whole chunk is taken
             self._counts[cid] += n
         return n_msg, got
@@ -1011,12 +1021,13 @@ class _Scan:
     def _top_message(self, buf: mmap.mmap, body: int, nxt: int) -> None:
         (cid,) = _U16.unpack_from(buf, body)
         (log_time,) = _U64.unpack_from(buf, body + 6)
+        (publish_time,) = _U64.unpack_from(buf, body + 14)
         self._counts[cid] += 1
         self.messages += 1
         self._span(log_time, log_time)
         if self._keep.get(cid) is not False:
             entry = self._loose.setdefault(cid, ([], []))
-            entry[0].append(log_time)
+            entry[0].append(publish_time)
             entry[1].append(bytes(buf[body + 22 : nxt]))
 
     def run(self, path: Path, progress: Callable[[float, int], None] | None = None) -> None:
@@ -1434,9 +1445,15 @@ def analyze(
             raise LogError(f"{p}: truncated MCAP with no complete message")
         raise LogError(f"{p}: the log holds no messages")
     metadata = scan.metadata.get("run", {})
-    origin = scan.start_ns or 0
+    clock = log_time_clock(scan.metadata)
+    origin = scan.start_ns or 0  # the first message's log time: the host's, on either clock
     duration = ((scan.end_ns or 0) - origin) * 1e-9
     series = _series(collector, origin)
+    if clock == "vehicle":  # log times run on the vehicle's clock: the host's end from publish times
+        host_ends = [int(series.setpoint_sent_ns.max()) if len(series) else origin]
+        host_ends += [max(r[0] for r in collector.heartbeats)] if collector.heartbeats else []
+        host_ends += [max(t for t, _ in rows) for rows in collector.messages.values() if rows]
+        duration = (max(host_ends) - origin) * 1e-9
 
     tracking = None
     thrust_max = torque_max = float("nan")
@@ -1522,5 +1539,6 @@ def analyze(
         nonfinite_steps=int(np.count_nonzero(~finite)),
         series=series,
         reports=_vehicle_reports(collector.messages),
+        log_time_clock=clock,
         analysis_s=time.perf_counter() - t_start,
     )

@@ -24,7 +24,7 @@ import os
 import sys
 from pathlib import Path
 
-from ucfas_mav.log.format import Direction
+from ucfas_mav.log.format import TOPIC_RAW, Direction
 from ucfas_mav.log.reader import LogError, open_log
 
 EXIT_OK = 0
@@ -201,15 +201,14 @@ def _run_export(args: argparse.Namespace) -> int:
             print(f"wrote {len(files)} CSV files into {csv_dir}")
         if tlog is not None:
             direction = Direction(args.direction) if args.direction else None
-            part = tlog.with_name(tlog.name + ".part")  # an existing FILE stays as it is until the end
-            try:
-                n = export_tlog(log, part, direction=direction)
-                if n:
-                    part.replace(tlog)
-            finally:
-                part.unlink(missing_ok=True)
-            if n == 0:
-                which = f"{direction.value} " if direction else ""
-                return _error(f"{args.log}: no {which}MAVLink frames on /mavlink/raw: no .tlog written")
+            if not sum(ch.message_count for ch in log.channels if ch.topic == TOPIC_RAW):
+                return _error(f"{args.log}: no MAVLink frames on {TOPIC_RAW}: no .tlog written")
+            existed = tlog.exists()
+            n = export_tlog(log, tlog, direction=direction)
+            if n == 0:  # frames, but none of that direction
+                if not existed:
+                    tlog.unlink(missing_ok=True)
+                return _error(f"{args.log}: no {direction.value if direction else ''} MAVLink frames on "
+                              f"{TOPIC_RAW}: no .tlog written")
             print(f"wrote {n} frames to {tlog}")
     return EXIT_OK

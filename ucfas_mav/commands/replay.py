@@ -6,7 +6,7 @@
   replayed; exit 1).
 * ``--to URL``: re-send the recorded vehicle-side frames byte-exact over MAVLink (any
   pymavlink connection string, e.g. ``udpout:127.0.0.1:14550``) with the recorded timing
-  divided by ``--speed`` (default 1).
+  (log time: flight speed, also for a lockstep log) divided by ``--speed`` (default 1).
 
 Both need a finished log (``ucfas-mav log recover`` repairs a killed recording).
 Errors: one ``error: ...`` line on stderr, exit 1, never a traceback.
@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=positive_number,
         default=1.0,
         metavar="X",
-        help="time scale for --to (2 = twice as fast)",
+        help="time scale for --to, relative to flight speed (2 = twice as fast)",
     )
     p.add_argument(
         "--direction",

@@ -36,6 +36,7 @@ from ucfas_mav.log import schemas
 
 __all__ = [
     "BODY_FRAME",
+    "CLOCK_METADATA",
     "PROFILE",
     "TOPIC_LOG",
     "TOPIC_PATH_FLOWN",
@@ -52,6 +53,7 @@ __all__ = [
     "collect_versions",
     "decoded_topic",
     "limit_names",
+    "log_time_clock",
     "step_from_dict",
     "step_to_dict",
 ]
@@ -67,6 +69,16 @@ TOPIC_PATH_REFERENCE = "/foxglove/path_reference"
 TOPIC_LOG = "/foxglove/log"
 TOPIC_REJECTED = "/mavlink/rejected"
 WORLD_FRAME = "enu"
+#: MCAP metadata record naming the clocks: ``{"log_time": "vehicle" | "host", "publish_time": "host"}``.
+#: Lockstep logs put log time on the vehicle's clock (anchored to the host's at the first state),
+#: so Foxglove and PlotJuggler play them at flight speed; publish time is always the host's
+#: send/receive time. Logs without the record have host log times.
+CLOCK_METADATA = "clock"
+
+
+def log_time_clock(metadata: dict[str, dict[str, str]]) -> str:
+    """The clock of a log's log times, from its metadata records by name: "vehicle" or "host"."""
+    return "vehicle" if metadata.get(CLOCK_METADATA, {}).get("log_time") == "vehicle" else "host"
 
 
 def decoded_topic(direction: Direction, message_name: str) -> str:

@@ -94,9 +94,12 @@ class RawFrame:
 
     Attributes:
         direction: RX (received by the recording host) or TX (sent by it).
-        host_time_ns: host time of the send/receive [ns since epoch].
+        host_time_ns: host time of the send/receive [ns since epoch] (the MCAP publish time).
         raw: the frame, byte-exact.
         msgid, name, sysid, compid, seq: its header (name ``""`` if unknown to the dialect).
+        log_time_ns: its MCAP log time [ns]: the host time, or in a lockstep log the vehicle's
+            clock anchored to the host's (:data:`ucfas_mav.log.format.CLOCK_METADATA`); the
+            flight's own pace either way.
     """
 
     direction: Direction
@@ -107,6 +110,7 @@ class RawFrame:
     sysid: int
     compid: int
     seq: int
+    log_time_ns: int = 0
 
 
 @dataclass(frozen=True)
@@ -610,6 +614,7 @@ class LogFile:
                     sysid=int(d["sysid"]),
                     compid=int(d["compid"]),
                     seq=int(d["seq"]),
+                    log_time_ns=message.log_time_ns,
                 )
             except (KeyError, ValueError, TypeError) as exc:
                 raise LogError(

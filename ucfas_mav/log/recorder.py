@@ -82,6 +82,7 @@ from ucfas_mav.core.types import (
 from ucfas_mav.log import schemas
 from ucfas_mav.log.format import (
     BODY_FRAME,
+    CLOCK_METADATA,
     PROFILE,
     TOPIC_LOG,
     TOPIC_PATH_FLOWN,
@@ -254,6 +255,28 @@ class _PackedMessageIndex(MessageIndex):
         stream.finish_record()
 
 
+_MSGID_ATTITUDE = 30
+
+
+def _due(now_ns: int, next_ns: int, period_ns: int) -> bool:
+    """A sample is due at vehicle time ``now_ns``: its time has come (within a thousandth of a
+    period: float vehicle times), or the clock went back (a reboot)."""
+    return now_ns + period_ns // 1000 >= next_ns or now_ns < next_ns - 2 * period_ns
+
+
+def _vehicle_clock_span_ns(metadata: RunMetadata, log_time: str) -> int:
+    """0 for host log times; else how long after a clock point a message may be logged [ns]:
+    just under one control period (1 / ``metadata.rate_hz``, 4 ms without it)."""
+    if log_time not in ("auto", "host", "vehicle"):
+        raise RecorderError(f"log_time must be 'auto', 'host' or 'vehicle', got {log_time!r}")
+    lockstep = str(metadata.extra.get("lockstep", "")).strip().lower() in ("true", "1", "yes")
+    if log_time == "host" or (log_time == "auto" and not lockstep):
+        return 0
+    rate = metadata.rate_hz
+    period_ns = round(1e9 / rate) if rate and math.isfinite(rate) and rate > 0 else 4_000_000
+    return max(1, period_ns - 1000)
+
+
 class _MessageSink:
     """``Writer.add_message`` at a fraction of its cost (the writer's hot path).
 
@@ -277,6 +300,12 @@ class _MessageSink:
         self.first_ns: int | None = None  # earliest log time (synced)
         self.last_ns = 0  # latest log time (synced)
         self.dirty = False  # messages since the last flush
+        # the vehicle clock (lockstep logs): log time = anchor + vehicle time of the latest
+        # clock point; a message after it at most ``clock_span_ns`` later (-1: host clock)
+        self.clock_host_ns = -1
+        self.clock_log_ns = 0
+        self.clock_span_ns = 0
+        self.clock_anchor_ns: int | None = None
         try:
             self.stats = writer._Writer__statistics  # type: ignore[attr-defined]
             self.chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
@@ -301,15 +330,45 @@ class _MessageSink:
             self.last_log_time += [0] * grow
 
     def put(self, channel_id: int, t_ns: int, data: bytes) -> None:
-        """One message at host time ``t_ns`` (publish time); its log time is made
-        non-decreasing per channel (a frame stamped a few microseconds before the previous
-        one by another thread is logged at the previous time)."""
+        """One message at host time ``t_ns`` (publish time). Its log time is the host time,
+        or on the vehicle clock (:meth:`clock`) the latest clock point's log time plus the
+        host time since, at most one control period; either way made non-decreasing per
+        channel (a frame stamped a few microseconds before the previous one by another
+        thread is logged at the previous time)."""
+        log_time = t_ns
+        if self.clock_host_ns >= 0:
+            dt = t_ns - self.clock_host_ns
+            log_time = self.clock_log_ns + (dt if dt < self.clock_span_ns else self.clock_span_ns)
         last = self.last_log_time[channel_id]
-        if t_ns >= last:
-            self.last_log_time[channel_id] = log_time = t_ns
+        if log_time >= last:
+            self.last_log_time[channel_id] = log_time
         else:
             log_time = last
         self.add(channel_id, log_time, data, t_ns)
+
+    def log_time_of(self, t_ns: int) -> int:
+        """The log time a message at host time ``t_ns`` gets now (before the per-channel
+        ordering): what the Foxglove messages' own ``timestamp`` fields carry."""
+        if self.clock_host_ns < 0:
+            return t_ns
+        dt = t_ns - self.clock_host_ns
+        return self.clock_log_ns + (dt if dt < self.clock_span_ns else self.clock_span_ns)
+
+    def clock(self, host_ns: int, vehicle_ns: int) -> None:
+        """A clock point: the vehicle's time ``vehicle_ns`` [ns since its boot] at host time
+        ``host_ns``. The first one anchors the vehicle clock to the host's (log time =
+        anchor + vehicle time, so the messages before it, on host time, lead up to it); a
+        clock that goes back by more than a second (a reboot) is re-anchored to go on from
+        where it was, smaller steps back (rounding of time_boot_ms) are held."""
+        if self.clock_anchor_ns is None:
+            self.clock_anchor_ns = host_ns - vehicle_ns
+        log = self.clock_anchor_ns + vehicle_ns
+        if log < self.clock_log_ns:
+            if self.clock_log_ns - log > 1_000_000_000:
+                self.clock_anchor_ns += self.clock_log_ns - log
+            log = self.clock_log_ns
+        self.clock_host_ns = host_ns
+        self.clock_log_ns = log
 
     def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
         """``Writer.add_message``, buffered."""
@@ -393,6 +452,9 @@ class _Options:
     path_period_ns: int
     path_publish_ns: int
     path_max: int
+    #: log time on the vehicle clock, messages at most this long after a clock point [ns]
+    #: (0: log time is host time)
+    vehicle_clock_span_ns: int = 0
 
 
 class _WriterCore:
@@ -401,6 +463,8 @@ class _WriterCore:
     def __init__(self, writer: Writer, stream: Any, options: _Options) -> None:
         self.writer = writer
         self.sink = _MessageSink(writer)
+        self.sink.clock_span_ns = options.vehicle_clock_span_ns
+        self.vehicle_clock = options.vehicle_clock_span_ns > 0
         self._add = self.sink.put  # (channel id, host time [ns], data): the hot path
         self.stream = stream
         self.opt = options
@@ -482,6 +546,13 @@ class _WriterCore:
                 header = (0, 0, 0, 0, 0, 0, False, 0)
             name, data = "", None
         _version, msgid, sysid, compid, seq, length = header[:6]
+        if msgid == _MSGID_ATTITUDE and self.vehicle_clock and data is not None:
+            # the vehicle's state time (received by the bridge, sent by the vehicle's own
+            # recording): the first payload field, uint32 time_boot_ms (a MAVLink 2 payload may
+            # be cut after its last non-zero byte)
+            start = 10 if raw[0] == 0xFD else 6
+            ms = int.from_bytes(raw[start : start + min(4, length)], "little")
+            self.sink.clock(t_ns, ms * 1_000_000)
         cid = self.raw_cid
         if cid is None:
             cid = self.raw_cid = self._channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
@@ -506,15 +577,18 @@ class _WriterCore:
         cid = self.step_cid
         if cid is None:
             cid = self.step_cid = self._channel(TOPIC_STEP, "ucfas.Step", schemas.STEP_SCHEMA)
+        if self.vehicle_clock and math.isfinite(f[0]) and f[0] >= 0.0:
+            self.sink.clock(t_ns, round(f[0] * 1e9))
         self._add(cid, t_ns, schemas.dumps_finite(tree) if finite else schemas.dumps(tree))
         opt = self.opt
+        # the Foxglove pose and the paths are sampled on vehicle time (a lockstep flight runs
+        # faster than the host's clock: on host time its spiral would be a coarse polygon and
+        # its pose would jump at flight speed); a vehicle clock that went back (a reboot)
+        # starts sampling afresh
+        v_ns = round(f[0] * 1e9) if math.isfinite(f[0]) else -(1 << 62)
         if not (
-            (opt.fox_period_ns and t_ns >= self.next_fox_ns)
-            # the paths are sampled on vehicle time (a lockstep flight runs faster than the host's
-            # clock; on host time its spiral would be a coarse polygon); a vehicle clock that went
-            # back (a reboot) starts sampling afresh
-            or (opt.path_period_ns and not (
-                self.next_path_sample_ns - 2 * opt.path_period_ns <= f[0] * 1e9 < self.next_path_sample_ns))
+            (opt.fox_period_ns and _due(v_ns, self.next_fox_ns, opt.fox_period_ns))
+            or (opt.path_period_ns and _due(v_ns, self.next_path_sample_ns, opt.path_period_ns))
             or (self.paths_dirty and t_ns >= self.next_path_publish_ns)
         ):
             return
@@ -524,9 +598,9 @@ class _WriterCore:
             return
         position, euler, ref_position = f[1:4], f[7:10], f[14:17]
         yaw = f[29] if isfinite(f[29]) else 0.0
-        if opt.fox_period_ns and t_ns >= self.next_fox_ns:
-            self.next_fox_ns = t_ns + opt.fox_period_ns
-            stamp = _time_json(t_ns)
+        if opt.fox_period_ns and _due(v_ns, self.next_fox_ns, opt.fox_period_ns):
+            self.next_fox_ns = v_ns + opt.fox_period_ns
+            stamp = _time_json(self.sink.log_time_of(t_ns))
             body = _pose_json(position, euler)
             tf = {
                 "timestamp": stamp,
@@ -544,11 +618,8 @@ class _WriterCore:
             self._add_fixed(
                 TOPIC_SETPOINT, "foxglove.PoseInFrame", schemas.FOXGLOVE_POSE_IN_FRAME, t_ns, setpoint
             )
-        vehicle_ns = f[0] * 1e9
-        if opt.path_period_ns and not (
-            self.next_path_sample_ns - 2 * opt.path_period_ns <= vehicle_ns < self.next_path_sample_ns
-        ):
-            self.next_path_sample_ns = vehicle_ns + opt.path_period_ns
+        if opt.path_period_ns and _due(v_ns, self.next_path_sample_ns, opt.path_period_ns):
+            self.next_path_sample_ns = v_ns + opt.path_period_ns
             self.path_flown.append(_pose_json(position, euler))
             self.path_reference.append(_pose_json(ref_position, (0.0, 0.0, yaw)))
             self.paths_dirty = True
@@ -558,7 +629,7 @@ class _WriterCore:
 
     def _publish_paths(self, t_ns: int) -> None:
         self.paths_dirty = False
-        stamp = _time_json(t_ns)
+        stamp = _time_json(self.sink.log_time_of(t_ns))
         for topic, poses in (
             (TOPIC_PATH_FLOWN, self.path_flown),
             (TOPIC_PATH_REFERENCE, self.path_reference),
@@ -581,7 +652,7 @@ class _WriterCore:
 
     def log(self, level: int, text: str, t_ns: int) -> None:
         message = {
-            "timestamp": _time_json(t_ns),
+            "timestamp": _time_json(self.sink.log_time_of(t_ns)),
             "level": level,
             "message": text,
             "name": "ucfas-mav",
@@ -1013,6 +1084,12 @@ class Recorder:
         path_publish_interval_s: how often the paths are published [s].
         path_max_poses: most recent poses kept in a published path.
         writer: ``"process"``, ``"thread"`` or ``"auto"`` (process where fork exists).
+        log_time: the clock of the MCAP log times: ``"host"``; ``"vehicle"``: the vehicle's
+            clock (every received ATTITUDE's time_boot_ms and every step's state time are
+            clock points, anchored to the host's clock at the first, so a lockstep flight
+            plays at flight speed in Foxglove and PlotJuggler; publish times stay host
+            times); ``"auto"`` (default): the vehicle's for a lockstep run (metadata
+            ``extra.lockstep``), else the host's. Recorded in the ``clock`` metadata record.
 
     Raises:
         RecorderError: the file exists or cannot be created, or signal handlers were
@@ -1034,6 +1111,7 @@ class Recorder:
         path_publish_interval_s: float = 1.0,
         path_max_poses: int = 3000,
         writer: str = "auto",
+        log_time: str = "auto",
     ) -> None:
         self.path = Path(path)
         self.metadata = metadata if metadata is not None else RunMetadata()
@@ -1057,7 +1135,9 @@ class Recorder:
             path_period_ns=int(1e9 / path_sample_hz) if path_sample_hz > 0 else 0,
             path_publish_ns=int(path_publish_interval_s * 1e9),
             path_max=int(path_max_poses),
+            vehicle_clock_span_ns=_vehicle_clock_span_ns(self.metadata, log_time),
         )
+        self.log_time_clock = "vehicle" if self._options.vehicle_clock_span_ns else "host"
         self._max_queue = int(max_queue)
         self._queue: deque[tuple] = deque()
         self._dropped = 0
@@ -1097,6 +1177,8 @@ class Recorder:
             mcap_writer = Writer(stream, chunk_size=8 * 1024 * 1024, compression=CompressionType.ZSTD)
             mcap_writer.start(profile=PROFILE, library=f"ucfas-mav {self.metadata.versions.get('ucfas-mav')}")
             mcap_writer.add_metadata("run", self.metadata.to_record())
+            clocks = {"log_time": self.log_time_clock, "publish_time": "host"}
+            mcap_writer.add_metadata(CLOCK_METADATA, clocks)
             if self.metadata.config_toml is not None:
                 t = self.metadata.start_time_ns
                 mcap_writer.add_attachment(

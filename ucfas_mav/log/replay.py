@@ -326,11 +326,13 @@ def resend_log(
     next_progress = 0.0
     try:
         for frame in log.iter_frames(direction):
+            # paced by log time: the flight's own pace (a lockstep log's log times are the
+            # vehicle's clock, so it replays at flight speed, not at the pace the host ran it)
             if sent == 0:
-                first_ns = frame.host_time_ns
+                first_ns = frame.log_time_ns
                 start = time.perf_counter()
                 next_progress = start + 1.0
-            due = start + (frame.host_time_ns - first_ns) * 1e-9 / speed
+            due = start + (frame.log_time_ns - first_ns) * 1e-9 / speed
             now = time.perf_counter()
             if due > now:
                 time.sleep(due - now)
@@ -341,7 +343,7 @@ def resend_log(
             except OSError as exc:
                 raise ReplayError(f"cannot send to {url!r}: {exc}") from None
             sent += 1
-            last_ns = frame.host_time_ns
+            last_ns = frame.log_time_ns
             if progress is not None and now >= next_progress:
                 progress(sent)
                 next_progress = now + 1.0
