@@ -3,8 +3,9 @@
 Realistic inputs: the states and reference samples of a closed-loop flight of a helix
 with a yaw wave (sim_vehicle's RigidBody at 250 Hz), replayed in order, so every call
 does the full law (no guard, no saturation). Reports the median over ``--repeats``
-blocks of ``--calls`` calls, for the plain law and with integral action, plus the
-guard (fallback) path. Floor: 20 us per call on this machine class. Also
+blocks of ``--calls`` calls, for the plain law, with integral action, with the disturbance
+observer (floor 25 us), with the observer and a known motor lag and delay (the compensated
+path; no floor), plus the guard (fallback) path. Floor: 20 us per call on this machine class. Also
 reports thread CPU time per call, which stays meaningful when other jobs share the cores.
 
 Prints a human line and one JSON object on a line of its own.
@@ -19,6 +20,7 @@ import statistics
 import sys
 import time
 
+from ucfas_mav.control.observer import DisturbanceObserver
 from ucfas_mav.control.ucfas import IntegralAction, UCFASController
 from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
 from ucfas_mav.core.params import VehicleParams
@@ -26,6 +28,7 @@ from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 
 FLOOR_US = 20.0
+OBSERVER_FLOOR_US = 25.0
 
 
 def helix(t: float) -> ReferenceSample:
@@ -112,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, ctrl, data in (
         ("ucfas", UCFASController(params), pairs),
         ("ucfas_integral", UCFASController(params, integral=IntegralAction()), pairs),
+        ("ucfas_observer", UCFASController(params, observer=DisturbanceObserver()), pairs),
+        ("ucfas_observer_lag_delay", UCFASController(
+            params.with_(motor_time_constant_s=0.03, command_latency_s=0.008), observer=DisturbanceObserver()
+        ), pairs),
         ("ucfas_guard_fallback", UCFASController(params), guard_pairs),
     ):
         time_blocks(ctrl, data[: min(200, len(data))], 3)  # warm-up
@@ -124,20 +131,26 @@ def main(argv: list[str] | None = None) -> int:
         }
     med = results["ucfas"]["median_us"]
     integ, guard = results["ucfas_integral"]["median_us"], results["ucfas_guard_fallback"]["median_us"]
+    obs, comp = results["ucfas_observer"]["median_us"], results["ucfas_observer_lag_delay"]["median_us"]
     print(
         f"controller step: {med:.2f} us/call median (CPU time {results['ucfas']['cpu_median_us']:.2f}; "
         f"integral {integ:.2f}, guard fallback {guard:.2f}) "
         f"over {args.repeats} x {args.calls} calls; floor {FLOOR_US:.0f} us: "
-        f"{'ok' if med < FLOOR_US else 'ABOVE FLOOR'}"
+        f"{'ok' if med < FLOOR_US else 'ABOVE FLOOR'}; observer {obs:.2f} us/call (CPU time "
+        f"{results['ucfas_observer']['cpu_median_us']:.2f}; floor {OBSERVER_FLOOR_US:.0f} us: "
+        f"{'ok' if obs < OBSERVER_FLOOR_US else 'ABOVE FLOOR'}), observer + lag + delay {comp:.2f}"
     )
     print(
         json.dumps(
             {
                 "benchmark": "controller",
                 "median_us_per_call": med,
-            "cpu_median_us_per_call": results["ucfas"]["cpu_median_us"],
+                "cpu_median_us_per_call": results["ucfas"]["cpu_median_us"],
                 "floor_us": FLOOR_US,
                 "meets_floor": med < FLOOR_US,
+                "observer_median_us_per_call": obs,
+                "observer_floor_us": OBSERVER_FLOOR_US,
+                "observer_meets_floor": obs < OBSERVER_FLOOR_US,
                 "calls_per_block": args.calls,
                 "blocks": args.repeats,
                 "python": sys.version.split()[0],

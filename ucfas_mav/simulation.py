@@ -9,7 +9,9 @@ sit the actuator model and the scenario's disturbances (:class:`Scenario`):
     command -> clamp to the vehicle's limits (VehicleParams) -> delay (latency_steps)
             -> first-order motor lag -> x thrust_scale / torque_scale -> rigid body
 
-Wind acts through linear drag on the air-relative velocity, F = -drag (v - wind).
+Wind acts through linear drag on the air-relative velocity, F = -drag (v - wind). An
+external force and torque, constant plus a ramp (``Scenario.force_*``, ``torque_*``), act on
+the body as well (held over each substep at its midpoint time).
 The state the controller sees may carry seeded Gaussian sensor noise; the arrays in
 :class:`SimulationResult` are the true state.
 
@@ -82,6 +84,9 @@ class Scenario:
         initial_position_error_ned_m, initial_velocity_error_ned_mps,
         initial_euler_error_rad, initial_rates_error_frd_radps: added to that start
             [m, m/s, rad (roll, pitch, yaw), rad/s].
+        force_ned_n, force_rate_ned_nps: external force F(t) = force + rate * t on the body
+            [N, N/s, NED].
+        torque_frd_nm, torque_rate_frd_nmps: external torque likewise [N m, N m/s, FRD].
         seed: seed of every random stream (noise and gusts draw from separate streams).
     """
 
@@ -104,6 +109,10 @@ class Scenario:
     initial_velocity_error_ned_mps: Vec3 = ZERO3
     initial_euler_error_rad: Vec3 = ZERO3
     initial_rates_error_frd_radps: Vec3 = ZERO3
+    force_ned_n: Vec3 = ZERO3
+    force_rate_ned_nps: Vec3 = ZERO3
+    torque_frd_nm: Vec3 = ZERO3
+    torque_rate_frd_nmps: Vec3 = ZERO3
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -134,7 +143,8 @@ class Scenario:
             raise ValueError(f"Scenario.inertia_scale must be > 0, got {inertia}")
         object.__setattr__(self, "inertia_scale", inertia)
         for name in ("wind_ned_mps", "initial_position_error_ned_m", "initial_velocity_error_ned_mps",
-                     "initial_euler_error_rad", "initial_rates_error_frd_radps"):
+                     "initial_euler_error_rad", "initial_rates_error_frd_radps", "force_ned_n",
+                     "force_rate_ned_nps", "torque_frd_nm", "torque_rate_frd_nmps"):
             object.__setattr__(self, name, _finite_vec3(f"Scenario.{name}", getattr(self, name)))
         lat = self.latency_steps
         if isinstance(lat, bool) or not isinstance(lat, int) or lat < 0:
@@ -406,6 +416,8 @@ def simulate(
         gust_rows = gust.tolist()
     drag = sc.drag_nspm
     wind = sc.wind_ned_mps
+    f0, f1, m0, m1 = sc.force_ned_n, sc.force_rate_ned_nps, sc.torque_frd_nm, sc.torque_rate_frd_nmps
+    external = any(f0) or any(f1) or any(m0) or any(m1)
 
     # --- actuator chain -------------------------------------------------------------------
     t_lo, t_hi = params.thrust_min_n, params.thrust_max_n
@@ -500,7 +512,7 @@ def simulate(
         if tau_m > 0 and lag_state is None:
             lag_state = list(applied)
         mean_out = [0.0, 0.0, 0.0, 0.0]
-        for _ in range(physics_substeps):
+        for sub in range(physics_substeps):
             if lag_state is not None:
                 u = [applied[i] + (lag_state[i] - applied[i]) * lag_mean for i in range(4)]
                 lag_state = [applied[i] + (lag_state[i] - applied[i]) * lag_a for i in range(4)]
@@ -508,12 +520,21 @@ def simulate(
                 u = applied
             f_thrust = u[0] * k_thrust
             f_tx, f_ty, f_tz = u[1] * k_torque, u[2] * k_torque, u[3] * k_torque
+            if external:
+                ts = t + (sub + 0.5) * h
+                ext_f = (f0[0] + f1[0] * ts, f0[1] + f1[1] * ts, f0[2] + f1[2] * ts)
+                e_tx, e_ty, e_tz = m0[0] + m1[0] * ts, m0[1] + m1[1] * ts, m0[2] + m1[2] * ts
+            else:
+                ext_f, e_tx, e_ty, e_tz = ZERO3, 0.0, 0.0, 0.0
             if drag > 0.0:
                 gw = gust_rows[k] if gust_rows else ZERO3
                 v = body.state.velocity_ned_mps
-                step(h, f_thrust, (f_tx, f_ty, f_tz), (-drag * (v[0] - wind[0] - gw[0]),
-                                                       -drag * (v[1] - wind[1] - gw[1]),
-                                                       -drag * (v[2] - wind[2] - gw[2])))
+                step(h, f_thrust, (f_tx + e_tx, f_ty + e_ty, f_tz + e_tz),
+                     (-drag * (v[0] - wind[0] - gw[0]) + ext_f[0],
+                      -drag * (v[1] - wind[1] - gw[1]) + ext_f[1],
+                      -drag * (v[2] - wind[2] - gw[2]) + ext_f[2]))
+            elif external:
+                step(h, f_thrust, (f_tx + e_tx, f_ty + e_ty, f_tz + e_tz), ext_f)
             else:
                 step(h, f_thrust, (f_tx, f_ty, f_tz))
             mean_out[0] += f_thrust

@@ -112,15 +112,16 @@ def register(subparsers: Any) -> None:
         "--controller",
         default="ucfas",
         choices=CONTROLLER_CHOICES,
-        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; geometric "
-        "and cascade are the baselines)",
+        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; ucfas-dob a "
+        "disturbance observer; geometric and cascade are the baselines). A known motor lag and command "
+        "delay in --config (motor_time_constant_s, command_latency_s) are compensated by the UC-FAS variants",
     )
     gains = p.add_mutually_exclusive_group()
     gains.add_argument(
         "--gains",
         metavar="FILE.toml",
-        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] table; see "
-        "ucfas_mav.control.factory)",
+        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] or [observer] table; "
+        "see ucfas_mav.control.factory)",
     )
     gains.add_argument(
         "--poles",
@@ -401,6 +402,9 @@ def _resolve(
                 thrust_min_n=0.0,
                 thrust_max_n=thr_max,
                 torque_max_nm=trq_max,
+                # the actuator knowledge the controller compensates comes from --config only
+                motor_time_constant_s=user_params.motor_time_constant_s if user_params else 0.0,
+                command_latency_s=user_params.command_latency_s if user_params else 0.0,
             )
         except ParamsError as exc:
             raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None

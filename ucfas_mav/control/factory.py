@@ -53,12 +53,13 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 __all__ = ["CONTROLLER_CHOICES", "ControllerChoiceError", "make_controller", "parse_poles"]
 
-CONTROLLER_CHOICES = ("ucfas", "ucfas-integral", "geometric", "cascade")
+CONTROLLER_CHOICES = ("ucfas", "ucfas-integral", "ucfas-dob", "geometric", "cascade")
 
 #: Pole keys per controller, with the number of poles each takes.
 POLE_KEYS: dict[str, dict[str, int]] = {
     "ucfas": {"z": 2, "yaw": 2, "x": 4, "y": 4},
     "ucfas-integral": {"z": 2, "yaw": 2, "x": 4, "y": 4, "integral": 1},
+    "ucfas-dob": {"z": 2, "yaw": 2, "x": 4, "y": 4, "observer-translation": 3, "observer-rotation": 3},
     "geometric": {"xy": 2, "z": 2, "tilt": 2, "yaw": 2},
     "cascade": {"xy": 4, "z": 2, "yaw": 2, "integrator": 1},
 }
@@ -181,6 +182,21 @@ def _build(
         gains = _ucfas_gains(poles, table)
         if name == "ucfas":
             return UCFASController(params, gains)
+        if name == "ucfas-dob":
+            from ucfas_mav.control.observer import DisturbanceObserver
+
+            if table is not None and isinstance(table.get("observer"), dict):
+                observer = DisturbanceObserver.from_dict(table["observer"])
+            else:
+                default = DisturbanceObserver()
+                chosen = poles or {}
+                observer = DisturbanceObserver(
+                    translation_poles=_real("observer-translation", chosen["observer-translation"])
+                    if "observer-translation" in chosen else default.translation_poles,
+                    rotation_poles=_real("observer-rotation", chosen["observer-rotation"])
+                    if "observer-rotation" in chosen else default.rotation_poles,
+                )
+            return UCFASController(params, gains, observer=observer)
         if table is not None and isinstance(table.get("integral"), dict):
             integral = IntegralAction.from_dict(table["integral"])
         else:

@@ -52,14 +52,18 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ucfas_mav.control.compensation import ActuatorModel, shift_reference
+from ucfas_mav.control.observer import DisturbanceObserver, discrete_gains
 from ucfas_mav.core.frames import wrap_pi
 from ucfas_mav.core.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
 from ucfas_mav.core.kinematics import CONVENTIONS
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import RigidBody
 from ucfas_mav.core.types import Command, ControlOutput, Limit, ReferenceSample, Vec2, Vec3, VehicleState
 
 __all__ = [
     "ControllerConfigError",
+    "DisturbanceObserver",
     "IntegralAction",
     "UCFASController",
     "UCFASDiagnostics",
@@ -78,6 +82,9 @@ _Q_Y = int(Limit.TORQUE_Y)
 _Q_Z = int(Limit.TORQUE_Z)
 #: Limit members for every saturation combination, indexed by the int value (IntFlag() is slow).
 _SAT_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range((_T_LO | _T_HI | _Q_X | _Q_Y | _Q_Z) + 1))
+#: A state-time gap beyond which the compensation forgets the commands in flight [s].
+MAX_ACTUATOR_GAP_S = 0.5
+_SAT_MASK = _T_LO | _T_HI | _Q_X | _Q_Y | _Q_Z
 _ALL_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range(int(max(Limit)) * 2))
 
 CONFIG_TYPE = "UCFASController"
@@ -248,6 +255,10 @@ class UCFASDiagnostics:
         dt_s: integration step used this call [s] (0 without integral action).
         integral_engaged: 1 when the integral action was engaged this call (inside the
             error band, previous command neither saturated nor guarded), else 0.
+        disturbance_accel_ned_mps2, disturbance_accel_rate_ned_mps3: the observer's force
+            estimate ``d_v`` and its rate [m/s^2, m/s^3, NED] (0 without an observer).
+        disturbance_angular_accel_frd_radps2: the observer's torque estimate ``d_w``
+            [rad/s^2, FRD] (0 without an observer).
 
     In a fallback (guard flag set) the UC-FAS terms are 0 and the ``*_unsat`` fields hold
     the fallback command before clipping; every field is always finite.
@@ -268,6 +279,9 @@ class UCFASDiagnostics:
     integral_xy_m_s: Vec2 = (0.0, 0.0)
     dt_s: float = 0.0
     integral_engaged: int = 0
+    disturbance_accel_ned_mps2: Vec3 = (0.0, 0.0, 0.0)
+    disturbance_accel_rate_ned_mps3: Vec3 = (0.0, 0.0, 0.0)
+    disturbance_angular_accel_frd_radps2: Vec3 = (0.0, 0.0, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe plain form (lists for vectors)."""
@@ -279,6 +293,9 @@ class UCFASDiagnostics:
             "integral_z_m_s": self.integral_z_m_s, "integral_yaw_rad_s": self.integral_yaw_rad_s,
             "integral_xy_m_s": list(self.integral_xy_m_s), "dt_s": self.dt_s,
             "integral_engaged": self.integral_engaged,
+            "disturbance_accel_ned_mps2": list(self.disturbance_accel_ned_mps2),
+            "disturbance_accel_rate_ned_mps3": list(self.disturbance_accel_rate_ned_mps3),
+            "disturbance_angular_accel_frd_radps2": list(self.disturbance_angular_accel_frd_radps2),
         }
 
 
@@ -299,6 +316,135 @@ class _IntegralState:
     xi: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
 
 
+@dataclass
+class _ObserverState:
+    t_prev: float | None = None
+    frozen: bool = True
+    hold_t0: float | None = None  # when the current freeze (saturation, guard) began
+    # posterior per axis: velocity NED (0-2) then body rates FRD (3-5)
+    y: list[float] = field(default_factory=lambda: [0.0] * 6)
+    d: list[float] = field(default_factory=lambda: [0.0] * 6)
+    d1: list[float] = field(default_factory=lambda: [0.0] * 6)
+    # model acceleration of the interval ahead: a, a', a'' (translation), w', w'' (rotation)
+    a: tuple[float, ...] = (0.0,) * 15
+    h: float = -1.0  # step of the cached discrete gains
+    gains: tuple[float, ...] = (0.0,) * 6
+
+
+def _observer_update(ost: _ObserverState, k: tuple, t: float, vx: float, vy: float, vz: float, p: float,
+                     q: float, r: float) -> tuple[list[float], list[float], list[float]]:
+    """Posterior (y, d, d1) of the discrete observer (observer.py) at t; nothing is stored but the gains."""
+    ptr, prot, amax, jmax, wamax, wjmax, max_dt, max_hold = k
+    h = -1.0 if ost.t_prev is None else t - ost.t_prev
+    if ost.frozen or not 0.0 < h <= max_dt:
+        if ost.hold_t0 is not None and t - ost.hold_t0 > max_hold:  # held too long: drop it
+            return [vx, vy, vz, p, q, r], [0.0] * 6, [0.0] * 6
+        return [vx, vy, vz, p, q, r], ost.d, ost.d1
+    if h != ost.h:
+        ost.gains = discrete_gains(ptr, h) + discrete_gains(prot, h)
+        ost.h = h
+    l1, l2, l3, m1, m2, m3 = ost.gains
+    hh = 0.5 * h
+    h3 = h * h / 6.0
+    (a0, a1, a2, b0, b1, b2, c0, c1, c2, w0, w1, w2, x0, x1, x2) = ost.a
+    y0, y1, y2, y3, y4, y5 = ost.y
+    d0, d1, d2, d3, d4, d5 = ost.d
+    e0, e1, e2, e3, e4, e5 = ost.d1
+    n0 = vx - (y0 + h * (a0 + hh * b0 + h3 * c0 + d0 + hh * e0))
+    y0 = vx + (l1 - 1.0) * n0
+    d0 = d0 + h * e0 + l2 * n0
+    d0 = amax if d0 > amax else (-amax if d0 < -amax else d0)
+    e0 = e0 + l3 * n0
+    e0 = jmax if e0 > jmax else (-jmax if e0 < -jmax else e0)
+    n1 = vy - (y1 + h * (a1 + hh * b1 + h3 * c1 + d1 + hh * e1))
+    y1 = vy + (l1 - 1.0) * n1
+    d1 = d1 + h * e1 + l2 * n1
+    d1 = amax if d1 > amax else (-amax if d1 < -amax else d1)
+    e1 = e1 + l3 * n1
+    e1 = jmax if e1 > jmax else (-jmax if e1 < -jmax else e1)
+    n2 = vz - (y2 + h * (a2 + hh * b2 + h3 * c2 + d2 + hh * e2))
+    y2 = vz + (l1 - 1.0) * n2
+    d2 = d2 + h * e2 + l2 * n2
+    d2 = amax if d2 > amax else (-amax if d2 < -amax else d2)
+    e2 = e2 + l3 * n2
+    e2 = jmax if e2 > jmax else (-jmax if e2 < -jmax else e2)
+    n3 = p - (y3 + h * (w0 + hh * x0 + d3 + hh * e3))
+    y3 = p + (m1 - 1.0) * n3
+    d3 = d3 + h * e3 + m2 * n3
+    d3 = wamax if d3 > wamax else (-wamax if d3 < -wamax else d3)
+    e3 = e3 + m3 * n3
+    e3 = wjmax if e3 > wjmax else (-wjmax if e3 < -wjmax else e3)
+    n4 = q - (y4 + h * (w1 + hh * x1 + d4 + hh * e4))
+    y4 = q + (m1 - 1.0) * n4
+    d4 = d4 + h * e4 + m2 * n4
+    d4 = wamax if d4 > wamax else (-wamax if d4 < -wamax else d4)
+    e4 = e4 + m3 * n4
+    e4 = wjmax if e4 > wjmax else (-wjmax if e4 < -wjmax else e4)
+    n5 = r - (y5 + h * (w2 + hh * x2 + d5 + hh * e5))
+    y5 = r + (m1 - 1.0) * n5
+    d5 = d5 + h * e5 + m2 * n5
+    d5 = wamax if d5 > wamax else (-wamax if d5 < -wamax else d5)
+    e5 = e5 + m3 * n5
+    e5 = wjmax if e5 > wjmax else (-wjmax if e5 < -wjmax else e5)
+    return [y0, y1, y2, y3, y4, y5], [d0, d1, d2, d3, d4, d5], [e0, e1, e2, e3, e4, e5]
+
+
+def _observer_commit(
+    ost: _ObserverState, t: float, y: list[float], d: list[float], d1: list[float], sp: float, cp: float,
+    st: float, ct: float, ss: float, cs: float, p: float, q: float, r: float, thrust: float, tx: float,
+    ty: float, tz: float, saturated: bool, k: tuple,
+) -> None:
+    """Store the posterior and the model accelerations of the interval ahead (observer.py).
+
+    ``sp, cp, st, ct, ss, cs``: sines and cosines of the NED/FRD Z-Y-X roll, pitch, yaw;
+    ``p, q, r`` FRD rates; the command (thrust [N], FRD torques [N m]) held from ``t`` on.
+    """
+    mass, g, jx, jy, jz = k
+    ost.t_prev = t
+    if saturated:
+        ost.frozen = True
+        if ost.hold_t0 is None:
+            ost.hold_t0 = t
+    else:
+        ost.frozen = False
+        ost.hold_t0 = None
+    ost.y = y
+    ost.d = d
+    ost.d1 = d1
+    # R = Rz(psi) Ry(theta) Rx(phi); b3 = R e3 and its derivatives with the thrust held
+    c13 = cp * st
+    r13 = c13 * cs + sp * ss
+    r23 = c13 * ss - sp * cs
+    r33 = cp * ct
+    r11 = ct * cs
+    r21 = ct * ss
+    r31 = -st
+    spt = sp * st
+    r12 = spt * cs - cp * ss
+    r22 = spt * ss + cp * cs
+    r32 = sp * ct
+    kt = thrust / mass
+    aw1 = (tx - (jz - jy) * q * r) / jx
+    aw2 = (ty - (jx - jz) * r * p) / jy
+    aw3 = (tz - (jy - jx) * p * q) / jz
+    # the body's angular acceleration (model + torque estimate) tilts the thrust
+    at1 = aw1 + d[3]
+    at2 = aw2 + d[4]
+    at3 = aw3 + d[5]
+    n1 = r * p + at2
+    n2 = r * q - at1
+    n3 = -(p * p + q * q)
+    ost.a = (
+        -kt * r13, -kt * r23, g - kt * r33,
+        -kt * (r11 * q - r12 * p), -kt * (r21 * q - r22 * p), -kt * (r31 * q - r32 * p),
+        -kt * (r11 * n1 + r12 * n2 + r13 * n3), -kt * (r21 * n1 + r22 * n2 + r23 * n3),
+        -kt * (r31 * n1 + r32 * n2 + r33 * n3),
+        aw1, aw2, aw3,
+        -(jz - jy) * (at2 * r + q * at3) / jx, -(jx - jz) * (at3 * p + r * at1) / jy,
+        -(jy - jx) * (at1 * q + p * at2) / jz,
+    )
+
+
 class UCFASController:
     """The paper's UC-FAS tracking controller (implements ``types.Controller``).
 
@@ -309,6 +455,8 @@ class UCFASController:
             ``"as-printed"`` (the paper's printed (a2) matrix; only for reproducing the
             paper's equations, not for a physical vehicle).
         integral: optional :class:`IntegralAction` (its rows replace the gains' rows).
+        observer: optional :class:`~ucfas_mav.control.observer.DisturbanceObserver`: force
+            and torque estimates enter the law (exclusive with ``integral``).
         attitude_limit_rad: roll/pitch magnitude beyond which the attitude guard takes
             over [rad], in (0, pi/2); default 85 deg.
         u0_floor_mps2: smallest ``u0`` the law may use [m/s^2] (> 0); default 0.05 g.
@@ -326,6 +474,7 @@ class UCFASController:
         *,
         kinematics: Literal["zyx", "as-printed"] = "zyx",
         integral: IntegralAction | None = None,
+        observer: DisturbanceObserver | None = None,
         attitude_limit_rad: float = math.radians(85.0),
         u0_floor_mps2: float | None = None,
         fallback_kp_radps2: float = 36.0,
@@ -341,6 +490,12 @@ class UCFASController:
             raise ControllerConfigError(
                 f"integral must be an IntegralAction or None, got {type(integral).__name__}"
             )
+        if observer is not None and not isinstance(observer, DisturbanceObserver):
+            raise ControllerConfigError(
+                f"observer must be a DisturbanceObserver or None, got {type(observer).__name__}"
+            )
+        if observer is not None and integral is not None:
+            raise ControllerConfigError("integral action and the disturbance observer are exclusive")
         if not gains.is_stable():
             raise GainDesignError(f"gains {gains} are not Hurwitz: the closed loop would be unstable")
         lim = _positive("attitude_limit_rad", attitude_limit_rad)
@@ -351,11 +506,12 @@ class UCFASController:
         self.gains = gains
         self.kinematics = kinematics
         self.integral = integral
+        self.observer = observer
         self.attitude_limit_rad = lim
         self.u0_floor_mps2 = _positive("u0_floor_mps2", floor)
         self.fallback_kp_radps2 = _positive("fallback_kp_radps2", fallback_kp_radps2)
         self.fallback_kd_radps = _positive("fallback_kd_radps", fallback_kd_radps)
-        self.name = "ucfas" if integral is None else "ucfas-i"
+        self.name = "ucfas-i" if integral is not None else ("ucfas-dob" if observer is not None else "ucfas")
         # Hot-path constants.
         self._m = params.mass_kg
         self._g = params.gravity_mps2
@@ -376,6 +532,24 @@ class UCFASController:
                 integral.xy_limit_mps2 * gains.y[2],
             )
         self._ist = _IntegralState()
+        self._ost = _ObserverState()
+        #: (d_v, d1_v, d_w) to use instead of the observer's (closed-loop analysis only): NED, FRD.
+        self._obs_inject: tuple[float, ...] | None = None
+        if observer is not None:
+            self._obs_k = (
+                observer.translation_poles, observer.rotation_poles, observer.max_accel_mps2,
+                observer.max_jerk_mps3, observer.max_angular_accel_radps2, observer.max_angular_jerk_radps3,
+                observer.max_dt_s, observer.max_hold_s,
+            )
+            self._obs_m = (self._m, self._g, self._jx, self._jy, self._jz)
+        # Known actuator lag / delay (VehicleParams): the compensated path (compensation.py)
+        self._compensated = params.motor_time_constant_s > 0.0 or params.command_latency_s > 0.0
+        if self._compensated:
+            hover = min(max(self._m * self._g, self._tmin), self._tmax)
+            idle = (hover, 0.0, 0.0, 0.0)
+            self._act = ActuatorModel(params.motor_time_constant_s, params.command_latency_s, idle)
+            self._body = RigidBody(self._m, params.inertia_kgm2, self._g)
+        self._reset_compensation()
         self._k = (
             self._g, self._m, self._jx, self._jy, self._jz, self._tmin, self._tmax, self._qx, self._qy,
             self._qz, self.u0_floor_mps2, lim, self._printed,
@@ -384,18 +558,29 @@ class UCFASController:
     def __repr__(self) -> str:
         return (
             f"UCFASController(mass_kg={self.params.mass_kg!r}, gains={self.gains!r}, "
-            f"kinematics={self.kinematics!r}, integral={self.integral!r})"
+            f"kinematics={self.kinematics!r}, integral={self.integral!r}, observer={self.observer!r})"
         )
 
     # --- types.Controller ----------------------------------------------------------------
 
     def reset(self) -> None:
-        """Forget the integral states and the time base."""
+        """Forget the integral and observer states and the time base."""
         self._ist = _IntegralState()
+        self._ost = _ObserverState()
+        self._reset_compensation()
+
+    def _reset_compensation(self) -> None:
+        if self._compensated:
+            self._act.reset()
+            self._torque_prev: tuple[float, Vec3] | None = None
+            self._t_prev_comp: float | None = None
+            self._h_comp = 0.004
 
     def compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
         """Thrust [N] and FRD torques [N m] for ``state`` tracking ``reference``; never raises."""
         try:
+            if self._compensated:
+                return self._compute_compensated(state, reference)
             return self._compute(state, reference)
         except Exception:  # compute() must never raise: bounded fallback instead
             return self._fallback_safe(state, Limit.GUARD_NONFINITE)
@@ -411,6 +596,7 @@ class UCFASController:
             "gains": self.gains.to_dict(),
             "kinematics": self.kinematics,
             "integral": None if self.integral is None else self.integral.to_dict(),
+            "observer": None if self.observer is None else self.observer.to_dict(),
             "attitude_limit_rad": self.attitude_limit_rad,
             "u0_floor_mps2": self.u0_floor_mps2,
             "fallback_kp_radps2": self.fallback_kp_radps2,
@@ -428,7 +614,8 @@ class UCFASController:
             raise ControllerConfigError(f"unsupported {CONFIG_TYPE} config version {config.get('version')!r}")
         known = {"type", "version", "params", "gains", "kinematics", "integral", "attitude_limit_rad",
                  "u0_floor_mps2", "fallback_kp_radps2", "fallback_kd_radps"}
-        unknown = set(config) - known
+        optional = {"observer"}  # absent from logs written before the observer existed
+        unknown = set(config) - known - optional
         if unknown:
             raise ControllerConfigError(f"unknown controller config key(s): {', '.join(sorted(unknown))}")
         missing = known - set(config)
@@ -438,8 +625,10 @@ class UCFASController:
             params = VehicleParams.from_dict(config["params"])
             gains = UCFASGains.from_dict(config["gains"])
             integral = None if config["integral"] is None else IntegralAction.from_dict(config["integral"])
+            obs = config.get("observer")
+            observer = None if obs is None else DisturbanceObserver.from_dict(obs)
             return cls(
-                params, gains, kinematics=config["kinematics"], integral=integral,
+                params, gains, kinematics=config["kinematics"], integral=integral, observer=observer,
                 attitude_limit_rad=config["attitude_limit_rad"],
                 u0_floor_mps2=config["u0_floor_mps2"],
                 fallback_kp_radps2=config["fallback_kp_radps2"],
@@ -478,6 +667,24 @@ class UCFASController:
         th = (-th + _PI) % _TWO_PI - _PI
         if phi > lim or phi < -lim or th > lim or th < -lim:
             return self._fallback(state, Limit.GUARD_ATTITUDE)
+        # ---- disturbance observer: posterior at t (observer.py); committed only with a finite command
+        obs_on = self.observer is not None
+        if obs_on:
+            ost = self._ost
+            inj = self._obs_inject
+            if inj is not None:
+                dvx, dvy, dvz, d1x, d1y, d1z, dwx, dwy, dwz = inj
+                oy = od = od1 = None
+            else:
+                oy, od, od1 = _observer_update(ost, self._obs_k, t, vx, vy, vz, p, q, r)
+                dvx, dvy, dvz, dwx, dwy, dwz = od
+                d1x, d1y, d1z = od1[0], od1[1], od1[2]
+            pf, qf, rf = p, q, r
+        else:
+            dvx = dvy = dvz = d1x = d1y = d1z = dwx = dwy = dwz = 0.0
+        # model frame: z up
+        dzm = -dvz
+        d1zm = -d1z
         psi = -psi
         q = -q
         r = -r
@@ -586,10 +793,10 @@ class UCFASController:
             dt = 0.0
             xiz = xipsi = xix = xiy = 0.0
             a0, a1 = self._kz
-            u0 = -(a0 * ez + a1 * ezd) + g - raz
-            ezdd = u0 - g + raz
-            u0d = -(a0 * ezd + a1 * ezdd) - rjz
-            ezddd = u0d + rjz
+            u0 = -(a0 * ez + a1 * ezd) + g - raz - dzm
+            ezdd = u0 - g + raz + dzm
+            u0d = -(a0 * ezd + a1 * ezdd) - rjz - d1zm
+            ezddd = u0d + rjz + d1zm
             u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
             c0, c1 = self._kpsi
             u1 = -(c0 * epsi + c1 * epsid) - ryawdd
@@ -614,10 +821,10 @@ class UCFASController:
         j_w = u0d * tps + u0 * g_w
         d_u = u0dd * tt + 2.0 * u0d * g_u + u0 * (q_u + tps * u1)
         d_w = u0dd * tps + 2.0 * u0d * g_w + u0 * (q_w - tt * u1)
-        xdd = u0 * (tt * cs + tps * ss)
-        ydd = u0 * (tt * ss - tps * cs)
-        xddd = j_u * cs + j_w * ss
-        yddd = j_u * ss - j_w * cs
+        xdd = u0 * (tt * cs + tps * ss) + dvx
+        ydd = u0 * (tt * ss - tps * cs) - dvy
+        xddd = j_u * cs + j_w * ss + d1x
+        yddd = j_u * ss - j_w * cs - d1y
         exdd = xdd - rax
         eydd = ydd + ray
         exddd = xddd - rjx
@@ -676,9 +883,9 @@ class UCFASController:
         tau_z = jz * acc3 - (jx - jy) * p * q
         thrust = mass * u0 / (cp * ct)
         # ---- back to FRD and saturate
-        tfx = tau_x
-        tfy = -tau_y
-        tfz = -tau_z
+        tfx = tau_x - jx * dwx
+        tfy = -tau_y - jy * dwy
+        tfz = -tau_z - jz * dwz
         det_gx = u0 * u0 * det_gam
         if not _isfinite(
             thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd
@@ -715,6 +922,9 @@ class UCFASController:
         elif cz < -qm:
             cz = -qm
             limits |= _Q_Z
+        if obs_on and inj is None:  # commit the observer: posterior and the interval's model accelerations
+            _observer_commit(ost, t, oy, od, od1, sp, cp, -st, ct, -ss, cs, pf, qf, rf, tc, cx, cy, cz,
+                             limits != 0, self._obs_m)
         if integ is not None:  # commit the integral state
             ist.t_prev = t
             ist.freeze = limits != 0
@@ -739,8 +949,113 @@ class UCFASController:
         diag = UCFASDiagnostics(
             u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
             (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i,
+            (dvx, dvy, dvz), (d1x, d1y, d1z), (dwx, dwy, dwz),
         )
         return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
+
+    # --- known actuator lag and delay (compensation.py) --------------------------------
+
+    def _compute_compensated(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
+        """Predict over the delay, run the law there, lead the lag; the observer sees the measurement."""
+        self._obs_inject = None
+        t = state.time_s
+        act = self._act
+        obs = self.observer is not None
+        values = (t, *state.position_ned_m, *state.velocity_ned_mps, *state.euler_rad, *state.rates_frd_radps)
+        if not _isfinite(sum(values)):
+            return self._fallback(state, Limit.GUARD_NONFINITE)
+        tp = self._t_prev_comp
+        if tp is not None and 0.0 < t - tp <= 0.05:
+            self._h_comp = t - tp
+        elif tp is not None and not 0.0 <= t - tp <= MAX_ACTUATOR_GAP_S:
+            act.reset()  # time went backwards or stood still too long: what was in flight is gone
+            self._torque_prev = None
+        self._t_prev_comp = t
+        act.advance(t)
+        inj = None
+        if obs:
+            vx, vy, vz = state.velocity_ned_mps
+            p, q, r = state.rates_frd_radps
+            oy, od, od1 = _observer_update(self._ost, self._obs_k, t, vx, vy, vz, p, q, r)
+            inj = (od[0], od[1], od[2], od1[0], od1[1], od1[2], od[3], od[4], od[5])
+        law_state, law_ref = state, reference
+        if act.delay_s > 0.0:
+            force = torque = (0.0, 0.0, 0.0)
+            if inj is not None:
+                m = self._m
+                force = (m * inj[0], m * inj[1], m * inj[2])
+                torque = (self._jx * inj[6], self._jy * inj[7], self._jz * inj[8])
+            law_state = act.predict(self._body, state, force, torque)
+            law_ref = shift_reference(reference, act.delay_s)
+        self._obs_inject = inj
+        try:
+            out = self._compute(law_state, law_ref)
+        finally:
+            self._obs_inject = None
+        c = out.command
+        cmd = (c.thrust_n, *c.torque_frd_nm)
+        limits = int(out.limits)
+        diag = out.diagnostics
+        tau_m = act.tau_s
+        guarded = limits & ~_SAT_MASK
+        if tau_m > 0.0 and not guarded:
+            phi, th, _ = law_state.euler_rad
+            p, q, r = law_state.rates_frd_radps
+            sp, cp, tt = _sin(phi), _cos(phi), math.tan(th)
+            phid = p + tt * (sp * q + cp * r)
+            thd = cp * q - sp * r
+            thrust = diag.thrust_unsat_n
+            thrust += tau_m * thrust * (diag.u0_dot / diag.u0 + sp / cp * phid + tt * thd)
+            tq = list(diag.torque_unsat_frd_nm)
+            prev = self._torque_prev
+            if prev is not None and 0.0 < t - prev[0] <= 0.05:
+                k = tau_m / (t - prev[0])
+                lead = [tq[i] + k * (tq[i] - prev[1][i]) for i in range(3)]
+            else:
+                lead = tq
+            self._torque_prev = (t, diag.torque_unsat_frd_nm)
+            limits = 0
+            tc = thrust
+            if tc > self._tmax:
+                tc, limits = self._tmax, limits | _T_HI
+            elif tc < self._tmin:
+                tc, limits = self._tmin, limits | _T_LO
+            clipped = []
+            for i, (qm, flag) in enumerate(((self._qx, _Q_X), (self._qy, _Q_Y), (self._qz, _Q_Z))):
+                v = lead[i]
+                if v > qm:
+                    v, limits = qm, limits | flag
+                elif v < -qm:
+                    v, limits = -qm, limits | flag
+                clipped.append(v)
+            cmd = (tc, clipped[0], clipped[1], clipped[2])
+            if not _isfinite(sum(cmd)):
+                return self._fallback(state, Limit.GUARD_NONFINITE)
+            out = ControlOutput(Command(tc, (cmd[1], cmd[2], cmd[3])), _SAT_FLAGS[limits], diag)
+        elif guarded:
+            self._torque_prev = None
+        act.push(t, cmd)
+        if obs and guarded:
+            self._observer_hold(t)
+        elif obs:
+            u = act.mean_applied(t, self._h_comp)
+            phi, th, psi = state.euler_rad
+            p, q, r = state.rates_frd_radps
+            _observer_commit(self._ost, t, oy, od, od1, _sin(phi), _cos(phi), _sin(th), _cos(th), _sin(psi),
+                             _cos(psi), p, q, r, u[0], u[1], u[2], u[3], limits != 0, self._obs_m)
+        return out
+
+    def _observer_hold(self, t: object) -> None:
+        """A guard at time ``t``: hold the estimates (dropped once held past max_hold_s)."""
+        ost = self._ost
+        ost.frozen = True
+        if isinstance(t, (int, float)) and _isfinite(t):
+            ost.t_prev = float(t)
+            if ost.hold_t0 is None:
+                ost.hold_t0 = float(t)
+            elif t - ost.hold_t0 > self.observer.max_hold_s:  # type: ignore[union-attr]
+                ost.d = [0.0] * 6
+                ost.d1 = [0.0] * 6
 
     # --- fallback ---------------------------------------------------------------------
 
@@ -755,6 +1070,8 @@ class UCFASController:
     def _fallback(self, state: object, flag: Limit) -> ControlOutput:
         """Bounded fallback: hover-weight (or u0-floor) thrust and a levelling PD torque (see module doc)."""
         ist = self._ist
+        if self.observer is not None and self._obs_inject is None:
+            self._observer_hold(getattr(state, "time_s", None))
         if self.integral is not None:
             ist.freeze = True
             t = getattr(state, "time_s", None)
@@ -803,8 +1120,12 @@ class UCFASController:
             tc = self._tmin
             limits |= _T_LO
         xi = ist.xi
+        od, od1 = self._ost.d, self._ost.d1  # held (zeros without an observer)
         diag = UCFASDiagnostics(
             0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, thrust, (tx, ty, tz),
             integral_z_m_s=xi[0], integral_yaw_rad_s=xi[1], integral_xy_m_s=(xi[2], xi[3]),
+            disturbance_accel_ned_mps2=(od[0], od[1], od[2]),
+            disturbance_accel_rate_ned_mps3=(od1[0], od1[1], od1[2]),
+            disturbance_angular_accel_frd_radps2=(od[3], od[4], od[5]),
         )
         return ControlOutput(Command(tc, (cx, cy, cz)), _ALL_FLAGS[limits], diag)

@@ -9,6 +9,9 @@ Parameters load from and save to TOML::
     thrust_min_n = -100.0
     thrust_max_n = 100.0
     torque_max_nm = [0.5, 0.5, 0.5]
+    # optional actuator knowledge for the controller's compensation (0 or absent: none)
+    motor_time_constant_s = 0.03
+    command_latency_s = 0.008
 """
 
 from __future__ import annotations
@@ -28,6 +31,10 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 
+#: Fields that may be absent (default 0: no compensation).
+_OPTIONAL = ("motor_time_constant_s", "command_latency_s")
+
+
 class ParamsError(ValueError):
     """Raised for vehicle parameters that are missing, malformed or non-physical."""
 
@@ -43,6 +50,13 @@ class VehicleParams:
         thrust_min_n, thrust_max_n: collective thrust limits [N]. The paper allows
             negative thrust (-100 N); a real vehicle's minimum is >= 0.
         torque_max_nm: symmetric torque limits about FRD x, y, z [N m].
+        motor_time_constant_s: known first-order lag from commanded to produced thrust and
+            torque [s]; > 0 makes UC-FAS lead it (``T + tau_m T'``). 0: none (default).
+        command_latency_s: known transport delay from the controller's command to its
+            effect [s]; > 0 makes UC-FAS predict the state that far ahead. 0: none (default).
+
+    The two actuator fields are written (to TOML, logs) only when non-zero, so parameter
+    files and logs without them read as before.
     """
 
     mass_kg: float
@@ -51,6 +65,8 @@ class VehicleParams:
     thrust_min_n: float
     thrust_max_n: float
     torque_max_nm: Vec3
+    motor_time_constant_s: float = 0.0
+    command_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("inertia_kgm2", "torque_max_nm"):
@@ -66,6 +82,11 @@ class VehicleParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ParamsError(f"{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        for name in ("motor_time_constant_s", "command_latency_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise ParamsError(f"{name} must be a number in [0, 1] s, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.mass_kg <= 0:
             raise ParamsError(f"mass_kg must be > 0, got {self.mass_kg}")
@@ -117,6 +138,9 @@ class VehicleParams:
         d = asdict(self)
         d["inertia_kgm2"] = list(self.inertia_kgm2)
         d["torque_max_nm"] = list(self.torque_max_nm)
+        for name in _OPTIONAL:
+            if d[name] == 0.0:
+                del d[name]
         return d
 
     @classmethod
@@ -126,7 +150,7 @@ class VehicleParams:
         unknown = set(data) - known
         if unknown:
             raise ParamsError(f"unknown vehicle parameter(s): {', '.join(sorted(unknown))}")
-        missing = known - set(data)
+        missing = known - set(data) - set(_OPTIONAL)
         if missing:
             raise ParamsError(f"missing vehicle parameter(s): {', '.join(sorted(missing))}")
         try:
