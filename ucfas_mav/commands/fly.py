@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
+from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
@@ -92,6 +94,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference (default spiral)"
     )
+    p.add_argument("--trajectory-options", metavar="JSON", default=None, help=TRAJECTORY_OPTIONS_HELP)
     p.add_argument(
         "--duration",
         type=float,
@@ -126,15 +129,16 @@ def register(subparsers: Any) -> None:
         "--controller",
         default="ucfas",
         choices=CONTROLLER_CHOICES,
-        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; geometric "
-        "and cascade are the baselines)",
+        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; ucfas-dob a "
+        "disturbance observer; geometric and cascade are the baselines). A known motor lag and command "
+        "delay in --config (motor_time_constant_s, command_latency_s) are compensated by the UC-FAS variants",
     )
     gains = p.add_mutually_exclusive_group()
     gains.add_argument(
         "--gains",
         metavar="FILE.toml",
-        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] table; see "
-        "ucfas_mav.control.factory)",
+        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] or [observer] table; "
+        "see ucfas_mav.control.factory)",
     )
     gains.add_argument(
         "--poles",
@@ -291,13 +295,18 @@ def _make_controller(args: argparse.Namespace, params: VehicleParams) -> Any:
 
 
 def _reference(args: argparse.Namespace) -> Trajectory:
-    opts: dict[str, object] = {}
-    if args.duration is not None:
+    try:
+        opts = parse_trajectory_options(args.trajectory_options)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    # a minimum-snap path's length is its segment times (or its speed), not --duration
+    if args.duration is not None and args.trajectory != "minsnap" and "duration_s" not in opts:
         opts["duration_s"] = args.duration
     try:
         return make_trajectory(args.trajectory, **opts)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        hint = " (give options with --trajectory-options JSON)" if args.trajectory_options is None else ""
+        raise UsageError(f"trajectory {args.trajectory}: {exc}{hint}") from None
 
 
 def _sigterm(signum: int, frame: object) -> None:

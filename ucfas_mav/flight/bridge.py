@@ -55,6 +55,7 @@ from ucfas_mav.core.metrics import (
     StreamingDistribution,
     StreamingTrackingMetrics,
     TrackingMetrics,
+    setpoint_gap_periods,
 )
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
@@ -181,8 +182,10 @@ class FlightResult:
             unanswered until a newer one arrived.
         superseded_states: states that arrived in one burst with a newer one (the vehicle
             batched periods); only the newest is answered.
-        setpoint_gaps: control periods without a setpoint on the host clock (intervals
-            between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        setpoint_gaps: control periods without a setpoint, whatever the cause
+            (:func:`ucfas_mav.core.metrics.setpoint_gap_periods` over the intervals between
+            consecutive flight setpoints, on the host clock in real time and the vehicle clock
+            in lockstep; the number ``ucfas-mav analyze`` computes from the log).
         max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
             the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
             ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
@@ -320,6 +323,8 @@ class Bridge:
         self.superseded_states = 0
         self.setpoint_gaps = 0
         self._prev_sent_ns = 0
+        self._prev_step_time_s: float | None = None
+        self._prev_sent_flying = False
         self.state_gaps = 0
         self.fallback_steps = 0
         self.reengagements = 0
@@ -507,7 +512,7 @@ class Bridge:
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
-        self._note_sent(sent_ns, phase)
+        self._note_sent(sent_ns, phase, state.time_s)
         if self.flying:
             self._flight_steps += 1
             self._latency.add((sent_ns - rx_ns) * 1e-9)
@@ -531,12 +536,18 @@ class Bridge:
         if self._record is not None:
             self._record(rec)
 
-    def _note_sent(self, sent_ns: int, phase: FlightPhase) -> None:
-        """Setpoint-interval bookkeeping on the host clock: periods without a setpoint (real
-        time) and the longest interval while armed, the one ending with the first setpoint
-        after the ARM acknowledgement included."""
+    def _note_sent(self, sent_ns: int, phase: FlightPhase, state_time_s: float | None = None) -> None:
+        """Setpoint-interval bookkeeping: the longest interval while armed on the host clock,
+        the one ending with the first setpoint after the ARM acknowledgement included; and
+        the periods without a setpoint between consecutive flight setpoints
+        (:func:`setpoint_gap_periods`, on the clock that paces the loop: the host's in real
+        time, the vehicle's, the states' times, in lockstep), as ``ucfas-mav analyze``
+        counts them from the log. ``state_time_s``: vehicle time of the state a step
+        answers (None for a fallback setpoint)."""
         prev = self._prev_sent_ns
         self._prev_sent_ns = sent_ns
+        prev_t, self._prev_step_time_s = self._prev_step_time_s, state_time_s
+        prev_flying, self._prev_sent_flying = self._prev_sent_flying, self.flying
         self._sent_since_accept += 1
         if not self.flying or not prev:
             return
@@ -544,10 +555,12 @@ class Bridge:
         if interval_s > self.max_setpoint_gap_s:
             self.max_setpoint_gap_s = interval_s
             self.max_setpoint_gap_phase = phase.value
+        if not prev_flying:  # the first flight setpoint: the analysis starts its intervals there
+            return
         if not self.lockstep:
-            gap = round(interval_s / self.period_s) - 1
-            if gap > 0:
-                self.setpoint_gaps += gap
+            self.setpoint_gaps += setpoint_gap_periods(interval_s, self.period_s)
+        elif state_time_s is not None and prev_t is not None:
+            self.setpoint_gaps += setpoint_gap_periods(state_time_s - prev_t, self.period_s)
 
     def _start_plan(self, state: VehicleState) -> None:
         self._t_arm = state.time_s
@@ -981,7 +994,8 @@ class Bridge:
             )
         else:
             msg = "interrupted: stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
-        self._log("warning", msg)
+        # the outcome of the flight: logged as its error line, which the command prints once
+        self._log("error", msg)
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
