@@ -189,6 +189,9 @@ def configure_session(
                 thrust_min_n=0.0,
                 thrust_max_n=thr_max,
                 torque_max_nm=trq_max,
+                # the actuator knowledge the controller compensates comes from the user's TOML only
+                motor_time_constant_s=user_params.motor_time_constant_s if user_params else 0.0,
+                command_latency_s=user_params.command_latency_s if user_params else 0.0,
             )
         except ParamsError as exc:
             raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None
