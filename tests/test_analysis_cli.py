@@ -381,7 +381,16 @@ def test_real_flight_log_matches_fly_json(tmp_path: Path) -> None:
               "settle_s", "track_samples", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
               "compute_p99_ms", "steps", "setpoint_gaps"}
     assert shared <= set(fly) & set(ours)
-    assert {k: ours[k] for k in shared} == {k: fly[k] for k in shared}
+    # fly keeps its statistics streaming (bounded memory): its latency and compute percentiles
+    # come from 1 us bins (within half a bin of the exact ones analyze computes from the log),
+    # its tracking sums are running sums (equal to rounding)
+    binned = {"latency_p50_ms", "latency_p99_ms", "compute_p99_ms"}
+    exact = {"settle_s", "track_samples", "steps", "setpoint_gaps", "latency_max_ms", "saturated_s"}
+    assert {k: ours[k] for k in exact} == {k: fly[k] for k in exact}
+    for k in binned:
+        assert ours[k] == pytest.approx(fly[k], abs=0.5e-3 + 1e-9), k
+    for k in shared - binned - exact:
+        assert ours[k] == pytest.approx(fly[k], rel=1e-9, abs=1e-15), k
     assert ours["messages_lost"] == 0 and ours["truncated"] is False
     assert [m["mode"] for m in ours["modes"]][-1:] in (["OFFBOARD"], ["AUTO.LAND"], ["AUTO.LOITER"])
     assert any(m["armed"] for m in ours["modes"])
