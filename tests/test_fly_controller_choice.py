@@ -122,3 +122,35 @@ def test_each_controller_flies_over_mavlink_and_replays_bit_identical(tmp_path: 
     with open_log(log_path) as log:
         result = verify_log(log)
     assert result.ok and result.compared > 400, result.describe()
+
+
+@pytest.mark.slow
+def test_compensation_options_from_the_vehicle_toml_are_flown_and_replayed(tmp_path: Path) -> None:
+    """``--config`` with a motor lag and a delay: the controller's config in the log carries them and
+    ``replay --verify`` rebuilds the compensated controller bit for bit."""
+    cfg = tmp_path / "vehicle.toml"
+    P.with_(motor_time_constant_s=0.02, command_latency_s=0.004).save_toml(cfg)
+    logs = tmp_path / "logs"
+    fly = _run("fly", "--controller", "ucfas-dob", "--config", str(cfg), "--trajectory", "hover",
+               "--duration", "2", "--logs", str(logs), "--json")
+    assert fly.returncode == 0, fly.stderr
+    assert json.loads(fly.stdout)["position_rms_m"] < 1e-2
+    (log_path,) = logs.glob("*_sim.mcap")
+    with open_log(log_path) as log:
+        params = log.run.controller_config["params"]
+        assert params["motor_time_constant_s"] == 0.02 and params["command_latency_s"] == 0.004
+        result = verify_log(log)
+    assert result.ok and result.compared > 400, result.describe()
+
+
+@pytest.mark.slow
+def test_motor_lag_100ms_flies_over_mavlink_with_compensation() -> None:
+    """The bundled vehicle with a 100 ms motor lag (plain UC-FAS's x loop is unstable there: in process
+    it diverges after 25 s, tests/test_controller_compensation.py), the observer told the lag."""
+    from ucfas_mav.bench import BenchCase, run_case
+    from ucfas_mav.simulation import Scenario
+
+    res = run_case(BenchCase("ucfas-dob-comp", "spiral", P, Scenario(motor_time_constant_s=0.1),
+                             duration_s=15.0, settle_s=5.0, transport="mavlink"))
+    assert res.status == "ok", res.divergence_reason or res.error
+    assert res.metrics is not None and res.metrics.position_rms_m < 1e-3

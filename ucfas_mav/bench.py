@@ -5,6 +5,12 @@ Controllers (:data:`CONTROLLER_NAMES`):
 * ``ucfas``: :class:`ucfas_mav.control.ucfas.UCFASController` with the paper's gains.
 * ``ucfas-integral``: the same with :class:`~ucfas_mav.control.ucfas.IntegralAction`
   (the paper's poles plus an integral pole at -2 1/s in each loop).
+* ``ucfas-dob``: the same with the disturbance observer
+  (:class:`~ucfas_mav.control.observer.DisturbanceObserver` defaults), told nothing of the
+  actuators.
+* ``ucfas-comp``, ``ucfas-dob-comp``: ``ucfas`` and ``ucfas-dob`` told the scenario's motor
+  lag and command delay (``VehicleParams.motor_time_constant_s``, ``command_latency_s``:
+  the lag is led, the delay predicted over; :mod:`ucfas_mav.control.compensation`).
 * ``geometric``: :class:`ucfas_mav.control.GeometricController` (Lee et al. 2010).
 * ``cascade``: :class:`ucfas_mav.control.CascadeController` (PX4-style cascade).
 
@@ -51,7 +57,11 @@ from ucfas_mav.core.types import Controller
 from ucfas_mav.reference.trajectories import FigureEight, Helix, MinimumSnap, PaperSpiral, Trajectory
 from ucfas_mav.simulation import Scenario
 
-CONTROLLER_NAMES = ("ucfas", "ucfas-integral", "geometric", "cascade")
+CONTROLLER_NAMES = (
+    "ucfas", "ucfas-integral", "ucfas-dob", "ucfas-comp", "ucfas-dob-comp", "geometric", "cascade",
+)
+#: Rows whose controller is told the scenario's actuator lag and delay.
+COMPENSATED_SUFFIX = "-comp"
 REFERENCE_NAMES = ("spiral", "circle", "figure8", "minsnap", "large-error")
 TRANSPORTS = ("in-process", "mavlink")
 #: References a MAVLink flight cannot fly (its plan takes off to the reference's start).
@@ -81,9 +91,18 @@ def make_controller(name: str, params: VehicleParams, rate_hz: float = 250.0) ->
     if name not in CONTROLLER_NAMES:
         raise BenchError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLER_NAMES)}")
     try:
-        return build(name, params, rate_hz=rate_hz)
+        return build(name.removesuffix(COMPENSATED_SUFFIX), params, rate_hz=rate_hz)
     except ControllerChoiceError as exc:
         raise BenchError(str(exc)) from None
+
+
+def controller_params(name: str, params: VehicleParams, scenario: Scenario, rate_hz: float) -> VehicleParams:
+    """The vehicle model a bench row's controller gets: ``params``, plus the scenario's motor lag and
+    command delay (``latency_steps / rate_hz``) for the ``-comp`` rows."""
+    if not name.endswith(COMPENSATED_SUFFIX):
+        return params
+    return params.with_(motor_time_constant_s=scenario.motor_time_constant_s,
+                        command_latency_s=scenario.latency_steps / rate_hz)
 
 
 def make_reference(name: str, duration_s: float) -> tuple[Trajectory, dict[str, object]]:
@@ -278,7 +297,8 @@ def run_case(case: BenchCase) -> BenchResult:
 
         trajectory, extra = make_reference(case.reference, case.duration_s)
         scenario = replace(case.scenario, **extra) if extra else case.scenario
-        controller = make_controller(case.controller, case.params, case.rate_hz)
+        model = controller_params(case.controller, case.params, scenario, case.rate_hz)
+        controller = make_controller(case.controller, model, case.rate_hz)
         result = simulate(
             controller,
             trajectory,
@@ -474,7 +494,8 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
                 identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
             )
             encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
-            controller = make_controller(case.controller, params, case.rate_hz)
+            model = controller_params(case.controller, params, case.scenario, case.rate_hz)
+            controller = make_controller(case.controller, model, case.rate_hz)
             bridge = Bridge(
                 ap,
                 setup,

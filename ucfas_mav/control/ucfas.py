@@ -27,6 +27,15 @@ With the exact model and full state the errors obey the designed linear ODEs
 each (z and yaw 3rd order, x and y 5th order), still linear with assignable poles while
 engaged and inside its correction bands (anti-windup: see :class:`IntegralAction`).
 
+With a :class:`~ucfas_mav.control.observer.DisturbanceObserver` (``observer=``) the force
+and torque estimates enter the law (derivation in observer.py): ``u0`` and its derivatives
+subtract the vertical estimate and its rate, the model's ``x''`` and ``x'''`` add the
+horizontal ones, and the torque subtracts ``J d_w``; the closed loop is the designed one plus
+the observer's poles. A known motor lag or command delay in the vehicle parameters
+(``motor_time_constant_s``, ``command_latency_s``) switches to the compensated path
+(compensation.py): the state is predicted over the delay, the law runs there, and the thrust
+and torques lead the lag.
+
 Domain guard (``compute`` never raises and never returns a non-finite command):
 
 * ``Limit.GUARD_NONFINITE``: any non-finite number in the state, the reference, or an
