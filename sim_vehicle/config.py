@@ -90,6 +90,11 @@ class VehicleConfig:
         rates_noise_std_radps, accel_noise_std_mps2: white Gaussian noise (std, per axis) on
             the measured state; 0 = exact.
         rates_bias_std_radps: std of a constant gyro bias drawn at each reset [rad/s].
+        estimate_error_time_constant_s: T > 0 makes the published position, velocity and
+            attitude an estimator's output: Gauss-Markov errors correlated over T [s] with the
+            position / attitude stds above, the velocity error the position error's rate
+            (std position_noise_std_m / T; see :mod:`sim_vehicle.sensors`); 0 = white noise
+            per sample.
         physics_rate_hz: physics (RK4) rate the vehicle steps at [Hz].
         seed: seed of the wind and sensor random streams (reproducible runs).
     """
@@ -119,6 +124,7 @@ class VehicleConfig:
     rates_noise_std_radps: float = 0.0
     accel_noise_std_mps2: float = 0.0
     rates_bias_std_radps: float = 0.0
+    estimate_error_time_constant_s: float = 0.0
     physics_rate_hz: float = 1000.0
     seed: int = 0
 
@@ -167,7 +173,7 @@ class VehicleConfig:
                         "translational_lift_coeff_kgpm", "ground_effect_rotor_radius_m",
                         "dryden_w20_mps", "position_noise_std_m", "velocity_noise_std_mps",
                         "attitude_noise_std_rad", "rates_noise_std_radps", "accel_noise_std_mps2",
-                        "rates_bias_std_radps")
+                        "rates_bias_std_radps", "estimate_error_time_constant_s")
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -195,6 +195,8 @@ class Plant:
         if chk - chk != 0.0 and not (_isfinite(thrust) and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
             self.nonfinite_commands += 1
             thrust = tx = ty = tz = 0.0
+        if self.sensors.correlated:
+            self.sensors.advance(dt_s)
         T, px, py, pz = self.rotors.step(dt_s, thrust, tx, ty, tz)
         self._thrust = T
         self._torque = torque = (px, py, pz)

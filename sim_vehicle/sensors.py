@@ -5,6 +5,26 @@ white Gaussian noise (std per axis, from the config) to position, velocity, atti
 random body-frame rotation), body rates (plus a constant bias drawn at reset) and the
 accelerometer's specific force. It never modifies the true state; with every std zero it
 returns the true snapshot itself (exact).
+
+Estimator-like errors (``estimate_error_time_constant_s`` = T > 0): the published position,
+velocity and attitude are an estimator's output, whose errors are correlated in time (an
+EKF's error is the aiding sensors' noise low-passed by its own correction dynamics), not
+white per sample. Per NED axis the position error e is a critically damped second-order
+Gauss-Markov process, and the published velocity error is its derivative, so that the
+published velocity is exactly the rate of the published position::
+
+    e'' = -2 w e' - w^2 e + q eta(t),   w = 1 / T,   q = 2 sqrt(w^3) sigma_p (eta unit white)
+    stationary: std(e) = sigma_p (``position_noise_std_m``), std(e') = w sigma_p
+    autocorrelation: R_e(tau) = sigma_p^2 (1 + w |tau|) e^(-w |tau|)
+
+(velocity_noise_std_mps then adds white noise on top; 0 for a smooth estimate). The attitude
+error is a small body-frame rotation whose three angles are first-order Gauss-Markov
+processes, R(tau) = sigma_att^2 e^(-|tau| / T) (``attitude_noise_std_rad``). Body rates and
+specific force stay white (they are the IMU's samples, not the estimate). The processes are
+discretised exactly (:class:`sim_vehicle.wind._SecondOrder`, the Dryden filter's
+transition), start from their stationary distribution at reset and advance with every
+physics step (:meth:`Sensors.advance`), whether or not the state is published, so they
+depend on the sim time only.
 """
 
 from __future__ import annotations
@@ -14,6 +34,7 @@ import random
 from typing import NamedTuple
 
 from sim_vehicle.config import VehicleConfig
+from sim_vehicle.wind import _SecondOrder
 from ucfas_mav.core.frames import quat_multiply, quat_to_euler_zyx
 
 Vec3 = tuple[float, float, float]
@@ -66,7 +87,8 @@ class Sensors:
         rates_bias_frd_radps: the constant gyro bias of this run [rad/s].
     """
 
-    __slots__ = ("_acc", "_att", "_bias_std", "_pos", "_rate", "_rng", "_vel", "enabled",
+    __slots__ = ("_acc", "_att", "_att_a", "_att_b", "_att_dt", "_att_err", "_bias_std", "_gm_rng",
+                 "_pos", "_pos_gm", "_pos_scale", "_rate", "_rng", "_tau", "_vel", "correlated", "enabled",
                  "rates_bias_frd_radps")
 
     def __init__(self, config: VehicleConfig, seed: int = 0) -> None:
@@ -78,10 +100,19 @@ class Sensors:
         self._bias_std = config.rates_bias_std_radps
         self.enabled = any(s > 0.0 for s in (self._pos, self._vel, self._att, self._rate, self._acc,
                                              self._bias_std))
+        self._tau = config.estimate_error_time_constant_s
+        #: position/velocity and attitude errors are the Gauss-Markov processes (advance() each step)
+        self.correlated = self._tau > 0.0 and (self._pos > 0.0 or self._att > 0.0)
+        tau = self._tau if self._tau > 0.0 else 1.0
+        self._pos_gm = tuple(_SecondOrder(tau, 1.0) for _ in range(3))
+        self._pos_scale = self._pos / math.sqrt(tau ** 3 / 4.0)  # e = scale * x1, e' = scale * x2
+        self._att_err = [0.0, 0.0, 0.0]
+        self._att_dt = -1.0
+        self._att_a = self._att_b = 0.0
         self.reset(seed)
 
     def reset(self, seed: int) -> None:
-        """Restart the noise stream and draw a new gyro bias."""
+        """Restart the noise stream, draw a new gyro bias, restart the estimate errors stationary."""
         self._rng = random.Random(seed)
         b = self._bias_std
         if b > 0.0:
@@ -89,21 +120,64 @@ class Sensors:
             self.rates_bias_frd_radps: Vec3 = (g(0.0, b), g(0.0, b), g(0.0, b))
         else:
             self.rates_bias_frd_radps = (0.0, 0.0, 0.0)
+        # A separate stream, so the white noise (drawn per published sample) does not shift it.
+        self._gm_rng = random.Random(self._rng.getrandbits(63))
+        if self.correlated:
+            for gm in self._pos_gm:
+                gm.start(self._gm_rng)
+            g = self._gm_rng.gauss
+            self._att_err = [g(0.0, self._att), g(0.0, self._att), g(0.0, self._att)]
+
+    def advance(self, dt_s: float) -> None:
+        """Advance the estimate errors by ``dt_s`` [s] (exact transition; no-op unless correlated)."""
+        if not self.correlated:
+            return
+        g = self._gm_rng.gauss
+        for gm in self._pos_gm:
+            gm.step(dt_s, g(0.0, 1.0), g(0.0, 1.0))
+        if self._att > 0.0:
+            if dt_s != self._att_dt:
+                self._att_dt = dt_s
+                self._att_a = math.exp(-dt_s / self._tau)
+                self._att_b = self._att * math.sqrt(-math.expm1(-2.0 * dt_s / self._tau))
+            a, b, e = self._att_a, self._att_b, self._att_err
+            e[0] = a * e[0] + b * g(0.0, 1.0)
+            e[1] = a * e[1] + b * g(0.0, 1.0)
+            e[2] = a * e[2] + b * g(0.0, 1.0)
+
+    def estimate_error(self) -> tuple[Vec3, Vec3, Vec3]:
+        """Current (position NED [m], velocity NED [m/s], attitude FRD [rad]) estimate errors of
+        the Gauss-Markov model (zeros unless correlated)."""
+        if not self.correlated:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        k = self._pos_scale
+        px, py, pz = self._pos_gm
+        e = self._att_err
+        return ((k * px.x1, k * py.x1, k * pz.x1), (k * px.x2, k * py.x2, k * pz.x2), (e[0], e[1], e[2]))
 
     def measure(self, truth: PlantState) -> PlantState:
         """A noisy copy of ``truth`` (``truth`` itself when the sensors are exact)."""
         if not self.enabled:
             return truth
         g = self._rng.gauss
-        s = self._pos
         px, py, pz = truth.position_ned_m
-        pos = (px + g(0.0, s), py + g(0.0, s), pz + g(0.0, s)) if s > 0.0 else truth.position_ned_m
-        s = self._vel
         vx, vy, vz = truth.velocity_ned_mps
-        vel = (vx + g(0.0, s), vy + g(0.0, s), vz + g(0.0, s)) if s > 0.0 else truth.velocity_ned_mps
+        if self.correlated:
+            (epx, epy, epz), (evx, evy, evz), att_err = self.estimate_error()
+            pos = (px + epx, py + epy, pz + epz)
+            s = self._vel
+            if s > 0.0:
+                evx, evy, evz = evx + g(0.0, s), evy + g(0.0, s), evz + g(0.0, s)
+            vel = (vx + evx, vy + evy, vz + evz)
+        else:
+            att_err = None
+            s = self._pos
+            pos = (px + g(0.0, s), py + g(0.0, s), pz + g(0.0, s)) if s > 0.0 else truth.position_ned_m
+            s = self._vel
+            vel = (vx + g(0.0, s), vy + g(0.0, s), vz + g(0.0, s)) if s > 0.0 else truth.velocity_ned_mps
         s = self._att
         if s > 0.0:
-            ex, ey, ez = g(0.0, s), g(0.0, s), g(0.0, s)
+            ex, ey, ez = att_err if att_err is not None else (g(0.0, s), g(0.0, s), g(0.0, s))
             angle = math.sqrt(ex * ex + ey * ey + ez * ez)
             if angle > 0.0:
                 k = math.sin(0.5 * angle) / angle
