@@ -174,6 +174,9 @@ def fast_decode(data: bytes) -> mavlink2.MAVLink_message | None:
 #: Tap signature: (is_tx, raw frame bytes, host time [ns since epoch], decoded message).
 Tap = Callable[[bool, bytes, int, object], None]
 
+#: The client streamed a setpoint this recently [s]: another address cannot take the link
+#: over (PX4's COM_OF_LOSS_T default, the age at which PX4 considers offboard lost).
+PEER_HOLD_S = 1.0
 #: Largest datagram a send batch grows to [bytes] (fits an Ethernet MTU with IP/UDP headers).
 MAX_DATAGRAM_BYTES = 1400
 #: pymavlink's 2015-01-01 epoch of MAVLink 2 signing timestamps [s since 1970].
@@ -203,6 +206,8 @@ class LinkCounters:
         pack_errors: messages that could not be encoded (a value outside its field's
             range): dropped, counted, the first one logged.
         handler_errors: messages whose handling raised: dropped, counted, the first logged.
+        foreign_senders: datagrams from another address while the client streamed setpoints
+            (handled, but the telemetry stays with the client).
     """
 
     rx_datagrams: int = 0
@@ -222,6 +227,7 @@ class LinkCounters:
     send_errors: int = 0
     pack_errors: int = 0
     handler_errors: int = 0
+    foreign_senders: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a JSON-ready dict."""
@@ -259,6 +265,9 @@ class UdpTransport:
         #: Bumped whenever the peer changes (first client, or a new client address).
         self.peer_generation = 0
         self.send_errors = 0
+        #: Datagrams from another address while the client streamed setpoints (not answered).
+        self.foreign_senders = 0
+        self._peer_setpoint_s = -1e9
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -290,18 +299,29 @@ class UdpTransport:
             out.append((data, addr))
         return out
 
-    def accept_peer(self, addr: object) -> None:
-        """A datagram from ``addr`` held well-formed MAVLink: answer that address from now on.
+    def accept_peer(self, addr: object, setpoint: bool = False) -> None:
+        """A datagram from ``addr`` held well-formed MAVLink (``setpoint``: a setpoint among it).
 
-        (Garbage from elsewhere never takes the link over.)
+        The first client is answered (PX4's UDP link locks onto its first partner,
+        mavlink_receiver.cpp). Another address takes over only when the current client is
+        not streaming setpoints (none for :data:`PEER_HOLD_S`): a stray ground station can
+        never steal an active offboard link's telemetry (counted in ``foreign_senders``),
+        while a new client after the old one stopped (a new bridge run) is answered.
+        Garbage never takes the link over.
         """
         if addr is None:
             return
         a = (addr[0], addr[1])  # type: ignore[index]
+        now = time.monotonic()
         if not self.peer_seen or a != self.remote:
+            if self.peer_seen and now - self._peer_setpoint_s < PEER_HOLD_S:
+                self.foreign_senders += 1
+                return
             self.remote = a
             self.peer_seen = True
             self.peer_generation += 1
+        if setpoint:
+            self._peer_setpoint_s = now
 
     def send(self, data: bytes) -> None:
         """Send one datagram to the current remote; errors are counted, never raised."""
@@ -341,7 +361,7 @@ class PymavlinkTransport:
         self.peer_seen = False
         self.peer_generation = 0
 
-    def accept_peer(self, addr: object) -> None:
+    def accept_peer(self, addr: object, setpoint: bool = False) -> None:
         if not self.peer_seen:
             self.peer_seen = True
             self.peer_generation += 1
@@ -672,7 +692,8 @@ class MavEndpoint:
                         tap(False, bytes(m.get_msgbuf()), now_ns, m)
                     out.append(m)
                 if len(out) > good:
-                    self.transport.accept_peer(addr)
+                    sp = any(m.get_msgId() in _SETPOINT_IDS for m in out[good:])
+                    self.transport.accept_peer(addr, sp)
             if per_datagram and mav.buf_len() > 0:
                 c.truncated += 1
                 self._reset_parser()

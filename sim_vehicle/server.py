@@ -1612,6 +1612,7 @@ class VehicleServer:
         st.plant_nonfinite_state_resets = self.plant.nonfinite_state_resets
         st.plant_rate_clamps = self.plant.rate_clamps
         st.link.send_errors = getattr(self.endpoint.transport, "send_errors", 0)
+        st.link.foreign_senders = getattr(self.endpoint.transport, "foreign_senders", 0)
         if self._link is not None:
             st.link_impairment = self._link.counters_dict()
         self._check_state()

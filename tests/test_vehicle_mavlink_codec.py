@@ -171,7 +171,7 @@ class _Sink:
         out, self.inbox = self.inbox, []
         return out
 
-    def accept_peer(self, addr: object) -> None:
+    def accept_peer(self, addr: object, setpoint: bool = False) -> None:
         pass
 
     def send(self, data: bytes) -> None:

@@ -1028,6 +1028,7 @@ class Bridge:
                 "rx_bad": c.rx_bad,
                 "rx_bad_signature": c.rx_bad_signature,
                 "rx_truncated": c.rx_truncated,
+                "rx_foreign": c.rx_foreign,
                 "setpoints_clamped": enc.clamped,
                 "setpoints_nonfinite": enc.nonfinite,
                 "states_rejected": self._filter.rejected_total,

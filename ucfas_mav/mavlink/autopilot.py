@@ -287,6 +287,8 @@ class Autopilot:
                 ):
                     self.target_system = m.get_srcSystem()
                     self.target_component = m.get_srcComponent()
+                    # udpin: from here on only the vehicle's address is heard and answered.
+                    self.link.lock_peer(getattr(m, "_src_addr", None))
                     self.handle(m)
                     return self.target_system, self.target_component, m
         extra = ""

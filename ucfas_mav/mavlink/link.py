@@ -79,6 +79,7 @@ class LinkCounters:
         rx_bad: bytes/frames the parser rejected (bad CRC, bad signature, garbage).
         rx_bad_signature: of those, frames refused by signing.
         rx_truncated: datagrams whose last frame was cut short (dropped with the datagram's end).
+        rx_foreign: udpin datagrams from another address than the vehicle's, once locked.
     """
 
     rx_frames: int = 0
@@ -86,6 +87,7 @@ class LinkCounters:
     rx_bad: int = 0
     rx_bad_signature: int = 0
     rx_truncated: int = 0
+    rx_foreign: int = 0
 
 
 class _FastState:
@@ -220,6 +222,8 @@ class MavLink:
                 raise LinkError(f"MAVLink signing unavailable with this pymavlink: {exc}") from exc
         self.signing = signing_key is not None
         self._datagram = isinstance(self._conn, mavutil.mavudp)
+        self._udpin = self._datagram and bool(getattr(self._conn, "udp_server", False))
+        self._peer: Any = None
         # Datagram transports only (one datagram = whole frames), and never with signing.
         self._fast = _FastState() if self._datagram and not self.signing else None
 
@@ -303,37 +307,78 @@ class MavLink:
                 return []
         out: list[Any] = []
         conn = self._conn
-        parse = self.mav.parse_buffer
+        udpin = self._udpin
+        addr = None
         while True:
-            try:
-                data = conn.recv(_READ_CHUNK)
-            except ConnectionError:
-                data = b""
+            if udpin:
+                try:
+                    data, addr = conn.port.recvfrom(_READ_CHUNK)
+                except OSError:  # nothing waiting (EAGAIN), or an ICMP error from an earlier send
+                    data = b""
+                if data and self._peer is not None and addr != self._peer:
+                    self.counters.rx_foreign += 1  # locked onto the vehicle: others are ignored
+                    continue
+                n_before = len(out)
+            else:
+                try:
+                    data = conn.recv(_READ_CHUNK)
+                except ConnectionError:
+                    data = b""
             if not data:
                 break
-            t_ns = time.time_ns()
-            fast = self._fast
-            frames = fast.split(data) if fast is not None else None
-            if frames is None:
-                msgs = parse(data)
-                if msgs:
-                    self._accept(msgs, t_ns, out)
-                if self._datagram and self.mav.buf_len() > 0:
-                    # A datagram is a unit: its truncated tail must not swallow the next
-                    # datagram's first frame (with signing that destroyed genuine frames).
-                    self._reset_parser()
-                    self.counters.rx_truncated += 1
+            if udpin:
+                self._drain_datagram(data, out)
+                if len(out) > n_before:
+                    self._note_sender(addr, out, n_before)
                 continue
-            for start, end, msgid in frames:
-                frame = data[start:end]
-                if msgid in fast.types:
-                    m = fast.decode(frame, msgid)
-                    msgs = [m if m is not None else mavlink.MAVLink_bad_data(frame, "invalid MAVLink CRC")]
-                else:
-                    msgs = parse(frame)
-                if msgs:
-                    self._accept(msgs, t_ns, out)
+            self._drain_datagram(data, out)
         return out
+
+    def _note_sender(self, addr: Any, out: list[Any], start: int) -> None:
+        """udpin: a datagram that held MAVLink makes its sender a client (garbage never does)."""
+        for m in out[start:]:
+            m._src_addr = addr
+        if self._peer is None:
+            conn = self._conn
+            conn.clients.add(addr)
+            conn.clients_last_alive[addr] = time.time()
+
+    def lock_peer(self, addr: Any) -> None:
+        """udpin: from now on talk only to ``addr`` (the vehicle's address, learnt from its
+        heartbeat); datagrams from anyone else are ignored and counted (``rx_foreign``).
+        No effect on other transports or with ``addr`` None."""
+        if not self._udpin or addr is None:
+            return
+        self._peer = addr
+        conn = self._conn
+        conn.clients = {addr}
+        conn.clients_last_alive = {addr: time.time()}
+
+    def _drain_datagram(self, data: bytes, out: list[Any]) -> None:
+        """Parse one datagram (or stream chunk) into ``out``."""
+        parse = self.mav.parse_buffer
+        t_ns = time.time_ns()
+        fast = self._fast
+        frames = fast.split(data) if fast is not None else None
+        if frames is None:
+            msgs = parse(data)
+            if msgs:
+                self._accept(msgs, t_ns, out)
+            if self._datagram and self.mav.buf_len() > 0:
+                # A datagram is a unit: its truncated tail must not swallow the next
+                # datagram's first frame (with signing that destroyed genuine frames).
+                self._reset_parser()
+                self.counters.rx_truncated += 1
+            return
+        for start, end, msgid in frames:
+            frame = data[start:end]
+            if msgid in fast.types:
+                m = fast.decode(frame, msgid)
+                msgs = [m if m is not None else mavlink.MAVLink_bad_data(frame, "invalid MAVLink CRC")]
+            else:
+                msgs = parse(frame)
+            if msgs:
+                self._accept(msgs, t_ns, out)
 
     def _reset_parser(self) -> None:
         mav = self.mav
