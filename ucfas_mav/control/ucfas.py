@@ -334,9 +334,10 @@ class _ObserverState:
     y: list[float] = field(default_factory=lambda: [0.0] * 6)
     d: list[float] = field(default_factory=lambda: [0.0] * 6)
     d1: list[float] = field(default_factory=lambda: [0.0] * 6)
-    # model acceleration of the interval ahead: a, a', a'' (translation), w', w'' (rotation)
-    a: tuple[float, ...] = (0.0,) * 15
+    # mean model acceleration over the interval ahead (NED, then FRD angular), for a step h_next
+    a: tuple[float, ...] = (0.0,) * 6
     h: float = -1.0  # step of the cached discrete gains
+    h_next: float = 0.004  # the step expected next: the last one seen
     gains: tuple[float, ...] = (0.0,) * 6
 
 
@@ -354,42 +355,42 @@ def _observer_update(ost: _ObserverState, k: tuple, t: float, vx: float, vy: flo
         ost.h = h
     l1, l2, l3, m1, m2, m3 = ost.gains
     hh = 0.5 * h
-    h3 = h * h / 6.0
-    (a0, a1, a2, b0, b1, b2, c0, c1, c2, w0, w1, w2, x0, x1, x2) = ost.a
+    ost.h_next = h
+    a0, a1, a2, w0, w1, w2 = ost.a
     y0, y1, y2, y3, y4, y5 = ost.y
     d0, d1, d2, d3, d4, d5 = ost.d
     e0, e1, e2, e3, e4, e5 = ost.d1
-    n0 = vx - (y0 + h * (a0 + hh * b0 + h3 * c0 + d0 + hh * e0))
+    n0 = vx - (y0 + h * (a0 + d0 + hh * e0))
     y0 = vx + (l1 - 1.0) * n0
     d0 = d0 + h * e0 + l2 * n0
     d0 = amax if d0 > amax else (-amax if d0 < -amax else d0)
     e0 = e0 + l3 * n0
     e0 = jmax if e0 > jmax else (-jmax if e0 < -jmax else e0)
-    n1 = vy - (y1 + h * (a1 + hh * b1 + h3 * c1 + d1 + hh * e1))
+    n1 = vy - (y1 + h * (a1 + d1 + hh * e1))
     y1 = vy + (l1 - 1.0) * n1
     d1 = d1 + h * e1 + l2 * n1
     d1 = amax if d1 > amax else (-amax if d1 < -amax else d1)
     e1 = e1 + l3 * n1
     e1 = jmax if e1 > jmax else (-jmax if e1 < -jmax else e1)
-    n2 = vz - (y2 + h * (a2 + hh * b2 + h3 * c2 + d2 + hh * e2))
+    n2 = vz - (y2 + h * (a2 + d2 + hh * e2))
     y2 = vz + (l1 - 1.0) * n2
     d2 = d2 + h * e2 + l2 * n2
     d2 = amax if d2 > amax else (-amax if d2 < -amax else d2)
     e2 = e2 + l3 * n2
     e2 = jmax if e2 > jmax else (-jmax if e2 < -jmax else e2)
-    n3 = p - (y3 + h * (w0 + hh * x0 + d3 + hh * e3))
+    n3 = p - (y3 + h * (w0 + d3 + hh * e3))
     y3 = p + (m1 - 1.0) * n3
     d3 = d3 + h * e3 + m2 * n3
     d3 = wamax if d3 > wamax else (-wamax if d3 < -wamax else d3)
     e3 = e3 + m3 * n3
     e3 = wjmax if e3 > wjmax else (-wjmax if e3 < -wjmax else e3)
-    n4 = q - (y4 + h * (w1 + hh * x1 + d4 + hh * e4))
+    n4 = q - (y4 + h * (w1 + d4 + hh * e4))
     y4 = q + (m1 - 1.0) * n4
     d4 = d4 + h * e4 + m2 * n4
     d4 = wamax if d4 > wamax else (-wamax if d4 < -wamax else d4)
     e4 = e4 + m3 * n4
     e4 = wjmax if e4 > wjmax else (-wjmax if e4 < -wjmax else e4)
-    n5 = r - (y5 + h * (w2 + hh * x2 + d5 + hh * e5))
+    n5 = r - (y5 + h * (w2 + d5 + hh * e5))
     y5 = r + (m1 - 1.0) * n5
     d5 = d5 + h * e5 + m2 * n5
     d5 = wamax if d5 > wamax else (-wamax if d5 < -wamax else d5)
@@ -443,14 +444,16 @@ def _observer_commit(
     n1 = r * p + at2
     n2 = r * q - at1
     n3 = -(p * p + q * q)
+    hn = 0.5 * ost.h_next
+    hn3 = ost.h_next * ost.h_next / 6.0
+    # mean over the next step: a + h/2 a' + h^2/6 a'' (thrust held), w' + h/2 w''
     ost.a = (
-        -kt * r13, -kt * r23, g - kt * r33,
-        -kt * (r11 * q - r12 * p), -kt * (r21 * q - r22 * p), -kt * (r31 * q - r32 * p),
-        -kt * (r11 * n1 + r12 * n2 + r13 * n3), -kt * (r21 * n1 + r22 * n2 + r23 * n3),
-        -kt * (r31 * n1 + r32 * n2 + r33 * n3),
-        aw1, aw2, aw3,
-        -(jz - jy) * (at2 * r + q * at3) / jx, -(jx - jz) * (at3 * p + r * at1) / jy,
-        -(jy - jx) * (at1 * q + p * at2) / jz,
+        -kt * (r13 + hn * (r11 * q - r12 * p) + hn3 * (r11 * n1 + r12 * n2 + r13 * n3)),
+        -kt * (r23 + hn * (r21 * q - r22 * p) + hn3 * (r21 * n1 + r22 * n2 + r23 * n3)),
+        g - kt * (r33 + hn * (r31 * q - r32 * p) + hn3 * (r31 * n1 + r32 * n2 + r33 * n3)),
+        aw1 - hn * (jz - jy) * (at2 * r + q * at3) / jx,
+        aw2 - hn * (jx - jz) * (at3 * p + r * at1) / jy,
+        aw3 - hn * (jy - jx) * (at1 * q + p * at2) / jz,
     )
 
 
