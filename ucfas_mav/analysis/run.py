@@ -51,10 +51,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, setpoint_gaps, tracking_metrics
+from ucfas_mav.core.metrics import (
+    DEFAULT_SETTLE_S,
+    TrackingMetrics,
+    setpoint_gaps,
+    tracking_metrics,
+    truth_at,
+)
 from ucfas_mav.core.types import Direction, FlightPhase, Limit
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic, log_time_clock
 from ucfas_mav.log.reader import LogError
+from ucfas_mav.log.schemas import decode_float
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
 
 __all__ = [
@@ -90,6 +97,9 @@ ACTUATOR_OUTPUT_TOPIC = decoded_topic(Direction.RX, "ACTUATOR_OUTPUT_STATUS")
 RATE_SETPOINT_TOPIC = decoded_topic(Direction.TX, "SET_ATTITUDE_TARGET")
 #: Topics kept as decoded messages with their log times.
 MESSAGE_TOPICS = (ATTITUDE_TARGET_TOPIC, ACTUATOR_OUTPUT_TOPIC, RATE_SETPOINT_TOPIC)
+_MAV_FRAME_LOCAL_NED = 1  # common.xml MAV_FRAME
+#: The bundled vehicle's ground truth (sim_vehicle.telemetry.build_ground_truth_odometry).
+TRUTH_TOPIC = decoded_topic(Direction.RX, "ODOMETRY")
 
 _SATURATION_MASK = int(
     Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
@@ -1182,6 +1192,8 @@ class _Collector:
         self.raw_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rx sysid, compid, seq
         # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
         self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
+        # ground truth: (sysid, compid, frame_id, time_usec, x, y, z)
+        self.truth: list[tuple[int, int, int, int, float, float, float]] = []
         # decoded messages of MESSAGE_TOPICS with their log times
         self.messages: dict[str, list[tuple[int, object]]] = {}
 
@@ -1196,6 +1208,8 @@ class _Collector:
             self._steps(msgs)
         elif topic == RAW_TOPIC:
             self._raw(msgs)
+        elif topic == TRUTH_TOPIC:
+            self._truth(msgs)
         elif log_times is None:
             return
         elif bad:  # cannot pair log times with messages after a decode failure: decode one by one
@@ -1315,6 +1329,19 @@ class _Collector:
             return empty, empty, empty
         return tuple(np.concatenate(col) for col in zip(*self.raw_parts))  # type: ignore[return-value]
 
+    def _truth(self, msgs: Iterable[object]) -> None:
+        for m in msgs:
+            try:
+                row = (
+                    int(m["_sysid"]), int(m["_compid"]), int(m["frame_id"]),  # type: ignore[index]
+                    int(m["time_usec"]), decode_float(m["x"]), decode_float(m["y"]),  # type: ignore[index]
+                    decode_float(m["z"]),  # type: ignore[index]
+                )
+            except (KeyError, TypeError, ValueError):
+                self.decode_errors += 1
+                continue
+            self.truth.append(row)
+
     def _heartbeats(self, log_times: list[int], msgs: list[object]) -> None:
         for t, m in zip(log_times, msgs):
             try:
@@ -1330,11 +1357,26 @@ class _Collector:
 
 
 def _wanted(topic: str) -> bool:
-    return topic in (STEP_TOPIC, RAW_TOPIC) or topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS
+    return (topic in (STEP_TOPIC, RAW_TOPIC, TRUTH_TOPIC) or topic in HEARTBEAT_TOPICS
+            or topic in MESSAGE_TOPICS)
 
 
 def _wants_times(topic: str) -> bool:
     return topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS
+
+
+def _true_positions(c: _Collector, metadata: dict[str, str], vehicle: tuple[int, int] | None,
+                    time_s: np.ndarray) -> np.ndarray | None:
+    """True positions at ``time_s`` from the bundled vehicle's ground-truth ODOMETRY
+    (metadata ``vehicle`` "sim", from the vehicle's own ids, LOCAL_NED); None without."""
+    if metadata.get("vehicle") != "sim" or not c.truth:
+        return None
+    rows = [r for r in c.truth if r[2] == _MAV_FRAME_LOCAL_NED
+            and (vehicle is None or (r[0], r[1]) == vehicle)]
+    if not rows:
+        return None
+    arr = np.array([r[3:] for r in rows], dtype=float)
+    return truth_at(time_s, arr[:, 0] * 1e-6, arr[:, 1:4])
 
 
 def _nominal_period_s(metadata: dict[str, str]) -> float | None:
@@ -1467,6 +1509,7 @@ def analyze(
         & np.isfinite(series.torque_frd_nm).all(axis=1)
     )
     track = series.tracking & finite
+    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
     if np.count_nonzero(track) >= 2:  # as ``ucfas-mav fly``: no metrics from a single sample
         tracking = tracking_metrics(
             series.time_s[track],
@@ -1478,6 +1521,7 @@ def analyze(
             thrust_n=series.thrust_n[track],
             torque_frd_nm=series.torque_frd_nm[track],
             settle_s=settle_s,
+            true_position_ned_m=_true_positions(collector, metadata, vehicle, series.time_s[track]),
         )
         t_track = series.time_s[track]
         window = t_track >= t_track[0] + tracking.settle_s
@@ -1502,7 +1546,6 @@ def analyze(
             lockstep=_lockstep(metadata),
         )
     loss = message_loss(*collector.raw_columns())
-    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
     modes: tuple[ModeSegment, ...] = ()
     if len(hb):
         modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7],

@@ -14,7 +14,9 @@
    matching one when the vehicle sends them in pairs), samples the
    :class:`~ucfas_mav.reference.plan.FlightPlan` at the state's time, runs the controller and sends
    the setpoint. A :class:`~ucfas_mav.core.types.StepRecord` per step goes to the recorder:
-   state age, compute time, state-received-to-setpoint-sent latency.
+   state age, compute time, state-received-to-setpoint-sent latency. On the bundled vehicle
+   the ground-truth ODOMETRY stream is kept beside (never given to the controller) and the
+   end-of-flight metrics carry the true error too (``true_position_rms_m``).
 3. **End**: after touchdown, idle setpoints and DISARM.
 
 Faults:
@@ -44,6 +46,7 @@ import math
 import os
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,6 +70,7 @@ from ucfas_mav.core.types import (
     Limit,
     ReferenceSample,
     StepRecord,
+    Vec3,
     VehicleState,
 )
 from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
@@ -83,6 +87,7 @@ EXIT_ABORTED = 3
 EXIT_INTERRUPTED = 130
 
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
@@ -229,6 +234,58 @@ def _timing_distribution() -> StreamingDistribution:
     return StreamingDistribution(1e-6, 200_000)
 
 
+class _TruthPairing:
+    """Puts the ground truth (bundled vehicle's ODOMETRY) at the TRACK steps' times, in bounded
+    memory: a step waits (at most :data:`_TRUTH_PENDING` of them) until a truth sample at or
+    after its time has arrived; the true position is then the truth at that time, or the
+    linear interpolation between the two around it when both lie within
+    :data:`_TRUTH_MAX_GAP_S` (in lockstep the truth has the state's own time: exact)."""
+
+    __slots__ = ("pending", "recent")
+
+    def __init__(self) -> None:
+        self.recent: deque[tuple[float, Vec3]] = deque(maxlen=64)
+        self.pending: deque[tuple[float, Vec3]] = deque(maxlen=_TRUTH_PENDING)
+
+    def truth(self, time_s: float, position_ned_m: Vec3) -> None:
+        self.recent.append((time_s, position_ned_m))
+
+    def resolve(self, track: StreamingTrackingMetrics) -> None:
+        recent, pending = self.recent, self.pending
+        if not recent:
+            return
+        newest = recent[-1][0]
+        while pending and pending[0][0] <= newest:
+            t, ref = pending.popleft()
+            pos = self._at(t)
+            if pos is not None:
+                track.add_true(t, pos, ref)
+
+    def _at(self, t: float) -> Vec3 | None:
+        before: tuple[float, Vec3] | None = None
+        after = self.recent[-1]
+        for sample in reversed(self.recent):
+            if sample[0] <= t:
+                before = sample
+                break
+            after = sample
+        if before is None:
+            return None
+        t0, p0 = before
+        if t0 == t:
+            return p0
+        t1, p1 = after
+        if t - t0 > _TRUTH_MAX_GAP_S or t1 - t > _TRUTH_MAX_GAP_S:
+            return None
+        w = (t - t0) / (t1 - t0)
+        return (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
+
+
+#: TRACK steps that may wait for their ground truth, and the widest truth gap bridged [s].
+_TRUTH_PENDING = 256
+_TRUTH_MAX_GAP_S = 0.05
+
+
 _SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 
 
@@ -341,6 +398,9 @@ class Bridge:
         self._supervisor: FlightSupervisor | None = None
         self._plan_end_wait: float | None = None
         self._aborting = False
+        # Ground truth (ODOMETRY from the bundled vehicle only): for the metrics, never shown
+        # to the controller.
+        self._truth: _TruthPairing | None = _TruthPairing() if setup.identity.bundled else None
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -387,6 +447,11 @@ class Bridge:
                 self._lpn_ns = m._host_rx_ns
                 if self._att is not None and m.time_boot_ms == self._att.time_boot_ms:
                     self._paired = True
+            elif mtype == "ODOMETRY" and self._truth is not None:
+                if m.get_srcSystem() != ts or m.get_srcComponent() != tc or m.frame_id != _LOCAL_NED:
+                    continue
+                self._truth.truth(m.time_usec * 1e-6, (m.x, m.y, m.z))
+                self._truth.resolve(self._track)
 
     def _ready_state(self, now_ns: int) -> tuple[VehicleState, int] | None:
         """The state to answer now (and its receive time), or None to keep waiting."""
@@ -528,6 +593,9 @@ class Bridge:
                     out.command.thrust_n,
                     out.command.torque_frd_nm,
                 )
+                if self._truth is not None:
+                    self._truth.pending.append((state.time_s, ref.position_ned_m))
+                    self._truth.resolve(self._track)
             if self._progress is not None and self._last_send_mono >= self._next_progress:
                 self._next_progress = self._last_send_mono + 0.25
                 err = math.dist(state.position_ned_m, ref.position_ned_m)
@@ -999,6 +1067,8 @@ class Bridge:
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
+        if self._truth is not None:
+            self._truth.resolve(self._track)
         metrics = self._track.result()
         flight_time = 0.0
         if self._t_arm is not None and self._last_state is not None:
