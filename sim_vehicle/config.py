@@ -57,6 +57,8 @@ class ConfigError(ValueError):
     """Raised for a vehicle configuration that is missing, malformed or non-physical."""
 
 
+#: Largest wind accepted [m/s] (the strongest recorded gusts are about 110 m/s).
+_MAX_WIND_MPS = 120.0
 _VEC3_FIELDS = ("inertia_kgm2", "wind_ned_mps", "parasitic_drag_coeff_kgpm")
 
 
@@ -160,6 +162,14 @@ class VehicleConfig:
         jx, jy, jz = self.inertia_kgm2
         if jx + jy < jz or jy + jz < jx or jz + jx < jy:
             raise ConfigError(f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality")
+        if math.hypot(*self.wind_ned_mps) > _MAX_WIND_MPS:
+            raise ConfigError(
+                f"wind_ned_mps must be at most {_MAX_WIND_MPS:g} m/s in magnitude, got {self.wind_ned_mps}"
+            )
+        if self.dryden_w20_mps > _MAX_WIND_MPS:
+            raise ConfigError(
+                f"dryden_w20_mps must be at most {_MAX_WIND_MPS:g} m/s, got {self.dryden_w20_mps}"
+            )
         if any(c < 0.0 for c in self.parasitic_drag_coeff_kgpm):
             raise ConfigError(f"parasitic_drag_coeff_kgpm must be >= 0, got {self.parasitic_drag_coeff_kgpm}")
         non_negative = ("rotor_speed_min_radps", "motor_time_constant_s", "drag_coeff_nspm",

@@ -29,6 +29,7 @@ from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
 from ucfas_mav.flight.session import BundledVehicle, SessionUsageError, configure_session
+from ucfas_mav.flight.supervision import FlightEnvelope
 from ucfas_mav.log.format import Direction, RunMetadata
 from ucfas_mav.log.recorder import Recorder, RecorderError, new_log_recorder
 from ucfas_mav.mavlink.autopilot import Autopilot, HandshakeError
@@ -169,6 +170,32 @@ def register(subparsers: Any) -> None:
         metavar="S",
         help="state age that starts the hold-level fallback [s] (default 0.1 real time, 0.6 lockstep)",
     )
+    env = p.add_argument_group(
+        "flight envelope",
+        "Beyond any of these (for 0.3 s) the flight ends with exit code 3: the bundled vehicle gets "
+        "hold-level setpoints then LAND; PX4 / ArduPilot are left to their offboard-loss failsafe.",
+    )
+    env.add_argument(
+        "--max-tilt",
+        type=float,
+        default=60.0,
+        metavar="DEG",
+        help="largest tilt from the vertical [deg] (default 60, PX4's FD_FAIL_R / FD_FAIL_P)",
+    )
+    env.add_argument(
+        "--max-altitude",
+        type=float,
+        default=120.0,
+        metavar="M",
+        help="largest height above the takeoff point [m] (default 120)",
+    )
+    env.add_argument(
+        "--max-error",
+        type=float,
+        default=3.0,
+        metavar="M",
+        help="largest position tracking error [m] (default 3)",
+    )
     lossy = p.add_argument_group(
         "lossy link (bundled vehicle)",
         "Passed to the bundled vehicle's seeded link model: VALUE for both directions or DOWN,UP "
@@ -243,11 +270,26 @@ class _Console:
 # --- run --------------------------------------------------------------------------------
 
 
+_MAX_DURATION_S = 86400.0
+
+
 def _check_args(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 1000.0):
         raise UsageError(f"--rate must be between 1 and 1000 Hz, got {args.rate:g}")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration:g}")
+    if args.duration is not None and not (
+        math.isfinite(args.duration) and 0 < args.duration <= _MAX_DURATION_S
+    ):
+        raise UsageError(f"--duration must be in (0, {_MAX_DURATION_S:g}] s (one day), got {args.duration:g}")
+    hb = args.heartbeat_timeout
+    if not (math.isfinite(hb) and 0 < hb <= 3600):
+        raise UsageError(f"--heartbeat-timeout must be in (0, 3600] s, got {hb:g}")
+    for name, value, top in (
+        ("--max-tilt", args.max_tilt, 180.0),
+        ("--max-altitude", args.max_altitude, 1e5),
+        ("--max-error", args.max_error, 1e5),
+    ):
+        if not (math.isfinite(value) and 0 < value <= top):
+            raise UsageError(f"{name} must be in (0, {top:g}], got {value:g}")
     if not (math.isfinite(args.settle) and args.settle >= 0):
         raise UsageError(f"--settle must be >= 0 s, got {args.settle:g}")
     if args.stale is not None and not (math.isfinite(args.stale) and args.stale > 0):
@@ -448,6 +490,11 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             stale_s=args.stale,
             plan=PlanOptions(),
             settle_s=args.settle,
+            envelope=FlightEnvelope(
+                max_tilt_rad=math.radians(args.max_tilt),
+                max_altitude_m=args.max_altitude,
+                max_tracking_error_m=args.max_error,
+            ),
         )
         if not args.no_record:
             name = "sim" if ident.bundled else ident.flavor.value
@@ -457,6 +504,13 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 "vehicle_parameters": json.dumps(res.setup.params),
                 "settle_s": repr(args.settle),
                 "controller": args.controller,
+                "flight_envelope": json.dumps(
+                    {
+                        "max_tilt_deg": args.max_tilt,
+                        "max_altitude_m": args.max_altitude,
+                        "max_error_m": args.max_error,
+                    }
+                ),
             }
             seed = _bundled_vehicle_config(args, extra) if vehicle is not None else None
             meta = RunMetadata(

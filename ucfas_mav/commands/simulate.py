@@ -158,6 +158,8 @@ def _trajectory_options(text: str | None) -> dict[str, Any]:
         source = text[1:]
         try:
             text = Path(source).read_text()
+        except UnicodeDecodeError:
+            raise _UserError(f"cannot read trajectory options {source}: not a UTF-8 text file") from None
         except OSError as exc:
             raise _UserError(f"cannot read trajectory options {source}: {exc.strerror or exc}") from None
     try:
@@ -176,6 +178,8 @@ def _scenario(args: argparse.Namespace) -> Any:
     if args.scenario is not None:
         try:
             data = tomllib.loads(args.scenario.read_text())
+        except UnicodeDecodeError:
+            raise _UserError(f"cannot read scenario {args.scenario}: not a UTF-8 text file") from None
         except OSError as exc:
             raise _UserError(f"cannot read scenario {args.scenario}: {exc.strerror or exc}") from None
         except tomllib.TOMLDecodeError as exc:

@@ -147,6 +147,12 @@ class VehicleParams:
             data = tomllib.loads(Path(path).read_text())
         except FileNotFoundError as exc:
             raise ParamsError(f"no such parameter file: {path}") from exc
+        except IsADirectoryError as exc:
+            raise ParamsError(f"{path} is a directory, not a parameter file") from exc
+        except UnicodeDecodeError as exc:
+            raise ParamsError(f"{path}: not a UTF-8 text file") from exc
+        except OSError as exc:
+            raise ParamsError(f"{path}: cannot read: {exc.strerror or exc}") from exc
         except tomllib.TOMLDecodeError as exc:
             raise ParamsError(f"{path}: not valid TOML: {exc}") from exc
         if "vehicle" in data and isinstance(data["vehicle"], dict):

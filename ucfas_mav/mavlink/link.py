@@ -152,6 +152,22 @@ class _FastState:
         return m
 
 
+_NETWORK_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
+
+
+def _check_url(url: str) -> None:
+    """A network connection string names a host and a port in 0-65535 (pymavlink raises
+    OverflowError or worse otherwise)."""
+    if not url.startswith(_NETWORK_PREFIXES):
+        return
+    rest = url.split(":", 1)[1]
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise LinkError(f"cannot open MAVLink connection {url!r}: expected {url.split(':', 1)[0]}:HOST:PORT")
+    if not (port.isdigit() and 0 <= int(port) <= 65535):
+        raise LinkError(f"cannot open MAVLink connection {url!r}: port {port!r} is not in 0-65535")
+
+
 class MavLink:
     """A MAVLink 2 connection whose every frame goes to a tap.
 
@@ -180,6 +196,7 @@ class MavLink:
         heartbeat: bool = True,
     ) -> None:
         self.url = url
+        _check_url(url)
         try:
             self._conn = mavutil.mavlink_connection(
                 url,
@@ -188,7 +205,14 @@ class MavLink:
                 autoreconnect=False,
                 robust_parsing=True,
             )
-        except (OSError, ValueError, IndexError) as exc:
+        except ImportError as exc:
+            missing = getattr(exc, "name", None) or "a module"
+            hint = " (pip install pyserial)" if missing == "serial" else ""
+            raise LinkError(
+                f"cannot open MAVLink connection {url!r}: it needs the Python package "
+                f"'{'pyserial' if missing == 'serial' else missing}', not installed{hint}"
+            ) from exc
+        except (OSError, ValueError, IndexError, OverflowError) as exc:
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from exc
         if getattr(self._conn, "port", None) is None and not hasattr(self._conn, "fd"):
             raise LinkError(f"unsupported MAVLink connection {url!r}")
