@@ -90,10 +90,36 @@ def _log_texts(path: str) -> list[str]:
         return [m.json()["message"] for m in log.iter_messages("/foxglove/log")]
 
 
-def test_delay_beyond_what_the_controller_holds_ends_the_flight_safely(tmp_path: Path) -> None:
-    """50 ms each way: the vehicle used to flip during takeoff while the bridge flew on and
-    reported "flight complete". Now: exit 3, the reason, hold-level then LAND, disarmed."""
-    proc, out = _fly_behind_proxy(tmp_path, 0.05, 0.0, "10")
+@pytest.mark.parametrize(
+    "link", [("--link-latency-ms", "50"), ("--link-latency-ms", "27.5", "--link-jitter-ms", "22.5")]
+)
+def test_delay_beyond_what_the_controller_holds_ends_the_flight_safely(
+    tmp_path: Path, link: tuple[str, ...]
+) -> None:
+    """50 ms each way, or 5-50 ms: the vehicle used to flip during takeoff while the bridge
+    flew on and reported "flight complete". Now: exit 3, the reason, hold-level then LAND,
+    disarmed. The bundled vehicle's own lossy link, in real time."""
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ucfas_mav",
+            "fly",
+            "--realtime",
+            *link,
+            "--duration",
+            "10",
+            "--json",
+            "--logs",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )
+    assert "Traceback" not in proc.stderr, proc.stderr
+    out = json.loads(proc.stdout)
     assert proc.returncode == 3, proc.stderr
     assert out["ok"] is False and out["exit_code"] == 3
     assert out["message"].startswith("flight supervision: ")

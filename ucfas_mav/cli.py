@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -62,6 +63,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        # Every command maps the failures it knows to clear messages; this is the net under
+        # the ones nobody foresaw: one line, the traceback only on request.
+        if os.environ.get("UCFAS_MAV_DEBUG"):
+            raise
+        print(
+            f"error: unexpected failure ({type(exc).__name__}: {exc}); "
+            "set UCFAS_MAV_DEBUG=1 for the traceback",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

@@ -142,6 +142,7 @@ def _run_validate(args: argparse.Namespace) -> int:
                     "ok": report.ok,
                     "problem_count": report.problem_count,
                     "problems": report.problems,
+                    "unknown_ids": {str(k): n for k, n in sorted(report.unknown_ids.items())},
                     "checked": report.checked,
                 },
                 indent=1,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import stat
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -237,6 +238,22 @@ def _read_magic(f: BinaryIO, path: Path) -> None:
         raise LogError(f"{path}: not an MCAP file (starts with {head[:8]!r})")
 
 
+def require_regular_file(path: Path) -> None:
+    """LogError unless ``path`` is a regular file: a FIFO, socket or device would block in
+    ``open()`` or never end, a directory cannot be read."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise LogError(f"{path}: is a directory, not a log file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "not a regular file"
+        raise LogError(f"{path}: is {kind}, not a log file (logs are read from regular files)")
+
+
 def scan_records(path: Path, report: ScanReport) -> Iterator[object]:
     """Every readable record of ``path`` in file order, chunks broken up into their records.
 
@@ -244,8 +261,9 @@ def scan_records(path: Path, report: ScanReport) -> Iterator[object]:
     first incomplete or malformed record (recorded in ``report``) or at the footer.
 
     Raises:
-        LogError: the file is missing, empty or not MCAP.
+        LogError: the file is missing, not a regular file, empty or not MCAP.
     """
+    require_regular_file(path)
     try:
         f = open(path, "rb")  # noqa: SIM115 - closed in finally (generator)
     except FileNotFoundError:
@@ -388,10 +406,7 @@ class LogFile:
         self._file: BinaryIO | None = None
         self._reader: SeekingReader | None = None
 
-        if not path.exists():
-            raise LogError(f"{path}: no such file")
-        if path.is_dir():
-            raise LogError(f"{path}: is a directory, not a log file")
+        require_regular_file(path)
         with open(path, "rb") as f:
             _read_magic(f, path)
         reason = _check_footer(path)

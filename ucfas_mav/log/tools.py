@@ -249,6 +249,7 @@ class ValidationReport:
     problem_count: int = 0
     checked: dict[str, int] = field(default_factory=dict)
     max_problems: int = 50
+    unknown_ids: dict[int, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -261,9 +262,13 @@ class ValidationReport:
 
     def describe(self) -> str:
         counts = ", ".join(f"{v} {k}" for k, v in self.checked.items())
+        unknown = ""
+        if self.unknown_ids:
+            ids = ", ".join(f"{k} ({n}x)" for k, n in sorted(self.unknown_ids.items()))
+            unknown = f"\n  frames with message ids unknown to the dialect, kept raw: {ids}"
         if self.ok:
-            return f"{self.path}: valid ({counts})"
-        lines = [f"{self.path}: INVALID, {self.problem_count} problem(s) ({counts})"]
+            return f"{self.path}: valid ({counts}){unknown}"
+        lines = [f"{self.path}: INVALID, {self.problem_count} problem(s) ({counts}){unknown}"]
         lines += [f"  - {p}" for p in self.problems]
         if self.problem_count > len(self.problems):
             lines.append(f"  ... and {self.problem_count - len(self.problems)} more")
@@ -304,6 +309,11 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
         if not summary.chunk_indexes and summary.statistics is not None and summary.statistics.message_count:
             report.add("summary has no chunk indexes")
         for index in summary.chunk_indexes:
+            if index.uncompressed_size > _MAX_CHUNK_BYTES:
+                report.add(
+                    f"chunk at byte {index.chunk_start_offset}: its index claims {index.uncompressed_size} "
+                    f"bytes uncompressed (over {_MAX_CHUNK_BYTES >> 20} MiB)"
+                )
             if not index.message_index_offsets:
                 report.add(f"chunk at byte {index.chunk_start_offset} has no message indexes")
         problem = _summary_crc_problem(log.path)
@@ -333,6 +343,8 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
 
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+#: Largest uncompressed chunk the validator inflates [bytes] (the recorder writes ~1 MiB chunks).
+_MAX_CHUNK_BYTES = 1 << 30
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC
 _MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time
 _INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset in the uncompressed chunk records
@@ -347,6 +359,10 @@ def _chunk_message_entries(f: Any, offset: int) -> dict[int, list[tuple[int, int
         raise ValueError(f"no chunk record at byte {offset} (opcode 0x{opcode:02x})")
     body = f.read(length)
     _, _, size, _ = _CHUNK_HEAD.unpack_from(body)
+    if size > _MAX_CHUNK_BYTES:
+        raise ValueError(
+            f"the chunk claims {size} bytes uncompressed (over {_MAX_CHUNK_BYTES >> 20} MiB): not inflated"
+        )
     pos = _CHUNK_HEAD.size
     (n,) = struct.unpack_from("<I", body, pos)
     compression = body[pos + 4 : pos + 4 + n].decode()
@@ -357,6 +373,8 @@ def _chunk_message_entries(f: Any, offset: int) -> dict[int, list[tuple[int, int
         data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     elif compression:
         return None
+    if len(data) != size:
+        raise ValueError(f"the chunk claims {size} bytes uncompressed but holds {len(data)}")
     entries: dict[int, list[tuple[int, int]]] = defaultdict(list)
     pos = 0
     while pos + _RECORD_HEAD.size <= len(data):
@@ -506,7 +524,20 @@ def _check_raw_frame(
         report.add(f"{TOPIC_RAW} at {t_ns}: pymavlink rejects the frame ({exc})")
         return None
     if msg.get_type() == "UNKNOWN" or schemas.message_spec(msg.get_msgId()) is None:
-        report.add(f"{TOPIC_RAW} at {t_ns}: message id {msg.get_msgId()} unknown to the dialect")
+        # A well-formed frame of an id the dialect lacks (another dialect's, or a hostile
+        # sender's): valid as recorded raw under its own header id, with no decoded message.
+        try:
+            header_id = schemas.header_values(raw)[1]
+        except schemas.FrameDecodeError as exc:
+            report.add(f"{TOPIC_RAW} at {t_ns}: malformed frame ({exc})")
+            return None
+        if data.get("msgid") != header_id or data.get("name"):
+            report.add(
+                f"{TOPIC_RAW} at {t_ns}: a frame of id {header_id}, unknown to the dialect, recorded as "
+                f"id {data.get('msgid')} name {data.get('name')!r}"
+            )
+        else:
+            report.unknown_ids[header_id] = report.unknown_ids.get(header_id, 0) + 1
         return None
     header = msg.get_header()
     recorded = (data.get("msgid"), data.get("name"), data.get("sysid"), data.get("compid"), data.get("seq"))
@@ -561,9 +592,15 @@ class RecoverReport:
             lost = [f"{self.scan.bytes_lost} trailing bytes"] if self.scan.bytes_lost else []
             if self.scan.corrupt_chunks:
                 lost.append(f"{self.scan.corrupt_chunks} corrupt chunk(s)")
-            lines.append(
-                "lost: " + (", ".join(lost) or "nothing but the summary") + f" ({self.scan.describe()})"
-            )
+            if lost:
+                lines.append("lost: " + ", ".join(lost) + f" ({self.scan.describe()})")
+            else:
+                lines.append(
+                    f"the file ends on a complete record without its summary ({self.scan.describe()}): "
+                    "every byte that reached the file is recovered and the summary rebuilt; what the "
+                    "recording process had not yet written when it stopped never reached the file and "
+                    "cannot be counted (for ucfas-mav's recorder at most its last 0.85 s)"
+                )
             lost_a, lost_b = self.scan.lost_start_ns, self.scan.lost_end_ns
             if lost_b > lost_a > 0:
                 a_s, b_s = (lost_a - self.first_ns) * 1e-9, (lost_b - self.first_ns) * 1e-9
