@@ -596,10 +596,10 @@ class RecoverReport:
                 lines.append("lost: " + ", ".join(lost) + f" ({self.scan.describe()})")
             else:
                 lines.append(
-                    f"the file ends on a complete record without its summary ({self.scan.describe()}): "
-                    "every byte that reached the file is recovered and the summary rebuilt; what the "
-                    "recording process had not yet written when it stopped never reached the file and "
-                    "cannot be counted (for ucfas-mav's recorder at most its last 0.85 s)"
+                    f"lost: the summary (rebuilt) and whatever the recording process had not yet written "
+                    f"when it stopped, which never reached the file and cannot be counted (for ucfas-mav's "
+                    f"recorder at most its last 0.85 s); every byte that reached the file is recovered "
+                    f"({self.scan.describe()})"
                 )
             lost_a, lost_b = self.scan.lost_start_ns, self.scan.lost_end_ns
             if lost_b > lost_a > 0:
