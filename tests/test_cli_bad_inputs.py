@@ -57,6 +57,8 @@ UCFAS_CASES = [
     ("simulate", "--config", "{binary}"),
     ("simulate", "--scenario", "{binary}"),
     ("simulate", "--scenario", "{dir}"),
+    ("simulate", "--trajectory-options", "@{binary}"),
+    ("simulate", "--trajectory-options", "@{dir}"),
     ("bench", "--duration", "nan"),
     ("analyze", "{missing}"),
     ("analyze", "{dir}"),
