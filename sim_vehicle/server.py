@@ -105,6 +105,7 @@ from sim_vehicle.telemetry import (
     MSG_ATTITUDE,
     MSG_HEARTBEAT,
     MSG_LOCAL_POSITION_NED,
+    MSG_ODOMETRY,
     StreamScheduler,
     TelemetrySnapshot,
 )
@@ -396,6 +397,7 @@ class VehicleServer:
         defaults = dict(DEFAULT_INTERVALS_US)
         if options.lockstep:
             defaults[MSG_ATTITUDE] = LOCKSTEP_ATTITUDE_INTERVAL_US
+            defaults[MSG_ODOMETRY] = LOCKSTEP_ATTITUDE_INTERVAL_US
         self.streams = StreamScheduler(defaults)
         self.heartbeat_interval_us = HEARTBEAT_INTERVAL_US
         self.t_us = 0
@@ -549,6 +551,8 @@ class VehicleServer:
         period = max(MIN_INTERVAL_US, round(1e6 / rate_hz))
         if self.options.lockstep:
             self.streams.set_interval_us(MSG_ATTITUDE, period, self.t_us)
+            if self.streams.interval_us(MSG_ODOMETRY) > 0:  # ground truth at the control period
+                self.streams.set_interval_us(MSG_ODOMETRY, period, self.t_us)
         else:
             self.rt_ctrl_period_us = period
         self.params.set_internal("SIM_CTRL_RATE", 1e6 / period)
@@ -697,6 +701,7 @@ class VehicleServer:
             battery_current_a=self.battery.current_a,
             battery_remaining=self.battery.remaining,
             battery_consumed_mah=self.battery.consumed_ah * 1000.0,
+            truth=self.plant.state(),
         )
 
     def send_streams(self, ids: list[int], snap: TelemetrySnapshot | None = None) -> None:
@@ -1612,6 +1617,7 @@ class VehicleServer:
         st.plant_nonfinite_state_resets = self.plant.nonfinite_state_resets
         st.plant_rate_clamps = self.plant.rate_clamps
         st.link.send_errors = getattr(self.endpoint.transport, "send_errors", 0)
+        st.link.foreign_senders = getattr(self.endpoint.transport, "foreign_senders", 0)
         if self._link is not None:
             st.link_impairment = self._link.counters_dict()
         self._check_state()

@@ -28,7 +28,9 @@ References (:data:`REFERENCE_NAMES`, NED, all starting 1.5 m up or higher):
 * ``large-error``: the spiral, started 2 m north, 2 m west and 1 m below the reference
   with 1 rad of yaw error (``Scenario.initial_*_error``).
 
-Per run (:class:`BenchResult`): RMS and max position error after ``settle_s``, yaw
+Per run (:class:`BenchResult`): RMS and max position error after ``settle_s`` (in process
+the simulated true state; over MAVLink the published state the bridge saw, with the true
+error from the vehicle's ground truth beside it, ``true rms``), yaw
 error, saturation time, control effort (RMS thrust and torque), the peak error over the
 whole run, the recovery time (until the error stays under 10 cm), the largest tilt,
 divergence. :func:`run_bench` runs the cases in parallel processes
@@ -490,6 +492,7 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
             ap.set_message_interval(
                 mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED"
             )
+            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (truth)")
             setup = VehicleSetup(
                 identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
             )
@@ -540,6 +543,7 @@ TABLE_COLUMNS = (
     "reference",
     "rms [m]",
     "max [m]",
+    "true rms [m]",
     "peak [m]",
     "t<10cm [s]",
     "tilt max [deg]",
@@ -569,6 +573,7 @@ def table_rows(results: Sequence[BenchResult]) -> list[list[str]]:
                 r.case.reference,
                 _num(m.position_rms_m if m else None),
                 _num(m.position_max_m if m else None),
+                _num(m.true_position_rms_m if m else None),
                 _num(r.peak_position_error_m),
                 _num(r.recovery_s, ".2f"),
                 _num(r.max_tilt_deg, ".1f"),
