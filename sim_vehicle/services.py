@@ -298,12 +298,12 @@ class FirmwareVersion:
     def parse(text: str) -> FirmwareVersion:
         """Parse ``[v]MAJOR.MINOR.PATCH[-(rc|beta|alpha|dev)[N]]``; ValueError otherwise."""
         t = text.strip().lower().removeprefix("v")
-        core, _, suffix = t.partition("-")
+        core, sep, suffix = t.partition("-")
         parts = core.split(".")
         if len(parts) != 3 or not all(p.isdigit() for p in parts):
             raise ValueError(f"firmware version {text!r}: expected MAJOR.MINOR.PATCH[-rcN]")
         kind = suffix.rstrip("0123456789")
-        if kind not in _VERSION_TYPES or (suffix and not kind):
+        if kind not in _VERSION_TYPES or (sep and not kind):
             raise ValueError(f"firmware version {text!r}: unknown suffix {suffix!r} (rc, beta, alpha, dev)")
         major, minor, patch = (int(p) for p in parts)
         if not (major <= 255 and minor <= 255 and patch <= 255):

@@ -200,3 +200,26 @@ def test_takeoff_altitude_is_amsl_with_mis_takeoff_alt_as_the_floor(vehicle) -> 
     for _ in range(600):
         _, lpn = ls.actuator(0, 0, 0, 0)
     assert lpn.z == pytest.approx(-1.2, abs=0.1)
+
+
+def test_firmware_version_word_and_parse_errors() -> None:
+    assert FirmwareVersion.parse("1.14.0").word == 0x010E00FF
+    assert FirmwareVersion.parse("v1.15.0-rc1").word == 0x010F00C0
+    assert FirmwareVersion.parse("1.17.0-beta2").word == 0x01110080
+    assert FirmwareVersion.parse("1.18.0-dev").word == 0x01120000
+    assert str(FirmwareVersion.parse("4.6.3")) == "4.6.3" and FirmwareVersion(1, 13, 3).at_least(1, 13)
+    assert not FirmwareVersion(1, 13, 3).at_least(1, 14)
+    for bad in ("1.14", "1.14.0.1", "1.x.0", "1.14.0-foo", "1.14.0-", "256.0.0"):
+        with pytest.raises(ValueError, match="firmware version"):
+            FirmwareVersion.parse(bad)
+
+
+def test_bad_version_and_param_options_are_clear_errors(tmp_path, capsys) -> None:
+    from sim_vehicle.cli import main
+
+    assert main(["--autopilot-version", "1.14", "--bind-port", "0"]) == 2
+    assert "--autopilot-version '1.14'" in capsys.readouterr().err
+    assert main(["--param", "GUID_OPTIONS", "--bind-port", "0"]) == 2
+    assert "expected NAME=VALUE" in capsys.readouterr().err
+    assert main(["--param", "NO_SUCH=1", "--bind-port", "0", "--quiet"]) == 2
+    assert "no such parameter" in capsys.readouterr().err
