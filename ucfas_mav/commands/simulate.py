@@ -165,6 +165,8 @@ def _scenario(args: argparse.Namespace) -> Any:
     if args.scenario is not None:
         try:
             data = tomllib.loads(args.scenario.read_text())
+        except UnicodeDecodeError:
+            raise _UserError(f"cannot read scenario {args.scenario}: not a UTF-8 text file") from None
         except OSError as exc:
             raise _UserError(f"cannot read scenario {args.scenario}: {exc.strerror or exc}") from None
         except tomllib.TOMLDecodeError as exc:
