@@ -648,6 +648,9 @@ def _report(
         "latency_p99_ms": r.latency_percentile_ms(99),
         "latency_max_ms": r.latency_percentile_ms(100),
         "compute_p99_ms": r.compute_percentile_ms(99),
+        "link_rtt_p50_ms": r.link_rtt_s.percentile(50) * 1e3,
+        "link_rtt_max_ms": r.link_rtt_s.percentile(100) * 1e3,
+        "link_rtt_samples": r.link_rtt_s.count,
         "max_setpoint_gap_armed_ms": r.max_setpoint_gap_s * 1e3,
         "max_setpoint_gap_phase": r.max_setpoint_gap_phase or None,
         "steps": r.steps,
@@ -678,7 +681,8 @@ def _report(
         print(
             f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "
-            f"missed periods {r.missed_periods}; longest setpoint gap while armed "
+            f"missed periods {r.missed_periods}; link round trip (TIMESYNC) p50 "
+            f"{_fmt(r.link_rtt_s.percentile(50) * 1e3, 'ms')}; longest setpoint gap while armed "
             f"{r.max_setpoint_gap_s * 1e3:.1f} ms"
         )
         if log_path is not None:

@@ -83,6 +83,8 @@ EXIT_ABORTED = 3
 EXIT_INTERRUPTED = 130
 
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+#: Interval between the bridge's TIMESYNC requests [s].
+TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
@@ -189,6 +191,9 @@ class FlightResult:
         max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
             the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
             ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
+        link_rtt_s: link round trips measured with TIMESYNC once a second [s] (10 us bins):
+            host to vehicle and back, network and both stacks, beside ``latency_s`` which is
+            the bridge's own state-to-setpoint time.
         state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
@@ -213,6 +218,7 @@ class FlightResult:
     setpoint_gaps: int = 0
     max_setpoint_gap_s: float = 0.0
     max_setpoint_gap_phase: str = ""
+    link_rtt_s: StreamingDistribution = field(default_factory=lambda: StreamingDistribution(1e-5, 1))
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
@@ -341,6 +347,10 @@ class Bridge:
         self._supervisor: FlightSupervisor | None = None
         self._plan_end_wait: float | None = None
         self._aborting = False
+        # link round trip (TIMESYNC)
+        self._timesync_next = 0.0
+        self._timesync_pending: dict[int, None] = {}
+        self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -380,6 +390,10 @@ class Bridge:
                     self._prev_att_ms = t_ms
                 self._att = m
                 self._att_ns = m._host_rx_ns
+            elif mtype == "TIMESYNC":
+                if m.tc1 != 0 and m.get_srcSystem() == ts and m.ts1 in self._timesync_pending:
+                    del self._timesync_pending[m.ts1]
+                    self._rtt.add((m._host_rx_ns - m.ts1) * 1e-9)
             elif mtype == "LOCAL_POSITION_NED":
                 if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
                     continue
@@ -638,6 +652,8 @@ class Bridge:
         now_ns = time.time_ns()
         ready = self._ready_state(now_ns)
         now = time.monotonic()
+        if now >= self._timesync_next:
+            self._send_timesync(now)
         if ready is not None:
             state, rx_ns = ready
             self._last_stepped_ms = self._att.time_boot_ms
@@ -678,6 +694,17 @@ class Bridge:
                     f"no vehicle state for {age:.1f} s (limit {limit:.1f} s): link lost; flight abandoned"
                 )
             self._fallback_step(now)
+
+    def _send_timesync(self, now: float) -> None:
+        """TIMESYNC request (tc1 = 0, ts1 = host wall time [ns]): PX4 answers with tc1 its clock
+        [ns] and ts1 echoed (``src/modules/mavlink/mavlink_timesync.cpp``), ArduPilot likewise,
+        the bundled vehicle too; the round trip is receive time minus ts1 on the host clock."""
+        self._timesync_next = now + TIMESYNC_INTERVAL_S
+        if len(self._timesync_pending) >= 16:  # unanswered: forget the oldest
+            del self._timesync_pending[next(iter(self._timesync_pending))]
+        ts1 = time.time_ns()
+        self._timesync_pending[ts1] = None
+        self.link.send(self.link.mav.timesync_encode(0, ts1))
 
     def _rejected(self, state: VehicleState, why: str, now: float) -> None:
         """A state the plausibility check refused: counted, logged at most once a second."""
@@ -1012,6 +1039,7 @@ class Bridge:
             metrics=metrics,
             latency_s=self._latency,
             compute_s=self._compute,
+            link_rtt_s=self._rtt,
             max_setpoint_gap_s=self.max_setpoint_gap_s,
             max_setpoint_gap_phase=self.max_setpoint_gap_phase,
             missed_periods=self.missed_periods,
