@@ -42,6 +42,7 @@ from pathlib import Path
 import tomli_w
 
 from ucfas_mav.core.aerodynamics import AeroCoefficients, QuadXGeometry
+from ucfas_mav.core.errors import UcfasError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -53,7 +54,7 @@ Vec3 = tuple[float, float, float]
 PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
 
 
-class ConfigError(ValueError):
+class ConfigError(UcfasError, ValueError):
     """Raised for a vehicle configuration that is missing, malformed or non-physical."""
 
 

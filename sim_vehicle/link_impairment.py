@@ -31,13 +31,15 @@ import random
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from ucfas_mav.core.errors import UcfasError
+
 #: A datagram held back for reordering goes out at the latest this long after its due time [us].
 REORDER_MAX_HOLD_US = 100_000
 #: Largest latency or jitter accepted [us] (10 s).
 MAX_DELAY_US = 10_000_000
 
 
-class ImpairmentError(ValueError):
+class ImpairmentError(UcfasError, ValueError):
     """An impairment parameter out of range (the message names it)."""
 
 

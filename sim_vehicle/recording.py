@@ -19,9 +19,10 @@ from pathlib import Path
 import tomli_w
 
 from sim_vehicle.config import VehicleConfig
+from ucfas_mav.core.errors import UcfasError
 
 
-class RecordingError(RuntimeError):
+class RecordingError(UcfasError, RuntimeError):
     """The recording cannot start (directory not writable, file exists)."""
 
 

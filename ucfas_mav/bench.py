@@ -45,6 +45,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import Controller
@@ -69,7 +70,7 @@ DEFAULT_DURATION_S = 30.0
 RECOVERY_THRESHOLD_M = 0.1
 
 
-class BenchError(ValueError):
+class BenchError(UcfasError, ValueError):
     """Bad benchmark input (unknown controller or reference, bad numbers): a clear message."""
 
 

@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from ucfas_mav import __version__
+from ucfas_mav.core.errors import UcfasError
 
 #: Sub-command name -> one-line help. Only the command that runs is imported, so
 #: ``ucfas-mav log info`` does not pay for scipy, matplotlib or the controller.
@@ -62,6 +63,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except UcfasError as exc:  # a command that did not map it itself: one line, no traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
@@ -59,7 +60,7 @@ def _link_args(args: argparse.Namespace) -> tuple[str, ...]:
     return tuple(out)
 
 
-class UsageError(ValueError):
+class UsageError(UcfasError, ValueError):
     """Bad command-line arguments or configuration (exit code 2)."""
 
 

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
@@ -46,7 +47,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 
-class _UserError(Exception):
+class _UserError(UcfasError):
     """A problem with the user's arguments or files: reported as one line, exit 2."""
 
 

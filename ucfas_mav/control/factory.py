@@ -42,6 +42,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.gains import GainDesignError, UCFASGains
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import Controller
@@ -64,7 +65,7 @@ POLE_KEYS: dict[str, dict[str, int]] = {
 }
 
 
-class ControllerChoiceError(ValueError):
+class ControllerChoiceError(UcfasError, ValueError):
     """Unknown controller, malformed poles or gains file, or a design that cannot be realised."""
 
 

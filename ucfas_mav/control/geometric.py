@@ -43,6 +43,7 @@ import math
 from dataclasses import dataclass
 
 from ucfas_mav.control._common import clamp_command, hover_thrust_n, reference_is_finite
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
 
@@ -117,7 +118,7 @@ class CommandedAttitude:
     rates_dot_frd_radps2: Vec3
 
 
-class AttitudeSingularityError(ValueError):
+class AttitudeSingularityError(UcfasError, ValueError):
     """The commanded attitude is undefined (zero force, or thrust axis along the heading)."""
 
 

@@ -52,6 +52,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.frames import wrap_pi
 from ucfas_mav.core.gains import GainDesignError, UCFASGains, gains_from_poles, hurwitz
 from ucfas_mav.core.kinematics import CONVENTIONS
@@ -84,7 +85,7 @@ CONFIG_TYPE = "UCFASController"
 CONFIG_VERSION = 1
 
 
-class ControllerConfigError(ValueError):
+class ControllerConfigError(UcfasError, ValueError):
     """A controller configuration (``from_config`` input or constructor argument) is invalid."""
 
 

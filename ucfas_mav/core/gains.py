@@ -33,6 +33,8 @@ import numpy as np
 import tomli_w
 from numpy.typing import ArrayLike
 
+from ucfas_mav.core.errors import UcfasError
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
@@ -56,7 +58,7 @@ _RCOND_MIN = 1e-12
 _EXACT_MAX_N = 12
 
 
-class GainDesignError(ValueError):
+class GainDesignError(UcfasError, ValueError):
     """A gain design that cannot be carried out (singular V, bad shapes, bad poles, unstable gains)."""
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import tomli_w
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import Vec3, vec3
 
 if sys.version_info >= (3, 11):
@@ -28,7 +29,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 
-class ParamsError(ValueError):
+class ParamsError(UcfasError, ValueError):
     """Raised for vehicle parameters that are missing, malformed or non-physical."""
 
 

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import (
@@ -92,7 +93,7 @@ def _set_fifo_priority(priority: int) -> bool:
     return priority > 0
 
 
-class FlightAbortError(RuntimeError):
+class FlightAbortError(UcfasError, RuntimeError):
     """The flight stopped before the plan's end (message says why); ``exit_code`` for the CLI."""
 
     def __init__(self, message: str, exit_code: int = EXIT_ABORTED) -> None:

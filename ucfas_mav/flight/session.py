@@ -18,6 +18,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
 from ucfas_mav.mavlink.link import LinkError, mavlink
@@ -27,7 +28,7 @@ BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MA
 BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
 
 
-class SessionUsageError(ValueError):
+class SessionUsageError(UcfasError, ValueError):
     """The options cannot fly this vehicle (a usage error: the user must change them)."""
 
 

@@ -37,6 +37,7 @@ from mcap.records import (
 from mcap.stream_reader import breakup_chunk
 from mcap.summary import Summary
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import StepRecord
 from ucfas_mav.log import schemas
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
@@ -45,7 +46,7 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4
 
 
-class LogError(Exception):
+class LogError(UcfasError):
     """A log that cannot be read as asked (missing, empty, not MCAP, truncated, corrupt)."""
 
 

@@ -75,6 +75,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav.core import frames
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import (
     FlightPhase,
     StepRecord,
@@ -103,7 +104,7 @@ from ucfas_mav.log.format import (
 )
 
 
-class RecorderError(RuntimeError):
+class RecorderError(UcfasError, RuntimeError):
     """The recorder cannot start (file exists, directory not writable, wrong thread)."""
 
 

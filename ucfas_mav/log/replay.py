@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import FlightPhase, StepRecord
 from ucfas_mav.log.format import Direction, RunMetadata
 from ucfas_mav.log.reader import LogError, LogFile
@@ -41,7 +42,7 @@ KNOWN_CONFIG_TYPES = {"UCFASController": "ucfas_mav.control.ucfas:UCFASControlle
 _NOT_CONTROLLER_PHASES = (FlightPhase.PREFLIGHT, FlightPhase.FALLBACK)
 
 
-class ReplayError(Exception):
+class ReplayError(UcfasError):
     """The log cannot be replayed (no steps, no controller configuration, bad URL...)."""
 
 

@@ -37,6 +37,8 @@ import orjson
 from pymavlink import mavutil
 from pymavlink.generator import mavcrc
 
+from ucfas_mav.core.errors import UcfasError
+
 mavlink = mavutil.mavlink
 
 #: Strings standing for non-finite floats in JSON.
@@ -48,7 +50,7 @@ _NONFINITE_STRINGS = {NAN_STR: math.nan, INF_STR: math.inf, NEG_INF_STR: -math.i
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 
-class FrameDecodeError(ValueError):
+class FrameDecodeError(UcfasError, ValueError):
     """A byte string that is not one whole MAVLink frame of a known message."""
 
 

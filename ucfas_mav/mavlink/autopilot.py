@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
 
@@ -54,7 +55,7 @@ _RESULT_NAMES = {
 _NON_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER}
 
 
-class HandshakeError(RuntimeError):
+class HandshakeError(UcfasError, RuntimeError):
     """The vehicle did not answer, or refused a step of the handshake (message says which)."""
 
 

@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import Direction
 
 mavlink = mavutil.mavlink
@@ -44,7 +45,7 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 TapFn = Callable[[Direction, bytes, int, Any], None]
 
 
-class LinkError(RuntimeError):
+class LinkError(UcfasError, RuntimeError):
     """The connection could not be opened, or a signing key file is unusable."""
 
 
