@@ -595,7 +595,7 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
 
     from mcap.writer import Writer
 
-    from ucfas_mav.log.recorder import _MessageSink
+    from ucfas_mav.log._mcap_sink import MessageSink
 
     rng = random.Random(5)
     items = [
@@ -614,7 +614,7 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
         sid = w.register_schema("s", "jsonschema", b"{}")
         w.register_channel("/a", "json", sid)
         w.register_channel("/b", "json", sid)
-        sink = _MessageSink(w)
+        sink = MessageSink(w)
         assert sink.fast
         for i, (cid, t, data) in enumerate(items):
             if cid == 3 and i < 1500:  # channel 3 appears mid-chunk, registered on the way
@@ -634,6 +634,41 @@ def test_fast_message_path_writes_the_same_bytes_as_mcap() -> None:
         outputs.append(stream.getvalue())
     assert outputs[0] == outputs[1]
     assert len(outputs[0]) > 100_000
+
+
+def test_message_sink_falls_back_to_the_public_api_on_an_unchecked_mcap(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import io
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from ucfas_mav.log import _mcap_sink
+
+    monkeypatch.setattr(_mcap_sink.metadata, "version", lambda name: "9.0.0")
+    _mcap_sink.fast_path_supported.cache_clear()
+    try:
+        assert not _mcap_sink.fast_path_supported()
+        stream = io.BytesIO()
+        w = Writer(stream)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/a", "json", sid)
+        sink = _mcap_sink.MessageSink(w)
+        sink.channel(cid)
+        assert not sink.fast
+        for i in range(10):
+            sink.put(cid, T0_NS + i, b"{}")
+        sink.sync()
+        w.finish()
+        stream.seek(0)
+        times = [m.log_time for _, _, m in make_reader(stream).iter_messages()]
+        assert times == [T0_NS + i for i in range(10)]
+    finally:
+        monkeypatch.undo()
+        _mcap_sink.fast_path_supported.cache_clear()
+    assert _mcap_sink.fast_path_supported()  # the installed mcap is a checked one
 
 
 def test_new_log_recorder_skips_a_name_taken_in_the_race(
