@@ -19,7 +19,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 
-from test_analysis_synth import SynthSpec, write_synthetic_log  # noqa: E402
+from support.synthetic_log import SynthSpec, write_synthetic_log  # noqa: E402
 
 from ucfas_mav.analysis.run import analyze  # noqa: E402
 

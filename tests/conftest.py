@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
-import sys
 from pathlib import Path
 
 import pytest
@@ -12,15 +10,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-REPO = Path(__file__).resolve().parent.parent
-PYTHON = sys.executable
-
-
-def free_udp_port() -> int:
-    """An unused UDP port on 127.0.0.1 (bound then released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from support.ports import PYTHON, REPO, free_udp_port  # noqa: F401  (re-exported to the tests)
+from support.vehicle_process import vehicle  # noqa: F401  (the fixture)
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_analysis_synth import T0_NS, SynthSpec, write_synthetic_log
+from support.synthetic_log import T0_NS, SynthSpec, write_synthetic_log
 
 from ucfas_mav.core.metrics import TrackingMetrics
 

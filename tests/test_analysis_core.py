@@ -119,7 +119,7 @@ def test_phase_segments() -> None:
 @pytest.mark.parametrize("lockstep", [False, True])
 def test_missed_periods_on_the_control_clock(tmp_path, lockstep: bool) -> None:
     """Real time: host setpoint intervals; lockstep: vehicle-time gaps between steps."""
-    from test_analysis_synth import SynthSpec, write_synthetic_log
+    from support.synthetic_log import SynthSpec, write_synthetic_log
 
     from ucfas_mav.analysis.run import analyze
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
-from test_analysis_synth import SynthSpec, write_synthetic_log
+from support.synthetic_log import SynthSpec, write_synthetic_log
 
 from ucfas_mav.analysis import run as analysis
 from ucfas_mav.analysis.run import analyze

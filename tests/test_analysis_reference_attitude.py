@@ -81,7 +81,7 @@ def test_tracking_figure_draws_roll_and_pitch_references(sim_log: Path, tmp_path
 def test_summary_of_a_log_without_steps_has_no_minus_zero(tmp_path: Path) -> None:
     """A vehicle-side log (no /ucfas/step): the saturation row reads '- in track, 0.000 s all
     steps', not '-0.000 s all steps' (a dash glued to the number)."""
-    from test_analysis_synth import SynthSpec, write_synthetic_log
+    from support.synthetic_log import SynthSpec, write_synthetic_log
 
     log = tmp_path / "vehicle.mcap"
     write_synthetic_log(log, SynthSpec(preflight_s=0.2, takeoff_s=0.2, track_s=1.2, hold_s=0.2, land_s=0.4,

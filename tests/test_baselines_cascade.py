@@ -7,7 +7,7 @@ import random
 
 import numpy as np
 import pytest
-from test_baselines_geometric import closed_loop_jacobian
+from support.closed_loop import closed_loop_jacobian
 
 from ucfas_mav.control.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
 from ucfas_mav.core.frames import quat_to_euler_zyx

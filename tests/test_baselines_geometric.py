@@ -7,6 +7,7 @@ import random
 
 import numpy as np
 import pytest
+from support.closed_loop import closed_loop_jacobian, euler_from_matrix, mat
 
 from ucfas_mav.control.geometric import (
     AttitudeSingularityError,
@@ -21,20 +22,8 @@ from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
 PARAMS = VehicleParams.paper()
 
 
-def _mat(cols) -> np.ndarray:
-    return np.column_stack([np.asarray(c, dtype=float) for c in cols])
-
-
 def _vee(s: np.ndarray) -> np.ndarray:
     return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
-
-
-def _euler_from_matrix(r: np.ndarray) -> tuple[float, float, float]:
-    return (
-        math.atan2(r[2, 1], r[2, 2]),
-        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
-        math.atan2(r[1, 0], r[0, 0]),
-    )
 
 
 def _hover_state(pos=(0.0, 0.0, -1.5), euler=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
@@ -80,9 +69,9 @@ def test_commanded_yaw_is_reference_yaw_exactly() -> None:
         force = (rng.uniform(-3, 3), rng.uniform(-3, 3), -rng.uniform(2, 10))
         yaw = rng.uniform(-3.0, 3.0)
         cmd = commanded_attitude(force, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw, 0.0, 0.0)
-        r = _mat(cmd.rotation)
+        r = mat(cmd.rotation)
         assert np.allclose(r.T @ r, np.eye(3), atol=1e-12) and np.linalg.det(r) == pytest.approx(1.0)
-        assert _euler_from_matrix(r)[2] == pytest.approx(yaw, abs=1e-12)
+        assert euler_from_matrix(r)[2] == pytest.approx(yaw, abs=1e-12)
         assert np.allclose(r[:, 2], -np.asarray(force) / np.linalg.norm(force), atol=1e-12)
 
 
@@ -124,11 +113,11 @@ def test_commanded_rates_match_finite_differences_of_rotation(t: float) -> None:
         return commanded_attitude(*_force_signal(tt))
 
     c0, cp, cm = at(t), at(t + h), at(t - h)
-    r0, rp, rm = _mat(c0.rotation), _mat(cp.rotation), _mat(cm.rotation)
+    r0, rp, rm = mat(c0.rotation), mat(cp.rotation), mat(cm.rotation)
     rdot_fd = (rp - rm) / (2 * h)
     rddot_fd = (rp - 2 * r0 + rm) / (h * h)
-    assert np.allclose(_mat(c0.rotation_dot), rdot_fd, atol=1e-8)
-    assert np.allclose(_mat(c0.rotation_ddot), rddot_fd, atol=1e-4)
+    assert np.allclose(mat(c0.rotation_dot), rdot_fd, atol=1e-8)
+    assert np.allclose(mat(c0.rotation_ddot), rddot_fd, atol=1e-4)
     omega_fd = _vee(r0.T @ rdot_fd)
     assert np.allclose(c0.rates_frd_radps, omega_fd, atol=1e-8)
     omegadot_fd = (np.asarray(cp.rates_frd_radps) - np.asarray(cm.rates_frd_radps)) / (2 * h)
@@ -136,7 +125,7 @@ def test_commanded_rates_match_finite_differences_of_rotation(t: float) -> None:
     # R' = R W^ exactly (not only its antisymmetric part).
     w = np.asarray(c0.rates_frd_radps)
     what = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    assert np.allclose(_mat(c0.rotation_dot), r0 @ what, atol=1e-12)
+    assert np.allclose(mat(c0.rotation_dot), r0 @ what, atol=1e-12)
 
 
 def test_commanded_attitude_singularities_raise() -> None:
@@ -188,7 +177,7 @@ def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> 
         out = ctl.compute(vs, ref(k * dt))
         assert out.limits == Limit.NONE
         d = out.diagnostics
-        rot.append(_mat(d.commanded_rotation))
+        rot.append(mat(d.commanded_rotation))
         rates.append(np.asarray(d.commanded_rates_frd_radps))
         rates_dot.append(np.asarray(d.commanded_rates_dot_frd_radps2))
         rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
@@ -202,58 +191,6 @@ def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> 
 
 
 # --- gains and the linearised closed-loop poles --------------------------------------------
-
-
-def _expm_hat(d: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(d))
-    k = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
-    if th < 1e-15:
-        return np.eye(3) + k
-    return np.eye(3) + math.sin(th) / th * k + (1 - math.cos(th)) / th**2 * k @ k
-
-
-def closed_loop_jacobian(
-    controller,
-    ref: ReferenceSample,
-    params: VehicleParams,
-    eps: float = 1e-6,
-    *,
-    extra_states: int = 0,
-    set_extra=None,
-    extra_derivative=None,
-) -> np.ndarray:
-    """Continuous-time Jacobian of the closed loop at hover.
-
-    State: position, velocity, body rotation vector (about the hover attitude), rates, then
-    ``extra_states`` controller states: ``set_extra(controller, values)`` installs them
-    before ``compute``, ``extra_derivative(controller, x, output)`` gives their derivative.
-    """
-    m, g = params.mass_kg, params.gravity_mps2
-    jv = np.asarray(params.inertia_kgm2)
-    r0 = _mat(rotation_from_euler_zyx((0.0, 0.0, ref.yaw_rad)))
-    n = 12 + extra_states
-    x0 = np.concatenate([np.asarray(ref.position_ned_m), np.zeros(n - 3)])
-
-    def f(x: np.ndarray) -> np.ndarray:
-        r = r0 @ _expm_hat(x[6:9])
-        om = x[9:12]
-        if set_extra is not None:
-            set_extra(controller, x[12:])
-        st = VehicleState(0.0, tuple(x[0:3]), tuple(x[3:6]), _euler_from_matrix(r), tuple(om))
-        out = controller.compute(st, ref)
-        assert out.limits == Limit.NONE
-        thrust, tq = out.command.thrust_n, np.asarray(out.command.torque_frd_nm)
-        acc = np.array([0.0, 0.0, g]) - thrust * r[:, 2] / m
-        om_dot = (tq - np.cross(om, jv * om)) / jv
-        extra = extra_derivative(controller, x, out) if extra_derivative is not None else np.zeros(0)
-        return np.concatenate([x[3:6], acc, om, om_dot, extra])
-
-    jac = np.zeros((n, n))
-    for i in range(n):
-        dx = np.zeros(n)
-        dx[i] = eps
-        jac[:, i] = (f(x0 + dx) - f(x0 - dx)) / (2 * eps)
-    return jac
 
 
 def test_matched_gains_place_uc_fas_poles_on_the_linearised_closed_loop() -> None:
@@ -383,7 +320,7 @@ def test_control_law_matches_a_matrix_transcription_of_lee_et_al() -> None:
         )
         out = ctl.compute(st, ref)
         assert out.limits == Limit.NONE
-        r = _mat(rotation_from_euler_zyx(st.euler_rad))
+        r = mat(rotation_from_euler_zyx(st.euler_rad))
         om = np.asarray(st.rates_frd_radps)
         ex = np.subtract(st.position_ned_m, ref.position_ned_m)
         ev = np.subtract(st.velocity_ned_mps, ref.velocity_ned_mps)
@@ -398,7 +335,7 @@ def test_control_law_matches_a_matrix_transcription_of_lee_et_al() -> None:
         c = commanded_attitude(
             tuple(a), tuple(a_dot), tuple(a_ddot), ref.yaw_rad, ref.yaw_rate_radps, ref.yaw_accel_radps2
         )
-        rc, wc, wcd = _mat(c.rotation), np.asarray(c.rates_frd_radps), np.asarray(c.rates_dot_frd_radps2)
+        rc, wc, wcd = mat(c.rotation), np.asarray(c.rates_frd_radps), np.asarray(c.rates_dot_frd_radps2)
         e_r = 0.5 * _vee(rc.T @ r - r.T @ rc)  # Lee: e_R = (R_c^T R - R^T R_c)^v / 2
         e_w = om - r.T @ rc @ wc
         moment = (

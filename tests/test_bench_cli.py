@@ -3,34 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-
-
-def _bench(*args: str, cwd: Path, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
-    """``python -m ucfas_mav bench ARGS`` in ``cwd``; killed if still running after ``timeout_s``."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ucfas_mav", "bench", *args],
-        cwd=cwd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+from support.cli import run_bench
 
 
 def test_cli_json_table_files_and_knobs(tmp_path: Path) -> None:
     out_dir = tmp_path / "bench"
-    p = _bench(
+    p = run_bench(
         "--controllers",
         "ucfas,geometric",
         "--references",
@@ -70,7 +51,7 @@ def test_cli_json_table_files_and_knobs(tmp_path: Path) -> None:
 
 
 def test_cli_prints_the_table_by_default(tmp_path: Path) -> None:
-    p = _bench(
+    p = run_bench(
         "--controllers",
         "cascade",
         "--references",
@@ -111,9 +92,9 @@ def test_cli_prints_the_table_by_default(tmp_path: Path) -> None:
 )
 def test_cli_bad_arguments_give_a_one_line_error(tmp_path: Path, args: list[str], message: str) -> None:
     p = (
-        _bench(*args, "--duration", "1", cwd=tmp_path)
+        run_bench(*args, "--duration", "1", cwd=tmp_path)
         if "--duration" not in args
-        else _bench(*args, cwd=tmp_path)
+        else run_bench(*args, cwd=tmp_path)
     )
     assert p.returncode == 2
     assert message in p.stderr and "Traceback" not in p.stderr

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from test_bench_cli import _bench
+from support.cli import run_bench
 
 from ucfas_mav.bench import BenchError, build_cases, check_mavlink_scenario, mavlink_vehicle_config
 from ucfas_mav.core.params import VehicleParams
@@ -61,7 +61,7 @@ def test_knobs_the_vehicle_cannot_reproduce_are_refused() -> None:
 
 @pytest.mark.slow
 def test_bench_over_mavlink_flies_the_bundled_vehicle(tmp_path: Path) -> None:
-    p = _bench(
+    p = run_bench(
         "--mavlink",
         "--controllers",
         "ucfas,cascade",

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_bridge_handshake import FakeVehicle, mavlink
+from support.fake_vehicle import FakeVehicle, mavlink
 
 from ucfas_mav.cli import main
 from ucfas_mav.log.reader import open_log

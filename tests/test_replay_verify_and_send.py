@@ -19,7 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from conftest import free_udp_port
 from pymavlink import mavutil
-from test_recorder_roundtrip import T0_NS, FlightLog, make_flight_log
+from support.flight_log import T0_NS, FlightLog, make_flight_log
 
 from ucfas_mav import cli
 from ucfas_mav.core.types import (

@@ -6,10 +6,7 @@ import math
 import random
 import struct
 
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import Lockstep, M, finite
-
-vehicle = harness.vehicle  # the fixture
+from support.vehicle_process import Lockstep, M, finite
 
 
 def frame(msg: M.MAVLink_message, seq: int = 0) -> bytes:

@@ -10,14 +10,11 @@ import sys
 import time
 from pathlib import Path
 
-import test_vehicle_mavlink_harness as harness
 from conftest import REPO, free_udp_port
 from pymavlink import mavutil
-from test_vehicle_mavlink_harness import Lockstep, M
+from support.vehicle_process import Lockstep, M
 
 from sim_vehicle.config import VehicleConfig
-
-vehicle = harness.vehicle  # the fixture
 
 
 def test_record_writes_a_finished_mcap_with_both_directions(vehicle, tmp_path: Path) -> None:

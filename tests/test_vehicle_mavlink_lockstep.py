@@ -7,10 +7,7 @@ import struct
 import time
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import Lockstep, M
-
-vehicle = harness.vehicle  # the fixture
+from support.vehicle_process import Lockstep, M
 
 
 def f32(v: float) -> float:

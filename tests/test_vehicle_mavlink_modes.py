@@ -6,10 +6,8 @@ import math
 import time
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import PX4_LAND, PX4_LOITER, PX4_OFFBOARD, PX4_TAKEOFF, Lockstep, M
+from support.vehicle_process import PX4_LAND, PX4_LOITER, PX4_OFFBOARD, PX4_TAKEOFF, Lockstep, M
 
-vehicle = harness.vehicle  # the fixture
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
 
 

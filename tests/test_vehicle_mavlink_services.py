@@ -8,12 +8,9 @@ import struct
 import time
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import PX4_LOITER, Lockstep, M
+from support.vehicle_process import PX4_LOITER, Lockstep, M
 
 from sim_vehicle.config import VehicleConfig
-
-vehicle = harness.vehicle  # the fixture
 
 
 def f32(v: float) -> float:

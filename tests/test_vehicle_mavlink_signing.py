@@ -5,10 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import Lockstep, M
+from support.vehicle_process import Lockstep, M
 
-vehicle = harness.vehicle  # the fixture
 KEY = bytes(range(32))
 WRONG = bytes(range(1, 33))
 

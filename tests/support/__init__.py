@@ -1,0 +1,1 @@
+"""Shared test helpers: vehicle processes, a scripted vehicle, synthetic and recorded logs."""
