@@ -11,10 +11,13 @@ then serves until SIGINT or SIGTERM (exit 0, counters in a STATUSTEXT and in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import signal
 import socket
 import sys
+import traceback
 from pathlib import Path
 
 from sim_vehicle import __version__
@@ -79,6 +82,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="which autopilot to impersonate (heartbeat id, modes, timeouts)",
     )
     veh.add_argument(
+        "--autopilot-version",
+        metavar="X.Y.Z",
+        help="firmware version reported in AUTOPILOT_VERSION and acted as (default: PX4 1.16.2, "
+        "ArduCopter 4.6.3; suffixes -rcN, -betaN, -alphaN, -dev)",
+    )
+    veh.add_argument(
+        "--identity",
+        choices=("bundled", "autopilot"),
+        default="bundled",
+        help="bundled (default): the bundled vehicle's own AUTOPILOT_VERSION ids, its thrust/torque "
+        "path (SET_ACTUATOR_CONTROL_TARGET) always on; autopilot: ids 0/0 as PX4 SITL and the message "
+        "handled as that firmware does (PX4 <= 1.13 acts on it, PX4 >= 1.14 and ArduCopter ignore it)",
+    )
+    veh.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a parameter at start-up (repeatable; read-only ones too), e.g. GUID_OPTIONS=8",
+    )
+    veh.add_argument(
         "--physics-rate", type=float, metavar="HZ", help="physics rate (default: the config's, 1000)"
     )
     veh.add_argument("--seed", type=int, help="seed of wind and sensor noise (default: the config's)")
@@ -111,6 +135,18 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--quiet", action="store_true", help="print only the listening line and errors")
     p.add_argument("--version", action="version", version=f"sim-vehicle {__version__}")
     return p
+
+
+def _version_ok(text: str | None) -> bool:
+    from sim_vehicle.services import FirmwareVersion
+
+    if text is None:
+        return True
+    try:
+        FirmwareVersion.parse(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _error(text: str) -> int:
@@ -160,6 +196,18 @@ def main(argv: list[str] | None = None) -> int:
             socket.getaddrinfo(args.remote_host, args.remote_port, socket.AF_INET, socket.SOCK_DGRAM)
         except (OSError, UnicodeError) as exc:
             return _error(f"--remote-host: cannot resolve {args.remote_host}: {exc}")
+    if not _version_ok(args.autopilot_version):
+        return _error(f"--autopilot-version {args.autopilot_version!r}: expected X.Y.Z[-rcN|-betaN|-dev]")
+    overrides: list[tuple[str, float]] = []
+    for item in args.param:
+        name, sep, text = item.partition("=")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not sep or not name or not math.isfinite(value):
+            return _error(f"--param {item!r}: expected NAME=VALUE with a finite number")
+        overrides.append((name.strip(), value))
     from sim_vehicle.link_impairment import ImpairmentError, impairment_from_options
 
     try:
@@ -211,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
         profile=Profile(args.autopilot),
         physics_rate_hz=args.physics_rate,
         quiet=args.quiet,
+        autopilot_version=args.autopilot_version,
+        bundled_identity=args.identity == "bundled",
+        param_overrides=tuple(overrides),
     )
     try:
         server = VehicleServer(config, endpoint, options, log=log)
@@ -234,20 +285,36 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
             flush=True,
         )
+    code = 0
     try:
         server.run()
+    except Exception as exc:  # a bug, not input: say so, but still write the statistics
+        code = 1
+        server.stats.exit_reason = f"internal error: {type(exc).__name__}: {exc}"
+        traceback.print_exc()
+        print(f"error: sim-vehicle stopped by an internal error: {exc}", file=sys.stderr, flush=True)
+    except BaseException as exc:
+        server.stats.exit_reason = f"stopped by {type(exc).__name__}"
+        raise
     finally:
-        stats = server.finish(None)
-        if recording is not None:
-            recording.close(stats)
-        endpoint.close()
-    if args.stats_json is not None:
+        stats = server.stats
         try:
-            args.stats_json.write_text(json.dumps(stats.as_dict(), indent=2, sort_keys=True) + "\n")
-        except OSError as exc:
-            print(f"error: cannot write --stats-json {args.stats_json}: {exc.strerror or exc}",
-                  file=sys.stderr, flush=True)
-            return 1
+            stats = server.finish(None)
+        finally:
+            if recording is not None:
+                with contextlib.suppress(Exception):
+                    recording.close(stats)
+            with contextlib.suppress(OSError):
+                endpoint.close()
+            if args.stats_json is not None:
+                try:
+                    args.stats_json.write_text(json.dumps(stats.as_dict(), indent=2, sort_keys=True) + "\n")
+                except OSError as exc:
+                    print(f"error: cannot write --stats-json {args.stats_json}: {exc.strerror or exc}",
+                          file=sys.stderr, flush=True)
+                    code = code or 1
+    if code:
+        return code
     if not args.quiet:
         c = stats.link
         print(
