@@ -66,7 +66,6 @@ import enum
 import gc
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -103,6 +102,7 @@ from sim_vehicle.telemetry import (
     TelemetrySnapshot,
 )
 from ucfas_mav.core.frames import euler_zyx_to_quat
+from ucfas_mav.core.rt import set_fifo_priority
 
 M = mavlink2
 Vec3 = tuple[float, float, float]
@@ -159,23 +159,6 @@ _PR_SET_TIMERSLACK = 29
 #: Real time under SCHED_FIFO: a busy share above this (per mille of one second, waits and
 #: spins excluded) drops the loop back to SCHED_OTHER (a runaway never hogs a core).
 RT_PRIORITY_MAX_LOAD_PERMILLE = 500
-
-
-def set_fifo_priority(priority: int) -> bool:
-    """The calling thread to SCHED_FIFO ``priority`` (> 0), or back to SCHED_OTHER (0).
-
-    With SCHED_RESET_ON_FORK: processes it starts (e.g. a recorder's writer) get normal
-    scheduling. True if done; False when the OS refuses (no root / CAP_SYS_NICE /
-    RLIMIT_RTPRIO) or has no such call: then nothing changes.
-    """
-    try:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return True
 
 
 class SetpointKind(enum.Enum):

@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from ucfas_mav.flight.bridge import BridgeConfig, _set_fifo_priority
+from ucfas_mav.core.rt import set_fifo_priority
+from ucfas_mav.flight.bridge import BridgeConfig
 
 
 def test_config_refuses_a_priority_out_of_range() -> None:
@@ -21,7 +22,7 @@ def test_fifo_priority_round_trip_or_refused_without_change() -> None:
     if not hasattr(os, "sched_getscheduler"):
         pytest.skip("no POSIX scheduling calls")
     before = os.sched_getscheduler(0)
-    ok = _set_fifo_priority(3)
+    ok = set_fifo_priority(3)
     try:
         if ok:
             assert os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
@@ -29,6 +30,6 @@ def test_fifo_priority_round_trip_or_refused_without_change() -> None:
         else:  # not permitted here: nothing changed
             assert os.sched_getscheduler(0) == before
     finally:
-        _set_fifo_priority(0)
+        set_fifo_priority(0)
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
-    assert _set_fifo_priority(0) is False  # "back to normal" never reports a priority
+    assert set_fifo_priority(0) is False  # "back to normal" never reports a priority

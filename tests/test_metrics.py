@@ -38,3 +38,18 @@ def test_short_run_uses_last_half_and_bad_shapes() -> None:
         tracking_metrics(t, z[:-1], z, np.zeros(t.size), np.zeros(t.size))
     with pytest.raises(ValueError, match="non-empty"):
         tracking_metrics([], [], [], [], [])
+
+
+def test_strict_json_makes_reports_strict_json() -> None:
+    import json
+
+    import numpy as np
+
+    from ucfas_mav.core.jsonsafe import strict_json
+
+    tree = {"a": (1.0, float("nan")), 2: [float("inf"), np.float64(0.5), np.int64(3), np.bool_(True)]}
+    tree["p"] = None
+    out = strict_json(tree)
+    assert out == {"a": [1.0, None], "2": [None, 0.5, 3, True], "p": None}
+    assert isinstance(out["2"][2], int) and isinstance(out["2"][3], bool)
+    json.dumps(out, allow_nan=False)

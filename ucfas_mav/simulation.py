@@ -34,12 +34,18 @@ from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
-from ucfas_mav.core.types import ZERO3, Controller, ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
+from ucfas_mav.core.types import (
+    SATURATION_MASK,
+    ZERO3,
+    Controller,
+    ControlOutput,
+    Limit,
+    ReferenceSample,
+    Vec3,
+    VehicleState,
+)
 from ucfas_mav.reference.trajectories import Trajectory
 
-_SATURATION_BITS = int(
-    Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
-)
 _TORQUE_BITS = (Limit.TORQUE_X, Limit.TORQUE_Y, Limit.TORQUE_Z)
 #: ``on_step(step, state_seen, reference, output, compute_s)`` (see :func:`simulate`).
 StepTap = Callable[[int, VehicleState, ReferenceSample, ControlOutput, float], None]
@@ -248,7 +254,7 @@ class SimulationResult:
     @property
     def saturated(self) -> np.ndarray:
         """(N,) bool: an actuator limit clipped the command at that step."""
-        return (self.limits & _SATURATION_BITS) != 0
+        return (self.limits & SATURATION_MASK) != 0
 
     @property
     def yaw_unwrapped_rad(self) -> np.ndarray:

@@ -41,8 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
-from ucfas_mav.core.types import Direction, FlightPhase, Limit
+from ucfas_mav.core.types import SATURATION_MASK, Direction, FlightPhase
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
@@ -74,9 +75,6 @@ RAW_TOPIC = TOPIC_RAW
 REJECTED_TOPIC = TOPIC_REJECTED
 HEARTBEAT_TOPICS = tuple(decoded_topic(d, "HEARTBEAT") for d in Direction)
 
-_SATURATION_MASK = int(
-    Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
-)
 
 # --- MAVLink mode decoding ----------------------------------------------------------
 
@@ -121,17 +119,6 @@ def decode_mode(autopilot: int, base_mode: int, custom_mode: int) -> str:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
-
-
-def _json_safe(obj: object) -> object:
-    """Replace non-finite floats by None (strict JSON), recursively."""
-    if isinstance(obj, float):
-        return _finite_or_none(obj)
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,7 +311,7 @@ class RunSeries:
     @property
     def saturated(self) -> np.ndarray:
         """Per step: any actuator limit (thrust or torque) clipped the command."""
-        return (self.limits & _SATURATION_MASK) != 0
+        return (self.limits & SATURATION_MASK) != 0
 
     @property
     def tracking(self) -> np.ndarray:
@@ -461,7 +448,7 @@ class RunAnalysis:
         d["nonfinite_steps"] = self.nonfinite_steps
         d["analysis_s"] = self.analysis_s
         d["metadata"] = dict(self.metadata)
-        return _json_safe(d)  # type: ignore[return-value]
+        return strict_json(d)  # type: ignore[return-value]
 
 
 # --- vectorised statistics -------------------------------------------------------------

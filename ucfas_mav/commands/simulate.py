@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
@@ -331,7 +332,7 @@ def _open_recorder(
         controller_config=controller.to_config(),
         vehicle_params=params.to_dict(),
         extra={
-            "scenario": json.dumps(_json_safe(scenario.to_dict())),
+            "scenario": json.dumps(strict_json(scenario.to_dict())),
             "physics_substeps": str(args.substeps),
         },
     )
@@ -457,7 +458,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(_json_safe(summary), allow_nan=False))
+        print(json.dumps(strict_json(summary), allow_nan=False))
     else:
         _print_summary(summary)
     if diverged:
@@ -468,16 +469,3 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
-
-
-def _json_safe(value: object) -> object:
-    """Lists for tuples, None for non-finite floats (JSON has no NaN), str for anything else odd."""
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
-    return str(value)

@@ -103,16 +103,18 @@ class Limit(enum.IntFlag):
     @property
     def saturated(self) -> bool:
         """True when an actuator limit (thrust or torque) clipped the command."""
-        return bool(self & _SATURATION)
+        return bool(self & SATURATION_MASK)
 
     @property
     def fallback(self) -> bool:
         """True when a domain guard replaced the control law by the fallback command."""
-        return bool(self & _GUARDS)
+        return bool(self & GUARD_MASK)
 
 
-_SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
-_GUARDS = Limit.GUARD_ATTITUDE | Limit.GUARD_U0 | Limit.GUARD_NONFINITE
+#: The actuator-limit bits of :class:`Limit` as an int, for masks over arrays and hot loops.
+SATURATION_MASK = int(Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z)
+#: The domain-guard (fallback) bits of :class:`Limit` as an int.
+GUARD_MASK = int(Limit.GUARD_ATTITUDE | Limit.GUARD_U0 | Limit.GUARD_NONFINITE)
 
 
 @dataclass(frozen=True, slots=True)

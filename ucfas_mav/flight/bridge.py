@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -52,7 +51,9 @@ import numpy as np
 
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics, tracking_metrics
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rt import set_fifo_priority
 from ucfas_mav.core.types import (
+    SATURATION_MASK,
     ZERO3,
     Command,
     Controller,
@@ -77,19 +78,6 @@ EXIT_INTERRUPTED = 130
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
-
-
-def _set_fifo_priority(priority: int) -> bool:
-    """The calling thread to SCHED_FIFO ``priority`` (children reset on fork), or back to
-    SCHED_OTHER for 0; True if done, False if the OS refuses (nothing changes then)."""
-    try:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return priority > 0
 
 
 class FlightAbortError(RuntimeError):
@@ -215,7 +203,7 @@ class _TrackLog:
         self.ref.append(ref.position_ned_m)
         self.yaw.append(state.euler_rad[2])
         self.yaw_ref.append(ref.yaw_rad)
-        self.sat.append(bool(out.limits & _SATURATION))
+        self.sat.append(bool(out.limits & SATURATION_MASK))
         self.thrust.append(out.command.thrust_n)
         self.torque.append(out.command.torque_frd_nm)
 
@@ -235,7 +223,6 @@ class _TrackLog:
         )
 
 
-_SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 
 
 class Bridge:
@@ -663,12 +650,12 @@ class Bridge:
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
         gc.freeze()  # set-up objects out of the collector's way: shorter pauses in the loop
-        fifo = not self.lockstep and _set_fifo_priority(self.config.realtime_priority)
+        fifo = not self.lockstep and set_fifo_priority(self.config.realtime_priority)
         try:
             return self._run()
         finally:
             if fifo:
-                _set_fifo_priority(0)
+                set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
 
