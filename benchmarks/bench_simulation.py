@@ -23,8 +23,9 @@ from ucfas_mav.core.gains import UCFASGains
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody
 from ucfas_mav.core.types import VehicleState
+from ucfas_mav.reference.flatness import reference_attitude
 from ucfas_mav.reference.trajectories import PaperSpiral
-from ucfas_mav.simulation import Scenario, reference_attitude, simulate
+from ucfas_mav.simulation import Scenario, simulate
 
 FLOOR_STEPS_PER_S = 10_000.0
 PARAMS = VehicleParams.paper()

@@ -19,8 +19,8 @@ import time
 from collections.abc import Callable
 
 from sim_vehicle.config import VehicleConfig
-from sim_vehicle.flight_control import FlightController, PositionSetpoint
 from sim_vehicle.plant import Plant
+from ucfas_mav.control.px4_cascade import FlightController, PositionSetpoint
 
 BUDGET_STEP_US = 15.0
 

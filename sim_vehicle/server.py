@@ -52,11 +52,11 @@ Either mode sends all frames of a loop iteration (in lockstep: of one period) as
 datagram of whole MAVLink frames, as PX4 does.
 
 The SET_ATTITUDE_TARGET rate loop is deadbeat over one control period
-(:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
+(:meth:`ucfas_mav.control.px4_cascade.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
 computed at the start of each period and held): a client that inverts
 w_sp = w + P J^-1 (tau - w x J w) gets exactly tau (within the torque limits). The
 vehicle's own modes (hold, takeoff, land, level) fly the PX4-style cascade
-(:class:`sim_vehicle.flight_control.FlightController`) at the physics rate.
+(:class:`ucfas_mav.control.px4_cascade.FlightController`) at the physics rate.
 """
 
 from __future__ import annotations
@@ -72,7 +72,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from sim_vehicle import flight_control as fc
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import ImpairedTransport, LinkCounters, MavEndpoint, mavlink2
 from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
@@ -101,6 +100,7 @@ from sim_vehicle.telemetry import (
     StreamScheduler,
     TelemetrySnapshot,
 )
+from ucfas_mav.control import px4_cascade as fc
 from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.rt import set_fifo_priority
 

@@ -12,8 +12,9 @@ from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, wrap_pi
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import Command, ControlOutput, Limit, ReferenceSample, VehicleState
+from ucfas_mav.reference.flatness import reference_attitude
 from ucfas_mav.reference.trajectories import FigureEight, Hover, MinimumSnap, PaperSpiral, Trajectory
-from ucfas_mav.simulation import Scenario, SimulationResult, reference_attitude, simulate
+from ucfas_mav.simulation import Scenario, SimulationResult, simulate
 
 PARAMS = VehicleParams.paper()
 HOVER = Hover((0.0, 0.0, -1.5), yaw_rad=0.2, duration_s=4.0)

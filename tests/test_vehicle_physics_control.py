@@ -10,7 +10,8 @@ from types import SimpleNamespace
 import pytest
 
 from sim_vehicle.config import VehicleConfig
-from sim_vehicle.flight_control import (
+from sim_vehicle.plant import Plant
+from ucfas_mav.control.px4_cascade import (
     AttitudeController,
     AttitudeGains,
     FlightController,
@@ -24,7 +25,6 @@ from sim_vehicle.flight_control import (
     quat_from_two_vectors,
     quat_mul,
 )
-from sim_vehicle.plant import Plant
 from ucfas_mav.core.frames import euler_zyx_to_quat, quat_rotate, quat_to_euler_zyx
 
 CFG = VehicleConfig()
@@ -220,7 +220,7 @@ def test_vehicle_yaw_loop_closes_to_the_documented_poles() -> None:
 @pytest.mark.parametrize("decouple", [True, False])
 def test_acceleration_setpoint_to_thrust_vector(decouple: bool) -> None:
     """The vertical demand is met exactly; horizontal exactly when coupled (PX4 decoupled: x (g - a_z)/g)."""
-    from sim_vehicle.flight_control import PositionGains
+    from ucfas_mav.control.px4_cascade import PositionGains
 
     gains = PositionGains(vel_i_xy=0.0, vel_i_z=0.0, vel_d_xy=0.0, decouple_horizontal_vertical=decouple)
     pc = PositionController.for_vehicle(CFG, gains)
@@ -256,7 +256,7 @@ def test_attitude_loop_is_critically_damped_at_10_radps() -> None:
 
 def test_vertical_loop_is_critically_damped_at_2_radps() -> None:
     """Position P 1 and velocity P 4 (no I) close s^2 + 4 s + 4 on z: a double pole at -2 rad/s."""
-    from sim_vehicle.flight_control import PositionGains
+    from ucfas_mav.control.px4_cascade import PositionGains
 
     gains = PositionGains(vel_i_xy=0.0, vel_i_z=0.0)
     fc = FlightController(CFG)

@@ -151,10 +151,10 @@ def _gravity_mps2(a: RunAnalysis) -> float | None:
 def reference_roll_pitch(acceleration_ned_mps2: np.ndarray, yaw_rad: np.ndarray,
                          gravity_mps2: float) -> np.ndarray:
     """Roll and pitch [rad] (Z-Y-X, FRD in NED) that fly each reference acceleration at its yaw
-    (differential flatness, :func:`ucfas_mav.simulation.reference_attitude`); (N, 2), NaN
+    (differential flatness, :func:`ucfas_mav.reference.flatness.reference_attitude`); (N, 2), NaN
     where the reference asks for no upright thrust or a value is not finite."""
     from ucfas_mav.core.types import ReferenceSample
-    from ucfas_mav.simulation import reference_attitude
+    from ucfas_mav.reference.flatness import reference_attitude
 
     out = np.full((len(yaw_rad), 2), np.nan)
     zero = (0.0, 0.0, 0.0)

@@ -5,11 +5,11 @@ all behind the same :class:`ucfas_mav.core.types.Controller` interface.
 * :class:`GeometricController`: Lee, Leok and McClamroch's SE(3) tracking law (2010)
   with full feed-forward, NED/FRD.
 * :class:`CascadeController`: PX4-style cascade (position P, velocity PID, quaternion
-  attitude P, rate PID): the bundled vehicle's ``sim_vehicle.flight_control`` loops,
+  attitude P, rate PID): the bundled vehicle's ``ucfas_mav.control.px4_cascade`` loops,
   with gains from :func:`matched_gains` (``CascadeGains`` is that module's gain set).
 
 Import rule: ``control`` imports only :mod:`ucfas_mav.core` (the cascade baseline reuses
-the bundled vehicle's PX4-style loops from ``sim_vehicle.flight_control``).
+the bundled vehicle's PX4-style loops from ``ucfas_mav.control.px4_cascade``).
 Names are imported lazily, so importing one controller does not load the others.
 """
 

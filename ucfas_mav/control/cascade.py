@@ -1,6 +1,6 @@
 """PX4-style cascade baseline: the bundled vehicle's own flight control behind ``types.Controller``.
 
-The loops are :mod:`sim_vehicle.flight_control`'s ``PositionController`` (position P,
+The loops are :mod:`ucfas_mav.control.px4_cascade`'s ``PositionController`` (position P,
 velocity PID, acceleration to thrust vector and attitude, PX4 ``PositionControl``),
 ``AttitudeController`` (quaternion-error P with reduced-attitude / yaw-weight
 prioritisation, PX4 ``AttitudeControl``) and ``RateController`` (rate PID, PX4
@@ -36,7 +36,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from sim_vehicle.flight_control import (
+from ucfas_mav.control._common import clamp_command, hover_thrust_n, reference_is_finite
+from ucfas_mav.control.px4_cascade import (
     AttitudeController,
     AttitudeGains,
     CascadeGains,
@@ -46,7 +47,6 @@ from sim_vehicle.flight_control import (
     RateController,
     RateGains,
 )
-from ucfas_mav.control._common import clamp_command, hover_thrust_n, reference_is_finite
 from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import ControlOutput, Limit, ReferenceSample, Vec3, VehicleState
@@ -199,7 +199,7 @@ class CascadeController:
 
     Args:
         params: vehicle parameters the controller assumes (mass, gravity, inertia, limits).
-        gains: :class:`sim_vehicle.flight_control.CascadeGains`; default :func:`matched_gains`.
+        gains: :class:`ucfas_mav.control.px4_cascade.CascadeGains`; default :func:`matched_gains`.
         control_period_s: step used when the state's time gives none (first call, a gap
             longer than ``max_dt_s``) [s].
         max_dt_s: longest state-time step integrated as is [s]; time going backwards

@@ -1,4 +1,5 @@
-"""PX4-style flight-control cascade of the bundled vehicle (NED world, FRD body, SI units).
+"""PX4-style flight-control cascade (NED world, FRD body, SI units): the bundled vehicle's
+autonomous loops (hold, take-off, land) and the cascade baseline's.
 
 position --P--> velocity setpoint --PID--> acceleration setpoint --> thrust vector
   --> (attitude quaternion setpoint with yaw, collective thrust [N])
@@ -41,8 +42,22 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from sim_vehicle.config import VehicleConfig
 from ucfas_mav.core.frames import quat_multiply
+
+
+class VehicleConfig(Protocol):
+    """What the cascade needs of a vehicle (``sim_vehicle.config.VehicleConfig`` has it)."""
+
+    @property
+    def mass_kg(self) -> float: ...  # [kg]
+    @property
+    def gravity_mps2(self) -> float: ...  # [m/s^2]
+    @property
+    def inertia_kgm2(self) -> tuple[float, float, float]: ...  # diagonal, FRD [kg m^2]
+    @property
+    def max_thrust_n(self) -> float: ...  # collective thrust limit [N]
+    @property
+    def max_torque_nm(self) -> tuple[float, float, float]: ...  # FRD torque limits [N m]
 
 #: Hamilton product a * b (``ucfas_mav.core.frames.quat_multiply``).
 quat_mul = quat_multiply
