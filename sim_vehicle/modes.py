@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from sim_vehicle.mavlink_io import mavlink2
@@ -56,6 +57,8 @@ M = mavlink2
 
 #: COMPONENT_ARM_DISARM param2 that forces arming/disarming (PX4 and ArduPilot).
 FORCE_MAGIC = 21196.0
+#: Events the mode machine keeps (older ones drop out; a command flood never grows memory).
+EVENTS_KEPT = 1000
 
 
 class Profile(enum.Enum):
@@ -189,7 +192,9 @@ class ModeMachine:
         self._last_setpoint_s: float | None = None
         #: Bumped whenever the behaviour's target must be recaptured (mode change, etc.).
         self.epoch = 0
-        self.events: list[str] = []
+        #: The newest :data:`EVENTS_KEPT` events (a ring buffer); ``events_total`` counts all.
+        self.events: deque[str] = deque(maxlen=EVENTS_KEPT)
+        self.events_total = 0
         #: ArduPilot GUIDED takeoff in progress (climbing to the takeoff altitude).
         self.takeoff_pending = False
 
@@ -270,7 +275,11 @@ class ModeMachine:
             self.mode = spec
             self.takeoff_pending = False
             self.epoch += 1
-            self.events.append(f"mode {spec.name}{': ' + why if why else ''}")
+            self._note(f"mode {spec.name}{': ' + why if why else ''}")
+
+    def _note(self, text: str) -> None:
+        self.events.append(text)
+        self.events_total += 1
 
     def request_mode(self, custom_mode: int, t_s: float) -> Answer:
         """DO_SET_MODE / SET_MODE with the custom-mode flag: switch or refuse."""
@@ -324,7 +333,7 @@ class ModeMachine:
             self.armed = True
             self._landed_since_s = None
             self.epoch += 1
-            self.events.append("armed" + (" (forced)" if force else ""))
+            self._note("armed" + (" (forced)" if force else ""))
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -353,7 +362,7 @@ class ModeMachine:
             self.armed = False
             self.failsafe = False
             self.epoch += 1
-            self.events.append(f"disarmed: {why}")
+            self._note(f"disarmed: {why}")
             if self.profile is Profile.PX4:
                 back = self._mode_after_disarm
                 if back.name == "OFFBOARD" and (t_s is None or not self.offboard_signal(t_s)):
