@@ -60,7 +60,7 @@ def test_ctrl_c_on_px4_stops_streaming_and_leaves_the_failsafe(
         fake.close()
     out, err = capsys.readouterr()
     assert "setpoints" in sent, "the flight never got going"
-    assert code == 130, err
+    assert code == 130, (err, out)
     res = json.loads(out)
     assert res["exit_code"] == 130 and "offboard-loss failsafe" in res["message"]
     assert "COM_OF_LOSS_T" in res["message"] and "Traceback" not in err
