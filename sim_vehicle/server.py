@@ -52,11 +52,11 @@ Either mode sends all frames of a loop iteration (in lockstep: of one period) as
 datagram of whole MAVLink frames, as PX4 does.
 
 The SET_ATTITUDE_TARGET rate loop is deadbeat over one control period
-(:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
+(:meth:`ucfas_mav.control.px4_cascade.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
 computed at the start of each period and held): a client that inverts
 w_sp = w + P J^-1 (tau - w x J w) gets exactly tau (within the torque limits). The
 vehicle's own modes (hold, takeoff, land, level) fly the PX4-style cascade
-(:class:`sim_vehicle.flight_control.FlightController`) at the physics rate.
+(:class:`ucfas_mav.control.px4_cascade.FlightController`) at the physics rate.
 """
 
 from __future__ import annotations
@@ -66,7 +66,6 @@ import enum
 import gc
 import json
 import math
-import os
 import sys
 import time
 import traceback
@@ -75,7 +74,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from sim_vehicle import flight_control as fc
 from sim_vehicle.battery import Battery
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import ImpairedTransport, LinkCounters, MavEndpoint, mavlink2
@@ -108,7 +106,9 @@ from sim_vehicle.telemetry import (
     StreamScheduler,
     TelemetrySnapshot,
 )
+from ucfas_mav.control import px4_cascade as fc
 from ucfas_mav.core.frames import euler_zyx_to_quat
+from ucfas_mav.core.rt import set_fifo_priority
 
 M = mavlink2
 Vec3 = tuple[float, float, float]
@@ -198,23 +198,6 @@ _LINK_MAX_RUNAHEAD_US = 1_000_000
 #: Real time under SCHED_FIFO: a busy share above this (per mille of one second, waits and
 #: spins excluded) drops the loop back to SCHED_OTHER (a runaway never hogs a core).
 RT_PRIORITY_MAX_LOAD_PERMILLE = 500
-
-
-def set_fifo_priority(priority: int) -> bool:
-    """The calling thread to SCHED_FIFO ``priority`` (> 0), or back to SCHED_OTHER (0).
-
-    With SCHED_RESET_ON_FORK: processes it starts (e.g. a recorder's writer) get normal
-    scheduling. True if done; False when the OS refuses (no root / CAP_SYS_NICE /
-    RLIMIT_RTPRIO) or has no such call: then nothing changes.
-    """
-    try:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return True
 
 
 class SetpointKind(enum.Enum):

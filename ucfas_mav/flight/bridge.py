@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -58,7 +57,9 @@ from ucfas_mav.core.metrics import (
     TrackingMetrics,
 )
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rt import set_fifo_priority
 from ucfas_mav.core.types import (
+    SATURATION_MASK,
     ZERO3,
     Command,
     Controller,
@@ -85,19 +86,6 @@ EXIT_INTERRUPTED = 130
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
-
-
-def _set_fifo_priority(priority: int) -> bool:
-    """The calling thread to SCHED_FIFO ``priority`` (children reset on fork), or back to
-    SCHED_OTHER for 0; True if done, False if the OS refuses (nothing changes then)."""
-    try:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return priority > 0
 
 
 class FlightAbortError(UcfasError, RuntimeError):
@@ -227,7 +215,6 @@ def _timing_distribution() -> StreamingDistribution:
     return StreamingDistribution(1e-6, 200_000)
 
 
-_SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 
 
 class Bridge:
@@ -520,7 +507,7 @@ class Bridge:
                     ref.position_ned_m,
                     state.euler_rad[2],
                     ref.yaw_rad,
-                    bool(out.limits & _SATURATION),
+                    bool(out.limits & SATURATION_MASK),
                     out.command.thrust_n,
                     out.command.torque_frd_nm,
                 )
@@ -743,12 +730,12 @@ class Bridge:
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
         gc.freeze()  # set-up objects out of the collector's way: shorter pauses in the loop
-        fifo = not self.lockstep and _set_fifo_priority(self.config.realtime_priority)
+        fifo = not self.lockstep and set_fifo_priority(self.config.realtime_priority)
         try:
             return self._run()
         finally:
             if fifo:
-                _set_fifo_priority(0)
+                set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
             blas.restore_original_limits()
