@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
+from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
@@ -93,6 +95,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--trajectory", default="spiral", choices=TRAJECTORY_NAMES, help="reference (default spiral)"
     )
+    p.add_argument("--trajectory-options", metavar="JSON", default=None, help=TRAJECTORY_OPTIONS_HELP)
     p.add_argument(
         "--duration",
         type=float,
@@ -127,15 +130,16 @@ def register(subparsers: Any) -> None:
         "--controller",
         default="ucfas",
         choices=CONTROLLER_CHOICES,
-        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; geometric "
-        "and cascade are the baselines)",
+        help="controller (default ucfas: the paper's law; ucfas-integral adds integral action; ucfas-dob a "
+        "disturbance observer; geometric and cascade are the baselines). A known motor lag and command "
+        "delay in --config (motor_time_constant_s, command_latency_s) are compensated by the UC-FAS variants",
     )
     gains = p.add_mutually_exclusive_group()
     gains.add_argument(
         "--gains",
         metavar="FILE.toml",
-        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] table; see "
-        "ucfas_mav.control.factory)",
+        help="the controller's gains (UC-FAS: rows z, yaw, x, y, optional [integral] or [observer] table; "
+        "see ucfas_mav.control.factory)",
     )
     gains.add_argument(
         "--poles",
@@ -292,13 +296,18 @@ def _make_controller(args: argparse.Namespace, params: VehicleParams) -> Any:
 
 
 def _reference(args: argparse.Namespace) -> Trajectory:
-    opts: dict[str, object] = {}
-    if args.duration is not None:
+    try:
+        opts = parse_trajectory_options(args.trajectory_options)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    # a minimum-snap path's length is its segment times (or its speed), not --duration
+    if args.duration is not None and args.trajectory != "minsnap" and "duration_s" not in opts:
         opts["duration_s"] = args.duration
     try:
         return make_trajectory(args.trajectory, **opts)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        hint = " (give options with --trajectory-options JSON)" if args.trajectory_options is None else ""
+        raise UsageError(f"trajectory {args.trajectory}: {exc}{hint}") from None
 
 
 def _sigterm(signum: int, frame: object) -> None:
@@ -582,6 +591,12 @@ def _report(
         "saturated_s": m.saturated_s if m else None,
         "settle_s": m.settle_s if m else args.settle,
         "track_samples": m.samples if m else 0,
+        **(
+            {"true_position_rms_m": m.true_position_rms_m, "true_position_max_m": m.true_position_max_m,
+             "true_samples": m.true_samples}
+            if m is not None and m.true_position_rms_m is not None
+            else {}
+        ),
         "latency_p50_ms": r.latency_percentile_ms(50),
         "latency_p99_ms": r.latency_percentile_ms(99),
         "latency_max_ms": r.latency_percentile_ms(100),
@@ -613,6 +628,11 @@ def _report(
                 f"{_fmt(m.position_rms_m, 'm')}, max {_fmt(m.position_max_m, 'm')}; yaw RMS "
                 f"{_fmt(m.yaw_rms_rad, 'rad')}; saturated {m.saturated_s:.2f} s"
             )
+            if m.true_position_rms_m is not None:
+                print(
+                    f"true tracking (ground truth, {m.true_samples} samples): position RMS "
+                    f"{_fmt(m.true_position_rms_m, 'm')}, max {_fmt(m.true_position_max_m, 'm')}"
+                )
         print(
             f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "

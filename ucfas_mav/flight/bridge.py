@@ -14,7 +14,9 @@
    matching one when the vehicle sends them in pairs), samples the
    :class:`~ucfas_mav.reference.plan.FlightPlan` at the state's time, runs the controller and sends
    the setpoint. A :class:`~ucfas_mav.core.types.StepRecord` per step goes to the recorder:
-   state age, compute time, state-received-to-setpoint-sent latency.
+   state age, compute time, state-received-to-setpoint-sent latency. On the bundled vehicle
+   the ground-truth ODOMETRY stream is kept beside (never given to the controller) and the
+   end-of-flight metrics carry the true error too (``true_position_rms_m``).
 3. **End**: after touchdown, idle setpoints and DISARM.
 
 Faults:
@@ -43,6 +45,7 @@ import gc
 import math
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -55,6 +58,7 @@ from ucfas_mav.core.metrics import (
     StreamingDistribution,
     StreamingTrackingMetrics,
     TrackingMetrics,
+    setpoint_gap_periods,
 )
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rt import set_fifo_priority
@@ -68,6 +72,7 @@ from ucfas_mav.core.types import (
     Limit,
     ReferenceSample,
     StepRecord,
+    Vec3,
     VehicleState,
 )
 from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
@@ -84,6 +89,7 @@ EXIT_ABORTED = 3
 EXIT_INTERRUPTED = 130
 
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
@@ -170,8 +176,10 @@ class FlightResult:
             unanswered until a newer one arrived.
         superseded_states: states that arrived in one burst with a newer one (the vehicle
             batched periods); only the newest is answered.
-        setpoint_gaps: control periods without a setpoint on the host clock (intervals
-            between consecutive setpoints beyond 1.5 periods, in periods), whatever the cause.
+        setpoint_gaps: control periods without a setpoint, whatever the cause
+            (:func:`ucfas_mav.core.metrics.setpoint_gap_periods` over the intervals between
+            consecutive flight setpoints, on the host clock in real time and the vehicle clock
+            in lockstep; the number ``ucfas-mav analyze`` computes from the log).
         max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
             the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
             ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
@@ -213,6 +221,58 @@ class FlightResult:
 def _timing_distribution() -> StreamingDistribution:
     """1 us bins up to 0.2 s (beyond: counted, maximum exact)."""
     return StreamingDistribution(1e-6, 200_000)
+
+
+class _TruthPairing:
+    """Puts the ground truth (bundled vehicle's ODOMETRY) at the TRACK steps' times, in bounded
+    memory: a step waits (at most :data:`_TRUTH_PENDING` of them) until a truth sample at or
+    after its time has arrived; the true position is then the truth at that time, or the
+    linear interpolation between the two around it when both lie within
+    :data:`_TRUTH_MAX_GAP_S` (in lockstep the truth has the state's own time: exact)."""
+
+    __slots__ = ("pending", "recent")
+
+    def __init__(self) -> None:
+        self.recent: deque[tuple[float, Vec3]] = deque(maxlen=64)
+        self.pending: deque[tuple[float, Vec3]] = deque(maxlen=_TRUTH_PENDING)
+
+    def truth(self, time_s: float, position_ned_m: Vec3) -> None:
+        self.recent.append((time_s, position_ned_m))
+
+    def resolve(self, track: StreamingTrackingMetrics) -> None:
+        recent, pending = self.recent, self.pending
+        if not recent:
+            return
+        newest = recent[-1][0]
+        while pending and pending[0][0] <= newest:
+            t, ref = pending.popleft()
+            pos = self._at(t)
+            if pos is not None:
+                track.add_true(t, pos, ref)
+
+    def _at(self, t: float) -> Vec3 | None:
+        before: tuple[float, Vec3] | None = None
+        after = self.recent[-1]
+        for sample in reversed(self.recent):
+            if sample[0] <= t:
+                before = sample
+                break
+            after = sample
+        if before is None:
+            return None
+        t0, p0 = before
+        if t0 == t:
+            return p0
+        t1, p1 = after
+        if t - t0 > _TRUTH_MAX_GAP_S or t1 - t > _TRUTH_MAX_GAP_S:
+            return None
+        w = (t - t0) / (t1 - t0)
+        return (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
+
+
+#: TRACK steps that may wait for their ground truth, and the widest truth gap bridged [s].
+_TRUTH_PENDING = 256
+_TRUTH_MAX_GAP_S = 0.05
 
 
 
@@ -308,6 +368,8 @@ class Bridge:
         self.superseded_states = 0
         self.setpoint_gaps = 0
         self._prev_sent_ns = 0
+        self._prev_step_time_s: float | None = None
+        self._prev_sent_flying = False
         self.state_gaps = 0
         self.fallback_steps = 0
         self.reengagements = 0
@@ -324,6 +386,9 @@ class Bridge:
         self._supervisor: FlightSupervisor | None = None
         self._plan_end_wait: float | None = None
         self._aborting = False
+        # Ground truth (ODOMETRY from the bundled vehicle only): for the metrics, never shown
+        # to the controller.
+        self._truth: _TruthPairing | None = _TruthPairing() if setup.identity.bundled else None
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -370,6 +435,11 @@ class Bridge:
                 self._lpn_ns = m._host_rx_ns
                 if self._att is not None and m.time_boot_ms == self._att.time_boot_ms:
                     self._paired = True
+            elif mtype == "ODOMETRY" and self._truth is not None:
+                if m.get_srcSystem() != ts or m.get_srcComponent() != tc or m.frame_id != _LOCAL_NED:
+                    continue
+                self._truth.truth(m.time_usec * 1e-6, (m.x, m.y, m.z))
+                self._truth.resolve(self._track)
 
     def _ready_state(self, now_ns: int) -> tuple[VehicleState, int] | None:
         """The state to answer now (and its receive time), or None to keep waiting."""
@@ -495,7 +565,7 @@ class Bridge:
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
-        self._note_sent(sent_ns, phase)
+        self._note_sent(sent_ns, phase, state.time_s)
         if self.flying:
             self._flight_steps += 1
             self._latency.add((sent_ns - rx_ns) * 1e-9)
@@ -511,6 +581,9 @@ class Bridge:
                     out.command.thrust_n,
                     out.command.torque_frd_nm,
                 )
+                if self._truth is not None:
+                    self._truth.pending.append((state.time_s, ref.position_ned_m))
+                    self._truth.resolve(self._track)
             if self._progress is not None and self._last_send_mono >= self._next_progress:
                 self._next_progress = self._last_send_mono + 0.25
                 err = math.dist(state.position_ned_m, ref.position_ned_m)
@@ -519,12 +592,18 @@ class Bridge:
         if self._record is not None:
             self._record(rec)
 
-    def _note_sent(self, sent_ns: int, phase: FlightPhase) -> None:
-        """Setpoint-interval bookkeeping on the host clock: periods without a setpoint (real
-        time) and the longest interval while armed, the one ending with the first setpoint
-        after the ARM acknowledgement included."""
+    def _note_sent(self, sent_ns: int, phase: FlightPhase, state_time_s: float | None = None) -> None:
+        """Setpoint-interval bookkeeping: the longest interval while armed on the host clock,
+        the one ending with the first setpoint after the ARM acknowledgement included; and
+        the periods without a setpoint between consecutive flight setpoints
+        (:func:`setpoint_gap_periods`, on the clock that paces the loop: the host's in real
+        time, the vehicle's, the states' times, in lockstep), as ``ucfas-mav analyze``
+        counts them from the log. ``state_time_s``: vehicle time of the state a step
+        answers (None for a fallback setpoint)."""
         prev = self._prev_sent_ns
         self._prev_sent_ns = sent_ns
+        prev_t, self._prev_step_time_s = self._prev_step_time_s, state_time_s
+        prev_flying, self._prev_sent_flying = self._prev_sent_flying, self.flying
         self._sent_since_accept += 1
         if not self.flying or not prev:
             return
@@ -532,10 +611,12 @@ class Bridge:
         if interval_s > self.max_setpoint_gap_s:
             self.max_setpoint_gap_s = interval_s
             self.max_setpoint_gap_phase = phase.value
+        if not prev_flying:  # the first flight setpoint: the analysis starts its intervals there
+            return
         if not self.lockstep:
-            gap = round(interval_s / self.period_s) - 1
-            if gap > 0:
-                self.setpoint_gaps += gap
+            self.setpoint_gaps += setpoint_gap_periods(interval_s, self.period_s)
+        elif state_time_s is not None and prev_t is not None:
+            self.setpoint_gaps += setpoint_gap_periods(state_time_s - prev_t, self.period_s)
 
     def _start_plan(self, state: VehicleState) -> None:
         self._t_arm = state.time_s
@@ -969,10 +1050,13 @@ class Bridge:
             )
         else:
             msg = "interrupted: stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
-        self._log("warning", msg)
+        # the outcome of the flight: logged as its error line, which the command prints once
+        self._log("error", msg)
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:
+        if self._truth is not None:
+            self._truth.resolve(self._track)
         metrics = self._track.result()
         flight_time = 0.0
         if self._t_arm is not None and self._last_state is not None:
@@ -1001,6 +1085,7 @@ class Bridge:
                 "tx_frames": c.tx_frames,
                 "rx_bad": c.rx_bad,
                 "rx_bad_signature": c.rx_bad_signature,
+                "rx_truncated": c.rx_truncated,
                 "setpoints_clamped": enc.clamped,
                 "setpoints_nonfinite": enc.nonfinite,
                 "states_rejected": self._filter.rejected_total,

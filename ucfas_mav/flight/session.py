@@ -190,6 +190,9 @@ def configure_session(
                 thrust_min_n=0.0,
                 thrust_max_n=thr_max,
                 torque_max_nm=trq_max,
+                # the actuator knowledge the controller compensates comes from the user's TOML only
+                motor_time_constant_s=user_params.motor_time_constant_s if user_params else 0.0,
+                command_latency_s=user_params.command_latency_s if user_params else 0.0,
             )
         except ParamsError as exc:
             raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None
@@ -249,5 +252,7 @@ def configure_session(
         )
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
+    if ident.bundled:  # ground truth for the metrics, at the state's times
+        ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (ground truth)")
     setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)
     return Session(params, encoder, mode, setup, config_text)

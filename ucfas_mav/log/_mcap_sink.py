@@ -72,8 +72,9 @@ class MessageSink:
     chunk's message indexes and time range in one pass, exactly as ``add_message`` would
     have one message at a time (mcap 1.5-1.6). It must run before any other Writer call
     (the core does so). It reaches into the Writer's private state, so it is only used
-    when that state looks as expected (else the public method), and a test checks that
-    both produce byte-identical files.
+    on an mcap version it was checked against (:data:`FAST_MCAP_VERSIONS`) whose state
+    looks as expected; anywhere else it is ``Writer.add_message`` itself (same file,
+    slower). A test checks that both produce byte-identical files.
     """
 
     def __init__(self, writer: Writer) -> None:
@@ -87,6 +88,12 @@ class MessageSink:
         self.first_ns: int | None = None  # earliest log time (synced)
         self.last_ns = 0  # latest log time (synced)
         self.dirty = False  # messages since the last flush
+        # the vehicle clock (lockstep logs): log time = anchor + vehicle time of the latest
+        # clock point; a message after it at most ``clock_span_ns`` later (-1: host clock)
+        self.clock_host_ns = -1
+        self.clock_log_ns = 0
+        self.clock_span_ns = 0
+        self.clock_anchor_ns: int | None = None
         if not fast_path_supported():
             return
         try:
@@ -113,15 +120,45 @@ class MessageSink:
             self.last_log_time += [0] * grow
 
     def put(self, channel_id: int, t_ns: int, data: bytes) -> None:
-        """One message at host time ``t_ns`` (publish time); its log time is made
-        non-decreasing per channel (a frame stamped a few microseconds before the previous
-        one by another thread is logged at the previous time)."""
+        """One message at host time ``t_ns`` (publish time). Its log time is the host time,
+        or on the vehicle clock (:meth:`clock`) the latest clock point's log time plus the
+        host time since, at most one control period; either way made non-decreasing per
+        channel (a frame stamped a few microseconds before the previous one by another
+        thread is logged at the previous time)."""
+        log_time = t_ns
+        if self.clock_host_ns >= 0:
+            dt = t_ns - self.clock_host_ns
+            log_time = self.clock_log_ns + (dt if dt < self.clock_span_ns else self.clock_span_ns)
         last = self.last_log_time[channel_id]
-        if t_ns >= last:
-            self.last_log_time[channel_id] = log_time = t_ns
+        if log_time >= last:
+            self.last_log_time[channel_id] = log_time
         else:
             log_time = last
         self.add(channel_id, log_time, data, t_ns)
+
+    def log_time_of(self, t_ns: int) -> int:
+        """The log time a message at host time ``t_ns`` gets now (before the per-channel
+        ordering): what the Foxglove messages' own ``timestamp`` fields carry."""
+        if self.clock_host_ns < 0:
+            return t_ns
+        dt = t_ns - self.clock_host_ns
+        return self.clock_log_ns + (dt if dt < self.clock_span_ns else self.clock_span_ns)
+
+    def clock(self, host_ns: int, vehicle_ns: int) -> None:
+        """A clock point: the vehicle's time ``vehicle_ns`` [ns since its boot] at host time
+        ``host_ns``. The first one anchors the vehicle clock to the host's (log time =
+        anchor + vehicle time, so the messages before it, on host time, lead up to it); a
+        clock that goes back by more than a second (a reboot) is re-anchored to go on from
+        where it was, smaller steps back (rounding of time_boot_ms) are held."""
+        if self.clock_anchor_ns is None:
+            self.clock_anchor_ns = host_ns - vehicle_ns
+        log = self.clock_anchor_ns + vehicle_ns
+        if log < self.clock_log_ns:
+            if self.clock_log_ns - log > 1_000_000_000:
+                self.clock_anchor_ns += self.clock_log_ns - log
+            log = self.clock_log_ns
+        self.clock_host_ns = host_ns
+        self.clock_log_ns = log
 
     def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
         """``Writer.add_message``, buffered."""
