@@ -691,7 +691,11 @@ class MavEndpoint:
                     if tap is not None:
                         tap(False, bytes(m.get_msgbuf()), now_ns, m)
                     out.append(m)
-                if len(out) > good:
+                # With signing only a correctly signed frame makes its sender the client (a
+                # wrongly signed HEARTBEAT passes as "unsigned allowed", but proves nothing).
+                if len(out) > good and (
+                    not self.signing or any(getattr(m, "_signed", False) for m in out[good:])
+                ):
                     sp = any(m.get_msgId() in _SETPOINT_IDS for m in out[good:])
                     self.transport.accept_peer(addr, sp)
             if per_datagram and mav.buf_len() > 0:

@@ -338,6 +338,8 @@ class MavLink:
         """udpin: a datagram that held MAVLink makes its sender a client (garbage never does)."""
         for m in out[start:]:
             m._src_addr = addr
+        if self.signing and not any(getattr(m, "_signed", False) for m in out[start:]):
+            return  # with signing, only a correctly signed frame makes its sender a client
         if self._peer is None:
             conn = self._conn
             conn.clients.add(addr)
