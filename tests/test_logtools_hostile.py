@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from mcap.reader import make_reader
-from test_analysis_synth import SynthSpec, write_synthetic_log
+from support.synthetic_log import SynthSpec, write_synthetic_log
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink

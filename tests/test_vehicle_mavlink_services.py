@@ -8,12 +8,9 @@ import struct
 import time
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import PX4_LOITER, Lockstep, M
+from support.vehicle_process import PX4_LOITER, Lockstep, M, decoded
 
 from sim_vehicle.config import VehicleConfig
-
-vehicle = harness.vehicle  # the fixture
 
 
 def f32(v: float) -> float:
@@ -79,7 +76,7 @@ def test_param_list_read_and_values_match_the_config(vehicle) -> None:
     assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 for k, m in got.items() if k not in ints)
     assert got["MAV_SYS_ID"].param_value == struct.unpack("<f", struct.pack("<i", 1))[0]
     cfg = VehicleConfig()
-    v = {k: harness.decoded(m) for k, m in got.items()}
+    v = {k: decoded(m) for k, m in got.items()}
     assert v["MAV_SYS_ID"] == 1.0 and v["BAT1_N_CELLS"] == 3.0
     assert v["UCF_THR_MAX"] == f32(cfg.max_thrust_n)
     assert (v["UCF_TRQ_MAX_X"], v["UCF_TRQ_MAX_Y"], v["UCF_TRQ_MAX_Z"]) == tuple(

@@ -30,6 +30,8 @@ from typing import Any
 
 from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
 from ucfas_mav.commands.trajectory_options import parse_trajectory_options
+from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
 
 DEFAULT_OUT = Path("logs") / "sim"
@@ -48,7 +50,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 
-class _UserError(Exception):
+class _UserError(UcfasError):
     """A problem with the user's arguments or files: reported as one line, exit 2."""
 
 
@@ -322,7 +324,7 @@ def _open_recorder(
         controller_config=controller.to_config(),
         vehicle_params=params.to_dict(),
         extra={
-            "scenario": json.dumps(_json_safe(scenario.to_dict())),
+            "scenario": json.dumps(strict_json(scenario.to_dict())),
             "physics_substeps": str(args.substeps),
         },
     )
@@ -448,7 +450,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(_json_safe(summary), allow_nan=False))
+        print(json.dumps(strict_json(summary), allow_nan=False))
     else:
         _print_summary(summary)
     if diverged:
@@ -459,16 +461,3 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
-
-
-def _json_safe(value: object) -> object:
-    """Lists for tuples, None for non-finite floats (JSON has no NaN), str for anything else odd."""
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if value is None or isinstance(value, (bool, int, str)):
-        return value
-    return str(value)
