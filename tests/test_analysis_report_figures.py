@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_analysis_synth import SynthSpec, write_synthetic_log
+from support.synthetic_log import SynthSpec, write_synthetic_log
 
 from ucfas_mav.analysis import report
 from ucfas_mav.analysis.run import analyze

@@ -7,13 +7,10 @@ from __future__ import annotations
 import socket
 import time
 
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import M
+from support.vehicle_process import M
 
 from ucfas_mav.mavlink.autopilot import Autopilot
 from ucfas_mav.mavlink.link import MavLink
-
-vehicle = harness.vehicle  # the fixture
 
 
 def _udp() -> socket.socket:

@@ -10,13 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import M
+from support.vehicle_process import M
 
 from ucfas_mav.core.mavlink_signing import SigningCheckError, check_signature, install_signature_check
 from ucfas_mav.mavlink.link import MavLink
 
-vehicle = harness.vehicle  # the fixture
 KEY = bytes(range(32))
 WRONG = bytes(range(1, 33))
 _EPOCH = 1420070400

@@ -8,13 +8,10 @@ import signal
 import time
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import M
+from support.vehicle_process import M
 
 from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint
 from sim_vehicle.modes import EVENTS_KEPT, ModeMachine, Profile, Timeouts
-
-vehicle = harness.vehicle  # the fixture
 
 DENIED = M.MAV_RESULT_DENIED
 ACCEPTED = M.MAV_RESULT_ACCEPTED

@@ -6,12 +6,10 @@ from __future__ import annotations
 import math
 
 import pytest
-import test_vehicle_mavlink_harness as harness
-from test_vehicle_mavlink_harness import PX4_LOITER, PX4_OFFBOARD, Lockstep, M
+from support.vehicle_process import PX4_LOITER, PX4_OFFBOARD, Lockstep, M, decoded
 
 from sim_vehicle.services import FirmwareVersion
 
-vehicle = harness.vehicle  # the fixture
 PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 
 
@@ -160,11 +158,11 @@ def test_int32_params_set_byte_wise_and_refused_otherwise(vehicle) -> None:
     _, client = vehicle()
     client.hello()
     m = client.param("MAV_SYS_ID")
-    assert m.param_type == M.MAV_PARAM_TYPE_INT32 and harness.decoded(m) == 1.0
+    assert m.param_type == M.MAV_PARAM_TYPE_INT32 and decoded(m) == 1.0
     m = client.param("SIM_LOCKSTEP")
-    assert m.param_type == M.MAV_PARAM_TYPE_INT32 and harness.decoded(m) == 0.0
+    assert m.param_type == M.MAV_PARAM_TYPE_INT32 and decoded(m) == 0.0
     # A REAL32 PARAM_SET of an INT32 parameter is refused (echo unchanged); so is a read-only one.
-    assert harness.decoded(client.set_param("MAV_SYS_ID", 2.0)) == 1.0
+    assert decoded(client.set_param("MAV_SYS_ID", 2.0)) == 1.0
     assert client.param("COM_OF_LOSS_T").param_type == M.MAV_PARAM_TYPE_REAL32
 
 

@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import (
     DEFAULT_SETTLE_S,
     TrackingMetrics,
@@ -58,7 +59,7 @@ from ucfas_mav.core.metrics import (
     tracking_metrics,
     truth_at,
 )
-from ucfas_mav.core.types import Direction, FlightPhase, Limit
+from ucfas_mav.core.types import SATURATION_MASK, Direction, FlightPhase
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic, log_time_clock
 from ucfas_mav.log.reader import LogError
 from ucfas_mav.log.schemas import decode_float
@@ -101,9 +102,6 @@ _MAV_FRAME_LOCAL_NED = 1  # common.xml MAV_FRAME
 #: The bundled vehicle's ground truth (sim_vehicle.telemetry.build_ground_truth_odometry).
 TRUTH_TOPIC = decoded_topic(Direction.RX, "ODOMETRY")
 
-_SATURATION_MASK = int(
-    Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
-)
 
 # --- MAVLink mode decoding ----------------------------------------------------------
 
@@ -148,17 +146,6 @@ def decode_mode(autopilot: int, base_mode: int, custom_mode: int) -> str:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
-
-
-def _json_safe(obj: object) -> object:
-    """Replace non-finite floats by None (strict JSON), recursively."""
-    if isinstance(obj, float):
-        return _finite_or_none(obj)
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
 
 
 @dataclass(frozen=True, slots=True)
@@ -397,7 +384,7 @@ class RunSeries:
     @property
     def saturated(self) -> np.ndarray:
         """Per step: any actuator limit (thrust or torque) clipped the command."""
-        return (self.limits & _SATURATION_MASK) != 0
+        return (self.limits & SATURATION_MASK) != 0
 
     @property
     def tracking(self) -> np.ndarray:
@@ -630,7 +617,7 @@ class RunAnalysis:
         d["nonfinite_steps"] = self.nonfinite_steps
         d["analysis_s"] = self.analysis_s
         d["metadata"] = dict(self.metadata)
-        return _json_safe(d)  # type: ignore[return-value]
+        return strict_json(d)  # type: ignore[return-value]
 
 
 # --- vectorised statistics -------------------------------------------------------------

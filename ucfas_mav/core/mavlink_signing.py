@@ -25,12 +25,14 @@ import hmac
 import struct
 from typing import Any
 
+from ucfas_mav.core.errors import UcfasError
+
 #: A new stream may start at most this far behind our own signing timestamp [10 us] (1 min).
 NEW_STREAM_MAX_BEHIND = 6000 * 1000
 _TS48 = struct.Struct("<IH")
 
 
-class SigningCheckError(RuntimeError):
+class SigningCheckError(UcfasError, RuntimeError):
     """The installed pymavlink does not look as the safe signature check expects."""
 
 

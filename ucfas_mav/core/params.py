@@ -23,6 +23,7 @@ from pathlib import Path
 
 import tomli_w
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import Vec3, vec3
 
 if sys.version_info >= (3, 11):
@@ -35,7 +36,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 _OPTIONAL = ("motor_time_constant_s", "command_latency_s")
 
 
-class ParamsError(ValueError):
+class ParamsError(UcfasError, ValueError):
     """Raised for vehicle parameters that are missing, malformed or non-physical."""
 
 

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import sys
 import time
 from collections import deque
@@ -53,6 +52,7 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import (
     DEFAULT_SETTLE_S,
     StreamingDistribution,
@@ -61,7 +61,9 @@ from ucfas_mav.core.metrics import (
     setpoint_gap_periods,
 )
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rt import set_fifo_priority
 from ucfas_mav.core.types import (
+    SATURATION_MASK,
     ZERO3,
     Command,
     Controller,
@@ -88,24 +90,13 @@ EXIT_INTERRUPTED = 130
 
 _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+#: Interval between the bridge's TIMESYNC requests [s].
+TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
 
-def _set_fifo_priority(priority: int) -> bool:
-    """The calling thread to SCHED_FIFO ``priority`` (children reset on fork), or back to
-    SCHED_OTHER for 0; True if done, False if the OS refuses (nothing changes then)."""
-    try:
-        if priority > 0:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return priority > 0
-
-
-class FlightAbortError(RuntimeError):
+class FlightAbortError(UcfasError, RuntimeError):
     """The flight stopped before the plan's end (message says why); ``exit_code`` for the CLI."""
 
     def __init__(self, message: str, exit_code: int = EXIT_ABORTED) -> None:
@@ -194,6 +185,9 @@ class FlightResult:
         max_setpoint_gap_s: longest interval between consecutive setpoints while armed, on
             the host clock [s] (PX4 fails over after COM_OF_LOSS_T, 1 s by default);
             ``max_setpoint_gap_phase`` the phase of the setpoint that ended it.
+        link_rtt_s: link round trips measured with TIMESYNC once a second [s] (10 us bins):
+            host to vehicle and back, network and both stacks, beside ``latency_s`` which is
+            the bridge's own state-to-setpoint time.
         state_gaps: periods missing between consecutive states from the vehicle (its clock).
         fallback_steps: steps flown in the hold-level fallback.
         reengagements: re-entries into the control mode after a failsafe.
@@ -218,6 +212,7 @@ class FlightResult:
     setpoint_gaps: int = 0
     max_setpoint_gap_s: float = 0.0
     max_setpoint_gap_phase: str = ""
+    link_rtt_s: StreamingDistribution = field(default_factory=lambda: StreamingDistribution(1e-5, 1))
     counters: dict[str, int] = field(default_factory=dict)
 
     def latency_percentile_ms(self, q: float) -> float:
@@ -286,7 +281,6 @@ _TRUTH_PENDING = 256
 _TRUTH_MAX_GAP_S = 0.05
 
 
-_SATURATION = Limit.THRUST_LOW | Limit.THRUST_HIGH | Limit.TORQUE_X | Limit.TORQUE_Y | Limit.TORQUE_Z
 
 
 class Bridge:
@@ -401,6 +395,10 @@ class Bridge:
         # Ground truth (ODOMETRY from the bundled vehicle only): for the metrics, never shown
         # to the controller.
         self._truth: _TruthPairing | None = _TruthPairing() if setup.identity.bundled else None
+        # link round trip (TIMESYNC)
+        self._timesync_next = 0.0
+        self._timesync_pending: dict[int, None] = {}
+        self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
         autopilot.on_heartbeat = self._on_heartbeat
 
     # -- telemetry ---------------------------------------------------------------------
@@ -440,6 +438,10 @@ class Bridge:
                     self._prev_att_ms = t_ms
                 self._att = m
                 self._att_ns = m._host_rx_ns
+            elif mtype == "TIMESYNC":
+                if m.tc1 != 0 and m.get_srcSystem() == ts and m.ts1 in self._timesync_pending:
+                    del self._timesync_pending[m.ts1]
+                    self._rtt.add((m._host_rx_ns - m.ts1) * 1e-9)
             elif mtype == "LOCAL_POSITION_NED":
                 if m.get_srcSystem() != ts or m.get_srcComponent() != tc:
                     continue
@@ -589,7 +591,7 @@ class Bridge:
                     ref.position_ned_m,
                     state.euler_rad[2],
                     ref.yaw_rad,
-                    bool(out.limits & _SATURATION),
+                    bool(out.limits & SATURATION_MASK),
                     out.command.thrust_n,
                     out.command.torque_frd_nm,
                 )
@@ -706,6 +708,8 @@ class Bridge:
         now_ns = time.time_ns()
         ready = self._ready_state(now_ns)
         now = time.monotonic()
+        if now >= self._timesync_next:
+            self._send_timesync(now)
         if ready is not None:
             state, rx_ns = ready
             self._last_stepped_ms = self._att.time_boot_ms
@@ -746,6 +750,17 @@ class Bridge:
                     f"no vehicle state for {age:.1f} s (limit {limit:.1f} s): link lost; flight abandoned"
                 )
             self._fallback_step(now)
+
+    def _send_timesync(self, now: float) -> None:
+        """TIMESYNC request (tc1 = 0, ts1 = host wall time [ns]): PX4 answers with tc1 its clock
+        [ns] and ts1 echoed (``src/modules/mavlink/mavlink_timesync.cpp``), ArduPilot likewise,
+        the bundled vehicle too; the round trip is receive time minus ts1 on the host clock."""
+        self._timesync_next = now + TIMESYNC_INTERVAL_S
+        if len(self._timesync_pending) >= 16:  # unanswered: forget the oldest
+            del self._timesync_pending[next(iter(self._timesync_pending))]
+        ts1 = time.time_ns()
+        self._timesync_pending[ts1] = None
+        self.link.send(self.link.mav.timesync_encode(0, ts1))
 
     def _rejected(self, state: VehicleState, why: str, now: float) -> None:
         """A state the plausibility check refused: counted, logged at most once a second."""
@@ -823,12 +838,12 @@ class Bridge:
         sys.setswitchinterval(min(switch, 0.0001))
         gc.collect()
         gc.freeze()  # set-up objects out of the collector's way: shorter pauses in the loop
-        fifo = not self.lockstep and _set_fifo_priority(self.config.realtime_priority)
+        fifo = not self.lockstep and set_fifo_priority(self.config.realtime_priority)
         try:
             return self._run()
         finally:
             if fifo:
-                _set_fifo_priority(0)
+                set_fifo_priority(0)
             sys.setswitchinterval(switch)
             gc.unfreeze()
             blas.restore_original_limits()
@@ -1082,6 +1097,7 @@ class Bridge:
             metrics=metrics,
             latency_s=self._latency,
             compute_s=self._compute,
+            link_rtt_s=self._rtt,
             max_setpoint_gap_s=self.max_setpoint_gap_s,
             max_setpoint_gap_phase=self.max_setpoint_gap_phase,
             missed_periods=self.missed_periods,

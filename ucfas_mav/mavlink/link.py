@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.mavlink_signing import SigningCheckError, install_signature_check
 from ucfas_mav.core.types import Direction
 
@@ -45,7 +46,7 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 TapFn = Callable[[Direction, bytes, int, Any], None]
 
 
-class LinkError(RuntimeError):
+class LinkError(UcfasError, RuntimeError):
     """The connection could not be opened, or a signing key file is unusable."""
 
 
@@ -362,6 +363,8 @@ class MavLink:
         """udpin: a datagram that held MAVLink makes its sender a client (garbage never does)."""
         for m in out[start:]:
             m._src_addr = addr
+        if self.signing and not any(getattr(m, "_signed", False) for m in out[start:]):
+            return  # with signing, only a correctly signed frame makes its sender a client
         if self._peer is None:
             conn = self._conn
             conn.clients.add(addr)
