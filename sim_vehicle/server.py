@@ -73,7 +73,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+import numpy as np
+
 from sim_vehicle import flight_control as fc
+from sim_vehicle import rate_control as rc
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.mavlink_io import LinkCounters, MavEndpoint, mavlink2
 from sim_vehicle.modes import FORCE_MAGIC, Behaviour, ModeMachine, Profile, Timeouts
@@ -110,6 +113,8 @@ Quat = tuple[float, float, float, float]
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1
+#: Rate loops the SET_ATTITUDE_TARGET body-rate path can fly (:class:`ServerOptions`).
+RATE_LOOPS = ("autopilot", "ideal")
 #: Bound on SET_ATTITUDE_TARGET body-rate setpoints [rad/s] (720 deg/s, PX4 MC_ACRO_R_MAX).
 RATE_SETPOINT_MAX_RADPS = 4.0 * math.pi
 #: Message ids that must be signed when signing is on (setpoints, commands, mode, PARAM_SET).
@@ -213,6 +218,10 @@ class ServerOptions:
         profile: PX4 or ArduPilot.
         physics_rate_hz: physics rate [Hz] (None: the config's).
         quiet: no event lines on stderr.
+        rate_loop: what flies SET_ATTITUDE_TARGET body rates: ``autopilot`` (default: the
+            autopilot's own rate loop, :mod:`sim_vehicle.rate_control`) or ``ideal`` (the
+            deadbeat inversion of the rigid body over one control period; parameter
+            SIM_RATE_IDEAL = 1 selects it at run time too).
         realtime_priority: real time only: SCHED_FIFO priority (1-99) the loop asks for, so
             the vehicle keeps its schedule like an autopilot on its own hardware whatever
             the client's processes do; 0 = normal scheduling. Refused by the OS (not root,
@@ -227,8 +236,11 @@ class ServerOptions:
     physics_rate_hz: float | None = None
     quiet: bool = True
     realtime_priority: int = 10
+    rate_loop: str = "autopilot"
 
     def __post_init__(self) -> None:
+        if self.rate_loop not in RATE_LOOPS:
+            raise ValueError(f"rate loop must be one of {', '.join(RATE_LOOPS)}, got {self.rate_loop!r}")
         if not 0 <= self.realtime_priority <= 99:
             raise ValueError(f"real-time priority must be in [0, 99], got {self.realtime_priority}")
 
@@ -326,6 +338,7 @@ class VehicleServer:
             self.params.get("UCF_TRQ_MAX_Z"),
         )
         self._rate_ctrl: fc.RateController | None = None
+        self._rate_loop: rc.Px4RateLoop | None = None
         self._rate_ctrl_period_us = 0
         self.setpoint: Setpoint | None = None
         self._held_torque: Vec3 = _ZERO
@@ -404,10 +417,97 @@ class VehicleServer:
                 ParamDef("GUID_TIMEOUT", 3.0, False, 0.1, 60.0, self._sync_timeouts),
                 ParamDef("MOT_THST_HOVER", cfg.hover_throttle, ro),
             ]
+        defs += self._rate_loop_param_defs()
         store = ParamStore(defs)
         self.params = store
         self._sync_timeouts(0.0)
         return store
+
+    # ------------------------------------------------------------- rate loop
+    def airframe_rate_params(self) -> rc.Px4RateParams:
+        """PX4's default rate-loop parameters, with THR_MDL_FAC set for this vehicle's motors.
+
+        The motors are speed-linear (rotor speed = w_min + signal (w_max - w_min)), so the
+        airframe's THR_MDL_FAC is :func:`sim_vehicle.rate_control.speed_linear_esc_factor`
+        (1.0 for w_min = 0), as a tuned PX4 airframe would set it; PX4's own default is 0.
+        """
+        cfg = self.config
+        fac = rc.speed_linear_esc_factor(cfg.rotor_speed_min_radps, cfg.rotor_speed_max_radps)
+        return rc.Px4RateParams(thr_mdl_fac=fac)
+
+    def airframe_rotors(self) -> tuple[rc.Rotor, ...]:
+        """The vehicle's rotors as CA_ROTOR* describe them: CT is the thrust range above idle [N]."""
+        cfg = self.config
+        ct = cfg.rotor_thrust_max_n - cfg.rotor_thrust_min_n
+        return rc.quad_x_rotors(cfg.arm_length_m, ct, cfg.yaw_moment_ratio_m)
+
+    def _rate_loop_param_defs(self) -> list[ParamDef]:
+        ideal = 1.0 if self.options.rate_loop == "ideal" else 0.0
+        defs = [ParamDef("SIM_RATE_IDEAL", ideal, False, 0.0, 1.0, self._on_rate_param)]
+        for name, value in self.airframe_rate_params().as_params().items():
+            lo, hi = rc.PARAM_RANGES[name]
+            defs.append(ParamDef(name, value, False, lo, hi, self._on_rate_param))
+        for i, r in enumerate(self.airframe_rotors()):
+            defs += [
+                ParamDef(f"CA_ROTOR{i}_PX", r.px_m, False, -100.0, 100.0, self._on_rate_param),
+                ParamDef(f"CA_ROTOR{i}_PY", r.py_m, False, -100.0, 100.0, self._on_rate_param),
+                ParamDef(f"CA_ROTOR{i}_CT", r.ct_n, False, 0.0, 100.0, self._on_rate_param),
+                ParamDef(f"CA_ROTOR{i}_KM", r.km_m, False, -1.0, 1.0, self._on_rate_param),
+            ]
+        return defs
+
+    def _on_rate_param(self, _value: float) -> None:
+        self._rate_loop = None  # rebuilt from the parameters at the next rate-loop step
+
+    def _current_rate_params(self) -> tuple[rc.Px4RateParams, tuple[rc.Rotor, ...]]:
+        p = self.params
+        rp = rc.Px4RateParams.from_params({n: p.get(n) for n in rc.Px4RateParams().as_params()})
+        rotors = tuple(
+            rc.Rotor(p.get(f"CA_ROTOR{i}_PX"), p.get(f"CA_ROTOR{i}_PY"), p.get(f"CA_ROTOR{i}_CT"),
+                     p.get(f"CA_ROTOR{i}_KM"))
+            for i in range(4)
+        )
+        return rp, rotors
+
+    def _px4_rate_loop(self, sample_hz: float) -> rc.Px4RateLoop:
+        loop = self._rate_loop
+        if loop is None or loop.sample_hz != sample_hz:
+            rp, rotors = self._current_rate_params()
+            if loop is not None and loop.allocator.rotors == rotors:
+                integral = list(loop.rate_control.integral)
+                loop = rc.Px4RateLoop(rp, rotors, sample_hz)
+                loop.rate_control.integral = integral  # a parameter change keeps the integrator
+            else:
+                try:
+                    loop = rc.Px4RateLoop(rp, rotors, sample_hz)
+                except (ValueError, np.linalg.LinAlgError):
+                    loop = rc.Px4RateLoop(rp, self.airframe_rotors(), sample_hz)
+            self._rate_loop = loop
+        return loop
+
+    @property
+    def rate_loop_ideal(self) -> bool:
+        """The body-rate path flies the deadbeat inversion (SIM_RATE_IDEAL = 1)."""
+        return self.params.get("SIM_RATE_IDEAL") >= 0.5
+
+    def _rates_physics(self, n: int, dt_s: float) -> None:
+        """n physics steps of the body-rate path through the autopilot's rate loop (one per gyro sample)."""
+        sp = self.setpoint
+        plant = self.plant
+        loop = self._px4_rate_loop(1.0 / dt_s)
+        cfg = self.config
+        kf = cfg.rotor_thrust_coeff_nps2
+        w0 = cfg.rotor_speed_min_radps
+        dw = cfg.rotor_speed_max_radps - w0
+        rates_sp = sp.rates_frd_radps  # type: ignore[union-attr]
+        thrust = sp.thrust_norm  # type: ignore[union-attr]
+        wrench = plant.rotors.wrench
+        for _ in range(n):
+            s = plant.measured()
+            sig = loop.step(s.rates_frd_radps, rates_sp, thrust, plant.on_ground)
+            f = [kf * (w0 + x * dw) ** 2 for x in sig]
+            t, tx, ty, tz = wrench((f[0], f[1], f[2], f[3]))
+            plant.step(dt_s, t, (tx, ty, tz))
 
     def _sync_timeouts(self, _value: float) -> None:
         p = self.params
@@ -542,6 +642,8 @@ class VehicleServer:
         if b in (Behaviour.HOLD, Behaviour.LEVEL_HOLD, Behaviour.TAKEOFF, Behaviour.LAND):
             self.flight.reset()
         elif b is Behaviour.SETPOINT:
+            if self._rate_loop is not None:
+                self._rate_loop.reset()
             self._control_tick()
 
     def _command(self, dt_s: float, t_s: float) -> tuple[float, Vec3]:
@@ -626,10 +728,11 @@ class VehicleServer:
         if self._behaviour is not Behaviour.SETPOINT or sp is None:
             return
         if sp.kind is SetpointKind.RATES:
-            s = self.plant.measured()
-            self._held_torque = self._rate_controller().compute(
-                sp.rates_frd_radps, s.rates_frd_radps, self.control_period_us * 1e-6
-            )
+            if self.rate_loop_ideal:
+                s = self.plant.measured()
+                self._held_torque = self._rate_controller().compute(
+                    sp.rates_frd_radps, s.rates_frd_radps, self.control_period_us * 1e-6
+                )
             self._target = (_ID_QUAT, sp.rates_frd_radps, sp.thrust_norm, _ATT_IGNORE)
         elif sp.kind is SetpointKind.ACTUATOR:
             tn = sp.torque_norm
@@ -640,7 +743,14 @@ class VehicleServer:
     def _physics(self, n: int, dt_s: float, t0_s: float) -> None:
         plant = self.plant
         b = self._behaviour
-        if b is Behaviour.IDLE or (
+        if (
+            b is Behaviour.SETPOINT
+            and self.setpoint is not None
+            and self.setpoint.kind is SetpointKind.RATES
+            and not self.rate_loop_ideal
+        ):
+            self._rates_physics(n, dt_s)
+        elif b is Behaviour.IDLE or (
             b is Behaviour.SETPOINT
             and self.setpoint is not None
             and self.setpoint.kind is not SetpointKind.ATTITUDE
