@@ -65,6 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--physics-rate", type=float, metavar="HZ", help="physics rate (default: the config's, 1000)"
     )
     veh.add_argument("--seed", type=int, help="seed of wind and sensor noise (default: the config's)")
+    veh.add_argument(
+        "--rate-loop",
+        choices=("autopilot", "ideal"),
+        default="autopilot",
+        help="what flies SET_ATTITUDE_TARGET body rates: the autopilot's PID rate loop (default) or "
+        "'ideal', a deadbeat inversion of the rigid body over one control period (parameter SIM_RATE_IDEAL)",
+    )
     tim = p.add_argument_group("timing")
     tim.add_argument(
         "--lockstep",
@@ -178,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         profile=Profile(args.autopilot),
         physics_rate_hz=args.physics_rate,
         quiet=args.quiet,
+        rate_loop=args.rate_loop,
     )
     try:
         server = VehicleServer(config, endpoint, options, log=log)

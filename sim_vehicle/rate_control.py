@@ -114,7 +114,7 @@ class LowPassFilter2p:
 
 
 def alpha_filter_gain(dt_s: float, cutoff_hz: float) -> float:
-    """PX4 ``AlphaFilter`` weight for one sample: dt / (dt + 1 / (2 pi f_c)); 1 (pass-through) for f_c <= 0."""
+    """PX4 ``AlphaFilter`` weight, dt / (dt + 1 / (2 pi f_c)); 1 (pass-through) for f_c <= 0."""
     if not cutoff_hz > _FLT_EPSILON:
         return 1.0
     tau = 1.0 / (2.0 * math.pi * cutoff_hz)
@@ -230,7 +230,7 @@ class RateControl:
         self.integral = [0.0, 0.0, 0.0]
 
     def update(self, rate: Vec3, rate_sp: Vec3, angular_accel: Vec3, dt_s: float, landed: bool) -> Vec3:
-        """Normalized torque (roll, pitch, yaw) for filtered rates [rad/s], setpoint [rad/s], accel [rad/s^2]."""
+        """Normalized torque (roll, pitch, yaw) for filtered rates, setpoint [rad/s], accel [rad/s^2]."""
         kp, ki, kd, ff, lim, ii = self._kp, self._ki, self._kd, self._ff, self._lim, self.integral
         out = []
         for a in range(3):
@@ -300,7 +300,8 @@ class ControlAllocator:
         mix = np.linalg.pinv(e)
         n = self.n
         scale = np.ones(6)
-        scale[0] = scale[1] = math.sqrt(max(float(mix[:, 0] @ mix[:, 0]), float(mix[:, 1] @ mix[:, 1])) / (n / 2.0))
+        rp = max(float(mix[:, 0] @ mix[:, 0]), float(mix[:, 1] @ mix[:, 1]))
+        scale[0] = scale[1] = math.sqrt(rp / (n / 2.0))
         scale[2] = float(mix[:, 2].max())
         norms = np.linalg.norm(mix[:, 3:6], axis=1)
         nz = norms > _FLT_EPSILON
@@ -366,7 +367,7 @@ class ControlAllocator:
         return act
 
     def saturation_flags(self) -> tuple[list[bool], list[bool]]:
-        """PX4 ``MulticopterRateControl``: (positive, negative) saturation per axis from the last allocation."""
+        """(positive, negative) saturation per axis from the last allocation; PX4 MulticopterRateControl."""
         u = self.unallocated
         pos = [False, False, False]
         neg = [False, False, False]
@@ -449,7 +450,8 @@ class Px4RateLoop:
         self._prev_raw = rates_raw_radps
         return w, acc  # type: ignore[return-value]
 
-    def step(self, rates_raw_radps: Vec3, rates_sp_radps: Vec3, thrust_norm: float, landed: bool) -> list[float]:
+    def step(self, rates_raw_radps: Vec3, rates_sp_radps: Vec3, thrust_norm: float,
+             landed: bool) -> list[float]:
         """One loop iteration: motor signals in [0, 1] (after the thrust curve), PX4 rotor order."""
         dt = 1.0 / self.sample_hz
         w, acc = self.filter_gyro(rates_raw_radps)
@@ -473,7 +475,8 @@ class Px4RateLoop:
 def quad_x_rotors(arm_length_m: float, ct_n: float, km_m: float) -> tuple[Rotor, ...]:
     """PX4 ``quad_x`` rotor order: front right CCW, rear left CCW, front left CW, rear right CW."""
     a = arm_length_m / math.sqrt(2.0)
-    return (Rotor(a, a, ct_n, km_m), Rotor(-a, -a, ct_n, km_m), Rotor(a, -a, ct_n, -km_m), Rotor(-a, a, ct_n, -km_m))
+    return (Rotor(a, a, ct_n, km_m), Rotor(-a, -a, ct_n, km_m),
+            Rotor(a, -a, ct_n, -km_m), Rotor(-a, a, ct_n, -km_m))
 
 
 def speed_linear_esc_factor(rotor_speed_min_radps: float, rotor_speed_max_radps: float) -> float:

@@ -12,8 +12,8 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from test_analysis_synth import SynthSpec, write_synthetic_log
 
-from ucfas_mav.analysis.run import analyze
 from ucfas_mav.analysis import run as analysis
+from ucfas_mav.analysis.run import analyze
 
 SERIES = ("step", "time_s", "host_s", "position_ned_m", "reference_ned_m", "euler_rad", "reference_yaw_rad",
           "thrust_n", "torque_frd_nm", "limits", "latency_ms", "setpoint_sent_ns")

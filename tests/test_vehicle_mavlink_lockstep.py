@@ -156,8 +156,8 @@ def test_torque_free_rotation_conserves_angular_momentum(vehicle) -> None:
     assert max(math.dist(w, ws[0]) for w in ws) > 1e-2
 
 
-def test_rate_setpoint_reaches_its_rates_in_one_period(vehicle) -> None:
-    _, client = vehicle("--lockstep")
+def test_ideal_rate_loop_reaches_its_rates_in_one_period(vehicle) -> None:
+    _, client = vehicle("--lockstep", "--rate-loop", "ideal")
     ls = Lockstep(client)
     ls.start()
     p = params(client, "MPC_THR_HOVER", "UCF_IXX", "UCF_IYY", "UCF_IZZ")

@@ -205,7 +205,7 @@ def test_ardupilot_profile_modes_and_params(vehicle) -> None:
 
 
 def test_ardupilot_rates_need_all_three_or_none(vehicle) -> None:
-    proc, client = vehicle("--autopilot", "ardupilot", "--lockstep")
+    proc, client = vehicle("--autopilot", "ardupilot", "--lockstep", "--rate-loop", "ideal")
     ls = Lockstep(client)
     ls.start()
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 20).result == M.MAV_RESULT_ACCEPTED

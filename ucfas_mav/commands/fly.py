@@ -34,6 +34,12 @@ from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, Flight
 from ucfas_mav.log.recorder import Direction, Recorder, RecorderError, RunMetadata, new_log_recorder
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
 from ucfas_mav.mavlink.link import LinkError, MavLink, load_signing_key, mavlink
+from ucfas_mav.mavlink.rate_inversion import (
+    PX4_RATE_PARAMS,
+    PX4_ROTOR_FIELDS,
+    RateLoopModel,
+    RateSetpointInverter,
+)
 from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
 from ucfas_mav.reference.plan import PlanOptions
 from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
@@ -42,6 +48,56 @@ EXIT_USAGE = 2
 _BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 _BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
 _BUNDLED_OPTIONAL = _BUNDLED_MODEL
+
+
+#: Bound on rate setpoints sent to a PID rate loop [rad/s] (720 deg/s, PX4 MC_ACRO_R_MAX's range).
+_PID_RATE_SETPOINT_MAX_RADPS = (4.0 * math.pi, 4.0 * math.pi, 4.0 * math.pi)
+#: PX4's default IMU_GYRO_RATEMAX [Hz] (``imu_gyro_parameters.yaml``), used when it is not reported.
+_PX4_GYRO_RATEMAX_HZ = 400.0
+
+
+def px4_version(flight_sw_version: int | None) -> tuple[int, int, int] | None:
+    """(major, minor, patch) of an AUTOPILOT_VERSION flight_sw_version (PX4: 0xMMmmpp<type>)."""
+    if flight_sw_version is None or flight_sw_version <= 0:
+        return None
+    v = int(flight_sw_version)
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+
+
+def thrust_torque_refusal(ident: VehicleIdentity) -> str | None:
+    """Why ``--output-mode thrust-torque`` cannot fly ``ident`` (None: it can)."""
+    if ident.bundled:
+        return None
+    if ident.flavor is Flavor.ARDUPILOT:
+        return ("ArduPilot has no SET_ACTUATOR_CONTROL_TARGET handler: thrust-torque would not fly; "
+                "use --output-mode rates-thrust")
+    ver = px4_version(ident.flight_sw_version)
+    if ver is None or ver[:2] >= (1, 14):
+        shown = "" if ver is None else f" (v{ver[0]}.{ver[1]}.{ver[2]})"
+        return (f"PX4 v1.14 and later{shown} accept SET_ACTUATOR_CONTROL_TARGET and ignore it (the "
+                "actuator_controls interface was removed): use --output-mode rates-thrust")
+    return ("thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, UCF_TRQ_MAX_*), "
+            f"which PX4 v{ver[0]}.{ver[1]} does not report; use --output-mode rates-thrust")
+
+
+def _read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover: float,
+                    bundled_rate_hz: float | None) -> tuple[RateLoopModel | None, dict[str, float]]:
+    """The autopilot's rate loop from its parameters (None: an ideal loop, or none known)."""
+    if ident.flavor is not Flavor.PX4:
+        return None, {}
+    got = ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX"))
+    count = int(got.get("CA_ROTOR_COUNT", 4))
+    if not 4 <= count <= 12:
+        raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
+    rotor_names = [f"CA_ROTOR{i}_{f}" for i in range(count) for f in PX4_ROTOR_FIELDS]
+    got.update(ap.read_params(rotor_names[:0], optional=(*PX4_RATE_PARAMS, *rotor_names)))
+    rate_hz = got.get("IMU_GYRO_RATEMAX", bundled_rate_hz or _PX4_GYRO_RATEMAX_HZ)
+    try:
+        model = RateLoopModel.from_px4_params(got, loop_rate_hz=rate_hz, weight_n=weight_n,
+                                              hover_thrust=hover, rotor_count=count)
+    except ValueError as exc:
+        raise HandshakeError(f"cannot model the autopilot's rate loop: {exc}") from None
+    return model, got
 
 
 class UsageError(ValueError):
@@ -394,11 +450,9 @@ def _resolve(
                     "mean climb rate; set GUID_OPTIONS |= 8 (thrust as thrust) and retry"
                 )
         mode = OutputMode(args.output_mode or OutputMode.RATES_THRUST.value)
-        if mode is OutputMode.THRUST_TORQUE:
-            raise UsageError(
-                "thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, "
-                "UCF_TRQ_MAX_*); PX4 >= 1.14 and ArduPilot take --output-mode rates-thrust"
-            )
+        refusal = thrust_torque_refusal(ident)
+        if mode is OutputMode.THRUST_TORQUE and refusal is not None:
+            raise UsageError(refusal)
         thr_max, trq_max = params.thrust_max_n, params.torque_max_nm
     if lockstep and period_us < 1000:
         raise UsageError("lockstep runs at most 1000 Hz (time_boot_ms has millisecond resolution)")
@@ -408,9 +462,25 @@ def _resolve(
     if mode is OutputMode.THRUST_TORQUE:
         encoder = ThrustTorqueEncoder(thr_max, trq_max, params.weight_n)
     else:
-        encoder = RatesThrustEncoder(
-            params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
-        )
+        model = None
+        ideal = False
+        if ident.bundled:
+            extra = ap.read_params((), optional=("SIM_RATE_IDEAL", "SIM_PHYS_RATE"))
+            vp.update(extra)
+            ideal = extra.get("SIM_RATE_IDEAL", 0.0) >= 0.5
+        if not ideal:
+            model, loop_params = _read_rate_loop(ap, ident, params.weight_n, hover, vp.get("SIM_PHYS_RATE"))
+            vp.update(loop_params)
+        if model is None:
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
+            )
+        else:
+            inverter = RateSetpointInverter(model, params.inertia_kgm2, _PID_RATE_SETPOINT_MAX_RADPS)
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
+                rate_max_radps=_PID_RATE_SETPOINT_MAX_RADPS, inverter=inverter,
+            )
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
     setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)

@@ -722,6 +722,8 @@ class Bridge:
         self._log("info", f"{name} accepted (attempts {res.attempts})")
         ap.arm(idle=self.service)
         self._log("info", "armed")
+        if isinstance(self.encoder, RatesThrustEncoder):
+            self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
         self.flying = True
         self._mode_ok_after = time.monotonic() + 0.5
 

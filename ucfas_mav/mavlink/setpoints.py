@@ -8,10 +8,15 @@ Two output modes:
     vehicle's ``UCF_TRQ_MAX_X/Y/Z`` and ``UCF_THR_MAX`` parameters.
 
 ``rates-thrust`` (SET_ATTITUDE_TARGET #82, type_mask 128 = ATTITUDE_IGNORE)
-    The body rates the commanded torque produces one control period ahead, from Euler's
-    equation in FRD, ``w_cmd = w + dt J^-1 (tau - w x J w)`` [rad/s], clamped to the
-    rate limits; thrust normalized as PX4 does, ``T / (m g) * hover_thrust``, clamped to
-    [0, 1]. What PX4 (v1.14+) and ArduPilot (GUIDED) accept.
+    What PX4 (v1.14+) and ArduPilot (GUIDED) accept. With the autopilot's rate-loop
+    parameters (:class:`~ucfas_mav.mavlink.rate_inversion.RateSetpointInverter`): the
+    setpoint whose mean torque through that PID loop over the period is the command.
+    Without them (an ideal, deadbeat rate loop): the body rates the commanded torque
+    produces one control period ahead, from Euler's equation in FRD,
+    ``w_cmd = w + dt J^-1 (tau - w x J w)`` [rad/s]. Either is clamped to the rate limits.
+    Thrust normalized as the autopilot's collective thrust setpoint is, relative thrust
+    linear in newtons, ``T / (m g) * hover_thrust``, clamped to [0, 1]: PX4 and ArduCopter
+    apply their thrust curves (THR_MDL_FAC, MOT_THST_EXPO) themselves after allocation.
 
 Every value sent is finite and clamped: a non-finite command is replaced by the
 level-hover command (zero torque, hover thrust) and counted.
@@ -25,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ucfas_mav.core.types import Command, Vec3, VehicleState
+from ucfas_mav.mavlink.rate_inversion import RateSetpointInverter
 
 #: SET_ATTITUDE_TARGET type_mask: ignore the attitude quaternion, use body rates + thrust.
 ATTITUDE_IGNORE = 128
@@ -133,6 +139,7 @@ class RatesThrustEncoder:
             ArduPilot ``MOT_THST_HOVER``) in (0, 1).
         period_s: control period dt [s]: the rates are those reached dt ahead.
         rate_max_radps: per-axis body-rate limits (FRD) [rad/s].
+        inverter: the autopilot's rate loop inverted (None: an ideal, deadbeat rate loop).
     """
 
     mass_kg: float
@@ -142,6 +149,12 @@ class RatesThrustEncoder:
     period_s: float
     rate_max_radps: Vec3 = DEFAULT_RATE_MAX_RADPS
     counters: SetpointCounters = field(default_factory=SetpointCounters)
+    inverter: RateSetpointInverter | None = None
+
+    def reset_rate_loop(self) -> None:
+        """The autopilot's rate loop starts afresh (armed in the control mode): so does its model."""
+        if self.inverter is not None:
+            self.inverter.reset()
 
     def __post_init__(self) -> None:
         vals = (
@@ -166,10 +179,16 @@ class RatesThrustEncoder:
         jx, jy, jz = self.inertia_kgm2
         tx, ty, tz = cmd.torque_frd_nm
         dt = self.period_s
-        # J w' = tau - w x (J w), component-wise for a principal-axis inertia.
-        wx = p + dt * (tx - (jz - jy) * q * r) / jx
-        wy = q + dt * (ty - (jx - jz) * p * r) / jy
-        wz = r + dt * (tz - (jy - jx) * p * q) / jz
+        if self.inverter is not None:
+            z = state.position_ned_m[2]
+            v = state.velocity_ned_mps
+            landed = z > -1e-4 and abs(v[0]) + abs(v[1]) + abs(v[2]) < 1e-4  # resting at the origin's level
+            wx, wy, wz = self.inverter.rates((p, q, r), (tx, ty, tz), dt, landed)
+        else:
+            # J w' = tau - w x (J w), component-wise for a principal-axis inertia.
+            wx = p + dt * (tx - (jz - jy) * q * r) / jx
+            wy = q + dt * (ty - (jx - jz) * p * r) / jy
+            wz = r + dt * (tz - (jy - jx) * p * q) / jz
         mx, my, mz = self.rate_max_radps
         thrust_raw = cmd.thrust_n / (self.mass_kg * self.gravity_mps2) * self.hover_thrust
         rates = (_clamp(wx, -mx, mx), _clamp(wy, -my, my), _clamp(wz, -mz, mz))

@@ -1,0 +1,27 @@
+"""rates-thrust through the bundled vehicle's PX4 rate loop (PX4 default gains), real subprocess and UDP."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def _fly(tmp_path: Path, *args: str) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-m", "ucfas_mav", "fly", "--json", "--no-record", "--output-mode", "rates-thrust", *args],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.slow
+def test_px4_profile_spiral_through_the_pid_rate_loop_meets_the_floor(tmp_path: Path) -> None:
+    res = _fly(tmp_path, "--duration", "10", "--settle", "2")
+    assert res["ok"] and res["exit_code"] == 0, res
+    # Floor 5 mm RMS after the settle (measured about 0.06 mm here at 250 Hz lockstep).
+    assert res["position_rms_m"] < 5e-3, res

@@ -1,0 +1,352 @@
+"""Body-rate setpoints that make an autopilot's PID rate loop produce a commanded torque (I/O-free).
+
+The bridge's controller commands a torque ``tau`` [N m, FRD] held over one control period
+T. Current autopilots accept body rates (SET_ATTITUDE_TARGET) and run their own rate loop
+on them; PX4 (``src/lib/rate_control/rate_control.cpp``, ``RateControl::update``, wired in
+``src/modules/mc_rate_control/MulticopterRateControl.cpp``) runs, at its gyro rate 1/h
+(IMU_GYRO_RATEMAX, h << T), per FRD axis::
+
+    w_f  = LPF2(w)                                  gyro low-pass, IMU_GYRO_CUTOFF
+    a_f  = LPF2((w_j - w_{j-1}) / h)                D-term low-pass, IMU_DGYRO_CUTOFF
+    u_j  = kp (s - w_f) + I_j - kd a_f + ff s       normalized torque
+    I_{j+1} = clamp(I_j + i_factor ki (s - w_f) h, +-INT_LIM)
+    yaw only:  y_j = y_{j-1} + alpha (u_j - y_{j-1}),  alpha = h / (h + 1 / (2 pi MC_YAW_TQ_CUTOFF))
+    tau_j = S u_j                                   S: torque of normalized 1 (the allocation scale)
+
+with s the (held) rate setpoint. So the torque is not a function of the setpoint alone: it
+depends on the filter and integrator states, and on the rate itself, which the torque
+changes within the period (``J w' = tau - w x J w``).
+
+Derivation. Over one period of n = T / h loop steps, with the states known at its start
+and the rigid body's response included, every quantity above is *affine* in s (the
+filters, the PID and Euler's equation are linear in s; the gyroscopic term is taken from
+the rate at the start of the period; the integrator's i-factor and clamp are evaluated at
+the previous setpoint). Propagating the pair (c, d) of ``c + d s`` through the n steps gives
+the produced torques ``tau_j = A_j + B_j s`` exactly, and the setpoint whose *mean* torque
+over the period is the command::
+
+    s = (tau_cmd - mean(A)) / mean(B)
+
+A matched mean torque is a matched angular impulse: the rate at the end of the period is
+the one the commanded torque gives (``w_{k+1} = w_k + T J^-1 (tau - w x J w)``), which is
+what the controller relies on. (Matching the end value of the yaw filter instead would lag
+half a period; a least-squares fit would not conserve the impulse.)
+
+The loop's internal states are not observed. After each period the model is re-run over
+it with the setpoint actually sent and the rate trajectory it predicted, corrected by a
+linear ramp to end at the rate measured at the start of the new period: the model's
+filters and integrator follow the autopilot's as long as the sampled rates agree. The
+integrator is frozen while the caller says the vehicle is landed (PX4 does not integrate
+then) and the model is reset when the loop is (mode entry).
+
+Thrust. PX4 applies its thrust curve (THR_MDL_FAC) itself, after allocation
+(``src/lib/mixer_module/functions/FunctionMotors.hpp``: each motor's relative thrust r
+becomes the signal x solving ``r = f x^2 + (1 - f) x``); ArduCopter likewise linearizes with
+MOT_THST_EXPO. The collective thrust setpoint is therefore relative thrust, linear in
+newtons: inverting the curve again in the bridge would distort it. The bridge uses
+``thrust = T / (m g) * MPC_THR_HOVER``, exact when the curve parameter models the motors
+and idle thrust is small (see :mod:`ucfas_mav.mavlink.setpoints`).
+
+The allocation scale S is PX4's ``ControlAllocationPseudoInverse`` normalization of the
+effectiveness built from CA_ROTOR{i}_PX/PY/KM/CT (``ActuatorEffectivenessRotors``): roll
+torque of rotor i ``-CT_i py_i``, pitch ``CT_i px_i``, yaw ``CT_i KM_i``; roll and pitch
+columns of the pseudo-inverse scaled by ``sqrt(max(|m_roll|^2, |m_pitch|^2) / (n / 2))``,
+yaw by its largest entry; normalized torque 1 is ``1 / scale`` in the effectiveness' units.
+The newtons per unit of relative thrust come from the hover thrust (``m g / (n hover)``,
+each rotor weighted by its CT), not from CT's absolute value, which airframes rarely tune.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ucfas_mav.core.types import Vec3
+
+_FLT_EPSILON = 1.1920929e-07
+_I_FACTOR_RADPS = math.radians(400.0)
+#: PX4 defaults used for a rate-loop parameter the autopilot does not report.
+PX4_DEFAULTS: dict[str, float] = {
+    "MC_ROLLRATE_P": 0.15, "MC_PITCHRATE_P": 0.15, "MC_YAWRATE_P": 0.2,
+    "MC_ROLLRATE_I": 0.2, "MC_PITCHRATE_I": 0.2, "MC_YAWRATE_I": 0.1,
+    "MC_ROLLRATE_D": 0.003, "MC_PITCHRATE_D": 0.003, "MC_YAWRATE_D": 0.0,
+    "MC_ROLLRATE_FF": 0.0, "MC_PITCHRATE_FF": 0.0, "MC_YAWRATE_FF": 0.0,
+    "MC_ROLLRATE_K": 1.0, "MC_PITCHRATE_K": 1.0, "MC_YAWRATE_K": 1.0,
+    "MC_RR_INT_LIM": 0.3, "MC_PR_INT_LIM": 0.3, "MC_YR_INT_LIM": 0.3,
+    "MC_YAW_TQ_CUTOFF": 2.0, "IMU_GYRO_CUTOFF": 40.0, "IMU_DGYRO_CUTOFF": 20.0,
+}
+#: Parameters the bridge reads from PX4 for the rate loop (all optional: PX4 defaults).
+PX4_RATE_PARAMS: tuple[str, ...] = tuple(PX4_DEFAULTS)
+#: Allocation geometry, per rotor i.
+PX4_ROTOR_FIELDS: tuple[str, ...] = ("PX", "PY", "KM", "CT")
+
+
+def lpf2p_coefficients(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float]:
+    """(b0, b1, b2, a1, a2) of PX4's ``math::LowPassFilter2p``; (1, 0, 0, 0, 0) when disabled."""
+    if not (sample_hz > 0.0 and 0.0 < cutoff_hz < sample_hz / 2.0):
+        return (1.0, 0.0, 0.0, 0.0, 0.0)
+    fc = max(cutoff_hz, sample_hz * 0.001)
+    ohm = math.tan(math.pi * fc / sample_hz)
+    k = 2.0 * math.cos(math.pi / 4.0) * ohm
+    c = 1.0 + k + ohm * ohm
+    b0 = ohm * ohm / c
+    return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - k + ohm * ohm) / c)
+
+
+def allocation_torque_per_unit(rotors: list[tuple[float, float, float, float]], newton_per_ct: float) -> Vec3:
+    """Torque [N m] of normalized roll, pitch, yaw 1 for rotors (px [m], py [m], km [m], ct [-])."""
+    n = len(rotors)
+    e = np.zeros((6, n))
+    for i, (px, py, km, ct) in enumerate(rotors):
+        f = ct * newton_per_ct
+        e[0, i], e[1, i], e[2, i], e[5, i] = -f * py, f * px, f * km, -f
+    mix = np.linalg.pinv(e)
+    s_rp = math.sqrt(max(float(mix[:, 0] @ mix[:, 0]), float(mix[:, 1] @ mix[:, 1])) / (n / 2.0))
+    s_y = float(mix[:, 2].max())
+    if not (s_rp > _FLT_EPSILON and s_y > _FLT_EPSILON):
+        raise ValueError("the rotor geometry gives no roll/pitch/yaw authority")
+    return (1.0 / s_rp, 1.0 / s_rp, 1.0 / s_y)
+
+
+@dataclass(frozen=True, slots=True)
+class RateLoopModel:
+    """An autopilot's rate loop as the bridge models it (per FRD axis; PX4 names in brackets).
+
+    Attributes:
+        kp: K * P [1/(rad/s)]; ki: K * I [1/rad]; kd: K * D [s/rad]; ff: FF [1/(rad/s)]
+            (MC_*RATE_P/I/D/FF/K), each giving normalized torque.
+        int_lim: integrator limits [-] (MC_RR/PR/YR_INT_LIM).
+        gyro_cutoff_hz: IMU_GYRO_CUTOFF; dgyro_cutoff_hz: IMU_DGYRO_CUTOFF;
+        yaw_tq_cutoff_hz: MC_YAW_TQ_CUTOFF [Hz] (0 = off).
+        loop_rate_hz: the rate loop's rate [Hz] (IMU_GYRO_RATEMAX).
+        torque_per_unit_nm: torque of normalized 1 per axis [N m] (the allocation scale).
+    """
+
+    kp: Vec3
+    ki: Vec3
+    kd: Vec3
+    ff: Vec3
+    int_lim: Vec3
+    gyro_cutoff_hz: float
+    dgyro_cutoff_hz: float
+    yaw_tq_cutoff_hz: float
+    loop_rate_hz: float
+    torque_per_unit_nm: Vec3
+
+    def __post_init__(self) -> None:
+        vals = (*self.kp, *self.ki, *self.kd, *self.ff, *self.int_lim, self.gyro_cutoff_hz,
+                self.dgyro_cutoff_hz, self.yaw_tq_cutoff_hz, self.loop_rate_hz, *self.torque_per_unit_nm)
+        if not all(math.isfinite(v) and v >= 0.0 for v in vals):
+            raise ValueError(f"rate-loop parameters must be finite and >= 0, got {vals}")
+        if not (self.loop_rate_hz > 0.0 and min(self.torque_per_unit_nm) > 0.0):
+            raise ValueError("rate-loop rate and torque scale must be > 0")
+        if min(k + f for k, f in zip(self.kp, self.ff, strict=True)) <= 0.0:
+            raise ValueError("each axis needs P or FF > 0: the setpoint would not reach the torque")
+
+    @classmethod
+    def from_px4_params(cls, params: Mapping[str, float], *, loop_rate_hz: float, weight_n: float,
+                        hover_thrust: float, rotor_count: int = 4) -> RateLoopModel:
+        """From PX4 parameters (missing rate-loop names: PX4 defaults; CA_ROTOR{i}_PX/PY/KM required).
+
+        Raises:
+            ValueError: missing rotor geometry or unusable values.
+        """
+        def get(name: str) -> float:
+            v = params.get(name, PX4_DEFAULTS.get(name))
+            if v is None or not math.isfinite(v):
+                raise ValueError(f"parameter {name} missing or not finite")
+            return float(v)
+
+        axes = (("ROLLRATE", "RR"), ("PITCHRATE", "PR"), ("YAWRATE", "YR"))
+        k = tuple(get(f"MC_{a}_K") for a, _ in axes)
+        rotors = []
+        for i in range(rotor_count):
+            names = [f"CA_ROTOR{i}_{f}" for f in PX4_ROTOR_FIELDS]
+            missing = [n for n in names[:3] if n not in params]
+            if missing:
+                raise ValueError(f"rotor geometry parameter(s) {', '.join(missing)} not reported")
+            ct = params.get(names[3], 1.0)
+            rotors.append((params[names[0]], params[names[1]], params[names[2]], ct))
+        ct_mean = sum(r[3] for r in rotors) / rotor_count
+        if not (ct_mean > 0.0 and 0.0 < hover_thrust < 1.0 and weight_n > 0.0):
+            raise ValueError("CA_ROTOR*_CT, hover thrust and weight must be positive")
+        rotors = [(px, py, km, ct / ct_mean) for px, py, km, ct in rotors]
+        scale = allocation_torque_per_unit(rotors, weight_n / (rotor_count * hover_thrust))
+        return cls(
+            kp=tuple(k[j] * get(f"MC_{a}_P") for j, (a, _) in enumerate(axes)),  # type: ignore[arg-type]
+            ki=tuple(k[j] * get(f"MC_{a}_I") for j, (a, _) in enumerate(axes)),  # type: ignore[arg-type]
+            kd=tuple(k[j] * get(f"MC_{a}_D") for j, (a, _) in enumerate(axes)),  # type: ignore[arg-type]
+            ff=tuple(get(f"MC_{a}_FF") for a, _ in axes),  # type: ignore[arg-type]
+            int_lim=tuple(get(f"MC_{b}_INT_LIM") for _, b in axes),  # type: ignore[arg-type]
+            gyro_cutoff_hz=get("IMU_GYRO_CUTOFF"),
+            dgyro_cutoff_hz=get("IMU_DGYRO_CUTOFF"),
+            yaw_tq_cutoff_hz=get("MC_YAW_TQ_CUTOFF"),
+            loop_rate_hz=float(loop_rate_hz),
+            torque_per_unit_nm=scale,
+        )
+
+
+class _AxisState:
+    """One axis of the modelled loop: filter delays, previous raw rate, integrator, yaw filter."""
+
+    __slots__ = ("a_d1", "a_d2", "fresh", "g_d1", "g_d2", "integ", "prev", "y")
+
+    def __init__(self) -> None:
+        self.g_d1 = self.g_d2 = self.a_d1 = self.a_d2 = self.prev = self.integ = self.y = 0.0
+        self.fresh = True
+
+    def copy(self) -> _AxisState:
+        c = _AxisState()
+        c.g_d1, c.g_d2, c.a_d1, c.a_d2 = self.g_d1, self.g_d2, self.a_d1, self.a_d2
+        c.prev, c.integ, c.y, c.fresh = self.prev, self.integ, self.y, self.fresh
+        return c
+
+
+class RateSetpointInverter:
+    """Rate setpoints [rad/s] whose mean torque through the modelled rate loop is the command.
+
+    Args:
+        model: the autopilot's rate loop.
+        inertia_kgm2: principal inertia (Jx, Jy, Jz) about FRD [kg m^2].
+        rate_max_radps: bound on each setpoint [rad/s].
+    """
+
+    def __init__(self, model: RateLoopModel, inertia_kgm2: Vec3, rate_max_radps: Vec3) -> None:
+        self.model = model
+        self.inertia_kgm2 = inertia_kgm2
+        self.rate_max_radps = rate_max_radps
+        fs = model.loop_rate_hz
+        self._g = lpf2p_coefficients(fs, model.gyro_cutoff_hz)
+        self._a = lpf2p_coefficients(fs, model.dgyro_cutoff_hz)
+        h = 1.0 / fs
+        self._h = h
+        yc = model.yaw_tq_cutoff_hz
+        self._yaw_alpha = h / (h + 1.0 / (2.0 * math.pi * yc)) if yc > _FLT_EPSILON else 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the loop's state (the autopilot's loop was reset: mode entry, arming)."""
+        self._axes = [_AxisState(), _AxisState(), _AxisState()]
+        self._pending: tuple[list[_AxisState], Vec3, list[list[float]], bool] | None = None
+        self._last_sp: Vec3 = (0.0, 0.0, 0.0)
+
+    # One period of one axis, in affine arithmetic on (c, d) = c + d s.
+    def _run_axis(self, ax: int, st: _AxisState, w0: float, w_in: list[float] | None, s_c: float,
+                  s_d: float, s_guess: float, gyro_accel: float, n: int, landed: bool,
+                  exact: bool) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+        """Torques [N m] and the rate trajectory (n + 1 samples), each as (c, d).
+
+        ``w_in``: the rate samples to feed (exact re-run); None: integrate the rigid body.
+        """
+        m = self.model
+        gb0, gb1, gb2, ga1, ga2 = self._g
+        ab0, ab1, ab2, aa1, aa2 = self._a
+        kp, ki, kd, ff, lim = m.kp[ax], m.ki[ax], m.kd[ax], m.ff[ax], m.int_lim[ax]
+        sc = m.torque_per_unit_nm[ax]
+        h = self._h
+        fs = m.loop_rate_hz
+        inv_j = 1.0 / self.inertia_kgm2[ax]
+        yaw = ax == 2
+        al = self._yaw_alpha
+        # State pairs (constant part, s coefficient).
+        g1, g2, a1, a2 = (st.g_d1, 0.0), (st.g_d2, 0.0), (st.a_d1, 0.0), (st.a_d2, 0.0)
+        prev = (st.prev, 0.0)
+        integ = (st.integ, 0.0)
+        y = (st.y, 0.0)
+        fresh = st.fresh
+        w = (w0, 0.0)
+        torques: list[tuple[float, float]] = []
+        rates: list[tuple[float, float]] = [w]
+        for j in range(n):
+            if w_in is not None:
+                w = (w_in[j], 0.0)
+            if fresh:
+                den = 1.0 + ga1 + ga2
+                z = w[0] / den if abs(den) > _FLT_EPSILON else w[0]
+                g1 = g2 = (z, w[1] / den if abs(den) > _FLT_EPSILON else w[1])
+                a1 = a2 = (0.0, 0.0)  # the D-term filter starts at rest (PX4 reset(0))
+                raw_acc = (0.0, 0.0)
+                fresh = False
+            else:
+                raw_acc = ((w[0] - prev[0]) * fs, (w[1] - prev[1]) * fs)
+            prev = w
+            d0 = (w[0] - g1[0] * ga1 - g2[0] * ga2, w[1] - g1[1] * ga1 - g2[1] * ga2)
+            wf = (gb0 * d0[0] + gb1 * g1[0] + gb2 * g2[0], gb0 * d0[1] + gb1 * g1[1] + gb2 * g2[1])
+            g2, g1 = g1, d0
+            e0 = (raw_acc[0] - a1[0] * aa1 - a2[0] * aa2, raw_acc[1] - a1[1] * aa1 - a2[1] * aa2)
+            af = (ab0 * e0[0] + ab1 * a1[0] + ab2 * a2[0], ab0 * e0[1] + ab1 * a1[1] + ab2 * a2[1])
+            a2, a1 = a1, e0
+            err = (s_c - wf[0], s_d - wf[1])
+            u = (kp * err[0] + integ[0] - kd * af[0] + ff * s_c,
+                 kp * err[1] + integ[1] - kd * af[1] + ff * s_d)
+            if not landed and ki > 0.0:
+                e_now = err[0] + err[1] * s_guess
+                f = e_now / _I_FACTOR_RADPS
+                f = max(0.0, 1.0 - f * f)
+                nxt = (integ[0] + f * ki * err[0] * h, integ[1] + f * ki * err[1] * h)
+                v = nxt[0] + nxt[1] * s_guess
+                if v > lim:
+                    nxt = (lim, 0.0)
+                elif v < -lim:
+                    nxt = (-lim, 0.0)
+                integ = nxt
+            if yaw:
+                y = (y[0] + al * (u[0] - y[0]), y[1] + al * (u[1] - y[1]))
+                u = y
+            tq = (sc * u[0], sc * u[1])
+            torques.append(tq)
+            if w_in is None:
+                w = (w[0] + h * (tq[0] * inv_j - gyro_accel), w[1] + h * tq[1] * inv_j)
+            else:
+                w = (w_in[j + 1], 0.0)
+            rates.append(w)
+        if exact:
+            st.g_d1, st.g_d2, st.a_d1, st.a_d2 = g1[0], g2[0], a1[0], a2[0]
+            st.prev, st.integ, st.y, st.fresh = prev[0], integ[0], y[0], fresh
+        return torques, rates
+
+    def rates(self, rates_frd_radps: Vec3, torque_frd_nm: Vec3, period_s: float,
+              landed: bool = False) -> Vec3:
+        """The setpoint [rad/s, FRD] for the next period, given the rates measured now [rad/s]."""
+        n = max(1, round(period_s * self.model.loop_rate_hz))
+        p, q, r = rates_frd_radps
+        jx, jy, jz = self.inertia_kgm2
+        gyro = ((jz - jy) * q * r / jx, (jx - jz) * p * r / jy, (jy - jx) * p * q / jz)
+        pend = self._pending
+        if pend is not None:
+            start, s_prev, traj, was_landed = pend
+            for ax in range(3):
+                pred = traj[ax]
+                m = len(pred) - 1
+                delta = rates_frd_radps[ax] - pred[-1]
+                corrected = [pred[j] + delta * j / m for j in range(m + 1)]
+                st = start[ax]
+                self._run_axis(ax, st, corrected[0], corrected, s_prev[ax], 0.0, s_prev[ax], 0.0, m,
+                               was_landed, True)
+                self._axes[ax] = st
+        snapshot = [a.copy() for a in self._axes]
+        sp = []
+        traj_out = []
+        for ax in range(3):
+            st = self._axes[ax].copy()
+            tq, _ = self._run_axis(ax, st, rates_frd_radps[ax], None, 0.0, 1.0, self._last_sp[ax], gyro[ax],
+                                   n, landed, False)
+            a_mean = sum(t[0] for t in tq) / n
+            b_mean = sum(t[1] for t in tq) / n
+            lim = self.rate_max_radps[ax]
+            s = (torque_frd_nm[ax] - a_mean) / b_mean if b_mean > 1e-12 else rates_frd_radps[ax]
+            if not math.isfinite(s):
+                s = rates_frd_radps[ax]
+            s = -lim if s < -lim else (lim if s > lim else s)
+            sp.append(s)
+            st2 = self._axes[ax].copy()
+            _, w_traj = self._run_axis(ax, st2, rates_frd_radps[ax], None, s, 0.0, s, gyro[ax], n, landed,
+                                       False)
+            traj_out.append([c for c, _ in w_traj])
+        out: Vec3 = (sp[0], sp[1], sp[2])
+        self._pending = (snapshot, out, traj_out, landed)
+        self._last_sp = out
+        return out
