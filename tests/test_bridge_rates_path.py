@@ -12,7 +12,8 @@ import pytest
 
 def _fly(tmp_path: Path, *args: str) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "ucfas_mav", "fly", "--json", "--no-record", "--output-mode", "rates-thrust", *args],
+        [sys.executable, "-m", "ucfas_mav", "fly", "--json", "--no-record", "--output-mode", "rates-thrust",
+         *args],
         cwd=tmp_path, capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
