@@ -1,0 +1,321 @@
+"""A flight session: the bundled vehicle's process, and the set-up that follows the handshake.
+
+:class:`BundledVehicle` starts ``python -m sim_vehicle`` on free loopback ports;
+:func:`configure_session` turns an identified vehicle into what the bridge flies with: the
+controller's vehicle parameters (read over the PARAM protocol from the bundled vehicle, from
+the user's TOML for a real autopilot), the output mode and its setpoint encoder, and the
+message intervals at the control rate. ``ucfas-mav fly``, ``bench --mavlink`` and the tests
+share them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import shlex
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+from ucfas_mav.core.params import ParamsError, VehicleParams
+from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
+from ucfas_mav.mavlink.link import LinkError, mavlink
+from ucfas_mav.mavlink.rate_inversion import (
+    PX4_RATE_PARAMS,
+    PX4_ROTOR_FIELDS,
+    RateLoopModel,
+    RateSetpointInverter,
+)
+from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
+
+BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
+BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
+
+
+#: Bound on rate setpoints sent to a PID rate loop [rad/s] (720 deg/s): the setpoint is the
+#: loop's input, not the rate reached, and may lead the rate by more than the rate limits.
+PID_RATE_SETPOINT_MAX_RADPS = (4.0 * math.pi, 4.0 * math.pi, 4.0 * math.pi)
+#: PX4's default IMU_GYRO_RATEMAX [Hz] (``imu_gyro_parameters.yaml``), used when it is not reported.
+PX4_GYRO_RATEMAX_HZ = 400.0
+
+
+class SessionUsageError(ValueError):
+    """The options cannot fly this vehicle (a usage error: the user must change them)."""
+
+
+def px4_version(flight_sw_version: int | None) -> tuple[int, int, int] | None:
+    """(major, minor, patch) of an AUTOPILOT_VERSION flight_sw_version (PX4: 0xMMmmpp<type>)."""
+    if flight_sw_version is None or flight_sw_version <= 0:
+        return None
+    v = int(flight_sw_version)
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+
+
+def thrust_torque_refusal(ident: VehicleIdentity) -> str | None:
+    """Why ``--output-mode thrust-torque`` cannot fly ``ident`` (None: it can).
+
+    PX4 v1.14 and later accept SET_ACTUATOR_CONTROL_TARGET and do nothing with it (PX4 PR
+    #20837 removed the actuator_controls interface); ArduPilot Copter has no handler for it.
+    PX4 v1.13 and earlier act on it, but report no actuator scales the bridge could use.
+    """
+    if ident.bundled:
+        return None
+    if ident.flavor is Flavor.ARDUPILOT:
+        return ("ArduPilot has no SET_ACTUATOR_CONTROL_TARGET handler: thrust-torque would not fly; "
+                "use --output-mode rates-thrust")
+    ver = px4_version(ident.flight_sw_version)
+    if ver is None or ver[:2] >= (1, 14):
+        shown = "" if ver is None else f" (this one is v{ver[0]}.{ver[1]}.{ver[2]})"
+        return (f"PX4 v1.14 and later{shown} accept SET_ACTUATOR_CONTROL_TARGET and ignore it (the "
+                "actuator_controls interface was removed): use --output-mode rates-thrust")
+    return ("thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, UCF_TRQ_MAX_*), "
+            f"which PX4 v{ver[0]}.{ver[1]} does not report; use --output-mode rates-thrust")
+
+
+def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover: float,
+                   loop_rate_hz: float | None = None) -> tuple[RateLoopModel | None, dict[str, float]]:
+    """The autopilot's rate loop from its parameters, and the parameters read (None: not modelled).
+
+    PX4: MC_*RATE_*, MC_*_INT_LIM, MC_YAW_TQ_CUTOFF, IMU_GYRO_CUTOFF, IMU_DGYRO_CUTOFF (PX4's
+    defaults where missing), CA_ROTOR_COUNT and CA_ROTOR{i}_PX/PY/KM/CT (required), the loop
+    rate IMU_GYRO_RATEMAX (else ``loop_rate_hz``, else PX4's default 400 Hz).
+
+    Raises:
+        HandshakeError: the rotor geometry is missing or unusable.
+    """
+    if ident.flavor is not Flavor.PX4:
+        return None, {}
+    got = ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX"))
+    count = int(got.get("CA_ROTOR_COUNT", 4))
+    if not 4 <= count <= 12:
+        raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
+    rotor_names = [f"CA_ROTOR{i}_{f}" for i in range(count) for f in PX4_ROTOR_FIELDS]
+    got.update(ap.read_params((), optional=(*PX4_RATE_PARAMS, *rotor_names)))
+    rate_hz = got.get("IMU_GYRO_RATEMAX", loop_rate_hz or PX4_GYRO_RATEMAX_HZ)
+    try:
+        model = RateLoopModel.from_px4_params(got, loop_rate_hz=rate_hz, weight_n=weight_n,
+                                              hover_thrust=hover, rotor_count=count)
+    except ValueError as exc:
+        raise HandshakeError(f"cannot model the autopilot's rate loop: {exc}") from None
+    return model, got
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the bridge process dies, even by SIGKILL."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class BundledVehicle:
+    """``python -m sim_vehicle`` in a subprocess on free local ports (own session, so a
+    Ctrl-C reaches only the bridge, which then commands LAND).
+
+    Args:
+        client_port: the UDP port the bridge listens on (the vehicle sends there).
+        lockstep: start with ``--lockstep``.
+        signing_key_file: passed as ``--signing-key``.
+        extra_args: more ``sim_vehicle`` arguments.
+    """
+
+    def __init__(
+        self,
+        client_port: int,
+        *,
+        lockstep: bool,
+        signing_key_file: str | None = None,
+        extra_args: tuple[str, ...] = (),
+    ) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_vehicle",
+            "--bind-host",
+            "127.0.0.1",
+            "--bind-port",
+            "0",
+            "--remote-host",
+            "127.0.0.1",
+            "--remote-port",
+            str(client_port),
+            "--quiet",
+        ]
+        if lockstep:
+            cmd.append("--lockstep")
+        if signing_key_file:
+            cmd += ["--signing-key", signing_key_file]
+        cmd += list(extra_args)
+        self.command = cmd
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
+        try:
+            self.proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=self._stderr,
+                start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            )
+        except OSError as exc:
+            self._stderr.close()
+            raise LinkError(f"cannot start the bundled vehicle ({shlex.join(cmd)}): {exc}") from exc
+
+    def stderr_tail(self, lines: int = 5) -> str:
+        """The last lines the vehicle wrote to stderr."""
+        try:
+            self._stderr.seek(0)
+            text = self._stderr.read().decode("utf-8", "replace").strip().splitlines()
+        except (OSError, ValueError):
+            return ""
+        return " | ".join(text[-lines:])
+
+    def startup_failure(self) -> str | None:
+        """A message if the vehicle process has already exited (before the handshake), else None."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        return f"the bundled vehicle exited with code {code}: {self.stderr_tail() or 'no output'}"
+
+    def watchdog(self) -> str | None:
+        """A message if the vehicle process has exited, else None."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        how = f"was killed by signal {-code}" if code < 0 else f"exited with code {code}"
+        tail = self.stderr_tail(2)
+        return f"the bundled vehicle {how} mid-flight" + (f" ({tail})" if tail and code > 0 else "")
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """SIGTERM, then SIGKILL if it does not exit (idempotent)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        with contextlib.suppress(OSError):
+            self._stderr.close()
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """What the bridge flies with, once the vehicle is identified and configured."""
+
+    params: VehicleParams
+    encoder: SetpointEncoder
+    mode: OutputMode
+    setup: VehicleSetup
+    config_text: str | None
+
+
+def configure_session(
+    ap: Autopilot,
+    ident: VehicleIdentity,
+    *,
+    rate_hz: float,
+    output_mode: str | None = None,
+    user_params: VehicleParams | None = None,
+    config_text: str | None = None,
+) -> Session:
+    """Parameters, output mode, encoder and message intervals for the identified vehicle.
+
+    Args:
+        ap: the autopilot link, after the heartbeat.
+        ident: the vehicle's identity (:meth:`Autopilot.identify`).
+        rate_hz: control rate [Hz]; ATTITUDE and LOCAL_POSITION_NED are requested at it.
+        output_mode: ``thrust-torque`` or ``rates-thrust``; None takes the vehicle's default.
+        user_params: the controller's model from the user's TOML (required for a real
+            autopilot; on the bundled vehicle it overrides the reported mass and inertia).
+        config_text: that TOML's text, kept for the log.
+
+    Raises:
+        SessionUsageError: the options cannot fly this vehicle.
+        HandshakeError: the vehicle's answers are unusable.
+    """
+    period_us = round(1e6 / rate_hz)
+    if ident.bundled:
+        vp = ap.read_params(BUNDLED_REQUIRED, optional=BUNDLED_MODEL)
+        lockstep = vp["SIM_LOCKSTEP"] >= 0.5
+        thr_max = vp["UCF_THR_MAX"]
+        trq_max = (vp["UCF_TRQ_MAX_X"], vp["UCF_TRQ_MAX_Y"], vp["UCF_TRQ_MAX_Z"])
+        hover_name = "MOT_THST_HOVER" if ident.flavor is Flavor.ARDUPILOT else "MPC_THR_HOVER"
+        hover = ap.read_params((hover_name,))[hover_name]
+        vp[hover_name] = hover
+        if user_params is not None:
+            mass, g, inertia = user_params.mass_kg, user_params.gravity_mps2, user_params.inertia_kgm2
+        elif all(k in vp for k in BUNDLED_MODEL):
+            mass, g = vp["UCF_MASS"], vp["UCF_GRAVITY"]
+            inertia = (vp["UCF_IXX"], vp["UCF_IYY"], vp["UCF_IZZ"])
+        else:
+            raise HandshakeError("the bundled vehicle did not report UCF_MASS / UCF_I*; pass --config")
+        try:
+            params = VehicleParams(
+                mass_kg=mass,
+                gravity_mps2=g,
+                inertia_kgm2=inertia,
+                thrust_min_n=0.0,
+                thrust_max_n=thr_max,
+                torque_max_nm=trq_max,
+            )
+        except ParamsError as exc:
+            raise HandshakeError(f"the vehicle's parameters are unusable: {exc}") from None
+        mode = OutputMode(output_mode or OutputMode.THRUST_TORQUE.value)
+    else:
+        lockstep = False
+        if user_params is None:
+            raise SessionUsageError(
+                f"--config FILE.toml (mass, inertia, thrust and torque limits) is required to fly "
+                f"{ident.flavor.value}: the bridge cannot read them from the autopilot"
+            )
+        params = user_params
+        if ident.flavor is Flavor.PX4:
+            vp = ap.read_params(("MPC_THR_HOVER",))
+            hover = vp["MPC_THR_HOVER"]
+        else:
+            vp = ap.read_params(("MOT_THST_HOVER", "GUID_OPTIONS"))
+            hover = vp["MOT_THST_HOVER"]
+            if not int(vp["GUID_OPTIONS"]) & 8:
+                raise HandshakeError(
+                    "ArduPilot GUID_OPTIONS bit 3 is not set: SET_ATTITUDE_TARGET thrust would "
+                    "mean climb rate; set GUID_OPTIONS |= 8 (thrust as thrust) and retry"
+                )
+        mode = OutputMode(output_mode or OutputMode.RATES_THRUST.value)
+        refusal = thrust_torque_refusal(ident)
+        if mode is OutputMode.THRUST_TORQUE and refusal is not None:
+            raise SessionUsageError(refusal)
+        thr_max, trq_max = params.thrust_max_n, params.torque_max_nm
+    if lockstep and period_us < 1000:
+        raise SessionUsageError("lockstep runs at most 1000 Hz (time_boot_ms has millisecond resolution)")
+    if not 0.0 < hover < 1.0:
+        raise HandshakeError(f"vehicle hover thrust {hover} is not in (0, 1)")
+    encoder: SetpointEncoder
+    if mode is OutputMode.THRUST_TORQUE:
+        encoder = ThrustTorqueEncoder(thr_max, trq_max, params.weight_n)
+    else:
+        model = None
+        ideal = False
+        if ident.bundled:
+            extra = ap.read_params((), optional=("SIM_RATE_IDEAL", "SIM_PHYS_RATE"))
+            vp.update(extra)
+            ideal = extra.get("SIM_RATE_IDEAL", 0.0) >= 0.5
+        if not ideal:
+            model, loop_params = read_rate_loop(ap, ident, params.weight_n, hover, vp.get("SIM_PHYS_RATE"))
+            vp.update(loop_params)
+        if model is None:
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
+            )
+        else:
+            inverter = RateSetpointInverter(model, params.inertia_kgm2, PID_RATE_SETPOINT_MAX_RADPS)
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
+                rate_max_radps=PID_RATE_SETPOINT_MAX_RADPS, inverter=inverter,
+            )
+    ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
+    ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
+    setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)
+    return Session(params, encoder, mode, setup, config_text)
