@@ -89,3 +89,27 @@ def test_bench_over_mavlink_flies_the_bundled_vehicle(tmp_path: Path) -> None:
     # The cascade's velocity integrator removes most of it.
     assert runs["cascade"]["metrics"]["axis_rms_m"][2] < 0.01
     assert runs["ucfas"]["metrics"]["samples"] == pytest.approx(750, abs=2)
+
+
+def test_output_mode_is_checked_and_carried() -> None:
+    with pytest.raises(BenchError, match="output mode"):
+        build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), output_mode="torque-please")
+    with pytest.raises(BenchError, match="--mavlink"):
+        build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), output_mode="rates-thrust")
+    (case,) = build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), transport="mavlink",
+                          output_mode="rates-thrust")
+    assert case.output_mode == "rates-thrust"
+
+
+@pytest.mark.slow
+def test_bench_rates_thrust_flies_every_controller_through_the_px4_rate_loop(tmp_path: Path) -> None:
+    p = _bench("--mavlink", "--output-mode", "rates-thrust", "--references", "spiral", "--duration", "5",
+               "--settle", "2", "--jobs", "2", "--json", cwd=tmp_path, timeout_s=180.0)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["setup"]["output_mode"] == "rates-thrust"
+    runs = {r["controller"]: r for r in doc["results"]}
+    assert set(runs) == {"ucfas", "ucfas-integral", "geometric", "cascade"}
+    assert all(r["status"] == "ok" for r in runs.values()), runs
+    # Through PX4's default-gain rate loop: UC-FAS well under a millimetre (measured 0.06 mm).
+    assert runs["ucfas"]["metrics"]["position_rms_m"] < 1e-3

@@ -54,6 +54,8 @@ from ucfas_mav.simulation import Scenario
 CONTROLLER_NAMES = ("ucfas", "ucfas-integral", "geometric", "cascade")
 REFERENCE_NAMES = ("spiral", "circle", "figure8", "minsnap", "large-error")
 TRANSPORTS = ("in-process", "mavlink")
+#: MAVLink setpoint paths a bench run can fly.
+OUTPUT_MODES = ("thrust-torque", "rates-thrust")
 #: References a MAVLink flight cannot fly (its plan takes off to the reference's start).
 MAVLINK_UNSUPPORTED_REFERENCES = ("large-error",)
 
@@ -148,6 +150,8 @@ class BenchCase:
         duration_s, rate_hz, settle_s: run length [s], control rate [Hz], excluded transient [s].
         transport: ``"in-process"`` (:func:`ucfas_mav.simulation.simulate`) or ``"mavlink"``
             (the bundled vehicle in lockstep through :class:`ucfas_mav.flight.bridge.Bridge`).
+        output_mode: over MAVLink, ``"thrust-torque"`` or ``"rates-thrust"`` (body rates through
+            the vehicle's PX4 rate loop, converted for it by the bridge).
     """
 
     controller: str
@@ -158,6 +162,7 @@ class BenchCase:
     rate_hz: float = 250.0
     settle_s: float = DEFAULT_SETTLE_S
     transport: str = "in-process"
+    output_mode: str = "thrust-torque"
 
 
 @dataclass(frozen=True)
@@ -207,6 +212,7 @@ def build_cases(
     rate_hz: float = 250.0,
     settle_s: float = DEFAULT_SETTLE_S,
     transport: str = "in-process",
+    output_mode: str = "thrust-torque",
 ) -> list[BenchCase]:
     """Every controller on every reference (validated names, controller-major order)."""
     for c in controllers:
@@ -226,6 +232,10 @@ def build_cases(
         raise BenchError(f"duration {duration_s} s at {rate_hz} Hz gives fewer than 2 control steps")
     if transport not in TRANSPORTS:
         raise BenchError(f"transport must be one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    if output_mode not in OUTPUT_MODES:
+        raise BenchError(f"output mode must be one of {', '.join(OUTPUT_MODES)}, got {output_mode!r}")
+    if output_mode != "thrust-torque" and transport != "mavlink":
+        raise BenchError(f"output mode {output_mode} needs the MAVLink transport (--mavlink)")
     if transport == "mavlink":
         check_mavlink_scenario(scenario)
         if rate_hz > 1000.0:
@@ -237,7 +247,8 @@ def build_cases(
                 "reference start) cannot have"
             )
     return [
-        BenchCase(c, r, params, scenario, float(duration_s), float(rate_hz), float(settle_s), transport)
+        BenchCase(c, r, params, scenario, float(duration_s), float(rate_hz), float(settle_s), transport,
+                  output_mode)
         for c in controllers
         for r in references
     ]
@@ -423,10 +434,11 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
 
     from ucfas_mav.core.types import FlightPhase, StepRecord
     from ucfas_mav.flight.bridge import Bridge, BridgeConfig
-    from ucfas_mav.flight.session import BundledVehicle
+    from ucfas_mav.flight.session import PID_RATE_SETPOINT_MAX_RADPS, BundledVehicle, read_rate_loop
     from ucfas_mav.mavlink.autopilot import Autopilot, VehicleSetup
     from ucfas_mav.mavlink.link import MavLink, mavlink
-    from ucfas_mav.mavlink.setpoints import ThrustTorqueEncoder
+    from ucfas_mav.mavlink.rate_inversion import RateSetpointInverter
+    from ucfas_mav.mavlink.setpoints import RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
 
     trajectory, extra = make_reference(case.reference, case.duration_s)
     if extra:
@@ -473,7 +485,20 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
             setup = VehicleSetup(
                 identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
             )
-            encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
+            encoder: SetpointEncoder
+            if case.output_mode == "rates-thrust":
+                extra = ap.read_params(("MPC_THR_HOVER", "SIM_PHYS_RATE"))
+                hover = extra["MPC_THR_HOVER"]
+                model, _ = read_rate_loop(ap, ident, params.weight_n, hover, extra["SIM_PHYS_RATE"])
+                if model is None:
+                    raise BenchError("the bundled vehicle reported no PX4 rate loop")
+                encoder = RatesThrustEncoder(
+                    params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
+                    rate_max_radps=PID_RATE_SETPOINT_MAX_RADPS,
+                    inverter=RateSetpointInverter(model, params.inertia_kgm2, PID_RATE_SETPOINT_MAX_RADPS),
+                )
+            else:
+                encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
             controller = make_controller(case.controller, params, case.rate_hz)
             bridge = Bridge(
                 ap,
@@ -623,6 +648,7 @@ def results_to_json(results: Sequence[BenchResult], **extra: object) -> str:
             "rate_hz": c.rate_hz,
             "settle_s": c.settle_s,
             "transport": c.transport,
+            "output_mode": c.output_mode,
         }
     doc = {"version": 1, "setup": setup, **extra, "results": [result_to_dict(r) for r in results]}
     return json.dumps(_clean(doc), indent=2, allow_nan=False)

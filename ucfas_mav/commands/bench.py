@@ -206,6 +206,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "setpoints through the bridge) instead of in process; large-error and --latency-steps are not "
         "available there",
     )
+    p.add_argument(
+        "--output-mode",
+        choices=("thrust-torque", "rates-thrust"),
+        default="thrust-torque",
+        help="with --mavlink: the setpoint path (rates-thrust: body rates through the vehicle's PX4 "
+        "rate loop with PX4's default gains, converted by the bridge for that loop)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
@@ -268,6 +275,7 @@ def run(args: argparse.Namespace) -> int:
             rate_hz=args.rate,
             settle_s=args.settle,
             transport="mavlink" if args.mavlink else "in-process",
+            output_mode=args.output_mode,
         )
     except (BenchError, ParamsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -235,11 +235,12 @@ class RateSetpointInverter:
 
     # One period of one axis, in affine arithmetic on (c, d) = c + d s.
     def _run_axis(self, ax: int, st: _AxisState, w0: float, w_in: list[float] | None, s_c: float,
-                  s_d: float, s_guess: float, gyro_accel: float, n: int, landed: bool,
+                  s_d: float, s_guess: float, gyro_accel: float, n: int, landed: bool | list[bool],
                   exact: bool) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
         """Torques [N m] and the rate trajectory (n + 1 samples), each as (c, d).
 
         ``w_in``: the rate samples to feed (exact re-run); None: integrate the rigid body.
+        ``landed``: for the whole period, or per loop step.
         """
         m = self.model
         gb0, gb1, gb2, ga1, ga2 = self._g
@@ -282,7 +283,7 @@ class RateSetpointInverter:
             err = (s_c - wf[0], s_d - wf[1])
             u = (kp * err[0] + integ[0] - kd * af[0] + ff * s_c,
                  kp * err[1] + integ[1] - kd * af[1] + ff * s_d)
-            if not landed and ki > 0.0:
+            if not (landed[j] if isinstance(landed, list) else landed) and ki > 0.0:
                 e_now = err[0] + err[1] * s_guess
                 f = e_now / _I_FACTOR_RADPS
                 f = max(0.0, 1.0 - f * f)
@@ -318,6 +319,10 @@ class RateSetpointInverter:
         pend = self._pending
         if pend is not None:
             start, s_prev, traj, was_landed = pend
+            # The vehicle's loop runs before each physics step: on the ground at the start of a
+            # period that ends airborne, only its first step saw "landed".
+            m_steps = len(traj[0]) - 1
+            steps_landed = [was_landed] + [was_landed and landed] * (m_steps - 1)
             for ax in range(3):
                 pred = traj[ax]
                 m = len(pred) - 1
@@ -325,7 +330,7 @@ class RateSetpointInverter:
                 corrected = [pred[j] + delta * j / m for j in range(m + 1)]
                 st = start[ax]
                 self._run_axis(ax, st, corrected[0], corrected, s_prev[ax], 0.0, s_prev[ax], 0.0, m,
-                               was_landed, True)
+                               steps_landed, True)
                 self._axes[ax] = st
         snapshot = [a.copy() for a in self._axes]
         sp = []
