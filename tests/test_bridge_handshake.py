@@ -53,6 +53,13 @@ PAPER = {
     "SIM_LOCKSTEP": 1.0,
 }
 PAPER["MPC_THR_HOVER"] = 0.625 * 9.8 / 12.25
+#: What a PX4 (v1.14+) reports of its allocation geometry (quad_x, CA_ROTOR*), read for rates-thrust.
+PX4_ROTORS = {
+    f"CA_ROTOR{i}_{k}": v
+    for i, (px, py, km) in enumerate(((0.12, 0.12, 0.05), (-0.12, -0.12, 0.05), (0.12, -0.12, -0.05),
+                                      (-0.12, 0.12, -0.05)))
+    for k, v in (("PX", px), ("PY", py), ("KM", km), ("CT", 6.5))
+}
 
 
 class FakeVehicle:
@@ -94,7 +101,7 @@ class FakeVehicle:
         self.pause_at = pause_at_step
         self.pause_s = pause_s
         self.period_s = period_s
-        self.params = dict(PAPER)
+        self.params = dict(PAPER) if bundled else dict(PAPER) | PX4_ROTORS
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
         self.t_us = 0
         self.steps = 0
@@ -480,7 +487,7 @@ def test_px4_endpoint_needs_config_and_flies_rates_thrust(
         code, _, err = _fly(
             capsys, client_port, "--no-record", "--config", str(cfg), "--output-mode", "thrust-torque"
         )
-        assert code == 2 and "thrust-torque needs the bundled vehicle" in err
+        assert code == 2 and "PX4 v1.14 and later" in err and "use --output-mode rates-thrust" in err
         code, out, err = _fly(
             capsys,
             client_port,
