@@ -5,8 +5,8 @@ PX4 profile, PX4's default rate gains (MC_*RATE_*, IMU_*_CUTOFF, MC_YAW_TQ_CUTOF
 setpoints converted by the bridge for that PID loop. Reported per case: position RMS after
 the settle time [m], max error [m], yaw RMS [rad], whether it flew to the end.
 
-Floors: 250 Hz spiral RMS < 5 mm (aim 0.5 mm); with 10 ms link latency and 2 ms jitter
-(when ``fly`` has the lossy link): flies to the end, RMS < 2 cm. Also reported, without a
+Floors: 250 Hz spiral RMS < 5 mm (aim 0.5 mm); with 10 ms link latency and 2 ms jitter each
+way (the bundled vehicle's lossy link): flies to the end, RMS < 2 cm. Also reported, without a
 floor: 100 Hz, the realistic profile (motor lag, drag, wind, noise) and thrust-torque on the
 same vehicle for comparison. ``loadavg`` before and after (the machine is shared).
 
@@ -61,9 +61,12 @@ def main() -> int:
         "realistic_rates_250hz": (*base, "--output-mode", "rates-thrust", "--profile", "realistic"),
         "thrust_torque_250hz": (*base, "--output-mode", "thrust-torque"),
     }
-    if _has_flag("--link-latency"):
+    if _has_flag("--link-latency-ms"):
         cases["px4_rates_250hz_latency10ms_jitter2ms"] = (
-            *base, "--output-mode", "rates-thrust", "--link-latency", "10", "--link-jitter", "2")
+            *base, "--output-mode", "rates-thrust", "--link-latency-ms", "10", "--link-jitter-ms", "2")
+        cases["px4_rates_100hz_latency10ms_jitter2ms"] = (
+            *base, "--output-mode", "rates-thrust", "--rate", "100", "--link-latency-ms", "10",
+            "--link-jitter-ms", "2")
     load0 = os.getloadavg()[0]
     out: dict[str, object] = {}
     for name, a in cases.items():

@@ -34,6 +34,7 @@ from ucfas_mav.mavlink.autopilot import (
     float32_param,
 )
 from ucfas_mav.mavlink.link import LinkError, MavLink, load_signing_key
+from ucfas_mav.mavlink.rate_inversion import PX4_DEFAULTS
 
 mavlink = mavutil.mavlink
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -59,7 +60,7 @@ PX4_ROTORS = {
     for i, (px, py, km) in enumerate(((0.12, 0.12, 0.05), (-0.12, -0.12, 0.05), (0.12, -0.12, -0.05),
                                       (-0.12, 0.12, -0.05)))
     for k, v in (("PX", px), ("PY", py), ("KM", km), ("CT", 6.5))
-}
+} | PX4_DEFAULTS | {"CA_ROTOR_COUNT": 4.0, "IMU_GYRO_RATEMAX": 400.0}
 
 
 class FakeVehicle:

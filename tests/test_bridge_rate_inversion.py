@@ -115,3 +115,45 @@ def test_closed_loop_rate_damping_matches_the_ideal_torque_response() -> None:
         ideal.append(w.copy())
     assert np.abs(rates - np.array(ideal)).max() < 5e-5 * 0.6  # measured 1.1e-5 rad/s
     assert np.abs(rates[-1]).max() < 1e-3 * 0.6  # and it did decay (stable)
+
+
+@pytest.mark.parametrize("delay_steps", [8, 22])
+def test_setpoints_arriving_late_still_give_the_commanded_torque_over_their_window(delay_steps: int) -> None:
+    prm = rc.Px4RateParams(thr_mdl_fac=1.0)
+    d, rotors = _params(prm)
+    loop = rc.Px4RateLoop(prm, rotors, FS)
+    model = RateLoopModel.from_px4_params(d, loop_rate_hz=FS, weight_n=CFG.weight_n,
+                                          hover_thrust=CFG.hover_throttle)
+    inv = RateSetpointInverter(model, J, LIM)
+    scale = loop.allocator.torque_per_unit_nm
+    n = 4
+    w = [0.0, 0.0, 0.0]
+    pending: list[tuple[int, tuple[float, float, float], tuple[float, float, float]]] = []
+    active = (0.0, 0.0, 0.0)
+    window: dict[int, list[list[float]]] = {}
+    cmds: dict[int, tuple[float, float, float]] = {}
+    for step in range(3000):
+        if step % n == 0:
+            # The profile plus rate damping, so the rates stay those of a flight (< 1 rad/s).
+            f = _profile(step / FS, tuple(w))  # type: ignore[arg-type]
+            tau = tuple(f[a] - 5.0 * J[a] * w[a] for a in range(3))
+            s = inv.rates(tuple(w), tau, n / FS, False, step / FS, delay_steps / FS)  # type: ignore[arg-type]
+            pending.append((step + delay_steps, s, tau))
+        while pending and pending[0][0] <= step:
+            first, active, tau_k = pending.pop(0)
+            cmds[first] = tau_k
+            window[first] = []
+        loop.step(tuple(w), active, CFG.hover_throttle, False)  # type: ignore[arg-type]
+        tq = [loop.torque_norm[a] * scale[a] for a in range(3)]
+        if window:
+            window[max(window)].append(tq)
+        p, q, r = w
+        w = [w[0] + (tq[0] - (J[2] - J[1]) * q * r) / J[0] / FS,
+             w[1] + (tq[1] - (J[0] - J[2]) * p * r) / J[1] / FS,
+             w[2] + (tq[2] - (J[1] - J[0]) * p * q) / J[2] / FS]
+    firsts = sorted(window)[1:-1]
+    err = np.array([np.mean(window[f], axis=0) - np.array(cmds[f]) for f in firsts])
+    amp = np.abs(np.array([cmds[f] for f in firsts])).max(axis=0)
+    # Measured: 1.6e-3 of the amplitude at worst (pitch, 22 steps): the prediction over the delay
+    # holds the gyroscopic term and feeds the model's own torques to the body.
+    assert np.all(np.abs(err).max(axis=0) < 3e-3 * amp), np.abs(err).max(axis=0)

@@ -107,6 +107,15 @@ def register(subparsers: Any) -> None:
         help="setpoint type (default thrust-torque for the bundled vehicle, rates-thrust otherwise)",
     )
     p.add_argument(
+        "--setpoint-delay-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="rates-thrust: time from a state's measurement to its setpoint reaching the autopilot (the "
+        "link both ways), spanned by the model of its rate loop (default: the bundled vehicle's "
+        "--link-latency-ms round trip, else 0)",
+    )
+    p.add_argument(
         "--profile",
         default=None,
         metavar="NAME",
@@ -258,6 +267,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--profile selects the bundled vehicle's profile; it cannot go with --connect")
     if args.realtime and args.connect:
         raise UsageError("--realtime is for the bundled vehicle; --connect endpoints always run in real time")
+    if args.setpoint_delay_ms is not None and not (
+        math.isfinite(args.setpoint_delay_ms) and 0.0 <= args.setpoint_delay_ms <= 1000.0
+    ):
+        raise UsageError(f"--setpoint-delay-ms must be in [0, 1000], got {args.setpoint_delay_ms:g}")
     if args.connect and _link_args(args):
         raise UsageError("--link-* options model the bundled vehicle's link; they cannot go with --connect")
     if _link_args(args):
@@ -278,6 +291,25 @@ def _check_args(args: argparse.Namespace) -> None:
             )
         except ImpairmentError as exc:
             raise UsageError(str(exc)) from None
+
+
+def _setpoint_delay_s(args: argparse.Namespace) -> float:
+    """``--setpoint-delay-ms``, else the bundled vehicle's link round trip [s].
+
+    In lockstep the vehicle sends its state at period boundaries, so the DOWN delay counts in
+    whole periods (``sim_vehicle.link_impairment``); the UP delay from the client's answer.
+    """
+    if args.setpoint_delay_ms is not None:
+        return args.setpoint_delay_ms * 1e-3
+    if args.link_latency_ms is None or args.connect:
+        return 0.0
+    from sim_vehicle.link_impairment import parse_directions
+
+    down_ms, up_ms = parse_directions(args.link_latency_ms, "--link-latency-ms")
+    if not args.realtime:
+        period_ms = 1e3 / args.rate
+        down_ms = math.ceil(down_ms / period_ms - 1e-9) * period_ms
+    return (down_ms + up_ms) * 1e-3
 
 
 def _make_controller(args: argparse.Namespace, params: VehicleParams) -> Any:
@@ -432,6 +464,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 output_mode=args.output_mode,
                 user_params=user_params,
                 config_text=config_text,
+                setpoint_delay_s=_setpoint_delay_s(args),
             )
         except (UsageError, SessionUsageError) as exc:
             return _fail(args, EXIT_USAGE, str(exc), json_out)

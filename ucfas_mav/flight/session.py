@@ -87,7 +87,9 @@ def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover
     """
     if ident.flavor is not Flavor.PX4:
         return None, {}
-    got = ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX"))
+    # The bundled vehicle runs its loop at its physics rate and has four rotors (it does not
+    # declare the INT32 CA_ROTOR_COUNT / IMU_GYRO_RATEMAX): each missing optional read costs a timeout.
+    got = {} if ident.bundled else ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX"))
     count = int(got.get("CA_ROTOR_COUNT", 4))
     if not 4 <= count <= 12:
         raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
@@ -220,6 +222,7 @@ def configure_session(
     output_mode: str | None = None,
     user_params: VehicleParams | None = None,
     config_text: str | None = None,
+    setpoint_delay_s: float = 0.0,
 ) -> Session:
     """Parameters, output mode, encoder and message intervals for the identified vehicle.
 
@@ -231,6 +234,8 @@ def configure_session(
         user_params: the controller's model from the user's TOML (required for a real
             autopilot; on the bundled vehicle it overrides the reported mass and inertia).
         config_text: that TOML's text, kept for the log.
+        setpoint_delay_s: rates-thrust: from a state's measurement to its setpoint's arrival
+            at the autopilot [s] (the link both ways), which the rate-loop model spans.
 
     Raises:
         SessionUsageError: the options cannot fly this vehicle.
@@ -314,6 +319,7 @@ def configure_session(
             encoder = RatesThrustEncoder(
                 params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
                 rate_max_radps=PID_RATE_SETPOINT_MAX_RADPS, inverter=inverter,
+                setpoint_delay_s=setpoint_delay_s,
             )
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")

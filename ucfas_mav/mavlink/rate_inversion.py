@@ -32,6 +32,13 @@ the one the commanded torque gives (``w_{k+1} = w_k + T J^-1 (tau - w x J w)``),
 what the controller relies on. (Matching the end value of the yaw filter instead would lag
 half a period; a least-squares fit would not conserve the impulse.)
 
+Latency. A setpoint computed from the state measured at t acts from t + d (the link both
+ways: ``delay_s``): the model runs the setpoints already sent over [t, t + d) first
+(numerically, the body driven by the torques they produce), and the new setpoint acts over
+[t + d, t + d + T]; the command is the torque for that window, as a thrust/torque setpoint
+sent over the same link would be. Loop steps are counted on the vehicle's clock
+(``time_s`` of each measurement), so a late or missing state does not shift the model.
+
 The loop's internal states are not observed. After each period the model is re-run over
 it with the setpoint actually sent and the rate trajectory it predicted, corrected by a
 linear ramp to end at the rate measured at the start of the new period: the model's
@@ -67,6 +74,8 @@ import numpy as np
 from ucfas_mav.core.types import Vec3
 
 _FLT_EPSILON = 1.1920929e-07
+#: (c, d): the affine quantity c + d s in the setpoint s.
+_Pair = tuple[float, float]
 _I_FACTOR_RADPS = math.radians(400.0)
 #: PX4 defaults used for a rate-loop parameter the autopilot does not report.
 PX4_DEFAULTS: dict[str, float] = {
@@ -230,17 +239,34 @@ class RateSetpointInverter:
     def reset(self) -> None:
         """Forget the loop's state (the autopilot's loop was reset: mode entry, arming)."""
         self._axes = [_AxisState(), _AxisState(), _AxisState()]
-        self._pending: tuple[list[_AxisState], Vec3, list[list[float]], bool] | None = None
+        #: Loop step (time * loop rate) the modelled states are at; None before the first call.
+        self._t_step: int | None = None
+        #: Predicted rates from ``_t_step`` on, one per loop step.
+        self._traj: list[Vec3] = []
+        #: Setpoints sent: (first loop step it acts on, setpoint), in order.
+        self._sent: list[tuple[int, Vec3]] = []
+        self._landed_at_t = False
         self._last_sp: Vec3 = (0.0, 0.0, 0.0)
+
+    def _setpoint_at(self, step: int) -> Vec3:
+        """The setpoint acting at a loop step (zero rates before the first one arrives: what the
+        vehicle holds on the ground before the flight starts)."""
+        cur: Vec3 = (0.0, 0.0, 0.0)
+        for first, sp in self._sent:
+            if first > step:
+                break
+            cur = sp
+        return cur
 
     # One period of one axis, in affine arithmetic on (c, d) = c + d s.
     def _run_axis(self, ax: int, st: _AxisState, w0: float, w_in: list[float] | None, s_c: float,
                   s_d: float, s_guess: float, gyro_accel: float, n: int, landed: bool | list[bool],
-                  exact: bool) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+                  exact: bool, s_steps: list[float] | None = None) -> tuple[list[_Pair], list[_Pair]]:
         """Torques [N m] and the rate trajectory (n + 1 samples), each as (c, d).
 
         ``w_in``: the rate samples to feed (exact re-run); None: integrate the rigid body.
-        ``landed``: for the whole period, or per loop step.
+        ``landed``: for the whole period, or per loop step. ``s_steps``: a numeric setpoint per
+        step (replaces ``s_c``, ``s_d``).
         """
         m = self.model
         gb0, gb1, gb2, ga1, ga2 = self._g
@@ -262,6 +288,8 @@ class RateSetpointInverter:
         torques: list[tuple[float, float]] = []
         rates: list[tuple[float, float]] = [w]
         for j in range(n):
+            if s_steps is not None:
+                s_c, s_d = s_steps[j], 0.0
             if w_in is not None:
                 w = (w_in[j], 0.0)
             if fresh:
@@ -310,48 +338,87 @@ class RateSetpointInverter:
         return torques, rates
 
     def rates(self, rates_frd_radps: Vec3, torque_frd_nm: Vec3, period_s: float,
-              landed: bool = False) -> Vec3:
-        """The setpoint [rad/s, FRD] for the next period, given the rates measured now [rad/s]."""
-        n = max(1, round(period_s * self.model.loop_rate_hz))
+              landed: bool = False, time_s: float | None = None, delay_s: float = 0.0) -> Vec3:
+        """The setpoint [rad/s, FRD] for the next period, given the rates measured now [rad/s].
+
+        Args:
+            rates_frd_radps: measured body rates [rad/s] at ``time_s``.
+            torque_frd_nm: the torque to produce over the period the setpoint acts [N m].
+            period_s: control period [s] (the setpoint is held that long).
+            landed: the vehicle rests on the ground (its loop does not integrate).
+            time_s: the vehicle time of the measurement [s] (None: one period after the last call).
+            delay_s: from the measurement to the setpoint's arrival at the rate loop [s].
+        """
+        fs = self.model.loop_rate_hz
+        n = max(1, round(period_s * fs))
+        if time_s is not None and math.isfinite(time_s):
+            k_now = round(time_s * fs)
+        else:
+            k_now = self._t_step + n if self._t_step is not None else 0
+        if self._t_step is not None and not self._t_step <= k_now <= self._t_step + round(fs):
+            self.reset()  # time went back or jumped by over a second: the model knows nothing now
+        self._commit(k_now, rates_frd_radps, landed)
         p, q, r = rates_frd_radps
         jx, jy, jz = self.inertia_kgm2
         gyro = ((jz - jy) * q * r / jx, (jx - jz) * p * r / jy, (jy - jx) * p * q / jz)
-        pend = self._pending
-        if pend is not None:
-            start, s_prev, traj, was_landed = pend
-            # The vehicle's loop runs before each physics step: on the ground at the start of a
-            # period that ends airborne, only its first step saw "landed".
-            m_steps = len(traj[0]) - 1
-            steps_landed = [was_landed] + [was_landed and landed] * (m_steps - 1)
-            for ax in range(3):
-                pred = traj[ax]
-                m = len(pred) - 1
-                delta = rates_frd_radps[ax] - pred[-1]
-                corrected = [pred[j] + delta * j / m for j in range(m + 1)]
-                st = start[ax]
-                self._run_axis(ax, st, corrected[0], corrected, s_prev[ax], 0.0, s_prev[ax], 0.0, m,
-                               steps_landed, True)
-                self._axes[ax] = st
-        snapshot = [a.copy() for a in self._axes]
+        d_steps = max(0, round(delay_s * fs)) if math.isfinite(delay_s) else 0
+        a = k_now + d_steps
         sp = []
-        traj_out = []
+        traj_axes = []
         for ax in range(3):
             st = self._axes[ax].copy()
-            tq, _ = self._run_axis(ax, st, rates_frd_radps[ax], None, 0.0, 1.0, self._last_sp[ax], gyro[ax],
-                                   n, landed, False)
+            w = rates_frd_radps[ax]
+            traj = [w]
+            if d_steps:
+                known = [self._setpoint_at(k_now + j)[ax] for j in range(d_steps)]
+                _, w_pre = self._run_axis(ax, st, w, None, 0.0, 0.0, 0.0, gyro[ax], d_steps, landed, True,
+                                          known)
+                w = w_pre[-1][0]
+                traj += [c for c, _ in w_pre[1:]]
+            tq, _ = self._run_axis(ax, st.copy(), w, None, 0.0, 1.0, self._last_sp[ax], gyro[ax], n, landed,
+                                   False)
             a_mean = sum(t[0] for t in tq) / n
             b_mean = sum(t[1] for t in tq) / n
             lim = self.rate_max_radps[ax]
-            s = (torque_frd_nm[ax] - a_mean) / b_mean if b_mean > 1e-12 else rates_frd_radps[ax]
+            s = (torque_frd_nm[ax] - a_mean) / b_mean if b_mean > 1e-12 else w
             if not math.isfinite(s):
-                s = rates_frd_radps[ax]
+                s = w
             s = -lim if s < -lim else (lim if s > lim else s)
             sp.append(s)
-            st2 = self._axes[ax].copy()
-            _, w_traj = self._run_axis(ax, st2, rates_frd_radps[ax], None, s, 0.0, s, gyro[ax], n, landed,
-                                       False)
-            traj_out.append([c for c, _ in w_traj])
+            _, w_traj = self._run_axis(ax, st.copy(), w, None, s, 0.0, s, gyro[ax], n, landed, False)
+            traj += [c for c, _ in w_traj[1:]]
+            traj_axes.append(traj)
         out: Vec3 = (sp[0], sp[1], sp[2])
-        self._pending = (snapshot, out, traj_out, landed)
+        self._traj = list(zip(*traj_axes, strict=True))  # type: ignore[arg-type]
+        self._sent.append((a, out))
         self._last_sp = out
         return out
+
+    def _commit(self, k_now: int, rates_frd_radps: Vec3, landed: bool) -> None:
+        """Advance the modelled states to loop step ``k_now`` with the setpoints that acted.
+
+        The rate trajectory fed is the one predicted, plus a ramp that ends on the measurement.
+        """
+        t0 = self._t_step
+        if t0 is not None and k_now > t0:
+            m = k_now - t0
+            traj = self._traj[: m + 1] if self._traj else [rates_frd_radps]
+            traj += [traj[-1]] * (m + 1 - len(traj))
+            # The vehicle's loop runs before each physics step: on the ground at the start of a
+            # stretch that ends airborne, only its first step saw "landed".
+            was = self._landed_at_t
+            steps_landed = [was] + [was and landed] * (m - 1)
+            sps = [self._setpoint_at(t0 + j) for j in range(m)]
+            for ax in range(3):
+                delta = rates_frd_radps[ax] - traj[m][ax]
+                corrected = [traj[j][ax] + delta * j / m for j in range(m + 1)]
+                self._run_axis(ax, self._axes[ax], corrected[0], corrected, 0.0, 0.0, 0.0, 0.0, m,
+                               steps_landed, True, [v[ax] for v in sps])
+        self._t_step = k_now
+        self._landed_at_t = landed
+        # Setpoints no longer needed: all but the last one acting at or before now.
+        keep = 0
+        for i, (first, _) in enumerate(self._sent):
+            if first <= k_now:
+                keep = i
+        del self._sent[:keep]

@@ -140,6 +140,8 @@ class RatesThrustEncoder:
         period_s: control period dt [s]: the rates are those reached dt ahead.
         rate_max_radps: per-axis body-rate limits (FRD) [rad/s].
         inverter: the autopilot's rate loop inverted (None: an ideal, deadbeat rate loop).
+        setpoint_delay_s: from a state's measurement to its setpoint's arrival at the rate
+            loop [s] (the link both ways), modelled by the inverter.
     """
 
     mass_kg: float
@@ -150,6 +152,7 @@ class RatesThrustEncoder:
     rate_max_radps: Vec3 = DEFAULT_RATE_MAX_RADPS
     counters: SetpointCounters = field(default_factory=SetpointCounters)
     inverter: RateSetpointInverter | None = None
+    setpoint_delay_s: float = 0.0
 
     def reset_rate_loop(self) -> None:
         """The autopilot's rate loop starts afresh (armed in the control mode): so does its model."""
@@ -183,7 +186,9 @@ class RatesThrustEncoder:
             z = state.position_ned_m[2]
             v = state.velocity_ned_mps
             landed = z > -1e-4 and abs(v[0]) + abs(v[1]) + abs(v[2]) < 1e-4  # resting at the origin's level
-            wx, wy, wz = self.inverter.rates((p, q, r), (tx, ty, tz), dt, landed)
+            wx, wy, wz = self.inverter.rates(
+                (p, q, r), (tx, ty, tz), dt, landed, state.time_s, self.setpoint_delay_s
+            )
         else:
             # J w' = tau - w x (J w), component-wise for a principal-axis inertia.
             wx = p + dt * (tx - (jz - jy) * q * r) / jx
