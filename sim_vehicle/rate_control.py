@@ -1,4 +1,8 @@
-"""PX4's multicopter rate loop, I/O-free: gyro filters, rate PID, yaw-torque filter, allocation, thrust curve.
+"""The autopilots' multicopter rate loops, I/O-free: PX4's and ArduCopter's.
+
+PX4: gyro filters, rate PID, yaw-torque filter, allocation, thrust curve
+(:class:`Px4RateLoop`). ArduCopter: gyro filter, AC_PID rate controllers, motor mixing,
+thrust curve (:class:`ArduCopterRateLoop`, below).
 
 What PX4 (v1.14 and later) does between a SET_ATTITUDE_TARGET body-rate setpoint and the
 motor outputs, with PX4's parameter names and defaults. Each piece follows a PX4 source file:
@@ -487,3 +491,232 @@ def speed_linear_esc_factor(rotor_speed_min_radps: float, rotor_speed_max_radps:
     """
     r = rotor_speed_min_radps / rotor_speed_max_radps
     return (1.0 - r) / (1.0 + r)
+
+
+# --- ArduCopter ------------------------------------------------------------------------------------
+
+
+def lowpass_alpha(dt_s: float, cutoff_hz: float) -> float:
+    """ArduPilot ``calc_lowpass_alpha_dt``: dt / (dt + 1 / (2 pi f_c)); 1 (no filter) for f_c <= 0."""
+    if not (dt_s > 0.0 and cutoff_hz > 0.0):
+        return 1.0
+    rc = 1.0 / (2.0 * math.pi * cutoff_hz)
+    return dt_s / (dt_s + rc)
+
+
+@dataclass(frozen=True, slots=True)
+class ArduCopterRateParams:
+    """ArduCopter rate-loop parameters (ArduPilot names in brackets), defaults from its source.
+
+    Per axis (roll, pitch, yaw FRD; ATC_RAT_RLL_*, ATC_RAT_PIT_*, ATC_RAT_YAW_*): p, i, d, ff
+    (_P, _I, _D, _FF), imax (_IMAX), filt_t_hz / filt_e_hz / filt_d_hz (_FLTT, _FLTE, _FLTD:
+    target, error and derivative low-pass cutoffs [Hz], 0 = off), each output normalized.
+    Defaults (``libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.h`` and its constructor's
+    AC_PID arguments): roll/pitch P 0.135, I 0.135, D 0.0036, FF 0, IMAX 0.5, FLTT 20, FLTE 0,
+    FLTD 20; yaw P 0.18, I 0.018, D 0, FF 0, IMAX 0.5, FLTT 20, FLTE 2.5, FLTD 0.
+
+    Attributes:
+        gyro_filter_hz: INS_GYRO_FILTER [Hz] (second-order low-pass on the gyro, default 20).
+        thst_expo: MOT_THST_EXPO [-] (ArduCopter's thrust curve, same form as THR_MDL_FAC).
+    """
+
+    p: Vec3 = (0.135, 0.135, 0.18)
+    i: Vec3 = (0.135, 0.135, 0.018)
+    d: Vec3 = (0.0036, 0.0036, 0.0)
+    ff: Vec3 = (0.0, 0.0, 0.0)
+    imax: Vec3 = (0.5, 0.5, 0.5)
+    filt_t_hz: Vec3 = (20.0, 20.0, 20.0)
+    filt_e_hz: Vec3 = (0.0, 0.0, 2.5)
+    filt_d_hz: Vec3 = (20.0, 20.0, 0.0)
+    gyro_filter_hz: float = 20.0
+    thst_expo: float = 0.65
+
+    def as_params(self) -> dict[str, float]:
+        """ArduPilot parameter name -> value."""
+        out: dict[str, float] = {}
+        for a, ax in enumerate(("RLL", "PIT", "YAW")):
+            for field_name, suffix in AC_PID_FIELDS:
+                out[f"ATC_RAT_{ax}_{suffix}"] = getattr(self, field_name)[a]
+        out["INS_GYRO_FILTER"] = self.gyro_filter_hz
+        out["MOT_THST_EXPO"] = self.thst_expo
+        return out
+
+    @classmethod
+    def from_params(cls, get: dict[str, float]) -> ArduCopterRateParams:
+        """From ArduPilot parameter names (missing names take the defaults)."""
+        d = cls()
+        kw: dict[str, object] = {}
+        for field_name, suffix in AC_PID_FIELDS:
+            cur = getattr(d, field_name)
+            kw[field_name] = tuple(float(get.get(f"ATC_RAT_{ax}_{suffix}", cur[a]))
+                                   for a, ax in enumerate(("RLL", "PIT", "YAW")))
+        kw["gyro_filter_hz"] = float(get.get("INS_GYRO_FILTER", d.gyro_filter_hz))
+        kw["thst_expo"] = float(get.get("MOT_THST_EXPO", d.thst_expo))
+        return cls(**kw)  # type: ignore[arg-type]
+
+
+#: :class:`ArduCopterRateParams` field -> ATC_RAT_<axis>_ suffix.
+AC_PID_FIELDS: tuple[tuple[str, str], ...] = (
+    ("p", "P"), ("i", "I"), ("d", "D"), ("ff", "FF"), ("imax", "IMAX"),
+    ("filt_t_hz", "FLTT"), ("filt_e_hz", "FLTE"), ("filt_d_hz", "FLTD"),
+)
+#: Accepted PARAM_SET ranges (ArduPilot's documented ranges, widened where it gives none).
+AC_PARAM_RANGES: dict[str, tuple[float, float]] = {
+    **{f"ATC_RAT_{ax}_{sfx}": rng for ax in ("RLL", "PIT", "YAW") for sfx, rng in (
+        ("P", (0.0, 2.0)), ("I", (0.0, 2.0)), ("D", (0.0, 0.1)), ("FF", (0.0, 0.5)), ("IMAX", (0.0, 1.0)),
+        ("FLTT", (0.0, 100.0)), ("FLTE", (0.0, 100.0)), ("FLTD", (0.0, 100.0)))},
+    "INS_GYRO_FILTER": (0.0, 256.0),
+    "MOT_THST_EXPO": (-1.0, 1.0),
+}
+
+
+class AcPid:
+    """ArduPilot ``AC_PID::update_all`` (``libraries/AC_PID/AC_PID.cpp``), one axis, SMAX 0.
+
+    Target and error low-passed, derivative of the filtered error low-passed, integrator that
+    only shrinks while the motors report the axis limited; the feed-forward ``FF * target``
+    is added by the caller (``get_ff``), as ArduCopter adds it to the motor input.
+    """
+
+    __slots__ = ("_kd", "_kff", "_ki", "_kimax", "_kp", "_ta", "_tb", "_tc", "derivative", "error",
+                 "integrator", "reset_filter", "target")
+
+    def __init__(self, p: float, i: float, d: float, ff: float, imax: float, t_hz: float, e_hz: float,
+                 d_hz: float, dt_s: float) -> None:
+        self._kp, self._ki, self._kd, self._kff, self._kimax = p, i, d, ff, abs(imax)
+        self._ta = lowpass_alpha(dt_s, t_hz)
+        self._tb = lowpass_alpha(dt_s, e_hz)
+        self._tc = lowpass_alpha(dt_s, d_hz)
+        self.target = self.error = self.derivative = self.integrator = 0.0
+        self.reset_filter = True
+
+    def update_all(self, target: float, measurement: float, limit: bool, dt_s: float) -> float:
+        """P + I + D for a target [rad/s] and a measured rate [rad/s] (0 for non-finite input)."""
+        if not (math.isfinite(target) and math.isfinite(measurement)):
+            return 0.0
+        if self.reset_filter:
+            self.reset_filter = False
+            self.target = target
+            self.error = target - measurement
+            self.derivative = 0.0
+        else:
+            error_last = self.error
+            self.target += self._ta * (target - self.target)
+            self.error += self._tb * ((self.target - measurement) - self.error)
+            if dt_s > 0.0:
+                self.derivative += self._tc * ((self.error - error_last) / dt_s - self.derivative)
+        if self._ki != 0.0 and dt_s > 0.0:
+            ig, e = self.integrator, self.error
+            if not limit or (ig > 0.0 and e < 0.0) or (ig < 0.0 and e > 0.0):
+                ig += e * self._ki * dt_s
+                lim = self._kimax
+                self.integrator = -lim if ig < -lim else (lim if ig > lim else ig)
+        else:
+            self.integrator = 0.0
+        return self.error * self._kp + self.integrator + self.derivative * self._kd
+
+    def get_ff(self) -> float:
+        return self.target * self._kff
+
+
+class ArduCopterRateLoop:
+    """Gyro filter, ArduCopter's three rate PIDs, AP_MotorsMatrix mixing and its thrust curve.
+
+    Mixing (``libraries/AP_Motors/AP_MotorsMatrix.cpp``): each motor's roll/pitch/yaw factors
+    come from its position and spin, normalized so the largest is 0.5
+    (``normalise_rpy_factors``); motor thrust = throttle + sum(factor * input). Saturation is
+    a simplification of ``output_armed_stabilizing``: yaw is cut first, then roll and pitch
+    scaled together, the throttle kept, and the axes cut are reported as limited (the PIDs'
+    integrators then only shrink). The ``MOT_THST_EXPO`` curve inverts like THR_MDL_FAC
+    (``AP_MotorsMulticopter::thrust_to_actuator`` with MOT_SPIN_MIN 0, MOT_SPIN_MAX 1).
+
+    Args:
+        params: the rate-loop parameters.
+        rotors: the rotors (positions and spin from CA-style :class:`Rotor`).
+        sample_hz: the rate the loop runs at [Hz].
+    """
+
+    def __init__(self, params: ArduCopterRateParams, rotors: tuple[Rotor, ...], sample_hz: float) -> None:
+        self.sample_hz = float(sample_hz)
+        self.params = params
+        self.rotors = tuple(rotors)
+        dt = 1.0 / self.sample_hz
+        pr = params
+        self.pids = [AcPid(pr.p[a], pr.i[a], pr.d[a], pr.ff[a], pr.imax[a], pr.filt_t_hz[a], pr.filt_e_hz[a],
+                           pr.filt_d_hz[a], dt) for a in range(3)]
+        self._gyro = [LowPassFilter2p(sample_hz, params.gyro_filter_hz) for _ in range(3)]
+        self._fresh = True
+        rf = [-r.py_m for r in rotors]
+        pf = [r.px_m for r in rotors]
+        yf = [1.0 if r.km_m > 0.0 else -1.0 for r in rotors]
+        rp_max = max(max(abs(v) for v in rf), max(abs(v) for v in pf))
+        self.roll_factor = [0.5 * v / rp_max for v in rf]
+        self.pitch_factor = [0.5 * v / rp_max for v in pf]
+        self.yaw_factor = [0.5 * v for v in yf]
+        #: Torque [N m] of input 1 per axis for a thrust range ``ct_n`` per rotor (unsaturated).
+        self.torque_per_unit_nm: Vec3 = (
+            sum(-r.py_m * r.ct_n * f for r, f in zip(rotors, self.roll_factor, strict=True)),
+            sum(r.px_m * r.ct_n * f for r, f in zip(rotors, self.pitch_factor, strict=True)),
+            sum(r.km_m * r.ct_n * f for r, f in zip(rotors, self.yaw_factor, strict=True)),
+        )
+        self.limit = [False, False, False]
+        self.torque_norm: Vec3 = (0.0, 0.0, 0.0)
+        self.actuators: list[float] = [0.0] * len(rotors)
+
+    def reset(self) -> None:
+        """Integrators cleared and every filter re-seeded at the next sample (mode entry)."""
+        for pid in self.pids:
+            pid.integrator = 0.0
+            pid.reset_filter = True
+        self._fresh = True
+        self.limit = [False, False, False]
+
+    def mix(self, rpy: Vec3, throttle: float) -> list[float]:
+        """Relative thrust per motor for roll, pitch, yaw inputs and a throttle in [0, 1]."""
+        t = min(max(throttle, 0.0), 1.0)
+        r, p, y = rpy
+        rp = [self.roll_factor[i] * r + self.pitch_factor[i] * p for i in range(len(self.rotors))]
+        yw = [self.yaw_factor[i] * y for i in range(len(self.rotors))]
+        room_hi = 1.0 - t
+        room_lo = t
+        lim = [False, False, False]
+        rp_hi = max(rp)
+        rp_lo = -min(rp)
+        k_rp = 1.0
+        if rp_hi > room_hi or rp_lo > room_lo:
+            k_rp = min(room_hi / rp_hi if rp_hi > 0.0 else 1.0, room_lo / rp_lo if rp_lo > 0.0 else 1.0)
+            lim[0] = lim[1] = True
+        rp = [v * k_rp for v in rp]
+        k_y = 1.0
+        for i in range(len(rp)):
+            v = t + rp[i] + yw[i]
+            if v > 1.0 and yw[i] > 0.0:
+                k_y = min(k_y, max(0.0, (1.0 - t - rp[i]) / yw[i]))
+            elif v < 0.0 and yw[i] < 0.0:
+                k_y = min(k_y, max(0.0, (t + rp[i]) / -yw[i]))
+        if k_y < 1.0:
+            lim[2] = True
+        self.limit = lim
+        self.torque_norm = (r * k_rp, p * k_rp, y * k_y)
+        return [min(max(t + rp[i] + k_y * yw[i], 0.0), 1.0) for i in range(len(rp))]
+
+    def step(self, rates_raw_radps: Vec3, rates_sp_radps: Vec3, thrust_norm: float,
+             landed: bool) -> list[float]:
+        """One loop iteration: motor signals in [0, 1] (after the thrust curve)."""
+        dt = 1.0 / self.sample_hz
+        if self._fresh:
+            w = tuple(self._gyro[a].reset(rates_raw_radps[a]) for a in range(3))
+            self._fresh = False
+        else:
+            w = tuple(self._gyro[a].apply(rates_raw_radps[a]) for a in range(3))
+        out = []
+        for a in range(3):
+            pid = self.pids[a]
+            u = pid.update_all(rates_sp_radps[a], w[a], self.limit[a], dt) + pid.get_ff()
+            if landed:
+                pid.integrator = 0.0  # ArduCopter: integrators held at zero on the ground (spool/landed)
+            out.append(u if math.isfinite(u) else 0.0)
+        th = thrust_norm if math.isfinite(thrust_norm) else 0.0
+        act = self.mix((out[0], out[1], out[2]), th)
+        self.actuators = act
+        return [thrust_curve_signal(v, self.params.thst_expo) for v in act]

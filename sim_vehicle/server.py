@@ -51,10 +51,17 @@ Lockstep (``--lockstep``)
 Either mode sends all frames of a loop iteration (in lockstep: of one period) as one UDP
 datagram of whole MAVLink frames, as PX4 does.
 
-The SET_ATTITUDE_TARGET rate loop is deadbeat over one control period
-(:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P + w x J w,
-computed at the start of each period and held): a client that inverts
-w_sp = w + P J^-1 (tau - w x J w) gets exactly tau (within the torque limits). The
+SET_ATTITUDE_TARGET body rates fly through the autopilot's own rate loop, run at every
+physics step (one gyro sample each) with the setpoint held: PX4's (gyro and D-term
+low-passes, ``RateControl``, yaw-torque low-pass, control allocation, THR_MDL_FAC) on the PX4
+profile, ArduCopter's (INS_GYRO_FILTER, the three AC_PID rate controllers, AP_MotorsMatrix
+mixing, MOT_THST_EXPO) on the ArduPilot profile, with those autopilots' parameter names and
+default gains (:mod:`sim_vehicle.rate_control`); the motor signals drive speed-linear ESCs
+(rotor speed = w_min + signal (w_max - w_min)). Only as an explicit opt-in
+(``--rate-loop ideal``, parameter SIM_RATE_IDEAL = 1) is the loop deadbeat over one control
+period (:meth:`sim_vehicle.flight_control.RateGains.one_period`: torque = J (w_sp - w) / P +
+w x J w, computed at the start of each period and held): a client that inverts
+w_sp = w + P J^-1 (tau - w x J w) then gets exactly tau (within the torque limits). The
 vehicle's own modes (hold, takeoff, land, level) fly the PX4-style cascade
 (:class:`sim_vehicle.flight_control.FlightController`) at the physics rate.
 """
@@ -394,7 +401,7 @@ class VehicleServer:
             self.params.get("UCF_TRQ_MAX_Z"),
         )
         self._rate_ctrl: fc.RateController | None = None
-        self._rate_loop: rc.Px4RateLoop | None = None
+        self._rate_loop: rc.Px4RateLoop | rc.ArduCopterRateLoop | None = None
         self._rate_ctrl_period_us = 0
         self.setpoint: Setpoint | None = None
         self._held_torque: Vec3 = _ZERO
@@ -530,9 +537,20 @@ class VehicleServer:
         ct = cfg.rotor_thrust_max_n - cfg.rotor_thrust_min_n
         return rc.quad_x_rotors(cfg.arm_length_m, ct, cfg.yaw_moment_ratio_m)
 
+    def airframe_arducopter_params(self) -> rc.ArduCopterRateParams:
+        """ArduCopter's default rate PIDs, MOT_THST_EXPO set for this vehicle's motors (as THR_MDL_FAC)."""
+        cfg = self.config
+        expo = rc.speed_linear_esc_factor(cfg.rotor_speed_min_radps, cfg.rotor_speed_max_radps)
+        return rc.ArduCopterRateParams(thst_expo=expo)
+
     def _rate_loop_param_defs(self) -> list[ParamDef]:
         ideal = 1.0 if self.options.rate_loop == "ideal" else 0.0
         defs = [ParamDef("SIM_RATE_IDEAL", ideal, False, 0.0, 1.0, self._on_rate_param)]
+        if self.profile is Profile.ARDUPILOT:
+            for name, value in self.airframe_arducopter_params().as_params().items():
+                lo, hi = rc.AC_PARAM_RANGES[name]
+                defs.append(ParamDef(name, value, False, lo, hi, self._on_rate_param))
+            return defs
         for name, value in self.airframe_rate_params().as_params().items():
             lo, hi = rc.PARAM_RANGES[name]
             defs.append(ParamDef(name, value, False, lo, hi, self._on_rate_param))
@@ -558,11 +576,24 @@ class VehicleServer:
         )
         return rp, rotors
 
-    def _px4_rate_loop(self, sample_hz: float) -> rc.Px4RateLoop:
+    def _autopilot_rate_loop(self, sample_hz: float) -> rc.Px4RateLoop | rc.ArduCopterRateLoop:
+        if self.profile is Profile.ARDUPILOT:
+            ac = self._rate_loop
+            if ac is None or ac.sample_hz != sample_hz:
+                p = self.params
+                prm = rc.ArduCopterRateParams.from_params(
+                    {n: p.get(n) for n in rc.ArduCopterRateParams().as_params()}
+                )
+                new = rc.ArduCopterRateLoop(prm, self.airframe_rotors(), sample_hz)
+                if isinstance(ac, rc.ArduCopterRateLoop):  # a parameter change keeps the integrators
+                    for old_pid, new_pid in zip(ac.pids, new.pids, strict=True):
+                        new_pid.integrator = old_pid.integrator
+                self._rate_loop = ac = new
+            return ac
         loop = self._rate_loop
-        if loop is None or loop.sample_hz != sample_hz:
+        if not isinstance(loop, rc.Px4RateLoop) or loop.sample_hz != sample_hz:
             rp, rotors = self._current_rate_params()
-            if loop is not None and loop.allocator.rotors == rotors:
+            if isinstance(loop, rc.Px4RateLoop) and loop.allocator.rotors == rotors:
                 integral = list(loop.rate_control.integral)
                 loop = rc.Px4RateLoop(rp, rotors, sample_hz)
                 loop.rate_control.integral = integral  # a parameter change keeps the integrator
@@ -583,7 +614,7 @@ class VehicleServer:
         """n physics steps of the body-rate path through the autopilot's rate loop (one per gyro sample)."""
         sp = self.setpoint
         plant = self.plant
-        loop = self._px4_rate_loop(1.0 / dt_s)
+        loop = self._autopilot_rate_loop(1.0 / dt_s)
         cfg = self.config
         kf = cfg.rotor_thrust_coeff_nps2
         w0 = cfg.rotor_speed_min_radps

@@ -103,7 +103,7 @@ def test_output_mode_is_checked_and_carried() -> None:
 
 @pytest.mark.slow
 def test_bench_rates_thrust_flies_every_controller_through_the_px4_rate_loop(tmp_path: Path) -> None:
-    p = _bench("--mavlink", "--output-mode", "rates-thrust", "--references", "spiral", "--duration", "5",
+    p = _bench("--mavlink", "--output-mode", "rates-thrust", "--references", "spiral", "--duration", "4",
                "--settle", "2", "--jobs", "2", "--json", cwd=tmp_path, timeout_s=180.0)
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)

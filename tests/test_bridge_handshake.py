@@ -72,6 +72,8 @@ class FakeVehicle:
         offboard_needs_stream_s: TEMPORARILY_REJECTED until setpoints streamed this long.
         bundled: report the bundled vehicle's AUTOPILOT_VERSION ids.
         stop_after_steps: stop answering (like a killed vehicle) after this many setpoints.
+        px4_rate_loop: report PX4 v1.14+'s rate-loop and allocation parameters (else: none, as
+            PX4 v1.13 and earlier, whose loop the bridge does not model).
         pause_at_step, pause_s: hang for ``pause_s`` wall seconds at that setpoint.
     """
 
@@ -87,6 +89,7 @@ class FakeVehicle:
         pause_at_step: int | None = None,
         pause_s: float = 0.0,
         period_s: float = 0.004,
+        px4_rate_loop: bool = False,
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -102,7 +105,7 @@ class FakeVehicle:
         self.pause_at = pause_at_step
         self.pause_s = pause_s
         self.period_s = period_s
-        self.params = dict(PAPER) if bundled else dict(PAPER) | PX4_ROTORS
+        self.params = dict(PAPER) if bundled or not px4_rate_loop else dict(PAPER) | PX4_ROTORS
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
         self.t_us = 0
         self.steps = 0
@@ -481,7 +484,7 @@ def test_px4_endpoint_needs_config_and_flies_rates_thrust(
         "mass_kg = 0.625\ngravity_mps2 = 9.8\ninertia_kgm2 = [0.0019005, 0.0019536, 0.0036894]\n"
         "thrust_min_n = 0.0\nthrust_max_n = 12.25\ntorque_max_nm = [0.5, 0.5, 0.5]\n"
     )
-    fake = FakeVehicle(client_port, bundled=False, offboard_needs_stream_s=0.2)
+    fake = FakeVehicle(client_port, bundled=False, offboard_needs_stream_s=0.2, px4_rate_loop=True)
     try:
         code, _, err = _fly(capsys, client_port, "--no-record")
         assert code == 2 and "--config FILE.toml" in err and "px4" in err

@@ -140,3 +140,48 @@ def test_px4_parameter_names_round_trip() -> None:
     assert rc.Px4RateParams.from_params(d) == p
     assert set(d) == set(rc.PARAM_RANGES)
     assert rc.Px4RateParams() == rc.Px4RateParams.from_params({})
+
+
+def test_ac_pid_matches_the_hand_derived_filtered_pid() -> None:
+    dt = 1.0 / 400.0
+    prm = rc.ArduCopterRateParams()
+    pid = rc.AcPid(0.135, 0.135, 0.0036, 0.05, 0.5, 20.0, 2.5, 20.0, dt)
+    at, ae, ad = rc.lowpass_alpha(dt, 20.0), rc.lowpass_alpha(dt, 2.5), rc.lowpass_alpha(dt, 20.0)
+    assert at == pytest.approx(dt / (dt + 1.0 / (2 * math.pi * 20.0)), rel=1e-15)
+    assert rc.lowpass_alpha(dt, 0.0) == 1.0
+    target, err, der, integ = 0.0, 0.0, 0.0, 0.0
+    for k in range(300):
+        tgt, meas = 0.8, 0.1 * math.sin(0.05 * k)
+        u = pid.update_all(tgt, meas, False, dt)
+        if k == 0:
+            target, err, der = tgt, tgt - meas, 0.0
+        else:
+            last = err
+            target += at * (tgt - target)
+            err += ae * ((target - meas) - err)
+            der += ad * ((err - last) / dt - der)
+        integ = min(max(integ + err * 0.135 * dt, -0.5), 0.5)
+        assert u == pytest.approx(0.135 * err + integ + 0.0036 * der, abs=1e-12)
+        assert pid.get_ff() == pytest.approx(0.05 * target, abs=1e-12)
+    # Limited: the integrator may only shrink.
+    before = pid.integrator
+    pid.update_all(5.0, 0.0, True, dt)
+    assert pid.integrator == before
+    assert prm.as_params()["ATC_RAT_YAW_FLTE"] == 2.5 and prm.as_params()["ATC_RAT_RLL_FLTD"] == 20.0
+    assert rc.ArduCopterRateParams.from_params(prm.as_params()) == prm
+
+
+def test_arducopter_mixing_reproduces_unsaturated_inputs_and_limits_saturated_ones() -> None:
+    rotors = _rotors()
+    loop = rc.ArduCopterRateLoop(rc.ArduCopterRateParams(thst_expo=1.0), rotors, 1000.0)
+    e = rc.effectiveness_matrix(rotors)
+    a = CFG.arm_length_m / math.sqrt(2.0)
+    assert loop.torque_per_unit_nm[0] == pytest.approx(2.0 * a * CFG.rotor_thrust_max_n, rel=1e-12)
+    for rpy in ((0.1, -0.05, 0.02), (-0.2, 0.1, -0.1)):
+        act = np.array(loop.mix(rpy, 0.45))
+        w = e @ act
+        assert np.allclose(w[:3], np.array(rpy) * np.array(loop.torque_per_unit_nm), atol=1e-12)
+        assert w[5] == pytest.approx(-4.0 * CFG.rotor_thrust_max_n * 0.45, rel=1e-12)
+        assert loop.limit == [False, False, False]
+    act = loop.mix((3.0, 0.0, 1.0), 0.5)
+    assert all(0.0 <= v <= 1.0 for v in act) and loop.limit == [True, True, True]

@@ -76,7 +76,9 @@ def thrust_torque_refusal(ident: VehicleIdentity) -> str | None:
 
 def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover: float,
                    loop_rate_hz: float | None = None) -> tuple[RateLoopModel | None, dict[str, float]]:
-    """The autopilot's rate loop from its parameters, and the parameters read (None: not modelled).
+    """The autopilot's rate loop from its parameters, and the parameters read (None: not modelled:
+    ArduPilot, whose parameters do not give the torque of a unit rate-loop output, and PX4
+    without control-allocation parameters, v1.13 and earlier).
 
     PX4: MC_*RATE_*, MC_*_INT_LIM, MC_YAW_TQ_CUTOFF, IMU_GYRO_CUTOFF, IMU_DGYRO_CUTOFF (PX4's
     defaults where missing), CA_ROTOR_COUNT and CA_ROTOR{i}_PX/PY/KM/CT (required), the loop
@@ -94,7 +96,12 @@ def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover
     if not 4 <= count <= 12:
         raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
     rotor_names = [f"CA_ROTOR{i}_{f}" for i in range(count) for f in PX4_ROTOR_FIELDS]
-    got.update(ap.read_params((), optional=(*PX4_RATE_PARAMS, *rotor_names)))
+    got.update(ap.read_params((), optional=rotor_names[:1]))
+    if rotor_names[0] not in got:
+        # No control allocation parameters: PX4 v1.13 or earlier (mixer files). Its rate loop
+        # is not modelled; the setpoints are those of an ideal loop (log says so).
+        return None, got
+    got.update(ap.read_params((), optional=(*PX4_RATE_PARAMS, *rotor_names[1:])))
     rate_hz = got.get("IMU_GYRO_RATEMAX", loop_rate_hz or PX4_GYRO_RATEMAX_HZ)
     try:
         model = RateLoopModel.from_px4_params(got, loop_rate_hz=rate_hz, weight_n=weight_n,
