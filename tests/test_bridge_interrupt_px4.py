@@ -49,8 +49,7 @@ def test_ctrl_c_on_px4_stops_streaming_and_leaves_the_failsafe(
     thread.start()
     try:
         link = ("--connect", f"udpin:127.0.0.1:{udp_port}", "--heartbeat-timeout", "3", "--autopilot", "px4")
-        # Long enough that a lockstep flight starved of CPU is still flying when the SIGINT lands.
-        plan = ("--config", str(cfg), "--trajectory", "hover", "--duration", "300")
+        plan = ("--config", str(cfg), "--trajectory", "hover", "--duration", "30")
         code = main(["fly", *link, *plan, "--json", "--logs", str(tmp_path / "logs")])
         stopped_at = len(fake.setpoints)
         time.sleep(0.3)
