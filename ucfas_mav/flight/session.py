@@ -89,18 +89,19 @@ def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover
     """
     if ident.flavor is not Flavor.PX4:
         return None, {}
+    got = ap.read_params((), optional=("CA_ROTOR0_PX",))
+    if "CA_ROTOR0_PX" not in got:
+        # No control allocation parameters: PX4 v1.13 or earlier (mixer files). Its rate loop
+        # is not modelled; the setpoints are those of an ideal loop.
+        return None, got
     # The bundled vehicle runs its loop at its physics rate and has four rotors (it does not
     # declare the INT32 CA_ROTOR_COUNT / IMU_GYRO_RATEMAX): each missing optional read costs a timeout.
-    got = {} if ident.bundled else ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX"))
+    if not ident.bundled:
+        got.update(ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX")))
     count = int(got.get("CA_ROTOR_COUNT", 4))
     if not 4 <= count <= 12:
         raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
     rotor_names = [f"CA_ROTOR{i}_{f}" for i in range(count) for f in PX4_ROTOR_FIELDS]
-    got.update(ap.read_params((), optional=rotor_names[:1]))
-    if rotor_names[0] not in got:
-        # No control allocation parameters: PX4 v1.13 or earlier (mixer files). Its rate loop
-        # is not modelled; the setpoints are those of an ideal loop (log says so).
-        return None, got
     got.update(ap.read_params((), optional=(*PX4_RATE_PARAMS, *rotor_names[1:])))
     rate_hz = got.get("IMU_GYRO_RATEMAX", loop_rate_hz or PX4_GYRO_RATEMAX_HZ)
     try:
