@@ -26,6 +26,8 @@ def parse_trajectory_options(text: str | None) -> dict[str, Any]:
         source = text[1:]
         try:
             text = Path(source).read_text()
+        except UnicodeDecodeError:
+            raise ValueError(f"cannot read trajectory options {source}: not a UTF-8 text file") from None
         except OSError as exc:
             raise ValueError(f"cannot read trajectory options {source}: {exc.strerror or exc}") from None
     try:
