@@ -16,7 +16,6 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -73,7 +72,6 @@ class FakeVehicle:
         offboard_needs_stream_s: TEMPORARILY_REJECTED until setpoints streamed this long.
         bundled: report the bundled vehicle's AUTOPILOT_VERSION ids.
         stop_after_steps: stop answering (like a killed vehicle) after this many setpoints.
-        on_step: called (in the vehicle's thread) after each setpoint it steps with.
         px4_rate_loop: report PX4 v1.14+'s rate-loop and allocation parameters (else: none, as
             PX4 v1.13 and earlier, whose loop the bridge does not model).
         pause_at_step, pause_s: hang for ``pause_s`` wall seconds at that setpoint.
@@ -92,7 +90,6 @@ class FakeVehicle:
         pause_s: float = 0.0,
         period_s: float = 0.004,
         px4_rate_loop: bool = False,
-        on_step: Callable[[FakeVehicle], None] | None = None,
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -112,7 +109,6 @@ class FakeVehicle:
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
         self.t_us = 0
         self.steps = 0
-        self.on_step = on_step
         self.armed = False
         self.custom_mode = 0
         self.first_stream_t: float | None = None
@@ -251,8 +247,6 @@ class FakeVehicle:
                     st.quat_frd_to_ned = (1.0, 0.0, 0.0, 0.0)
             self.t_us += round(self.period_s * 1e6)
             self.steps += 1
-            if self.on_step is not None:
-                self.on_step(self)
             self._state()
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -30,16 +31,22 @@ def test_ctrl_c_on_px4_stops_streaming_and_leaves_the_failsafe(
 ) -> None:
     cfg = tmp_path / "vehicle.toml"
     cfg.write_text(CONFIG)
+    fake = FakeVehicle(udp_port, bundled=False, offboard_needs_stream_s=0.2)
+    running = threading.Event()
+    running.set()
     sent: dict[str, int] = {}
 
-    def interrupt_when_flying(fake: FakeVehicle) -> None:
-        # From the vehicle's own thread, which runs whenever the bridge waits for a state: a
-        # polling thread can starve behind the bridge's SCHED_FIFO loop on a loaded machine.
-        if "setpoints" not in sent and fake.armed and fake.steps > 600:  # well into the flight
-            sent["setpoints"] = len(fake.setpoints)
-            os.kill(os.getpid(), signal.SIGINT)
+    def interrupt_when_flying() -> None:
+        deadline = time.monotonic() + 30.0
+        while running.is_set() and time.monotonic() < deadline:
+            if fake.armed and fake.steps > 600:  # well into the flight
+                sent["setpoints"] = len(fake.setpoints)
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            time.sleep(0.01)
 
-    fake = FakeVehicle(udp_port, bundled=False, offboard_needs_stream_s=0.2, on_step=interrupt_when_flying)
+    thread = threading.Thread(target=interrupt_when_flying, daemon=True)
+    thread.start()
     try:
         link = ("--connect", f"udpin:127.0.0.1:{udp_port}", "--heartbeat-timeout", "3", "--autopilot", "px4")
         plan = ("--config", str(cfg), "--trajectory", "hover", "--duration", "30")
@@ -48,6 +55,8 @@ def test_ctrl_c_on_px4_stops_streaming_and_leaves_the_failsafe(
         time.sleep(0.3)
         after = len(fake.setpoints)
     finally:
+        running.clear()
+        thread.join(5.0)
         fake.close()
     out, err = capsys.readouterr()
     assert "setpoints" in sent, "the flight never got going"
