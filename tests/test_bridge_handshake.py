@@ -271,14 +271,14 @@ def test_px4_endpoint_needs_config_and_flies_rates_thrust(
         "mass_kg = 0.625\ngravity_mps2 = 9.8\ninertia_kgm2 = [0.0019005, 0.0019536, 0.0036894]\n"
         "thrust_min_n = 0.0\nthrust_max_n = 12.25\ntorque_max_nm = [0.5, 0.5, 0.5]\n"
     )
-    fake = FakeVehicle(client_port, bundled=False, offboard_needs_stream_s=0.2)
+    fake = FakeVehicle(client_port, bundled=False, offboard_needs_stream_s=0.2, px4_rate_loop=True)
     try:
         code, _, err = _fly(capsys, client_port, "--no-record")
         assert code == 2 and "--config FILE.toml" in err and "px4" in err
         code, _, err = _fly(
             capsys, client_port, "--no-record", "--config", str(cfg), "--output-mode", "thrust-torque"
         )
-        assert code == 2 and "thrust-torque needs the bundled vehicle" in err
+        assert code == 2 and "PX4 v1.14 and later" in err and "use --output-mode rates-thrust" in err
         code, out, err = _fly(
             capsys,
             client_port,
