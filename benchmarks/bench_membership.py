@@ -1,0 +1,75 @@
+"""Membership decisions per second: is a start inside the paper's region of exponential attraction?
+
+The stabilisation problem of the paper (reference at rest) with the paper's gains on the
+paper's vehicle (bounds from ``derive_bounds``, 35 deg, 3 rad/s, 30 ms motor lag): batches of
+``--batch`` random initial errors, decided by ``FeasibilityProblem.decide``, median over
+``--repeats`` batches. Reports wall-clock and process CPU time per decision (CPU time stays
+meaningful when other jobs share the cores); floor: 10,000 decisions/s on one core. Also
+the time of one tracking decision on the paper's 100 s spiral (5,000-point grid).
+
+Prints a human line and one JSON object on a line of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.feasibility.bounds import derive_bounds
+from ucfas_mav.feasibility.membership import FeasibilityProblem
+from ucfas_mav.reference.trajectories import make_trajectory
+
+FLOOR_PER_S = 10_000.0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=20_000)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    params = VehicleParams.paper()
+    bounds = derive_bounds(params, motor_time_constant_s=0.03)
+    problem = FeasibilityProblem(bounds, UCFASGains.paper(), params.gravity_mps2)
+    rng = np.random.default_rng(0)
+    scale = np.array([0.5, 1.0, 1.0, 1.0, 0.3, 1.0, 2.0, 8.0, 0.3, 1.0, 2.0, 8.0])
+    walls, cpus, feasible = [], [], []
+    for _ in range(args.repeats):
+        e0 = rng.uniform(-1.0, 1.0, size=(args.batch, 12)) * scale
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = problem.decide(e0)
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+        feasible.append(float(res.feasible.mean()))
+    wall_rate = args.batch / statistics.median(walls)
+    cpu_rate = args.batch / statistics.median(cpus)
+    spiral = FeasibilityProblem(bounds, UCFASGains.paper(), params.gravity_mps2, make_trajectory("spiral"))
+    t0 = time.perf_counter()
+    for _ in range(5):
+        spiral.decide(np.zeros((1, 12)))
+    tracking_ms = (time.perf_counter() - t0) / 5 * 1e3
+    print(f"membership: {wall_rate:,.0f} decisions/s wall, {cpu_rate:,.0f}/s CPU "
+          f"(floor {FLOOR_PER_S:,.0f}/s; grid {problem.times_s.size} points; "
+          f"{statistics.median(feasible):.0%} of the draws feasible); "
+          f"one tracking decision on the 100 s spiral: {tracking_ms:.1f} ms")
+    print(json.dumps({
+        "bench": "membership",
+        "decisions_per_s_wall": round(wall_rate),
+        "decisions_per_s_cpu": round(cpu_rate),
+        "floor_per_s": FLOOR_PER_S,
+        "ratio_cpu": round(cpu_rate / FLOOR_PER_S, 2),
+        "grid_points": int(problem.times_s.size),
+        "feasible_fraction": statistics.median(feasible),
+        "tracking_decision_ms": round(tracking_ms, 2),
+        "tracking_grid_points": int(spiral.times_s.size),
+    }))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,181 @@
+"""Membership in R against brute force: the linear closed loop integrated densely, attitude from the
+thrust direction and its derivatives by finite differences (independent of the closed forms)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.feasibility.bounds import derive_bounds
+from ucfas_mav.feasibility.membership import CONSTRAINTS, FEASIBLE, UNPROVEN, VIOLATED, FeasibilityProblem
+from ucfas_mav.feasibility.response import LoopResponse, extrema_2
+from ucfas_mav.reference.trajectories import Transition
+
+G = 9.8
+DT = 5e-4
+
+
+def _brute(problem: FeasibilityProblem, e0s: np.ndarray, reference, horizon_s: float) -> np.ndarray:
+    """(N, 11, T) constrained quantities along the linear closed loop, stepped densely (DT).
+
+    Each loop is advanced by its one-step transition matrix (exact for the linear ODE); the
+    attitude comes from the thrust direction and every derivative from finite differences.
+    """
+    e0s = np.atleast_2d(e0s)
+    t = np.arange(0.0, horizon_s, DT)
+    outs = {}
+    for name, sl in (("z", slice(0, 2)), ("psi", slice(2, 4)), ("x", slice(4, 8)), ("y", slice(8, 12))):
+        lp = problem.loops[name]
+        step = scipy.linalg.expm(lp.upsilon * DT).T
+        traj = np.empty((t.size, e0s.shape[0], lp.order))
+        cur = e0s[:, sl].copy()
+        for k in range(t.size):
+            traj[k] = cur
+            cur = cur @ step
+        outs[name] = traj
+    a0, a1 = problem.gains.z
+    zdd = -(outs["z"] @ np.array([a0, a1]))  # (T, N)
+    ref = np.zeros((4, t.size))
+    if reference is not None:
+        for i, ti in enumerate(t):
+            s = reference.sample(ti)
+            ref[:, i] = (-s.acceleration_ned_mps2[2], -s.yaw_rad, s.acceleration_ned_mps2[0],
+                         -s.acceleration_ned_mps2[1])
+    u0 = G + zdd + ref[0][:, None]
+    psi = outs["psi"][:, :, 0] + ref[1][:, None]
+    xdd = outs["x"][:, :, 2] + ref[2][:, None]
+    ydd = outs["y"][:, :, 2] + ref[3][:, None]
+    # thrust direction (model frame, z up) and Z-Y-X roll/pitch for yaw psi
+    nrm = np.sqrt(xdd**2 + ydd**2 + u0**2)
+    bx, by, bz = xdd / nrm, ydd / nrm, u0 / nrm
+    c, s = np.cos(psi), np.sin(psi)
+    theta = np.arctan2(bx * c + by * s, bz)
+    phi = np.arcsin(bx * s - by * c)
+
+    def d(v):
+        return np.gradient(v, DT, axis=0, edge_order=2)
+
+    phid, thetad, psid = d(phi), d(theta), d(psi)
+    q = np.stack([u0, d(u0), d(d(u0)), d(psid), d(phid), d(thetad), phi, theta, phid, thetad, psid])
+    return np.transpose(q, (2, 0, 1))
+
+
+def _brute_violation(problem, quantities, slack=0.0):
+    """(N, 11) bool: a constraint outside its bounds (widened by ``slack`` of the bound, < 0 narrows)."""
+    lo, hi = problem._lo[:, None], problem._hi[:, None]
+    lo = lo - slack * np.abs(lo)
+    hi = hi + slack * np.abs(hi)
+    return ((quantities < lo) | (quantities > hi)).any(axis=-1)
+
+
+@pytest.fixture(scope="module")
+def paper_problem():
+    p = VehicleParams.paper()
+    bounds = derive_bounds(p, motor_time_constant_s=0.03)
+    return FeasibilityProblem(bounds, UCFASGains.paper(), p.gravity_mps2)
+
+
+def test_extrema_2_exact_against_dense_sampling():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 8.0, 400001)
+    cases = [("real", np.array([-4.0, -5.0])), ("repeated", np.array([-3.0, -3.0])),
+             ("complex", np.array([-1.0 + 4.0j, -1.0 - 4.0j]))]
+    for kind, lam in cases:
+        a, b = rng.normal(size=50), rng.normal(size=50)
+        sup, inf = extrema_2(lam, a, b, kind)
+        for i in range(50):
+            if kind == "real":
+                y = a[i] * np.exp(lam[0].real * t) + b[i] * np.exp(lam[1].real * t)
+            elif kind == "repeated":
+                y = (a[i] + b[i] * t) * np.exp(lam[0].real * t)
+            else:
+                y = np.exp(lam[0].real * t) * (a[i] * np.cos(4.0 * t) + b[i] * np.sin(4.0 * t))
+            assert sup[i] == pytest.approx(max(y.max(), 0.0), abs=1e-9)
+            assert inf[i] == pytest.approx(min(y.min(), 0.0), abs=1e-9)
+
+
+def test_functionals_are_derivatives_of_the_response():
+    lp = LoopResponse.of(UCFASGains.paper().x)
+    e0 = np.array([0.3, -0.2, 0.5, 1.0])
+    h = 1e-4
+    phi = lp.transition(np.array([0.2 - h, 0.2, 0.2 + h]))
+    for k in range(6):
+        vals = [lp.functional(k) @ (ph @ e0) for ph in phi]
+        nxt = lp.functional(k + 1) @ (phi[1] @ e0)
+        assert (vals[2] - vals[0]) / (2 * h) == pytest.approx(nxt, rel=1e-6, abs=1e-6)
+
+
+def test_point_channels_match_brute_force(paper_problem):
+    """The closed-form chain (roll, pitch, Euler rates, u2) equals the independent computation."""
+    e0 = np.array([0.1, -0.2, 0.3, 0.1, 0.15, -0.1, 0.2, 0.4, -0.1, 0.05, -0.3, 0.2])
+    q = _brute(paper_problem, e0, None, 1.0)[0]
+    t = np.arange(0.0, 1.0, DT)
+    times = paper_problem.times_s[(paper_problem.times_s > 0.01) & (paper_problem.times_s < 0.9)]
+    sel = np.isin(paper_problem.times_s, times)
+    blocks = {"z": e0[0:2], "psi": e0[2:4], "x": e0[4:8], "y": e0[8:12]}
+    pts = [(paper_problem._rows[j] @ blocks[name] + paper_problem._ref[:, j])[sel][None, :]
+           for j, (name, _) in enumerate(paper_problem._signals)]
+    pv = paper_problem._nonlinear(pts)
+    for c, name in enumerate(CONSTRAINTS):
+        got = pv[c][0]
+        want = np.interp(times, t, q[c])
+        scale = max(1.0, float(np.abs(want).max()))
+        assert np.max(np.abs(got - want)) < 1e-3 * scale, name
+
+
+def _check_against_brute(problem, e0s, reference, horizon_s):
+    res = problem.decide(e0s)
+    counts = np.bincount(res.status, minlength=3)
+    q = _brute(problem, e0s, reference, horizon_s)
+    outside = _brute_violation(problem, q, 5e-3)  # finite-difference error allowance
+    inside_narrowed = ~_brute_violation(problem, q, -5e-3)
+    for i, e0 in enumerate(e0s):
+        if res.status[i] == FEASIBLE:
+            assert not outside[i].any(), (e0, [CONSTRAINTS[k] for k in np.nonzero(outside[i])[0]])
+        elif res.status[i] == VIOLATED:
+            assert not inside_narrowed[i, res.constraint[i]], (e0, CONSTRAINTS[res.constraint[i]])
+    return counts
+
+
+def test_stabilisation_decisions_agree_with_brute_force(paper_problem):
+    rng = np.random.default_rng(7)
+    scale = np.array([0.6, 1.0, 1.0, 1.0, 0.4, 1.0, 2.0, 8.0, 0.4, 1.0, 2.0, 8.0])
+    e0s = rng.uniform(-1.0, 1.0, size=(200, 12)) * scale
+    counts = _check_against_brute(paper_problem, e0s, None, 4.0)
+    assert counts[FEASIBLE] >= 5 and counts[VIOLATED] >= 5  # both outcomes exercised
+    assert counts[UNPROVEN] <= 0.1 * counts.sum()
+
+
+def test_tracking_includes_the_reference():
+    p = VehicleParams.paper()
+    ref = Transition.rest_to_rest((0.0, 0.0, -1.5), (3.0, -2.0, -3.0), 3.0, 0.0, 1.0)
+    prob = FeasibilityProblem(derive_bounds(p), UCFASGains.paper(), p.gravity_mps2, ref, step_s=0.01)
+    # zero error: the reference's own inputs decide
+    v = prob.verdict(np.zeros(12))
+    q = _brute(prob, np.zeros(12), ref, 5.0)
+    assert not _brute_violation(prob, q, 5e-3).any()
+    assert v.feasible
+    # the same transition in a quarter of the time needs 18x the acceleration
+    fast = Transition.rest_to_rest((0.0, 0.0, -1.5), (3.0, -2.0, -3.0), 0.7, 0.0, 1.0)
+    probf = FeasibilityProblem(derive_bounds(p), UCFASGains.paper(), p.gravity_mps2, fast, step_s=0.005)
+    vf = probf.verdict(np.zeros(12))
+    assert vf.status == "violated" and 0.0 <= vf.time_s <= 0.7
+    q_fast = _brute(probf, np.zeros(12), fast, 2.0)
+    assert _brute_violation(probf, q_fast, -5e-3)[0, CONSTRAINTS.index(vf.constraint)]
+    assert vf.constraint in vf.message() and "t = " in vf.message()
+    rng = np.random.default_rng(3)
+    scale = np.array([0.3, 0.5, 0.5, 0.5, 0.2, 0.5, 1.0, 4.0, 0.2, 0.5, 1.0, 4.0])
+    counts = _check_against_brute(prob, rng.uniform(-1, 1, size=(40, 12)) * scale, ref, 5.0)
+    assert counts[FEASIBLE] >= 3 and counts[VIOLATED] >= 3
+
+
+def test_bad_input_is_a_clear_error(paper_problem):
+    with pytest.raises(ValueError, match="12 columns"):
+        paper_problem.decide(np.zeros((3, 11)))
+    with pytest.raises(ValueError, match="finite"):
+        paper_problem.decide(np.full(12, math.nan))

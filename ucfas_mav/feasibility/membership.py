@@ -1,0 +1,459 @@
+"""Membership in the paper's region of exponential attraction R, for stabilisation and tracking.
+
+A start (initial tracking error ``Z0 = (zbar, zbar')``, ``Psi0 = (psibar, psibar')``,
+``X0 = (Xbar, Xbar', Xbar'', Xbar''')``, paper model frame: world z up) is in R for a
+reference when the designed linear response ``E(t) = e^{Upsilon t} E0`` of every loop,
+added to the reference, keeps every constrained quantity inside its bounds for all
+``t >= 0`` (:class:`~ucfas_mav.feasibility.bounds.InputBounds`):
+
+* linear in the flat outputs: ``u0 = z'' + g``, ``u0' = z'''``, ``u0'' = z''''`` and
+  ``u1 = psi''`` (totals: reference plus error response);
+* nonlinear: roll and pitch (from ``X''``, ``u0`` and ``psi``: ``tan(theta) = U``,
+  ``tan(phi) = W / sqrt(1 + U^2)`` with ``(U, W)`` the heading-frame ``X'' / u0``), the
+  Euler rates, and ``u2 = (phi'', theta'')`` (which take ``X'''`` and ``X''''`` too).
+
+How "for all t >= 0" is decided (not a sampled grid alone):
+
+* A time grid ``t_0 = 0 < ... < t_K`` covers the reference and the error transient
+  (``12 / |slowest eigenvalue|``); after ``t_K`` the reference is at rest.
+* On each grid interval every linear signal is enclosed: the error part by its values at
+  both ends widened by ``h^2/8 sup|e''|``, with ``sup|e''|`` bounded by
+  ``sup_tau ||c^T e^{Upsilon tau}|| ||E(t_k)||`` (:meth:`LoopResponse.sup_norm_gain`); the
+  reference part by its samples widened by ``h/2`` times its next derivative at the ends
+  (1.5x; a finite difference where the reference has no further derivative). The tail
+  ``[t_K, inf)`` gets the rest value widened by ``sup_tau ||c^T e^{Upsilon tau}|| ||E(t_K)||``.
+* The nonlinear quantities are enclosed by interval arithmetic on those enclosures
+  (:mod:`ucfas_mav.feasibility.interval`).
+* A value at a grid point outside its bound is a witness: **violated** (with the time).
+  Every enclosure inside its bound: **feasible**. Otherwise **unproven** (counted as
+  outside R: the computed R is an inner approximation). With a constant reference
+  (stabilisation, the paper's R) the second-order loops' inputs are decided exactly
+  by :func:`~ucfas_mav.feasibility.response.extrema_2` instead.
+
+What is proven: the error part of every enclosure (closed-form response, rigorous
+derivative bound). What is not: the reference's inter-sample variation is bounded from its
+derivatives at the samples, which holds for the smooth references here (checked in the
+tests against dense sampling) but is not a theorem for an arbitrary reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ucfas_mav.core.gains import UCFASGains
+from ucfas_mav.core.types import ReferenceSample
+from ucfas_mav.feasibility import interval as iv
+from ucfas_mav.feasibility.bounds import InputBounds
+from ucfas_mav.feasibility.interval import Iv
+from ucfas_mav.feasibility.response import LoopResponse, extrema_2
+
+__all__ = [
+    "CONSTRAINTS",
+    "ERROR_COLUMNS",
+    "FEASIBLE",
+    "UNPROVEN",
+    "VIOLATED",
+    "FeasibilityProblem",
+    "MembershipResult",
+    "Verdict",
+]
+
+#: Columns of an initial error E0 (paper model frame, z up): z, yaw, x, y loops.
+ERROR_COLUMNS = ("z", "z'", "psi", "psi'", "x", "x'", "x''", "x'''", "y", "y'", "y''", "y'''")
+#: Constrained quantities, in the order of :attr:`MembershipResult.constraint`.
+CONSTRAINTS = ("u0", "u0'", "u0''", "u1", "u2_phi", "u2_theta", "phi", "theta", "phi'", "theta'", "psi'")
+FEASIBLE, VIOLATED, UNPROVEN = 0, 1, 2
+_STATUS_NAMES = ("feasible", "violated", "unproven")
+_CHUNK_ELEMENTS = 16384
+
+
+@dataclass(frozen=True)
+class MembershipResult:
+    """Batched decisions (N starts).
+
+    Attributes:
+        status: (N,) FEASIBLE (0: proven in R), VIOLATED (1: a witness), UNPROVEN (2).
+        constraint: (N,) index into :data:`CONSTRAINTS` of the first violated (or
+            unproven) constraint, -1 when feasible.
+        time_s: (N,) time of the witness [s] (start of the unproven interval), nan when feasible.
+        margin: (N, 11) smallest margin of each constraint over the grid points, as a
+            fraction of its bound (1 = the bound unused, < 0 violated).
+    """
+
+    status: np.ndarray
+    constraint: np.ndarray
+    time_s: np.ndarray
+    margin: np.ndarray
+
+    @property
+    def feasible(self) -> np.ndarray:
+        """(N,) bool: proven inside R."""
+        return self.status == FEASIBLE
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One decision in words.
+
+    Attributes:
+        status: "feasible", "violated" or "unproven".
+        constraint: the constraint's name (:data:`CONSTRAINTS`), or None.
+        time_s: when it is violated (or not proven) [s], or None.
+        margin: smallest relative margin per constraint name.
+    """
+
+    status: str
+    constraint: str | None
+    time_s: float | None
+    margin: dict[str, float]
+
+    @property
+    def feasible(self) -> bool:
+        """Proven inside R."""
+        return self.status == "feasible"
+
+    def message(self) -> str:
+        """A sentence for a user."""
+        if self.feasible:
+            worst = min(self.margin, key=self.margin.get)
+            return (f"inside the region of exponential attraction (tightest: {worst}, "
+                    f"{self.margin[worst]:.0%} margin)")
+        what = "violates" if self.status == "violated" else "cannot be proven to respect"
+        return f"the designed response {what} the {self.constraint} bound at t = {self.time_s:.3f} s"
+
+
+def _sample_fn(reference: object) -> Callable[[float], ReferenceSample]:
+    sample = reference.sample  # type: ignore[attr-defined]
+
+    def f(t: float) -> ReferenceSample:
+        s = sample(t)
+        return s[1] if isinstance(s, tuple) else s
+
+    return f
+
+
+class FeasibilityProblem:
+    """R for one vehicle bound set, gain set and reference; decides batches of starts.
+
+    Args:
+        bounds: the input bounds.
+        gains: the UC-FAS gain rows.
+        gravity_mps2: g [m/s^2].
+        reference: a trajectory or flight plan (``sample(t)``, ``duration_s``); None:
+            the stabilisation problem at rest (the paper's R), with ``yaw_rad``.
+        yaw_rad: rest yaw for the stabilisation problem [rad, NED].
+        step_s: grid step over the reference [s].
+        grid_factor: first grid step times the fastest eigenvalue's modulus (enclosure width ~ factor^2/8).
+    """
+
+    def __init__(
+        self,
+        bounds: InputBounds,
+        gains: UCFASGains,
+        gravity_mps2: float,
+        reference: object | None = None,
+        *,
+        yaw_rad: float = 0.0,
+        step_s: float = 0.02,
+        grid_factor: float = 0.15,
+    ) -> None:
+        self.bounds = bounds
+        self.gains = gains
+        self.g = float(gravity_mps2)
+        self.loops = {
+            "z": LoopResponse.of(gains.z),
+            "psi": LoopResponse.of(gains.yaw),
+            "x": LoopResponse.of(gains.x),
+            "y": LoopResponse.of(gains.y),
+        }
+        slow = min(float(np.min(np.abs(lp.eigenvalues.real))) for lp in self.loops.values())
+        fast = max(float(np.max(np.abs(lp.eigenvalues))) for lp in self.loops.values())
+        t_err = 12.0 / slow
+        self.constant_reference = reference is None
+        duration = 0.0 if reference is None else float(reference.duration_s)  # type: ignore[attr-defined]
+        # transient grid: step h(t) = h0 exp(|slowest| t / 2) (the error's second derivative decays like
+        # exp(-|slowest| t), so the enclosure width h^2/8 |e''| stays about constant), then the
+        # reference's step
+        h0 = grid_factor / fast
+        trans = [0.0]
+        while trans[-1] < t_err:
+            trans.append(trans[-1] + min(h0 * math.exp(0.5 * slow * trans[-1]), step_s if duration > trans[-1]
+                                         else math.inf))
+        trans = np.array(trans)
+        uni = np.arange(0.0, duration + step_s, step_s) if duration > 0 else np.zeros(1)
+        uni = np.append(uni[uni < duration], duration) if duration > 0 else uni
+        times = np.unique(np.concatenate([trans, uni]))
+        # keep steps near the start at most the transient's and the reference's step
+        self.times_s = times
+        self.steps_s = np.diff(times)
+        k = times.size
+        # --- reference channels (model frame), at the grid points: value and next derivative
+        sample = (lambda t: ReferenceSample(t, (0.0, 0.0, 0.0), yaw_rad=yaw_rad)) if reference is None else \
+            _sample_fn(reference)
+        rows = np.empty((k, 17))
+        for i, t in enumerate(times.tolist()):
+            s = sample(t)
+            rows[i] = (-s.acceleration_ned_mps2[2], -s.jerk_ned_mps3[2], -s.snap_ned_mps4[2],
+                       -s.yaw_rad, -s.yaw_rate_radps, -s.yaw_accel_radps2,
+                       s.acceleration_ned_mps2[0], s.jerk_ned_mps3[0], s.snap_ned_mps4[0],
+                       -s.acceleration_ned_mps2[1], -s.jerk_ned_mps3[1], -s.snap_ned_mps4[1],
+                       0.0, 0.0, 0.0, 0.0, 0.0)
+        # channel order: z'', z''', z'''', psi, psi', psi'', x'', x''', x'''', y'', y''', y''''
+        self._ref = rows[:, :12]
+        d = np.empty((k, 12))
+        d[:, [0, 1, 3, 4, 6, 7, 9, 10]] = rows[:, [1, 2, 4, 5, 7, 8, 10, 11]]
+        fd = np.zeros((k, 12))
+        if k > 1:
+            fd_core = np.diff(self._ref, axis=0) / self.steps_s[:, None]
+            fd[:-1] = np.abs(fd_core)
+            fd[1:] = np.maximum(fd[1:], np.abs(fd_core))
+        for j in (2, 5, 8, 11):  # no further analytic derivative: finite differences
+            d[:, j] = fd[:, j]
+        dabs = np.abs(d)
+        self._ref_margin = 1.5 * 0.5 * self.steps_s[:, None] * np.maximum(dabs[:-1], dabs[1:])
+        # --- error functionals and their transition rows at the grid points
+        # signal -> (loop, derivative order)
+        self._signals = (("z", 2), ("z", 3), ("z", 4), ("psi", 0), ("psi", 1), ("psi", 2),
+                         ("x", 2), ("x", 3), ("x", 4), ("y", 2), ("y", 3), ("y", 4))
+        h_max = float(self.steps_s.max()) if k > 1 else 0.0
+        self._phi = {name: lp.transition(times) for name, lp in self.loops.items()}
+        self._c = []
+        self._kappa2 = np.zeros(12)
+        self._kappa_inf = np.zeros(12)
+        for name, order in self._signals:
+            self._c.append(self.loops[name].functional(order))
+        self._rows = [np.einsum("i,kij->kj", c, self._phi[name])
+                      for c, (name, _) in zip(self._c, self._signals)]
+        # modal bounds (diagonalisable loops): with xi = V^-1 E, |c^T e^{Upsilon tau} E(t_k)| <=
+        # sum_i |c^T v_i| |xi_i(0)| e^{Re(lambda_i) (t_k + tau)}
+        #   <= sum_i |c^T v_i| |xi_i(0)| e^{Re(lambda_i) t_k}
+        self._modal = {}
+        for name, lp in self.loops.items():
+            lam, vec = np.linalg.eig(lp.upsilon.astype(complex))
+            if np.linalg.cond(vec) < 1e8:
+                self._modal[name] = (np.linalg.inv(vec), vec, np.exp(np.outer(times, lam.real)))
+        self._wmodal = []  # per signal: (4th-derivative bound rows (K, m), tail row (m,)) or None
+        self._rows23 = []  # per signal: rows of its 2nd and 3rd derivative at the grid points
+        for j, (name, order) in enumerate(self._signals):
+            lp = self.loops[name]
+            phi = self._phi[name]
+            self._rows23.append(tuple(np.einsum("i,kij->kj", lp.functional(order + d), phi) for d in (2, 3)))
+            if name in self._modal:
+                _, vec, decay = self._modal[name]
+                w4 = np.abs(lp.functional(order + 4) @ vec)
+                w0 = np.abs(self._c[j] @ vec)
+                self._wmodal.append((decay * w4, decay[-1] * w0))
+            else:  # defective (repeated eigenvalues): norm bounds from a dense sampling
+                self._wmodal.append(None)
+                t_slow = 12.0 / float(np.min(np.abs(lp.eigenvalues.real)))
+                self._kappa2[j] = lp.sup_norm_gain(lp.functional(order + 4), h_max, 257) if h_max > 0 else 0.0
+                self._kappa_inf[j] = lp.sup_norm_gain(self._c[j], t_slow, 4001)
+        # second-order loops' modal data for the exact decision (constant reference)
+        self._kind = {}
+        for name in ("z", "psi"):
+            lam = np.sort_complex(self.loops[name].eigenvalues)
+            if abs(lam[0].imag) > 1e-12:
+                kind = "complex"
+            elif abs(lam[0] - lam[1]) <= 1e-9 * max(1.0, abs(lam[0])):
+                kind = "repeated"
+            else:
+                kind = "real"
+            self._kind[name] = (kind, lam)
+        b = bounds
+        self._lo = np.array([b.u0_min_mps2, -b.u0_dot_max_mps3, -b.u0_ddot_max_mps4, -b.u1_max_radps2,
+                             -b.u2_max_radps2[0], -b.u2_max_radps2[1], -b.tilt_max_rad, -b.tilt_max_rad,
+                             -b.euler_rate_max_radps, -b.euler_rate_max_radps, -b.euler_rate_max_radps])
+        self._hi = np.array([b.u0_max_mps2, b.u0_dot_max_mps3, b.u0_ddot_max_mps4, b.u1_max_radps2,
+                             b.u2_max_radps2[0], b.u2_max_radps2[1], b.tilt_max_rad, b.tilt_max_rad,
+                             b.euler_rate_max_radps, b.euler_rate_max_radps, b.euler_rate_max_radps])
+
+    # ---------------------------------------------------------------------------------
+    def _nonlinear(self, s: list) -> list:
+        """Roll, pitch, Euler rates and u2 from the 12 channel values (points or Iv)."""
+        zdd, zddd, zdddd, psi, psid, psidd, xdd, xddd, xdddd, ydd, yddd, ydddd = s
+        g = self.g
+        u0 = zdd + g
+        u0d, u0dd = zddd, zdddd
+        c, sn = iv.cos(psi), iv.sin(psi)
+        cd = -1.0 * (sn * psid)
+        sd = c * psid
+        psid2 = iv.sqr(psid)
+        cdd = -1.0 * (c * psid2) - sn * psidd
+        sdd = -1.0 * (sn * psid2) + c * psidd
+        p0 = xdd * c + ydd * sn
+        p1 = xddd * c + xdd * cd + yddd * sn + ydd * sd
+        p2 = xdddd * c + 2.0 * (xddd * cd) + xdd * cdd + ydddd * sn + 2.0 * (yddd * sd) + ydd * sdd
+        q0 = xdd * sn - ydd * c
+        q1 = xddd * sn + xdd * sd - yddd * c - ydd * cd
+        q2 = xdddd * sn + 2.0 * (xddd * sd) + xdd * sdd - ydddd * c - 2.0 * (yddd * cd) - ydd * cdd
+        inv_u0 = 1.0 / u0
+        uu0 = p0 * inv_u0
+        uu1 = (p1 - uu0 * u0d) * inv_u0
+        uu2 = (p2 - 2.0 * (uu1 * u0d) - uu0 * u0dd) * inv_u0
+        ww0 = q0 * inv_u0
+        ww1 = (q1 - ww0 * u0d) * inv_u0
+        ww2 = (q2 - 2.0 * (ww1 * u0d) - ww0 * u0dd) * inv_u0
+        den_u = 1.0 + iv.sqr(uu0)
+        theta = iv.atan(uu0)
+        thetad = uu1 / den_u
+        thetadd = (uu2 - 2.0 * (uu0 * iv.sqr(uu1)) / den_u) / den_u
+        sq = iv.sqrt(den_u)
+        sq1 = uu0 * uu1 / sq
+        sq2 = (iv.sqr(uu1) + uu0 * uu2 - iv.sqr(sq1)) / sq
+        v0 = ww0 / sq
+        v1 = (ww1 - v0 * sq1) / sq
+        v2 = (ww2 - 2.0 * (v1 * sq1) - v0 * sq2) / sq
+        den_v = 1.0 + iv.sqr(v0)
+        phi = iv.atan(v0)
+        phid = v1 / den_v
+        phidd = (v2 - 2.0 * (v0 * iv.sqr(v1)) / den_v) / den_v
+        return [u0, u0d, u0dd, psidd, phidd, thetadd, phi, theta, phid, thetad, psid]
+
+    def decide(self, e0: np.ndarray) -> MembershipResult:
+        """Decide a batch of starts ``e0`` (N, 12), columns :data:`ERROR_COLUMNS` (model frame)."""
+        e0 = np.atleast_2d(np.asarray(e0, dtype=float))
+        if e0.ndim != 2 or e0.shape[1] != 12:
+            raise ValueError(f"initial errors must have 12 columns {ERROR_COLUMNS}, got shape {e0.shape}")
+        if not np.all(np.isfinite(e0)):
+            raise ValueError("initial errors must be finite")
+        # chunks whose (N, K) arrays stay in cache: about 3x faster than one big batch here
+        chunk = max(1, _CHUNK_ELEMENTS // self.times_s.size)
+        if e0.shape[0] <= chunk:
+            return self._decide(e0)
+        parts = [self._decide(e0[i:i + chunk]) for i in range(0, e0.shape[0], chunk)]
+        return MembershipResult(*(np.concatenate([getattr(p, f) for p in parts])
+                                  for f in ("status", "constraint", "time_s", "margin")))
+
+    def _decide(self, e0: np.ndarray) -> MembershipResult:
+        n = e0.shape[0]
+        blocks = {"z": e0[:, 0:2], "psi": e0[:, 2:4], "x": e0[:, 4:8], "y": e0[:, 8:12]}
+        norms = {}
+        xi0 = {}
+        for name, blk in blocks.items():
+            if name in self._modal:
+                xi0[name] = np.abs(blk @ self._modal[name][0].T)
+            else:
+                st = np.einsum("kij,nj->nki", self._phi[name], blk)
+                norms[name] = np.sqrt(np.einsum("nki,nki->nk", st, st))
+        pts = []
+        ivs = []
+        hh8 = 0.125 * self.steps_s * self.steps_s
+        half_h = 0.5 * self.steps_s
+        for j, (name, _) in enumerate(self._signals):
+            e = blk_e = blocks[name] @ self._rows[j].T  # (N, K)
+            r = self._ref[:, j]
+            tot = blk_e + r
+            pts.append(tot)
+            wm = self._wmodal[j]
+            if wm is not None:
+                bound4 = xi0[name] @ wm[0].T  # sup |e^(4)| over each interval (from its start), (N, K)
+                tail = xi0[name] @ wm[1]
+            else:
+                nrm = norms[name]
+                bound4 = self._kappa2[j] * nrm
+                tail = self._kappa_inf[j] * nrm[:, -1]
+            # sup|f| on [a, b] <= max(|f(a)|, |f(b)|) + (b - a)/2 sup|f'|, twice: sup |e''| per interval
+            r2, r3 = self._rows23[j]
+            d3 = np.abs(blocks[name] @ r3.T)
+            d2 = np.abs(blocks[name] @ r2.T)
+            s3 = np.maximum(d3[:, :-1], d3[:, 1:]) + half_h * bound4[:, :-1]
+            bound2 = np.maximum(d2[:, :-1], d2[:, 1:]) + half_h * s3
+            w = bound2 * hh8 + self._ref_margin[:, j]
+            lo = np.minimum(tot[:, :-1], tot[:, 1:]) - w
+            hi = np.maximum(tot[:, :-1], tot[:, 1:]) + w
+            lo = np.concatenate([lo, (r[-1] - tail)[:, None]], axis=1)
+            hi = np.concatenate([hi, (r[-1] + tail)[:, None]], axis=1)
+            ivs.append(Iv.hull(lo, hi))
+            del e
+        with np.errstate(all="ignore"):
+            pv = self._nonlinear(pts)
+            iv_out = self._nonlinear(ivs)
+        nc = len(CONSTRAINTS)
+        k = self.times_s.size
+        viol = np.zeros((n, nc, k), dtype=bool)
+        unproven = np.zeros((n, nc, k), dtype=bool)
+        margin = np.empty((n, nc))
+        lo_b, hi_b = self._lo, self._hi
+        for c in range(nc):
+            v = pv[c]
+            viol[:, c, :] = ~((v >= lo_b[c]) & (v <= hi_b[c]))  # NaN counts as a violation
+            enc = iv_out[c]
+            unproven[:, c, :] = ~((enc.lo >= lo_b[c]) & (enc.hi <= hi_b[c]))
+            half = 0.5 * (hi_b[c] - lo_b[c]) if math.isfinite(hi_b[c] - lo_b[c]) else math.inf
+            mid = 0.5 * (hi_b[c] + lo_b[c]) if math.isfinite(half) else 0.0
+            with np.errstate(invalid="ignore"):
+                m = 1.0 - np.abs(v - mid) / half if math.isfinite(half) else np.ones_like(v)
+            margin[:, c] = np.where(np.isnan(m), -np.inf, m).min(axis=1)
+        if self.constant_reference:
+            self._exact_linear(blocks, viol, unproven, margin)
+        any_v = viol.any(axis=1)  # (N, K)
+        any_u = unproven.any(axis=1)
+        status = np.full(n, FEASIBLE)
+        constraint = np.full(n, -1)
+        time_s = np.full(n, np.nan)
+        has_v = any_v.any(axis=1)
+        first_v = np.argmax(any_v, axis=1)
+        idx = np.nonzero(has_v)[0]
+        status[idx] = VIOLATED
+        time_s[idx] = self.times_s[first_v[idx]]
+        constraint[idx] = np.argmax(viol[idx, :, first_v[idx]], axis=1)
+        has_u = ~has_v & any_u.any(axis=1)
+        first_u = np.argmax(any_u, axis=1)
+        idx = np.nonzero(has_u)[0]
+        status[idx] = UNPROVEN
+        time_s[idx] = self.times_s[first_u[idx]]
+        constraint[idx] = np.argmax(unproven[idx, :, first_u[idx]], axis=1)
+        return MembershipResult(status, constraint, time_s, margin)
+
+    def _exact_linear(self, blocks: dict, viol: np.ndarray, unproven: np.ndarray, margin: np.ndarray) -> None:
+        """Constant reference: u0, u0', u0'', u1 decided exactly over t >= 0 (closed-form extrema)."""
+        # (constraint index, loop, derivative order, reference value)
+        chans = ((0, "z", 2, self.g), (1, "z", 3, 0.0), (2, "z", 4, 0.0), (3, "psi", 2, 0.0))
+        for c, name, order, ref in chans:
+            lp = self.loops[name]
+            kind, lam = self._kind[name]
+            blk = blocks[name]
+            y0 = blk @ lp.functional(order)
+            y1 = blk @ lp.functional(order + 1)
+            if kind == "real":
+                l1, l2 = lam[0].real, lam[1].real
+                alpha = (y1 - l2 * y0) / (l1 - l2)
+                beta = y0 - alpha
+            elif kind == "repeated":
+                alpha, beta = y0, y1 - lam[0].real * y0
+            else:
+                s, w = lam[0].real, abs(lam[0].imag)
+                alpha, beta = y0, (y1 - s * y0) / w
+            sup, inf = extrema_2(lam, alpha, beta, kind)
+            ok = (ref + sup <= self._hi[c]) & (ref + inf >= self._lo[c])
+            unproven[:, c, :] = False
+            viol[:, c, :] = False
+            viol[~ok, c, 0] = True  # a violation somewhere in t >= 0 (time from the grid below)
+            bad = ~ok
+            if bad.any():
+                # the witness time: first grid point where the sampled response crosses, else t = 0
+                e = blk[bad] @ self._rows[[0, 1, 2, 5][c]].T + ref
+                out = (e > self._hi[c]) | (e < self._lo[c])
+                viol[bad, c, 0] = False
+                first = np.where(out.any(axis=1), np.argmax(out, axis=1), 0)
+                viol[np.nonzero(bad)[0], c, first] = True
+            half = 0.5 * (self._hi[c] - self._lo[c])
+            if math.isfinite(half):
+                mid = 0.5 * (self._hi[c] + self._lo[c])
+                margin[:, c] = 1.0 - np.maximum(np.abs(ref + sup - mid), np.abs(ref + inf - mid)) / half
+
+    def verdict(self, e0: np.ndarray) -> Verdict:
+        """One start (12,) decided, in words."""
+        res = self.decide(np.asarray(e0, dtype=float).reshape(1, 12))
+        st = int(res.status[0])
+        c = int(res.constraint[0])
+        return Verdict(
+            _STATUS_NAMES[st],
+            None if c < 0 else CONSTRAINTS[c],
+            None if st == FEASIBLE else float(res.time_s[0]),
+            {name: float(res.margin[0, i]) for i, name in enumerate(CONSTRAINTS)},
+        )
