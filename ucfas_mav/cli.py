@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "replay": "verify a log's commands bit for bit, or re-send its vehicle stream",
     "analyze": "metrics, plots and an HTML report of recorded runs (MCAP logs)",
     "bench": "compare UC-FAS with the baselines on every reference",
+    "sweep": "run a sweep spec (grids, seeded draws) on a process pool or a Dask cluster",
 }
 
 

@@ -457,3 +457,32 @@ class FeasibilityProblem:
             None if st == FEASIBLE else float(res.time_s[0]),
             {name: float(res.margin[0, i]) for i, name in enumerate(CONSTRAINTS)},
         )
+
+
+def error_of_state(controller: object, state: object, reference: ReferenceSample) -> np.ndarray:
+    """The start ``E0`` (12,) (:data:`ERROR_COLUMNS`, model frame) of a vehicle state and a reference sample.
+
+    ``X''`` and ``X'''`` come from the model at the controller's own ``u0, u0'`` (its
+    diagnostics), as the closed loop has them; ``controller`` is a
+    :class:`~ucfas_mav.control.ucfas.UCFASController` (it is reset and called once).
+    """
+    from ucfas_mav.core.kinematics import euler_rates
+
+    controller.reset()  # type: ignore[attr-defined]
+    out = controller.compute(state, reference)  # type: ignore[attr-defined]
+    d = out.diagnostics
+    px, py, pz = state.position_ned_m  # type: ignore[attr-defined]
+    vx, vy, vz = state.velocity_ned_mps  # type: ignore[attr-defined]
+    roll, pitch, yaw = state.euler_rad  # type: ignore[attr-defined]
+    p, q, r = state.rates_frd_radps  # type: ignore[attr-defined]
+    rx, ry, rz = reference.position_ned_m
+    rvx, rvy, rvz = reference.velocity_ned_mps
+    rax, ray, _ = reference.acceleration_ned_mps2
+    rjx, rjy, _ = reference.jerk_ned_mps3
+    _, _, psid_m = euler_rates(roll, -pitch, (p, -q, -r), "zyx")
+    epsi = math.remainder(-yaw + reference.yaw_rad, 2.0 * math.pi)
+    xdd, ydd = d.accel_model_mps2
+    xddd, yddd = d.jerk_model_mps3
+    return np.array([rz - pz, rvz - vz, epsi, psid_m + reference.yaw_rate_radps,
+                     px - rx, vx - rvx, xdd - rax, xddd - rjx,
+                     ry - py, rvy - vy, ydd + ray, yddd + rjy])
