@@ -99,6 +99,15 @@ def test_extrema_2_exact_against_dense_sampling():
             assert inf[i] == pytest.approx(min(y.min(), 0.0), abs=1e-9)
 
 
+def test_expm_small_matches_scipy():
+    from ucfas_mav.feasibility.response import expm_small
+
+    lp = LoopResponse.of(UCFASGains.paper().x)
+    for t in (1e-4, 0.02, 0.3, 2.0, 10.0):
+        want = scipy.linalg.expm(lp.upsilon * t)
+        assert np.max(np.abs(expm_small(lp.upsilon * t) - want)) <= 1e-12 * max(1.0, np.abs(want).max())
+
+
 def test_functionals_are_derivatives_of_the_response():
     lp = LoopResponse.of(UCFASGains.paper().x)
     e0 = np.array([0.3, -0.2, 0.5, 1.0])

@@ -33,7 +33,8 @@ def simulate(*args: str, cwd: Path, timeout: float = 120.0) -> subprocess.Comple
 
 def assert_user_error(proc: subprocess.CompletedProcess[str], code: int, fragment: str) -> None:
     assert proc.returncode == code, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    # the pre-flight check's warning (a start outside the region of attraction) may come first
+    lines = [ln for ln in proc.stderr.strip().splitlines() if not ln.startswith("pre-flight warning")]
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("error: ") and fragment in lines[0], lines[0]
     assert "Traceback" not in proc.stderr
@@ -153,7 +154,7 @@ def test_divergence_exits_1_with_the_result(tmp_path: Path) -> None:
     assert proc.returncode == 1
     data = json.loads(proc.stdout)
     assert data["divergence"] is True and "position error" in data["divergence_reason"]
-    assert proc.stderr.startswith("error: the flight diverged at t = ")
+    assert proc.stderr.split("\n")[-2].startswith("error: the flight diverged at t = ")
 
 
 BAD_INPUT = [

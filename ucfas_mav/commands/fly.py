@@ -178,6 +178,8 @@ def register(subparsers: Any) -> None:
     for name, metavar, text in _LINK_OPTIONS:
         lossy.add_argument(f"--{name}", metavar=metavar, help=text)
     p.add_argument("--json", action="store_true", help="print one JSON object with the results")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse to fly a plan the pre-flight check finds outside the region of attraction")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress messages")
     p.set_defaults(func=run)
 
@@ -442,6 +444,17 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             controller = _make_controller(args, res.params)
         except UsageError as exc:
             return _fail(args, EXIT_USAGE, str(exc), json_out)
+        from ucfas_mav.feasibility.preflight import check_before_start
+        from ucfas_mav.reference.plan import FlightPlan
+
+        # the bundled vehicle stands at the NED origin; another is assumed below the reference's start
+        start = (0.0, 0.0, 0.0) if vehicle is not None else (*reference.sample(0.0).position_ned_m[:2], 0.0)
+        line, refusal = check_before_start(controller, res.params, FlightPlan(reference, start),
+                                           strict=args.strict,
+                                           note="" if vehicle is not None else f"assumed start {start}")
+        console("info" if refusal is None and line.startswith("pre-flight:") else "warning", line)
+        if refusal is not None:
+            return _fail(args, EXIT_USAGE, refusal, json_out)
         bridge_cfg = BridgeConfig(
             rate_hz=args.rate,
             guided_nogps=args.guided_nogps,

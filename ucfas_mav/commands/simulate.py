@@ -147,6 +147,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )
     p.add_argument("--no-plots", action="store_true", help="do not draw figures")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse to run a start the pre-flight check finds outside the region of attraction")
     p.set_defaults(func=run)
 
 
@@ -258,6 +260,14 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
         except ValueError as exc:
             raise _UserError(f"--integral: {exc}") from None
     controller = UCFASController(params, UCFASGains.paper(), kinematics=args.kinematics, integral=integral)
+    from ucfas_mav.feasibility.preflight import applicable, check_before_start, simulation_start_error
+
+    e0 = simulation_start_error(controller, trajectory, params, scenario) if applicable(controller) else None
+    line, refusal = check_before_start(controller, params, trajectory, strict=args.strict, start_error=e0)
+    if refusal is not None:
+        raise _UserError(refusal)
+    if line.startswith("pre-flight warning"):  # inside R: nothing to say
+        print(line, file=sys.stderr)
     recorder = _open_recorder(args, trajectory, scenario, params, controller)
     wall0 = time.perf_counter()
     try:

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ucfas_mav.core.gains import GainDesignError, companion_matrix, hurwitz
 
@@ -66,7 +65,8 @@ class LoopResponse:
         """``e^{Upsilon t}`` for each time (K, m, m), for increasing times.
 
         Stepped: ``e^{Upsilon t_(k+1)} = e^{Upsilon (t_(k+1) - t_k)} e^{Upsilon t_k}``, one scipy
-        matrix exponential per distinct step (a uniform grid needs one).
+        matrix exponential per distinct step (steps equal to 1e-12 s share one: a uniform grid
+        needs one; the time error this makes is below 1e-12 s per step).
         """
         t = np.asarray(times_s, dtype=float).ravel()
         out = np.empty((t.size, self.order, self.order))
@@ -74,11 +74,11 @@ class LoopResponse:
         cur = np.eye(self.order)
         prev = 0.0
         for k, tk in enumerate(t.tolist()):
-            dt = round(tk - prev, 15)
+            dt = round(tk - prev, 12)
             if dt != 0.0:
                 step = cache.get(dt)
                 if step is None:
-                    step = cache[dt] = scipy.linalg.expm(self.upsilon * dt)
+                    step = cache[dt] = expm_small(self.upsilon * dt)
                 cur = step @ cur
             out[k] = cur
             prev = tk
@@ -96,6 +96,26 @@ class LoopResponse:
         dvals = np.linalg.norm(np.einsum("i,kij->kj", c @ self.upsilon, phis), axis=1)
         step = taus[1] - taus[0] if samples > 1 else 0.0
         return float(vals.max() + 0.5 * step * dvals.max())
+
+
+def expm_small(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix: scaling and squaring with an 18-term Taylor sum.
+
+    With ``||a / 2^s||_1 <= 1/2`` the truncated tail is below ``0.5^19 / 19! ~ 1e-23`` relative;
+    agrees with ``scipy.linalg.expm`` to rounding (tested) and avoids its per-call overhead,
+    which dominates for the 2x2 and 4x4 loops here.
+    """
+    norm = float(np.abs(a).sum(axis=0).max())
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    b = a / (2.0**s)
+    term = np.eye(a.shape[0])
+    out = term.copy()
+    for k in range(1, 19):
+        term = term @ b / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
 
 
 def extrema_2(
