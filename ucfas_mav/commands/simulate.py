@@ -266,9 +266,9 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], bool]:
     line, refusal = check_before_start(controller, params, trajectory, strict=args.strict, start_error=e0)
     if refusal is not None:
         raise _UserError(refusal)
-    if line.startswith("pre-flight warning"):  # inside R: nothing to say
-        print(line, file=sys.stderr)
     recorder = _open_recorder(args, trajectory, scenario, params, controller)
+    if line.startswith("pre-flight warning"):  # inside R: nothing to say; after the set-up's own errors
+        print(line, file=sys.stderr)
     wall0 = time.perf_counter()
     try:
         result = simulate(
