@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_bridge_handshake import FakeVehicle, mavlink
+from support.fake_vehicle import FakeVehicle, mavlink
 
 from ucfas_mav.cli import main
 from ucfas_mav.log.reader import open_log
@@ -60,7 +60,7 @@ def test_ctrl_c_on_px4_stops_streaming_and_leaves_the_failsafe(
         fake.close()
     out, err = capsys.readouterr()
     assert "setpoints" in sent, "the flight never got going"
-    assert code == 130, err
+    assert code == 130, (err, out)
     res = json.loads(out)
     assert res["exit_code"] == 130 and "offboard-loss failsafe" in res["message"]
     assert "COM_OF_LOSS_T" in res["message"] and "Traceback" not in err

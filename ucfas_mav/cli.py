@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from ucfas_mav import __version__
+from ucfas_mav.core.errors import UcfasError
 
 #: Sub-command name -> one-line help. Only the command that runs is imported, so
 #: ``ucfas-mav log info`` does not pay for scipy, matplotlib or the controller.
@@ -64,6 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except UcfasError as exc:  # a command that did not map it itself: one line, no traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:
         # Every command maps the failures it knows to clear messages; this is the net under
         # the ones nobody foresaw: one line, the traceback only on request.

@@ -27,6 +27,7 @@ from typing import Any
 from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
 from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
@@ -62,7 +63,7 @@ def _link_args(args: argparse.Namespace) -> tuple[str, ...]:
     return tuple(out)
 
 
-class UsageError(ValueError):
+class UsageError(UcfasError, ValueError):
     """Bad command-line arguments or configuration (exit code 2)."""
 
 
@@ -667,6 +668,9 @@ def _report(
         "latency_p99_ms": r.latency_percentile_ms(99),
         "latency_max_ms": r.latency_percentile_ms(100),
         "compute_p99_ms": r.compute_percentile_ms(99),
+        "link_rtt_p50_ms": r.link_rtt_s.percentile(50) * 1e3,
+        "link_rtt_max_ms": r.link_rtt_s.percentile(100) * 1e3,
+        "link_rtt_samples": r.link_rtt_s.count,
         "max_setpoint_gap_armed_ms": r.max_setpoint_gap_s * 1e3,
         "max_setpoint_gap_phase": r.max_setpoint_gap_phase or None,
         "steps": r.steps,
@@ -702,7 +706,8 @@ def _report(
         print(
             f"loop: {r.steps} steps in {r.loop_wall_s:.1f} s wall; latency p50 "
             f"{_fmt(r.latency_percentile_ms(50), 'ms')}, p99 {_fmt(r.latency_percentile_ms(99), 'ms')}; "
-            f"missed periods {r.missed_periods}; longest setpoint gap while armed "
+            f"missed periods {r.missed_periods}; link round trip (TIMESYNC) p50 "
+            f"{_fmt(r.link_rtt_s.percentile(50) * 1e3, 'ms')}; longest setpoint gap while armed "
             f"{r.max_setpoint_gap_s * 1e3:.1f} ms"
         )
         if log_path is not None:

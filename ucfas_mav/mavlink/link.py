@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.mavlink_signing import SigningCheckError, install_signature_check
 from ucfas_mav.core.types import Direction
 
@@ -45,7 +46,7 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 TapFn = Callable[[Direction, bytes, int, Any], None]
 
 
-class LinkError(RuntimeError):
+class LinkError(UcfasError, RuntimeError):
     """The connection could not be opened, or a signing key file is unusable."""
 
 
