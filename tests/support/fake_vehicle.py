@@ -16,6 +16,7 @@ from ucfas_mav.mavlink.autopilot import (
     BUNDLED_PRODUCT_ID,
     BUNDLED_VENDOR_ID,
 )
+from ucfas_mav.mavlink.rate_inversion import PX4_DEFAULTS
 
 mavlink = mavutil.mavlink
 
@@ -37,6 +38,13 @@ PAPER = {
     "SIM_LOCKSTEP": 1.0,
 }
 PAPER["MPC_THR_HOVER"] = 0.625 * 9.8 / 12.25
+#: What a PX4 (v1.14+) reports of its allocation geometry (quad_x, CA_ROTOR*), read for rates-thrust.
+PX4_ROTORS = {
+    f"CA_ROTOR{i}_{k}": v
+    for i, (px, py, km) in enumerate(((0.12, 0.12, 0.05), (-0.12, -0.12, 0.05), (0.12, -0.12, -0.05),
+                                      (-0.12, 0.12, -0.05)))
+    for k, v in (("PX", px), ("PY", py), ("KM", km), ("CT", 6.5))
+} | PX4_DEFAULTS | {"CA_ROTOR_COUNT": 4.0, "IMU_GYRO_RATEMAX": 400.0}
 
 
 class FakeVehicle:
@@ -48,6 +56,8 @@ class FakeVehicle:
         offboard_needs_stream_s: TEMPORARILY_REJECTED until setpoints streamed this long.
         bundled: report the bundled vehicle's AUTOPILOT_VERSION ids.
         stop_after_steps: stop answering (like a killed vehicle) after this many setpoints.
+        px4_rate_loop: report PX4 v1.14+'s rate-loop and allocation parameters (else: none, as
+            PX4 v1.13 and earlier, whose loop the bridge does not model).
         pause_at_step, pause_s: hang for ``pause_s`` wall seconds at that setpoint.
     """
 
@@ -63,6 +73,7 @@ class FakeVehicle:
         pause_at_step: int | None = None,
         pause_s: float = 0.0,
         period_s: float = 0.004,
+        px4_rate_loop: bool = False,
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -78,7 +89,7 @@ class FakeVehicle:
         self.pause_at = pause_at_step
         self.pause_s = pause_s
         self.period_s = period_s
-        self.params = dict(PAPER)
+        self.params = dict(PAPER) if bundled or not px4_rate_loop else dict(PAPER) | PX4_ROTORS
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
         self.t_us = 0
         self.steps = 0

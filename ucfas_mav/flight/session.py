@@ -11,6 +11,7 @@ share them.
 from __future__ import annotations
 
 import contextlib
+import math
 import shlex
 import signal
 import subprocess
@@ -22,14 +23,94 @@ from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
 from ucfas_mav.mavlink.link import LinkError, mavlink
+from ucfas_mav.mavlink.rate_inversion import (
+    PX4_RATE_PARAMS,
+    PX4_ROTOR_FIELDS,
+    RateLoopModel,
+    RateSetpointInverter,
+)
 from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
 
 BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
 
 
+#: Bound on rate setpoints sent to a PID rate loop [rad/s] (720 deg/s): the setpoint is the
+#: loop's input, not the rate reached, and may lead the rate by more than the rate limits.
+PID_RATE_SETPOINT_MAX_RADPS = (4.0 * math.pi, 4.0 * math.pi, 4.0 * math.pi)
+#: PX4's default IMU_GYRO_RATEMAX [Hz] (``imu_gyro_parameters.yaml``), used when it is not reported.
+PX4_GYRO_RATEMAX_HZ = 400.0
+
+
 class SessionUsageError(UcfasError, ValueError):
     """The options cannot fly this vehicle (a usage error: the user must change them)."""
+
+
+def px4_version(flight_sw_version: int | None) -> tuple[int, int, int] | None:
+    """(major, minor, patch) of an AUTOPILOT_VERSION flight_sw_version (PX4: 0xMMmmpp<type>)."""
+    if flight_sw_version is None or flight_sw_version <= 0:
+        return None
+    v = int(flight_sw_version)
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+
+
+def thrust_torque_refusal(ident: VehicleIdentity) -> str | None:
+    """Why ``--output-mode thrust-torque`` cannot fly ``ident`` (None: it can).
+
+    PX4 v1.14 and later accept SET_ACTUATOR_CONTROL_TARGET and do nothing with it (PX4 PR
+    #20837 removed the actuator_controls interface); ArduPilot Copter has no handler for it.
+    PX4 v1.13 and earlier act on it, but report no actuator scales the bridge could use.
+    """
+    if ident.bundled:
+        return None
+    if ident.flavor is Flavor.ARDUPILOT:
+        return ("ArduPilot has no SET_ACTUATOR_CONTROL_TARGET handler: thrust-torque would not fly; "
+                "use --output-mode rates-thrust")
+    ver = px4_version(ident.flight_sw_version)
+    if ver is None or ver[:2] >= (1, 14):
+        shown = "" if ver is None else f" (this one is v{ver[0]}.{ver[1]}.{ver[2]})"
+        return (f"PX4 v1.14 and later{shown} accept SET_ACTUATOR_CONTROL_TARGET and ignore it (the "
+                "actuator_controls interface was removed): use --output-mode rates-thrust")
+    return ("thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, UCF_TRQ_MAX_*), "
+            f"which PX4 v{ver[0]}.{ver[1]} does not report; use --output-mode rates-thrust")
+
+
+def read_rate_loop(ap: Autopilot, ident: VehicleIdentity, weight_n: float, hover: float,
+                   loop_rate_hz: float | None = None) -> tuple[RateLoopModel | None, dict[str, float]]:
+    """The autopilot's rate loop from its parameters, and the parameters read (None: not modelled:
+    ArduPilot, whose parameters do not give the torque of a unit rate-loop output, and PX4
+    without control-allocation parameters, v1.13 and earlier).
+
+    PX4: MC_*RATE_*, MC_*_INT_LIM, MC_YAW_TQ_CUTOFF, IMU_GYRO_CUTOFF, IMU_DGYRO_CUTOFF (PX4's
+    defaults where missing), CA_ROTOR_COUNT and CA_ROTOR{i}_PX/PY/KM/CT (required), the loop
+    rate IMU_GYRO_RATEMAX (else ``loop_rate_hz``, else PX4's default 400 Hz).
+
+    Raises:
+        HandshakeError: the rotor geometry is missing or unusable.
+    """
+    if ident.flavor is not Flavor.PX4:
+        return None, {}
+    got = ap.read_params((), optional=("CA_ROTOR0_PX",))
+    if "CA_ROTOR0_PX" not in got:
+        # No control allocation parameters: PX4 v1.13 or earlier (mixer files). Its rate loop
+        # is not modelled; the setpoints are those of an ideal loop.
+        return None, got
+    # The bundled vehicle runs its loop at its physics rate and has four rotors (it does not
+    # declare the INT32 CA_ROTOR_COUNT / IMU_GYRO_RATEMAX): each missing optional read costs a timeout.
+    if not ident.bundled:
+        got.update(ap.read_params((), optional=("CA_ROTOR_COUNT", "IMU_GYRO_RATEMAX")))
+    count = int(got.get("CA_ROTOR_COUNT", 4))
+    if not 4 <= count <= 12:
+        raise HandshakeError(f"CA_ROTOR_COUNT {count}: the rates-thrust conversion needs 4 to 12 rotors")
+    rotor_names = [f"CA_ROTOR{i}_{f}" for i in range(count) for f in PX4_ROTOR_FIELDS]
+    got.update(ap.read_params((), optional=(*PX4_RATE_PARAMS, *rotor_names[1:])))
+    rate_hz = got.get("IMU_GYRO_RATEMAX", loop_rate_hz or PX4_GYRO_RATEMAX_HZ)
+    try:
+        model = RateLoopModel.from_px4_params(got, loop_rate_hz=rate_hz, weight_n=weight_n,
+                                              hover_thrust=hover, rotor_count=count)
+    except ValueError as exc:
+        raise HandshakeError(f"cannot model the autopilot's rate loop: {exc}") from None
+    return model, got
 
 
 def _die_with_parent() -> None:
@@ -150,6 +231,7 @@ def configure_session(
     output_mode: str | None = None,
     user_params: VehicleParams | None = None,
     config_text: str | None = None,
+    setpoint_delay_s: float = 0.0,
 ) -> Session:
     """Parameters, output mode, encoder and message intervals for the identified vehicle.
 
@@ -161,6 +243,8 @@ def configure_session(
         user_params: the controller's model from the user's TOML (required for a real
             autopilot; on the bundled vehicle it overrides the reported mass and inertia).
         config_text: that TOML's text, kept for the log.
+        setpoint_delay_s: rates-thrust: from a state's measurement to its setpoint's arrival
+            at the autopilot [s] (the link both ways), which the rate-loop model spans.
 
     Raises:
         SessionUsageError: the options cannot fly this vehicle.
@@ -233,11 +317,9 @@ def configure_session(
                     "mean climb rate; set GUID_OPTIONS |= 8 (thrust as thrust) and retry"
                 )
         mode = OutputMode(output_mode or OutputMode.RATES_THRUST.value)
-        if mode is OutputMode.THRUST_TORQUE:
-            raise SessionUsageError(
-                "thrust-torque needs the bundled vehicle's actuator scales (UCF_THR_MAX, "
-                "UCF_TRQ_MAX_*); PX4 >= 1.14 and ArduPilot take --output-mode rates-thrust"
-            )
+        refusal = thrust_torque_refusal(ident)
+        if mode is OutputMode.THRUST_TORQUE and refusal is not None:
+            raise SessionUsageError(refusal)
         thr_max, trq_max = params.thrust_max_n, params.torque_max_nm
     if lockstep and period_us < 1000:
         raise SessionUsageError("lockstep runs at most 1000 Hz (time_boot_ms has millisecond resolution)")
@@ -247,9 +329,26 @@ def configure_session(
     if mode is OutputMode.THRUST_TORQUE:
         encoder = ThrustTorqueEncoder(thr_max, trq_max, params.weight_n)
     else:
-        encoder = RatesThrustEncoder(
-            params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
-        )
+        model = None
+        ideal = False
+        if ident.bundled:
+            extra = ap.read_params((), optional=("SIM_RATE_IDEAL", "SIM_PHYS_RATE"))
+            vp.update(extra)
+            ideal = extra.get("SIM_RATE_IDEAL", 0.0) >= 0.5
+        if not ideal:
+            model, loop_params = read_rate_loop(ap, ident, params.weight_n, hover, vp.get("SIM_PHYS_RATE"))
+            vp.update(loop_params)
+        if model is None:
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6
+            )
+        else:
+            inverter = RateSetpointInverter(model, params.inertia_kgm2, PID_RATE_SETPOINT_MAX_RADPS)
+            encoder = RatesThrustEncoder(
+                params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
+                rate_max_radps=PID_RATE_SETPOINT_MAX_RADPS, inverter=inverter,
+                setpoint_delay_s=setpoint_delay_s,
+            )
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
     ap.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED")
     if ident.bundled:  # ground truth for the metrics, at the state's times
