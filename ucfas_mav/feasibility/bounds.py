@@ -46,12 +46,13 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.params import VehicleParams
 
 __all__ = ["BoundsError", "InputBounds", "derive_bounds"]
 
 
-class BoundsError(ValueError):
+class BoundsError(UcfasError, ValueError):
     """Design choices for which no non-empty input box exists (or invalid arguments)."""
 
 

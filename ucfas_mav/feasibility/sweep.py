@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.gains import UCFASGains
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario
@@ -97,7 +98,7 @@ METRICS = (
 )
 
 
-class SweepError(ValueError):
+class SweepError(UcfasError, ValueError):
     """A malformed sweep spec: a clear message naming the key."""
 
 
