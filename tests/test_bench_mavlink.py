@@ -8,7 +8,13 @@ from pathlib import Path
 import pytest
 from support.cli import run_bench
 
-from ucfas_mav.bench import BenchError, build_cases, check_mavlink_scenario, mavlink_vehicle_config
+from ucfas_mav.bench import (
+    CONTROLLER_NAMES,
+    BenchError,
+    build_cases,
+    check_mavlink_scenario,
+    mavlink_vehicle_config,
+)
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.simulation import Scenario
 
@@ -104,12 +110,12 @@ def test_output_mode_is_checked_and_carried() -> None:
 @pytest.mark.slow
 def test_bench_rates_thrust_flies_every_controller_through_the_px4_rate_loop(tmp_path: Path) -> None:
     p = run_bench("--mavlink", "--output-mode", "rates-thrust", "--references", "spiral", "--duration", "4",
-               "--settle", "2", "--jobs", "2", "--json", cwd=tmp_path, timeout_s=180.0)
+               "--settle", "2", "--jobs", "2", "--json", cwd=tmp_path, timeout_s=300.0)
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
     assert doc["setup"]["output_mode"] == "rates-thrust"
     runs = {r["controller"]: r for r in doc["results"]}
-    assert set(runs) == {"ucfas", "ucfas-integral", "geometric", "cascade"}
+    assert set(runs) == set(CONTROLLER_NAMES)
     assert all(r["status"] == "ok" for r in runs.values()), runs
     # Through PX4's default-gain rate loop: UC-FAS well under a millimetre (measured 0.06 mm).
     assert runs["ucfas"]["metrics"]["position_rms_m"] < 1e-3

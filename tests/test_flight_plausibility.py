@@ -8,7 +8,12 @@ import pytest
 
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import VehicleState
-from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter, continuity_failure
+from ucfas_mav.flight.plausibility import (
+    LOCKSTEP_SLACK_PERIODS,
+    PlausibilityLimits,
+    TelemetryFilter,
+    continuity_failure,
+)
 
 PARAMS = VehicleParams.paper()
 LIMITS = PlausibilityLimits.for_vehicle(PARAMS)
@@ -58,8 +63,12 @@ def test_lockstep_one_period_per_setpoint() -> None:
     assert f.check(_hover(2.0), 10.0) is None
     assert f.check(_hover(2.0 + DT), 10.0001, setpoints_since=1) is None
     assert f.check(_hover(2.0 + DT), 10.0002, setpoints_since=0) is None  # a re-delivery
-    assert f.check(_hover(2.0 + 3 * DT), 10.0003, setpoints_since=1) == "time_ahead"
-    assert f.check(_hover(2.0 + 3 * DT), 10.0003, setpoints_since=2) is None
+    # a duplicating link may advance the vehicle up to LOCKSTEP_SLACK_PERIODS more; no further
+    last, slack = 2.0 + DT, LOCKSTEP_SLACK_PERIODS
+    assert f.check(_hover(last + (2 + slack) * DT), 10.0003, setpoints_since=1) == "time_ahead"
+    assert f.check(_hover(last + (2 + slack) * DT), 10.0003, setpoints_since=2) is None
+    last += (2 + slack) * DT
+    assert f.check(_hover(last + (1 + slack) * DT), 10.0004, setpoints_since=1) is None
 
 
 def test_reanchors_on_a_consistent_stream_after_a_continuity_failure_never_on_time() -> None:

@@ -8,7 +8,8 @@ LOCAL_POSITION_NED with the vehicle's ids. The bridge believes a state only if
   of the least-delayed state) by at most ``clock_tolerance_s``; in lockstep the vehicle
   advances one control period per setpoint, so a state may be at most one period per
   setpoint sent since the last accepted one ahead of it (plus the wall time elapsed, for
-  a vehicle that free-runs after its lockstep timeout);
+  a vehicle that free-runs after its lockstep timeout, and :data:`LOCKSTEP_SLACK_PERIODS`
+  for a link that duplicates setpoints);
 * position, velocity, attitude and body rates moved no more than the vehicle's physics
   allows over that time: acceleration bounded by ``thrust_max / mass + g`` (plus a drag
   and contact allowance), angular acceleration by ``torque_max / inertia`` per axis, each
@@ -69,6 +70,11 @@ class PlausibilityLimits:
 
 
 #: Rejection reasons, as counted.
+#: Lockstep: periods a state may run ahead of the setpoints sent, beyond one per setpoint. A
+#: link that duplicates setpoints (a lossy radio, ``sim-vehicle --link-duplicate``) advances
+#: the vehicle once per copy; a far time jump (what a spoofed ``time_boot_ms`` does) stays refused.
+LOCKSTEP_SLACK_PERIODS = 4
+
 REASONS = ("time_backwards", "time_ahead", "position_jump", "velocity_jump", "attitude_jump", "rate_jump")
 
 
@@ -153,7 +159,7 @@ class TelemetryFilter:
             return self._reject("time_backwards")
         if self.lockstep:
             ahead = dt - max(setpoints_since, 1) * self.period_s - max(rx_s - self._last_rx_s, 0.0)
-            if ahead > 1e-3:
+            if ahead > 1e-3 + LOCKSTEP_SLACK_PERIODS * self.period_s:
                 return self._reject("time_ahead")
         elif state.time_s - rx_s > self._best_offset_s + self.limits.clock_tolerance_s:
             return self._reject("time_ahead")
