@@ -87,8 +87,16 @@ def test_hostile_stream_at_vehicle_and_bridge_during_a_lockstep_flight(tmp_path:
     client_port = free_udp_port()
     stats = tmp_path / "vehicle.json"
     veh, vport = _start_vehicle(client_port, stats)
-    # Commands a pilot gives whatever their parameters (land, take off) are not hostile input.
-    gen = HostileTraffic(7, exclude_commands=(mavlink2.MAV_CMD_NAV_LAND, mavlink2.MAV_CMD_NAV_TAKEOFF))
+    # Commands that end or redirect a flight whatever their parameters (land, return, take off,
+    # a mode, a disarm) are a pilot's, not hostile input: on an unsigned link PX4 obeys them from
+    # anyone, and only signing keeps them out.
+    pilot = (
+        mavlink2.MAV_CMD_NAV_LAND, mavlink2.MAV_CMD_NAV_TAKEOFF, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        mavlink2.MAV_CMD_NAV_LAND_LOCAL, mavlink2.MAV_CMD_DO_LAND_START, mavlink2.MAV_CMD_NAV_VTOL_LAND,
+        mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+        mavlink2.MAV_CMD_DO_FLIGHTTERMINATION, mavlink2.MAV_CMD_NAV_LOITER_UNLIM,
+    )
+    gen = HostileTraffic(7, exclude_commands=pilot)
     pool = [gen.datagram() for _ in range(3000)]
     stop = threading.Event()
     fired = [0]
