@@ -9,7 +9,8 @@ Two transports:
   ``tcp:``, ``tcpin:``, serial ...), used only as a byte pipe.
 
 Both feed one :class:`MavEndpoint`, which parses with a pymavlink ``MAVLink`` object
-(dialect ``ardupilotmega``, a superset of ``common``; robust parsing) and packs with the
+(the codec's dialect, pymavlink's ``all``: ``common`` and ``ardupilotmega`` among others;
+robust parsing) and packs with the
 same object, so sequence numbers and signing are handled in one place. Every datagram is
 parsed on its own: bytes left over at the end of a UDP datagram are a truncated frame,
 counted and dropped (they never corrupt the next datagram).
@@ -44,12 +45,12 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import contextlib
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
 from sim_vehicle.link_impairment import ImpairedQueue, LinkImpairment
 from ucfas_mav.mavlink import codec
 from ucfas_mav.mavlink.codec import Message
 from ucfas_mav.mavlink.signing import install_signature_check
+
+mavlink2 = codec.mavlink  # the codec's dialect: one dialect on both sides of the link
 
 #: Tap signature: (is_tx, raw frame bytes, host time [ns since epoch], message): the record
 #: received, the pymavlink message sent, or pymavlink's BAD_DATA for rejected bytes.
@@ -568,7 +569,7 @@ class MavEndpoint:
                     # pymavlink checked the CRC and (with signing) the signature: its verdict,
                     # read from the message it built, travels on the record
                     rec = codec.decode(
-                        raw, now_ns, signed=bool(getattr(m, "_signed", False)), src_addr=addr, check_crc=False
+                        raw, now_ns, signed=bool(m.get_signed()), src_addr=addr, check_crc=False
                     )
                     if rec is None:  # not in the codec's dialect
                         c.unknown += 1
@@ -588,10 +589,7 @@ class MavEndpoint:
         return out
 
     def _reset_parser(self) -> None:
-        mav = self.mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.mav = codec.reset_parser(self.mav)
 
     def _count_bad(self, m: mavlink2.MAVLink_bad_data) -> None:
         c = self.counters

@@ -1315,8 +1315,8 @@ class VehicleServer:
         if throttle_ignore and not thrust_body:
             return _IGNORED  # no thrust source: no proof of life (PX4 PR #27627)
         if thrust_body and (use_att or throttle_ignore):
-            # thrust_body[3] is a MAVLink 2 extension the vehicle's dialect (pymavlink's
-            # ardupilotmega) does not decode: such a setpoint cannot be read, so it is dropped.
+            # thrust_body[3] is a MAVLink 2 extension pymavlink 2.4.x's dialects do not
+            # define: such a setpoint cannot be read, so it is dropped.
             tb = getattr(m, "thrust_body", None)
             if tb is None:
                 return _IGNORED

@@ -105,6 +105,10 @@ from ucfas_mav.log.format import (
     _step_tree,
     step_to_dict,
 )
+from ucfas_mav.mavlink.codec import mavlink as _dialect
+
+#: pymavlink's message for bytes its parser rejected (the bridge and the vehicle share the dialect).
+_BAD_DATA = _dialect.MAVLink_bad_data
 
 
 class RecorderError(UcfasError, RuntimeError):
@@ -1178,8 +1182,7 @@ class Recorder:
                 decoded topic is always decoded from ``raw``, so it equals what a reader
                 re-decodes.
         """
-        # by name: each pymavlink dialect module (the bridge's, the vehicle's) has its own class
-        if msg is not None and type(msg).__name__ == "MAVLink_bad_data":
+        if msg is not None and isinstance(msg, _BAD_DATA):
             self.rejected(direction, raw, host_time_ns, str(getattr(msg, "reason", "")))
             return
         if type(direction) is not Direction:

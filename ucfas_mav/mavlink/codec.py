@@ -19,6 +19,7 @@ Used by the bridge's link (:mod:`ucfas_mav.mavlink.link`), the bundled vehicle
   its public constructor or ``*_encode``), the bytes ``msg.pack(mav)`` gives.
 * :func:`crc16`: CRC-16/MCRF4XX (X.25), the C version pymavlink uses when installed.
 * :func:`split`: the whole unsigned MAVLink 2 frames of a datagram.
+* :func:`reset_parser`: drop a partial frame from a pymavlink parser (a datagram is a unit).
 
 Signed frames are verified by pymavlink's parser with the project's safe check
 (:mod:`ucfas_mav.mavlink.signing`); their bytes then decode here like any other.
@@ -42,6 +43,7 @@ from pymavlink import mavutil
 from pymavlink.generator import mavcrc
 
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.mavlink._pymavlink import char_field_bytes, reset_parser
 
 #: The dialect module (pymavlink's ``mavutil.mavlink``).
 mavlink = mavutil.mavlink
@@ -432,10 +434,10 @@ class _PackPlan:
         fmt = bytes(cls.native_format)[1:].decode()
         # (attribute, kind) per wire-ordered field; kind 0 scalar, 1 array, 2 char array:
         # its bytes as given to the constructor, which its own ``pack`` sends (the str
-        # attribute is cut at the first NUL).
+        # attribute is cut at the first NUL; see _pymavlink.char_field_bytes).
         self.fields: list[tuple[str, int]] = []
         for name, ch, alen in zip(cls.ordered_fieldnames, fmt, cls.array_lengths):
-            self.fields.append((f"_{name}_raw", 2) if ch == "c" else (name, 0) if alen == 0 else (name, 1))
+            self.fields.append((name, 2) if ch == "c" else (name, 0) if alen == 0 else (name, 1))
         names = [name for name, _ in self.fields]
         scalar = all(kind == 0 for _, kind in self.fields)
         self.getter = attrgetter(*names) if scalar and len(names) > 1 else None
@@ -445,11 +447,12 @@ class _PackPlan:
             return self.unpacker.pack(*self.getter(msg))
         vals: list[Any] = []
         for name, kind in self.fields:
-            v = getattr(msg, name)
-            if kind == 1:
-                vals.extend(v)
+            if kind == 2:
+                vals.append(char_field_bytes(msg, name))
+            elif kind == 1:
+                vals.extend(getattr(msg, name))
             else:
-                vals.append(v)
+                vals.append(getattr(msg, name))
         return self.unpacker.pack(*vals)
 
 
@@ -496,6 +499,7 @@ __all__ = [
     "message_spec_by_name",
     "pack",
     "parse_header",
+    "reset_parser",
     "split",
     "unpack_frame",
 ]

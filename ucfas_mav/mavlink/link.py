@@ -347,10 +347,7 @@ class MavLink:
             self.counters.rx_truncated += 1
 
     def _reset_parser(self) -> None:
-        mav = self.mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav = self._conn.mav = codec.reset_parser(self.mav)
 
     def _accept_parsed(self, pm: Any, t_ns: int, out: list[Message], addr: Any) -> None:
         """One message of pymavlink's parser: rejected bytes to the tap, the rest as records."""
@@ -361,7 +358,7 @@ class MavLink:
         raw = bytes(pm.get_msgbuf())
         # pymavlink checked the CRC and (with signing) the signature: its verdict, read
         # from the message it built, travels on the record
-        signed = bool(getattr(pm, "_signed", False))
+        signed = bool(pm.get_signed())
         m = codec.decode(raw, t_ns, signed=signed, src_addr=addr, check_crc=False)
         if m is None:  # an id unknown to the dialect: recorded as received, nothing to return
             self.counters.rx_frames += 1
