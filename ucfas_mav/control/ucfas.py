@@ -95,6 +95,7 @@ _SAT_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range((_T_LO | _T_HI | _
 #: A state-time gap beyond which the compensation forgets the commands in flight [s].
 MAX_ACTUATOR_GAP_S = 0.5
 _SAT_MASK = _T_LO | _T_HI | _Q_X | _Q_Y | _Q_Z
+_ZERO3 = (0.0, 0.0, 0.0)
 _ALL_FLAGS: tuple[Limit, ...] = tuple(Limit(i) for i in range(int(max(Limit)) * 2))
 
 CONFIG_TYPE = "UCFASController"
@@ -693,11 +694,10 @@ class UCFASController:
                 dvx, dvy, dvz, dwx, dwy, dwz = od
                 d1x, d1y, d1z = od1[0], od1[1], od1[2]
             pf, qf, rf = p, q, r
-        else:
-            dvx = dvy = dvz = d1x = d1y = d1z = dwx = dwy = dwz = 0.0
-        # model frame: z up
-        dzm = -dvz
-        d1zm = -d1z
+            # model frame: z up
+            dzm = -dvz
+            d1zm = -d1z
+        # (without an observer its terms are skipped, not added as zeros: the plain law's cost)
         psi = -psi
         q = -q
         r = -r
@@ -806,10 +806,16 @@ class UCFASController:
             dt = 0.0
             xiz = xipsi = xix = xiy = 0.0
             a0, a1 = self._kz
-            u0 = -(a0 * ez + a1 * ezd) + g - raz - dzm
-            ezdd = u0 - g + raz + dzm
-            u0d = -(a0 * ezd + a1 * ezdd) - rjz - d1zm
-            ezddd = u0d + rjz + d1zm
+            if obs_on:
+                u0 = -(a0 * ez + a1 * ezd) + g - raz - dzm
+                ezdd = u0 - g + raz + dzm
+                u0d = -(a0 * ezd + a1 * ezdd) - rjz - d1zm
+                ezddd = u0d + rjz + d1zm
+            else:
+                u0 = -(a0 * ez + a1 * ezd) + g - raz
+                ezdd = u0 - g + raz
+                u0d = -(a0 * ezd + a1 * ezdd) - rjz
+                ezddd = u0d + rjz
             u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
             c0, c1 = self._kpsi
             u1 = -(c0 * epsi + c1 * epsid) - ryawdd
@@ -834,10 +840,15 @@ class UCFASController:
         j_w = u0d * tps + u0 * g_w
         d_u = u0dd * tt + 2.0 * u0d * g_u + u0 * (q_u + tps * u1)
         d_w = u0dd * tps + 2.0 * u0d * g_w + u0 * (q_w - tt * u1)
-        xdd = u0 * (tt * cs + tps * ss) + dvx
-        ydd = u0 * (tt * ss - tps * cs) - dvy
-        xddd = j_u * cs + j_w * ss + d1x
-        yddd = j_u * ss - j_w * cs - d1y
+        xdd = u0 * (tt * cs + tps * ss)
+        ydd = u0 * (tt * ss - tps * cs)
+        xddd = j_u * cs + j_w * ss
+        yddd = j_u * ss - j_w * cs
+        if obs_on:
+            xdd = xdd + dvx
+            ydd = ydd - dvy
+            xddd = xddd + d1x
+            yddd = yddd - d1y
         exdd = xdd - rax
         eydd = ydd + ray
         exddd = xddd - rjx
@@ -896,9 +907,14 @@ class UCFASController:
         tau_z = jz * acc3 - (jx - jy) * p * q
         thrust = mass * u0 / (cp * ct)
         # ---- back to FRD and saturate
-        tfx = tau_x - jx * dwx
-        tfy = -tau_y - jy * dwy
-        tfz = -tau_z - jz * dwz
+        if obs_on:
+            tfx = tau_x - jx * dwx
+            tfy = -tau_y - jy * dwy
+            tfz = -tau_z - jz * dwz
+        else:
+            tfx = tau_x
+            tfy = -tau_y
+            tfz = -tau_z
         det_gx = u0 * u0 * det_gam
         if not _isfinite(
             thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd
@@ -959,10 +975,13 @@ class UCFASController:
             engaged_i = 1 if engaged else 0
         else:
             engaged_i = 0
+        if obs_on:
+            dv3, d13, dw3 = (dvx, dvy, dvz), (d1x, d1y, d1z), (dwx, dwy, dwz)
+        else:
+            dv3 = d13 = dw3 = _ZERO3
         diag = UCFASDiagnostics(
             u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
-            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i,
-            (dvx, dvy, dvz), (d1x, d1y, d1z), (dwx, dwy, dwz),
+            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i, dv3, d13, dw3,
         )
         return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
 
