@@ -50,7 +50,8 @@ def test_reset_parser_fallback_builds_a_fresh_parser_with_the_same_state() -> No
     old.seq = 41
     new = reset_parser(old)
     assert new is not old and type(new) is _NoInternals
-    assert (new.file, new.srcSystem, new.srcComponent, new.seq, new.robust_parsing) == ("file", 7, 9, 41, True)
+    carried = (new.file, new.srcSystem, new.srcComponent, new.seq, new.robust_parsing)
+    assert carried == ("file", 7, 9, 41, True)
     assert new.signing is old.signing  # keys and stream timestamps carry over
 
 
