@@ -483,7 +483,8 @@ def test_new_log_recorder_skips_a_name_taken_in_the_race(
     taken: list[Path] = []
 
     def racing(logs_dir: str | Path, vehicle: str) -> Path:
-        path = real(logs_dir, vehicle)
+        # one stamp for both attempts: a second boundary between them must not rename the file
+        path = real(logs_dir, vehicle, stamp="20261217-120000")
         if not taken:
             path.write_bytes(b"the other process's log")
             taken.append(path)
