@@ -4,9 +4,12 @@ every controller on the same run set (seeds of the vehicle's wind and sensor str
 
 Reports the median over seeds per controller (lockstep runs are deterministic: the machine's
 load changes the wall time only). ``--evp-noise`` overrides the vehicle filter's EKF2_EVP_NOISE
-(PX4 default 0.1 m; 0.01 m is its minimum, what motion-capture users set).
+(PX4 default 0.1 m; 0.01 m is its minimum, what motion-capture users set). ``--poles`` is
+passed to every controller's ``fly --poles`` (e.g. ``velocity-filter=-10``: the bridge's
+position-consistent velocity, :mod:`ucfas_mav.control.state_filter`).
 
     python benchmarks/bench_realistic_floor.py [--seeds 0 1 2] [--duration 40] [--evp-noise M]
+        [--poles SPEC]
 """
 
 from __future__ import annotations
@@ -25,9 +28,11 @@ from sim_vehicle.config import VehicleConfig
 CONTROLLERS = ("ucfas", "ucfas-integral", "ucfas-dob", "geometric", "cascade")
 
 
-def _fly(profile: Path, controller: str, duration_s: float) -> dict:
+def _fly(profile: Path, controller: str, duration_s: float, poles: str | None) -> dict:
     cmd = [sys.executable, "-m", "ucfas_mav", "fly", "--profile", str(profile), "--controller", controller,
            "--duration", f"{duration_s:g}", "--json", "--quiet", "--no-record"]
+    if poles:
+        cmd += ["--poles", poles]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     try:
         out = json.loads(r.stdout)
@@ -46,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
     ap.add_argument("--evp-noise", type=float, default=None)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--poles", default=None, help="fly --poles for every controller")
     args = ap.parse_args(argv)
     base = VehicleConfig.profile("realistic")
     if args.evp_noise is not None:
@@ -58,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             profiles[seed] = p
         jobs = [(c, s) for c in args.controllers for s in args.seeds]
         with ThreadPoolExecutor(max_workers=args.jobs) as ex:
-            results = list(ex.map(lambda job: _fly(profiles[job[1]], job[0], args.duration), jobs))
+            results = list(ex.map(lambda j: _fly(profiles[j[1]], j[0], args.duration, args.poles), jobs))
     table: dict[str, dict] = {}
     for (c, s), r in zip(jobs, results, strict=True):
         row = table.setdefault(c, {"runs": {}})
@@ -68,8 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         vals = [v["true_position_rms_m"] for v in row["runs"].values()
                 if v["true_position_rms_m"] is not None]
         row["median_true_position_rms_m"] = statistics.median(vals) if vals else None
-    out = {"evp_noise_m": base.ekf2_evp_noise_m, "duration_s": args.duration, "seeds": args.seeds,
-           "controllers": table}
+    out = {"evp_noise_m": base.ekf2_evp_noise_m, "poles": args.poles, "duration_s": args.duration,
+           "seeds": args.seeds, "controllers": table}
     print(json.dumps(out, indent=1))
     for c, row in table.items():
         m = row["median_true_position_rms_m"]

@@ -20,6 +20,9 @@ entries; complex poles as ``-3+2j``; keys not given keep their defaults) [1/s]:
   :meth:`~ucfas_mav.control.geometric.GeometricGains.from_poles`).
 * ``cascade``: ``xy`` (4 real), ``z`` (2), ``yaw`` (2), ``integrator`` (1, <= 0;
   :func:`~ucfas_mav.control.cascade.gains_from_poles`).
+* every controller: ``velocity-filter`` (1 real pole): feed it the position-consistent
+  velocity of :mod:`ucfas_mav.control.state_filter` (off unless given), for a navigation
+  filter's velocity whose slow error its position does not share.
 
 Gains file (TOML, ``gains_path``):
 
@@ -64,6 +67,8 @@ POLE_KEYS: dict[str, dict[str, int]] = {
     "geometric": {"xy": 2, "z": 2, "tilt": 2, "yaw": 2},
     "cascade": {"xy": 4, "z": 2, "yaw": 2, "integrator": 1},
 }
+for _keys in POLE_KEYS.values():
+    _keys["velocity-filter"] = 1
 
 
 class ControllerChoiceError(UcfasError, ValueError):
@@ -161,7 +166,18 @@ def make_controller(
     poles = parse_poles(poles_text, name) if poles_text is not None else None
     table = _load_toml(gains_path) if gains_path is not None else None
     try:
-        return _build(name, params, poles, table, float(rate_hz), gains_path)
+        from ucfas_mav.control.state_filter import ConsistentVelocity, VelocityFilteredController
+
+        vfilter = None
+        if table is not None and "velocity_filter" in table:
+            table = dict(table)
+            vfilter = ConsistentVelocity.from_dict(table.pop("velocity_filter"))
+            table = table or None  # a file holding only the filter keeps the default gains
+        if poles is not None and "velocity-filter" in poles:
+            poles = dict(poles)
+            vfilter = ConsistentVelocity(pole_radps=_real("velocity-filter", poles.pop("velocity-filter"))[0])
+        controller = _build(name, params, poles or None, table, float(rate_hz), gains_path)
+        return controller if vfilter is None else VelocityFilteredController(controller, vfilter)
     except ControllerChoiceError:
         raise
     except (GainDesignError, ValueError, TypeError, KeyError) as exc:
