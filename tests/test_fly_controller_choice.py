@@ -154,3 +154,31 @@ def test_motor_lag_100ms_flies_over_mavlink_with_compensation() -> None:
                              duration_s=15.0, settle_s=5.0, transport="mavlink"))
     assert res.status == "ok", res.divergence_reason or res.error
     assert res.metrics is not None and res.metrics.position_rms_m < 1e-3
+
+
+@pytest.mark.slow
+def test_the_velocity_filter_is_flown_on_the_realistic_profile_and_replayed(tmp_path: Path) -> None:
+    """``--poles velocity-filter=-10`` on the realistic vehicle (navigation filter, wind): the log
+    records the wrapper and its inner controller, and ``replay --verify`` rebuilds both bit for bit."""
+    from sim_vehicle.config import VehicleConfig
+    from ucfas_mav.control.state_filter import VelocityFilteredController
+
+    profile = tmp_path / "mocap.toml"
+    VehicleConfig.profile("realistic").with_(ekf2_evp_noise_m=0.01).save_toml(profile)
+    logs = tmp_path / "logs"
+    fly = _run("fly", "--profile", str(profile), "--controller", "ucfas-dob",
+               "--poles", "velocity-filter=-10", "--trajectory", "hover", "--duration", "4",
+               "--logs", str(logs), "--json")
+    assert fly.returncode == 0, fly.stderr
+    summary = json.loads(fly.stdout)
+    assert summary["ok"] and summary["true_position_rms_m"] < 0.02
+    (log_path,) = logs.glob("*_sim.mcap")
+    with open_log(log_path) as log:
+        run = log.run
+        assert run.controller_class == "ucfas_mav.control.state_filter:VelocityFilteredController"
+        assert run.controller_config["velocity_filter"]["pole_radps"] == -10.0
+        assert run.controller_config["inner"]["observer"] is not None
+        rebuilt = VelocityFilteredController.from_config(run.controller_config)
+        assert rebuilt.to_config() == run.controller_config
+        result = verify_log(log)
+    assert result.ok and result.compared > 800, result.describe()
