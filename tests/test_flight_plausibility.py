@@ -58,6 +58,24 @@ def test_real_time_far_future_and_backwards_rejected_genuine_stream_unaffected()
     assert f.rejected["time_ahead"] == 1 and f.rejected["time_backwards"] == 1
 
 
+def test_real_time_clock_estimate_from_late_first_states_moves_to_the_stream() -> None:
+    """The first states arrived 0.3 s late (a stall, a burst queued during the handshake):
+    the genuine stream after them looks 0.3 s ahead. It is rejected for ``clock_reanchor_s``,
+    then the estimate moves to it; a stream 2 s ahead never moves it."""
+    f = TelemetryFilter(LIMITS, lockstep=False, period_s=DT)
+    for k in range(10):
+        assert f.check(_hover(5.0 + k * DT), 100.3 + k * DT) is None
+    verdicts = [f.check(_hover(5.0 + k * DT), 100.0 + k * DT) for k in range(10, 400)]
+    first = verdicts.index(None)
+    assert set(verdicts[:first]) == {"time_ahead"}
+    assert LIMITS.clock_reanchor_s <= first * DT < LIMITS.clock_reanchor_s + 2 * DT
+    assert all(v is None for v in verdicts[first:]) and f.reanchored == 1
+    g = TelemetryFilter(LIMITS, lockstep=False, period_s=DT)
+    g.check(_hover(5.0), 100.0)
+    assert all(g.check(_hover(7.0 + k * DT), 100.0 + k * DT) == "time_ahead" for k in range(1, 400))
+    assert g.reanchored == 0
+
+
 def test_lockstep_one_period_per_setpoint() -> None:
     f = TelemetryFilter(LIMITS, lockstep=True, period_s=DT)
     assert f.check(_hover(2.0), 10.0) is None

@@ -76,7 +76,12 @@ from ucfas_mav.core.types import (
     Vec3,
     VehicleState,
 )
-from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
+from ucfas_mav.flight.plausibility import (
+    HeartbeatGate,
+    HeartbeatReport,
+    PlausibilityLimits,
+    TelemetryFilter,
+)
 from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
 from ucfas_mav.mavlink.link import MavLink, mavlink
@@ -95,6 +100,7 @@ _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 class FlightAbortError(UcfasError, RuntimeError):
@@ -404,7 +410,10 @@ class Bridge:
         self._timesync_next = 0.0
         self._timesync_pending: dict[int, None] = {}
         self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
-        autopilot.on_heartbeat = self._on_heartbeat
+        # The vehicle's armed state and mode as believed from its heartbeats (not the last
+        # one that arrived: on an unsigned link that can be anyone's).
+        self._heartbeats = HeartbeatGate()
+        self._mode_lost_custom = 0
 
     # -- telemetry ---------------------------------------------------------------------
 
@@ -417,8 +426,19 @@ class Bridge:
 
     def _ingest(self, msgs: list[Any]) -> None:
         ts, tc = self._ts, self._tc
+        gate = self._heartbeats
         for m in msgs:
             mtype = m.msgname
+            if m.sysid == ts and m.compid == tc:
+                if mtype == "HEARTBEAT":
+                    hb = gate.heartbeat(
+                        m.frame_seq, bool(m.base_mode & _ARMED_FLAG), m.custom_mode, m.rx_ns * 1e-9
+                    )
+                    if hb is not None:
+                        self._on_heartbeat(hb)
+                    continue
+                for hb in gate.frame(m.frame_seq):
+                    self._on_heartbeat(hb)
             if mtype == "ATTITUDE":
                 if m.sysid != ts or m.compid != tc:
                     continue
@@ -486,15 +506,17 @@ class Bridge:
 
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
-    def _on_heartbeat(self, st: Any) -> None:
+    def _on_heartbeat(self, hb: HeartbeatReport) -> None:
+        """A heartbeat the gate believes (:class:`HeartbeatGate`)."""
         if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
             return
-        if not st.armed:
+        if not hb.armed:
             self._disarmed_in_flight = True
-        elif not self.ap.in_control_mode():
-            self._mode_lost = self.ap.mode_name()
+        elif not self.ap.in_control_mode(hb.custom_mode):
+            self._mode_lost = self.ap.mode_name(hb.custom_mode)
+            self._mode_lost_custom = hb.custom_mode
 
     # -- one control step -----------------------------------------------------------------
 
@@ -933,7 +955,7 @@ class Bridge:
         mode = self._mode_lost
         self._mode_lost = None
         ident = self.setup.identity
-        failsafe_hold = ident.flavor is Flavor.PX4 and self.ap.status.custom_mode == _PX4_AUTO_LOITER
+        failsafe_hold = ident.flavor is Flavor.PX4 and self._mode_lost_custom == _PX4_AUTO_LOITER
         if not failsafe_hold:
             raise FlightAbortError(
                 f"the vehicle left {'OFFBOARD' if ident.flavor is Flavor.PX4 else 'GUIDED'} "
@@ -1129,5 +1151,6 @@ class Bridge:
                 "states_rejected": self._filter.rejected_total,
                 **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
                 "states_reanchored": self._filter.reanchored,
+                "heartbeats_out_of_sequence": self._heartbeats.out_of_sequence,
             },
         )

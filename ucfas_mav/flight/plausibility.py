@@ -49,6 +49,10 @@ class PlausibilityLimits:
         rate_tol_radps: body-rate noise allowance [rad/s].
         reanchor_s: vehicle time over which mutually consistent rejected states are
             taken as the truth after a continuity failure [s].
+        clock_step_max_s: real time: the most a state may be ahead of the clock estimate
+            and still re-anchor it (the first states having been received late) [s].
+        clock_reanchor_s: vehicle time over which every state must be ahead by the same
+            offset, and none accepted, before the clock estimate moves to it [s].
     """
 
     accel_max_mps2: float
@@ -59,6 +63,8 @@ class PlausibilityLimits:
     attitude_tol_rad: float = 0.15
     rate_tol_radps: float = 1.0
     reanchor_s: float = 0.1
+    clock_step_max_s: float = 1.0
+    clock_reanchor_s: float = 0.5
 
     @classmethod
     def for_vehicle(cls, params: VehicleParams, **overrides: float) -> PlausibilityLimits:
@@ -136,6 +142,8 @@ class TelemetryFilter:
         self._best_offset_s = -math.inf
         self._candidate: VehicleState | None = None
         self._candidate_since_s = 0.0
+        # real time: (latest state, its offset, vehicle time of the first) ahead of the clock
+        self._clock_candidate: tuple[VehicleState, float, float] | None = None
         self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
         self.reanchored = 0
 
@@ -161,7 +169,9 @@ class TelemetryFilter:
             ahead = dt - max(setpoints_since, 1) * self.period_s - max(rx_s - self._last_rx_s, 0.0)
             if ahead > 1e-3 + LOCKSTEP_SLACK_PERIODS * self.period_s:
                 return self._reject("time_ahead")
-        elif state.time_s - rx_s > self._best_offset_s + self.limits.clock_tolerance_s:
+        elif state.time_s - rx_s > self._best_offset_s + self.limits.clock_tolerance_s and not (
+            self._clock_reanchors(state, rx_s)
+        ):
             return self._reject("time_ahead")
         reason = continuity_failure(last, state, self.limits, dt)
         if reason is None:
@@ -185,7 +195,37 @@ class TelemetryFilter:
         self._candidate_since_s = state.time_s
         return self._reject(reason)
 
+    def _clock_reanchors(self, state: VehicleState, rx_s: float) -> bool:
+        """Real time: a state ahead of the clock estimate. True when it and every state
+        before it for ``clock_reanchor_s`` (none accepted) were ahead by the same offset,
+        at most ``clock_step_max_s``, and continuous with each other: the states the
+        estimate was made from had been received late (a stall of the bridge, a burst
+        queued during the handshake), and the estimate moves to the stream's. A far time
+        jump never does."""
+        lim = self.limits
+        offset = state.time_s - rx_s
+        if offset - self._best_offset_s > lim.clock_step_max_s:
+            self._clock_candidate = None
+            return False
+        cand = self._clock_candidate
+        if (
+            cand is not None
+            and state.time_s >= cand[0].time_s
+            and abs(offset - cand[1]) <= lim.clock_tolerance_s
+            and continuity_failure(cand[0], state, lim, state.time_s - cand[0].time_s) is None
+        ):
+            if state.time_s - cand[2] >= lim.clock_reanchor_s:
+                self._clock_candidate = None
+                self._best_offset_s = offset
+                self.reanchored += 1
+                return True
+            self._clock_candidate = (state, cand[1], cand[2])
+            return False
+        self._clock_candidate = (state, offset, state.time_s)
+        return False
+
     def _accept(self, state: VehicleState, rx_s: float) -> None:
+        self._clock_candidate = None
         self.last = state
         self._last_rx_s = rx_s
         offset = state.time_s - rx_s
@@ -195,3 +235,102 @@ class TelemetryFilter:
     def _reject(self, reason: str) -> str:
         self.rejected[reason] += 1
         return reason
+
+
+#: Largest step in the MAVLink sequence number between two of the vehicle's frames that
+#: still counts as one stream (frames lost in between).
+HEARTBEAT_SEQ_WINDOW = 16
+#: A heartbeat content shown by every heartbeat of the vehicle's ids for this long [s] (at
+#: least three of them) is believed whatever its sequence numbers: two 1 Hz heartbeats of
+#: the real vehicle would have to be lost for a spoofer to get there.
+HEARTBEAT_HOLD_S = 2.5
+
+
+@dataclass(frozen=True, slots=True)
+class HeartbeatReport:
+    """A vehicle HEARTBEAT the bridge may act on.
+
+    Attributes:
+        armed: MAV_MODE_FLAG_SAFETY_ARMED of ``base_mode``.
+        custom_mode: the autopilot's mode word.
+        how: ``"in sequence"`` (it continues the vehicle's frame stream) or ``"held"``.
+    """
+
+    armed: bool
+    custom_mode: int
+    how: str
+
+
+class HeartbeatGate:
+    """Which HEARTBEATs from the vehicle's ids change what the bridge believes about its
+    armed state and mode.
+
+    On an unsigned link anyone who can reach the bridge (or a router that forwards other
+    clients' frames) can send a HEARTBEAT with the vehicle's ids showing it disarmed or in
+    another mode; acted on at once, one such frame ends a flight. The vehicle's own frames
+    share one MAVLink sequence counter per link (PX4: ``mavlink_finalize_message_chan`` with
+    the channel's ``current_tx_seq``, ``src/modules/mavlink/mavlink_main.cpp``; ArduPilot: one
+    channel per ``GCS_MAVLINK``), so its HEARTBEAT takes the next number of its telemetry
+    stream. A heartbeat is believed when
+
+    * **in sequence**: its number follows the vehicle's last other frame and the vehicle's
+      next other frame follows it (each step 1..``seq_window``). A frame slipped between
+      two consecutive frames of the vehicle cannot satisfy both: it would have to take a
+      number the vehicle then uses itself. Decided at the next frame, one telemetry period
+      later; or
+    * **held**: every heartbeat of the vehicle's ids for ``hold_s``, at least three, showed
+      the same armed state and mode (a vehicle whose heartbeats do not share the telemetry's
+      counter, or a reordering link, still ends the flight, later).
+
+    What it cannot tell apart: a sender that sees the vehicle's traffic and numbers its
+    frames to fit (or replaces the stream). Only MAVLink 2 signing excludes that.
+
+    Args:
+        seq_window: largest sequence step within the stream.
+        hold_s: how long a heartbeat content must be shown by every heartbeat [s].
+    """
+
+    def __init__(self, *, seq_window: int = HEARTBEAT_SEQ_WINDOW, hold_s: float = HEARTBEAT_HOLD_S) -> None:
+        self.seq_window = seq_window
+        self.hold_s = hold_s
+        self._prev_seq: int | None = None
+        self._pending: list[tuple[int, bool, int]] = []
+        self._run: tuple[bool, int] | None = None
+        self._run_start_s = 0.0
+        self._run_count = 0
+        #: heartbeats whose sequence number did not fit the vehicle's stream
+        self.out_of_sequence = 0
+
+    def _follows(self, seq: int, prev: int) -> bool:
+        return 1 <= (seq - prev) % 256 <= self.seq_window
+
+    def frame(self, seq: int) -> list[HeartbeatReport]:
+        """Another (non-HEARTBEAT) frame of the vehicle's ids with sequence number ``seq``:
+        the heartbeats waiting for it that it confirms."""
+        self._prev_seq = seq
+        if not self._pending:
+            return []
+        out = []
+        for hb_seq, armed, mode in self._pending:
+            if self._follows(seq, hb_seq):
+                out.append(HeartbeatReport(armed, mode, "in sequence"))
+            else:
+                self.out_of_sequence += 1
+        self._pending.clear()
+        return out
+
+    def heartbeat(self, seq: int, armed: bool, custom_mode: int, rx_s: float) -> HeartbeatReport | None:
+        """A HEARTBEAT of the vehicle's ids received at host time ``rx_s`` [s]: a report
+        when it is believed now (held), else None (it may be confirmed by the next frame)."""
+        content = (armed, custom_mode)
+        if content != self._run:
+            self._run, self._run_start_s, self._run_count = content, rx_s, 0
+        self._run_count += 1
+        prev = self._prev_seq
+        if prev is not None and self._follows(seq, prev):
+            self._pending.append((seq, armed, custom_mode))
+        else:
+            self.out_of_sequence += 1
+        if self._run_count >= 3 and rx_s - self._run_start_s >= self.hold_s:
+            return HeartbeatReport(armed, custom_mode, "held")
+        return None

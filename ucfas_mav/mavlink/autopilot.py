@@ -488,19 +488,22 @@ class Autopilot:
 
     # -- modes ------------------------------------------------------------------------
 
-    def in_control_mode(self) -> bool:
-        """True when the heartbeat shows the mode the bridge flies in (OFFBOARD / GUIDED)."""
+    def in_control_mode(self, custom_mode: int | None = None) -> bool:
+        """True when the heartbeat (or the given ``custom_mode``) shows the mode the bridge
+        flies in (OFFBOARD / GUIDED)."""
         if self.identity is None:
             return False
+        mode = self.status.custom_mode if custom_mode is None else custom_mode
         if self.identity.flavor is Flavor.PX4:
-            return (self.status.custom_mode >> 16) & 0xFF == PX4_OFFBOARD_MAIN
-        return self.status.custom_mode in (ARDUPILOT_GUIDED, ARDUPILOT_GUIDED_NOGPS)
+            return (mode >> 16) & 0xFF == PX4_OFFBOARD_MAIN
+        return mode in (ARDUPILOT_GUIDED, ARDUPILOT_GUIDED_NOGPS)
 
-    def mode_name(self) -> str:
-        """The vehicle's current mode as text."""
+    def mode_name(self, custom_mode: int | None = None) -> str:
+        """The vehicle's current mode (or the given ``custom_mode``) as text."""
+        mode = self.status.custom_mode if custom_mode is None else custom_mode
         if self.identity is not None and self.identity.flavor is Flavor.ARDUPILOT:
-            return ARDUCOPTER_MODES.get(self.status.custom_mode, f"MODE{self.status.custom_mode}")
-        return px4_mode_name(self.status.custom_mode)
+            return ARDUCOPTER_MODES.get(mode, f"MODE{mode}")
+        return px4_mode_name(mode)
 
     def control_mode_name(self, *, guided_nogps: bool = False) -> str:
         """The mode the bridge flies in: OFFBOARD (PX4), GUIDED or GUIDED_NOGPS (ArduPilot)."""

@@ -64,7 +64,8 @@ class LinkCounters:
         rx_bad: bytes/frames the parser rejected (bad CRC, bad signature, garbage).
         rx_bad_signature: of those, frames refused by signing.
         rx_truncated: datagrams whose last frame was cut short (dropped with the datagram's end).
-        rx_foreign: udpin datagrams from another address than the vehicle's, once locked.
+        rx_foreign: datagrams (udpin, udpout, udp) from another address than the vehicle's,
+            once locked.
     """
 
     rx_frames: int = 0
@@ -181,6 +182,9 @@ class MavLink:
         self.signing = signing_key is not None
         self._datagram = isinstance(self._conn, mavutil.mavudp)
         self._udpin = self._datagram and bool(getattr(self._conn, "udp_server", False))
+        # Datagram links whose sender is visible (not udpbcast, which learns its peer from
+        # pymavlink's own recv): each datagram's source address is read and can be locked.
+        self._addressed = self._datagram and (self._udpin or not getattr(self._conn, "broadcast", False))
         self._peer: Any = None
         # Datagram transports only (one datagram = whole frames), and never with signing:
         # the codec decodes them; anything else goes through pymavlink's parser.
@@ -278,9 +282,10 @@ class MavLink:
         out: list[Message] = []
         conn = self._conn
         udpin = self._udpin
+        addressed = self._addressed
         addr = None
         while True:
-            if udpin:
+            if addressed:
                 try:
                     data, addr = conn.port.recvfrom(_READ_CHUNK)
                 except OSError:  # nothing waiting (EAGAIN), or an ICMP error from an earlier send
@@ -311,15 +316,23 @@ class MavLink:
             conn.clients_last_alive[addr] = time.time()
 
     def lock_peer(self, addr: Any) -> None:
-        """udpin: from now on talk only to ``addr`` (the vehicle's address, learnt from its
-        heartbeat); datagrams from anyone else are ignored and counted (``rx_foreign``).
-        No effect on other transports or with ``addr`` None."""
-        if not self._udpin or addr is None:
+        """From now on listen (and on udpin talk) only to ``addr``, the vehicle's address
+        learnt from its heartbeat: datagrams from anyone else are ignored and counted
+        (``rx_foreign``). On ``udpout``/``udp`` this keeps a stranger writing to the bridge's
+        port from posing as the vehicle. No effect on streams (TCP, serial: one peer by
+        construction), on ``udpbcast``, or with ``addr`` None."""
+        if not self._addressed or addr is None:
             return
         self._peer = addr
-        conn = self._conn
-        conn.clients = {addr}
-        conn.clients_last_alive = {addr: time.time()}
+        if self._udpin:
+            conn = self._conn
+            conn.clients = {addr}
+            conn.clients_last_alive = {addr: time.time()}
+
+    @property
+    def peer_address(self) -> Any:
+        """The address the link is locked onto (:meth:`lock_peer`), or None."""
+        return self._peer
 
     def _drain_datagram(self, data: bytes, out: list[Message], addr: Any) -> None:
         """Parse one datagram (or stream chunk) into ``out``."""
