@@ -110,8 +110,12 @@ class Router:
                     self._to_bridge(data)
                 elif self.tcp and s is self.listen:
                     self.conn, _ = self.listen.accept()
+                    self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 elif self.tcp:
-                    chunk = s.recv(65535)
+                    try:
+                        chunk = s.recv(65535)
+                    except OSError:
+                        chunk = b""
                     if not chunk:
                         return
                     stream += chunk
@@ -159,9 +163,11 @@ def _spoof(router: Router, stop: threading.Event, contents: list[tuple[int, int]
     own.close()
 
 
-def _fly(tmp_path: Path, transport: str, contents: list[tuple[int, int]], gcs_command=None, duration="4"):
+def _fly(
+    tmp_path: Path, transport: str, contents: list[tuple[int, int]], gcs_command=None, *vehicle_args: str
+):
     router = Router(transport)
-    vehicle = VehicleProcess(remote_port=router.up_port)
+    vehicle = VehicleProcess(*vehicle_args, remote_port=router.up_port)
     stop = threading.Event()
     sent = [0]
     spoofer = threading.Thread(target=_spoof, args=(router, stop, contents, sent), daemon=True)
@@ -169,7 +175,7 @@ def _fly(tmp_path: Path, transport: str, contents: list[tuple[int, int]], gcs_co
     commanded: list[float] = []
 
     def gcs() -> None:  # a ground station on its own port, talking to the vehicle directly
-        if not router.vehicle_armed.wait(120) or stop.wait(1.5):
+        if not router.vehicle_armed.wait(120) or stop.wait(1.0):
             return
         mav = M.MAVLink(None, 255, 190)
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -182,7 +188,8 @@ def _fly(tmp_path: Path, transport: str, contents: list[tuple[int, int]], gcs_co
     url = f"tcp:127.0.0.1:{router.port}" if transport == "tcp" else f"udpout:127.0.0.1:{router.port}"
     try:
         proc = subprocess.run(
-            [PYTHON, "-m", "ucfas_mav", "fly", "--connect", url, "--duration", duration, "--settle", "1",
+            [PYTHON, "-m", "ucfas_mav", "fly", "--connect", url, "--trajectory", "hover",
+             "--duration", "3" if gcs_command is None else "8", "--settle", "0.5",
              "--json", "--logs", str(tmp_path)],
             capture_output=True, text=True, timeout=240, cwd=tmp_path, env=ENV,
         )
@@ -200,7 +207,7 @@ _SPOOFED = [(_BASE, PX4_OFFBOARD), (_BASE | _ARMED, PX4_LAND)]  # disarmed; arme
 
 @pytest.mark.parametrize("transport", ["udpout", "tcp"])
 def test_spoofed_heartbeats_do_not_end_the_flight(tmp_path: Path, transport: str) -> None:
-    proc, out, sent, _ = _fly(tmp_path, transport, _SPOOFED)
+    proc, out, sent, _ = _fly(tmp_path, transport, _SPOOFED, None, "--lockstep")
     assert proc.returncode == 0 and out["ok"] is True, (out["message"], proc.stderr[-2000:])
     assert sent > 40
     c = out["counters"]
@@ -241,8 +248,8 @@ def test_a_real_disarm_or_mode_change_ends_the_flight_at_the_vehicles_heartbeat(
     tmp_path: Path, transport: str, command, said: str, shown
 ) -> None:
     masking = [(_BASE | _ARMED, PX4_OFFBOARD)]  # the spoofer insists it is still armed in OFFBOARD
-    proc, out, sent, commanded = _fly(tmp_path, transport, masking, command, duration="8")
-    assert commanded, "the flight ended before the command was sent"
+    proc, out, sent, commanded = _fly(tmp_path, transport, masking, command)
+    assert commanded, ("the flight ended before the command was sent", out["message"], proc.stderr[-1500:])
     assert proc.returncode == 3 and out["ok"] is False, (out["message"], proc.stderr[-2000:])
     assert said in out["message"] and sent > 10
     # Within one telemetry period of the vehicle's own heartbeat (believed in sequence), not
