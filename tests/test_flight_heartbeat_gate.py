@@ -109,3 +109,4 @@ def test_bridge_udpout_locks_onto_the_vehicle_and_ignores_other_senders() -> Non
         veh.close()
         for s in strangers:
             s.close()
+

@@ -196,12 +196,24 @@ def _compile_record_builder(
     return eval(source, {"_ascii": _ascii, "_new": tuple.__new__, "_cls": record})  # names from the dialect
 
 
-@cache
+#: Definitions built so far, known ids only: a cache keyed by every id asked for would grow
+#: with each unknown id a hostile sender makes up (24 bits of them).
+_SPECS: dict[int, MessageSpec] = {}
+
+
 def message_spec(msgid: int) -> MessageSpec | None:
     """The definition of message ``msgid`` in pymavlink's dialect, or None if unknown."""
+    spec = _SPECS.get(msgid)
+    if spec is not None:
+        return spec
     cls = mavlink.mavlink_map.get(msgid)
     if cls is None:
         return None
+    spec = _SPECS[msgid] = _build_spec(msgid, cls)
+    return spec
+
+
+def _build_spec(msgid: int, cls: Any) -> MessageSpec:
     array_by_name = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
     units = getattr(cls, "fieldunits_by_name", {}) or {}
     enums = getattr(cls, "fieldenums_by_name", {}) or {}
