@@ -21,7 +21,7 @@ import numpy as np
 
 from ucfas_mav.core.gains import GainDesignError, companion_matrix, hurwitz
 
-__all__ = ["LoopResponse", "extrema_2"]
+__all__ = ["LoopResponse", "expm_small", "expm_small_batch", "extrema_2"]
 
 
 @dataclass(frozen=True)
@@ -64,24 +64,20 @@ class LoopResponse:
     def transition(self, times_s: np.ndarray) -> np.ndarray:
         """``e^{Upsilon t}`` for each time (K, m, m), for increasing times.
 
-        Stepped: ``e^{Upsilon t_(k+1)} = e^{Upsilon (t_(k+1) - t_k)} e^{Upsilon t_k}``, one scipy
-        matrix exponential per distinct step (steps equal to 1e-12 s share one: a uniform grid
-        needs one; the time error this makes is below 1e-12 s per step).
+        Stepped: ``e^{Upsilon t_(k+1)} = e^{Upsilon (t_(k+1) - t_k)} e^{Upsilon t_k}``, one matrix
+        exponential per distinct step, all in one batch (steps equal to 1e-12 s share one: a uniform
+        grid needs one; the time error this makes is below 1e-12 s per step).
         """
         t = np.asarray(times_s, dtype=float).ravel()
         out = np.empty((t.size, self.order, self.order))
-        cache: dict[float, np.ndarray] = {}
+        dts = np.round(np.diff(np.concatenate([[0.0], t])), 12)
+        uniq, inv = np.unique(dts, return_inverse=True)
+        steps = expm_small_batch(self.upsilon[None, :, :] * uniq[:, None, None])
         cur = np.eye(self.order)
-        prev = 0.0
-        for k, tk in enumerate(t.tolist()):
-            dt = round(tk - prev, 12)
-            if dt != 0.0:
-                step = cache.get(dt)
-                if step is None:
-                    step = cache[dt] = expm_small(self.upsilon * dt)
-                cur = step @ cur
+        for k, j in enumerate(inv.tolist()):
+            if dts[k] != 0.0:
+                cur = steps[j] @ cur
             out[k] = cur
-            prev = tk
         return out
 
     def sup_norm_gain(self, c: np.ndarray, horizon_s: float, samples: int = 4001) -> float:
@@ -105,16 +101,25 @@ def expm_small(a: np.ndarray) -> np.ndarray:
     agrees with ``scipy.linalg.expm`` to rounding (tested) and avoids its per-call overhead,
     which dominates for the 2x2 and 4x4 loops here.
     """
-    norm = float(np.abs(a).sum(axis=0).max())
-    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
-    b = a / (2.0**s)
-    term = np.eye(a.shape[0])
+    return expm_small_batch(np.asarray(a, dtype=float)[None])[0]
+
+
+def expm_small_batch(a: np.ndarray) -> np.ndarray:
+    """:func:`expm_small` of each matrix of a stack (K, m, m), each with its own scaling ``s_k``."""
+    a = np.asarray(a, dtype=float)
+    norm = np.abs(a).sum(axis=1).max(axis=1)  # 1-norm of each
+    with np.errstate(divide="ignore"):
+        s = np.where(norm > 0.5, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5)), 0.0).astype(int)
+    s = np.maximum(s, 0)
+    b = a / np.ldexp(1.0, s)[:, None, None]
+    term = np.broadcast_to(np.eye(a.shape[1]), a.shape).copy()
     out = term.copy()
     for k in range(1, 19):
         term = term @ b / k
         out = out + term
-    for _ in range(s):
-        out = out @ out
+    for i in range(int(s.max()) if s.size else 0):
+        sq = s > i
+        out[sq] = out[sq] @ out[sq]
     return out
 
 
