@@ -181,3 +181,48 @@ def test_unproven_starts_are_decided_on_bisected_grids():
     assert (fine.status[was] == FEASIBLE).any() and (fine.status[was] == VIOLATED).any()
     with pytest.raises(ValueError, match="refine"):
         FeasibilityProblem(bounds, UCFASGains.paper(), p.gravity_mps2, refine=-1)
+
+
+def _exact_u0_range(z: float, zd: float):
+    """(min, max) over t >= 0 of u0 - g = z'' for the paper's z loop (poles -4, -5), 60 digits."""
+    import mpmath as mp
+
+    with mp.workdps(60):
+        z, zd = mp.mpf(z), mp.mpf(zd)
+        a, b = 16 * (5 * z + zd), 25 * (-4 * z - zd)  # z'' = a e^{-4t} + b e^{-5t}
+        cands = [a + b, mp.mpf(0)]
+        if a != 0 and -b * 5 / (a * 4) > 0:
+            t = mp.log(-b * 5 / (a * 4))
+            if t > 0:
+                cands.append(a * mp.e ** (-4 * t) + b * mp.e ** (-5 * t))
+        return min(cands), max(cands)
+
+
+def test_closed_form_extrema_round_outward(paper_problem):
+    # starts on the edge of R_z, found by bisecting to the last float along random directions: for some,
+    # the float decision would say inside while the exact extreme (60 digits) is outside the u0 bounds
+    import mpmath as mp
+
+    prob = paper_problem
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(40, 2))
+    a, b = np.zeros(40), np.full(40, 100.0)
+    e0 = np.zeros((40, 12))
+    for _ in range(64):
+        m = 0.5 * (a + b)
+        e0[:, :2] = m[:, None] * d
+        inside = prob.decide(e0).status != VIOLATED
+        a, b = np.where(inside, m, a), np.where(inside, b, m)
+    e0[:, :2] = a[:, None] * d
+    res = prob.decide(e0)
+    lo, hi, g = prob._lo[0], prob._hi[0], mp.mpf(prob.g)
+    exact_out = 0
+    for i in range(40):
+        mn, mx = _exact_u0_range(*e0[i, :2])
+        if g + mx > hi or g + mn < lo:
+            exact_out += 1
+            assert res.status[i] != FEASIBLE, (e0[i, :2], float(g + mx - hi), float(g + mn - lo))
+    assert exact_out >= 3  # the case arises: without the widening these are called feasible
+    # the widening costs nothing visible: a start a millionth inside the edge is proven
+    e0[:, :2] *= 1.0 - 1e-6
+    assert np.all(prob.decide(e0).status == FEASIBLE)

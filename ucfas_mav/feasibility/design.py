@@ -456,15 +456,20 @@ def shape_tradeoff(
     seed: int = 0,
 ) -> list[ShapeTradeoffRow]:
     """For each pattern scale: the paper pattern's region along the envelope against the designed shape's,
-    at the same per-loop convergence rates (the design of :func:`design_poles` for the envelope)."""
+    at the same per-loop convergence rates.
+
+    The shape is designed (:func:`design_poles`) for the envelope ``c w`` the scaled paper pattern just
+    keeps inside R (``c`` its :func:`envelope_scale`; ``w`` itself when that is 0), so the search starts on
+    the edge and asks for room beyond it."""
     hw = np.asarray(envelope_half_widths, dtype=float)
     cols = [k for k in range(12) if hw[k] > 0]
     rows = []
     for s in scales:
         rates = paper_rates(s)
         paper = gains_for_scale(s)
-        d = design_poles(bounds, gravity_mps2, hw, rates_per_s=rates, loops=loops, draws=draws,
-                         seed=seed, max_evaluations=max_evaluations)
+        c_paper = envelope_scale(bounds, gravity_mps2, paper, hw, draws=draws, seed=seed)
+        d = design_poles(bounds, gravity_mps2, hw * (c_paper if c_paper > 0 else 1.0), rates_per_s=rates,
+                         loops=loops, draws=draws, seed=seed, max_evaluations=max_evaluations)
         fr = []
         for gains in (paper, d.gains):
             prob = FeasibilityProblem(bounds, gains, gravity_mps2)
@@ -473,8 +478,7 @@ def shape_tradeoff(
             e0[:, cols] = rng.uniform(-1.0, 1.0, size=(samples, len(cols))) * hw[cols]
             fr.append(float(np.mean(prob.decide(e0).status == FEASIBLE)))
         rows.append(ShapeTradeoffRow(
-            float(s), min(rates.values()),
-            envelope_scale(bounds, gravity_mps2, paper, hw, draws=draws, seed=seed),
+            float(s), min(rates.values()), c_paper,
             envelope_scale(bounds, gravity_mps2, d.gains, hw, draws=draws, seed=seed),
             fr[0], fr[1], d))
     return rows

@@ -40,6 +40,10 @@ How "for all t >= 0" is decided (not a sampled grid alone):
   (stabilisation, the paper's R) the second-order loops' inputs are decided exactly
   by :func:`~ucfas_mav.feasibility.response.extrema_2` instead.
 
+The closed-form extrema are widened outward for rounding (:data:`_EXTREMA_ROUND`, from an error
+count, not a machine-checked bound): a start whose extreme lies within it of a bound is unproven,
+not decided by the last bits of a float.
+
 What is proven: the error part of every enclosure (closed-form response, rigorous
 derivative bound). What is not: the reference's inter-sample variation is bounded from its
 derivatives at the samples, which holds for the smooth references here (checked in the
@@ -83,6 +87,11 @@ _CHUNK_ELEMENTS = 16384
 _RHO_LADDER = np.geomspace(1e-12, 10.0, 27)
 #: Candidate cuts, as fractions of the error transient's horizon (12 / |slowest eigenvalue|).
 _CUT_FRACTIONS = (1 / 16, 1 / 8, 3 / 16, 1 / 4, 3 / 8, 1 / 2, 3 / 4, 1.0, 1.5, 2.0, 3.0)
+#: Outward widening of the second-order loops' closed-form extrema, relative to the modal coefficients'
+#: size (2^-44: about 500 units of roundoff, for the few dozen roundings between the start and the extreme).
+_EXTREMA_ROUND = 2.0**-44
+#: Relative widening of the sum reference + extreme (two roundings, with room).
+_ROUND_SUM = 2.0**-51
 
 
 @dataclass(frozen=True)
@@ -594,11 +603,19 @@ class FeasibilityProblem:
                 s, w = lam[0].real, abs(lam[0].imag)
                 alpha, beta = y0, (y1 - s * y0) / w
             sup, inf = extrema_2(lam, alpha, beta, kind)
-            ok = (ref + sup <= self._hi[c]) & (ref + inf >= self._lo[c])
+            # rounding: the coefficients, the critical time and the candidates carry a few dozen roundings of
+            # magnitude |alpha| + |beta| (|beta| / |l| for the repeated kind's t e^{lt}); widened outward by
+            # _EXTREMA_ROUND of that, and the sum with the reference by _ROUND_SUM, a start whose extreme lies
+            # that close to a bound is neither proven nor violated
+            size = np.abs(alpha) + np.abs(beta) / (abs(lam[0].real) if kind == "repeated" else 1.0)
+            err_hi = _EXTREMA_ROUND * size + _ROUND_SUM * (abs(ref) + np.abs(sup))
+            err_lo = _EXTREMA_ROUND * size + _ROUND_SUM * (abs(ref) + np.abs(inf))
+            ok = (ref + sup + err_hi <= self._hi[c]) & (ref + inf - err_lo >= self._lo[c])
+            bad = (ref + sup - err_hi > self._hi[c]) | (ref + inf + err_lo < self._lo[c])
             unproven[:, c, :] = False
             viol[:, c, :] = False
-            viol[~ok, c, 0] = True  # a violation somewhere in t >= 0 (time from the grid below)
-            bad = ~ok
+            unproven[~ok & ~bad, c, 0] = True
+            viol[bad, c, 0] = True  # a violation somewhere in t >= 0 (time from the grid below)
             if bad.any():
                 # the witness time: first grid point where the sampled response crosses, else t = 0
                 e = blk[bad] @ self._rows[[0, 1, 2, 5][c]].T + ref
