@@ -8,12 +8,10 @@ Test data:
   outside writer, a real flight of the bundled vehicle, not of a real autopilot. The import
   is checked against pymavlink's own tlog reader (``mavutil.mavlink_connection``) message by
   message.
-* ULog: no package on PyPI ships a ``.ulg`` in its wheel (pyulog's sdist has none either), so
-  the ULog here is built byte by byte in the test following the format's definition (PX4
-  ``docs/en/dev_log/ulog_file_format.md``) and the import is checked against pyulog's reading
-  of the same file. It exercises the importer; it is not a real autopilot's log.
-* DataFlash: no wheel ships a ``.bin`` either; the importer is exercised on a truncated or
-  foreign file only (a clear error), not on a real log here.
+* ULog: built byte by byte in the test following the format's definition (PX4
+  ``docs/en/dev_log/ulog_file_format.md``; NaN, multi-instances, text) and checked against
+  pyulog's reading of the same file.
+* Real PX4 and ArduPilot logs: ``tests/test_log_vehicle_import_real.py``.
 """
 
 from __future__ import annotations
