@@ -6,6 +6,12 @@ logs: the runs side by side (``--json``: a list of objects), one report per run 
 comparison plot and page (``comparison.png``, ``comparison.html``) in ``--out DIR``
 (default ``comparison_report/`` next to the first log), each run's report in
 ``DIR/<stem>_report/``.
+
+``--vehicle-log FILE`` (one log): the autopilot's own log of the same flight (PX4 ULog,
+ArduPilot DataFlash, a MAVLink tlog, the bundled vehicle's ``sim-vehicle --record`` MCAP or a
+``log import`` of any) joined with the bridge's record (:mod:`ucfas_mav.analysis.vehicle_report`):
+``vehicle_log.png`` and ``vehicle_log.json`` in the report directory, a few lines on stdout,
+the key ``vehicle_log`` in ``--json``.
 """
 
 from __future__ import annotations
@@ -81,6 +87,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "comparison_report/ next to the first)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON (a list for several logs)")
     p.add_argument("--no-plots", action="store_true", help="write no PNGs (the HTML report has tables only)")
+    p.add_argument("--vehicle-log", type=Path, metavar="FILE",
+                   help="the autopilot's own log of the same flight (.ulg, .bin, .tlog, or the MCAP of "
+                        "sim-vehicle --record or log import): what the autopilot did with each body-rate "
+                        "setpoint sent (one LOG only)")
     p.add_argument("--progress", action="store_true",
                    help="show a progress line on stderr (default: only when stderr is a terminal)")
     p.set_defaults(func=run)
@@ -97,6 +107,11 @@ def run(args: argparse.Namespace) -> int:
     from ucfas_mav.analysis.run import LogError, analyze
 
     logs: list[Path] = list(args.logs)
+    vehicle_log: Path | None = getattr(args, "vehicle_log", None)
+    if vehicle_log is not None and len(logs) != 1:
+        return _error("--vehicle-log joins one flight: give exactly one LOG")
+    if vehicle_log is not None and not vehicle_log.is_file():
+        return _error(f"{vehicle_log}: no such file")
     show_progress = bool(args.progress) or sys.stderr.isatty()
     analyses = []
     for path in logs:
@@ -109,12 +124,27 @@ def run(args: argparse.Namespace) -> int:
             if progress is not None:
                 progress.close()
 
+    joined = None
+    if vehicle_log is not None:
+        from ucfas_mav.analysis.vehicle_log import VehicleLogReadError
+        from ucfas_mav.analysis.vehicle_report import join_vehicle_log
+
+        try:
+            joined = join_vehicle_log(analyses[0], vehicle_log)
+        except VehicleLogReadError as exc:
+            return _error(str(exc))
+
     notes: list[str] = []
     try:
         if len(analyses) == 1:
             out = args.out if args.out is not None else default_report_dir(analyses[0].path)
             files = write_report(analyses[0], out, plots=not args.no_plots)
             notes.append(f"report: {files.html}")
+            if joined is not None:
+                from ucfas_mav.analysis.vehicle_report import write_vehicle_join
+
+                for written in write_vehicle_join(joined, out, plots=not args.no_plots):
+                    notes.append(f"vehicle log: {written}")
         else:
             out = args.out if args.out is not None else logs[0].with_name("comparison_report")
             stems = [a.path.stem for a in analyses]
@@ -132,11 +162,15 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.json:
             dicts = [a.to_dict() for a in analyses]
+            if joined is not None:
+                dicts[0]["vehicle_log"] = joined.to_dict()
             print(json.dumps(dicts[0] if len(dicts) == 1 else dicts, indent=1, allow_nan=False))
             for note in notes:
                 print(note, file=sys.stderr)
         else:
             print(summary_table(analyses))
+            if joined is not None:
+                print(joined.describe())
             for note in notes:
                 print(note)
         sys.stdout.flush()

@@ -1,0 +1,72 @@
+"""``analyze BRIDGE.mcap --vehicle-log FILE`` end to end: the bundled vehicle recording its own
+side of the link (``sim-vehicle --lockstep --record``), ``fly --connect`` flying a circle with
+body-rate setpoints, the vehicle's record exported as a tlog (``log export --tlog``), then
+``analyze --vehicle-log`` on the tlog and on the record itself, all as separate processes.
+
+Known truth in lockstep: the vehicle waits for the setpoint answering the state at t, flies it
+from t to t + one period and reports it in use (ATTITUDE_TARGET) at t + one period; so every
+setpoint it reports during the flight is one the bridge sent, bit for bit, one period after
+its state (zero where identical setpoints repeat: the newest is matched), and what it used
+equals what was sent one period earlier.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from support.ports import free_udp_port
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
+PERIOD_MS = 4.0  # 250 Hz lockstep
+
+
+def _run(*args: str, cwd: Path, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ucfas_mav", *args], cwd=cwd, env=ENV,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.slow
+def test_vehicle_log_join_of_a_bundled_vehicle_flight(tmp_path: Path) -> None:
+    port = free_udp_port()
+    vehicle = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle", "--bind-host", "127.0.0.1", "--bind-port", "0",
+         "--remote-port", str(port), "--quiet", "--lockstep", "--record", str(tmp_path / "vehicle")],
+        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        fly = _run("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output-mode", "rates-thrust",
+                   "--trajectory", "circle", "--duration", "2", "--logs", "bridge", "--json", cwd=tmp_path)
+    finally:
+        vehicle.terminate()
+        _, verr = vehicle.communicate(timeout=30)
+    assert fly.returncode == 0, fly.stderr
+    assert vehicle.returncode == 0, verr
+    (bridge,) = (tmp_path / "bridge").glob("*.mcap")
+    (record,) = (tmp_path / "vehicle").glob("*.mcap")
+    export = _run("log", "export", str(record), "--tlog", "vehicle.tlog", cwd=tmp_path)
+    assert export.returncode == 0, export.stderr
+
+    for vehicle_log, fmt, plots in ((tmp_path / "vehicle.tlog", "tlog", True), (record, "mcap", False)):
+        out = tmp_path / f"report_{fmt}"
+        r = _run("analyze", str(bridge), "--vehicle-log", str(vehicle_log), "--out", str(out), "--json",
+                 *([] if plots else ["--no-plots"]), cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        joined = json.loads(r.stdout)["vehicle_log"]
+        assert joined["format"] == fmt and joined["used_source"] == "ATTITUDE_TARGET"
+        assert joined == json.loads((out / "vehicle_log.json").read_text())
+        assert (out / "vehicle_log.png").is_file() == plots
+        # ATTITUDE_TARGET at 10 Hz over a flight of about 13 s: every one is a setpoint the bridge sent
+        assert joined["used_in_overlap"] > 80
+        assert joined["matched"] == joined["used_in_overlap"] and joined["unmatched_in_overlap"] == 0
+        assert joined["latency_ms_p50"] == pytest.approx(PERIOD_MS) == joined["latency_ms_max"]
+        assert joined["latency_ms_min"] in (0.0, pytest.approx(PERIOD_MS))
+        # used minus sent one period earlier: zero but where repeated setpoints made the match ambiguous
+        assert max(joined["error_rates_max_radps"]) < 1e-5
+        assert max(joined["response_rms_radps"]) < 0.05  # the vehicle's rate loop follows
+        assert 0.0 < joined["bridge_latency_ms_p50"] < 50.0
