@@ -431,23 +431,85 @@ def test_bridge_killed_takes_the_vehicle_with_it(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL, err
 
 
+# Frames whose timing or content follows the wall clock by design: the vehicle's 1 Hz
+# HEARTBEAT (its lockstep pacing is wall time), and TIMESYNC (ts1 is the host clock).
+_WALL_CLOCK_TOPICS = {f"/mavlink/{d}/{n}" for d in ("rx", "tx") for n in ("HEARTBEAT", "TIMESYNC")}
+
+
+_STATE_GROUP = ("/mavlink/rx/ATTITUDE", "/mavlink/rx/LOCAL_POSITION_NED")
+_REQUEST_MESSAGE = 512
+
+
+def _flight_streams(logs: Path) -> dict[str, list]:
+    """Every MAVLink message both ways and every control step of the one log in ``logs``,
+    without host times (frame sequence numbers and step timing), and without the bridge's
+    re-polls: a state it waited for longer than ``repoll_s`` of wall time is asked for again
+    (REQUEST_MESSAGE(ATTITUDE), its ACK, the same state group once more), which changes
+    nothing in the flight but depends on the machine's load."""
+    (path,) = logs.glob("*.mcap")
+    out: dict[str, list] = {}
+    with open_log(path) as log:
+        topics = [t for t in log.topics if t.split("/")[1:3] in (["mavlink", "rx"], ["mavlink", "tx"])]
+        for m in log.iter_messages([*topics, "/ucfas/step"]):
+            if m.topic in _WALL_CLOCK_TOPICS:
+                continue
+            d = m.json()
+            d.pop("_seq", None)
+            d.pop("timing", None)
+            if d.get("command") == _REQUEST_MESSAGE and m.topic.endswith("COMMAND_ACK"):
+                continue
+            if m.topic.endswith("COMMAND_LONG") and d["command"] == _REQUEST_MESSAGE and d["param1"] == 30:
+                continue  # MAVLINK_MSG_ID_ATTITUDE
+            seq = out.setdefault(m.topic, [])
+            if m.topic in _STATE_GROUP and seq and seq[-1] == d:
+                continue  # the state group again
+            seq.append(d)
+    return out
+
+
+def _vehicle_time_us(fields: dict) -> int | None:
+    if "time_usec" in fields:
+        return int(fields["time_usec"])
+    return int(fields["time_boot_ms"]) * 1000 if "time_boot_ms" in fields else None
+
+
+def _assert_same_flight(a: dict[str, list], b: dict[str, list]) -> None:
+    """Everything the bridge did (control steps, every frame it sent) is identical, and so
+    is everything it received up to its last setpoint. What the vehicle sends after that
+    (its answer to the last setpoint) may or may not reach the log before it closes: timed
+    frames are compared up to the last setpoint's vehicle time, untimed ones as prefixes."""
+    assert sorted(a) == sorted(b)
+    setpoints = a["/mavlink/tx/SET_ACTUATOR_CONTROL_TARGET"]
+    assert len(a["/ucfas/step"]) > 1000 and len(setpoints) > 1000
+    end_us = setpoints[-1]["time_usec"]
+    for topic in a:
+        x, y = a[topic], b[topic]
+        if topic.startswith("/mavlink/rx/"):
+            if _vehicle_time_us(x[0]) is not None:
+                x = [f for f in x if _vehicle_time_us(f) <= end_us]  # type: ignore[operator]
+                y = [f for f in y if _vehicle_time_us(f) <= end_us]  # type: ignore[operator]
+            else:
+                x, y = (x, y[: len(x)]) if len(x) <= len(y) else (x[: len(y)], y)
+        first = next((i for i, (p, q) in enumerate(zip(x, y, strict=False)) if p != q), None)
+        assert first is None and len(x) == len(y), (topic, len(x), len(y), first)
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="known defect: two lockstep flights of the default profile sometimes differ in the 3rd digit of "
-    "position_rms_m (seen on a quiet machine); the source of the nondeterminism is not found yet",
-    strict=False,
-)
 def test_lockstep_flights_are_bit_identical(tmp_path: Path) -> None:
+    """Two lockstep flights of the default profile: the same metrics to the last bit, and the
+    same logged flight, message for message both ways, whatever the machine's load did to
+    the processes' timing and to how frames shared datagrams and reads."""
     runs = [
-        _fly("--trajectory", "circle", "--duration", "2", "--settle", "1", "--no-record", cwd=tmp_path)
-        for _ in range(2)
+        _fly("--trajectory", "circle", "--duration", "2", "--settle", "1", "--logs", f"logs{k}", cwd=tmp_path)
+        for k in range(2)
     ]
     for code, _, err in runs:
         assert code == 0, err
     a, b = (r[1] for r in runs)
     assert a is not None and b is not None
-    for key in ("position_rms_m", "position_max_m", "yaw_rms_rad", "track_samples"):
+    for key in ("position_rms_m", "position_max_m", "yaw_rms_rad", "track_samples", "steps"):
         assert a[key] == b[key], key
+    _assert_same_flight(*(_flight_streams(tmp_path / f"logs{k}") for k in range(2)))
 
 
 def test_vehicle_that_fails_to_start_is_reported_at_once(capsys: pytest.CaptureFixture[str]) -> None:

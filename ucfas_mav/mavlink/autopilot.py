@@ -196,6 +196,7 @@ class Autopilot:
         self._autopilot_version: Any | None = None
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=20)
         self.on_heartbeat: Callable[[VehicleStatus], None] | None = None
+        self._deferred: list[Any] = []
 
     # -- receiving ------------------------------------------------------------------
 
@@ -232,11 +233,27 @@ class Autopilot:
                 "warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {text}"
             )
 
-    def pump(self, timeout_s: float) -> list[Any]:
-        """Receive for up to ``timeout_s`` and handle every message; return them."""
-        msgs = self.link.recv(timeout_s)
-        for m in msgs:
+    def pump(self, timeout_s: float, until: Callable[[], bool] | None = None) -> list[Any]:
+        """Receive for up to ``timeout_s`` and handle the messages in arrival order; return
+        those handled.
+
+        With ``until``, handling stops at the first message after which ``until()`` holds;
+        the rest wait, unhandled, for the next call (which returns them at once). A wait
+        thus ends at a point of the message stream, not of the datagram or read batch it
+        came in: whether an ACK and the next state share one datagram, or one read, then
+        changes nothing the caller does (in lockstep that decides the step at which a flight
+        starts)."""
+        if self._deferred:
+            msgs, self._deferred = self._deferred, []
+        else:
+            msgs = self.link.recv(timeout_s)
+        for i, m in enumerate(msgs):
             self.handle(m)
+            if until is not None and until():
+                if i + 1 < len(msgs):
+                    self._deferred = msgs[i + 1 :]
+                    return msgs[: i + 1]
+                break
         return msgs
 
     def _wait(
@@ -253,7 +270,7 @@ class Autopilot:
             left = deadline - time.monotonic()
             if left <= 0:
                 return done()
-            msgs = self.pump(min(slice_s, left))
+            msgs = self.pump(min(slice_s, left), done)
             if idle is not None:
                 idle(msgs)
 
