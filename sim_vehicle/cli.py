@@ -122,9 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     tim.add_argument(
         "--lockstep-timeout",
         type=float,
-        default=0.5,
+        default=2.0,
         metavar="S",
-        help="wall-clock silence after which a lockstep vehicle free-runs (default 0.5)",
+        help="wall-clock silence after which a lockstep vehicle free-runs (default 2)",
     )
     out = p.add_argument_group("output")
     out.add_argument(

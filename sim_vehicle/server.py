@@ -253,7 +253,9 @@ class ServerOptions:
 
     Attributes:
         lockstep: lockstep timing (else real time).
-        lockstep_timeout_s: wall-clock silence after which a lockstep vehicle free-runs [s].
+        lockstep_timeout_s: wall-clock silence after which a lockstep vehicle free-runs [s]
+            (2 s: a client descheduled on a loaded machine, seen silent for 0.9 s, is not a
+            vanished one; a free run would make the flight depend on the machine's load).
         profile: PX4 or ArduPilot.
         physics_rate_hz: physics rate [Hz] (None: the config's).
         quiet: no event lines on stderr.
@@ -278,7 +280,7 @@ class ServerOptions:
     """
 
     lockstep: bool = False
-    lockstep_timeout_s: float = 0.5
+    lockstep_timeout_s: float = 2.0
     profile: Profile = Profile.PX4
     physics_rate_hz: float | None = None
     quiet: bool = True

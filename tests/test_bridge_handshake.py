@@ -201,6 +201,8 @@ def test_vehicle_stops_answering_mid_flight(
             "--json",
             "--trajectory",
             "hover",
+            "--stale",
+            "0.6",
         )
     finally:
         fake.close()
@@ -220,7 +222,17 @@ def test_stale_state_fallback_then_recovery(
     fake = FakeVehicle(client_port, offboard_needs_stream_s=0.2, pause_at_step=1200, pause_s=1.0)
     try:
         code, out, err = _fly(
-            capsys, client_port, "--logs", str(tmp_path), "--duration", "3", "--json", "--trajectory", "hover"
+            capsys,
+            client_port,
+            "--logs",
+            str(tmp_path),
+            "--duration",
+            "3",
+            "--json",
+            "--trajectory",
+            "hover",
+            "--stale",
+            "0.6",  # the mechanism under test, not the lockstep default
         )
     finally:
         fake.close()

@@ -198,7 +198,7 @@ def register(subparsers: Any) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="state age that starts the hold-level fallback [s] (default 0.1 real time, 0.6 lockstep)",
+        help="state age that starts the hold-level fallback [s] (default 0.1 real time, 2.5 lockstep)",
     )
     env = p.add_argument_group(
         "flight envelope",

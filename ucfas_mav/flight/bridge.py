@@ -22,8 +22,9 @@
 Faults:
 
 * Lockstep: no state group ``repoll_s`` after a setpoint -> REQUEST_MESSAGE(ATTITUDE)
-  (re-sends the current state without advancing time), and the last setpoint is sent
-  again if the vehicle is still at the state it answered.
+  (re-sends the current state without advancing time), again every ``repoll_s`` while
+  none comes, and the last setpoint is sent again if the vehicle is still at the state
+  it answered.
 * State older than ``stale_s`` -> hold-level fallback setpoints (phase FALLBACK,
   dead-reckoned levelling, :class:`~ucfas_mav.mavlink.setpoints.HoldLevel`) at the control rate;
   state back within ``stale_abort_s`` -> rejoin the plan through a recovery transition;
@@ -116,9 +117,13 @@ class BridgeConfig:
     Attributes:
         rate_hz: control rate [Hz] (the ATTITUDE / LOCAL_POSITION_NED interval).
         preflight_s: vehicle time streaming idle setpoints before the mode request [s].
-        repoll_s: lockstep: wall time without a state before REQUEST_MESSAGE [s].
+        repoll_s: lockstep: wall time without a state before REQUEST_MESSAGE, and between
+            repeated ones while it stays away [s].
         stale_s: state age that starts the hold-level fallback [s] (None: 0.1 s in real
-            time, 0.6 s in lockstep, past the vehicle's 0.5 s lockstep timeout).
+            time; 2.5 s in lockstep, past the vehicle's 2 s lockstep timeout: a lockstep
+            vehicle does not move without a setpoint, so a late state is a slow vehicle
+            process or a lost datagram (re-polled), and a fallback setpoint, which would
+            advance it, must not depend on the machine's load).
         stale_abort_s: fallback time after which the flight is abandoned [s].
         recovery_s: length of the transition that rejoins the plan [s].
         reengage_limit: re-entries into the control mode after a failsafe hold.
@@ -338,7 +343,7 @@ class Bridge:
         self.period_s = setup.period_us * 1e-6
         self._half_period_ns = setup.period_us * 500
         cfg = self.config
-        self.stale_s = cfg.stale_s if cfg.stale_s is not None else (0.6 if self.lockstep else 0.1)
+        self.stale_s = cfg.stale_s if cfg.stale_s is not None else (2.5 if self.lockstep else 0.1)
         self._ts = autopilot.target_system
         self._tc = autopilot.target_component
         # telemetry assembly
@@ -351,7 +356,6 @@ class Bridge:
         self._last_state: VehicleState | None = None
         self._last_state_mono = time.monotonic()
         self._last_send_mono = time.monotonic()
-        self._repolled = False
         self._last_setpoint: Any = None
         # flight state
         self.phase = FlightPhase.PREFLIGHT
@@ -576,7 +580,6 @@ class Bridge:
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
         self._last_setpoint = sp
         self._last_send_mono = time.monotonic()
-        self._repolled = False
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
@@ -737,7 +740,6 @@ class Bridge:
             self.lockstep
             and age > self.config.repoll_s
             and now - self._last_send_mono > self.config.repoll_s
-            and not self._repolled
         ):
             self._repoll()
         if age > self.config.repoll_s and self._watchdog is not None:
@@ -775,7 +777,6 @@ class Bridge:
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
-        self._repolled = True
         self._last_send_mono = time.monotonic()
         self.ap.request_message(_ATTITUDE)
         self._att = None  # the answer re-delivers the pair
