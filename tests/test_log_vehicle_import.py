@@ -245,3 +245,25 @@ def test_ulog_import_matches_pyulog(tmp_path: Path) -> None:
         assert line["message"] == "low battery" and line["level"] == 3  # ULog WARNING
         assert json.loads(log.metadata["import"]["vehicle_info"])["sys_name"] == "PX4test"
     assert validate_log(tmp_path / "built.mcap").ok
+
+
+def test_tlog_read_for_the_setpoint_join_matches_pymavlink(flight_tlog: Path) -> None:
+    """The join's tlog reader (only the frames it needs decoded) against pymavlink's reader."""
+    from ucfas_mav.analysis.vehicle_log import read_vehicle_log
+
+    v = read_vehicle_log(flight_tlog)
+    want: dict[str, list[tuple]] = {"ATTITUDE_TARGET": [], "ATTITUDE": [], "LOCAL_POSITION_NED": []}
+    for m in _pymavlink_messages(flight_tlog):
+        if m.get_type() in want and m.get_srcSystem() == 1:
+            d = m.to_dict()
+            fields = {"ATTITUDE_TARGET": ("body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust"),
+                      "ATTITUDE": ("rollspeed", "pitchspeed", "yawspeed"),
+                      "LOCAL_POSITION_NED": ("x", "y", "z")}[m.get_type()]
+            want[m.get_type()].append((d["time_boot_ms"] * 1e-3, *(d[f] for f in fields)))
+    target = np.array(want["ATTITUDE_TARGET"])
+    assert v.format == "tlog" and len(v.used) == len(target) > 10
+    assert np.array_equal(v.used.time_s, target[:, 0]) and np.array_equal(v.used.thrust, target[:, 4])
+    assert np.array_equal(v.used.rates_frd_radps, target[:, 1:4])
+    att, lpn = np.array(want["ATTITUDE"]), np.array(want["LOCAL_POSITION_NED"])
+    assert np.array_equal(v.rate_time_s, att[:, 0]) and np.array_equal(v.rates_frd_radps, att[:, 1:])
+    assert np.array_equal(v.position_ned_m, lpn[:, 1:])

@@ -149,29 +149,43 @@ def _mavlink_rows(kind: str, m: dict) -> tuple | None:
         return None
 
 
+#: Message ids read from a tlog (common.xml): only these frames are decoded.
+_TLOG_IDS = {0: "HEARTBEAT", 30: "ATTITUDE", 32: "LOCAL_POSITION_NED", 83: "ATTITUDE_TARGET"}
+
+
 def _read_tlog(path: Path) -> VehicleLog:
-    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from ucfas_mav.log.vehicle_import import tlog_frames
 
     try:
-        conn = mavutil.mavlink_connection(str(path), dialect="common")
+        buf = path.read_bytes()
     except OSError as exc:
         raise VehicleLogReadError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    parser = mavlink2.MAVLink(None)
     rows: dict[str, list[tuple]] = {"ATTITUDE_TARGET": [], "ATTITUDE": [], "LOCAL_POSITION_NED": []}
     vehicle: int | None = None
-    try:
-        while (m := conn.recv_match(type=["HEARTBEAT", *rows])) is not None:
-            kind = m.get_type()
-            if kind == "HEARTBEAT":
-                if vehicle is None and m.autopilot != _MAV_AUTOPILOT_INVALID:
-                    vehicle = m.get_srcSystem()
-                continue
-            if vehicle is not None and m.get_srcSystem() != vehicle:
-                continue
-            row = _mavlink_rows(kind, m.to_dict())
-            if row is not None:
-                rows[kind].append(row)
-    finally:
-        conn.close()
+    for stamp, start, end in tlog_frames(buf):
+        if stamp < 0:
+            continue
+        v2 = buf[start] == 0xFD
+        msgid = int.from_bytes(buf[start + 7:start + 10], "little") if v2 else buf[start + 5]
+        kind = _TLOG_IDS.get(msgid)
+        if kind is None:
+            continue  # only the frames wanted are decoded: the rest costs a header read
+        try:
+            m = parser.decode(bytearray(buf[start:end]))
+        except mavlink2.MAVError:
+            continue  # a bad CRC: skipped, as the importer does
+        if kind == "HEARTBEAT":
+            if vehicle is None and m.autopilot != _MAV_AUTOPILOT_INVALID:
+                vehicle = m.get_srcSystem()
+            continue
+        if vehicle is not None and m.get_srcSystem() != vehicle:
+            continue
+        row = _mavlink_rows(kind, m.to_dict())
+        if row is not None:
+            rows[kind].append(row)
     return _build(path, "tlog", "ATTITUDE_TARGET", _arr(rows["ATTITUDE_TARGET"], 5),
                   _arr(rows["ATTITUDE"], 4), _arr(rows["LOCAL_POSITION_NED"], 4))
 

@@ -60,7 +60,7 @@ from ucfas_mav.log.format import (
     decoded_topic,
 )
 
-__all__ = ["FORMATS", "ImportReport", "VehicleLogError", "detect_format", "import_log"]
+__all__ = ["FORMATS", "ImportReport", "VehicleLogError", "detect_format", "import_log", "tlog_frames"]
 
 #: Formats by name, with the file suffixes that select them.
 FORMATS: dict[str, tuple[str, ...]] = {"ulog": (".ulg", ".ulog"), "tlog": (".tlog",), "dataflash": (".bin",)}
@@ -458,6 +458,44 @@ def _tlog_frames(buf: bytes) -> Iterator[tuple[int, int, int]]:
         yield -1, pos, n
 
 
+def tlog_frames(buf: bytes) -> Iterator[tuple[int, int, int]]:
+    """(host time [us since the Unix epoch], frame start, frame end) of each whole MAVLink frame
+    of a tlog's bytes; ``(-1, start, end)`` for bytes that are no stamp and frame (skipped)."""
+    return _tlog_frames(buf)
+
+
+def _checked_frames(buf: bytes, u8: np.ndarray) -> tuple[list[int], list[tuple[int, int]], int]:
+    """The tlog's frames with a right CRC, each after its stamp, found a byte at a time past
+    anything else: (host times [us], (start, end) spans, runs of bytes skipped)."""
+    stamps: list[int] = []
+    spans: list[tuple[int, int]] = []
+    skipped = 0
+    junk = False
+    n = len(buf)
+    pos = 0
+    unpack = _TLOG_STAMP.unpack_from
+    while pos + 8 + 8 <= n:
+        magic = buf[pos + 8]
+        end = -1
+        if magic == 0xFD:
+            end = pos + 8 + 12 + buf[pos + 9] + (13 if buf[pos + 10] & 0x01 else 0)
+        elif magic == 0xFE:
+            end = pos + 8 + 8 + buf[pos + 9]
+        if 0 < end <= n and _crc_ok(u8, np.array([pos + 8], dtype=np.int64))[0]:
+            stamps.append(unpack(buf, pos)[0])
+            spans.append((pos + 8, end))
+            pos = end
+            junk = False
+            continue
+        if not junk:
+            skipped += 1
+            junk = True
+        pos += 1
+    if pos < n and not junk:
+        skipped += 1
+    return stamps, spans, skipped
+
+
 def _next_frame(buf: bytes, start: int) -> int:
     """The next offset whose 9th byte is a MAVLink start byte (a resynchronisation)."""
     candidates = [i for i in (buf.find(b"\xfd", start + 8), buf.find(b"\xfe", start + 8)) if i >= 0]
@@ -509,6 +547,12 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
     starts = np.array([s for s, _ in spans], dtype=np.int64)
     good = np.flatnonzero(_crc_ok(u8, starts))
     skipped += len(spans) - len(good)
+    if len(good) < len(spans):
+        # A damaged file: a resynchronisation can take a byte inside a frame for a start byte
+        # and its length past good frames; split again, a byte at a time after a bad CRC.
+        stamps, spans, skipped = _checked_frames(buf, u8)
+        starts = np.array([s for s, _ in spans], dtype=np.int64)
+        good = np.arange(len(spans))
     starts = starts[good]
     v2 = u8[starts] == 0xFD
     msgid = np.where(
