@@ -21,10 +21,9 @@ from sim_vehicle.plant import Plant
 from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.metrics import tracking_metrics, truth_at
 from ucfas_mav.core.types import FlightPhase, StepRecord
-from ucfas_mav.flight.bridge import Bridge, BridgeConfig
-from ucfas_mav.flight.session import BundledVehicle, configure_session
-from ucfas_mav.mavlink.autopilot import Autopilot
-from ucfas_mav.mavlink.link import MavLink, mavlink
+from ucfas_mav.flight.bridge import BridgeConfig
+from ucfas_mav.flight.session import open_session
+from ucfas_mav.mavlink.link import mavlink
 from ucfas_mav.reference.trajectories import PaperSpiral
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,8 +108,6 @@ def test_fly_and_analyze_report_the_true_error(tmp_path: Path) -> None:
 
 def _fly_lockstep(truth_stream: bool, config: Path) -> tuple[list[tuple[float, ...]], object]:
     """One short lockstep flight of the vehicle ``config``; the commands of every TRACK step."""
-    link = MavLink("udpin:127.0.0.1:0")
-    vehicle = None
     commands: list[tuple[float, ...]] = []
 
     def record(rec: StepRecord) -> None:
@@ -118,23 +115,13 @@ def _fly_lockstep(truth_stream: bool, config: Path) -> tuple[list[tuple[float, .
             c = rec.output.command
             commands.append((rec.state.time_s, c.thrust_n, *c.torque_frd_nm))
 
-    try:
-        vehicle = BundledVehicle(link.local_port or 0, lockstep=True,
-                                 extra_args=("--config", str(config), "--quiet"))
-        ap = Autopilot(link)
-        _, _, hb = ap.wait_heartbeat(15.0)
-        ident = ap.identify(hb)
-        session = configure_session(ap, ident, rate_hz=250.0)
+    with open_session(vehicle_args=("--config", str(config), "--quiet")) as fs:
+        fs.identify(15.0)
+        session = fs.configure(rate_hz=250.0)
         if not truth_stream:
-            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, -1, name="ODOMETRY")
-        bridge = Bridge(ap, session.setup, UCFASController(session.params), session.params, session.encoder,
-                        PaperSpiral(duration_s=12.0), BridgeConfig(rate_hz=250.0), record_step=record,
-                        watchdog=vehicle.watchdog)
-        flight = bridge.run()
-    finally:
-        link.close()
-        if vehicle is not None:
-            vehicle.stop()
+            fs.autopilot.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, -1, name="ODOMETRY")
+        flight = fs.bridge(UCFASController(session.params), PaperSpiral(duration_s=12.0),
+                           BridgeConfig(rate_hz=250.0), record_step=record).run()
     assert flight.exit_code == 0, flight.message
     return commands, flight.metrics
 

@@ -446,28 +446,26 @@ def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim
 def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
     """Fly one case over MAVLink: bundled vehicle subprocess (lockstep), the handshake and the bridge.
 
-    The controller's model is the nominal vehicle (``case.params``' mass, gravity, inertia
-    with the nominal rotors' thrust and torque limits); the vehicle is the nominal one
-    times the scenario (:func:`mavlink_vehicle_config`). The flight plan takes off to the
-    reference's start, flies it, holds and lands; the metrics are over the reference.
+    The session is the one ``ucfas-mav fly --config`` opens (:func:`ucfas_mav.flight.session.open_session`):
+    the controller's model is the nominal vehicle (``case.params``' mass, gravity, inertia), told
+    as a user's TOML; the actuator scales (UCF_THR_MAX, UCF_TRQ_MAX_*, MPC_THR_HOVER, the PX4 rate
+    loop's parameters) are read over PARAM from the vehicle, as from a real autopilot. The vehicle
+    is the nominal one times the scenario (:func:`mavlink_vehicle_config`). The flight plan takes
+    off to the reference's start, flies it, holds and lands; the metrics are over the reference.
     """
     import tempfile
 
     import numpy as np
 
     from ucfas_mav.core.types import FlightPhase, StepRecord
-    from ucfas_mav.flight.bridge import Bridge, BridgeConfig
-    from ucfas_mav.flight.session import PID_RATE_SETPOINT_MAX_RADPS, BundledVehicle, read_rate_loop
-    from ucfas_mav.mavlink.autopilot import Autopilot, VehicleSetup
-    from ucfas_mav.mavlink.link import MavLink, mavlink
-    from ucfas_mav.mavlink.rate_inversion import RateSetpointInverter
-    from ucfas_mav.mavlink.setpoints import RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
+    from ucfas_mav.flight.bridge import BridgeConfig
+    from ucfas_mav.flight.session import open_session
 
     trajectory, extra = make_reference(case.reference, case.duration_s)
     if extra:
         raise BenchError(f"reference {case.reference!r} is not available over MAVLink")
     vehicle_cfg, nominal = mavlink_vehicle_config(case.params, case.scenario)
-    params = VehicleParams(
+    nominal_params = VehicleParams(
         mass_kg=nominal.mass_kg,
         gravity_mps2=nominal.gravity_mps2,
         inertia_kgm2=nominal.inertia_kgm2,
@@ -475,7 +473,6 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
         thrust_max_n=nominal.max_thrust_n,
         torque_max_nm=nominal.max_torque_nm,
     )
-    period_us = round(1e6 / case.rate_hz)
     times: list[float] = []
     errors: list[float] = []
     eulers: list[tuple[float, float, float]] = []
@@ -489,58 +486,16 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
     with tempfile.TemporaryDirectory(prefix="ucfas-bench-") as tmp:
         cfg_path = Path(tmp) / "vehicle.toml"
         vehicle_cfg.save_toml(cfg_path)
-        link = MavLink("udpin:127.0.0.1:0")
-        vehicle = None
-        try:
-            vehicle = BundledVehicle(
-                link.local_port or 0, lockstep=True, extra_args=("--config", str(cfg_path), "--quiet")
-            )
-            ap = Autopilot(link)
-            _, _, hb = ap.wait_heartbeat(15.0)
-            ident = ap.identify(hb)
+        with open_session(vehicle_args=("--config", str(cfg_path), "--quiet")) as fs:
+            ident = fs.identify(15.0)
             if not ident.bundled:
                 raise BenchError(f"expected the bundled vehicle, found {ident.name}")
-            vp = ap.read_params(("SIM_LOCKSTEP",))
-            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us, name="ATTITUDE")
-            ap.set_message_interval(
-                mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us, name="LOCAL_POSITION_NED"
-            )
-            ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (truth)")
-            setup = VehicleSetup(
-                identity=ident, params=dict(vp), lockstep=vp["SIM_LOCKSTEP"] >= 0.5, period_us=period_us
-            )
-            encoder: SetpointEncoder
-            if case.output_mode == "rates-thrust":
-                extra = ap.read_params(("MPC_THR_HOVER", "SIM_PHYS_RATE"))
-                hover = extra["MPC_THR_HOVER"]
-                loop, _ = read_rate_loop(ap, ident, params.weight_n, hover, extra["SIM_PHYS_RATE"])
-                if loop is None:
-                    raise BenchError("the bundled vehicle reported no PX4 rate loop")
-                encoder = RatesThrustEncoder(
-                    params.mass_kg, params.gravity_mps2, params.inertia_kgm2, hover, period_us * 1e-6,
-                    rate_max_radps=PID_RATE_SETPOINT_MAX_RADPS,
-                    inverter=RateSetpointInverter(loop, params.inertia_kgm2, PID_RATE_SETPOINT_MAX_RADPS),
-                )
-            else:
-                encoder = ThrustTorqueEncoder(params.thrust_max_n, params.torque_max_nm, params.weight_n)
-            model = controller_params(case.controller, params, case.scenario, case.rate_hz)
+            session = fs.configure(rate_hz=case.rate_hz, output_mode=case.output_mode,
+                                   user_params=nominal_params)
+            model = controller_params(case.controller, session.params, case.scenario, case.rate_hz)
             controller = make_controller(case.controller, model, case.rate_hz)
-            bridge = Bridge(
-                ap,
-                setup,
-                controller,
-                params,
-                encoder,
-                trajectory,
-                BridgeConfig(rate_hz=case.rate_hz, settle_s=case.settle_s),
-                record_step=record,
-                watchdog=vehicle.watchdog,
-            )
-            flight = bridge.run()
-        finally:
-            link.close()
-            if vehicle is not None:
-                vehicle.stop()
+            loop = BridgeConfig(rate_hz=case.rate_hz, settle_s=case.settle_s)
+            flight = fs.bridge(controller, trajectory, loop, record_step=record).run()
     failed = flight.exit_code != 0 or flight.metrics is None
     return BenchResult(
         case=case,

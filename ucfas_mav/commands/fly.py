@@ -31,19 +31,13 @@ from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError,
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
-from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, Bridge, BridgeConfig, FlightResult
-from ucfas_mav.flight.session import (
-    BundledVehicle,
-    Session,
-    SessionUsageError,
-    configure_session,
-    px4_version,
-)
+from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, BridgeConfig, FlightResult
+from ucfas_mav.flight.session import FlightSession, Session, SessionUsageError, open_session, px4_version
 from ucfas_mav.flight.supervision import FlightEnvelope
 from ucfas_mav.log import live as live_view
 from ucfas_mav.log.format import RunMetadata
 from ucfas_mav.log.recorder import Recorder, RecorderError, RecorderSummary, new_log_recorder
-from ucfas_mav.mavlink.autopilot import Autopilot, HandshakeError, VehicleIdentity
+from ucfas_mav.mavlink.autopilot import HandshakeError, VehicleIdentity
 from ucfas_mav.mavlink.link import LinkError, MavLink
 from ucfas_mav.mavlink.setpoints import OutputMode
 from ucfas_mav.mavlink.signing import SigningKeyError, load_signing_key
@@ -503,29 +497,21 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
     except (UsageError, ParamsError, LinkError, SigningKeyError) as exc:
         return _fail(args, EXIT_USAGE, str(exc), json_out)
     console = _Console(args.quiet, progress=not args.json)
-    vehicle: BundledVehicle | None = None
-    link: MavLink | None = None
+    fs: FlightSession | None = None
     recorder: Recorder | None = None
     result: FlightResult | None = None
     summary: RecorderSummary | None = None
-    ap: Autopilot | None = None
     url = args.connect or ""
     wall0 = time.monotonic()
     try:
         try:
-            if args.connect:
-                url = args.connect
-                link = MavLink(url, signing_key=key)
-            else:
-                link = MavLink("udpin:127.0.0.1:0", signing_key=key)
-                url = f"udpin:127.0.0.1:{link.local_port}"
-            if not args.connect:  # (its first frames wait in the socket until the link reads them)
-                vehicle = BundledVehicle(
-                    link.local_port or 0,
-                    lockstep=not args.realtime,
-                    signing_key_file=args.signing_key,
-                    extra_args=(("--profile", args.profile) if args.profile else ()) + _link_args(args),
-                )
+            fs = open_session(
+                args.connect, signing_key=key, signing_key_file=args.signing_key, lockstep=not args.realtime,
+                vehicle_args=(("--profile", args.profile) if args.profile else ()) + _link_args(args),
+                log=console,
+            )
+            url = fs.url
+            vehicle = fs.vehicle
             if not args.no_record:  # open at once: every frame of the run, the handshake's too
                 try:
                     recorder = new_log_recorder(
@@ -537,7 +523,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 if live is not None and not args.json:
                     print(f"live view: {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                           file=sys.stderr, flush=True)
-                link.tap = recorder.frame
+                fs.link.tap = recorder.frame
                 console.recorder = recorder
             if vehicle is not None:
                 console(
@@ -545,11 +531,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                     f"bundled vehicle started (pid {vehicle.proc.pid}, "
                     f"{'real time' if args.realtime else 'lockstep'})",
                 )
-            ap = Autopilot(link, log=console)
-            _, _, hb = ap.wait_heartbeat(
-                args.heartbeat_timeout, abort=vehicle.startup_failure if vehicle is not None else None
-            )
-            ident = ap.identify(hb)
+            ident = fs.identify(args.heartbeat_timeout)
             if recorder is not None:
                 recorder.rename_for_vehicle(_log_vehicle_name(args, ident))
                 recorder.update_metadata(dataclasses.replace(
@@ -564,9 +546,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             console(
                 "info", f"vehicle: {ident.name} (system {ident.system_id}, component {ident.component_id})"
             )
-            res = configure_session(
-                ap,
-                ident,
+            res = fs.configure(
                 rate_hz=args.rate,
                 output_mode=args.output_mode,
                 user_params=user_params,
@@ -580,7 +560,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             if recorder is not None:
                 recorder.log("error", str(exc))
             _close_log(recorder, EXIT_HANDSHAKE, str(exc), handshake_error=str(exc))
-            return _fail(args, EXIT_HANDSHAKE, str(exc), json_out, _kept_log(recorder, link))
+            return _fail(args, EXIT_HANDSHAKE, str(exc), json_out,
+                         _kept_log(recorder, fs.link if fs is not None else None))
         for note in res.notes:
             console("warning", note)
         try:
@@ -614,17 +595,12 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 max_tracking_error_m=args.max_error,
             ),
         )
-        bridge = Bridge(
-            ap,
-            res.setup,
+        bridge = fs.bridge(
             controller,
-            res.params,
-            res.encoder,
             reference,
             bridge_cfg,
             record_step=recorder.step if recorder is not None else None,
             log=console,
-            watchdog=vehicle.watchdog if vehicle is not None else None,
             progress=_progress_line if sys.stderr.isatty() and not (args.quiet or args.json) else None,
         )
         if not (args.quiet or args.json):
@@ -636,10 +612,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             )
         result = bridge.run()
     finally:
-        if link is not None:
-            link.close()
-        if vehicle is not None:
-            vehicle.stop()
+        if fs is not None:
+            fs.close()
         if recorder is not None and result is not None:
             summary = _close_log(
                 recorder, result.exit_code, result.message, abort_reason=result.abort_reason,

@@ -1,11 +1,15 @@
-"""A flight session: the bundled vehicle's process, and the set-up that follows the handshake.
+"""A flight session: the link, the bundled vehicle's process, identification, and the set-up
+that follows the handshake.
 
-:class:`BundledVehicle` starts ``python -m sim_vehicle`` on free loopback ports;
-:func:`configure_session` turns an identified vehicle into what the bridge flies with: the
-controller's vehicle parameters (read over the PARAM protocol from the bundled vehicle, from
-the user's TOML for a real autopilot), the output mode and its setpoint encoder, and the
-message intervals at the control rate. ``ucfas-mav fly``, ``bench --mavlink`` and the tests
-share them.
+:func:`open_session` is the one way a flight starts: it opens the link (``--connect URL``, or
+a free loopback port with the bundled vehicle started on it, :class:`BundledVehicle`) and
+returns a :class:`FlightSession`, which waits for the heartbeat and identifies the vehicle
+(:meth:`FlightSession.identify`), configures it (:meth:`FlightSession.configure`, that is
+:func:`configure_session`: the controller's vehicle parameters, read over the PARAM protocol
+from the bundled vehicle or from the user's TOML for a real autopilot, the output mode and its
+setpoint encoder, the message intervals at the control rate) and builds the bridge that flies
+it (:meth:`FlightSession.bridge`). ``ucfas-mav fly``, ``bench --mavlink`` and the tests all go
+through it.
 """
 
 from __future__ import annotations
@@ -17,7 +21,9 @@ import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.params import ParamsError, VehicleParams
@@ -28,7 +34,7 @@ from ucfas_mav.mavlink.arducopter_rate_inversion import (
     quad_x_torque_per_unit,
 )
 from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleIdentity, VehicleSetup
-from ucfas_mav.mavlink.link import LinkError, mavlink
+from ucfas_mav.mavlink.link import LinkError, MavLink, mavlink
 from ucfas_mav.mavlink.rate_inversion import (
     PX4_RATE_PARAMS,
     PX4_ROTOR_FIELDS,
@@ -420,3 +426,110 @@ def configure_session(
         ap.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, period_us, name="ODOMETRY (ground truth)")
     setup = VehicleSetup(identity=ident, params=dict(vp), lockstep=lockstep, period_us=period_us)
     return Session(params, encoder, mode, setup, config_text, tuple(notes))
+
+
+class FlightSession:
+    """One flight's link, the bundled vehicle's process (if started) and the autopilot.
+
+    Made by :func:`open_session`; a context manager that closes the link and stops the
+    vehicle (:meth:`close`). In order: set ``link.tap`` (the recorder) if wanted, then
+    :meth:`identify`, :meth:`configure`, :meth:`bridge` and ``run()`` it.
+
+    Attributes:
+        link: the open MAVLink connection.
+        vehicle: the bundled vehicle's process, or None for ``--connect``.
+        autopilot: the vehicle side of the link (identity, status, commands, parameters).
+        url: the connection string (for the bundled vehicle, the loopback port it sends to).
+        identity: set by :meth:`identify`; session: set by :meth:`configure`.
+    """
+
+    def __init__(self, link: MavLink, vehicle: BundledVehicle | None, url: str,
+                 log: Callable[[str, str], None] | None = None) -> None:
+        self.link = link
+        self.vehicle = vehicle
+        self.url = url
+        self.autopilot = Autopilot(link, log=log)
+        self.identity: VehicleIdentity | None = None
+        self.session: Session | None = None
+
+    def identify(self, heartbeat_timeout_s: float = 10.0) -> VehicleIdentity:
+        """Wait for the vehicle's heartbeat (ending early if the bundled vehicle's process exits)
+        and identify it (:meth:`Autopilot.identify`).
+
+        Raises:
+            HandshakeError: no heartbeat, the vehicle process died, or an unsupported autopilot.
+        """
+        abort = self.vehicle.startup_failure if self.vehicle is not None else None
+        _, _, hb = self.autopilot.wait_heartbeat(heartbeat_timeout_s, abort=abort)
+        self.identity = self.autopilot.identify(hb)
+        return self.identity
+
+    def configure(self, **options: Any) -> Session:
+        """:func:`configure_session` for the identified vehicle (keyword arguments as there)."""
+        if self.identity is None:
+            raise HandshakeError("configure() before identify(): the vehicle is not identified")
+        self.session = configure_session(self.autopilot, self.identity, **options)
+        return self.session
+
+    def bridge(self, controller: Any, reference: Any, config: Any = None, **options: Any) -> Any:
+        """The :class:`~ucfas_mav.flight.bridge.Bridge` that flies this session (``options``:
+        ``record_step``, ``log``, ``progress``; the bundled vehicle's process is its watchdog).
+        """
+        from ucfas_mav.flight.bridge import Bridge
+
+        s = self.session
+        if s is None:
+            raise HandshakeError("bridge() before configure(): the session is not set up")
+        watchdog = self.vehicle.watchdog if self.vehicle is not None else None
+        return Bridge(self.autopilot, s.setup, controller, s.params, s.encoder, reference, config,
+                      watchdog=watchdog, **options)
+
+    def close(self) -> None:
+        """Close the link and stop the bundled vehicle (idempotent)."""
+        self.link.close()
+        if self.vehicle is not None:
+            self.vehicle.stop()
+
+    def __enter__(self) -> FlightSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_session(
+    connect: str | None = None,
+    *,
+    signing_key: bytes | None = None,
+    signing_key_file: str | None = None,
+    lockstep: bool = True,
+    vehicle_args: tuple[str, ...] = (),
+    log: Callable[[str, str], None] | None = None,
+) -> FlightSession:
+    """Open a flight session: the link to ``connect``, or to the bundled vehicle started here.
+
+    Args:
+        connect: a pymavlink connection string of an external vehicle; None starts the bundled
+            vehicle (``python -m sim_vehicle``) sending to a free loopback port. Its first
+            frames wait in the socket until the session reads them, so a tap set before
+            :meth:`FlightSession.identify` sees every frame.
+        signing_key: the MAVLink 2 signing key (32 bytes), or None.
+        signing_key_file: the same key's file, passed to the bundled vehicle.
+        lockstep: the bundled vehicle runs in lockstep (else in real time).
+        vehicle_args: more ``sim_vehicle`` arguments (``--profile``, ``--config``, link options).
+        log: ``log(level, text)`` for the autopilot's progress and the vehicle's STATUSTEXTs.
+
+    Raises:
+        LinkError: the link cannot be opened or the vehicle cannot be started.
+    """
+    if connect:
+        link = MavLink(connect, signing_key=signing_key)
+        return FlightSession(link, None, connect, log)
+    link = MavLink("udpin:127.0.0.1:0", signing_key=signing_key)
+    try:
+        vehicle = BundledVehicle(link.local_port or 0, lockstep=lockstep, signing_key_file=signing_key_file,
+                                 extra_args=vehicle_args)
+    except BaseException:
+        link.close()
+        raise
+    return FlightSession(link, vehicle, f"udpin:127.0.0.1:{link.local_port}", log)
