@@ -78,7 +78,14 @@ from ucfas_mav.core.types import (
 )
 from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
 from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
-from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
+from ucfas_mav.mavlink.autopilot import (
+    Autopilot,
+    CommandRequest,
+    Flavor,
+    HandshakeError,
+    HeartbeatRequest,
+    VehicleSetup,
+)
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
@@ -95,6 +102,10 @@ _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+
+
+class ReentrancyError(UcfasError, RuntimeError):
+    """The control loop was entered from inside a blocking autopilot wait (a programming error)."""
 
 
 class FlightAbortError(UcfasError, RuntimeError):
@@ -365,6 +376,9 @@ class Bridge:
         self._mode_ok_after = math.inf
         self._mode_lost: str | None = None
         self._disarmed_in_flight = False
+        #: the command to the autopilot under way, advanced by the receive loop (:meth:`_loop`)
+        self._pending: CommandRequest | HeartbeatRequest | None = None
+        self._reengage: CommandRequest | None = None
         self._plan_done = False
         # statistics
         self.steps = 0
@@ -703,7 +717,14 @@ class Bridge:
     # -- the service routine (runs on every received batch) ------------------------------
 
     def service(self, msgs: list[Any]) -> None:
-        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch."""
+        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch.
+
+        Raises:
+            ReentrancyError: called while a blocking wait of the autopilot receives (a control
+                step nested inside a command to the autopilot).
+        """
+        if self.ap.waiting:
+            raise ReentrancyError("a control step inside a blocking autopilot wait")
         if msgs:
             self._ingest(msgs)
         now_ns = time.time_ns()
@@ -805,8 +826,30 @@ class Bridge:
 
     # -- the flight -------------------------------------------------------------------
 
-    def _pump(self, timeout_s: float) -> None:
+    def _receive(self, timeout_s: float) -> None:
+        """One received batch: to the autopilot (status, ACKs, parameters), then to the control loop."""
         self.service(self.ap.pump(timeout_s))
+
+    def _loop(
+        self, done: Callable[[], bool], pending: CommandRequest | HeartbeatRequest | None = None
+    ) -> None:
+        """The one receive loop: every control step of the flight runs from here, at one stack depth.
+
+        ``done()`` is checked before each batch. ``pending``: a command to the autopilot under
+        way (a request this loop advances: ``done`` is usually its ``poll``), which shortens the
+        wait to its next deadline. Commands are never blocking calls that receive on their own.
+        """
+        if pending is not None:
+            self._pending = pending
+        try:
+            while not done():
+                timeout = self._timeout()
+                if self._pending is not None:
+                    timeout = min(timeout, self._pending.wait_s())
+                self._receive(timeout)
+        finally:
+            if pending is not None:
+                self._pending = None
 
     def _timeout(self) -> float:
         if self._fallback is not None:
@@ -855,6 +898,7 @@ class Bridge:
         try:
             self._preflight()
             self._fly()
+            self._finish()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
@@ -904,14 +948,22 @@ class Bridge:
                 first_t.append(self._last_state.time_s)
             return self._last_state.time_s - first_t[0] >= self.config.preflight_s
 
-        while not streamed():
-            self._pump(0.02)
+        def streaming() -> bool:
+            if streamed():
+                return True
             if time.monotonic() - start > 10.0 + self.config.preflight_s:
                 raise HandshakeError("the vehicle sends no ATTITUDE / LOCAL_POSITION_NED stream")
-        res = ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+            return False
+
+        self._loop(streaming)
+        req = ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._loop(req.poll, req)
+        res = req.result()
         name = ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} accepted (attempts {res.attempts})")
-        ap.arm(idle=self.service)
+        req = ap.request_arm()
+        self._loop(req.poll, req)
+        req.result()
         self._log("info", "armed")
         if isinstance(self.encoder, RatesThrustEncoder):
             self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
@@ -919,15 +971,20 @@ class Bridge:
         self._mode_ok_after = time.monotonic() + 0.5
 
     def _fly(self) -> None:
-        while not self._plan_done:
-            self._pump(self._timeout())
-            if self._disarmed_in_flight:
-                raise FlightAbortError(
-                    "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
-                )
-            if self._mode_lost is not None:
-                self._handle_mode_lost()
-        self._finish()
+        self._loop(self._flight_done)
+
+    def _flight_done(self) -> bool:
+        """Between batches of the flight: disarm and mode checks, the re-engagement under way."""
+        if self._disarmed_in_flight:
+            raise FlightAbortError(
+                "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
+            )
+        if self._reengage is not None:
+            if self._reengage.poll():
+                self._reengaged()
+        elif self._mode_lost is not None:
+            self._handle_mode_lost()
+        return self._plan_done and self._reengage is None
 
     def _handle_mode_lost(self) -> None:
         mode = self._mode_lost
@@ -946,18 +1003,28 @@ class Bridge:
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging {name}")
         self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
-        self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+        self._reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._pending = self._reengage
+
+    def _reengaged(self) -> None:
+        """The re-engagement request is done: back in the control mode (or its refusal raised)."""
+        req, self._reengage, self._pending = self._reengage, None, None
+        assert req is not None
+        req.result()
         self.reengagements += 1
         self._mode_lost = None
         self._mode_ok_after = time.monotonic() + 0.5
         if self._last_state is not None:
             self._rejoin(self._last_state)
+        name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} re-engaged; rejoining the plan")
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
         self._log("info", "touchdown: disarming")
-        res = self.ap.disarm(idle=self.service, require_accepted=False)
+        req = self.ap.request_disarm(require_accepted=False)
+        self._loop(req.poll, req)
+        res = req.result()
         if not res.accepted:
             s = self._last_state
             on_ground = (
@@ -971,10 +1038,14 @@ class Bridge:
                     "the vehicle refused to disarm and does not appear to be on the ground"
                 )
             self._log("warning", "disarm refused on the ground: forcing")
-            self.ap.disarm(force=True, idle=self.service)
+            req = self.ap.request_disarm(force=True)
+            self._loop(req.poll, req)
+            req.result()
         # The ACK says the command was taken; the heartbeat shows the state (and puts the
         # disarm in the log's mode timeline before the log closes).
-        if not self.ap.confirm_armed_state(False, idle=self.service):
+        seen = self.ap.request_armed_state(False)
+        self._loop(seen.poll, seen)
+        if not seen.result():
             self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
     def _safe_action(self) -> str:
@@ -1020,7 +1091,10 @@ class Bridge:
         while time.monotonic() < deadline:
             level(self.ap.pump(self.period_s))
         try:
-            res = self.ap.land(idle=level)
+            req = self.ap.request_land()
+            while not req.poll():
+                level(self.ap.pump(min(self.period_s, req.wait_s())))
+            res = req.result()
         except HandshakeError as exc:
             return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"
         if not res.accepted:
@@ -1064,7 +1138,7 @@ class Bridge:
         if ident.bundled:
             self._log("warning", "interrupted: commanding LAND")
             try:
-                res = self.ap.land()
+                res = self.ap.complete(self.ap.request_land())
                 if res.accepted and self.config.land_wait_s > 0:
                     print(
                         "interrupted: landing (Ctrl-C again to stop waiting)...", file=sys.stderr, flush=True

@@ -8,14 +8,20 @@
 * :meth:`Autopilot.set_message_interval`, :meth:`Autopilot.read_params`: streams at
   the control rate, parameters over the PARAM protocol (REAL32; PX4's byte-wise
   integer encoding and ArduPilot's cast encoding decoded).
-* :meth:`Autopilot.command`: COMMAND_LONG with every COMMAND_ACK checked: resent
-  (confirmation + 1) when no ACK arrives, retried after TEMPORARILY_REJECTED, both
-  within limits; DENIED / FAILED / UNSUPPORTED end in :class:`HandshakeError` quoting
-  the vehicle's last STATUSTEXT. An ``idle`` callback runs on every received batch so
-  the bridge keeps streaming setpoints while it waits (PX4 needs the stream before and
-  during the OFFBOARD request; the lockstep vehicle needs it to advance time).
-* Mode helpers: PX4 OFFBOARD (DO_SET_MODE main 6), ArduPilot GUIDED (4) or
-  GUIDED_NOGPS (20), arm / disarm (400), land (21).
+* :meth:`Autopilot.request`: COMMAND_LONG as a :class:`CommandRequest`, a state machine with
+  every COMMAND_ACK checked: resent (confirmation + 1) when no ACK arrives, retried after
+  TEMPORARILY_REJECTED, both within limits; DENIED / FAILED / UNSUPPORTED end in
+  :class:`HandshakeError` quoting the vehicle's last STATUSTEXT. The request never receives
+  and never calls back: whoever owns the receive loop hands each batch to
+  :meth:`Autopilot.handle` (:meth:`Autopilot.pump`) and then calls
+  :meth:`CommandRequest.poll`, so the bridge keeps streaming setpoints from its one loop
+  while a command is under way (PX4 needs the stream before and during the OFFBOARD
+  request; the lockstep vehicle needs it to advance time). :meth:`Autopilot.command` and
+  :meth:`Autopilot.complete` wait for a request where no loop runs (the set-up before the
+  bridge).
+* Mode requests: PX4 OFFBOARD (DO_SET_MODE main 6), ArduPilot GUIDED (4) or
+  GUIDED_NOGPS (20), arm / disarm (400), land (21), and the HEARTBEAT that confirms the
+  armed state (:class:`HeartbeatRequest`).
 """
 
 from __future__ import annotations
@@ -162,6 +168,144 @@ def _is_signed_frame(msg: Message) -> bool:
     return len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & mavlink.MAVLINK_IFLAG_SIGNED)
 
 
+class CommandRequest:
+    """One COMMAND_LONG under way, advanced by :meth:`poll` after each received batch.
+
+    Made (and sent at once) by :meth:`Autopilot.request`. Waits for the command's final
+    COMMAND_ACK (IN_PROGRESS extends the wait), resends with confirmation + 1 after
+    ``ack_timeout_s`` up to ``max_attempts`` sends, and after TEMPORARILY_REJECTED resends
+    ``temp_retry_s`` later (at most ``max_temp_rejections`` times, the attempts counted
+    afresh). It reads only the ACKs :meth:`Autopilot.handle` stored; it never receives.
+    """
+
+    def __init__(self, ap: Autopilot, command: int, params: Sequence[float], what: str,
+                 require_accepted: bool, temp_retry_s: float) -> None:
+        self._ap = ap
+        self.command = command
+        self.params = tuple(params)
+        self.what = what or f"command {command}"
+        self.require_accepted = require_accepted
+        self.temp_retry_s = temp_retry_s
+        self.started_mono = time.monotonic()
+        self.attempts = 0
+        self.temp_rejections = 0
+        self._confirmation = 0
+        self._deadline = 0.0
+        self._retry_at: float | None = None
+        self._result: CommandResult | None = None
+        self._error: HandshakeError | None = None
+        self._send()
+
+    def _send(self) -> None:
+        self._ap._acks.pop(self.command, None)
+        self._ap._send_command(self.command, self.params, self._confirmation)
+        self.attempts += 1
+        self._deadline = time.monotonic() + self._ap.ack_timeout_s
+
+    @property
+    def done(self) -> bool:
+        """The request has its outcome (a result or an error)."""
+        return self._result is not None or self._error is not None
+
+    def wait_s(self, cap_s: float = 0.05) -> float:
+        """How long the receive loop may block before this request needs :meth:`poll` [s]."""
+        if self.done:
+            return 0.0
+        due = self._retry_at if self._retry_at is not None else self._deadline
+        return max(0.0, min(cap_s, due - time.monotonic()))
+
+    def poll(self) -> bool:
+        """Advance on the ACKs received so far and the clock; True once done."""
+        if self.done:
+            return True
+        ap = self._ap
+        now = time.monotonic()
+        if self._retry_at is not None:
+            if now < self._retry_at:
+                return False
+            self._retry_at = None
+            self._send()
+            return False
+        ack = ap._acks.pop(self.command, None)
+        if ack is not None and ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+            self._deadline = now + ap.ack_timeout_s  # wait on for the final ACK
+            return False
+        if ack is None:
+            if now < self._deadline:
+                return False
+            if self.attempts >= ap.max_attempts:
+                self._error = HandshakeError(
+                    f"vehicle did not acknowledge '{self.what}' after {self.attempts} attempts"
+                )
+                return True
+            self._confirmation = min(self._confirmation + 1, 255)
+            ap._log("warning",
+                    f"no COMMAND_ACK for '{self.what}', resending ({self.attempts}/{ap.max_attempts})")
+            self._send()
+            return False
+        temporary = ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if temporary and self.temp_rejections < ap.max_temp_rejections:
+            self.temp_rejections += 1
+            ap._log("info", f"'{self.what}' temporarily rejected, retrying in {self.temp_retry_s:g} s")
+            self.attempts = 0
+            self._retry_at = now + self.temp_retry_s
+            return False
+        result = CommandResult(self.command, ack.result, self.attempts)
+        if self.require_accepted and not result.accepted:
+            why = ap.recent_statustext(self.started_mono)
+            self._error = HandshakeError(
+                f"vehicle refused to {self.what}: {result_name(ack.result)}" + (f" ({why})" if why else "")
+            )
+        else:
+            self._result = result
+        return True
+
+    def result(self) -> CommandResult:
+        """The final COMMAND_ACK's result (call once :attr:`done`).
+
+        Raises:
+            HandshakeError: no ACK within the limits, or a refusal with ``require_accepted``.
+        """
+        if self._error is not None:
+            raise self._error
+        if self._result is None:
+            raise HandshakeError(f"'{self.what}' is still waiting for its COMMAND_ACK")
+        return self._result
+
+
+class HeartbeatRequest:
+    """Waits for a HEARTBEAT, received after it was made, showing ``armed`` (REQUEST_MESSAGE 0
+    sent at once); advanced by :meth:`poll` like :class:`CommandRequest`. Its result is True
+    when seen, False after ``timeout_s``."""
+
+    def __init__(self, ap: Autopilot, armed: bool, timeout_s: float) -> None:
+        self._ap = ap
+        self.armed = armed
+        self._seen = ap.status.heartbeats
+        self._deadline = time.monotonic() + timeout_s
+        self._outcome: bool | None = None
+        ap._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HEARTBEAT,), 0)
+
+    @property
+    def done(self) -> bool:
+        return self._outcome is not None
+
+    def wait_s(self, cap_s: float = 0.05) -> float:
+        return 0.0 if self.done else max(0.0, min(cap_s, self._deadline - time.monotonic()))
+
+    def poll(self) -> bool:
+        if self._outcome is None:
+            st = self._ap.status
+            if st.heartbeats > self._seen and st.armed == self.armed:
+                self._outcome = True
+            elif time.monotonic() >= self._deadline:
+                self._outcome = False
+        return self._outcome is not None
+
+    def result(self) -> bool:
+        return bool(self._outcome)
+
+
 class Autopilot:
     """The vehicle side of the link: identity, status, commands, parameters.
 
@@ -196,6 +340,9 @@ class Autopilot:
         self._autopilot_version: Any | None = None
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=20)
         self.on_heartbeat: Callable[[VehicleStatus], None] | None = None
+        #: > 0 while a blocking wait of this autopilot receives (:meth:`complete`, the set-up's
+        #: waits): no control loop may run then (the bridge checks it).
+        self.waiting = 0
 
     # -- receiving ------------------------------------------------------------------
 
@@ -239,23 +386,20 @@ class Autopilot:
             self.handle(m)
         return msgs
 
-    def _wait(
-        self,
-        done: Callable[[], bool],
-        timeout_s: float,
-        idle: Callable[[list[Any]], None] | None,
-        slice_s: float = 0.05,
-    ) -> bool:
+    def _wait(self, done: Callable[[], bool], timeout_s: float, slice_s: float = 0.05) -> bool:
+        """Receive and handle until ``done()`` or ``timeout_s`` (only where no loop runs: the set-up)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            if done():
-                return True
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return done()
-            msgs = self.pump(min(slice_s, left))
-            if idle is not None:
-                idle(msgs)
+        self.waiting += 1
+        try:
+            while True:
+                if done():
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return done()
+                self.pump(min(slice_s, left))
+        finally:
+            self.waiting -= 1
 
     def recent_statustext(self, since_mono: float) -> str:
         """The vehicle's STATUSTEXTs since ``since_mono``, joined (for error messages)."""
@@ -317,11 +461,11 @@ class Autopilot:
             self._send_command(
                 mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,), 0
             )
-            if self._wait(lambda: self._autopilot_version is not None, timeout_s / 2, None):
+            if self._wait(lambda: self._autopilot_version is not None, timeout_s / 2):
                 break
         if self._autopilot_version is None:  # older firmware: the legacy request
             self._send_command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), 0)
-            self._wait(lambda: self._autopilot_version is not None, timeout_s / 2, None)
+            self._wait(lambda: self._autopilot_version is not None, timeout_s / 2)
         av = self._autopilot_version
         if av is None and not self.link.signing and _is_signed_frame(heartbeat):
             raise HandshakeError(
@@ -355,73 +499,56 @@ class Autopilot:
             )
         )
 
+    def request(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        what: str = "",
+        require_accepted: bool = True,
+        temp_retry_s: float = 0.5,
+    ) -> CommandRequest:
+        """Send COMMAND_LONG now; the returned request waits for its final COMMAND_ACK as the
+        caller's receive loop advances it (:meth:`CommandRequest.poll`).
+
+        Args:
+            command: MAV_CMD id; params: up to 7 parameters.
+            what: a human name for error messages (e.g. ``"switch to OFFBOARD"``).
+            require_accepted: the result raises :class:`HandshakeError` unless ACCEPTED.
+            temp_retry_s: wait before retrying after TEMPORARILY_REJECTED [s].
+        """
+        return CommandRequest(self, command, params, what, require_accepted, temp_retry_s)
+
+    def complete(self, req: CommandRequest | HeartbeatRequest) -> Any:
+        """Receive and handle until ``req`` is done; its result (where no other loop runs).
+
+        Raises:
+            HandshakeError: as the request's result does.
+        """
+        self.waiting += 1
+        try:
+            while not req.poll():
+                self.pump(req.wait_s())
+        finally:
+            self.waiting -= 1
+        return req.result()
+
     def command(
         self,
         command: int,
         params: Sequence[float] = (),
         *,
         what: str = "",
-        idle: Callable[[list[Any]], None] | None = None,
         require_accepted: bool = True,
         temp_retry_s: float = 0.5,
     ) -> CommandResult:
-        """Send COMMAND_LONG and wait for its final COMMAND_ACK, within the retry limits.
-
-        Args:
-            command: MAV_CMD id; params: up to 7 parameters.
-            what: a human name for error messages (e.g. ``"switch to OFFBOARD"``).
-            idle: called with every received batch while waiting (keep streaming here).
-            require_accepted: raise :class:`HandshakeError` unless ACCEPTED.
-            temp_retry_s: wait before retrying after TEMPORARILY_REJECTED [s].
+        """:meth:`request` and wait for it (:meth:`complete`): the final COMMAND_ACK's result.
 
         Raises:
             HandshakeError: no ACK after ``max_attempts`` sends, or a refusal.
         """
-        what = what or f"command {command}"
-        started = time.monotonic()
-        attempts = 0
-        temp_rejections = 0
-        confirmation = 0
-        while True:
-            self._acks.pop(command, None)
-            self._send_command(command, params, confirmation)
-            attempts += 1
-            deadline = time.monotonic() + self.ack_timeout_s
-            ack = None
-            while True:
-                got = self._wait(lambda: command in self._acks, max(deadline - time.monotonic(), 0.0), idle)
-                if not got:
-                    break
-                ack = self._acks.pop(command)
-                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                    deadline = time.monotonic() + self.ack_timeout_s  # wait on for the final ACK
-                    ack = None
-                    continue
-                break
-            if ack is None:
-                if attempts >= self.max_attempts:
-                    raise HandshakeError(f"vehicle did not acknowledge '{what}' after {attempts} attempts")
-                confirmation = min(confirmation + 1, 255)
-                self._log(
-                    "warning", f"no COMMAND_ACK for '{what}', resending ({attempts}/{self.max_attempts})"
-                )
-                continue
-            result = CommandResult(command, ack.result, attempts)
-            if (
-                ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-                and temp_rejections < self.max_temp_rejections
-            ):
-                temp_rejections += 1
-                self._log("info", f"'{what}' temporarily rejected, retrying in {temp_retry_s:g} s")
-                self._wait(lambda: False, temp_retry_s, idle)
-                attempts = 0
-                continue
-            if require_accepted and not result.accepted:
-                why = self.recent_statustext(started)
-                raise HandshakeError(
-                    f"vehicle refused to {what}: {result_name(ack.result)}" + (f" ({why})" if why else "")
-                )
-            return result
+        return self.complete(self.request(command, params, what=what, require_accepted=require_accepted,
+                                          temp_retry_s=temp_retry_s))
 
     def set_message_interval(self, msg_id: int, interval_us: int, *, name: str = "") -> None:
         """SET_MESSAGE_INTERVAL for one stream; must be ACCEPTED."""
@@ -474,7 +601,7 @@ class Autopilot:
                         self.target_system, self.target_component, name.encode("ascii"), -1
                     )
                 )
-                if self._wait(lambda n=name: n in self._params, timeout_s, None):
+                if self._wait(lambda n=name: n in self._params, timeout_s):
                     value, ptype = self._params[name]
                     decoded = self._decode_param(value, ptype)
                     if not math.isfinite(decoded):
@@ -508,76 +635,46 @@ class Autopilot:
             return "GUIDED_NOGPS" if guided_nogps else "GUIDED"
         return "OFFBOARD"
 
-    def enter_control_mode(
-        self, *, guided_nogps: bool = False, idle: Callable[[list[Any]], None] | None = None
-    ) -> CommandResult:
+    def request_control_mode(self, *, guided_nogps: bool = False) -> CommandRequest:
         """PX4: OFFBOARD (stream first!); ArduPilot: GUIDED or GUIDED_NOGPS."""
         assert self.identity is not None
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.identity.flavor is Flavor.PX4:
-            return self.command(
-                mavlink.MAV_CMD_DO_SET_MODE,
-                (base, PX4_OFFBOARD_MAIN, 0),
-                what="switch to OFFBOARD",
-                idle=idle,
-            )
+            return self.request(mavlink.MAV_CMD_DO_SET_MODE, (base, PX4_OFFBOARD_MAIN, 0),
+                                what="switch to OFFBOARD")
         mode = ARDUPILOT_GUIDED_NOGPS if guided_nogps else ARDUPILOT_GUIDED
-        return self.command(
-            mavlink.MAV_CMD_DO_SET_MODE,
-            (base, mode),
-            what=f"switch to {ARDUCOPTER_MODES[mode]}",
-            idle=idle,
-        )
+        return self.request(mavlink.MAV_CMD_DO_SET_MODE, (base, mode),
+                            what=f"switch to {ARDUCOPTER_MODES[mode]}")
 
-    def arm(self, *, idle: Callable[[list[Any]], None] | None = None) -> CommandResult:
+    def request_arm(self) -> CommandRequest:
         """COMPONENT_ARM_DISARM(1), never forced."""
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0), what="arm", idle=idle)
+        return self.request(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0), what="arm")
 
-    def disarm(
-        self,
-        *,
-        force: bool = False,
-        idle: Callable[[list[Any]], None] | None = None,
-        require_accepted: bool = True,
-    ) -> CommandResult:
+    def request_disarm(self, *, force: bool = False, require_accepted: bool = True) -> CommandRequest:
         """COMPONENT_ARM_DISARM(0); ``force`` adds the 21196 magic (only on the ground)."""
-        return self.command(
+        return self.request(
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
             (0, 21196 if force else 0),
             what="disarm",
-            idle=idle,
             require_accepted=require_accepted,
         )
 
-    def confirm_armed_state(
-        self,
-        armed: bool,
-        *,
-        timeout_s: float = 1.5,
-        idle: Callable[[list[Any]], None] | None = None,
-    ) -> bool:
+    def request_armed_state(self, armed: bool, *, timeout_s: float = 1.5) -> HeartbeatRequest:
         """Wait for a HEARTBEAT showing ``armed`` (asked for at once with REQUEST_MESSAGE 0).
 
         A COMMAND_ACK says the vehicle took the command; the HEARTBEAT is the state it is in
         (and what a log's mode timeline is built from). Vehicles that do not answer the
-        request still send their 1 Hz heartbeat, hence the default timeout.
-
-        Returns:
-            True when a heartbeat received after the call shows the wanted state.
+        request still send their 1 Hz heartbeat, hence the default timeout. The result is
+        True when a heartbeat received after the call shows the wanted state.
         """
-        seen = self.status.heartbeats
-        self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HEARTBEAT,), 0)
-        return self._wait(
-            lambda: self.status.heartbeats > seen and self.status.armed == armed, timeout_s, idle
-        )
+        return HeartbeatRequest(self, armed, timeout_s)
 
-    def land(self, *, idle: Callable[[list[Any]], None] | None = None) -> CommandResult:
+    def request_land(self) -> CommandRequest:
         """NAV_LAND (21) at the current position; the result is returned, not raised."""
-        return self.command(
+        return self.request(
             mavlink.MAV_CMD_NAV_LAND,
             (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")),
             what="land",
-            idle=idle,
             require_accepted=False,
         )
 
