@@ -414,7 +414,11 @@ def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim
 
     Nominal: the default profile (ideal rotors) with ``params``' mass, gravity and inertia.
     Mass and inertia are scaled; ``thrust_scale`` scales the rotors' thrust coefficient
-    (roll and pitch torque, made by thrust differences, with it); wind and drag as given;
+    (roll and pitch torque, made by thrust differences, with it). The vehicle reports its
+    rotors' real scales over PARAM (UCF_THR_MAX, UCF_TRQ_MAX_*, MPC_THR_HOVER) and the bridge
+    normalises its setpoints by them, as ``fly`` does on any autopilot: over MAVLink a thrust
+    scale is a weaker vehicle the bridge is told about, not a model mismatch (in process it
+    is one); wind and drag as given;
     gusts through the vehicle's Dryden model with W20 = 10 x gust std (sigma_w = 0.1 W20);
     sensor noise as given (attitude noise = the Euler-angle std); motor lag; seed.
     """
