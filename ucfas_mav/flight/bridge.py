@@ -827,8 +827,14 @@ class Bridge:
     # -- the flight -------------------------------------------------------------------
 
     def _receive(self, timeout_s: float) -> None:
-        """One received batch: to the autopilot (status, ACKs, parameters), then to the control loop."""
-        self.service(self.ap.pump(timeout_s))
+        """One received batch: to the autopilot (status, ACKs, parameters), then to the control loop.
+
+        With a command under way the batch ends at the message that answers it (the rest
+        comes with the next batch), so the step at which the answer takes effect does not
+        depend on how the vehicle packed its datagrams (in lockstep, where a flight starts).
+        """
+        pending = self._pending
+        self.service(self.ap.pump(timeout_s, pending.arrived if pending is not None else None))
 
     def _loop(
         self, done: Callable[[], bool], pending: CommandRequest | HeartbeatRequest | None = None
@@ -1093,7 +1099,7 @@ class Bridge:
         try:
             req = self.ap.request_land()
             while not req.poll():
-                level(self.ap.pump(min(self.period_s, req.wait_s())))
+                level(self.ap.pump(min(self.period_s, req.wait_s()), req.arrived))
             res = req.result()
         except HandshakeError as exc:
             return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"

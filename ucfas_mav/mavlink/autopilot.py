@@ -202,6 +202,12 @@ class CommandRequest:
         self.attempts += 1
         self._deadline = time.monotonic() + self._ap.ack_timeout_s
 
+    def arrived(self) -> bool:
+        """A COMMAND_ACK of the command is waiting for :meth:`poll` (no side effects): the
+        receive loop stops handling there (:meth:`Autopilot.pump` ``until``), so what follows
+        the ACK is handled after it whatever datagram it came in."""
+        return self.command in self._ap._acks
+
     @property
     def done(self) -> bool:
         """The request has its outcome (a result or an error)."""
@@ -286,6 +292,11 @@ class HeartbeatRequest:
         self._outcome: bool | None = None
         ap._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HEARTBEAT,), 0)
 
+    def arrived(self) -> bool:
+        """The heartbeat waited for was handled (no side effects; see :meth:`CommandRequest.arrived`)."""
+        st = self._ap.status
+        return st.heartbeats > self._seen and st.armed == self.armed
+
     @property
     def done(self) -> bool:
         return self._outcome is not None
@@ -295,8 +306,7 @@ class HeartbeatRequest:
 
     def poll(self) -> bool:
         if self._outcome is None:
-            st = self._ap.status
-            if st.heartbeats > self._seen and st.armed == self.armed:
+            if self.arrived():
                 self._outcome = True
             elif time.monotonic() >= self._deadline:
                 self._outcome = False
@@ -343,6 +353,7 @@ class Autopilot:
         #: > 0 while a blocking wait of this autopilot receives (:meth:`complete`, the set-up's
         #: waits): no control loop may run then (the bridge checks it).
         self.waiting = 0
+        self._deferred: list[Any] = []
 
     # -- receiving ------------------------------------------------------------------
 
@@ -379,11 +390,27 @@ class Autopilot:
                 "warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {text}"
             )
 
-    def pump(self, timeout_s: float) -> list[Any]:
-        """Receive for up to ``timeout_s`` and handle every message; return them."""
-        msgs = self.link.recv(timeout_s)
-        for m in msgs:
+    def pump(self, timeout_s: float, until: Callable[[], bool] | None = None) -> list[Any]:
+        """Receive for up to ``timeout_s`` and handle the messages in arrival order; return
+        those handled.
+
+        With ``until``, handling stops at the first message after which ``until()`` holds;
+        the rest wait, unhandled, for the next call (which returns them at once). A wait
+        thus ends at a point of the message stream, not of the datagram or read batch it
+        came in: whether an ACK and the next state share one datagram, or one read, then
+        changes nothing the caller does (in lockstep that decides the step at which a flight
+        starts)."""
+        if self._deferred:
+            msgs, self._deferred = self._deferred, []
+        else:
+            msgs = self.link.recv(timeout_s)
+        for i, m in enumerate(msgs):
             self.handle(m)
+            if until is not None and until():
+                if i + 1 < len(msgs):
+                    self._deferred = msgs[i + 1 :]
+                    return msgs[: i + 1]
+                break
         return msgs
 
     def _wait(self, done: Callable[[], bool], timeout_s: float, slice_s: float = 0.05) -> bool:
@@ -397,7 +424,7 @@ class Autopilot:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return done()
-                self.pump(min(slice_s, left))
+                self.pump(min(slice_s, left), done)
         finally:
             self.waiting -= 1
 
@@ -528,7 +555,7 @@ class Autopilot:
         self.waiting += 1
         try:
             while not req.poll():
-                self.pump(req.wait_s())
+                self.pump(req.wait_s(), req.arrived)
         finally:
             self.waiting -= 1
         return req.result()
