@@ -19,7 +19,6 @@ from ucfas_mav.flight import bridge as bridge_module
 from ucfas_mav.flight.bridge import BridgeConfig, ReentrancyError
 from ucfas_mav.flight.session import open_session
 from ucfas_mav.mavlink.autopilot import CommandRequest
-from ucfas_mav.mavlink.link import mavlink
 from ucfas_mav.reference.trajectories import make_trajectory
 
 AUTOPILOT_FILE = Path(autopilot_module.__file__).resolve()
@@ -84,6 +83,5 @@ def test_the_control_loop_refuses_to_run_inside_a_blocking_wait() -> None:
         ap = fs.autopilot
         ap.on_heartbeat = lambda st: bridge.service([])  # a nested loop, as the old callbacks made
         with pytest.raises(ReentrancyError):
-            ap.complete(ap.request(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HEARTBEAT,),
-                                   what="request a heartbeat"))
+            ap.complete(ap.request_armed_state(False, timeout_s=5.0))
         assert ap.waiting == 0
