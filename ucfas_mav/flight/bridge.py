@@ -76,9 +76,21 @@ from ucfas_mav.core.types import (
     Vec3,
     VehicleState,
 )
-from ucfas_mav.flight.plausibility import PlausibilityLimits, TelemetryFilter
+from ucfas_mav.flight.plausibility import (
+    HeartbeatGate,
+    HeartbeatReport,
+    PlausibilityLimits,
+    TelemetryFilter,
+)
 from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
-from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
+from ucfas_mav.mavlink.autopilot import (
+    Autopilot,
+    CommandRequest,
+    Flavor,
+    HandshakeError,
+    HeartbeatRequest,
+    VehicleSetup,
+)
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
@@ -95,6 +107,11 @@ _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+class ReentrancyError(UcfasError, RuntimeError):
+    """The control loop was entered from inside a blocking autopilot wait (a programming error)."""
 
 
 class FlightAbortError(UcfasError, RuntimeError):
@@ -365,6 +382,9 @@ class Bridge:
         self._mode_ok_after = math.inf
         self._mode_lost: str | None = None
         self._disarmed_in_flight = False
+        #: the command to the autopilot under way, advanced by the receive loop (:meth:`_loop`)
+        self._pending: CommandRequest | HeartbeatRequest | None = None
+        self._reengage: CommandRequest | None = None
         self._plan_done = False
         # statistics
         self.steps = 0
@@ -404,7 +424,10 @@ class Bridge:
         self._timesync_next = 0.0
         self._timesync_pending: dict[int, None] = {}
         self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
-        autopilot.on_heartbeat = self._on_heartbeat
+        # The vehicle's armed state and mode as believed from its heartbeats (not the last
+        # one that arrived: on an unsigned link that can be anyone's).
+        self._heartbeats = HeartbeatGate()
+        self._mode_lost_custom = 0
 
     # -- telemetry ---------------------------------------------------------------------
 
@@ -417,8 +440,19 @@ class Bridge:
 
     def _ingest(self, msgs: list[Any]) -> None:
         ts, tc = self._ts, self._tc
+        gate = self._heartbeats
         for m in msgs:
             mtype = m.msgname
+            if m.sysid == ts and m.compid == tc:
+                if mtype == "HEARTBEAT":
+                    hb = gate.heartbeat(
+                        m.frame_seq, bool(m.base_mode & _ARMED_FLAG), m.custom_mode, m.rx_ns * 1e-9
+                    )
+                    if hb is not None:
+                        self._on_heartbeat(hb)
+                    continue
+                for hb in gate.frame(m.frame_seq):
+                    self._on_heartbeat(hb)
             if mtype == "ATTITUDE":
                 if m.sysid != ts or m.compid != tc:
                     continue
@@ -486,15 +520,17 @@ class Bridge:
 
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
-    def _on_heartbeat(self, st: Any) -> None:
+    def _on_heartbeat(self, hb: HeartbeatReport) -> None:
+        """A heartbeat the gate believes (:class:`HeartbeatGate`)."""
         if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
             return
-        if not st.armed:
+        if not hb.armed:
             self._disarmed_in_flight = True
-        elif not self.ap.in_control_mode():
-            self._mode_lost = self.ap.mode_name()
+        elif not self.ap.in_control_mode(hb.custom_mode):
+            self._mode_lost = self.ap.mode_name(hb.custom_mode)
+            self._mode_lost_custom = hb.custom_mode
 
     # -- one control step -----------------------------------------------------------------
 
@@ -703,7 +739,14 @@ class Bridge:
     # -- the service routine (runs on every received batch) ------------------------------
 
     def service(self, msgs: list[Any]) -> None:
-        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch."""
+        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch.
+
+        Raises:
+            ReentrancyError: called while a blocking wait of the autopilot receives (a control
+                step nested inside a command to the autopilot).
+        """
+        if self.ap.waiting:
+            raise ReentrancyError("a control step inside a blocking autopilot wait")
         if msgs:
             self._ingest(msgs)
         now_ns = time.time_ns()
@@ -805,8 +848,36 @@ class Bridge:
 
     # -- the flight -------------------------------------------------------------------
 
-    def _pump(self, timeout_s: float) -> None:
-        self.service(self.ap.pump(timeout_s))
+    def _receive(self, timeout_s: float) -> None:
+        """One received batch: to the autopilot (status, ACKs, parameters), then to the control loop.
+
+        With a command under way the batch ends at the message that answers it (the rest
+        comes with the next batch), so the step at which the answer takes effect does not
+        depend on how the vehicle packed its datagrams (in lockstep, where a flight starts).
+        """
+        pending = self._pending
+        self.service(self.ap.pump(timeout_s, pending.arrived if pending is not None else None))
+
+    def _loop(
+        self, done: Callable[[], bool], pending: CommandRequest | HeartbeatRequest | None = None
+    ) -> None:
+        """The one receive loop: every control step of the flight runs from here, at one stack depth.
+
+        ``done()`` is checked before each batch. ``pending``: a command to the autopilot under
+        way (a request this loop advances: ``done`` is usually its ``poll``), which shortens the
+        wait to its next deadline. Commands are never blocking calls that receive on their own.
+        """
+        if pending is not None:
+            self._pending = pending
+        try:
+            while not done():
+                timeout = self._timeout()
+                if self._pending is not None:
+                    timeout = min(timeout, self._pending.wait_s())
+                self._receive(timeout)
+        finally:
+            if pending is not None:
+                self._pending = None
 
     def _timeout(self) -> float:
         if self._fallback is not None:
@@ -855,6 +926,7 @@ class Bridge:
         try:
             self._preflight()
             self._fly()
+            self._finish()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
@@ -904,14 +976,22 @@ class Bridge:
                 first_t.append(self._last_state.time_s)
             return self._last_state.time_s - first_t[0] >= self.config.preflight_s
 
-        while not streamed():
-            self._pump(0.02)
+        def streaming() -> bool:
+            if streamed():
+                return True
             if time.monotonic() - start > 10.0 + self.config.preflight_s:
                 raise HandshakeError("the vehicle sends no ATTITUDE / LOCAL_POSITION_NED stream")
-        res = ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+            return False
+
+        self._loop(streaming)
+        req = ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._loop(req.poll, req)
+        res = req.result()
         name = ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} accepted (attempts {res.attempts})")
-        ap.arm(idle=self.service)
+        req = ap.request_arm()
+        self._loop(req.poll, req)
+        req.result()
         self._log("info", "armed")
         if isinstance(self.encoder, RatesThrustEncoder):
             self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
@@ -919,21 +999,26 @@ class Bridge:
         self._mode_ok_after = time.monotonic() + 0.5
 
     def _fly(self) -> None:
-        while not self._plan_done:
-            self._pump(self._timeout())
-            if self._disarmed_in_flight:
-                raise FlightAbortError(
-                    "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
-                )
-            if self._mode_lost is not None:
-                self._handle_mode_lost()
-        self._finish()
+        self._loop(self._flight_done)
+
+    def _flight_done(self) -> bool:
+        """Between batches of the flight: disarm and mode checks, the re-engagement under way."""
+        if self._disarmed_in_flight:
+            raise FlightAbortError(
+                "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
+            )
+        if self._reengage is not None:
+            if self._reengage.poll():
+                self._reengaged()
+        elif self._mode_lost is not None:
+            self._handle_mode_lost()
+        return self._plan_done and self._reengage is None
 
     def _handle_mode_lost(self) -> None:
         mode = self._mode_lost
         self._mode_lost = None
         ident = self.setup.identity
-        failsafe_hold = ident.flavor is Flavor.PX4 and self.ap.status.custom_mode == _PX4_AUTO_LOITER
+        failsafe_hold = ident.flavor is Flavor.PX4 and self._mode_lost_custom == _PX4_AUTO_LOITER
         if not failsafe_hold:
             raise FlightAbortError(
                 f"the vehicle left {'OFFBOARD' if ident.flavor is Flavor.PX4 else 'GUIDED'} "
@@ -946,18 +1031,28 @@ class Bridge:
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging {name}")
         self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
-        self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+        self._reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._pending = self._reengage
+
+    def _reengaged(self) -> None:
+        """The re-engagement request is done: back in the control mode (or its refusal raised)."""
+        req, self._reengage, self._pending = self._reengage, None, None
+        assert req is not None
+        req.result()
         self.reengagements += 1
         self._mode_lost = None
         self._mode_ok_after = time.monotonic() + 0.5
         if self._last_state is not None:
             self._rejoin(self._last_state)
+        name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} re-engaged; rejoining the plan")
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
         self._log("info", "touchdown: disarming")
-        res = self.ap.disarm(idle=self.service, require_accepted=False)
+        req = self.ap.request_disarm(require_accepted=False)
+        self._loop(req.poll, req)
+        res = req.result()
         if not res.accepted:
             s = self._last_state
             on_ground = (
@@ -971,10 +1066,14 @@ class Bridge:
                     "the vehicle refused to disarm and does not appear to be on the ground"
                 )
             self._log("warning", "disarm refused on the ground: forcing")
-            self.ap.disarm(force=True, idle=self.service)
+            req = self.ap.request_disarm(force=True)
+            self._loop(req.poll, req)
+            req.result()
         # The ACK says the command was taken; the heartbeat shows the state (and puts the
         # disarm in the log's mode timeline before the log closes).
-        if not self.ap.confirm_armed_state(False, idle=self.service):
+        seen = self.ap.request_armed_state(False)
+        self._loop(seen.poll, seen)
+        if not seen.result():
             self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
     def _safe_action(self) -> str:
@@ -1020,7 +1119,10 @@ class Bridge:
         while time.monotonic() < deadline:
             level(self.ap.pump(self.period_s))
         try:
-            res = self.ap.land(idle=level)
+            req = self.ap.request_land()
+            while not req.poll():
+                level(self.ap.pump(min(self.period_s, req.wait_s()), req.arrived))
+            res = req.result()
         except HandshakeError as exc:
             return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"
         if not res.accepted:
@@ -1064,7 +1166,7 @@ class Bridge:
         if ident.bundled:
             self._log("warning", "interrupted: commanding LAND")
             try:
-                res = self.ap.land()
+                res = self.ap.complete(self.ap.request_land())
                 if res.accepted and self.config.land_wait_s > 0:
                     print(
                         "interrupted: landing (Ctrl-C again to stop waiting)...", file=sys.stderr, flush=True
@@ -1129,5 +1231,6 @@ class Bridge:
                 "states_rejected": self._filter.rejected_total,
                 **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
                 "states_reanchored": self._filter.reanchored,
+                "heartbeats_out_of_sequence": self._heartbeats.out_of_sequence,
             },
         )
