@@ -62,7 +62,10 @@ def test_state_behind_an_ack_is_handled_after_the_wait(one_datagram: bool) -> No
             vehicle.sendto(_frames(_ack()), ("127.0.0.1", port))
             vehicle.sendto(_frames(*_state(1212)), ("127.0.0.1", port))
         seen: list[list[str]] = []
-        res = ap.command(ARM, (1, 0), idle=lambda msgs: seen.append([m.msgname for m in msgs]))
+        req = ap.request(ARM, (1, 0))  # advanced as the bridge's receive loop does
+        while not req.poll():
+            seen.append([m.msgname for m in ap.pump(req.wait_s(), req.arrived)])
+        res = req.result()
         assert res.result == mavlink.MAV_RESULT_ACCEPTED
         assert [n for batch in seen for n in batch] == ["COMMAND_ACK"]
         later = ap.pump(1.0)
