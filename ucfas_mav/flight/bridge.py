@@ -22,8 +22,9 @@
 Faults:
 
 * Lockstep: no state group ``repoll_s`` after a setpoint -> REQUEST_MESSAGE(ATTITUDE)
-  (re-sends the current state without advancing time), and the last setpoint is sent
-  again if the vehicle is still at the state it answered.
+  (re-sends the current state without advancing time), again every ``repoll_s`` while
+  none comes, and the last setpoint is sent again if the vehicle is still at the state
+  it answered.
 * State older than ``stale_s`` -> hold-level fallback setpoints (phase FALLBACK,
   dead-reckoned levelling, :class:`~ucfas_mav.mavlink.setpoints.HoldLevel`) at the control rate;
   state back within ``stale_abort_s`` -> rejoin the plan through a recovery transition;
@@ -83,7 +84,14 @@ from ucfas_mav.flight.plausibility import (
     TelemetryFilter,
 )
 from ucfas_mav.flight.supervision import FlightEnvelope, FlightSupervisor, on_ground
-from ucfas_mav.mavlink.autopilot import Autopilot, Flavor, HandshakeError, VehicleSetup
+from ucfas_mav.mavlink.autopilot import (
+    Autopilot,
+    CommandRequest,
+    Flavor,
+    HandshakeError,
+    HeartbeatRequest,
+    VehicleSetup,
+)
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
@@ -101,6 +109,10 @@ TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 _ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+class ReentrancyError(UcfasError, RuntimeError):
+    """The control loop was entered from inside a blocking autopilot wait (a programming error)."""
 
 
 class FlightAbortError(UcfasError, RuntimeError):
@@ -122,9 +134,13 @@ class BridgeConfig:
     Attributes:
         rate_hz: control rate [Hz] (the ATTITUDE / LOCAL_POSITION_NED interval).
         preflight_s: vehicle time streaming idle setpoints before the mode request [s].
-        repoll_s: lockstep: wall time without a state before REQUEST_MESSAGE [s].
+        repoll_s: lockstep: wall time without a state before REQUEST_MESSAGE, and between
+            repeated ones while it stays away [s].
         stale_s: state age that starts the hold-level fallback [s] (None: 0.1 s in real
-            time, 0.6 s in lockstep, past the vehicle's 0.5 s lockstep timeout).
+            time; 2.5 s in lockstep, past the vehicle's 2 s lockstep timeout: a lockstep
+            vehicle does not move without a setpoint, so a late state is a slow vehicle
+            process or a lost datagram (re-polled), and a fallback setpoint, which would
+            advance it, must not depend on the machine's load).
         stale_abort_s: fallback time after which the flight is abandoned [s].
         recovery_s: length of the transition that rejoins the plan [s].
         reengage_limit: re-entries into the control mode after a failsafe hold.
@@ -344,7 +360,7 @@ class Bridge:
         self.period_s = setup.period_us * 1e-6
         self._half_period_ns = setup.period_us * 500
         cfg = self.config
-        self.stale_s = cfg.stale_s if cfg.stale_s is not None else (0.6 if self.lockstep else 0.1)
+        self.stale_s = cfg.stale_s if cfg.stale_s is not None else (2.5 if self.lockstep else 0.1)
         self._ts = autopilot.target_system
         self._tc = autopilot.target_component
         # telemetry assembly
@@ -357,7 +373,6 @@ class Bridge:
         self._last_state: VehicleState | None = None
         self._last_state_mono = time.monotonic()
         self._last_send_mono = time.monotonic()
-        self._repolled = False
         self._last_setpoint: Any = None
         # flight state
         self.phase = FlightPhase.PREFLIGHT
@@ -371,6 +386,9 @@ class Bridge:
         self._mode_ok_after = math.inf
         self._mode_lost: str | None = None
         self._disarmed_in_flight = False
+        #: the command to the autopilot under way, advanced by the receive loop (:meth:`_loop`)
+        self._pending: CommandRequest | HeartbeatRequest | None = None
+        self._reengage: CommandRequest | None = None
         self._plan_done = False
         # statistics
         self.steps = 0
@@ -598,7 +616,6 @@ class Bridge:
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
         self._last_setpoint = sp
         self._last_send_mono = time.monotonic()
-        self._repolled = False
         self.phase = phase
         rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
         self.steps += 1
@@ -725,7 +742,14 @@ class Bridge:
     # -- the service routine (runs on every received batch) ------------------------------
 
     def service(self, msgs: list[Any]) -> None:
-        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch."""
+        """Take in telemetry, answer a ready state, handle timeouts. Called on every batch.
+
+        Raises:
+            ReentrancyError: called while a blocking wait of the autopilot receives (a control
+                step nested inside a command to the autopilot).
+        """
+        if self.ap.waiting:
+            raise ReentrancyError("a control step inside a blocking autopilot wait")
         if msgs:
             self._ingest(msgs)
         now_ns = time.time_ns()
@@ -759,7 +783,6 @@ class Bridge:
             self.lockstep
             and age > self.config.repoll_s
             and now - self._last_send_mono > self.config.repoll_s
-            and not self._repolled
         ):
             self._repoll()
         if age > self.config.repoll_s and self._watchdog is not None:
@@ -797,7 +820,6 @@ class Bridge:
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
-        self._repolled = True
         self._last_send_mono = time.monotonic()
         self.ap.request_message(_ATTITUDE)
         self._att = None  # the answer re-delivers the pair
@@ -827,8 +849,36 @@ class Bridge:
 
     # -- the flight -------------------------------------------------------------------
 
-    def _pump(self, timeout_s: float) -> None:
-        self.service(self.ap.pump(timeout_s))
+    def _receive(self, timeout_s: float) -> None:
+        """One received batch: to the autopilot (status, ACKs, parameters), then to the control loop.
+
+        With a command under way the batch ends at the message that answers it (the rest
+        comes with the next batch), so the step at which the answer takes effect does not
+        depend on how the vehicle packed its datagrams (in lockstep, where a flight starts).
+        """
+        pending = self._pending
+        self.service(self.ap.pump(timeout_s, pending.arrived if pending is not None else None))
+
+    def _loop(
+        self, done: Callable[[], bool], pending: CommandRequest | HeartbeatRequest | None = None
+    ) -> None:
+        """The one receive loop: every control step of the flight runs from here, at one stack depth.
+
+        ``done()`` is checked before each batch. ``pending``: a command to the autopilot under
+        way (a request this loop advances: ``done`` is usually its ``poll``), which shortens the
+        wait to its next deadline. Commands are never blocking calls that receive on their own.
+        """
+        if pending is not None:
+            self._pending = pending
+        try:
+            while not done():
+                timeout = self._timeout()
+                if self._pending is not None:
+                    timeout = min(timeout, self._pending.wait_s())
+                self._receive(timeout)
+        finally:
+            if pending is not None:
+                self._pending = None
 
     def _timeout(self) -> float:
         if self._fallback is not None:
@@ -877,6 +927,7 @@ class Bridge:
         try:
             self._preflight()
             self._fly()
+            self._finish()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
@@ -926,14 +977,22 @@ class Bridge:
                 first_t.append(self._last_state.time_s)
             return self._last_state.time_s - first_t[0] >= self.config.preflight_s
 
-        while not streamed():
-            self._pump(0.02)
+        def streaming() -> bool:
+            if streamed():
+                return True
             if time.monotonic() - start > 10.0 + self.config.preflight_s:
                 raise HandshakeError("the vehicle sends no ATTITUDE / LOCAL_POSITION_NED stream")
-        res = ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+            return False
+
+        self._loop(streaming)
+        req = ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._loop(req.poll, req)
+        res = req.result()
         name = ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} accepted (attempts {res.attempts})")
-        ap.arm(idle=self.service)
+        req = ap.request_arm()
+        self._loop(req.poll, req)
+        req.result()
         self._log("info", "armed")
         if isinstance(self.encoder, RatesThrustEncoder):
             self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
@@ -941,15 +1000,20 @@ class Bridge:
         self._mode_ok_after = time.monotonic() + 0.5
 
     def _fly(self) -> None:
-        while not self._plan_done:
-            self._pump(self._timeout())
-            if self._disarmed_in_flight:
-                raise FlightAbortError(
-                    "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
-                )
-            if self._mode_lost is not None:
-                self._handle_mode_lost()
-        self._finish()
+        self._loop(self._flight_done)
+
+    def _flight_done(self) -> bool:
+        """Between batches of the flight: disarm and mode checks, the re-engagement under way."""
+        if self._disarmed_in_flight:
+            raise FlightAbortError(
+                "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
+            )
+        if self._reengage is not None:
+            if self._reengage.poll():
+                self._reengaged()
+        elif self._mode_lost is not None:
+            self._handle_mode_lost()
+        return self._plan_done and self._reengage is None
 
     def _handle_mode_lost(self) -> None:
         mode = self._mode_lost
@@ -968,18 +1032,28 @@ class Bridge:
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging {name}")
         self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
-        self.ap.enter_control_mode(guided_nogps=self.config.guided_nogps, idle=self.service)
+        self._reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._pending = self._reengage
+
+    def _reengaged(self) -> None:
+        """The re-engagement request is done: back in the control mode (or its refusal raised)."""
+        req, self._reengage, self._pending = self._reengage, None, None
+        assert req is not None
+        req.result()
         self.reengagements += 1
         self._mode_lost = None
         self._mode_ok_after = time.monotonic() + 0.5
         if self._last_state is not None:
             self._rejoin(self._last_state)
+        name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} re-engaged; rejoining the plan")
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
         self._log("info", "touchdown: disarming")
-        res = self.ap.disarm(idle=self.service, require_accepted=False)
+        req = self.ap.request_disarm(require_accepted=False)
+        self._loop(req.poll, req)
+        res = req.result()
         if not res.accepted:
             s = self._last_state
             on_ground = (
@@ -993,10 +1067,14 @@ class Bridge:
                     "the vehicle refused to disarm and does not appear to be on the ground"
                 )
             self._log("warning", "disarm refused on the ground: forcing")
-            self.ap.disarm(force=True, idle=self.service)
+            req = self.ap.request_disarm(force=True)
+            self._loop(req.poll, req)
+            req.result()
         # The ACK says the command was taken; the heartbeat shows the state (and puts the
         # disarm in the log's mode timeline before the log closes).
-        if not self.ap.confirm_armed_state(False, idle=self.service):
+        seen = self.ap.request_armed_state(False)
+        self._loop(seen.poll, seen)
+        if not seen.result():
             self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
     def _safe_action(self) -> str:
@@ -1042,7 +1120,10 @@ class Bridge:
         while time.monotonic() < deadline:
             level(self.ap.pump(self.period_s))
         try:
-            res = self.ap.land(idle=level)
+            req = self.ap.request_land()
+            while not req.poll():
+                level(self.ap.pump(min(self.period_s, req.wait_s()), req.arrived))
+            res = req.result()
         except HandshakeError as exc:
             return f"hold-level, then LAND not acknowledged ({exc}): stopped streaming"
         if not res.accepted:
@@ -1086,7 +1167,7 @@ class Bridge:
         if ident.bundled:
             self._log("warning", "interrupted: commanding LAND")
             try:
-                res = self.ap.land()
+                res = self.ap.complete(self.ap.request_land())
                 if res.accepted and self.config.land_wait_s > 0:
                     print(
                         "interrupted: landing (Ctrl-C again to stop waiting)...", file=sys.stderr, flush=True
