@@ -46,6 +46,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import contextlib
 
 from sim_vehicle.link_impairment import ImpairedQueue, LinkImpairment
+from ucfas_mav.core import clock
 from ucfas_mav.mavlink import codec
 from ucfas_mav.mavlink.codec import Message
 from ucfas_mav.mavlink.signing import install_signature_check
@@ -530,7 +531,7 @@ class MavEndpoint:
         for data, addr in datagrams:
             c.rx_datagrams += 1
             c.rx_bytes += len(data)
-            now_ns = time.time_ns()
+            now_ns = clock.host_time_ns()
             n = len(data)
             fast = None
             if (
@@ -635,7 +636,7 @@ class MavEndpoint:
             return
         self.counters.tx_messages += 1
         if self.tap is not None:
-            self.tap(True, buf, time.time_ns(), msg)
+            self.tap(True, buf, clock.host_time_ns(), msg)
         if self._batch is None:
             self.transport.send(buf)
             return

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from ucfas_mav.core import clock
 from ucfas_mav.mavlink import codec
 from ucfas_mav.mavlink.codec import FRAME_ATTRIBUTES, mavlink
 
@@ -162,7 +163,7 @@ def test_link_returns_records_with_the_receive_time(tmp_path: Any) -> None:
         sender = _sender(False)
         att = bytes(sender.attitude_encode(5, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(sender))
         txt = bytes(sender.statustext_encode(4, b"hello").pack(sender))
-        t0 = time.time_ns()
+        t0 = clock.host_time_ns()
         sock.sendto(att + txt, ("127.0.0.1", port))
         got: list[Any] = []
         deadline = time.monotonic() + 2.0
@@ -170,6 +171,6 @@ def test_link_returns_records_with_the_receive_time(tmp_path: Any) -> None:
             got += link.recv(0.2)
         sock.close()
     assert [m.msgname for m in got] == ["ATTITUDE", "STATUSTEXT"]
-    assert all(isinstance(m, codec.Message) and t0 <= m.rx_ns <= time.time_ns() for m in got)
+    assert all(isinstance(m, codec.Message) and t0 <= m.rx_ns <= clock.host_time_ns() for m in got)
     assert got[0].time_boot_ms == 5 and got[1].text == "hello" and got[0].raw == att
     assert got[0].src_addr is not None and got[0].sysid == 42

@@ -30,6 +30,7 @@ from typing import Any
 
 from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
 from ucfas_mav.commands.trajectory_options import parse_trajectory_options
+from ucfas_mav.core import clock
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
@@ -354,7 +355,7 @@ def _step_recorder(recorder: Any) -> Any:
     """
     from ucfas_mav.core.types import FlightPhase, StepRecord
 
-    t0_ns = time.time_ns()
+    t0_ns = clock.host_time_ns()
 
     def tap(k: int, state: Any, reference: Any, output: Any, compute_s: float) -> None:
         received = t0_ns + round(state.time_s * 1e9)

@@ -53,6 +53,7 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from ucfas_mav.core import clock
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import (
     DEFAULT_SETTLE_S,
@@ -582,7 +583,7 @@ class Bridge:
         return False
 
     def _step(self, state: VehicleState, rx_ns: int) -> None:
-        t0_ns = time.time_ns()
+        t0_ns = clock.host_time_ns()
         t0 = time.perf_counter()
         if self.flying:
             if self._t_arm is None:
@@ -714,7 +715,7 @@ class Bridge:
         self._next_fallback_send += self.period_s
         if self._next_fallback_send < now:
             self._next_fallback_send = now + self.period_s
-        t0_ns = time.time_ns()
+        t0_ns = clock.host_time_ns()
         pseudo, cmd = self._fallback.step()
         out = ControlOutput(cmd, Limit.NONE)
         sp = self.encoder.setpoint(pseudo, cmd)
@@ -752,7 +753,7 @@ class Bridge:
             raise ReentrancyError("a control step inside a blocking autopilot wait")
         if msgs:
             self._ingest(msgs)
-        now_ns = time.time_ns()
+        now_ns = clock.host_time_ns()
         ready = self._ready_state(now_ns)
         now = time.monotonic()
         if now >= self._timesync_next:
@@ -804,7 +805,7 @@ class Bridge:
         self._timesync_next = now + TIMESYNC_INTERVAL_S
         if len(self._timesync_pending) >= 16:  # unanswered: forget the oldest
             del self._timesync_pending[next(iter(self._timesync_pending))]
-        ts1 = time.time_ns()
+        ts1 = clock.host_time_ns()
         self._timesync_pending[ts1] = None
         self.link.send(self.link.mav.timesync_encode(0, ts1))
 
@@ -889,7 +890,7 @@ class Bridge:
             and self._att is not None
             and self._att.time_boot_ms != self._last_stepped_ms
         ):
-            return max(0.0, 0.33 * self.period_s - (time.time_ns() - self._att_ns) * 1e-9)
+            return max(0.0, 0.33 * self.period_s - (clock.host_time_ns() - self._att_ns) * 1e-9)
         return 0.02
 
     def run(self) -> FlightResult:
@@ -1101,7 +1102,7 @@ class Bridge:
         def level(msgs: list[Any]) -> None:
             if msgs:
                 self._ingest(msgs)
-            ready = self._ready_state(time.time_ns())
+            ready = self._ready_state(clock.host_time_ns())
             if ready is not None:
                 state, rx_ns = ready
                 self._last_stepped_ms = self._att.time_boot_ms
@@ -1137,7 +1138,7 @@ class Bridge:
 
     def _send_hold(self, hold: HoldLevel) -> None:
         """One hold-level setpoint, recorded as a FALLBACK step."""
-        t0_ns = time.time_ns()
+        t0_ns = clock.host_time_ns()
         pseudo, cmd = hold.step()
         sp = self.encoder.setpoint(pseudo, cmd)
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)

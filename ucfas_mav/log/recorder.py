@@ -74,7 +74,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from ucfas_mav.core import frames
+from ucfas_mav.core import clock, frames
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import (
     FlightPhase,
@@ -553,7 +553,7 @@ class _WriterCore:
 
     def finish(self, dropped: int | None, ended: str) -> dict[str, Any]:
         """Final paths, a drop warning, the ``summary`` metadata, then the MCAP summary."""
-        t_end = self.last_ns or time.time_ns()
+        t_end = self.last_ns or clock.host_time_ns()
         if self.paths_dirty:
             self._publish_paths(self.last_ns)
         if dropped:
@@ -573,7 +573,7 @@ class _WriterCore:
                 "rejected_frames": str(self.counts.get(TOPIC_REJECTED, 0)),
                 "first_log_time_ns": str(first),
                 "last_log_time_ns": str(self.last_ns),
-                "end_time_ns": str(time.time_ns()),
+                "end_time_ns": str(clock.host_time_ns()),
                 "ended": ended,
                 **({"live": schemas.dumps(live).decode()} if live is not None else {}),
             },
@@ -1219,7 +1219,7 @@ class Recorder:
 
     def step(self, record: StepRecord) -> None:
         """Queue one control step (log time: ``setpoint_sent_ns``, else ``state_received_ns``)."""
-        t = record.setpoint_sent_ns or record.state_received_ns or time.time_ns()
+        t = record.setpoint_sent_ns or record.state_received_ns or clock.host_time_ns()
         if self._closed or len(self._queue) >= self._max_queue:
             self._drop()
             return
@@ -1234,7 +1234,7 @@ class Recorder:
     def log(self, level: LogLevel | int | str, text: str, host_time_ns: int | None = None) -> None:
         """Queue a log line (``foxglove.Log``; level a LogLevel, 0-5, a Python logging level
         or a name such as ``"warning"``)."""
-        t = time.time_ns() if host_time_ns is None else host_time_ns
+        t = clock.host_time_ns() if host_time_ns is None else host_time_ns
         try:
             item = (_LOG, _log_level(level), str(text), t)
         except Exception as exc:  # a level that is no level
@@ -1267,7 +1267,7 @@ class Recorder:
         except Exception as exc:
             self._malformed(exc)
             return
-        self._submit((_METADATA, "run", changes, time.time_ns(), toml, span))
+        self._submit((_METADATA, "run", changes, clock.host_time_ns(), toml, span))
 
     def rename_for_vehicle(self, vehicle: str) -> Path:
         """Give an open log named by :func:`default_log_path` the name it would have for

@@ -33,6 +33,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from ucfas_mav.core import clock
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import Direction
 from ucfas_mav.mavlink import codec
@@ -225,7 +226,7 @@ class MavLink:
     def _write(self, msg: Any) -> int:
         if self.signing:
             # pymavlink signs, writes and counts (MAVLink.send); stamped as the call starts
-            t_ns = time.time_ns()
+            t_ns = clock.host_time_ns()
             self.mav.send(msg)
             raw = bytes(msg.get_msgbuf())
         else:
@@ -234,7 +235,7 @@ class MavLink:
             self._seq = (self._seq + 1) & 0xFF
             # Stamped just before the write: the frame leaves inside the call, and the time
             # spent re-acquiring the GIL after it is not part of the loop's latency.
-            t_ns = time.time_ns()
+            t_ns = clock.host_time_ns()
             self._conn.write(raw)
         self.counters.tx_frames += 1
         if self.tap is not None:
@@ -336,7 +337,7 @@ class MavLink:
 
     def _drain_datagram(self, data: bytes, out: list[Message], addr: Any) -> None:
         """Parse one datagram (or stream chunk) into ``out``."""
-        t_ns = time.time_ns()
+        t_ns = clock.host_time_ns()
         if self._fast:
             frames = codec.split(data)
             if frames is not None:
