@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 
 import pytest
 
@@ -74,6 +75,22 @@ def test_real_time_clock_estimate_from_late_first_states_moves_to_the_stream() -
     g.check(_hover(5.0), 100.0)
     assert all(g.check(_hover(7.0 + k * DT), 100.0 + k * DT) == "time_ahead" for k in range(1, 400))
     assert g.reanchored == 0
+
+
+def test_real_time_clock_estimate_moves_through_jittery_reads() -> None:
+    """A loaded host reads each state 0-120 ms late (seeded), after first states 0.3 s late.
+    The run of rejected states never agrees on one offset within ``clock_tolerance_s``; the
+    estimate still moves to the least-delayed of them after ``clock_reanchor_s``, and from
+    then on the stream is believed."""
+    rng = random.Random(7)
+    f = TelemetryFilter(LIMITS, lockstep=False, period_s=DT)
+    for k in range(10):
+        assert f.check(_hover(5.0 + k * DT), 100.3 + k * DT) is None
+    late = [rng.uniform(0.0, 0.12) for _ in range(1000)]
+    verdicts = [f.check(_hover(5.0 + k * DT), 100.0 + k * DT + late[k]) for k in range(10, 1000)]
+    first = verdicts.index(None)
+    assert first * DT < LIMITS.clock_reanchor_s + 0.1 and f.reanchored == 1
+    assert verdicts[first + 25:].count("time_ahead") == 0
 
 
 def test_lockstep_one_period_per_setpoint() -> None:

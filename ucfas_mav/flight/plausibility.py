@@ -142,7 +142,7 @@ class TelemetryFilter:
         self._best_offset_s = -math.inf
         self._candidate: VehicleState | None = None
         self._candidate_since_s = 0.0
-        # real time: (latest state, its offset, vehicle time of the first) ahead of the clock
+        # real time: (latest state, largest offset, vehicle time of the first) of a run ahead of the clock
         self._clock_candidate: tuple[VehicleState, float, float] | None = None
         self.rejected: dict[str, int] = dict.fromkeys(REASONS, 0)
         self.reanchored = 0
@@ -197,11 +197,14 @@ class TelemetryFilter:
 
     def _clock_reanchors(self, state: VehicleState, rx_s: float) -> bool:
         """Real time: a state ahead of the clock estimate. True when it and every state
-        before it for ``clock_reanchor_s`` (none accepted) were ahead by the same offset,
-        at most ``clock_step_max_s``, and continuous with each other: the states the
-        estimate was made from had been received late (a stall of the bridge, a burst
-        queued during the handshake), and the estimate moves to the stream's. A far time
-        jump never does."""
+        before it for ``clock_reanchor_s`` (none accepted) were ahead of the estimate by at
+        most ``clock_step_max_s`` and continuous with each other: the states the estimate
+        was made from had been received late (a stall of the bridge, a burst queued during
+        the handshake), and the estimate moves to the least-delayed state of that run (the
+        largest offset: a late read only lowers a state's offset, so the run's states need
+        not agree with each other, which a loaded host's jittery reads would never let them
+        do). A far time jump never re-anchors; nor does a stream interleaved with another
+        (they are not continuous with each other)."""
         lim = self.limits
         offset = state.time_s - rx_s
         if offset - self._best_offset_s > lim.clock_step_max_s:
@@ -211,15 +214,15 @@ class TelemetryFilter:
         if (
             cand is not None
             and state.time_s >= cand[0].time_s
-            and abs(offset - cand[1]) <= lim.clock_tolerance_s
             and continuity_failure(cand[0], state, lim, state.time_s - cand[0].time_s) is None
         ):
+            peak = max(cand[1], offset)
             if state.time_s - cand[2] >= lim.clock_reanchor_s:
                 self._clock_candidate = None
-                self._best_offset_s = offset
+                self._best_offset_s = peak
                 self.reanchored += 1
                 return True
-            self._clock_candidate = (state, cand[1], cand[2])
+            self._clock_candidate = (state, peak, cand[2])
             return False
         self._clock_candidate = (state, offset, state.time_s)
         return False
