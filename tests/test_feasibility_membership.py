@@ -16,7 +16,7 @@ from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.feasibility.bounds import derive_bounds
 from ucfas_mav.feasibility.membership import CONSTRAINTS, FEASIBLE, UNPROVEN, VIOLATED, FeasibilityProblem
 from ucfas_mav.feasibility.response import LoopResponse, extrema_2
-from ucfas_mav.reference.trajectories import Transition, make_trajectory
+from ucfas_mav.reference.trajectories import Helix, Transition, make_trajectory
 
 G = 9.8
 DT = 5e-4
@@ -86,8 +86,8 @@ def test_point_channels_match_brute_force(paper_problem):
         assert np.max(np.abs(got - want)) < 1e-3 * scale, name
 
 
-def _check_against_brute(problem, e0s, reference, horizon_s):
-    res = problem.decide(e0s)
+def _check_against_brute(problem, e0s, reference, horizon_s, res=None):
+    res = problem.decide(e0s) if res is None else res
     counts = np.bincount(res.status, minlength=3)
     q = _brute(problem, e0s, reference, horizon_s)
     outside = _brute_violation(problem, q, 5e-3)  # finite-difference error allowance
@@ -159,8 +159,11 @@ def test_tracking_tail_certificate_agrees_with_the_full_grid():
     assert np.array_equal(fast.time_s[v], full.time_s[v])
     assert np.array_equal(fast.constraint[v], full.constraint[v])
     assert np.sum(fast.status == FEASIBLE) >= 10 and np.sum(v) >= 10
-    finite = np.isfinite(full.margin)
-    assert np.allclose(fast.margin[finite], full.margin[finite], atol=1e-3)
+    # feasible starts: margins over the coarse grid's points, a subset of the full grid's (no smaller than
+    # the full grid's; the reference's own margin after the cut), and close to them
+    f = full.status == FEASIBLE
+    assert np.all(fast.margin[f] >= full.margin[f] - 1e-6)
+    assert np.allclose(fast.margin[f], full.margin[f], atol=1e-2)
     # a start whose error is still large at the last candidate cut: the full grid decides (violated)
     assert prob._cuts(np.full((1, 12), 1e20))[0] == -1
     assert prob.verdict(np.full(12, 1e20)).status == "violated"
@@ -226,3 +229,59 @@ def test_closed_form_extrema_round_outward(paper_problem):
     # the widening costs nothing visible: a start a millionth inside the edge is proven
     e0[:, :2] *= 1.0 - 1e-6
     assert np.all(prob.decide(e0).status == FEASIBLE)
+
+
+def _tracking_problems():
+    p = VehicleParams.paper()
+    bounds = derive_bounds(p, motor_time_constant_s=0.03)
+    gentle = make_trajectory("spiral", duration_s=10.0)
+    # a quick helix (1.2 rad/s on 2 m: 2.9 m/s^2 centripetal) with a yaw wave: the reference's own
+    # variation over a coarse interval is a large part of the enclosures
+    quick = Helix(radius_m=2.0, angular_rate_radps=1.2, climb_rate_mps=0.3, yaw_amplitude_rad=0.6,
+                  yaw_frequency_hz=0.3, duration_s=6.0)
+    return [(FeasibilityProblem(bounds, UCFASGains.paper(), p.gravity_mps2, ref), ref)
+            for ref in (gentle, quick)]
+
+
+def test_tracking_coarse_stage_agrees_with_the_whole_grids():
+    """The coarse-first decision against the reference path (whole grids only, refined as before): the
+    same violations with the same first witness, every feasible start still feasible, no new unproven
+    start; most starts are decided on the coarse grid; one start decided alone is decided the same."""
+    rng = np.random.default_rng(5)
+    scale = np.array([0.5, 1.0, 1.0, 1.0, 0.3, 1.0, 2.0, 8.0, 0.3, 1.0, 2.0, 8.0])
+    for prob, _ in _tracking_problems():
+        e0 = rng.uniform(-1.0, 1.0, size=(400, 12)) * scale * rng.choice([0.05, 0.3, 0.6, 1.0], size=(400, 1))
+        fast = prob.decide(e0)
+        ref = prob._decide_reference(e0)
+        v = ref.status == VIOLATED
+        assert np.array_equal(fast.status == VIOLATED, v)
+        assert np.array_equal(fast.time_s[v], ref.time_s[v])
+        assert np.array_equal(fast.constraint[v], ref.constraint[v])
+        assert np.all(fast.status[ref.status == FEASIBLE] == FEASIBLE)
+        assert np.all(ref.status[fast.status == UNPROVEN] == UNPROVEN)
+        f = ref.status == FEASIBLE
+        assert np.allclose(fast.margin[f], ref.margin[f], atol=2e-2)
+        coarse = prob._stage(e0, True)
+        # proven on this grid and its coarse points (a subset): margins no smaller than the whole grid's
+        f0 = f & (prob._stage(e0, False).status == FEASIBLE) & (coarse.status == FEASIBLE)
+        assert np.all(fast.margin[f0] >= ref.margin[f0] - 1e-6)
+        counts = np.bincount(ref.status, minlength=3)
+        assert counts[FEASIBLE] >= 40 and counts[VIOLATED] >= 40, counts  # both outcomes exercised
+        assert np.mean(coarse.status == UNPROVEN) < 0.1  # the coarse grid decides most starts
+        for i in rng.choice(400, size=5, replace=False):
+            one = prob.decide(e0[i:i + 1])
+            assert one.status[0] == fast.status[i] and one.constraint[0] == fast.constraint[i]
+
+
+def test_tracking_coarse_decisions_agree_with_brute_force():
+    """Decided on the coarse grid (with the reference's hull per coarse interval), checked against the
+    linear closed loop stepped densely along the quick helix."""
+    prob, ref = _tracking_problems()[1]
+    rng = np.random.default_rng(9)
+    scale = np.array([0.3, 0.5, 0.5, 0.5, 0.2, 0.5, 1.0, 4.0, 0.2, 0.5, 1.0, 4.0])
+    e0s = rng.uniform(-1, 1, size=(40, 12)) * scale * rng.choice([0.2, 0.6, 1.0], size=(40, 1))
+    coarse = prob._stage(e0s, True)  # the coarse stage alone
+    assert np.mean(coarse.status != UNPROVEN) >= 0.8
+    counts = _check_against_brute(prob, e0s, ref, 6.0, coarse)
+    assert counts[FEASIBLE] >= 3 and counts[VIOLATED] >= 3, counts
+    _check_against_brute(prob, e0s, ref, 6.0)  # and the whole decision

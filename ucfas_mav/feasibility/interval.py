@@ -23,7 +23,11 @@ _ROUND = 2.0**-50
 
 def _out(mid: np.ndarray, rad: np.ndarray) -> Iv:
     """The interval ``mid +- rad`` widened outward for the roundings that made ``mid`` and ``rad``."""
-    return Iv(mid, rad + _ROUND * (np.abs(mid) + rad))
+    out = np.abs(mid)
+    out += rad
+    out *= _ROUND
+    out += rad
+    return Iv(mid, out)
 
 
 class Iv:
@@ -70,7 +74,11 @@ class Iv:
     def __mul__(self, o: object) -> Iv:
         if isinstance(o, Iv):
             # (m1 + d1)(m2 + d2) = m1 m2 + m1 d2 + d1 m2 + d1 d2, |d_i| <= r_i
-            return _out(self.mid * o.mid, np.abs(self.mid) * o.rad + self.rad * (np.abs(o.mid) + o.rad))
+            rad = np.abs(o.mid)
+            rad += o.rad
+            rad *= self.rad
+            rad += np.abs(self.mid) * o.rad
+            return _out(self.mid * o.mid, rad)
         return _out(self.mid * o, self.rad * np.abs(o))
 
     __rmul__ = __mul__

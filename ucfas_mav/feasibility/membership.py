@@ -32,6 +32,16 @@ How "for all t >= 0" is decided (not a sampled grid alone):
   is decided on the grid up to ``t_c`` only (about 30x fewer points on the 100 s spiral); the
   others on the whole grid. The verdicts are the whole grid's, except that an interval the
   whole grid leaves unproven after ``t_c`` can be proven by the certificate.
+* Tracking, coarse first: up to ``t_c`` the grid follows the reference's step (0.02 s), while
+  the error needs only the transient's step (the stabilisation grid's, growing with ``t``). So
+  every start is decided first on a *coarse grid* (grid points at most the transient step
+  apart: 35 instead of 185 up to 1.8 s on the spiral), each coarse interval enclosing its total
+  by the error's enclosure plus the reference's hull over the fine intervals it spans
+  (precomputed once per reference). A start left unproven there goes on to the refined
+  problem's coarse grid, then to the whole grids (the reference path,
+  :meth:`FeasibilityProblem._decide_reference`); a violated one gets the whole grid's first
+  witness (time and constraint). Every stage is sound, so no start is unproven that the whole
+  grids decide; margins of a start decided on a coarse grid are over its points.
 * A value at a grid point outside its bound is a witness: **violated** (with the time).
   Every enclosure inside its bound: **feasible**. Otherwise the start is decided again on
   a grid of half the steps (every interval bisected), up to ``refine`` times (default 1);
@@ -316,6 +326,32 @@ class FeasibilityProblem:
                              b.u2_max_radps2[0], b.u2_max_radps2[1], b.tilt_max_rad, b.tilt_max_rad,
                              b.euler_rate_max_radps, b.euler_rate_max_radps, b.euler_rate_max_radps])
         self._tail: _TailCertificate | None = None  # built on the first decision (tracking only)
+        self._coarse = None if duration <= 0 else self._coarse_grid(h0, slow, 3.0 * t_err)
+        if self._coarse is not None:
+            # the reference's hull on every coarse interval: the union of its fine intervals' enclosures
+            ci = self._coarse
+            r = self._ref
+            lo_f = (np.minimum(r[:-1], r[1:]) - self._ref_margin)[:ci[-1]]
+            hi_f = (np.maximum(r[:-1], r[1:]) + self._ref_margin)[:ci[-1]]
+            self._coarse_ref = (np.minimum.reduceat(lo_f, ci[:-1], axis=0),
+                                np.maximum.reduceat(hi_f, ci[:-1], axis=0))
+            h_coarse = float(np.diff(self.times_s[ci]).max())
+            self._kappa2_coarse = np.array([
+                0.0 if self._wmodal[j] is not None else
+                self.loops[name].sup_norm_gain(self.loops[name].functional(order + 4), h_coarse, 257)
+                for j, (name, order) in enumerate(self._signals)])
+
+    def _coarse_grid(self, h0: float, slow: float, horizon_s: float) -> np.ndarray:
+        """Grid indices, from 0 to the first past ``horizon_s``, at most the transient step
+        ``h0 exp(|slowest| t / 2)`` apart (the stabilisation grid's spacing; at least one grid step)."""
+        times = self.times_s
+        out = [0]
+        while out[-1] < times.size - 1 and times[out[-1]] < horizon_s:
+            t = times[out[-1]]
+            step = h0 * math.exp(0.5 * slow * t) * (1.0 + 1e-12)
+            j = int(np.searchsorted(times, t + step, side="right")) - 1
+            out.append(max(j, out[-1] + 1))
+        return np.array(out)
 
     # ---------------------------------------------------------------------------------
     def _nonlinear(self, s: list) -> list:
@@ -325,11 +361,11 @@ class FeasibilityProblem:
         u0 = zdd + g
         u0d, u0dd = zddd, zdddd
         c, sn = iv.cos(psi), iv.sin(psi)
-        cd = -1.0 * (sn * psid)
+        cd = -(sn * psid)
         sd = c * psid
         psid2 = iv.sqr(psid)
-        cdd = -1.0 * (c * psid2) - sn * psidd
-        sdd = -1.0 * (sn * psid2) + c * psidd
+        cdd = -(c * psid2) - sn * psidd
+        sdd = -(sn * psid2) + c * psidd
         p0 = xdd * c + ydd * sn
         p1 = xddd * c + xdd * cd + yddd * sn + ydd * sd
         p2 = xdddd * c + 2.0 * (xddd * cd) + xdd * cdd + ydddd * sn + 2.0 * (yddd * sd) + ydd * sdd
@@ -360,30 +396,79 @@ class FeasibilityProblem:
         return [u0, u0d, u0dd, psidd, phidd, thetadd, phi, theta, phid, thetad, psid]
 
     def decide(self, e0: np.ndarray) -> MembershipResult:
-        """Decide a batch of starts ``e0`` (N, 12), columns :data:`ERROR_COLUMNS` (model frame)."""
-        e0 = np.atleast_2d(np.asarray(e0, dtype=float))
-        if e0.ndim != 2 or e0.shape[1] != 12:
-            raise ValueError(f"initial errors must have 12 columns {ERROR_COLUMNS}, got shape {e0.shape}")
-        if not np.all(np.isfinite(e0)):
-            raise ValueError("initial errors must be finite")
-        res = self._decide_grid(e0)
+        """Decide a batch of starts ``e0`` (N, 12), columns :data:`ERROR_COLUMNS` (model frame).
+
+        Stages, each on the starts the ones before left unproven: at rest, this grid then each refined
+        grid (``refine`` times bisected); tracking, first the coarse grid of each (:meth:`_decide` with
+        ``coarse``), then the whole grid of each. Every stage is sound, so a start is unproven only where the
+        whole grids (:meth:`_decide_reference`) leave it unproven too.
+        """
+        e0 = self._checked(e0)
+        kinds = (False,) if self.constant_reference else (True, False)
+        status = np.full(e0.shape[0], UNPROVEN)
+        out = [status, np.full(e0.shape[0], -1), np.full(e0.shape[0], np.nan),
+               np.empty((e0.shape[0], len(CONSTRAINTS)))]
+        open_ = np.arange(e0.shape[0])
+        for coarse in kinds:
+            for depth in range(self.refine + 1):
+                if open_.size == 0:
+                    break
+                part = self._refined(depth)._stage(e0[open_], coarse)
+                for arr, f in zip(out, ("status", "constraint", "time_s", "margin")):
+                    arr[open_] = getattr(part, f)
+                open_ = open_[part.status == UNPROVEN]
+        return MembershipResult(*out)
+
+    def _decide_reference(self, e0: np.ndarray) -> MembershipResult:
+        """:meth:`decide` on the whole grids alone (no coarse stage): this grid, then the refined ones."""
+        e0 = self._checked(e0)
+        res = self._stage(e0, False)
         open_ = np.nonzero(res.status == UNPROVEN)[0]
         if self.refine == 0 or open_.size == 0:
             return res
-        if self._finer is None:
-            bounds, gains, g, reference, yaw, step, factor = self._args
-            self._finer = FeasibilityProblem(bounds, gains, g, reference, yaw_rad=yaw, step_s=0.5 * step,
-                                             grid_factor=0.5 * factor, refine=self.refine - 1)
-        sub = self._finer.decide(e0[open_])
+        sub = self._refined(1)._decide_reference(e0[open_])
         out = [np.array(getattr(res, f)) for f in ("status", "constraint", "time_s", "margin")]
         for arr, f in zip(out, ("status", "constraint", "time_s", "margin")):
             arr[open_] = getattr(sub, f)
         return MembershipResult(*out)
 
-    def _decide_grid(self, e0: np.ndarray) -> MembershipResult:
-        """Decide on this problem's own grid (no refinement)."""
+    @staticmethod
+    def _checked(e0: np.ndarray) -> np.ndarray:
+        e0 = np.atleast_2d(np.asarray(e0, dtype=float))
+        if e0.ndim != 2 or e0.shape[1] != 12:
+            raise ValueError(f"initial errors must have 12 columns {ERROR_COLUMNS}, got shape {e0.shape}")
+        if not np.all(np.isfinite(e0)):
+            raise ValueError("initial errors must be finite")
+        return e0
+
+    def _refined(self, depth: int) -> FeasibilityProblem:
+        """The problem on this grid bisected ``depth`` times (built once, on first use)."""
+        if depth == 0:
+            return self
+        if self._finer is None:
+            bounds, gains, g, reference, yaw, step, factor = self._args
+            self._finer = FeasibilityProblem(bounds, gains, g, reference, yaw_rad=yaw, step_s=0.5 * step,
+                                             grid_factor=0.5 * factor, refine=self.refine - 1)
+        return self._finer._refined(depth - 1)
+
+    def _stage(self, e0: np.ndarray, coarse: bool) -> MembershipResult:
+        """Decide on this problem's own grid (no refinement): the whole grid, or (tracking) the coarse one.
+
+        Tracking: each start up to its certified cut (:meth:`_cuts`); a violated start gets the whole
+        grid's first witness (:meth:`_first_witness`), so its verdict is the whole grid's.
+        """
         if self.constant_reference:
             return self._decide_chunked(e0, None)
+        res = self._decide_fine(e0, coarse=coarse)
+        bad = np.nonzero(res.status == VIOLATED)[0]
+        if coarse and bad.size:
+            res.constraint[bad], res.time_s[bad] = self._first_witness(e0[bad], res.constraint[bad],
+                                                                       res.time_s[bad])
+        return res
+
+    def _decide_fine(self, e0: np.ndarray, coarse: bool = False) -> MembershipResult:
+        """Tracking: decide every start up to its certified cut (:meth:`_cuts`), on the whole grid or
+        (``coarse``) on the coarse grid; a start without a cut on the whole grid."""
         if self._tail is None:
             self._tail = self._tail_certificate()
         cut = self._cuts(e0)
@@ -394,20 +479,43 @@ class FeasibilityProblem:
         margin = np.empty((n, len(CONSTRAINTS)))
         for c in np.unique(cut).tolist():
             idx = np.nonzero(cut == c)[0]
-            part = self._decide_chunked(e0[idx], None if c < 0 else c)
+            part = self._decide_chunked(e0[idx], None if c < 0 else c, coarse=coarse and c >= 0)
             status[idx], constraint[idx], time_s[idx], margin[idx] = (
                 part.status, part.constraint, part.time_s, part.margin)
         return MembershipResult(status, constraint, time_s, margin)
 
-    def _decide_chunked(self, e0: np.ndarray, cut: int | None) -> MembershipResult:
+    def _decide_chunked(self, e0: np.ndarray, cut: int | None, coarse: bool = False) -> MembershipResult:
         # chunks whose (N, K) arrays stay in cache: about 3x faster than one big batch here
         kp = self.times_s.size if cut is None else cut + 1
+        if coarse:
+            kp = int(np.searchsorted(self._coarse, cut)) + 1
         chunk = max(1, _CHUNK_ELEMENTS // kp)
         if e0.shape[0] <= chunk:
-            return self._decide(e0, cut)
-        parts = [self._decide(e0[i:i + chunk], cut) for i in range(0, e0.shape[0], chunk)]
+            return self._decide(e0, cut, coarse)
+        parts = [self._decide(e0[i:i + chunk], cut, coarse) for i in range(0, e0.shape[0], chunk)]
         return MembershipResult(*(np.concatenate([getattr(p, f) for p in parts])
                                   for f in ("status", "constraint", "time_s", "margin")))
+
+    def _first_witness(self, e0: np.ndarray, constraint: np.ndarray, time_s: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Violated starts with a witness at ``time_s``: the whole grid's first witness (constraint, time)
+        at or before it, from the totals at the grid points alone (the witness found stands where the
+        grid's own rounding does not reproduce it)."""
+        kw = int(np.searchsorted(self.times_s, float(time_s.max()))) + 1
+        blocks = {"z": e0[:, 0:2], "psi": e0[:, 2:4], "x": e0[:, 4:8], "y": e0[:, 8:12]}
+        pts = [blocks[name] @ self._rows[j][:kw].T + self._ref[:kw, j]
+               for j, (name, _) in enumerate(self._signals)]
+        with np.errstate(all="ignore"):
+            pv = self._nonlinear(pts)
+        viol = np.stack([~((pv[c] >= self._lo[c]) & (pv[c] <= self._hi[c])) for c in range(len(CONSTRAINTS))],
+                        axis=1)  # (N, 11, K)
+        viol &= (self.times_s[:kw] <= time_s[:, None])[:, None, :]
+        any_v = viol.any(axis=1)
+        has = any_v.any(axis=1)
+        first = np.argmax(any_v, axis=1)
+        rows = np.arange(e0.shape[0])
+        c_first = np.argmax(viol[rows, :, first], axis=1)
+        return np.where(has, c_first, constraint), np.where(has, self.times_s[first], time_s)
 
     def _tail_certificate(self) -> _TailCertificate:
         """Once per reference: the error every grid interval tolerates, for deciding only a transient.
@@ -447,7 +555,10 @@ class FeasibilityProblem:
         ok_from = np.flip(np.logical_and.accumulate(np.flip(ok, axis=1), axis=1), axis=1)
         marg_from = np.flip(np.minimum.accumulate(np.flip(marg, axis=0), axis=0), axis=0)
         t_err = 12.0 / min(float(np.min(np.abs(lp.eigenvalues.real))) for lp in self.loops.values())
-        cuts = np.unique(np.searchsorted(self.times_s, t_err * np.array(_CUT_FRACTIONS)))
+        # candidate cuts: the first coarse point from each fraction on (the coarse decision stops at one)
+        ci = self._coarse
+        cuts = np.unique(ci[np.minimum(np.searchsorted(self.times_s[ci], t_err * np.array(_CUT_FRACTIONS)),
+                                       ci.size - 1)])
         cuts = cuts[(cuts > 0) & (cuts < k - 1)]
         return _TailCertificate(cuts, ok_from[:, cuts], marg_from[cuts])
 
@@ -489,16 +600,23 @@ class FeasibilityProblem:
         first = np.argmax(valid, axis=1)
         return np.where(has, cuts[first], -1)
 
-    def _decide(self, e0: np.ndarray, cut: int | None = None) -> MembershipResult:
+    def _decide(self, e0: np.ndarray, cut: int | None = None, coarse: bool = False) -> MembershipResult:
         """Decide on the grid points ``0..cut`` (all, with the rest ``[t_K, inf)``, when ``cut`` is None).
 
         With a cut (from :meth:`_cuts`), the intervals after ``t_cut`` are certified by the tail
-        certificate, which also gives the reference's margin there.
+        certificate, which also gives the reference's margin there. ``coarse`` (tracking, with a cut):
+        on the coarse grid's points up to the cut instead, each interval's total enclosed by the error's
+        enclosure plus the reference's hull over the fine intervals it spans.
         """
         n = e0.shape[0]
         kp = self.times_s.size if cut is None else cut + 1
-        times = self.times_s[:kp]
-        steps = self.steps_s[:kp - 1]
+        sel = slice(0, kp)
+        if coarse:
+            sel = self._coarse[:int(np.searchsorted(self._coarse, cut)) + 1]
+            kp = sel.size
+        times = self.times_s[sel]
+        steps = np.diff(times)
+        kappa2 = self._kappa2_coarse if coarse else self._kappa2
         blocks = {"z": e0[:, 0:2], "psi": e0[:, 2:4], "x": e0[:, 4:8], "y": e0[:, 8:12]}
         norms = {}
         xi0 = {}
@@ -506,34 +624,39 @@ class FeasibilityProblem:
             if name in self._modal:
                 xi0[name] = np.abs(blk @ self._modal[name][0].T)
             else:
-                st = np.einsum("kij,nj->nki", self._phi[name][:kp], blk)
+                st = np.einsum("kij,nj->nki", self._phi[name][sel], blk)
                 norms[name] = np.sqrt(np.einsum("nki,nki->nk", st, st))
         pts = []
         ivs = []
         hh8 = 0.125 * steps * steps
         half_h = 0.5 * steps
         for j, (name, _) in enumerate(self._signals):
-            blk_e = blocks[name] @ self._rows[j][:kp].T  # (N, K)
-            r = self._ref[:kp, j]
+            blk_e = blocks[name] @ self._rows[j][sel].T  # (N, K)
+            r = self._ref[sel, j]
             tot = blk_e + r
             pts.append(tot)
             wm = self._wmodal[j]
             if wm is not None:
-                bound4 = xi0[name] @ wm[0][:kp].T  # sup |e^(4)| over each interval (from its start), (N, K)
+                bound4 = xi0[name] @ wm[0][sel].T  # sup |e^(4)| over each interval (from its start), (N, K)
                 tail = xi0[name] @ wm[1]
             else:
                 nrm = norms[name]
-                bound4 = self._kappa2[j] * nrm
+                bound4 = kappa2[j] * nrm
                 tail = self._kappa_inf[j] * nrm[:, -1]
             # sup|f| on [a, b] <= max(|f(a)|, |f(b)|) + (b - a)/2 sup|f'|, twice: sup |e''| per interval
             r2, r3 = self._rows23[j]
-            d3 = np.abs(blocks[name] @ r3[:kp].T)
-            d2 = np.abs(blocks[name] @ r2[:kp].T)
+            d3 = np.abs(blocks[name] @ r3[sel].T)
+            d2 = np.abs(blocks[name] @ r2[sel].T)
             s3 = np.maximum(d3[:, :-1], d3[:, 1:]) + half_h * bound4[:, :-1]
             bound2 = np.maximum(d2[:, :-1], d2[:, 1:]) + half_h * s3
-            w = bound2 * hh8 + self._ref_margin[:kp - 1, j]
-            lo = np.minimum(tot[:, :-1], tot[:, 1:]) - w
-            hi = np.maximum(tot[:, :-1], tot[:, 1:]) + w
+            if coarse:  # error enclosure + the reference's hull (both contain their part on the interval)
+                w = bound2 * hh8
+                lo = np.minimum(blk_e[:, :-1], blk_e[:, 1:]) - w + self._coarse_ref[0][:kp - 1, j]
+                hi = np.maximum(blk_e[:, :-1], blk_e[:, 1:]) + w + self._coarse_ref[1][:kp - 1, j]
+            else:
+                w = bound2 * hh8 + self._ref_margin[:kp - 1, j]
+                lo = np.minimum(tot[:, :-1], tot[:, 1:]) - w
+                hi = np.maximum(tot[:, :-1], tot[:, 1:]) + w
             if cut is None:
                 lo = np.concatenate([lo, (r[-1] - tail)[:, None]], axis=1)
                 hi = np.concatenate([hi, (r[-1] + tail)[:, None]], axis=1)
