@@ -6,7 +6,9 @@ paper's vehicle (bounds from ``derive_bounds``, 35 deg, 3 rad/s, 30 ms motor lag
 ``--repeats`` batches. Reports wall-clock and process CPU time per decision (CPU time stays
 meaningful when other jobs share the cores); floor: 10,000 decisions/s on one core. Also
 the tracking problem on the paper's 100 s spiral (5,152-point grid): the once-per-reference
-precomputation (the tail certificate), then ``--tracking-batch`` random starts decided at once.
+precomputation (the tail certificate, the coarse grid's reference hulls, and the same for the
+refined problem, built by a first batch of 200 starts), then ``--tracking-batch`` random starts
+decided at once, median over ``--repeats`` batches.
 
 Prints a human line and one JSON object on a line of its own.
 """
@@ -53,16 +55,19 @@ def main() -> int:
     cpu_rate = args.batch / statistics.median(cpus)
     spiral = FeasibilityProblem(bounds, UCFASGains.paper(), params.gravity_mps2, make_trajectory("spiral"))
     c0 = time.process_time()
-    spiral.decide(np.zeros((1, 12)))  # builds the reference's tail certificate
+    # builds the reference's tail certificate and coarse hulls, and the refined problem's (a few of these
+    # starts are left unproven on the first grid)
+    spiral.decide(rng.uniform(-1.0, 1.0, size=(200, 12)) * scale * 0.5)
     precompute_s = time.process_time() - c0
-    twalls, tcpus, tfeasible = [], [], []
-    for _ in range(3):
+    twalls, tcpus, tfeasible, tunproven = [], [], [], []
+    for _ in range(args.repeats):
         e0 = rng.uniform(-1.0, 1.0, size=(args.tracking_batch, 12)) * scale * 0.5
         w0, c0 = time.perf_counter(), time.process_time()
         res = spiral.decide(e0)
         twalls.append(time.perf_counter() - w0)
         tcpus.append(time.process_time() - c0)
         tfeasible.append(float(res.feasible.mean()))
+        tunproven.append(float((res.status == 2).mean()))
     t_wall_rate = args.tracking_batch / statistics.median(twalls)
     t_cpu_rate = args.tracking_batch / statistics.median(tcpus)
     print(f"membership: {wall_rate:,.0f} decisions/s wall, {cpu_rate:,.0f}/s CPU "
@@ -71,7 +76,8 @@ def main() -> int:
           f"{statistics.median(unproven):.1%} unproven "
           f"after {problem.refine} refinement(s)); "
           f"tracking on the 100 s spiral: {t_wall_rate:,.0f} decisions/s wall, {t_cpu_rate:,.0f}/s CPU "
-          f"after {precompute_s:.2f} s CPU once per reference ({statistics.median(tfeasible):.0%} feasible)")
+          f"after {precompute_s:.2f} s CPU once per reference ({statistics.median(tfeasible):.0%} feasible, "
+          f"{statistics.median(tunproven):.1%} unproven)")
     print(json.dumps({
         "bench": "membership",
         "decisions_per_s_wall": round(wall_rate),
@@ -86,6 +92,7 @@ def main() -> int:
         "tracking_decisions_per_s_cpu": round(t_cpu_rate),
         "tracking_precompute_cpu_s": round(precompute_s, 3),
         "tracking_feasible_fraction": statistics.median(tfeasible),
+        "tracking_unproven_fraction": statistics.median(tunproven),
         "tracking_grid_points": int(spiral.times_s.size),
     }))
     return 0
