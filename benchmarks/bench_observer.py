@@ -7,7 +7,8 @@
 * Nominal accuracy: ``ucfas-dob`` on the paper's 100 s spiral, in process (floor 5e-8 m) and
   over MAVLink on the bundled default-profile vehicle in lockstep (floor 2e-7 m).
 * The cases that diverge without compensation: 80 ms latency (20 steps) and a 100 ms motor
-  lag, spiral, 30 s: ``ucfas`` against ``ucfas-comp`` and ``ucfas-dob-comp``.
+  lag, spiral, 30 s: ``ucfas`` against ``ucfas-comp`` and ``ucfas-dob-comp``, in process and
+  over MAVLink (the bundled vehicle's rotor lag; 80 ms on its link's uplink, vehicle time).
 
 Compute time per call is ``bench_controller.py``'s (observer variant, floor 25 us).
 Prints a human table and one JSON object on a line of its own. The runs are deterministic.
@@ -37,10 +38,17 @@ def _rms(result) -> float | None:
     return None if result.metrics is None or result.status != "ok" else result.metrics.position_rms_m
 
 
+def _row(result) -> dict:
+    m = result.metrics
+    return {"status": result.status, "rms_m": _rms(result), "divergence_time_s": result.divergence_time_s,
+            "true_rms_m": None if m is None or result.status != "ok" else m.true_position_rms_m,
+            "message": result.divergence_reason}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--no-mavlink", action="store_true", help="skip the MAVLink nominal flight")
+    ap.add_argument("--no-mavlink", action="store_true", help="skip the MAVLink flights")
     args = ap.parse_args(argv)
     params = VehicleParams.paper()
     t0 = time.perf_counter()
@@ -54,18 +62,19 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_mavlink:
         cases.append(BenchCase("ucfas-dob", "spiral", params, Scenario(), duration_s=100.0,
                                transport="mavlink"))
+        cases += [BenchCase(c, "spiral", params, sc, transport="mavlink")
+                  for sc in diverging.values() for c in div_ctls]
     results = run_bench(cases, jobs=args.jobs)
     it = iter(results)
     stress = {c: {r: _rms(next(it)) for r in REFERENCES} for c in stress_ctls}
     nominal = _rms(next(it))
-    div = {}
-    for name in diverging:
-        div[name] = {}
-        for c in div_ctls:
-            res = next(it)
-            div[name][c] = {"status": res.status, "rms_m": _rms(res),
-                            "divergence_time_s": res.divergence_time_s}
+
+    def diverging_rows() -> dict[str, dict[str, dict]]:
+        return {name: {c: _row(next(it)) for c in div_ctls} for name in diverging}
+
+    div = diverging_rows()
     nominal_mav = None if args.no_mavlink else _rms(next(it))
+    div_mav = None if args.no_mavlink else diverging_rows()
     worst_dob = max((v for v in stress["ucfas-dob-comp"].values() if v is not None), default=None)
     ok_stress = worst_dob is not None and all(v is not None for v in stress["ucfas-dob-comp"].values()) \
         and worst_dob < STRESS_FLOOR_M
@@ -77,8 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     mav = "-" if nominal_mav is None else f"{nominal_mav:.3g}"
     print(f"nominal ucfas-dob spiral 100 s: in process {nominal:.3g} m (floor {NOMINAL_FLOOR_M:g}), "
           f"MAVLink {mav} m (floor {NOMINAL_MAVLINK_FLOOR_M:g})")
-    for name, row in div.items():
-        print(f"{name}: " + ", ".join(f"{c} {v['status']} rms {v['rms_m']}" for c, v in row.items()))
+    for where, rows in (("in process", div), ("MAVLink", div_mav or {})):
+        for name, row in rows.items():
+            cells = (f"{c} {v['status']} rms {v['rms_m']}" for c, v in row.items())
+            print(f"{name} ({where}): " + ", ".join(cells))
     print(json.dumps({
         "benchmark": "observer",
         "stress_rms_m": stress,
@@ -90,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         "nominal_mavlink_rms_m": nominal_mav,
         "nominal_mavlink_meets_floor": nominal_mav is not None and nominal_mav < NOMINAL_MAVLINK_FLOOR_M,
         "diverging_cases": div,
+        "diverging_cases_mavlink": div_mav,
         "wall_s": time.perf_counter() - t0,
         "python": sys.version.split()[0],
     }))

@@ -13,6 +13,7 @@ from ucfas_mav.bench import (
     BenchError,
     build_cases,
     check_mavlink_scenario,
+    mavlink_link_args,
     mavlink_vehicle_config,
 )
 from ucfas_mav.core.params import VehicleParams
@@ -51,7 +52,6 @@ def test_scenario_maps_onto_the_bundled_vehicle_config() -> None:
 
 def test_knobs_the_vehicle_cannot_reproduce_are_refused() -> None:
     for sc in (
-        Scenario(latency_steps=1),
         Scenario(torque_scale=0.9),
         Scenario(initial_position_error_ned_m=(1.0, 0.0, 0.0)),
     ):
@@ -63,6 +63,27 @@ def test_knobs_the_vehicle_cannot_reproduce_are_refused() -> None:
         build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), rate_hz=2000.0, transport="mavlink")
     with pytest.raises(BenchError, match="transport"):
         build_cases(["ucfas"], ["spiral"], PARAMS, Scenario(), transport="carrier-pigeon")
+
+
+def test_command_delay_is_the_vehicle_links_uplink_latency() -> None:
+    assert mavlink_link_args(Scenario(), 250.0) == ()
+    assert mavlink_link_args(Scenario(latency_steps=20), 250.0) == ("--link-latency-ms", "0,80.0")
+    # Whole lockstep periods (round(1e6 / rate) us each), as the vehicle steps them.
+    assert mavlink_link_args(Scenario(latency_steps=3), 300.0) == ("--link-latency-ms", "0,9.999")
+    check_mavlink_scenario(Scenario(latency_steps=20))
+
+
+@pytest.mark.slow
+def test_bench_over_mavlink_delays_the_setpoints_and_compensates_the_delay(tmp_path: Path) -> None:
+    """--latency-steps 20 over MAVLink: 80 ms on the vehicle's link; the -comp row, told it, flies."""
+    p = run_bench("--mavlink", "--latency-steps", "20", "--controllers", "ucfas-comp", "--references",
+                  "spiral", "--duration", "6", "--settle", "3", "--json", cwd=tmp_path, timeout_s=180.0)
+    assert p.returncode == 0, p.stderr
+    (run,) = json.loads(p.stdout)["results"]
+    assert run["status"] == "ok", run
+    m = run["metrics"]
+    assert m["samples"] == pytest.approx(750, abs=2)
+    assert m["true_position_rms_m"] < 1e-4, m
 
 
 @pytest.mark.slow

@@ -394,8 +394,6 @@ def run_bench(
 def check_mavlink_scenario(scenario: Scenario) -> None:
     """Raise :class:`BenchError` for scenario knobs the bundled vehicle cannot reproduce."""
     bad = []
-    if scenario.latency_steps:
-        bad.append("latency_steps (lockstep answers every setpoint in the same period)")
     if scenario.torque_scale != 1.0:
         bad.append("torque_scale")
     if (
@@ -420,7 +418,8 @@ def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim
     scale is a weaker vehicle the bridge is told about, not a model mismatch (in process it
     is one); wind and drag as given;
     gusts through the vehicle's Dryden model with W20 = 10 x gust std (sigma_w = 0.1 W20);
-    sensor noise as given (attitude noise = the Euler-angle std); motor lag; seed.
+    sensor noise as given (attitude noise = the Euler-angle std); motor lag (on the rotor
+    speeds); seed. The command delay is the link's (:func:`mavlink_link_args`).
     """
     from sim_vehicle.config import VehicleConfig
 
@@ -445,6 +444,16 @@ def mavlink_vehicle_config(params: VehicleParams, scenario: Scenario):  # -> sim
         rates_noise_std_radps=sc.rates_noise_std_radps,
         seed=sc.seed,
     ), nominal
+
+
+def mavlink_link_args(scenario: Scenario, rate_hz: float) -> tuple[str, ...]:
+    """The bundled vehicle's link options for a case: ``latency_steps`` control periods of delay on
+    the setpoints (client -> vehicle, none on the telemetry), on vehicle time in lockstep, so a
+    setpoint computed from the state of time t acts from t + latency_steps periods, as in process."""
+    if not scenario.latency_steps:
+        return ()
+    delay_us = scenario.latency_steps * round(1e6 / rate_hz)
+    return ("--link-latency-ms", f"0,{delay_us / 1000.0!r}")
 
 
 def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
@@ -490,7 +499,8 @@ def _run_mavlink_case(case: BenchCase, t0: float) -> BenchResult:
     with tempfile.TemporaryDirectory(prefix="ucfas-bench-") as tmp:
         cfg_path = Path(tmp) / "vehicle.toml"
         vehicle_cfg.save_toml(cfg_path)
-        with open_session(vehicle_args=("--config", str(cfg_path), "--quiet")) as fs:
+        link = mavlink_link_args(case.scenario, case.rate_hz)
+        with open_session(vehicle_args=("--config", str(cfg_path), "--quiet", *link)) as fs:
             ident = fs.identify(15.0)
             if not ident.bundled:
                 raise BenchError(f"expected the bundled vehicle, found {ident.name}")

@@ -203,8 +203,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mavlink",
         action="store_true",
         help="fly each run against the bundled vehicle (sim_vehicle subprocess, lockstep, thrust-torque "
-        "setpoints through the bridge) instead of in process; large-error and --latency-steps are not "
-        "available there",
+        "setpoints through the bridge) instead of in process; large-error is not available there, "
+        "--latency-steps delays the setpoints on the vehicle's link (vehicle time)",
     )
     p.add_argument(
         "--output-mode",
