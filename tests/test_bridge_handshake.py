@@ -243,6 +243,29 @@ def test_stale_state_fallback_then_recovery(
     assert not fake.armed
 
 
+@pytest.mark.slow
+def test_a_plan_flown_without_tracking_is_not_a_success(
+    capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
+) -> None:
+    """The vehicle hangs 1 s every 2 s of its time from the takeoff on: each hang ends in a
+    rejoin transition, the next hang comes before it ends, so the plan reaches its end and
+    the vehicle lands without one tracking sample. That is exit 3, never "flight complete"."""
+    fake = FakeVehicle(client_port, offboard_needs_stream_s=0.2, pause_at_step=100, pause_s=1.0,
+                       pause_every_steps=500)
+    try:
+        code, out, err = _fly(
+            capsys, client_port, "--logs", str(tmp_path), "--duration", "3", "--json",
+            "--trajectory", "hover", "--stale", "0.6",
+        )
+    finally:
+        fake.close()
+    res = json.loads(out)
+    assert code == 3 and res["ok"] is False, err
+    assert res["message"].startswith("flight incomplete: 0 tracking samples"), res["message"]
+    assert "flight complete" not in err
+    assert not fake.armed
+
+
 def test_px4_endpoint_needs_config_and_flies_rates_thrust(
     capsys: pytest.CaptureFixture[str], client_port: int, tmp_path: Path
 ) -> None:

@@ -59,6 +59,7 @@ class FakeVehicle:
         px4_rate_loop: report PX4 v1.14+'s rate-loop and allocation parameters (else: none, as
             PX4 v1.13 and earlier, whose loop the bridge does not model).
         pause_at_step, pause_s: hang for ``pause_s`` wall seconds at that setpoint.
+        pause_every_steps: hang for ``pause_s`` again every this many setpoints after it.
     """
 
     def __init__(
@@ -72,6 +73,7 @@ class FakeVehicle:
         stop_after_steps: int | None = None,
         pause_at_step: int | None = None,
         pause_s: float = 0.0,
+        pause_every_steps: int | None = None,
         period_s: float = 0.004,
         px4_rate_loop: bool = False,
     ) -> None:
@@ -88,6 +90,7 @@ class FakeVehicle:
         self.stop_after = stop_after_steps
         self.pause_at = pause_at_step
         self.pause_s = pause_s
+        self.pause_every = pause_every_steps
         self.period_s = period_s
         self.params = dict(PAPER) if bundled or not px4_rate_loop else dict(PAPER) | PX4_ROTORS
         self.body = RigidBody(0.625, (0.0019005, 0.0019536, 0.0036894), 9.8)
@@ -198,7 +201,7 @@ class FakeVehicle:
             if self.stop_after is not None and self.steps >= self.stop_after:
                 return
             if self.pause_at is not None and self.steps == self.pause_at:
-                self.pause_at = None
+                self.pause_at = self.steps + self.pause_every if self.pause_every else None
                 time.sleep(self.pause_s)  # hung: everything queues up meanwhile
             if self.first_stream_t is None:
                 self.first_stream_t = self.t_us * 1e-6

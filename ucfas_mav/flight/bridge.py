@@ -112,6 +112,11 @@ _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 _ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+#: Tracking samples per second of the track below which (half of it) a flight that reached
+#: its plan's end did not track [Hz].
+MIN_TRACK_SAMPLE_RATE_HZ = 20.0
+
+
 class ReentrancyError(UcfasError, RuntimeError):
     """The control loop was entered from inside a blocking autopilot wait (a programming error)."""
 
@@ -929,6 +934,7 @@ class Bridge:
             self._preflight()
             self._fly()
             self._finish()
+            self._check_tracking_flown()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
@@ -1048,6 +1054,23 @@ class Bridge:
             self._rejoin(self._last_state)
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} re-engaged; rejoining the plan")
+
+    def _check_tracking_flown(self) -> None:
+        """A plan that reached its end without tracking is no success: fewer accepted TRACK
+        samples than half the track's duration at :data:`MIN_TRACK_SAMPLE_RATE_HZ` (or the
+        control rate, if lower) means the states were rejected or stale through it (the
+        vehicle diverged and the bridge flew recovery transitions), so the run ends with exit 3."""
+        plan = self.plan
+        if plan is None:
+            return
+        track_s = plan.track_end_s - plan.track_start_s
+        needed = int(0.5 * track_s * min(self.config.rate_hz, MIN_TRACK_SAMPLE_RATE_HZ))
+        got = self._track.samples
+        if got < needed:
+            raise FlightAbortError(
+                f"flight incomplete: {got} tracking samples accepted over the {track_s:.1f} s "
+                f"track (at least {needed} expected; states rejected or stale); landed and disarmed"
+            )
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
