@@ -7,7 +7,8 @@ summary and exits 0. ``--connect URL`` flies an external PX4 or ArduPilot endpoi
 real time instead (``--config`` gives its mass and inertia).
 
 Exit codes: 0 flight complete; 1 connection or handshake failure (refusals included);
-2 bad arguments; 3 flight aborted (stale state, vehicle lost, mode taken away);
+2 bad arguments; 3 flight aborted (stale state, vehicle lost, mode taken away, envelope left, or a plan
+flown to its end without tracking);
 130 interrupted (Ctrl-C).
 """
 
