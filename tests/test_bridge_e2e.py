@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from conftest import PYTHON, REPO, free_udp_port
 from support.flight_log import wait_for_handshake_record
+from support.vehicle_process import start_vehicle
 
 from ucfas_mav.core.types import FlightPhase
 from ucfas_mav.log.reader import open_log
@@ -36,24 +37,6 @@ def _fly(*args: str, cwd: Path, timeout: float = 120.0) -> tuple[int, dict | Non
     )
     out = proc.stdout.strip()
     return proc.returncode, (json.loads(out) if out else None), proc.stderr
-
-
-def _vehicle(client_port: int, *extra: str) -> subprocess.Popen:
-    """The bundled vehicle on a free port, sending to ``client_port`` (127.0.0.1)."""
-    cmd = [
-        PYTHON,
-        "-m",
-        "sim_vehicle",
-        "--bind-host",
-        "127.0.0.1",
-        "--bind-port",
-        "0",
-        "--remote-port",
-        str(client_port),
-        "--quiet",
-        *extra,
-    ]
-    return subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def _check_log(path: str, steps: int) -> None:
@@ -227,7 +210,7 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
     completes (exit 0)."""
     client_port = free_udp_port()
     relay = _LossyRelay(client_port)
-    vehicle = _vehicle(relay.port)
+    vehicle = start_vehicle(relay.port)
     try:
         fly = subprocess.Popen(
             [
@@ -263,8 +246,7 @@ def test_setpoint_loss_failsafe_and_recovery(tmp_path: Path) -> None:
                 fly.kill()
                 fly.wait()
     finally:
-        vehicle.terminate()
-        vehicle.wait(10)
+        vehicle.stop()
         relay.close()
     assert relay.dropped > 100 and relay.dropped_vehicle > 20
     assert fly.returncode == 0, err
@@ -343,7 +325,7 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
     other = tmp_path / "other.key"
     other.write_text(bytes(range(1, 33)).hex())
     port = free_udp_port()
-    vehicle = _vehicle(port, "--lockstep", "--signing-key", str(other))
+    vehicle = start_vehicle(port, "--lockstep", "--signing-key", str(other))
     try:
         code, _, err = _fly(
             "--connect",
@@ -357,8 +339,7 @@ def test_wrong_signing_key_is_never_heard(tmp_path: Path) -> None:
             cwd=tmp_path,
         )
     finally:
-        vehicle.terminate()
-        vehicle.wait(10)
+        vehicle.stop()
     assert code == 1
     assert "failed the signature check" in err and "Traceback" not in err
     # the run leaves a log that shows why: the vehicle's frames, rejected by the signature check

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -18,40 +17,18 @@ from udp_delay_proxy import DelayProxy, inject
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink
+from support.ports import free_udp_port
+from support.vehicle_process import start_vehicle
 
 from ucfas_mav.log.reader import open_log
 
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _fly_behind_proxy(tmp_path: Path, delay_s: float, jitter_s: float, duration: str, during=None):
-    bridge_port = _free_port()
+    bridge_port = free_udp_port()
     proxy = DelayProxy(bridge_port, delay_s, jitter_s)
-    vehicle = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sim_vehicle",
-            "--bind-host",
-            "127.0.0.1",
-            "--bind-port",
-            "0",
-            "--remote-host",
-            "127.0.0.1",
-            "--remote-port",
-            str(proxy.port),
-            "--quiet",
-        ],
-        stdout=subprocess.DEVNULL,
-    )
+    vehicle = start_vehicle(proxy.port)
     stop = threading.Event()
     worker = threading.Thread(target=during, args=(proxy, stop), daemon=True) if during else None
     try:
@@ -78,8 +55,7 @@ def _fly_behind_proxy(tmp_path: Path, delay_s: float, jitter_s: float, duration:
         )
     finally:
         stop.set()
-        vehicle.terminate()
-        vehicle.wait(10)
+        vehicle.stop()
         proxy.close()
     assert "Traceback" not in proc.stderr, proc.stderr
     return proc, json.loads(proc.stdout)

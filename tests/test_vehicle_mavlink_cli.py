@@ -30,7 +30,7 @@ def test_record_writes_a_finished_mcap_with_both_directions(vehicle, tmp_path: P
     bad[-1] ^= 0xFF  # a bad CRC: refused by the vehicle, recorded as rejected
     client.conn.write(bytes(bad))
     ls.run(25)
-    assert proc.stop(signal.SIGINT) == 0
+    assert proc.stop(sig=signal.SIGINT) == 0
     files = list(logs.glob("*_sim-vehicle.mcap"))
     assert len(files) == 1
     log = LogFile(files[0])

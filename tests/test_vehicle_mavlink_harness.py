@@ -22,7 +22,7 @@ def test_listen_line_and_clean_sigint_exit(vehicle, tmp_path: Path) -> None:
     proc, client = vehicle()
     assert proc.listen_line.endswith(f"sending to 127.0.0.1:{proc.remote_port}")
     client.hello()
-    assert proc.stop(signal.SIGINT) == 0
+    assert proc.stop(sig=signal.SIGINT) == 0
     st = proc.stats()
     assert st["counters"]["rx_messages"] >= 1
     assert st["state_finite"] is True

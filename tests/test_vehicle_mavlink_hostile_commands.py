@@ -152,7 +152,7 @@ def test_a_forced_arm_disarm_flood_keeps_vehicle_memory_flat(vehicle) -> None:
     time.sleep(0.5)
     grown_mb = (rss_kb() - base) / 1024
     assert proc.alive()
-    proc.stop(signal.SIGTERM)
+    proc.stop(sig=signal.SIGTERM)
     st = proc.stats()
     assert st["events_total"] > len(st["events"]) and len(st["events"]) <= EVENTS_KEPT
     assert grown_mb < 10, grown_mb

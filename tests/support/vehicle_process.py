@@ -9,12 +9,8 @@ import contextlib
 import json
 import math
 import os
-import re
-import select
 import signal
 import struct
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -25,9 +21,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
-from support.ports import REPO, free_udp_port
-
-LISTEN_RE = re.compile(r"^sim-vehicle: listening on udp ([\d.]+):(\d+), sending to ([\d.]+):(\d+)$")
+from support.ports import free_udp_port
+from ucfas_mav.flight.session import BundledVehicle
 
 PX4_OFFBOARD = 6 << 16
 PX4_LOITER = (4 << 16) | (3 << 24)
@@ -35,66 +30,34 @@ PX4_LAND = (4 << 16) | (6 << 24)
 PX4_TAKEOFF = (4 << 16) | (2 << 24)
 
 
-class VehicleProcess:
-    """``python -m sim_vehicle`` on free ports; always stop it (context manager)."""
+class VehicleProcess(BundledVehicle):
+    """``python -m sim_vehicle`` on free ports, started by the session's launcher
+    (:class:`ucfas_mav.flight.session.BundledVehicle`), which waits for its listening line;
+    always stop it (context manager).
+
+    Args:
+        args: ``sim_vehicle`` arguments (``--lockstep`` gets a 5 s ``--lockstep-timeout``
+            unless one is given).
+        remote_port: where the vehicle sends (default: a free port).
+        stats: ``--stats-json`` file, read back by :meth:`stats`.
+    """
 
     def __init__(self, *args: str, remote_port: int | None = None, stats: Path | None = None) -> None:
         self.remote_port = remote_port or free_udp_port()
         if "--lockstep" in args and "--lockstep-timeout" not in args:
             # A loaded test machine can stall a client for half a second: do not free-run then.
             args = (*args, "--lockstep-timeout", "5")
-        cmd = [
-            sys.executable,
-            "-m",
-            "sim_vehicle",
-            "--bind-host",
-            "127.0.0.1",
-            "--bind-port",
-            "0",
-            "--remote-port",
-            str(self.remote_port),
-            "--quiet",
-            *args,
-        ]
         if stats is not None:
-            cmd += ["--stats-json", str(stats)]
+            args = (*args, "--stats-json", str(stats))
         self.stats_path = stats
-        env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(REPO))
-        self.proc = subprocess.Popen(
-            cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-        )
-        line = self._readline(20.0)
-        m = LISTEN_RE.match(line.strip())
-        if not m:
-            err = ""
-            with contextlib.suppress(Exception):
-                self.proc.kill()
-                err = self.proc.communicate(timeout=5)[1]
-            raise RuntimeError(f"vehicle did not start: {line!r} {err}")
-        self.listen_line = line.strip()
-        self.bind_port = int(m.group(2))
-
-    def _readline(self, timeout_s: float) -> str:
-        assert self.proc.stdout is not None
-        r, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
-        if not r:
-            return ""
-        return self.proc.stdout.readline()
+        super().__init__(self.remote_port, lockstep=False, extra_args=args, listen_timeout_s=20.0)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        with contextlib.suppress(Exception):
-            self.stderr = self.proc.stderr.read() if self.proc.stderr else ""
-        return self.proc.returncode
+    def stop(self, timeout_s: float = 10.0, *, sig: int = signal.SIGTERM) -> int | None:
+        """``sig`` (SIGTERM), SIGKILL after ``timeout_s``; the exit code."""
+        return super().stop(timeout_s, sig=sig)
 
     def stats(self) -> dict:
         assert self.stats_path is not None
@@ -104,13 +67,13 @@ class VehicleProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-        for f in (self.proc.stdout, self.proc.stderr):
-            if f is not None:
-                with contextlib.suppress(Exception):
-                    f.close()
+        self.stop(5.0, sig=signal.SIGKILL)
+
+
+def start_vehicle(remote_port: int, *args: str) -> VehicleProcess:
+    """The bundled vehicle sending to ``remote_port`` (127.0.0.1), for a test that runs the
+    bridge against it with ``--connect``; stop it with :meth:`VehicleProcess.stop`."""
+    return VehicleProcess(*args, remote_port=remote_port)
 
 
 class Client:
@@ -366,6 +329,5 @@ def vehicle(tmp_path: Path) -> Iterator[Callable[..., tuple[VehicleProcess, Clie
     finally:
         for proc, client in started:
             with contextlib.suppress(Exception):
-                proc.stop(signal.SIGKILL if not proc.alive() else signal.SIGTERM, timeout_s=5)
-            proc.__exit__()
+                proc.stop(5.0)
             client.close()

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
+import select
 import shlex
 import signal
 import subprocess
@@ -45,6 +47,8 @@ from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, Setpoint
 
 BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
+#: The bundled vehicle's first line on standard output (``sim_vehicle/cli.py``) over UDP.
+_LISTEN_RE = re.compile(r"^sim-vehicle: listening on udp ([\d.]+):(\d+), sending to ([\d.]+):(\d+)$")
 
 
 #: Bound on rate setpoints sent to a PID rate loop [rad/s] (720 deg/s): the setpoint is the
@@ -183,6 +187,12 @@ class BundledVehicle:
         lockstep: start with ``--lockstep``.
         signing_key_file: passed as ``--signing-key``.
         extra_args: more ``sim_vehicle`` arguments.
+        listen_timeout_s: wait up to this long for the vehicle's ``sim-vehicle: listening on``
+            line and keep it (:attr:`listen_line`, the port it bound :attr:`bind_port`); None:
+            do not wait (its standard output is discarded).
+
+    Raises:
+        LinkError: the process cannot be started, or it printed no listening line in time.
     """
 
     def __init__(
@@ -192,6 +202,7 @@ class BundledVehicle:
         lockstep: bool,
         signing_key_file: str | None = None,
         extra_args: tuple[str, ...] = (),
+        listen_timeout_s: float | None = None,
     ) -> None:
         cmd = [
             sys.executable,
@@ -213,12 +224,14 @@ class BundledVehicle:
             cmd += ["--signing-key", signing_key_file]
         cmd += list(extra_args)
         self.command = cmd
+        self.listen_line: str | None = None
+        self.bind_port: int | None = None
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in stop()
         try:
             self.proc = subprocess.Popen(
                 cmd,
                 stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL if listen_timeout_s is None else subprocess.PIPE,
                 stderr=self._stderr,
                 start_new_session=True,
                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
@@ -226,6 +239,24 @@ class BundledVehicle:
         except OSError as exc:
             self._stderr.close()
             raise LinkError(f"cannot start the bundled vehicle ({shlex.join(cmd)}): {exc}") from exc
+        if listen_timeout_s is not None:
+            self._await_listening(listen_timeout_s)
+
+    def _await_listening(self, timeout_s: float) -> None:
+        out = self.proc.stdout
+        assert out is not None
+        ready, _, _ = select.select([out], [], [], timeout_s)
+        line = out.readline().decode("utf-8", "replace").strip() if ready else ""
+        m = _LISTEN_RE.match(line)
+        if m is None:
+            with contextlib.suppress(OSError, subprocess.SubprocessError):
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+            tail = self.stderr_tail()
+            self.stop()
+            raise LinkError(f"the bundled vehicle did not start: {line or 'no listening line'!r} {tail}")
+        self.listen_line = line
+        self.bind_port = int(m.group(2))
 
     def stderr_tail(self, lines: int = 5) -> str:
         """The last lines the vehicle wrote to stderr."""
@@ -252,17 +283,21 @@ class BundledVehicle:
         tail = self.stderr_tail(2)
         return f"the bundled vehicle {how} mid-flight" + (f" ({tail})" if tail and code > 0 else "")
 
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """SIGTERM, then SIGKILL if it does not exit (idempotent)."""
+    def stop(self, timeout_s: float = 5.0, *, sig: int = signal.SIGTERM) -> int | None:
+        """Send ``sig`` (SIGTERM), then SIGKILL if it does not exit within ``timeout_s``; its exit
+        code (idempotent)."""
         if self.proc.poll() is None:
-            self.proc.terminate()
+            self.proc.send_signal(sig)
             try:
                 self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout_s)
-        with contextlib.suppress(OSError):
-            self._stderr.close()
+        for f in (self._stderr, self.proc.stdout):
+            if f is not None:
+                with contextlib.suppress(OSError):
+                    f.close()
+        return self.proc.returncode
 
 
 @dataclass(frozen=True, slots=True)
