@@ -299,13 +299,7 @@ class VehicleConfig:
 
     def aero_coefficients(self) -> AeroCoefficients:
         """The aerodynamic coefficients (all zero: ideal rotors)."""
-        return AeroCoefficients(
-            rotor_drag_coeff_kgprad=self.rotor_drag_coeff_kgprad,
-            rotor_inflow_coeff_kgprad=self.rotor_inflow_coeff_kgprad,
-            translational_lift_coeff_kgpm=self.translational_lift_coeff_kgpm,
-            parasitic_drag_coeff_kgpm=self.parasitic_drag_coeff_kgpm,
-            ground_effect_rotor_radius_m=self.ground_effect_rotor_radius_m,
-        )
+        return AeroCoefficients.of(self)
 
     @property
     def physics_dt_s(self) -> float:

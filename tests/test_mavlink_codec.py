@@ -13,18 +13,8 @@ from typing import Any
 import pytest
 
 from ucfas_mav.mavlink import codec
-from ucfas_mav.mavlink.codec import FRAME_ATTRIBUTES, mavlink
+from ucfas_mav.mavlink.codec import FRAME_ATTRIBUTES, INT_RANGES, mavlink
 
-_INT = {
-    "int8_t": (-(2**7), 2**7 - 1),
-    "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-(2**15), 2**15 - 1),
-    "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1),
-    "uint64_t": (0, 2**64 - 1),
-}
 _F32 = struct.Struct("<f")
 
 
@@ -34,7 +24,7 @@ def _value(rng: random.Random, mavtype: str) -> Any:
         return _F32.unpack(_F32.pack(x))[0]
     if mavtype == "double":
         return rng.choice([0.0, math.nan, -math.inf, rng.uniform(-1e12, 1e12)])
-    lo, hi = _INT[mavtype]
+    lo, hi = INT_RANGES[mavtype]
     return rng.choice([0, lo, hi, rng.randint(lo, hi)])
 
 

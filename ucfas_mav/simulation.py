@@ -201,13 +201,7 @@ class Scenario:
 
     def aero_coefficients(self) -> AeroCoefficients:
         """The scenario's aerodynamic coefficients (all zero: none)."""
-        return AeroCoefficients(
-            rotor_drag_coeff_kgprad=self.rotor_drag_coeff_kgprad,
-            rotor_inflow_coeff_kgprad=self.rotor_inflow_coeff_kgprad,
-            translational_lift_coeff_kgpm=self.translational_lift_coeff_kgpm,
-            parasitic_drag_coeff_kgpm=self.parasitic_drag_coeff_kgpm,
-            ground_effect_rotor_radius_m=self.ground_effect_rotor_radius_m,
-        )
+        return AeroCoefficients.of(self)
 
     def rotor_geometry(self) -> QuadXGeometry:
         """The Quad-X geometry of the aerodynamic model."""

@@ -39,7 +39,7 @@ so the ideal model is recovered bit for bit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 Vec3 = tuple[float, float, float]
 Rotor4 = tuple[float, float, float, float]
@@ -151,6 +151,12 @@ class AeroCoefficients:
             ) from None
         object.__setattr__(self, "parasitic_drag_coeff_kgpm", tuple(
             _check("parasitic_drag_coeff_kgpm", v) for v in (cx, cy, cz)))
+
+    @classmethod
+    def of(cls, source: object) -> AeroCoefficients:
+        """The coefficients of a configuration that holds them as attributes of the same names
+        (the bundled vehicle's config, a simulation scenario)."""
+        return cls(**{f.name: getattr(source, f.name) for f in fields(cls)})
 
     @property
     def is_ideal(self) -> bool:

@@ -34,6 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import orjson
 
 from ucfas_mav.mavlink.codec import (
+    INT_RANGES,
     FieldSpec,
     FrameDecodeError,
     FrameHeader,
@@ -132,17 +133,6 @@ FLOAT_SCHEMA: dict[str, Any] = {
 
 # --- MAVLink message definitions (the codec's) -----------------------------------------
 
-_INT_RANGES = {
-    "int8_t": (-(2**7), 2**7 - 1),
-    "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-(2**15), 2**15 - 1),
-    "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1),
-    "uint64_t": (0, 2**64 - 1),
-}
-
 
 @cache
 def _json_builder(msgid: int) -> Any:
@@ -176,7 +166,7 @@ def _field_schema(spec: FieldSpec) -> dict[str, Any]:
         if spec.is_float:
             element: dict[str, Any] = dict(FLOAT_SCHEMA)
         else:
-            lo, hi = _INT_RANGES[spec.mavtype]
+            lo, hi = INT_RANGES[spec.mavtype]
             element = {"type": "integer", "minimum": lo, "maximum": hi}
         if spec.array_length > 0:
             out = {

@@ -74,6 +74,17 @@ def crc16(buf: bytes | bytearray) -> int:
 # --- message definitions ------------------------------------------------------------
 
 _FLOAT_TYPES = ("float", "double")
+#: (lowest, highest) value of each MAVLink integer base type.
+INT_RANGES: dict[str, tuple[int, int]] = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,6 +504,7 @@ def pack(msg: Any, seq: int, system_id: int, component_id: int) -> bytes:
 
 __all__ = [
     "FRAME_ATTRIBUTES",
+    "INT_RANGES",
     "FieldSpec",
     "FrameDecodeError",
     "FrameHeader",
