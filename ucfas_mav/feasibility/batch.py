@@ -2,13 +2,14 @@
 
 Vectorised numpy transcription of :meth:`ucfas_mav.control.ucfas.UCFASController.compute`
 (plain law, no integral action, both kinematics conventions, every guard and its
-fallback), of the actuator chain of :func:`ucfas_mav.simulation.simulate` (clamp to the
+fallback) and of the actuator chain of :func:`ucfas_mav.simulation.simulate` (clamp to the
 vehicle's limits, first-order motor lag, thrust and torque scales, linear drag toward the
-wind with the same seeded Gauss-Markov gusts) and of the RK4 step of
-:class:`ucfas_mav.core.rigid_body.RigidBody`, in the same operations in the same order, so
-each vehicle follows the scalar simulation to rounding (tests/test_feasibility_batch.py:
-1e-12 per step). Each vehicle has its own :class:`VehicleParams` (the controller's model and
-the actuator limits) and its own :class:`Scenario` (plant mismatch, lag, wind, gusts, start).
+wind with the same seeded Gauss-Markov gusts), in the same operations in the same order; the
+RK4 step is :class:`ucfas_mav.core.rigid_body.RigidBody`'s own
+(:func:`~ucfas_mav.core.rigid_body.rk4_step` on arrays). So each vehicle follows the scalar
+simulation to rounding (tests/test_feasibility_batch.py: 1e-12 per step). Each vehicle has
+its own :class:`VehicleParams` (the controller's model and the actuator limits) and its own
+:class:`Scenario` (plant mismatch, lag, wind, gusts, start).
 
 Not batched (a clear error): command latency, sensor noise, the aerodynamic model, and
 integral action; :func:`ucfas_mav.simulation.simulate` runs those one vehicle at a time.
@@ -26,6 +27,7 @@ from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.gains import UCFASGains
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.rigid_body import rk4_step
 from ucfas_mav.core.types import Limit
 from ucfas_mav.reference.trajectories import Trajectory
 from ucfas_mav.simulation import Scenario, reference_attitude
@@ -423,7 +425,7 @@ def simulate_batch(
     jx, jy, jz = (
         _col([p.inertia_kgm2[i] * sc.inertia_scale[i] for p, sc in zip(params, scs)]) for i in range(3)
     )
-    jzy, jxz, jyx = jz - jy, jx - jz, jy - jx
+    body_k = (inv_m, g, jx, jy, jz, jz - jy, jx - jz, jy - jx)
     ref0 = trajectory.sample(0.0)
     init = np.empty((n, 13))
     for i, (p, sc) in enumerate(zip(params, scs)):
@@ -478,8 +480,6 @@ def simulate_batch(
     n_flown = np.zeros(n)
     rec_s = np.empty((n_steps, n, 13)) if record else None
     rec_c = np.empty((n_steps, n, 4)) if record else None
-    hh = 0.5 * h
-    h6 = h / 6.0
     with np.errstate(all="ignore"):
         for k in range(n_steps):
             t = k * dt
@@ -534,112 +534,15 @@ def simulate_batch(
                 fx = -drag * (u - wind[:, 0] - gw[:, 0])
                 fy = -drag * (v - wind[:, 1] - gw[:, 1])
                 fz = -drag * (w - wind[:, 2] - gw[:, 2])
-                mT = -f_t
-                mT2 = mT * 2.0
-                a0, b0, c0, d0, u0_, v0, w0, p0, q0, r0 = qa, qb, qc, qd, u, v, w, pp, qq, rr
-                k1ax = (mT2 * (b0 * d0 + a0 * c0) + fx) * inv_m
-                k1ay = (mT2 * (c0 * d0 - a0 * b0) + fy) * inv_m
-                k1az = (mT * (1.0 - 2.0 * (b0 * b0 + c0 * c0)) + fz) * inv_m + g
-                k1a = 0.5 * (-b0 * p0 - c0 * q0 - d0 * r0)
-                k1b = 0.5 * (a0 * p0 + c0 * r0 - d0 * q0)
-                k1c = 0.5 * (a0 * q0 - b0 * r0 + d0 * p0)
-                k1d = 0.5 * (a0 * r0 + b0 * q0 - c0 * p0)
-                k1p = (t_x - jzy * q0 * r0) / jx
-                k1q = (t_y - jxz * p0 * r0) / jy
-                k1r = (t_z - jyx * p0 * q0) / jz
-                u1 = u0_ + hh * k1ax
-                v1 = v0 + hh * k1ay
-                w1 = w0 + hh * k1az
-                a1 = a0 + hh * k1a
-                b1 = b0 + hh * k1b
-                c1 = c0 + hh * k1c
-                d1 = d0 + hh * k1d
-                p1 = p0 + hh * k1p
-                q1 = q0 + hh * k1q
-                r1 = r0 + hh * k1r
-                k2ax = (mT2 * (b1 * d1 + a1 * c1) + fx) * inv_m
-                k2ay = (mT2 * (c1 * d1 - a1 * b1) + fy) * inv_m
-                k2az = (mT * (1.0 - 2.0 * (b1 * b1 + c1 * c1)) + fz) * inv_m + g
-                k2a = 0.5 * (-b1 * p1 - c1 * q1 - d1 * r1)
-                k2b = 0.5 * (a1 * p1 + c1 * r1 - d1 * q1)
-                k2c = 0.5 * (a1 * q1 - b1 * r1 + d1 * p1)
-                k2d = 0.5 * (a1 * r1 + b1 * q1 - c1 * p1)
-                k2p = (t_x - jzy * q1 * r1) / jx
-                k2q = (t_y - jxz * p1 * r1) / jy
-                k2r = (t_z - jyx * p1 * q1) / jz
-                u2 = u0_ + hh * k2ax
-                v2 = v0 + hh * k2ay
-                w2 = w0 + hh * k2az
-                a2 = a0 + hh * k2a
-                b2 = b0 + hh * k2b
-                c2 = c0 + hh * k2c
-                d2 = d0 + hh * k2d
-                p2 = p0 + hh * k2p
-                q2 = q0 + hh * k2q
-                r2 = r0 + hh * k2r
-                k3ax = (mT2 * (b2 * d2 + a2 * c2) + fx) * inv_m
-                k3ay = (mT2 * (c2 * d2 - a2 * b2) + fy) * inv_m
-                k3az = (mT * (1.0 - 2.0 * (b2 * b2 + c2 * c2)) + fz) * inv_m + g
-                k3a = 0.5 * (-b2 * p2 - c2 * q2 - d2 * r2)
-                k3b = 0.5 * (a2 * p2 + c2 * r2 - d2 * q2)
-                k3c = 0.5 * (a2 * q2 - b2 * r2 + d2 * p2)
-                k3d = 0.5 * (a2 * r2 + b2 * q2 - c2 * p2)
-                k3p = (t_x - jzy * q2 * r2) / jx
-                k3q = (t_y - jxz * p2 * r2) / jy
-                k3r = (t_z - jyx * p2 * q2) / jz
-                u3 = u0_ + h * k3ax
-                v3 = v0 + h * k3ay
-                w3 = w0 + h * k3az
-                a3 = a0 + h * k3a
-                b3 = b0 + h * k3b
-                c3 = c0 + h * k3c
-                d3 = d0 + h * k3d
-                p3 = p0 + h * k3p
-                q3 = q0 + h * k3q
-                r3 = r0 + h * k3r
-                k4ax = (mT2 * (b3 * d3 + a3 * c3) + fx) * inv_m
-                k4ay = (mT2 * (c3 * d3 - a3 * b3) + fy) * inv_m
-                k4az = (mT * (1.0 - 2.0 * (b3 * b3 + c3 * c3)) + fz) * inv_m + g
-                k4a = 0.5 * (-b3 * p3 - c3 * q3 - d3 * r3)
-                k4b = 0.5 * (a3 * p3 + c3 * r3 - d3 * q3)
-                k4c = 0.5 * (a3 * q3 - b3 * r3 + d3 * p3)
-                k4d = 0.5 * (a3 * r3 + b3 * q3 - c3 * p3)
-                k4p = (t_x - jzy * q3 * r3) / jx
-                k4q = (t_y - jxz * p3 * r3) / jy
-                k4r = (t_z - jyx * p3 * q3) / jz
-                na = a0 + h6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-                nb = b0 + h6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-                nc = c0 + h6 * (k1c + 2.0 * k2c + 2.0 * k3c + k4c)
-                nd = d0 + h6 * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
-                nrm = 1.0 / np.sqrt(na * na + nb * nb + nc * nc + nd * nd)
-                if all_alive:
-                    x = x + h6 * (u0_ + 2.0 * u1 + 2.0 * u2 + u3)
-                    y = y + h6 * (v0 + 2.0 * v1 + 2.0 * v2 + v3)
-                    z = z + h6 * (w0 + 2.0 * w1 + 2.0 * w2 + w3)
-                    u = u0_ + h6 * (k1ax + 2.0 * k2ax + 2.0 * k3ax + k4ax)
-                    v = v0 + h6 * (k1ay + 2.0 * k2ay + 2.0 * k3ay + k4ay)
-                    w = w0 + h6 * (k1az + 2.0 * k2az + 2.0 * k3az + k4az)
-                    qa = na * nrm
-                    qb = nb * nrm
-                    qc = nc * nrm
-                    qd = nd * nrm
-                    pp = p0 + h6 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-                    qq = q0 + h6 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-                    rr = r0 + h6 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
-                else:
-                    x = np.where(alive, x + h6 * (u0_ + 2.0 * u1 + 2.0 * u2 + u3), x)
-                    y = np.where(alive, y + h6 * (v0 + 2.0 * v1 + 2.0 * v2 + v3), y)
-                    z = np.where(alive, z + h6 * (w0 + 2.0 * w1 + 2.0 * w2 + w3), z)
-                    u = np.where(alive, u0_ + h6 * (k1ax + 2.0 * k2ax + 2.0 * k3ax + k4ax), u)
-                    v = np.where(alive, v0 + h6 * (k1ay + 2.0 * k2ay + 2.0 * k3ay + k4ay), v)
-                    w = np.where(alive, w0 + h6 * (k1az + 2.0 * k2az + 2.0 * k3az + k4az), w)
-                    qa = np.where(alive, na * nrm, qa)
-                    qb = np.where(alive, nb * nrm, qb)
-                    qc = np.where(alive, nc * nrm, qc)
-                    qd = np.where(alive, nd * nrm, qd)
-                    pp = np.where(alive, p0 + h6 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p), pp)
-                    qq = np.where(alive, q0 + h6 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q), qq)
-                    rr = np.where(alive, r0 + h6 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r), rr)
+                pos, vel, quat, rates = rk4_step(
+                    (x, y, z), (u, v, w), (qa, qb, qc, qd), (pp, qq, rr), f_t, (t_x, t_y, t_z),
+                    (fx, fy, fz), h, body_k, np.sqrt,
+                )
+                new = (*pos, *vel, *quat, *rates)
+                if not all_alive:
+                    old = (x, y, z, u, v, w, qa, qb, qc, qd, pp, qq, rr)
+                    new = tuple(np.where(alive, a, b) for a, b in zip(new, old))
+                x, y, z, u, v, w, qa, qb, qc, qd, pp, qq, rr = new
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.where(cnt > 0, np.sqrt(sum2 / np.maximum(cnt, 1)), np.nan)
         flown = np.maximum(n_flown, 1)
