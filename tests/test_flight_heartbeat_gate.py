@@ -1,5 +1,5 @@
 """Which vehicle HEARTBEATs the bridge believes: the sequence-number rule and the hold rule
-of :class:`ucfas_mav.flight.plausibility.HeartbeatGate`, and the udpout link's lock onto
+of :class:`ucfas_mav.mavlink.heartbeat_gate.HeartbeatGate`, and the udpout link's lock onto
 the vehicle's address (real UDP sockets)."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import time
 
 from support.vehicle_process import M
 
-from ucfas_mav.flight.plausibility import HEARTBEAT_HOLD_S, HeartbeatGate
 from ucfas_mav.mavlink.autopilot import Autopilot
+from ucfas_mav.mavlink.heartbeat_gate import HEARTBEAT_HOLD_S, HeartbeatGate
 from ucfas_mav.mavlink.link import MavLink
 
 OFFBOARD = 6 << 16
@@ -40,6 +40,33 @@ def test_a_heartbeat_slipped_between_two_frames_of_the_vehicle_is_never_believed
         assert gate.heartbeat(s, False, 0, 0.0) is None
         assert gate.frame((g + 1) % 256) == []
         assert gate.out_of_sequence == 1
+
+
+def test_a_heartbeat_copying_the_number_of_the_vehicles_own_is_never_believed() -> None:
+    """Before or after the vehicle's heartbeat g + 1 (between its frames g and g + 2), a
+    heartbeat numbered g + 1 showing something else: neither is believed at g + 2."""
+    for spoof_first in (True, False):
+        gate = HeartbeatGate()
+        gate.frame(40)
+        order = [(41, False, LOITER), (41, True, OFFBOARD)]
+        for seq, armed, mode in order if spoof_first else order[::-1]:
+            assert gate.heartbeat(seq, armed, mode, 0.0) is None
+        assert gate.frame(42) == []
+        assert gate.out_of_sequence == 2
+        # the same content twice (a duplicating link) is still believed
+        gate.heartbeat(43, True, OFFBOARD, 0.1)
+        gate.heartbeat(43, True, OFFBOARD, 0.1)
+        assert [h.custom_mode for h in gate.frame(44)] == [OFFBOARD, OFFBOARD]
+
+
+def test_a_heartbeat_flood_between_two_frames_waits_in_bounded_memory() -> None:
+    gate = HeartbeatGate()
+    gate.frame(0)
+    for i in range(100_000):
+        gate.heartbeat(1 + i % 16, False, LOITER, 0.0)
+    assert len(gate._pending) == gate.seq_window
+    assert gate.out_of_sequence == 100_000 - gate.seq_window
+    assert gate.frame(1) == []  # the vehicle's next frame: none of them fits before it
 
 
 def test_a_fast_spoofer_never_reaches_the_hold_while_the_vehicle_heartbeats() -> None:
@@ -110,3 +137,69 @@ def test_bridge_udpout_locks_onto_the_vehicle_and_ignores_other_senders() -> Non
         for s in strangers:
             s.close()
 
+
+
+def _next(mav: M.MAVLink, msg: M.MAVLink_message) -> bytes:
+    """The next frame of ``mav``'s stream (its sequence number, then the counter moved on,
+    as ``MAVLink.send`` does)."""
+    frame = bytes(msg.pack(mav))
+    mav.seq = (mav.seq + 1) % 256
+    return frame
+
+
+def test_the_autopilot_status_follows_only_the_heartbeats_the_gate_believes() -> None:
+    """Over real UDP: a vehicle streaming ATTITUDE with a 4 Hz heartbeat (armed, OFFBOARD),
+    and a spoofer's heartbeats with the vehicle's ids (disarmed; armed in AUTO.LOITER) at
+    20 Hz forwarded from the vehicle's own address, as a router does. For longer than the
+    hold the status, and what reads it, never shows the spoofer's; the vehicle's own
+    disarm changes it at its next frame."""
+    veh = _udp()
+    link = MavLink(f"udpout:127.0.0.1:{veh.getsockname()[1]}", heartbeat=True)
+    mav = M.MAVLink(None, 1, 1)
+    spoofer = M.MAVLink(None, 1, 1)
+    armed = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    lies = [(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, OFFBOARD), (armed, LOITER)]
+    changes: list[tuple[bool, int]] = []
+    try:
+        link.send(M.MAVLink_command_long_message(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.05)
+        _, bridge_addr = veh.recvfrom(65535)
+        veh.sendto(_next(mav, mav.heartbeat_encode(2, 12, armed, OFFBOARD, 4)), bridge_addr)
+        ap = Autopilot(link)
+        ap.wait_heartbeat(3.0)
+        ap.identity = None
+        ap.on_heartbeat = lambda st: changes.append((st.armed, st.custom_mode))
+        assert (ap.status.armed, ap.status.custom_mode, ap.status.heartbeats) == (True, OFFBOARD, 1)
+        start = time.monotonic()
+        k = 0
+        spoofed = 0
+        while time.monotonic() - start < HEARTBEAT_HOLD_S + 0.5:
+            veh.sendto(_next(mav, mav.attitude_encode(k, 0, 0, 0, 0, 0, 0)), bridge_addr)
+            if k % 25 == 0:
+                veh.sendto(_next(mav, mav.heartbeat_encode(2, 12, armed, OFFBOARD, 4)), bridge_addr)
+            if k % 5 == 0:
+                base, custom = lies[spoofed % 2]
+                spoofer.seq = (k * 37) % 256  # whatever numbers it picks
+                veh.sendto(spoofer.heartbeat_encode(2, 12, base, custom, 4).pack(spoofer), bridge_addr)
+                spoofed += 1
+            k += 1
+            ap.pump(0.01)
+            assert (ap.status.armed, ap.status.custom_mode) == (True, OFFBOARD), k
+        while ap.pump(0.05):
+            pass
+        assert spoofed > 50 and ap.heartbeat_gate.out_of_sequence >= spoofed // 2
+        assert changes and set(changes) == {(True, OFFBOARD)}
+        assert ap.status.armed and ap.status.heartbeats == 1 + len(changes)
+        # The vehicle's own disarm: believed at its next frame, the spoofer showing it armed.
+        veh.sendto(_next(mav, mav.heartbeat_encode(2, 12, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, OFFBOARD, 3)),
+                   bridge_addr)
+        spoofer.seq = mav.seq
+        veh.sendto(spoofer.heartbeat_encode(2, 12, armed, OFFBOARD, 4).pack(spoofer), bridge_addr)
+        ap.pump(0.2)
+        assert ap.status.armed
+        veh.sendto(_next(mav, mav.attitude_encode(k, 0, 0, 0, 0, 0, 0)), bridge_addr)
+        ap.pump(0.2)
+        assert not ap.status.armed and changes[-1] == (False, OFFBOARD)
+    finally:
+        link.close()
+        veh.close()

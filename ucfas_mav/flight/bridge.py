@@ -78,8 +78,6 @@ from ucfas_mav.core.types import (
     VehicleState,
 )
 from ucfas_mav.flight.plausibility import (
-    HeartbeatGate,
-    HeartbeatReport,
     PlausibilityLimits,
     TelemetryFilter,
 )
@@ -91,6 +89,7 @@ from ucfas_mav.mavlink.autopilot import (
     HandshakeError,
     HeartbeatRequest,
     VehicleSetup,
+    VehicleStatus,
 )
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
@@ -108,7 +107,6 @@ _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
-_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 class ReentrancyError(UcfasError, RuntimeError):
@@ -428,9 +426,9 @@ class Bridge:
         self._timesync_next = 0.0
         self._timesync_pending: dict[int, None] = {}
         self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
-        # The vehicle's armed state and mode as believed from its heartbeats (not the last
-        # one that arrived: on an unsigned link that can be anyone's).
-        self._heartbeats = HeartbeatGate()
+        # The vehicle's armed state and mode as the autopilot's heartbeat gate believes them
+        # (not the last heartbeat that arrived: on an unsigned link that can be anyone's).
+        self.ap.on_heartbeat = self._on_heartbeat
         self._mode_lost_custom = 0
 
     # -- telemetry ---------------------------------------------------------------------
@@ -444,19 +442,8 @@ class Bridge:
 
     def _ingest(self, msgs: list[Any]) -> None:
         ts, tc = self._ts, self._tc
-        gate = self._heartbeats
         for m in msgs:
             mtype = m.msgname
-            if m.sysid == ts and m.compid == tc:
-                if mtype == "HEARTBEAT":
-                    hb = gate.heartbeat(
-                        m.frame_seq, bool(m.base_mode & _ARMED_FLAG), m.custom_mode, m.rx_ns * 1e-9
-                    )
-                    if hb is not None:
-                        self._on_heartbeat(hb)
-                    continue
-                for hb in gate.frame(m.frame_seq):
-                    self._on_heartbeat(hb)
             if mtype == "ATTITUDE":
                 if m.sysid != ts or m.compid != tc:
                     continue
@@ -524,8 +511,9 @@ class Bridge:
 
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
-    def _on_heartbeat(self, hb: HeartbeatReport) -> None:
-        """A heartbeat the gate believes (:class:`HeartbeatGate`)."""
+    def _on_heartbeat(self, hb: VehicleStatus) -> None:
+        """The autopilot's status after a heartbeat its gate believes
+        (:class:`~ucfas_mav.mavlink.heartbeat_gate.HeartbeatGate`)."""
         if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
@@ -1232,6 +1220,6 @@ class Bridge:
                 "states_rejected": self._filter.rejected_total,
                 **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
                 "states_reanchored": self._filter.reanchored,
-                "heartbeats_out_of_sequence": self._heartbeats.out_of_sequence,
+                "heartbeats_out_of_sequence": self.ap.heartbeat_gate.out_of_sequence,
             },
         )

@@ -39,6 +39,7 @@ import numpy as np
 
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.mavlink.codec import Message
+from ucfas_mav.mavlink.heartbeat_gate import HeartbeatGate, HeartbeatReport
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
 
@@ -105,13 +106,17 @@ class VehicleIdentity:
 
 @dataclass(slots=True)
 class VehicleStatus:
-    """Live status from the vehicle's HEARTBEAT (updated by :meth:`Autopilot.handle`).
+    """Live status from the vehicle's HEARTBEATs: the first (the one that chose the vehicle),
+    then only those :class:`~ucfas_mav.mavlink.heartbeat_gate.HeartbeatGate` believes
+    (updated by :meth:`Autopilot.handle`; a spoofed heartbeat with the vehicle's ids changes
+    nothing here).
 
     Attributes:
         armed: MAV_MODE_FLAG_SAFETY_ARMED set.
         custom_mode, base_mode, system_status: the HEARTBEAT fields.
-        heartbeat_mono: host monotonic time of the last heartbeat [s] (0: none yet).
-        heartbeats: number received.
+        heartbeat_mono: host monotonic time the last believed heartbeat was taken in [s]
+            (0: none yet).
+        heartbeats: number believed.
     """
 
     armed: bool = False
@@ -349,6 +354,9 @@ class Autopilot:
         self._params: dict[str, tuple[float, int]] = {}
         self._autopilot_version: Any | None = None
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=20)
+        #: the one judge of which heartbeats with the vehicle's ids are the vehicle's
+        self.heartbeat_gate = HeartbeatGate()
+        #: called with :attr:`status` after each heartbeat the gate believes
         self.on_heartbeat: Callable[[VehicleStatus], None] | None = None
         #: > 0 while a blocking wait of this autopilot receives (:meth:`complete`, the set-up's
         #: waits): no control loop may run then (the bridge checks it).
@@ -358,25 +366,30 @@ class Autopilot:
     # -- receiving ------------------------------------------------------------------
 
     def handle(self, msg: Any) -> None:
-        """Update status/ACKs/params from one received message (a codec record) of the target system."""
+        """Update status/ACKs/params from one received message (a codec record) of the target
+        system. A HEARTBEAT of the vehicle's ids goes to :attr:`heartbeat_gate`, and the status
+        follows the heartbeats it believes; every other frame of those ids is the vehicle's
+        sequence stream the gate checks them against."""
         mtype = msg.msgname
+        ts = self.target_system
+        ours = ts != 0 and msg.sysid == ts and msg.compid == self.target_component
         if mtype == "HEARTBEAT":
-            if self.target_system == 0:
+            if not ours:
                 return
-            if msg.sysid != self.target_system or msg.compid != self.target_component:
-                return
-            st = self.status
-            st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            st.custom_mode = msg.custom_mode
-            st.base_mode = msg.base_mode
-            st.system_status = msg.system_status
-            st.heartbeat_mono = time.monotonic()
-            st.heartbeats += 1
-            if self.on_heartbeat is not None:
-                self.on_heartbeat(st)
-        elif self.target_system and msg.sysid != self.target_system:
+            base = msg.base_mode
+            hb = self.heartbeat_gate.heartbeat(
+                msg.frame_seq, bool(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), msg.custom_mode,
+                msg.rx_ns * 1e-9, base_mode=base, system_status=msg.system_status,
+            )
+            if hb is not None:
+                self._believe(hb)
             return
-        elif mtype == "COMMAND_ACK":
+        if ts and msg.sysid != ts:
+            return
+        if ours:
+            for hb in self.heartbeat_gate.frame(msg.frame_seq):
+                self._believe(hb)
+        if mtype == "COMMAND_ACK":
             self._acks[msg.command] = msg
         elif mtype == "PARAM_VALUE":
             self._params[msg.param_id] = (msg.param_value, msg.param_type)
@@ -389,6 +402,18 @@ class Autopilot:
             self._log(
                 "warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {text}"
             )
+
+    def _believe(self, hb: HeartbeatReport) -> None:
+        """A heartbeat of the vehicle (the first, or one the gate believes): the status."""
+        st = self.status
+        st.armed = hb.armed
+        st.custom_mode = hb.custom_mode
+        st.base_mode = hb.base_mode
+        st.system_status = hb.system_status
+        st.heartbeat_mono = time.monotonic()
+        st.heartbeats += 1
+        if self.on_heartbeat is not None:
+            self.on_heartbeat(st)
 
     def pump(self, timeout_s: float, until: Callable[[], bool] | None = None) -> list[Any]:
         """Receive for up to ``timeout_s`` and handle the messages in arrival order; return
@@ -462,7 +487,13 @@ class Autopilot:
                     self.target_component = m.compid
                     # udpin: from here on only the vehicle's address is heard and answered.
                     self.link.lock_peer(m.src_addr)
-                    self.handle(m)
+                    # The heartbeat that chose the vehicle is its status and the start of
+                    # its sequence stream; later ones pass the gate.
+                    self.heartbeat_gate.frame(m.frame_seq)
+                    self._believe(HeartbeatReport(
+                        bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), m.custom_mode, "first",
+                        m.base_mode, m.system_status,
+                    ))
                     return self.target_system, self.target_component, m
         extra = ""
         c = self.link.counters
@@ -560,22 +591,14 @@ class Autopilot:
             self.waiting -= 1
         return req.result()
 
-    def command(
-        self,
-        command: int,
-        params: Sequence[float] = (),
-        *,
-        what: str = "",
-        require_accepted: bool = True,
-        temp_retry_s: float = 0.5,
-    ) -> CommandResult:
-        """:meth:`request` and wait for it (:meth:`complete`): the final COMMAND_ACK's result.
+    def command(self, command: int, params: Sequence[float] = (), *, what: str = "") -> CommandResult:
+        """:meth:`request` (ACCEPTED required) and wait for it (:meth:`complete`): the final
+        COMMAND_ACK's result. Other options: ``complete(request(...))``.
 
         Raises:
             HandshakeError: no ACK after ``max_attempts`` sends, or a refusal.
         """
-        return self.complete(self.request(command, params, what=what, require_accepted=require_accepted,
-                                          temp_retry_s=temp_retry_s))
+        return self.complete(self.request(command, params, what=what))
 
     def set_message_interval(self, msg_id: int, interval_us: int, *, name: str = "") -> None:
         """SET_MESSAGE_INTERVAL for one stream; must be ACCEPTED."""
