@@ -32,6 +32,8 @@ pytestmark = pytest.mark.slow
 
 ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
 _ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
+#: the spoofer's heartbeats show system_status EMERGENCY (the vehicle never does): counted in the log
+_SPOOF_STATUS = M.MAV_STATE_EMERGENCY
 _BASE = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
@@ -154,7 +156,8 @@ def _spoof(router: Router, stop: threading.Event, contents: list[tuple[int, int]
     k = 0
     while not stop.wait(0.05):
         base, custom = contents[k % len(contents)]
-        hb = bytes(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, 12, base, custom, 4, 3).pack(mav))
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, 12, base, custom, _SPOOF_STATUS, 3)
+        hb = bytes(hb.pack(mav))
         router.inject(hb)
         if not router.tcp and router.bridge is not None:
             own.sendto(hb, router.bridge)
@@ -213,8 +216,17 @@ def test_spoofed_heartbeats_do_not_end_the_flight(tmp_path: Path, transport: str
     c = out["counters"]
     if transport == "udpout":
         assert c["rx_foreign"] >= sent // 2  # the spoofer's own socket: never heard
-    assert c["heartbeats_out_of_sequence"] >= sent // 2  # the forwarded ones: heard, not believed
+    # The forwarded ones: heard (in the log), not believed. The log also holds those the link
+    # read after the flight's counters were taken (up to ~0.5 s of them); how many arrive at
+    # all depends on how long the bridge takes to exit, not on the gate.
+    with open_log(out["log"]) as lg:
+        heard = sum(
+            d.fields["_compid"] == 1 and d.fields["system_status"] == _SPOOF_STATUS
+            for d in lg.iter_decoded(Direction.RX, ["HEARTBEAT"])
+        )
+    assert heard > 20 and c["heartbeats_out_of_sequence"] >= heard - 10, (heard, c)
     assert out["position_rms_m"] < 0.01
+
 
 
 def _abort_delay_s(log: str, needle: str, shown, after_s: float) -> float:
