@@ -10,6 +10,7 @@ pymavlink's ``mavutil.mavlink_connection`` frame for frame.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -26,7 +27,7 @@ from support.flight_log import T0_NS, FlightLog, make_flight_log
 
 from ucfas_mav import cli
 from ucfas_mav.log import schemas
-from ucfas_mav.log.format import Direction, RunMetadata
+from ucfas_mav.log.format import INCOMPLETE_OUTCOME, Direction, RunMetadata
 from ucfas_mav.log.reader import LogError, open_log
 from ucfas_mav.log.recorder import Recorder
 from ucfas_mav.log.tools import log_info, recover_log, validate_log
@@ -200,7 +201,11 @@ def test_truncated_files_are_recovered(
         assert report.ok, (name, report.describe())
         with open_log(out) as log:
             n = log.message_count
-            assert log.run == open_log(flight.path).run
+            run = open_log(flight.path).run
+            if name == "half":  # the record of the recorder's close was in the lost half
+                assert log.run is not None and log.run.outcome == INCOMPLETE_OUTCOME
+                run = dataclasses.replace(run, outcome=INCOMPLETE_OUTCOME)
+            assert log.run == run, name
             assert "recovery" in log.metadata
             assert [(f.direction, f.raw, f.host_time_ns) for f in log.iter_frames()] == flight.frames[
                 : sum(1 for _ in log.iter_frames())

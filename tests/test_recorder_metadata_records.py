@@ -4,9 +4,12 @@ log with one record (the committed one in tests/data) reads as before."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -16,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 from pymavlink import mavutil
 
-from ucfas_mav.log.format import Direction, RunMetadata
+from ucfas_mav.log.format import INCOMPLETE_OUTCOME, Direction, RunMetadata
 from ucfas_mav.log.reader import open_log
 from ucfas_mav.log.recorder import Recorder, new_log_recorder
 from ucfas_mav.log.tools import recover_log, validate_log
@@ -162,3 +165,71 @@ def test_a_killed_recording_keeps_the_records_written_before(tmp_path: Path, wri
         assert (run.vehicle, run.output_mode, run.autopilot) == ("sim", "thrust-torque", "bundled")
         assert log.run.exit_code is None  # the run never said how it ended
         assert sum(1 for _ in log.iter_frames()) >= 100
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "ucfas_mav", *args], cwd=REPO, timeout=120, text=True,
+                          capture_output=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+@pytest.mark.parametrize("kill", ["self", "group"])
+def test_a_fly_killed_in_the_handshake_leaves_a_log_that_says_incomplete(tmp_path: Path, kill: str) -> None:
+    """``fly --connect`` to a port where no vehicle answers, SIGKILLed while it waits for the
+    heartbeat (alone: its writer process finishes the file; with its process group: the file
+    recovered): ``log info`` and ``analyze`` say the run is incomplete, never a success."""
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ucfas_mav", "fly", "--heartbeat-timeout", "120", "--logs", str(logs),
+         "--connect", f"udpout:127.0.0.1:{silent.getsockname()[1]}"],
+        cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    try:
+        silent.settimeout(60)
+        silent.recv(65535)  # the bridge's first heartbeat: it is waiting for the vehicle's
+        time.sleep(1.5)  # its log flushed past the opening records
+        assert proc.poll() is None, proc.communicate()
+        os.killpg(proc.pid, signal.SIGKILL) if kill == "group" else proc.send_signal(signal.SIGKILL)
+        assert proc.wait(30) == -signal.SIGKILL
+    finally:
+        silent.close()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    time.sleep(0.3)  # a writer process left alone finishes the file
+    (path,) = logs.glob("*.mcap")
+    with open_log(path) as log:
+        finished = log.finished
+    if not finished:
+        target = tmp_path / "recovered.mcap"
+        recover_log(path, target)
+        path = target
+    with open_log(path) as log:
+        assert log.run is not None and log.run.connection.startswith("udpout:")
+        assert log.run.exit_code is None and log.run.ok is None
+        assert log.run.outcome == INCOMPLETE_OUTCOME
+    info = _cli("log", "info", str(path))
+    assert info.returncode == 0, info.stderr
+    assert f"outcome:   {INCOMPLETE_OUTCOME}" in info.stdout
+    run = json.loads(_cli("log", "info", "--json", str(path)).stdout)["metadata"]["run"]
+    assert run["outcome"] == INCOMPLETE_OUTCOME and "ok" not in run and "exit_code" not in run
+    analyzed = _cli("analyze", "--no-plots", "--out", str(tmp_path / "report"), str(path))
+    assert analyzed.returncode == 0, analyzed.stderr
+    rows = [line.split() for line in analyzed.stdout.splitlines()]
+    assert ["outcome", *INCOMPLETE_OUTCOME.split()] in rows
+    analyzed = _cli("analyze", "--json", "--no-plots", "--out", str(tmp_path / "r2"), str(path))
+    metrics = json.loads(analyzed.stdout)
+    assert metrics["metadata"]["outcome"] == INCOMPLETE_OUTCOME
+
+
+def test_a_recording_closed_without_a_run_outcome_clears_the_placeholder(tmp_path: Path) -> None:
+    path = tmp_path / "sim.mcap"
+    rec = Recorder(path, RunMetadata(vehicle="sim", side="vehicle"), writer="thread")
+    rec.frame(Direction.TX, _heartbeat(), time.time_ns())
+    rec.close()
+    records = _run_records(path)
+    assert records[0]["outcome"] == INCOMPLETE_OUTCOME and records[-1] == {"outcome": ""}
+    with open_log(path) as log:
+        assert log.run is not None and log.run.outcome == "" and log.run.exit_code is None

@@ -47,12 +47,21 @@ def _modes_text(a: RunAnalysis) -> str:
     return " -> ".join(parts) if len(parts) <= 6 else " -> ".join([*parts[:3], "...", *parts[-2:]])
 
 
+def _outcome_text(run: dict[str, str]) -> str:
+    """The run's outcome as its ``run`` metadata says it (a killed run: "incomplete: ...")."""
+    outcome, code = run.get("outcome", ""), run.get("exit_code", "")
+    if not code:
+        return outcome or "-"
+    return f"{outcome or '-'} (exit {code})"
+
+
 def _rows(a: RunAnalysis) -> list[tuple[str, str]]:
     t = a.tracking
     tm = a.timing
     track_steps = sum(p.steps for p in a.phases if p.phase == a.tracking_phase)
     total_rx = a.messages_received + a.messages_lost
     rows = [
+        ("outcome", _outcome_text(a.metadata)),
         ("steps", f"{a.steps} (track {track_steps})"),
         ("log duration", f"{a.duration_s:.2f} s"),
         ("messages", f"{a.messages}"),

@@ -143,6 +143,11 @@ def _json_keys() -> tuple[str, ...]:
     )
 
 
+#: The ``outcome`` of every ``run`` record a recorder writes before the run has one: a log
+#: whose run was killed (no final record) says so instead of nothing.
+INCOMPLETE_OUTCOME = "incomplete: no final record"
+
+
 @dataclass
 class RunMetadata:
     """What a run was (MCAP metadata record ``run``; every value a string, JSON for trees).
@@ -175,7 +180,10 @@ class RunMetadata:
             or None before the handshake.
         exit_code: the run's exit code (0 complete, 1 handshake refused, 3 aborted, 130
             interrupted), or None while it runs (a log without it was never closed by its run).
-        outcome: the run's last message to the user (``flight complete``, the abort's reason...).
+        outcome: the run's last message to the user (``flight complete``, the abort's reason...);
+            written as :data:`INCOMPLETE_OUTCOME` until the run has an exit code or an outcome;
+            "" when the run gave none (a recorder closed without one clears the placeholder;
+            logs written before the placeholder existed read the same).
         abort_reason: why supervision or a failure ended the flight ("" if it did not).
         counters: the flight's link and setpoint counters, or None.
     """
@@ -226,6 +234,8 @@ class RunMetadata:
             out["ok"] = "true" if self.exit_code == 0 else "false"
         if self.outcome:
             out["outcome"] = self.outcome
+        elif self.exit_code is None:
+            out["outcome"] = INCOMPLETE_OUTCOME
         if self.abort_reason:
             out["abort_reason"] = self.abort_reason
         for key in _json_keys():

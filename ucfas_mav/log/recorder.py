@@ -42,8 +42,10 @@ Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host tim
 * Metadata ``run`` (:class:`RunMetadata`) at the start with what is known then, again
   whenever the caller learns more (:meth:`Recorder.update_metadata`: the vehicle after the
   handshake, the outcome before closing; each further record carries the keys that changed,
-  readers merge them in file order: :class:`~ucfas_mav.log.format.RunMetadata`),
-  ``summary`` at the end; the configuration TOML, once known, as attachment ``config.toml``.
+  readers merge them in file order: :class:`~ucfas_mav.log.format.RunMetadata`). Until the
+  run gives its outcome the records say ``outcome`` "incomplete: no final record" (what a
+  killed run's log keeps); a recorder closed without one clears it. ``summary`` at the end;
+  the configuration TOML, once known, as attachment ``config.toml``.
 
 Each channel's log time is made non-decreasing (a frame stamped by another thread a few
 microseconds earlier than the previous one is logged at the previous time); the caller's
@@ -86,6 +88,7 @@ from ucfas_mav.log._mcap_sink import MessageSink
 from ucfas_mav.log.format import (
     BODY_FRAME,
     CLOCK_METADATA,
+    INCOMPLETE_OUTCOME,
     PROFILE,
     TOPIC_LOG,
     TOPIC_PATH_FLOWN,
@@ -1293,9 +1296,10 @@ class Recorder:
             return new
         return self.path
 
-    def _submit(self, item: tuple) -> None:
-        """Queue an item of the cold paths (the hot ``frame``/``step`` inline the same)."""
-        if self._closed or len(self._queue) >= self._max_queue:
+    def _submit(self, item: tuple, *, force: bool = False) -> None:
+        """Queue an item of the cold paths (the hot ``frame``/``step`` inline the same);
+        ``force``: past a full queue."""
+        if self._closed or (len(self._queue) >= self._max_queue and not force):
             self._drop()
             return
         if self._encoder is not None:
@@ -1358,6 +1362,11 @@ class Recorder:
             if os.getpid() != self._owner_pid:  # a forked copy of the recording process:
                 self._closed = True  # the recording belongs to the original process
                 return RecorderSummary(self.path, {}, 0, 0, "not the recording process", 0.0, False)
+            if self._run_record.get("outcome") == INCOMPLETE_OUTCOME:
+                # Closed, yet the run gave no outcome (a simulation, the vehicle's recording):
+                # the placeholder goes, the log reads "" as before; past a full queue too.
+                self._run_record["outcome"] = ""
+                self._submit((_METADATA, "run", {"outcome": ""}, time.time_ns(), None, 0), force=True)
             self._closed = True  # an item racing with this is discarded below, counted as dropped
             self._stop.set()
             self._thread.join(timeout_s)

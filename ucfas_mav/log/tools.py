@@ -194,6 +194,9 @@ def format_info(info: LogInfo) -> str:
     if run:
         keys = ("vehicle", "side", "connection", "autopilot", "output_mode", "rate_hz", "seed")
         lines.append("run:       " + ", ".join(f"{k}={run[k]}" for k in keys if run.get(k)))
+        if run.get("outcome") or run.get("exit_code"):
+            code = f" (exit {run['exit_code']})" if run.get("exit_code") else ""
+            lines.append(f"outcome:   {run.get('outcome') or '-'}{code}")
         try:
             versions = json.loads(run.get("versions", "{}")) or {}
             lines.append("versions:  " + ", ".join(f"{k} {v}" for k, v in versions.items()))
