@@ -39,7 +39,9 @@ def test_synthetic_log_has_the_scripted_content(tmp_path: Path) -> None:
         reader = make_reader(f)
         for _, channel, _ in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        meta: dict[str, dict[str, str]] = {}
+        for m in reader.iter_metadata():  # records of a name merge in file order
+            meta.setdefault(m.name, {}).update(m.metadata)
     n = spec.steps
     assert n == 500
     assert counts["/ucfas/step"] == n
