@@ -12,19 +12,10 @@ from typing import Any
 
 import pytest
 
+from ucfas_mav.core import clock
 from ucfas_mav.mavlink import codec
-from ucfas_mav.mavlink.codec import FRAME_ATTRIBUTES, mavlink
+from ucfas_mav.mavlink.codec import FRAME_ATTRIBUTES, INT_RANGES, mavlink
 
-_INT = {
-    "int8_t": (-(2**7), 2**7 - 1),
-    "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-(2**15), 2**15 - 1),
-    "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1),
-    "uint64_t": (0, 2**64 - 1),
-}
 _F32 = struct.Struct("<f")
 
 
@@ -34,7 +25,7 @@ def _value(rng: random.Random, mavtype: str) -> Any:
         return _F32.unpack(_F32.pack(x))[0]
     if mavtype == "double":
         return rng.choice([0.0, math.nan, -math.inf, rng.uniform(-1e12, 1e12)])
-    lo, hi = _INT[mavtype]
+    lo, hi = INT_RANGES[mavtype]
     return rng.choice([0, lo, hi, rng.randint(lo, hi)])
 
 
@@ -162,7 +153,7 @@ def test_link_returns_records_with_the_receive_time(tmp_path: Any) -> None:
         sender = _sender(False)
         att = bytes(sender.attitude_encode(5, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(sender))
         txt = bytes(sender.statustext_encode(4, b"hello").pack(sender))
-        t0 = time.time_ns()
+        t0 = clock.host_time_ns()
         sock.sendto(att + txt, ("127.0.0.1", port))
         got: list[Any] = []
         deadline = time.monotonic() + 2.0
@@ -170,6 +161,6 @@ def test_link_returns_records_with_the_receive_time(tmp_path: Any) -> None:
             got += link.recv(0.2)
         sock.close()
     assert [m.msgname for m in got] == ["ATTITUDE", "STATUSTEXT"]
-    assert all(isinstance(m, codec.Message) and t0 <= m.rx_ns <= time.time_ns() for m in got)
+    assert all(isinstance(m, codec.Message) and t0 <= m.rx_ns <= clock.host_time_ns() for m in got)
     assert got[0].time_boot_ms == 5 and got[1].text == "hello" and got[0].raw == att
     assert got[0].src_addr is not None and got[0].sysid == 42
