@@ -31,34 +31,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests"))
+from support.processes import rss_bytes, vehicle_pid  # noqa: E402
+
 FLOOR_BYTES_PER_STEP = 100.0
 RATE_HZ = 1000.0
-
-
-def rss_bytes(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
-
-
-def vehicle_pid(parent: int) -> int | None:
-    """The bundled vehicle: the child of ``fly`` that runs ``sim_vehicle``."""
-    try:
-        children = Path(f"/proc/{parent}/task/{parent}/children").read_text().split()
-    except OSError:
-        return None
-    for c in children:
-        try:
-            if b"sim_vehicle" in Path(f"/proc/{c}/cmdline").read_bytes():
-                return int(c)
-        except OSError:
-            continue
-    return None
 
 
 def growth(samples: list[tuple[float, int]], wall_s: float, steps: int) -> dict[str, float | None]:

@@ -13,17 +13,9 @@ from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import VehicleState
 from ucfas_mav.feasibility.batch import BatchUCFAS, simulate_batch
+from ucfas_mav.feasibility.sweep import BUNDLED_VEHICLE as BUNDLED
 from ucfas_mav.reference.trajectories import make_trajectory
 from ucfas_mav.simulation import Scenario, simulate
-
-BUNDLED = VehicleParams(
-    mass_kg=0.625,
-    gravity_mps2=9.8,
-    inertia_kgm2=(0.0019005, 0.0019536, 0.0036894),
-    thrust_min_n=0.0,
-    thrust_max_n=14.52,
-    torque_max_nm=(0.736, 0.736, 0.098),
-)
 
 
 def test_one_step_equals_scalar_controller_and_plant():

@@ -14,35 +14,12 @@ from pathlib import Path
 
 import pytest
 from support.ports import PYTHON, REPO
+from support.processes import rss_bytes, vehicle_pid
 
 pytestmark = pytest.mark.slow
 
 ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
 BOUND_BYTES_PER_STEP = 100.0
-
-
-def _rss(pid: int | None) -> int | None:
-    if pid is None:
-        return None
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmRSS:"))
-    except (OSError, StopIteration):
-        return None
-
-
-def _vehicle_pid(parent: int) -> int | None:
-    try:
-        children = Path(f"/proc/{parent}/task/{parent}/children").read_text().split()
-    except OSError:
-        return None
-    for c in children:
-        try:
-            if b"sim_vehicle" in Path(f"/proc/{c}/cmdline").read_bytes():
-                return int(c)
-        except OSError:
-            continue
-    return None
 
 
 def _slope(points: list[tuple[float, int]]) -> float:
@@ -65,9 +42,9 @@ def test_memory_of_both_processes_is_flat_over_a_1khz_flight(tmp_path: Path) -> 
     t0 = time.monotonic()
     while proc.poll() is None and time.monotonic() - t0 < 400:
         now = time.monotonic() - t0
-        vpid = vpid or _vehicle_pid(proc.pid)
+        vpid = vpid or vehicle_pid(proc.pid)
         for samples, pid in ((bridge, proc.pid), (vehicle, vpid)):
-            r = _rss(pid)
+            r = rss_bytes(pid)
             if r is not None:
                 samples.append((now, r))
         time.sleep(0.1)

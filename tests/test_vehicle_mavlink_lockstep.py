@@ -9,6 +9,8 @@ import time
 import pytest
 from support.vehicle_process import Lockstep, M
 
+from ucfas_mav.core.frames import quat_rotate
+
 
 def f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", v))[0]
@@ -16,15 +18,6 @@ def f32(v: float) -> float:
 
 def params(client, *names: str) -> dict[str, float]:
     return {n: client.value(n) for n in names}
-
-
-def quat_rotate(q, v):
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 def test_time_stands_still_until_first_setpoint(vehicle) -> None:
