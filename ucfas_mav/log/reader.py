@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import io
 import json
+import mmap
 import os
 import stat
 import struct
-from collections.abc import Iterable, Iterator
+import time
+import zlib
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -378,6 +381,340 @@ def _check_footer(path: Path) -> str:
     if tail[0] != Opcode.FOOTER:
         return "corrupt footer"
     return ""
+
+
+# --- the columnar scan -----------------------------------------------------------------------
+
+_OP_CHANNEL = 0x04
+_OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
+_OP_MESSAGE_INDEX = 0x07
+_OP_METADATA = 0x0C
+_OP_DATA_END = 0x0F
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_REC = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+
+
+def _read_str(buf: bytes | mmap.mmap, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    return bytes(buf[pos : pos + n]).decode("utf-8", "replace"), pos + n
+
+
+def _read_map(buf: bytes | mmap.mmap, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    end = pos + n
+    out: dict[str, str] = {}
+    while pos < end:
+        k, pos = _read_str(buf, pos)
+        v, pos = _read_str(buf, pos)
+        out[k] = v
+    return out, end
+
+
+class TopicScan:
+    """One pass over an MCAP file, keeping the messages of wanted topics chunk by chunk
+    (the fast columnar path analysis reads logs through; use :func:`scan_topics`).
+
+    ``sink(topic, publish_times, datas)`` is called once per chunk (and at the end for
+    messages outside chunks) per wanted topic that had messages, with the messages' bytes
+    in file order; ``publish_times`` [ns] (the host's send/receive times) is None unless
+    ``wants_times(topic)``. Only wanted channels are touched, through each chunk's Message
+    Index records when they are intact (record by record otherwise).
+
+    Attributes (after :meth:`run`):
+        topics: topic of every channel id seen.
+        metadata: every metadata record by name (records of one name merged in file order).
+        messages: messages in the file (every topic). counts: the same per channel id.
+        start_ns, end_ns: first and last message log time [ns] (None without messages).
+        finished: the data section ended (DataEnd record reached).
+        truncated: the file ends inside a record.
+        corrupt_chunks: chunks that failed to decompress, their CRC or their record walk.
+    """
+
+    def __init__(
+        self,
+        wanted: Callable[[str], bool],
+        wants_times: Callable[[str], bool],
+        sink: Callable[[str, list[int] | None, list[bytes]], None],
+    ) -> None:
+        self.wanted = wanted
+        self.wants_times = wants_times
+        self.sink = sink
+        self.topics: dict[int, str] = {}
+        self._keep: dict[int, bool] = {}
+        self._counts = [0] * 65536
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.messages = 0
+        self.truncated = False
+        self.finished = False
+        self.corrupt_chunks = 0
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        # messages of channels whose Channel record has not been seen yet: cid -> (times, datas)
+        self._orphans: dict[int, tuple[list[int], list[bytes]]] = {}
+        # messages outside chunks: cid -> (times, datas)
+        self._loose: dict[int, tuple[list[int], list[bytes]]] = {}
+        # the last chunk read, waiting for its Message Index records: (data, start, end, index)
+        self._open: tuple[bytes, int, int, dict[int, np.ndarray]] | None = None
+
+    @property
+    def counts(self) -> dict[int, int]:
+        """Messages per channel id."""
+        return {cid: n for cid, n in enumerate(self._counts) if n}
+
+    def _channel(self, buf: bytes | mmap.mmap, pos: int) -> None:
+        (cid,) = _U16.unpack_from(buf, pos)
+        topic, _ = _read_str(buf, pos + 4)
+        self.topics[cid] = topic
+        self._keep[cid] = self.wanted(topic)
+
+    def _span(self, t0: int, t1: int) -> None:
+        self.start_ns = t0 if self.start_ns is None else min(self.start_ns, t0)
+        self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
+
+    def _chunk_records(self, data: bytes) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
+        """Messages of wanted (or not yet known) channels in one decompressed chunk."""
+        unpack_u64 = _U64.unpack_from
+        counts: dict[int, int] = {}
+        keep = self._keep
+        got: dict[int, tuple[list[int], list[bytes]]] = {}
+        n_msg = 0
+        pos = 0
+        end = len(data)
+        while pos < end:
+            op = data[pos]
+            (length,) = unpack_u64(data, pos + 1)
+            body = pos + 9
+            pos = body + length
+            if op == _OP_MESSAGE:
+                cid = data[body] | (data[body + 1] << 8)
+                counts[cid] = counts.get(cid, 0) + 1
+                n_msg += 1
+                k = keep.get(cid)
+                if k is False:
+                    continue
+                entry = got.get(cid)
+                if entry is None:
+                    entry = got[cid] = ([], [])
+                entry[0].append(unpack_u64(data, body + 14)[0])  # publish time: the host's
+                entry[1].append(data[body + 22 : pos])
+            elif op == _OP_CHANNEL:
+                self._channel(data, body)
+        if pos != end:
+            raise ValueError("a record overruns its chunk")
+        for cid, n in counts.items():
+            self._counts[cid] += n
+        return n_msg, got
+
+    def _chunk(self, buf: mmap.mmap, body: int) -> None:
+        """Decompress a chunk; its messages are taken when its Message Index records are read."""
+        self._finish_chunk()
+        try:
+            t0, t1, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
+            comp, p = _read_str(buf, body + 28)
+            (clen,) = _U64.unpack_from(buf, p)
+            p += 8
+            raw = buf[p : p + clen]
+            if comp == "zstd":
+                import zstandard
+
+                data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+            elif comp == "lz4":
+                import lz4.frame  # type: ignore[import-not-found]
+
+                data = lz4.frame.decompress(raw)
+            elif comp == "":
+                data = bytes(raw)
+            else:
+                raise ValueError(f"unknown compression {comp!r}")
+            if len(data) != usize or (ucrc and zlib.crc32(data) != ucrc):
+                raise ValueError("chunk size or CRC mismatch")
+        except Exception:  # a damaged chunk: count it, go on with the next
+            self.corrupt_chunks += 1
+            return
+        self._open = (data, t0, t1, {})
+
+    def _message_index(self, buf: mmap.mmap, body: int) -> None:
+        if self._open is None:
+            return
+        (cid,) = _U16.unpack_from(buf, body)
+        (nbytes,) = _U32.unpack_from(buf, body + 2)
+        entries = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=body + 6).reshape(-1, 2)
+        self._open[3][cid] = entries.copy()
+
+    def _finish_chunk(self, trust_index: bool = True) -> None:
+        """Take the messages of the open chunk: through its Message Index records when every
+        channel in it is known (only wanted channels are touched), else record by record."""
+        if self._open is None:
+            return
+        data, t0, t1, index = self._open
+        self._open = None
+        got = None
+        if trust_index and index and all(cid in self._keep for cid in index):
+            try:
+                n_msg, got = self._indexed_records(data, index)
+            except (ValueError, IndexError, struct.error):
+                got = None
+        try:
+            if got is None:
+                n_msg, got = self._chunk_records(data)
+        except (ValueError, IndexError, struct.error):
+            self.corrupt_chunks += 1
+            return
+        if n_msg:
+            self.messages += n_msg
+            self._span(t0, t1)
+        self._deliver(got)
+
+    def _indexed_records(
+        self, data: bytes, index: dict[int, np.ndarray]
+    ) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
+        unpack_u64 = _U64.unpack_from
+        got: dict[int, tuple[list[int], list[bytes]]] = {}
+        n_msg = 0
+        counts = dict.fromkeys(index, 0)
+        for cid, entries in index.items():
+            counts[cid] = len(entries)
+            n_msg += len(entries)
+            if not self._keep[cid] or not len(entries):
+                continue
+            if np.any(np.diff(entries[:, 1].astype(np.int64)) < 0):
+                entries = entries[np.argsort(entries[:, 1], kind="stable")]
+            datas = []
+            append = datas.append
+            lo, hi = cid & 0xFF, cid >> 8
+            offsets = entries[:, 1].tolist()
+            for off in offsets:
+                if data[off] != _OP_MESSAGE or data[off + 9] != lo or data[off + 10] != hi:
+                    raise ValueError("message index does not point at a message of its channel")
+                (length,) = unpack_u64(data, off + 1)
+                append(data[off + 31 : off + 9 + length])
+            # publish times (the host's; the index holds log times, the vehicle's in lockstep logs)
+            timed = self.wants_times(self.topics[cid])
+            times = [unpack_u64(data, off + 23)[0] for off in offsets] if timed else []
+            got[cid] = (times, datas)
+        for cid, n in counts.items():  # counted only once the whole chunk is taken
+            self._counts[cid] += n
+        return n_msg, got
+
+    def _deliver(self, got: dict[int, tuple[list[int], list[bytes]]]) -> None:
+        for cid, (times, datas) in got.items():
+            k = self._keep.get(cid)
+            if k is None:  # Channel record not seen yet (it may be in the summary section)
+                old = self._orphans.setdefault(cid, ([], []))
+                old[0].extend(times)
+                old[1].extend(datas)
+            elif k:
+                topic = self.topics[cid]
+                self.sink(topic, times if self.wants_times(topic) else None, datas)
+
+    def _top_message(self, buf: mmap.mmap, body: int, nxt: int) -> None:
+        (cid,) = _U16.unpack_from(buf, body)
+        (log_time,) = _U64.unpack_from(buf, body + 6)
+        (publish_time,) = _U64.unpack_from(buf, body + 14)
+        self._counts[cid] += 1
+        self.messages += 1
+        self._span(log_time, log_time)
+        if self._keep.get(cid) is not False:
+            entry = self._loose.setdefault(cid, ([], []))
+            entry[0].append(publish_time)
+            entry[1].append(bytes(buf[body + 22 : nxt]))
+
+    def run(self, path: Path, progress: Callable[[float, int], None] | None = None) -> None:
+        """Scan the file; raises :class:`LogError` for a file that is not MCAP."""
+        size = path.stat().st_size
+        if size == 0:
+            raise LogError(f"{path}: empty file")
+        with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            if size < len(MCAP_MAGIC) or buf[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+                raise LogError(f"{path}: not an MCAP file (bad magic)")
+            pos = len(MCAP_MAGIC)
+            last = 0.0
+            while pos + 9 <= size:
+                op, length = _REC.unpack_from(buf, pos)
+                if not 0x01 <= op <= 0x10:
+                    raise LogError(f"{path}: corrupt MCAP (unknown record opcode {op:#x} at byte {pos})")
+                body = pos + 9
+                nxt = body + length
+                if nxt > size:
+                    self.truncated = True
+                    break
+                if op == _OP_MESSAGE_INDEX:
+                    self._message_index(buf, body)
+                    pos = nxt
+                    continue
+                self._finish_chunk()
+                if op == _OP_CHUNK:
+                    self._chunk(buf, body)
+                elif op == _OP_MESSAGE:
+                    self._top_message(buf, body, nxt)
+                elif op == _OP_CHANNEL:
+                    self._channel(buf, body)
+                elif op == _OP_METADATA:
+                    name, p = _read_str(buf, body)
+                    record, _ = _read_map(buf, p)  # several records of a name merge in file order
+                    self.metadata.setdefault(name, {}).update(record)
+                elif op == _OP_DATA_END:
+                    self.finished = True
+                    if self._orphans:  # the summary section may hold their Channel records
+                        self._summary_channels(buf, nxt, size)
+                    break
+                pos = nxt
+                if progress is not None:
+                    now = time.monotonic()
+                    if now - last > 0.1:
+                        last = now
+                        progress(pos / size, self.messages)
+            # a cut may have left the last chunk's index incomplete: read that chunk itself
+            self._finish_chunk(trust_index=not self.truncated)
+        if self._loose:
+            self._deliver(self._loose)
+        if self._orphans:
+            orphans, self._orphans = self._orphans, {}
+            self._deliver(orphans)  # still unknown channels are dropped
+        if progress is not None:
+            progress(1.0, self.messages)
+
+    def _summary_channels(self, buf: mmap.mmap, pos: int, end: int) -> None:
+        while pos + 9 <= end:
+            op, length = _REC.unpack_from(buf, pos)
+            if pos + 9 + length > end:
+                break
+            if op == _OP_CHANNEL:
+                self._channel(buf, pos + 9)
+            pos += 9 + length
+
+
+def scan_topics(
+    path: str | Path,
+    wanted: Callable[[str], bool],
+    sink: Callable[[str, list[int] | None, list[bytes]], None],
+    *,
+    wants_times: Callable[[str], bool] | None = None,
+    progress: Callable[[float, int], None] | None = None,
+) -> TopicScan:
+    """Scan ``path`` once, handing the messages of wanted topics to ``sink`` chunk by chunk
+    (see :class:`TopicScan`); ``progress(fraction of the file read, messages so far)`` is
+    called now and then.
+
+    Raises:
+        LogError: missing, not a regular file, empty, not MCAP, or unreadable.
+    """
+    p = Path(path)
+    require_regular_file(p)
+    scan = TopicScan(wanted, wants_times or (lambda _topic: False), sink)
+    try:
+        scan.run(p, progress)
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    except ValueError as exc:  # mmap of a file emptied meanwhile, etc.
+        raise LogError(f"{p}: unreadable: {exc}") from exc
+    return scan
 
 
 # --- the log file -------------------------------------------------------------------
