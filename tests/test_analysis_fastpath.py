@@ -84,3 +84,38 @@ def test_foreign_layout_falls_back_to_json(
     theirs = analyze(other, settle_s=1.0)
     assert taken and not any(taken)  # the foreign layout: every batch decoded as JSON
     _same(ours, theirs)
+
+
+@pytest.mark.parametrize("bad", [b"null", b"true", b"{}", b'"x"', b"1e400", b"01"])
+def test_non_numbers_in_the_recorders_layout_leave_the_fast_path(
+    log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bad: bytes
+) -> None:
+    """A value the regexes capture but that is no JSON number (``null`` read as NaN, ``true``
+    as 1.0, ...) must send its batch to the JSON decoder, never into the columns."""
+    edited = tmp_path / "edited.mcap"
+    with open(log, "rb") as f_in, open(edited, "wb") as f_out:
+        reader = make_reader(f_in)
+        writer = Writer(f_out, compression=CompressionType.ZSTD)
+        writer.start("edited", "test")
+        channels: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic not in channels:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
+                channels[channel.topic] = writer.register_channel(channel.topic, channel.message_encoding, sid)
+            data = message.data
+            if channel.topic == analysis.STEP_TOPIC and json.loads(data)["step"] == 400:
+                head, _, tail = data.partition(b'"thrust_n":')
+                data = head + b'"thrust_n":' + bad + tail[tail.index(b","):]
+            if channel.topic == analysis.RAW_TOPIC and message.sequence == 50 and bad == b"01":
+                head, _, tail = data.partition(b'"seq":')
+                data = head + b'"seq":' + bad + tail[tail.index(b","):]
+            writer.add_message(channels[channel.topic], message.log_time, data, message.publish_time,
+                               message.sequence)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    fast = analyze(edited, settle_s=1.0)
+    monkeypatch.setattr(analysis, "FAST_PATHS", False)
+    slow = analyze(edited, settle_s=1.0)
+    _same(fast, slow)
+    assert fast.decode_errors == slow.decode_errors

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import (
@@ -857,17 +858,30 @@ def _floats(column: tuple[bytes, ...], width: int = 1) -> np.ndarray:
     """JSON numbers (``"NaN"``, ``"Infinity"``, ``"-Infinity"`` included) to floats.
 
     ``width`` > 1: each item is a flat array of that many numbers (``_V3`` guarantees the
-    count per item); result (n, width). Raises ValueError for anything else.
+    count per item); result (n, width). One ``orjson.loads`` for the column (correctly
+    rounded, as ``float()``); raises ValueError for anything but numbers and those strings.
     """
-    joined = b",".join(column).replace(b'"', b"")
-    values = np.array(joined.split(b","), dtype=bytes).astype(float)
-    if values.size != len(column) * width:
+    joined = b",".join(column)
+    if b"null" in joined or b"true" in joined or b"false" in joined:
+        raise ValueError("not a number")
+    try:
+        values = np.array(orjson.loads(b"[" + joined + b"]"), dtype=float)
+    except TypeError as exc:  # an object among the numbers
+        raise ValueError(str(exc)) from None
+    if values.ndim != 1 or values.size != len(column) * width:
         raise ValueError("wrong number of values")
     return values.reshape(-1, width) if width > 1 else values
 
 
 def _ints(column: tuple[bytes, ...]) -> np.ndarray:
-    return np.array(column, dtype=bytes).astype(np.int64)
+    """Decimal integers (``\\d+`` or ``-?\\d+`` captures) to int64, one ``orjson.loads``."""
+    try:
+        values = np.array(orjson.loads(b"[" + b",".join(column) + b"]"), dtype=np.int64)
+    except (OverflowError, TypeError) as exc:  # beyond int64
+        raise ValueError(str(exc)) from None
+    if values.ndim != 1 or values.size != len(column):
+        raise ValueError("wrong number of values")
+    return values
 
 
 #: Per-step columns the collector keeps, in this order (one numpy array each per chunk).
@@ -998,7 +1012,10 @@ class _Collector:
             return False
         c = list(zip(*found))
         direction = np.array(c[0], dtype=bytes)
-        sysid, compid, seq = _ints(c[1]), _ints(c[2]), _ints(c[3])
+        try:
+            sysid, compid, seq = _ints(c[1]), _ints(c[2]), _ints(c[3])
+        except ValueError:  # not JSON integers (leading zeros, ...): the caller decodes the JSON
+            return False
         keep = (direction == b"rx") & ((sysid != 0) | (compid != 0))  # 0/0: header not parsed
         self.raw_parts.append((sysid[keep], compid[keep], seq[keep]))
         return True
