@@ -4,6 +4,7 @@ gives, and any other layout (key order, spacing) falls back to the decoder with 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,26 @@ def _same(a: analysis.RunAnalysis, b: analysis.RunAnalysis) -> None:
     assert a.series.phase.tolist() == b.series.phase.tolist()
 
 
+def _rewrite(src: Path, dst: Path, edit: Callable[[str, int, bytes], bytes]) -> None:
+    """Copy a log message by message, each message's bytes through ``edit(topic, sequence, data)``."""
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader = make_reader(f_in)
+        writer = Writer(f_out, compression=CompressionType.ZSTD)
+        writer.start("rewritten", "test")
+        channels: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic not in channels:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
+                enc = channel.message_encoding
+                channels[channel.topic] = writer.register_channel(channel.topic, enc, sid)
+            data = edit(channel.topic, message.sequence, message.data)
+            writer.add_message(channels[channel.topic], message.log_time, data, message.publish_time,
+                               message.sequence)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+
+
 @pytest.fixture(scope="module")
 def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("fast") / "run.mcap"
@@ -54,21 +75,7 @@ def test_foreign_layout_falls_back_to_json(
 ) -> None:
     """The same messages re-written with sorted keys and spaces (another writer's JSON)."""
     other = tmp_path / "other.mcap"
-    with open(log, "rb") as f_in, open(other, "wb") as f_out:
-        reader = make_reader(f_in)
-        writer = Writer(f_out, compression=CompressionType.ZSTD)
-        writer.start("other", "test")
-        channels: dict[str, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic not in channels:
-                sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
-                enc = channel.message_encoding
-                channels[channel.topic] = writer.register_channel(channel.topic, enc, sid)
-            data = json.dumps(json.loads(message.data), sort_keys=True, indent=None).encode()
-            writer.add_message(channels[channel.topic], message.log_time, data, message.publish_time)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, record.metadata)
-        writer.finish()
+    _rewrite(log, other, lambda _t, _s, data: json.dumps(json.loads(data), sort_keys=True).encode())
     taken: list[bool] = []
     for name in ("_steps_fast", "_raw_fast"):
         original = getattr(analysis._Collector, name)
@@ -93,27 +100,17 @@ def test_non_numbers_in_the_recorders_layout_leave_the_fast_path(
     """A value the regexes capture but that is no JSON number (``null`` read as NaN, ``true``
     as 1.0, ...) must send its batch to the JSON decoder, never into the columns."""
     edited = tmp_path / "edited.mcap"
-    with open(log, "rb") as f_in, open(edited, "wb") as f_out:
-        reader = make_reader(f_in)
-        writer = Writer(f_out, compression=CompressionType.ZSTD)
-        writer.start("edited", "test")
-        channels: dict[str, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic not in channels:
-                sid = writer.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
-                channels[channel.topic] = writer.register_channel(channel.topic, channel.message_encoding, sid)
-            data = message.data
-            if channel.topic == analysis.STEP_TOPIC and json.loads(data)["step"] == 400:
-                head, _, tail = data.partition(b'"thrust_n":')
-                data = head + b'"thrust_n":' + bad + tail[tail.index(b","):]
-            if channel.topic == analysis.RAW_TOPIC and message.sequence == 50 and bad == b"01":
-                head, _, tail = data.partition(b'"seq":')
-                data = head + b'"seq":' + bad + tail[tail.index(b","):]
-            writer.add_message(channels[channel.topic], message.log_time, data, message.publish_time,
-                               message.sequence)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, record.metadata)
-        writer.finish()
+
+    def edit(topic: str, sequence: int, data: bytes) -> bytes:
+        if topic == analysis.STEP_TOPIC and json.loads(data)["step"] == 400:
+            head, _, tail = data.partition(b'"thrust_n":')
+            return head + b'"thrust_n":' + bad + tail[tail.index(b","):]
+        if topic == analysis.RAW_TOPIC and sequence == 50 and bad == b"01":
+            head, _, tail = data.partition(b'"seq":')
+            return head + b'"seq":' + bad + tail[tail.index(b","):]
+        return data
+
+    _rewrite(log, edited, edit)
     fast = analyze(edited, settle_s=1.0)
     monkeypatch.setattr(analysis, "FAST_PATHS", False)
     slow = analyze(edited, settle_s=1.0)
