@@ -20,6 +20,7 @@ from ucfas_mav.log.vehicle_import import import_log
 DATA = Path(__file__).parent / "data"
 ULOG = DATA / "vehicle_logs" / "px4_sample_log_small.ulg"
 COPTER = DATA / "vehicle_logs" / "arducopter_00000081_first_1mb.bin"
+TLOG = DATA / "vehicle_logs" / "arducopter_dronekit_flight_part.tlog"
 BRIDGE_THRUST_TORQUE = DATA / "fly_lockstep_hover_host_log_time.mcap"
 
 
@@ -98,6 +99,8 @@ def test_real_px4_ulog_read_as_pyulog_reads_it_and_its_import_reads_the_same(tmp
 def test_logs_without_rate_setpoints_are_refused_with_what_is_missing(tmp_path: Path) -> None:
     with pytest.raises(VehicleLogReadError, match=r"no body-rate setpoints .*\(RATE\)"):
         read_vehicle_log(COPTER)  # this ArduCopter log does not log RATE (LOG_BITMASK)
+    with pytest.raises(VehicleLogReadError, match=r"no body-rate setpoints .*\(ATTITUDE_TARGET\) in this tl"):
+        read_vehicle_log(TLOG)  # a real ArduCopter tlog: the ground station did not stream ATTITUDE_TARGET
     with pytest.raises(VehicleLogReadError, match="the bridge's"):
         read_vehicle_log(BRIDGE_THRUST_TORQUE)
     junk = tmp_path / "junk.tlog.txt"

@@ -70,3 +70,11 @@ def test_vehicle_log_join_of_a_bundled_vehicle_flight(tmp_path: Path) -> None:
         assert max(joined["error_rates_max_radps"]) < 1e-5
         assert max(joined["response_rms_radps"]) < 0.05  # the vehicle's rate loop follows
         assert 0.0 < joined["bridge_latency_ms_p50"] < 50.0
+
+    # a real ArduCopter tlog of another flight, without ATTITUDE_TARGET: nothing to join, said so
+    real = Path(__file__).parent / "data" / "vehicle_logs" / "arducopter_dronekit_flight_part.tlog"
+    r = _run("analyze", str(bridge), "--vehicle-log", str(real), "--no-plots",
+             "--out", str(tmp_path / "real"), cwd=tmp_path)
+    assert r.returncode == 1
+    assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
+    assert "no body-rate setpoints the autopilot used (ATTITUDE_TARGET)" in r.stderr

@@ -24,6 +24,7 @@ DATA = Path(__file__).parent / "data" / "vehicle_logs"
 ULOG = DATA / "px4_sample_log_small.ulg"
 COPTER = DATA / "arducopter_00000081_first_1mb.bin"
 PLANE = DATA / "arduplane_test.bin"
+TLOG = DATA / "arducopter_dronekit_flight_part.tlog"
 
 
 def _import(src: Path, out_dir: Path) -> tuple[Path, dict]:
@@ -118,3 +119,35 @@ def test_real_dataflash_imports_as_dfreader_reads_it(src: Path, tmp_path: Path) 
         assert [m.json()["message"] for m in log.iter_messages("/foxglove/log")] == text
     assert text[0].startswith("ArduCopter V4.5.7" if src == COPTER else "ArduPlane V3.8.2")
     assert validate_log(out).ok
+
+
+def test_real_tlog_with_garbage_imports_as_pymavlink_reads_it(tmp_path: Path) -> None:
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(TLOG))  # pymavlink's ardupilotmega dialect, as the codec's
+    ref = []
+    bad = 0
+    while (m := conn.recv_match()) is not None:
+        if m.get_type() == "BAD_DATA":
+            bad += 1
+        else:
+            ref.append(m)
+    out, body = _import(TLOG, tmp_path)
+    assert body["format"] == "tlog" and body["clock"] == "host"
+    assert body["record_count"] == len(ref) == 27600
+    assert body["skipped_count"] == bad > 300  # the file's garbage between frames, skipped as pymavlink does
+    got = Counter()
+    for topic, n in body["topic_counts"].items():
+        if topic.startswith(("/mavlink/rx/", "/mavlink/tx/")):
+            got[topic.rsplit("/", 1)[1]] += n
+    assert got == Counter(m.get_type() for m in ref)
+    vehicle = {t.rsplit("/", 1)[1] for t in body["topic_counts"] if t.startswith("/mavlink/rx/")}
+    assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW"} <= vehicle
+    with open_log(out) as log:
+        _schemas_hold(log)
+        att = [m for m in ref if m.get_type() == "ATTITUDE"]
+        rows = [(m.log_time_ns, m.json()) for m in log.iter_messages("/mavlink/rx/ATTITUDE")]
+        assert [t for t, _ in rows] == [round(m._timestamp * 1e6) * 1000 for m in att]
+        assert [r["roll"] for _, r in rows] == [m.roll for m in att]
+    assert validate_log(out).ok
+

@@ -198,7 +198,7 @@ def _read_mcap(path: Path) -> VehicleLog:
     except LogError as exc:
         raise VehicleLogReadError(str(exc)) from None
     with log:
-        topics = {ch.topic for ch in log.channels}
+        topics = set(log.topics)
         if "/px4/vehicle_rates_setpoint" in topics:  # an imported ULog: log time = timestamp
             wanted = {
                 "/px4/vehicle_rates_setpoint": ["roll", "pitch", "yaw", "thrust_body.2"],
@@ -242,16 +242,17 @@ def _read_mcap(path: Path) -> VehicleLog:
                 "or an imported autopilot log (ucfas-mav log import); this one is the bridge's"
             )
         # the vehicle's own record sends ATTITUDE_TARGET (tx); an imported tlog receives it (rx)
-        kinds = ("ATTITUDE_TARGET", "ATTITUDE", "LOCAL_POSITION_NED")
-        by_topic = {f"/mavlink/{d}/{k}": k for k in kinds for d in ("tx", "rx")}
-        mav: dict[str, list[tuple]] = {k: [] for k in kinds}
-        for msg in log.iter_messages([t for t in by_topic if t in topics]):
-            kind = by_topic[msg.topic]
-            row = _mavlink_rows(kind, msg.json())
+        mav: dict[str, list[tuple]] = {k: [] for k in _MAVLINK_KINDS}
+        for msg in log.iter_decoded(names=_MAVLINK_KINDS):
+            row = _mavlink_rows(msg.name, msg.fields)
             if row is not None:
-                mav[kind].append(row)
+                mav[msg.name].append(row)
         return _build(path, "mcap", "ATTITUDE_TARGET", _arr(mav["ATTITUDE_TARGET"], 5),
                       _arr(mav["ATTITUDE"], 4), _arr(mav["LOCAL_POSITION_NED"], 4))
+
+
+#: The MAVLink messages read from an MCAP's decoded topics (``/mavlink/{rx,tx}/<NAME>``).
+_MAVLINK_KINDS = ("ATTITUDE_TARGET", "ATTITUDE", "LOCAL_POSITION_NED")
 
 
 def _pick(m: dict, field: str) -> float:

@@ -12,6 +12,10 @@ ArduPilot DataFlash, a MAVLink tlog, the bundled vehicle's ``sim-vehicle --recor
 ``log import`` of any) joined with the bridge's record (:mod:`ucfas_mav.analysis.vehicle_report`):
 ``vehicle_log.png`` and ``vehicle_log.json`` in the report directory, a few lines on stdout,
 the key ``vehicle_log`` in ``--json``.
+
+An autopilot log (``.ulg``, ``.bin``, ``.tlog``, or its ``log import`` MCAP) as the LOG: its own
+report (:mod:`ucfas_mav.analysis.autopilot_report`): modes and arming, attitude and rate
+setpoints against the estimate, position and velocity, actuator outputs, message rates.
 """
 
 from __future__ import annotations
@@ -75,10 +79,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "phase after --settle seconds), yaw error, saturation time, control effort, loop timing "
             "(latency percentiles, jitter, missed periods), message loss from MAVLink sequence "
             "numbers, the vehicle's mode and arming timeline. Writes PNG plots and a self-contained "
-            "HTML report. Two or more logs are compared side by side."
+            "HTML report. Two or more logs are compared side by side. An autopilot log (PX4 ULog, ArduPilot "
+            "DataFlash, MAVLink tlog, or its log import) gets its own report: modes and arming, attitude "
+            "and rate setpoints against the estimate, position, velocity, actuator outputs, message rates."
         ),
     )
-    p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="MCAP log(s) written by the recorder")
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG",
+                   help="MCAP log(s) written by the recorder; or one autopilot log (.ulg, .bin, .tlog, "
+                        "or its log import MCAP) for a report of what the autopilot logged")
     p.add_argument("--settle", type=_settle, default=DEFAULT_SETTLE_S, metavar="S",
                    help=f"seconds of the tracking phase excluded from the error statistics "
                         f"(default {DEFAULT_SETTLE_S:g})")
@@ -101,6 +109,58 @@ def _error(text: str) -> int:
     return 1
 
 
+def _autopilot_log(path: Path) -> bool:
+    """An autopilot log itself (.ulg, .bin, .tlog) or its ``log import``."""
+    if path.suffix.lower() in {s for suffixes in _import_formats().values() for s in suffixes}:
+        return path.is_file()
+    from ucfas_mav.analysis.autopilot_report import is_autopilot_import
+
+    return path.suffix.lower() == ".mcap" and path.is_file() and is_autopilot_import(path)
+
+
+def _import_formats() -> dict[str, tuple[str, ...]]:
+    from ucfas_mav.log.vehicle_import import FORMATS
+
+    return FORMATS
+
+
+def _run_autopilot(args: argparse.Namespace, path: Path) -> int:
+    """``analyze`` of an autopilot log: imported first (into a temporary file) if not MCAP."""
+    import tempfile
+
+    from ucfas_mav.analysis.autopilot_report import analyze_autopilot, write_autopilot_report
+    from ucfas_mav.analysis.report import default_report_dir
+    from ucfas_mav.log.reader import LogError
+    from ucfas_mav.log.vehicle_import import VehicleLogError, import_log
+
+    out = args.out if args.out is not None else default_report_dir(path)
+    with tempfile.TemporaryDirectory(prefix="ucfas-analyze-") as tmp:
+        mcap = path
+        try:
+            if path.suffix.lower() != ".mcap":
+                mcap = import_log(path, Path(tmp) / f"{path.stem}.mcap").output
+            analysis = analyze_autopilot(mcap)
+        except (LogError, VehicleLogError) as exc:
+            return _error(str(exc))
+        try:
+            html = write_autopilot_report(analysis, out, plots=not args.no_plots)
+        except OSError as exc:
+            return _error(f"cannot write the report: {exc.strerror or exc}"
+                          + (f": {exc.filename}" if getattr(exc, "filename", None) else ""))
+    try:
+        if args.json:
+            print(json.dumps(analysis.to_dict(), indent=1, allow_nan=False))
+            print(f"report: {html}", file=sys.stderr)
+        else:
+            print(analysis.describe())
+            print(f"report: {html}")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``ucfas-mav analyze``; returns the exit code (0 ok, 1 a bad log or unwritable output)."""
     from ucfas_mav.analysis.report import default_report_dir, summary_table, write_comparison, write_report
@@ -112,6 +172,13 @@ def run(args: argparse.Namespace) -> int:
         return _error("--vehicle-log joins one flight: give exactly one LOG")
     if vehicle_log is not None and not vehicle_log.is_file():
         return _error(f"{vehicle_log}: no such file")
+    autopilot = [p for p in logs if _autopilot_log(p)]
+    if autopilot:
+        if len(logs) != 1 or vehicle_log is not None:
+            return _error(f"{autopilot[0]}: an autopilot log is analysed on its own (one LOG, no "
+                          "--vehicle-log; to join it with the bridge's log: "
+                          "analyze BRIDGE.mcap --vehicle-log FILE)")
+        return _run_autopilot(args, logs[0])
     show_progress = bool(args.progress) or sys.stderr.isatty()
     analyses = []
     for path in logs:

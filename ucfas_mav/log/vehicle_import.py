@@ -474,6 +474,7 @@ def _checked_frames(buf: bytes, u8: np.ndarray) -> tuple[list[int], list[tuple[i
     n = len(buf)
     pos = 0
     unpack = _TLOG_STAMP.unpack_from
+    crc_ok = schemas.frame_crc_ok  # one frame at a time: numpy's per-call cost is ~1 ms
     while pos + 8 + 8 <= n:
         magic = buf[pos + 8]
         end = -1
@@ -481,7 +482,7 @@ def _checked_frames(buf: bytes, u8: np.ndarray) -> tuple[list[int], list[tuple[i
             end = pos + 8 + 12 + buf[pos + 9] + (13 if buf[pos + 10] & 0x01 else 0)
         elif magic == 0xFE:
             end = pos + 8 + 8 + buf[pos + 9]
-        if 0 < end <= n and _crc_ok(u8, np.array([pos + 8], dtype=np.int64))[0]:
+        if 0 < end <= n and crc_ok(buf[pos + 8:end]):
             stamps.append(unpack(buf, pos)[0])
             spans.append((pos + 8, end))
             pos = end
