@@ -464,7 +464,7 @@ def tlog_frames(buf: bytes) -> Iterator[tuple[int, int, int]]:
     return _tlog_frames(buf)
 
 
-def _checked_frames(buf: bytes, u8: np.ndarray) -> tuple[list[int], list[tuple[int, int]], int]:
+def _checked_frames(buf: bytes) -> tuple[list[int], list[tuple[int, int]], int]:
     """The tlog's frames with a right CRC, each after its stamp, found a byte at a time past
     anything else: (host times [us], (start, end) spans, runs of bytes skipped)."""
     stamps: list[int] = []
@@ -551,7 +551,7 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
     if len(good) < len(spans):
         # A damaged file: a resynchronisation can take a byte inside a frame for a start byte
         # and its length past good frames; split again, a byte at a time after a bad CRC.
-        stamps, spans, skipped = _checked_frames(buf, u8)
+        stamps, spans, skipped = _checked_frames(buf)
         starts = np.array([s for s, _ in spans], dtype=np.int64)
         good = np.arange(len(spans))
     starts = starts[good]
