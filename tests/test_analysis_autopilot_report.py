@@ -140,15 +140,19 @@ def test_real_tlog_import_and_report_match_pymavlink(tmp_path: Path) -> None:
     assert d["series"]["actuators"]["source"] == "SERVO_OUTPUT_RAW servo*_raw"
     assert any("no ATTITUDE_TARGET" in t for t in d["not_computed"])
 
-    conn = mavutil.mavlink_connection(str(TLOG), dialect="common")
-    t0 = None
-    beats: list[tuple[float, int, bool]] = []
-    while (m := conn.recv_match()) is not None:
-        if m.get_type() == "BAD_DATA":
-            continue
-        t0 = m._timestamp if t0 is None else t0
-        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
-            beats.append((m._timestamp - t0, m.custom_mode, bool(m.base_mode & 128)))
+    saved = mavutil.mavlink, mavutil.current_dialect  # mavlink_connection sets the process's dialect
+    try:
+        conn = mavutil.mavlink_connection(str(TLOG), dialect="common")
+        t0 = None
+        beats: list[tuple[float, int, bool]] = []
+        while (m := conn.recv_match()) is not None:
+            if m.get_type() == "BAD_DATA":
+                continue
+            t0 = m._timestamp if t0 is None else t0
+            if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
+                beats.append((m._timestamp - t0, m.custom_mode, bool(m.base_mode & 128)))
+    finally:
+        mavutil.mavlink, mavutil.current_dialect = saved
     arm_on = [t for (t, _, a), (_, _, b) in zip(beats[1:], beats[:-1], strict=True) if a and not b]
     assert [a for a, _ in d["armed_s"]] == pytest.approx(arm_on, abs=2e-6)
     # ArduCopter custom_mode 0 STABILIZE, 5 LOITER, 6 RTL (ArduCopter/mode.h), flown armed

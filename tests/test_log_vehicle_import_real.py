@@ -124,14 +124,18 @@ def test_real_dataflash_imports_as_dfreader_reads_it(src: Path, tmp_path: Path) 
 def test_real_tlog_with_garbage_imports_as_pymavlink_reads_it(tmp_path: Path) -> None:
     from pymavlink import mavutil
 
-    conn = mavutil.mavlink_connection(str(TLOG))  # pymavlink's ardupilotmega dialect, as the codec's
-    ref = []
-    bad = 0
-    while (m := conn.recv_match()) is not None:
-        if m.get_type() == "BAD_DATA":
-            bad += 1
-        else:
-            ref.append(m)
+    saved = mavutil.mavlink, mavutil.current_dialect  # mavlink_connection sets the process's dialect
+    try:
+        conn = mavutil.mavlink_connection(str(TLOG))  # pymavlink's ardupilotmega dialect, as the codec's
+        ref = []
+        bad = 0
+        while (m := conn.recv_match()) is not None:
+            if m.get_type() == "BAD_DATA":
+                bad += 1
+            else:
+                ref.append(m)
+    finally:
+        mavutil.mavlink, mavutil.current_dialect = saved
     out, body = _import(TLOG, tmp_path)
     assert body["format"] == "tlog" and body["clock"] == "host"
     assert body["record_count"] == len(ref) == 27600
