@@ -79,8 +79,6 @@ from ucfas_mav.core.types import (
     VehicleState,
 )
 from ucfas_mav.flight.plausibility import (
-    HeartbeatGate,
-    HeartbeatReport,
     PlausibilityLimits,
     TelemetryFilter,
 )
@@ -92,6 +90,7 @@ from ucfas_mav.mavlink.autopilot import (
     HandshakeError,
     HeartbeatRequest,
     VehicleSetup,
+    VehicleStatus,
 )
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
@@ -109,7 +108,11 @@ _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 TIMESYNC_INTERVAL_S = 1.0
 _IDLE = ControlOutput(Command(0.0, ZERO3))
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
-_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+#: Tracking samples per second of the track below which (half of it) a flight that reached
+#: its plan's end did not track [Hz].
+MIN_TRACK_SAMPLE_RATE_HZ = 20.0
 
 
 class ReentrancyError(UcfasError, RuntimeError):
@@ -429,9 +432,9 @@ class Bridge:
         self._timesync_next = 0.0
         self._timesync_pending: dict[int, None] = {}
         self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
-        # The vehicle's armed state and mode as believed from its heartbeats (not the last
-        # one that arrived: on an unsigned link that can be anyone's).
-        self._heartbeats = HeartbeatGate()
+        # The vehicle's armed state and mode as the autopilot's heartbeat gate believes them
+        # (not the last heartbeat that arrived: on an unsigned link that can be anyone's).
+        self.ap.on_heartbeat = self._on_heartbeat
         self._mode_lost_custom = 0
 
     # -- telemetry ---------------------------------------------------------------------
@@ -445,19 +448,8 @@ class Bridge:
 
     def _ingest(self, msgs: list[Any]) -> None:
         ts, tc = self._ts, self._tc
-        gate = self._heartbeats
         for m in msgs:
             mtype = m.msgname
-            if m.sysid == ts and m.compid == tc:
-                if mtype == "HEARTBEAT":
-                    hb = gate.heartbeat(
-                        m.frame_seq, bool(m.base_mode & _ARMED_FLAG), m.custom_mode, m.rx_ns * 1e-9
-                    )
-                    if hb is not None:
-                        self._on_heartbeat(hb)
-                    continue
-                for hb in gate.frame(m.frame_seq):
-                    self._on_heartbeat(hb)
             if mtype == "ATTITUDE":
                 if m.sysid != ts or m.compid != tc:
                     continue
@@ -525,8 +517,9 @@ class Bridge:
 
     # -- heartbeat / mode monitoring ------------------------------------------------------
 
-    def _on_heartbeat(self, hb: HeartbeatReport) -> None:
-        """A heartbeat the gate believes (:class:`HeartbeatGate`)."""
+    def _on_heartbeat(self, hb: VehicleStatus) -> None:
+        """The autopilot's status after a heartbeat its gate believes
+        (:class:`~ucfas_mav.mavlink.heartbeat_gate.HeartbeatGate`)."""
         if not self.flying or self._plan_done or self._aborting:
             return
         if time.monotonic() < self._mode_ok_after:
@@ -929,6 +922,7 @@ class Bridge:
             self._preflight()
             self._fly()
             self._finish()
+            self._check_tracking_flown()
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
@@ -1048,6 +1042,23 @@ class Bridge:
             self._rejoin(self._last_state)
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         self._log("info", f"{name} re-engaged; rejoining the plan")
+
+    def _check_tracking_flown(self) -> None:
+        """A plan that reached its end without tracking is no success: fewer accepted TRACK
+        samples than half the track's duration at :data:`MIN_TRACK_SAMPLE_RATE_HZ` (or the
+        control rate, if lower) means the states were rejected or stale through it (the
+        vehicle diverged and the bridge flew recovery transitions), so the run ends with exit 3."""
+        plan = self.plan
+        if plan is None:
+            return
+        track_s = plan.track_end_s - plan.track_start_s
+        needed = int(0.5 * track_s * min(self.config.rate_hz, MIN_TRACK_SAMPLE_RATE_HZ))
+        got = self._track.samples
+        if got < needed:
+            raise FlightAbortError(
+                f"flight incomplete: {got} tracking samples accepted over the {track_s:.1f} s "
+                f"track (at least {needed} expected; states rejected or stale); landed and disarmed"
+            )
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
@@ -1233,6 +1244,6 @@ class Bridge:
                 "states_rejected": self._filter.rejected_total,
                 **{f"states_rejected_{k}": v for k, v in self._filter.rejected.items()},
                 "states_reanchored": self._filter.reanchored,
-                "heartbeats_out_of_sequence": self._heartbeats.out_of_sequence,
+                "heartbeats_out_of_sequence": self.ap.heartbeat_gate.out_of_sequence,
             },
         )
