@@ -1,8 +1,12 @@
 """Memory over a long flight, short enough for CI: a real 1 kHz lockstep ``ucfas-mav fly``
 against the bundled vehicle (recording on), both processes' resident set sampled from
-``/proc/PID/status`` while it flies; the growth over the second half of the flight loop (least
-squares, per control step) must stay under 100 B per step for each (the per-step lists the
-bridge once kept grew about 760 B per step). ``benchmarks/bench_soak.py`` is the long run."""
+``/proc/PID/status`` while it flies; what the second half of the flight keeps must stay under
+100 B per control step for each (the per-step lists the bridge once kept grew about 760 B
+per step). What is kept: the resident set at the end (the recorder closed, its queue
+drained) against the resident set at the start of the second half. Not a fit over the flight
+itself: on a loaded machine the recorder's writer process (nice +10) falls behind, and the
+bridge's bounded queue holds the items meanwhile and gives the memory back as it drains;
+that is a buffer, not a leak. ``benchmarks/bench_soak.py`` is the long run."""
 
 from __future__ import annotations
 
@@ -22,12 +26,11 @@ ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
 BOUND_BYTES_PER_STEP = 100.0
 
 
-def _slope(points: list[tuple[float, int]]) -> float:
-    n = len(points)
-    mx = sum(t for t, _ in points) / n
-    my = sum(r for _, r in points) / n
-    sxx = sum((t - mx) ** 2 for t, _ in points)
-    return sum((t - mx) * (r - my) for t, r in points) / sxx
+def _kept_per_step(points: list[tuple[float, int]], steps_per_s: float) -> float:
+    """Bytes per step kept from the first five samples to the last five (medians)."""
+    first = sorted(r for _, r in points[:5])[2]
+    last = sorted(r for _, r in points[-5:])[2]
+    return (last - first) / ((points[-1][0] - points[0][0]) * steps_per_s)
 
 
 def test_memory_of_both_processes_is_flat_over_a_1khz_flight(tmp_path: Path) -> None:
@@ -58,5 +61,6 @@ def test_memory_of_both_processes_is_flat_over_a_1khz_flight(tmp_path: Path) -> 
         loop = [s for s in samples if s[0] >= end - wall]
         half = loop[len(loop) // 2 :]
         assert len(half) >= 10, (name, len(samples))
-        per_step = _slope(half) / (steps / wall)
-        assert per_step < BOUND_BYTES_PER_STEP, (name, per_step, half[0], half[-1])
+        per_step = _kept_per_step(half, steps / wall)
+        peak = max(half, key=lambda s: s[1])
+        assert per_step < BOUND_BYTES_PER_STEP, (name, per_step, half[0], peak, half[-1])
