@@ -192,7 +192,7 @@ def _fly(
     try:
         proc = subprocess.run(
             [PYTHON, "-m", "ucfas_mav", "fly", "--connect", url, "--trajectory", "hover",
-             "--duration", "3" if gcs_command is None else "8", "--settle", "0.5",
+             "--duration", "20" if gcs_command is None else "8", "--settle", "0.5",
              "--json", "--logs", str(tmp_path)],
             capture_output=True, text=True, timeout=240, cwd=tmp_path, env=ENV,
         )
@@ -212,7 +212,7 @@ _SPOOFED = [(_BASE, PX4_OFFBOARD), (_BASE | _ARMED, PX4_LAND)]  # disarmed; arme
 def test_spoofed_heartbeats_do_not_end_the_flight(tmp_path: Path, transport: str) -> None:
     proc, out, sent, _ = _fly(tmp_path, transport, _SPOOFED, None, "--lockstep")
     assert proc.returncode == 0 and out["ok"] is True, (out["message"], proc.stderr[-2000:])
-    assert sent > 40
+    assert sent > 40  # over 2 s of spoofing, beyond the 2.5 s hold with the flight around it (20 s of plan)
     c = out["counters"]
     if transport == "udpout":
         assert c["rx_foreign"] >= sent // 2  # the spoofer's own socket: never heard
