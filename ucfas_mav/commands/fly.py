@@ -32,7 +32,7 @@ from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError,
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
-from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, BridgeConfig, FlightResult
+from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, EXIT_INTERRUPTED, BridgeConfig, FlightResult
 from ucfas_mav.flight.session import FlightSession, Session, SessionUsageError, open_session, px4_version
 from ucfas_mav.flight.supervision import FlightEnvelope
 from ucfas_mav.log import live as live_view
@@ -504,6 +504,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
     summary: RecorderSummary | None = None
     url = args.connect or ""
     wall0 = time.monotonic()
+    stage = "connecting"  # what the run was doing, for an interrupt before the bridge's loop
     try:
         try:
             fs = open_session(
@@ -532,7 +533,9 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                     f"bundled vehicle started (pid {vehicle.proc.pid}, "
                     f"{'real time' if args.realtime else 'lockstep'})",
                 )
+            stage = "waiting for the vehicle's heartbeat"
             ident = fs.identify(args.heartbeat_timeout)
+            stage = "identifying the vehicle"
             if recorder is not None:
                 recorder.rename_for_vehicle(_log_vehicle_name(args, ident))
                 recorder.update_metadata(dataclasses.replace(
@@ -547,6 +550,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             console(
                 "info", f"vehicle: {ident.name} (system {ident.system_id}, component {ident.component_id})"
             )
+            stage = "reading the vehicle's parameters"
             res = fs.configure(
                 rate_hz=args.rate,
                 output_mode=args.output_mode,
@@ -563,6 +567,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             _close_log(recorder, EXIT_HANDSHAKE, str(exc), handshake_error=str(exc))
             return _fail(args, EXIT_HANDSHAKE, str(exc), json_out,
                          _kept_log(recorder, fs.link if fs is not None else None))
+        stage = "checking the plan before takeoff"
         for note in res.notes:
             console("warning", note)
         try:
@@ -611,7 +616,19 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+        stage = "starting the flight"
         result = bridge.run()
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM before the bridge's loop caught it
+        message = f"interrupted before takeoff, while {stage}: nothing commanded"
+        if recorder is not None:
+            recorder.log("error", message)
+        _close_log(recorder, EXIT_INTERRUPTED, message)
+        return _fail(args, EXIT_INTERRUPTED, message, json_out,
+                     _kept_log(recorder, fs.link if fs is not None else None))
+    except Exception as exc:  # not foreseen: the log says so before the CLI's one error line
+        if result is None:
+            _close_log(recorder, EXIT_HANDSHAKE, f"unexpected failure ({type(exc).__name__}: {exc})")
+        raise
     finally:
         if fs is not None:
             fs.close()
