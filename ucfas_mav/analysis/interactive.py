@@ -365,7 +365,13 @@ def figure_commands(a: RunAnalysis) -> dict[str, object]:
 
 def figure_timeline(a: RunAnalysis) -> dict[str, object]:
     """Mode, arming and phase as horizontal bars on vehicle time (hover: host time too)."""
-    from ucfas_mav.analysis.report import _armed_segments, _mode_span, timeline_axis
+    from ucfas_mav.analysis.report import (
+        _armed_segments,
+        _mode_span,
+        refused_segments,
+        timeline_axis,
+        timeline_title,
+    )
 
     vehicle_axis = timeline_axis(a) == "vehicle"
     rows = [
@@ -379,6 +385,8 @@ def figure_timeline(a: RunAnalysis) -> dict[str, object]:
         ("armed", [((t0, t1), n) for t0, t1, n in _armed_segments(a)]),
         ("mode", [(_mode_span(a, m), m.mode) for m in a.modes]),
     ]
+    if a.refused_modes:  # apart from the vehicle's rows: the bridge never acted on them
+        rows.append(("refused", [((t0, t1), n) for t0, t1, n in refused_segments(a)]))
     palette = (
         "#1f77b4",
         "#ff7f0e",
@@ -407,7 +415,8 @@ def figure_timeline(a: RunAnalysis) -> dict[str, object]:
                     "base": [t0 for t0, _ in spans],
                     "name": f"{row}: {name}",
                     "customdata": host,
-                    "marker": {"color": fixed.get((row, name), palette[j % len(palette)])},
+                    "marker": {"color": "#d62728", "opacity": 0.4, "pattern": {"shape": "/"}}
+                    if row == "refused" else {"color": fixed.get((row, name), palette[j % len(palette)])},
                     "hovertemplate": f"{row}: {name}<br>from %{{base:.3f}} s (host %{{customdata:.3f}} s)"
                     "<br>for %{x:.3f} s<extra></extra>",
                 }
@@ -427,11 +436,11 @@ def figure_timeline(a: RunAnalysis) -> dict[str, object]:
             }
         )
     layout = {
-        "title": {"text": "Mode, arming and flight-plan phase"},
+        "title": {"text": timeline_title(a)},
         "barmode": "overlay",
         "height": 360,
         "xaxis": {"title": {"text": "vehicle time [s]" if vehicle_axis else "host time from log start [s]"}},
-        "yaxis": {"categoryorder": "array", "categoryarray": ["phase", "armed", "mode"]},
+        "yaxis": {"categoryorder": "array", "categoryarray": ["phase", "armed", "mode", "refused"]},
         "legend": {"orientation": "h", "y": -0.3},
         "shapes": shapes,
         "margin": {"t": 60},

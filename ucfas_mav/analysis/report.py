@@ -558,6 +558,20 @@ def _mode_span(a: RunAnalysis, m) -> tuple[float, float]:
     return m.start_host_s, m.end_host_s
 
 
+def refused_segments(a: RunAnalysis) -> list[tuple[float, float, str]]:
+    """The refused heartbeats' claims (mode, arming) on the timeline's axis: what a spoofer
+    or an echo showed and the bridge did not believe."""
+    return [(*_mode_span(a, m), f"{m.mode} {'armed' if m.armed else 'disarmed'}") for m in a.refused_modes]
+
+
+def timeline_title(a: RunAnalysis) -> str:
+    """The timeline's title, with the refused heartbeats counted."""
+    title = "Mode, arming and flight-plan phase"
+    if a.refused_heartbeats:
+        title += f" ({a.refused_heartbeats} heartbeats of the vehicle's ids refused by the bridge)"
+    return title
+
+
 def timeline_axis(a: RunAnalysis) -> str:
     """The timeline's clock: "vehicle" when the log has control steps, else "host"."""
     return "vehicle" if len(a.series) else "host"
@@ -581,6 +595,8 @@ def plot_timeline(a: RunAnalysis):
     def color(row: str, name: str):
         if row == "armed":
             return "tab:green" if name == "armed" else "tab:gray"
+        if row == "refused":
+            return "tab:red"
         key = (row, name)
         if key not in colors:
             cmap = colormaps[palettes[row]]
@@ -592,24 +608,29 @@ def plot_timeline(a: RunAnalysis):
     rows = [("phase", [(t0, t1, n) for (t0, t1), n in phases]),
             ("armed", _armed_segments(a)),
             ("mode", [(*_mode_span(a, m), m.mode) for m in a.modes])]
+    if a.refused_modes:  # apart from the vehicle's rows: the bridge never acted on them
+        rows.append(("refused", refused_segments(a)))
     span = max(end - start, 1e-3)
     handles = []
     for y, (row, segs) in enumerate(rows):
         seen = []
         for t0, t1, name in segs:
             width = max(t1 - t0, span * 2e-3)  # a segment of one heartbeat stays visible
-            ax.broken_barh([(t0, width)], (y - 0.38, 0.76), facecolors=color(row, name), alpha=0.85,
-                           edgecolor="white", lw=0.5)
+            ax.broken_barh([(t0, width)], (y - 0.38, 0.76), facecolors=color(row, name),
+                           alpha=0.35 if row == "refused" else 0.85, edgecolor="white", lw=0.5,
+                           hatch="//" if row == "refused" else None)
             if width > span * 0.011 * max(4, len(name)):
                 ax.text(t0 + width / 2, y, name, ha="center", va="center", fontsize="small", clip_on=True)
             if name not in seen:
                 seen.append(name)
-        handles += [Patch(facecolor=color(row, n), label=f"{row}: {n}") for n in seen]
+        alpha = 0.35 if row == "refused" else 1.0
+        handles += [Patch(facecolor=color(row, n), label=f"{row}: {n}", alpha=alpha) for n in seen]
     for t0, _, name in _armed_segments(a)[1:]:  # every arming change, the final disarm included
         ax.axvline(t0, color="tab:red" if name == "disarmed" else "tab:green", lw=1.2, ls="--")
         ax.annotate(name, (t0, len(rows) - 0.5), xytext=(3, 2), textcoords="offset points", fontsize="small",
                     color="tab:red" if name == "disarmed" else "tab:green", annotation_clip=False)
-    ax.set_yticks(range(len(rows)), [r[0] for r in rows])
+    ax.set_yticks(range(len(rows)), [f"refused ({a.refused_heartbeats})" if r[0] == "refused" else r[0]
+                                     for r in rows])
     ax.set_ylim(-0.5, len(rows) - 0.5)
     ax.set_xlim(start, start + span * 1.01)
     ax.set_xlabel("vehicle time [s]" if vehicle_axis else "host time from log start [s] (no control steps)")
@@ -618,7 +639,7 @@ def plot_timeline(a: RunAnalysis):
         _host_axis(ax, a)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(6, max(1, len(handles))),
                fontsize="small", frameon=False)
-    fig.suptitle("Mode, arming and flight-plan phase")
+    fig.suptitle(timeline_title(a))
     return fig
 
 
@@ -883,6 +904,21 @@ def _run_sections(a: RunAnalysis, images: dict[str, Path], figures: list[dict[st
                           m.custom_mode, m.base_mode, m.system_status, m.heartbeats) for m in a.modes],
                         ["start vehicle [s]", "end vehicle [s]", "start host [s]", "end host [s]", "mode",
                          "armed", "custom_mode", "base_mode", "system_status", "heartbeats"])]
+        if not a.heartbeat_verdicts:
+            body += ["<p>This log does not record which heartbeats the bridge believed: the timeline "
+                     "takes every heartbeat of the vehicle's ids.</p>"]
+    if a.refused_modes:
+        body += ["<h2>Refused heartbeats</h2>",
+                 f"<p>{a.refused_heartbeats} heartbeats with the vehicle's ids that the bridge's heartbeat "
+                 "gate refused (not the vehicle's own: a spoofer, a router's echo). The bridge never acted "
+                 "on them; the timeline above leaves them out.</p>",
+                 _table([(f"{m.start_time_s:.3f}", f"{m.end_time_s:.3f}", f"{m.start_host_s:.3f}",
+                          f"{m.end_host_s:.3f}", m.mode, "yes" if m.armed else "no",
+                          m.custom_mode, m.base_mode, m.system_status, m.heartbeats)
+                         for m in a.refused_modes],
+                        ["start vehicle [s]", "end vehicle [s]", "start host [s]", "end host [s]",
+                         "mode claimed", "armed claimed", "custom_mode", "base_mode", "system_status",
+                         "heartbeats"])]
     if a.phases:
         body += ["<h2>Flight-plan phases</h2>",
                  _table([(p.phase, p.first_step, p.last_step, p.steps, f"{p.start_time_s:.3f}",

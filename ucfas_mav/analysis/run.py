@@ -60,7 +60,14 @@ from ucfas_mav.core.metrics import (
     truth_at,
 )
 from ucfas_mav.core.types import SATURATION_MASK, Direction, FlightPhase
-from ucfas_mav.log.format import TOPIC_RAW, TOPIC_REJECTED, TOPIC_STEP, decoded_topic, log_time_clock
+from ucfas_mav.log.format import (
+    TOPIC_HEARTBEAT_BELIEVED,
+    TOPIC_RAW,
+    TOPIC_REJECTED,
+    TOPIC_STEP,
+    decoded_topic,
+    log_time_clock,
+)
 from ucfas_mav.log.reader import LogError, scan_topics
 from ucfas_mav.log.schemas import decode_float
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES, PX4_POSCTL_SUB_MODES
@@ -498,7 +505,14 @@ class RunAnalysis:
         torque_max_nm: largest commanded torque norm in the tracking window [N m].
         timing: loop timing (None without steps).
         loss: received-frame accounting per MAVLink source.
-        modes: vehicle mode and arming timeline.
+        modes: vehicle mode and arming timeline, from the heartbeats the bridge believed
+            (its heartbeat gate's verdicts, ``/ucfas/heartbeat_believed``; every heartbeat of
+            the vehicle's ids in a log without them).
+        refused_modes: the same of the heartbeats with the vehicle's ids the bridge refused
+            (a spoofer's, a router's echo): not the vehicle's mode, shown apart.
+        refused_heartbeats: how many heartbeats of the vehicle's ids were refused.
+        heartbeat_verdicts: the log records the gate's verdicts (False: an older log, whose
+            timeline takes every heartbeat of the vehicle's ids).
         vehicle: (sysid, compid) whose heartbeats made the timeline, or None.
         autopilot: MAV_AUTOPILOT of the vehicle's heartbeats, or None.
         phases: flight-plan phase segments.
@@ -544,6 +558,9 @@ class RunAnalysis:
     decode_errors: int
     nonfinite_steps: int
     series: RunSeries = field(repr=False)
+    refused_modes: tuple[ModeSegment, ...] = ()
+    refused_heartbeats: int = 0
+    heartbeat_verdicts: bool = False
     reports: VehicleReports | None = field(default=None, repr=False)
     log_time_clock: str = "host"
     analysis_s: float = 0.0
@@ -611,6 +628,9 @@ class RunAnalysis:
         d["vehicle"] = list(self.vehicle) if self.vehicle else None
         d["autopilot"] = self.autopilot
         d["modes"] = [m.to_dict() for m in self.modes]
+        d["heartbeat_verdicts"] = self.heartbeat_verdicts
+        d["refused_heartbeats"] = self.refused_heartbeats
+        d["refused_modes"] = [m.to_dict() for m in self.refused_modes]
         d["phases"] = [p.to_dict() for p in self.phases]
         d["steps"] = self.steps
         d["log_duration_s"] = self.duration_s
@@ -902,8 +922,10 @@ class _Collector:
         self.decode_errors = 0
         self.step_parts: list[tuple[np.ndarray, ...]] = []  # one tuple of _STEP_COLUMNS per chunk
         self.raw_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rx sysid, compid, seq
-        # heartbeats: (log_time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status)
-        self.heartbeats: list[tuple[int, int, int, int, int, int, int, int]] = []
+        # heartbeats: (host time, sysid, compid, type, autopilot, base_mode, custom_mode, system_status, seq)
+        self.heartbeats: list[tuple[int, int, int, int, int, int, int, int, int]] = []
+        # the heartbeats the bridge believed, (host time, seq); None: the log does not say
+        self.believed: set[tuple[int, int]] | None = None
         # ground truth: (sysid, compid, frame_id, time_usec, x, y, z)
         self.truth: list[tuple[int, int, int, int, float, float, float]] = []
         # decoded messages of MESSAGE_TOPICS with their log times
@@ -937,6 +959,13 @@ class _Collector:
     def _timed(self, topic: str, log_times: list[int], msgs: list[object]) -> None:
         if topic in HEARTBEAT_TOPICS:
             self._heartbeats(log_times, msgs)
+        elif topic == TOPIC_HEARTBEAT_BELIEVED:
+            believed = self.believed = self.believed if self.believed is not None else set()
+            for t, m in zip(log_times, msgs):
+                try:
+                    believed.add((int(t), int(m["seq"])))  # type: ignore[index]
+                except (KeyError, TypeError, ValueError):
+                    self.decode_errors += 1
         else:
             self.messages.setdefault(topic, []).extend(zip(log_times, msgs))
 
@@ -1063,7 +1092,7 @@ class _Collector:
                 row = (
                     int(t), int(m["_sysid"]), int(m["_compid"]), int(m["type"]),  # type: ignore[index]
                     int(m["autopilot"]), int(m["base_mode"]), int(m["custom_mode"]),  # type: ignore[index]
-                    int(m["system_status"]),  # type: ignore[index]
+                    int(m["system_status"]), int(m.get("_seq", -1)),  # type: ignore[union-attr, index]
                 )
             except (KeyError, TypeError, ValueError):
                 self.decode_errors += 1
@@ -1072,12 +1101,12 @@ class _Collector:
 
 
 def _wanted(topic: str) -> bool:
-    return (topic in (STEP_TOPIC, RAW_TOPIC, TRUTH_TOPIC) or topic in HEARTBEAT_TOPICS
-            or topic in MESSAGE_TOPICS)
+    return (topic in (STEP_TOPIC, RAW_TOPIC, TRUTH_TOPIC, TOPIC_HEARTBEAT_BELIEVED)
+            or topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS)
 
 
 def _wants_times(topic: str) -> bool:
-    return topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS
+    return topic in HEARTBEAT_TOPICS or topic in MESSAGE_TOPICS or topic == TOPIC_HEARTBEAT_BELIEVED
 
 
 def _true_positions(c: _Collector, metadata: dict[str, str], vehicle: tuple[int, int] | None,
@@ -1127,18 +1156,59 @@ def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | 
     Returns (sysid, compid), its autopilot, and its rows (array, log time order).
     """
     if not rows:
-        return None, None, np.zeros((0, 8), dtype=np.int64)
+        return None, None, np.zeros((0, 9), dtype=np.int64)
     arr = np.array(rows, dtype=np.int64)
     is_vehicle = (arr[:, 4] != MAV_AUTOPILOT_INVALID) & ~np.isin(arr[:, 3], list(_NON_VEHICLE_TYPES))
     cand = arr[is_vehicle]
     if cand.size == 0:
-        return None, None, np.zeros((0, 8), dtype=np.int64)
+        return None, None, np.zeros((0, 9), dtype=np.int64)
     keys, counts = np.unique(cand[:, 1] * 256 + cand[:, 2], return_counts=True)
     best = int(keys[np.argmax(counts)])
     sel = cand[(cand[:, 1] * 256 + cand[:, 2]) == best]
     sel = sel[np.argsort(sel[:, 0], kind="stable")]
     autopilot = int(np.bincount(sel[:, 4]).argmax())
     return (best // 256, best % 256), autopilot, sel
+
+
+def _believed_heartbeats(
+    c: _Collector,
+) -> tuple[tuple[int, int] | None, int | None, np.ndarray, np.ndarray]:
+    """The vehicle, its autopilot, the heartbeats of its ids the bridge believed and those
+    it refused (arrays, time order). With the gate's verdicts in the log the vehicle is the
+    one whose heartbeats were believed and the refused are the rest of its ids'; without
+    (older logs, another recorder) every heartbeat of :func:`_vehicle_heartbeats`' choice
+    counts and none is refused."""
+    vehicle, autopilot, hb = _vehicle_heartbeats(c.heartbeats)
+    none = np.zeros((0, 9), dtype=np.int64)
+    if c.believed is None or not c.heartbeats:
+        return vehicle, autopilot, hb, none
+    arr = np.array(c.heartbeats, dtype=np.int64)
+    ok = np.fromiter(((int(r[0]), int(r[8])) in c.believed for r in arr), dtype=bool, count=len(arr))
+    if not ok.any():
+        return vehicle, autopilot, none, none
+    ids = arr[:, 1] * 256 + arr[:, 2]
+    keys, counts = np.unique(ids[ok], return_counts=True)
+    best = int(keys[np.argmax(counts)])
+    order = np.argsort(arr[:, 0], kind="stable")
+    arr, ok, ids = arr[order], ok[order], ids[order]
+    mine = ids == best
+    believed, refused = arr[mine & ok], arr[mine & ~ok]
+    return (best // 256, best % 256), int(np.bincount(believed[:, 4]).argmax()), believed, refused
+
+
+def _timeline(hb: np.ndarray, autopilot: int | None, origin: int, end_host_s: float | None,
+              series: RunSeries) -> tuple[ModeSegment, ...]:
+    """:func:`mode_timeline` of heartbeat rows, on vehicle time too when the log has steps."""
+    if not len(hb):
+        return ()
+    modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7],
+                          end_host_s=end_host_s)
+    if len(series):
+        ends = series.vehicle_time_of([x for m in modes for x in (m.start_host_s, m.end_host_s)])
+        modes = tuple(dataclasses.replace(m, start_time_s=float(ends[2 * i]),
+                                          end_time_s=float(ends[2 * i + 1]))
+                      for i, m in enumerate(modes))
+    return modes
 
 
 def _series(c: _Collector, origin_ns: int) -> RunSeries:
@@ -1218,7 +1288,7 @@ def analyze(
         & np.isfinite(series.torque_frd_nm).all(axis=1)
     )
     track = series.tracking & finite
-    vehicle, autopilot, hb = _vehicle_heartbeats(collector.heartbeats)
+    vehicle, autopilot, hb, refused_hb = _believed_heartbeats(collector)
     if np.count_nonzero(track) >= 2:  # as ``ucfas-mav fly``: no metrics from a single sample
         tracking = tracking_metrics(
             series.time_s[track],
@@ -1263,15 +1333,8 @@ def analyze(
                 max_setpoint_gap_phase=str(series.phase[gap_i]) if gap_i >= 0 else "",
             )
     loss = message_loss(*collector.raw_columns())
-    modes: tuple[ModeSegment, ...] = ()
-    if len(hb):
-        modes = mode_timeline((hb[:, 0] - origin) * 1e-9, autopilot or 0, hb[:, 5], hb[:, 6], hb[:, 7],
-                              end_host_s=duration)
-        if len(series):
-            ends = series.vehicle_time_of([x for m in modes for x in (m.start_host_s, m.end_host_s)])
-            modes = tuple(dataclasses.replace(m, start_time_s=float(ends[2 * i]),
-                                              end_time_s=float(ends[2 * i + 1]))
-                          for i, m in enumerate(modes))
+    modes = _timeline(hb, autopilot, origin, duration, series)
+    refused_modes = _timeline(refused_hb, autopilot, origin, None, series)
     phases = phase_segments(series.step, series.phase, series.time_s, series.host_s)
     topics = {scan.topics.get(cid, f"<channel {cid}>"): n for cid, n in sorted(scan.counts.items())}
     return RunAnalysis(
@@ -1285,6 +1348,9 @@ def analyze(
         timing=timing,
         loss=loss,
         modes=modes,
+        refused_modes=refused_modes,
+        refused_heartbeats=len(refused_hb),
+        heartbeat_verdicts=collector.believed is not None,
         vehicle=vehicle,
         autopilot=autopilot,
         phases=phases,

@@ -526,6 +526,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                     print(f"live view: {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                           file=sys.stderr, flush=True)
                 fs.link.tap = recorder.frame
+                fs.autopilot.on_believed = recorder.heartbeat  # the gate's verdicts, for the analysis
                 console.recorder = recorder
             if vehicle is not None:
                 console(

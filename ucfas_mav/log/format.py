@@ -68,6 +68,10 @@ TOPIC_PATH_FLOWN = "/foxglove/path_flown"
 TOPIC_PATH_REFERENCE = "/foxglove/path_reference"
 TOPIC_LOG = "/foxglove/log"
 TOPIC_REJECTED = "/mavlink/rejected"
+#: The vehicle's HEARTBEATs the bridge believed (the heartbeat gate's verdicts): each names
+#: its frame by sequence number and publish time (= its receive time); a HEARTBEAT of the
+#: vehicle's ids without one here was refused. Absent from logs written before it existed.
+TOPIC_HEARTBEAT_BELIEVED = "/ucfas/heartbeat_believed"
 WORLD_FRAME = "enu"
 #: MCAP metadata record naming the clocks: ``{"log_time": "vehicle" | "host", "publish_time": "host"}``.
 #: Lockstep logs put log time on the vehicle's clock (anchored to the host's at the first state),

@@ -35,6 +35,9 @@ Layout (every channel ``json`` with a ``jsonschema`` schema; log time = host tim
 * ``/mavlink/rejected``: bytes the MAVLink parser rejected (bad CRC, bad signature,
   garbage), byte-exact (``bytes_b64``) with its ``reason`` and what the header says.
 * ``/ucfas/step``: one :class:`ucfas_mav.core.types.StepRecord` per control step (:func:`step_to_dict`).
+* ``/ucfas/heartbeat_believed``: each HEARTBEAT of the vehicle's ids the bridge believed (the
+  heartbeat gate's verdict), at the frame's receive time with its sequence number
+  (:meth:`Recorder.heartbeat`).
 * ``/foxglove/tf`` (``foxglove.FrameTransform`` ``enu`` -> ``base_link``, FLU body),
   ``/foxglove/setpoint`` (``foxglove.PoseInFrame``: reference position and yaw),
   ``/foxglove/path_flown``, ``/foxglove/path_reference`` (``foxglove.PosesInFrame``, ENU),
@@ -90,6 +93,7 @@ from ucfas_mav.log.format import (
     CLOCK_METADATA,
     INCOMPLETE_OUTCOME,
     PROFILE,
+    TOPIC_HEARTBEAT_BELIEVED,
     TOPIC_LOG,
     TOPIC_PATH_FLOWN,
     TOPIC_PATH_REFERENCE,
@@ -220,6 +224,7 @@ _STEP = 1
 _LOG = 2
 _REJECTED = 3
 _METADATA = 4
+_HEARTBEAT = 5
 
 
 def _time_json(t_ns: int) -> dict[str, int]:
@@ -524,6 +529,12 @@ class _WriterCore:
         }
         self._add_fixed(TOPIC_REJECTED, "ucfas.MavlinkRejected", schemas.REJECTED_SCHEMA, t_ns, message)
 
+    def heartbeat(self, record: dict[str, Any], t_ns: int) -> None:
+        """A believed heartbeat (``/ucfas/heartbeat_believed``), at its frame's receive time."""
+        message = {k: record[k] for k in HEARTBEAT_FIELDS}
+        self._add_fixed(TOPIC_HEARTBEAT_BELIEVED, "ucfas.HeartbeatBelieved",
+                        schemas.HEARTBEAT_BELIEVED_SCHEMA, t_ns, message)
+
     def log(self, level: int, text: str, t_ns: int) -> None:
         message = {
             "timestamp": _time_json(self.sink.log_time_of(t_ns)),
@@ -607,6 +618,7 @@ class _WriterCore:
 #      (n = 0 for a number, else a tuple of n numbers)
 #   L: level, host time [ns], UTF-8 text
 #   M: further metadata: JSON {"name", "record", "t_ns", "config_toml", "clock_span_ns"}
+#   H: a believed heartbeat: JSON {"t_ns", "record"} (HEARTBEAT_FIELDS)
 #   C: close (number of items the caller dropped)
 
 #: Scheduling niceness added to the writer process (a lower priority than the control loop).
@@ -626,7 +638,10 @@ _DIAG_JSON = 0xFFFF
 _K_FRAME, _K_STEP, _K_LAYOUT, _K_LOG, _K_CLOSE = b"F"[0], b"S"[0], b"D"[0], b"L"[0], b"C"[0]
 _K_REJECTED = b"R"[0]
 _K_METADATA = b"M"[0]
+_K_HEARTBEAT = b"H"[0]
 _REJ_HEAD = struct.Struct("<BqH")  # direction, host time [ns], reason length
+#: the fields of a believed heartbeat's record (those of ``HeartbeatReport`` a log keeps)
+HEARTBEAT_FIELDS = ("seq", "how", "armed", "base_mode", "custom_mode", "system_status")
 
 
 def _diag_layout(diagnostics: object) -> list[tuple[str, int]] | None:
@@ -705,6 +720,11 @@ class _Encoder:
         data = json.dumps({"name": name, "record": record, "t_ns": t_ns, "config_toml": config_toml,
                            "clock_span_ns": clock_span_ns}).encode()
         return _REC.pack(_K_METADATA, len(data)) + data
+
+    @staticmethod
+    def heartbeat(record: dict[str, Any], t_ns: int) -> bytes:
+        data = json.dumps({"t_ns": t_ns, "record": record}).encode()
+        return _REC.pack(_K_HEARTBEAT, len(data)) + data
 
     def _layout_for(self, diagnostics: object) -> tuple[int, Any, struct.Struct] | None:
         cls = type(diagnostics)
@@ -825,6 +845,9 @@ class _Decoder:
             spec = json.loads(body)
             core.metadata(str(spec["name"]), {str(k): str(v) for k, v in spec["record"].items()},
                           int(spec["t_ns"]), spec["config_toml"], int(spec["clock_span_ns"]))
+        elif kind == _K_HEARTBEAT:
+            spec = json.loads(body)
+            core.heartbeat(spec["record"], int(spec["t_ns"]))
         elif kind == _K_CLOSE:
             (self.closed_dropped,) = struct.unpack_from("<q", body)
 
@@ -1245,6 +1268,22 @@ class Recorder:
             return
         self._submit(item)
 
+    def heartbeat(self, report: Any) -> None:
+        """Queue a HEARTBEAT the bridge believed (a
+        :class:`~ucfas_mav.mavlink.heartbeat_gate.HeartbeatReport`, or anything with its
+        fields) for ``/ucfas/heartbeat_believed``, logged at the frame's ``rx_ns``."""
+        try:
+            record = {k: getattr(report, k) for k in HEARTBEAT_FIELDS}
+            record["armed"] = bool(record["armed"])
+            record["how"] = str(record["how"])
+            for k in ("seq", "base_mode", "custom_mode", "system_status"):
+                record[k] = int(record[k])
+            t = int(report.rx_ns) or clock.host_time_ns()
+        except Exception as exc:  # never raised into the caller's receive path
+            self._malformed(exc)
+            return
+        self._submit((_HEARTBEAT, record, t))
+
     def update_metadata(self, metadata: RunMetadata) -> None:
         """Add what the run has learnt since the recorder opened (the vehicle after the
         handshake; the outcome, exit code and abort reason before :meth:`close`): a further
@@ -1305,7 +1344,7 @@ class Recorder:
         if self._encoder is not None:
             try:
                 encode = {_LOG: self._encoder.log, _REJECTED: self._encoder.rejected,
-                          _METADATA: self._encoder.metadata}[item[0]]
+                          _METADATA: self._encoder.metadata, _HEARTBEAT: self._encoder.heartbeat}[item[0]]
                 self._queue.append(encode(*item[1:]))
             except Exception as exc:
                 self._malformed(exc)
@@ -1555,6 +1594,8 @@ class Recorder:
                             core.rejected(item[1].value, item[2], int(item[3]), item[4])
                         elif kind == _METADATA:
                             core.metadata(*item[1:])
+                        elif kind == _HEARTBEAT:
+                            core.heartbeat(item[1], int(item[2]))
                         else:
                             core.log(item[1], item[2], int(item[3]))
                     except OSError:

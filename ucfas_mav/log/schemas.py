@@ -394,6 +394,27 @@ REJECTED_SCHEMA: dict[str, Any] = {
 }
 
 
+HEARTBEAT_BELIEVED_SCHEMA: dict[str, Any] = {
+    "$schema": JSON_SCHEMA_DIALECT,
+    "title": "ucfas.HeartbeatBelieved",
+    "description": "A HEARTBEAT of the vehicle's ids the bridge believed (its status followed it); "
+    "the frame is the /mavlink/rx/HEARTBEAT message with this _seq and publish time",
+    "type": "object",
+    "properties": {
+        "seq": {"type": "integer", "minimum": -1, "maximum": 255,
+                "description": "the frame's sequence number"},
+        "how": {"enum": ["first", "in sequence", "held"],
+                "description": "first: chose the vehicle; in sequence: continues its frame stream; "
+                "held: every heartbeat of its ids showed it for the gate's hold time"},
+        "armed": {"type": "boolean"},
+        "base_mode": {"type": "integer", "minimum": 0},
+        "custom_mode": {"type": "integer", "minimum": 0},
+        "system_status": {"type": "integer", "minimum": 0},
+    },
+    "required": ["seq", "how", "armed", "base_mode", "custom_mode", "system_status"],
+}
+
+
 def _vec3(description: str) -> dict[str, Any]:
     return {"type": "array", "items": FLOAT_SCHEMA, "minItems": 3, "maxItems": 3, "description": description}
 

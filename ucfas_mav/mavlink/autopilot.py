@@ -358,6 +358,9 @@ class Autopilot:
         self.heartbeat_gate = HeartbeatGate()
         #: called with :attr:`status` after each heartbeat the gate believes
         self.on_heartbeat: Callable[[VehicleStatus], None] | None = None
+        #: called with each heartbeat the status takes (the first, then those the gate
+        #: believes), before :attr:`on_heartbeat`: what a log records of the gate's verdicts
+        self.on_believed: Callable[[HeartbeatReport], None] | None = None
         #: > 0 while a blocking wait of this autopilot receives (:meth:`complete`, the set-up's
         #: waits): no control loop may run then (the bridge checks it).
         self.waiting = 0
@@ -379,7 +382,7 @@ class Autopilot:
             base = msg.base_mode
             hb = self.heartbeat_gate.heartbeat(
                 msg.frame_seq, bool(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), msg.custom_mode,
-                msg.rx_ns * 1e-9, base_mode=base, system_status=msg.system_status,
+                msg.rx_ns * 1e-9, base_mode=base, system_status=msg.system_status, rx_ns=msg.rx_ns,
             )
             if hb is not None:
                 self._believe(hb)
@@ -412,6 +415,8 @@ class Autopilot:
         st.system_status = hb.system_status
         st.heartbeat_mono = time.monotonic()
         st.heartbeats += 1
+        if self.on_believed is not None:
+            self.on_believed(hb)
         if self.on_heartbeat is not None:
             self.on_heartbeat(st)
 
@@ -492,7 +497,7 @@ class Autopilot:
                     self.heartbeat_gate.frame(m.frame_seq)
                     self._believe(HeartbeatReport(
                         bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), m.custom_mode, "first",
-                        m.base_mode, m.system_status,
+                        m.base_mode, m.system_status, m.frame_seq, m.rx_ns,
                     ))
                     return self.target_system, self.target_component, m
         extra = ""

@@ -28,6 +28,9 @@ class HeartbeatReport:
         how: ``"in sequence"`` (it continues the vehicle's frame stream), ``"held"``, or
             ``"first"`` (the heartbeat that chose the vehicle, :meth:`Autopilot.wait_heartbeat`).
         base_mode, system_status: the HEARTBEAT's fields.
+        seq: the HEARTBEAT frame's MAVLink sequence number (-1 unknown).
+        rx_ns: its host receive time [ns since epoch] (0 unknown): with ``seq`` it names
+            the frame in a log.
     """
 
     armed: bool
@@ -35,6 +38,8 @@ class HeartbeatReport:
     how: str
     base_mode: int = 0
     system_status: int = 0
+    seq: int = -1
+    rx_ns: int = 0
 
 
 class HeartbeatGate:
@@ -102,10 +107,11 @@ class HeartbeatGate:
 
     def heartbeat(
         self, seq: int, armed: bool, custom_mode: int, rx_s: float, *,
-        base_mode: int = 0, system_status: int = 0,
+        base_mode: int = 0, system_status: int = 0, rx_ns: int = 0,
     ) -> HeartbeatReport | None:
-        """A HEARTBEAT of the vehicle's ids received at host time ``rx_s`` [s]: a report
-        when it is believed now (held), else None (it may be confirmed by the next frame)."""
+        """A HEARTBEAT of the vehicle's ids received at host time ``rx_s`` [s] (``rx_ns``
+        [ns], carried on its report): a report when it is believed now (held), else None (it
+        may be confirmed by the next frame)."""
         content = (armed, custom_mode)
         if content != self._run:
             self._run, self._run_start_s, self._run_count = content, rx_s, 0
@@ -115,10 +121,10 @@ class HeartbeatGate:
             if len(self._pending) >= self.seq_window:  # more than fit the window: a flood
                 self._pending.pop(0)
                 self.out_of_sequence += 1
-            report = HeartbeatReport(armed, custom_mode, "in sequence", base_mode, system_status)
+            report = HeartbeatReport(armed, custom_mode, "in sequence", base_mode, system_status, seq, rx_ns)
             self._pending.append((seq, report))
         else:
             self.out_of_sequence += 1
         if self._run_count >= 3 and rx_s - self._run_start_s >= self.hold_s:
-            return HeartbeatReport(armed, custom_mode, "held", base_mode, system_status)
+            return HeartbeatReport(armed, custom_mode, "held", base_mode, system_status, seq, rx_ns)
         return None
