@@ -9,11 +9,20 @@ every datagram reaches its parser). Datagrams come from a pool of ``--pool`` gen
 :class:`ucfas_mav.mavlink.hostile.HostileTraffic`, sent in turn to both, paced at ``--rate``
 per target. The kernel drops what a receiver cannot read in time: "processed" says what
 arrived. The vehicle must be alive at the end with no handler or encoding error.
+
+Memory of the bridge's side: ``rss_mb_*`` is this process's resident set, a high-water mark
+(freed memory stays with the allocator), and ``python_blocks_*`` counts the Python objects
+alive once the link has read everything, which is what a leak would grow. Both stay flat:
+one ``recv`` holds at most ``RECV_MAX_BYTES`` / ``RECV_MAX_MESSAGES`` of the flood
+(``largest_recv_batch``). Before that bound one call read for as long as the flood outpaced
+the parser, and its batch of messages (over 8000 here) set the resident set ~6 MB higher,
+growing with the longest backlog the run happened to meet.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import re
@@ -76,15 +85,28 @@ def main() -> int:
     baddr = ("127.0.0.1", link.local_port or 0)
     stop = threading.Event()
     bridge_msgs = [0]
+    largest = [0]
 
     def drain() -> None:
         while not stop.is_set():
-            bridge_msgs[0] += len(link.recv(0.05))
+            n_got = len(link.recv(0.05))
+            bridge_msgs[0] += n_got
+            largest[0] = max(largest[0], n_got)
+
+    def settled_blocks() -> int:
+        """Python objects alive once the link has read everything (no batch in flight)."""
+        last = None
+        while (now := (link.counters.rx_frames, link.counters.rx_bad)) != last:
+            last = now
+            time.sleep(0.3)
+        gc.collect()
+        return sys.getallocatedblocks()
 
     th = threading.Thread(target=drain, daemon=True)
     th.start()
     time.sleep(0.5)
     veh_rss0 = _rss_kb(veh.pid)
+    br_blocks0 = settled_blocks()
     br_rss0 = _rss_kb()
     shooter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     n, period = args.datagrams, 1.0 / args.rate
@@ -112,6 +134,7 @@ def main() -> int:
     send_s = time.perf_counter() - t_start
     time.sleep(1.0)
     veh_rss1 = _rss_kb(veh.pid)
+    br_blocks1 = settled_blocks()
     br_rss1 = _rss_kb()
     alive = veh.poll() is None
     stop.set()
@@ -150,6 +173,10 @@ def main() -> int:
             "rx_truncated": lc.rx_truncated,
             "rss_mb_before": round(br_rss0[0] / 1024, 1),
             "rss_mb_after": round(br_rss1[0] / 1024, 1),
+            "rss_peak_mb": round(br_rss1[1] / 1024, 1),
+            "python_blocks_before": br_blocks0,
+            "python_blocks_after": br_blocks1,
+            "largest_recv_batch": largest[0],
         },
         "load_average": os.getloadavg(),
     }

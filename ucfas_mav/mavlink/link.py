@@ -47,6 +47,17 @@ mavlink = mavutil.mavlink
 DEFAULT_COMPONENT = 191
 HEARTBEAT_PERIOD_S = 1.0
 _READ_CHUNK = 65536
+#: One :meth:`MavLink.recv` reads at most this many bytes (a socket buffer's worth,
+#: ``net.core.rmem_default``) and stops taking datagrams once it holds this many messages;
+#: the rest waits in the kernel's bounded buffer for the next call, which returns at once.
+#: Without the bound a flood faster than the parser kept one call reading, and its list of
+#: messages growing, for as long as the flood lasted.
+RECV_MAX_BYTES = 212_992
+RECV_MAX_MESSAGES = 4096
+#: udpin before the link locks onto the vehicle: the senders of MAVLink it answers (the
+#: most recent ones; a flood from many source ports must not grow the set, nor make every
+#: frame the bridge sends go to each of them).
+MAX_UDPIN_CLIENTS = 8
 _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 
 TapFn = Callable[[Direction, bytes, int, Any], None]
@@ -267,7 +278,9 @@ class MavLink:
         """Wait up to ``timeout_s`` for data, then return every message already queued.
 
         Blocks in ``select`` (no busy-waiting), then reads the non-blocking socket until it
-        is empty, so a burst is handled at once and the newest state wins. Returns ``[]``
+        is empty, so a burst is handled at once and the newest state wins; at most
+        :data:`RECV_MAX_BYTES` bytes and :data:`RECV_MAX_MESSAGES` messages in one call (a
+        flood waits in the kernel's buffer for the next call, which returns at once). Returns ``[]``
         on timeout. Each message is the codec's record with its receive time (``rx_ns``)
         and, on udpin, its sender (``src_addr``). Bytes the parser rejects (bad CRC, bad
         signature, garbage) are counted, go to the tap as pymavlink ``BAD_DATA`` messages
@@ -285,12 +298,14 @@ class MavLink:
         udpin = self._udpin
         addressed = self._addressed
         addr = None
-        while True:
+        budget = RECV_MAX_BYTES
+        while budget > 0 and len(out) < RECV_MAX_MESSAGES:
             if addressed:
                 try:
                     data, addr = conn.port.recvfrom(_READ_CHUNK)
                 except OSError:  # nothing waiting (EAGAIN), or an ICMP error from an earlier send
                     data = b""
+                budget -= len(data)
                 if data and self._peer is not None and addr != self._peer:
                     self.counters.rx_foreign += 1  # locked onto the vehicle: others are ignored
                     continue
@@ -300,6 +315,7 @@ class MavLink:
                     data = conn.recv(_READ_CHUNK)
                 except ConnectionError:
                     data = b""
+                budget -= len(data)
             if not data:
                 break
             self._drain_datagram(data, out, addr)
@@ -313,8 +329,13 @@ class MavLink:
             return  # with signing, only a correctly signed frame makes its sender a client
         if self._peer is None:
             conn = self._conn
+            alive = conn.clients_last_alive
+            if addr not in conn.clients and len(conn.clients) >= MAX_UDPIN_CLIENTS:
+                oldest = min(conn.clients, key=lambda a: alive.get(a, 0.0))
+                conn.clients.discard(oldest)
+                alive.pop(oldest, None)
             conn.clients.add(addr)
-            conn.clients_last_alive[addr] = time.time()
+            alive[addr] = time.time()
 
     def lock_peer(self, addr: Any) -> None:
         """From now on listen (and on udpin talk) only to ``addr``, the vehicle's address
