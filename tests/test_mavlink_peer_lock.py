@@ -4,38 +4,21 @@ address take over while the client streams setpoints (real UDP, real processes).
 
 from __future__ import annotations
 
-import socket
 import time
 
+from support.ports import bound_udp, drain_udp
 from support.vehicle_process import M
 
 from ucfas_mav.mavlink.autopilot import Autopilot
 from ucfas_mav.mavlink.link import MavLink
 
 
-def _udp() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.setblocking(False)
-    return s
-
-
-def _drain(s: socket.socket) -> int:
-    n = 0
-    while True:
-        try:
-            s.recv(65535)
-        except BlockingIOError:
-            return n
-        n += 1
-
-
 def test_bridge_udpin_locks_onto_the_vehicle_and_ignores_other_senders() -> None:
     link = MavLink("udpin:127.0.0.1:0", heartbeat=True)
     addr = ("127.0.0.1", link.local_port or 0)
-    veh = _udp()
+    veh = bound_udp()
     mav = M.MAVLink(None, 1, 1)
-    strangers = [_udp() for _ in range(200)]
+    strangers = [bound_udp() for _ in range(200)]
     try:
         # Before the vehicle: garbage from strangers never makes them clients.
         for s in strangers[:50]:
@@ -53,11 +36,11 @@ def test_bridge_udpin_locks_onto_the_vehicle_and_ignores_other_senders() -> None
         got = link.recv(0.2)
         assert sum(m.msgname == "HEARTBEAT" for m in got) == 1
         assert link.counters.rx_foreign == 200
-        _drain(veh)
+        drain_udp(veh)
         link.send(M.MAVLink_command_long_message(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0))
         time.sleep(0.05)
-        assert _drain(veh) >= 1
-        assert sum(_drain(s) for s in strangers) == 0  # nothing goes to anyone else
+        assert drain_udp(veh) >= 1
+        assert sum(drain_udp(s) for s in strangers) == 0  # nothing goes to anyone else
     finally:
         link.close()
         veh.close()
@@ -68,7 +51,7 @@ def test_bridge_udpin_locks_onto_the_vehicle_and_ignores_other_senders() -> None
 def test_vehicle_keeps_its_offboard_client_against_a_stray_ground_station(vehicle) -> None:
     proc, client = vehicle()
     client.hello()
-    stray = _udp()
+    stray = bound_udp()
     gcs = M.MAVLink(None, 254, 190)
     hb = gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4).pack(gcs)
     vaddr = ("127.0.0.1", proc.bind_port)
@@ -79,11 +62,11 @@ def test_vehicle_keeps_its_offboard_client_against_a_stray_ground_station(vehicl
         stray.sendto(hb, vaddr)
         client_states += sum(m.get_type() == "ATTITUDE" for m in client.collect(0.02))
     assert client_states > 20
-    assert _drain(stray) == 0  # never got the telemetry
+    assert drain_udp(stray) == 0  # never got the telemetry
     # The client stops; after PEER_HOLD_S a new client is answered (a new bridge run).
     time.sleep(1.2)
     stray.sendto(hb, vaddr)
     time.sleep(0.3)
-    assert _drain(stray) > 0
+    assert drain_udp(stray) > 0
     assert proc.stop() == 0
     assert proc.stats()["counters"]["foreign_senders"] > 10

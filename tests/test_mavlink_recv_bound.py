@@ -10,26 +10,10 @@ from __future__ import annotations
 import socket
 import time
 
+from support.ports import bound_udp, drain_udp
 from support.vehicle_process import M
 
 from ucfas_mav.mavlink.link import MAX_UDPIN_CLIENTS, RECV_MAX_BYTES, RECV_MAX_MESSAGES, MavLink
-
-
-def _udp() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.setblocking(False)
-    return s
-
-
-def _drain(s: socket.socket) -> int:
-    n = 0
-    while True:
-        try:
-            s.recv(65535)
-        except BlockingIOError:
-            return n
-        n += 1
 
 
 def _recv_all(link: MavLink) -> list[list[object]]:
@@ -42,7 +26,7 @@ def _recv_all(link: MavLink) -> list[list[object]]:
 def test_one_recv_holds_a_bounded_share_of_a_flood() -> None:
     link = MavLink("udpin:127.0.0.1:0", heartbeat=False)
     addr = ("127.0.0.1", link.local_port or 0)
-    src = _udp()
+    src = bound_udp()
     src.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
     link_sock = link._conn.port  # the kernel must queue the whole flood for the test to mean it
     link_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
@@ -76,7 +60,7 @@ def test_one_recv_holds_a_bounded_share_of_a_flood() -> None:
 def test_udpin_answers_a_bounded_set_of_senders_before_the_lock() -> None:
     link = MavLink("udpin:127.0.0.1:0", heartbeat=False)
     addr = ("127.0.0.1", link.local_port or 0)
-    senders = [_udp() for _ in range(5 * MAX_UDPIN_CLIENTS)]
+    senders = [bound_udp() for _ in range(5 * MAX_UDPIN_CLIENTS)]
     mav = M.MAVLink(None, 1, 1)
     try:
         for s in senders:
@@ -86,7 +70,7 @@ def test_udpin_answers_a_bounded_set_of_senders_before_the_lock() -> None:
         assert len(link._conn.clients) == MAX_UDPIN_CLIENTS
         link.send(M.MAVLink_command_long_message(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0))
         time.sleep(0.05)
-        answered = [_drain(s) for s in senders]
+        answered = [drain_udp(s) for s in senders]
         assert answered[-MAX_UDPIN_CLIENTS:] == [1] * MAX_UDPIN_CLIENTS  # the most recent senders
         assert sum(answered[:-MAX_UDPIN_CLIENTS]) == 0
     finally:
