@@ -10,6 +10,7 @@ clean and ``replay --verify`` bit-identical.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -18,6 +19,7 @@ import sys
 import time as time_module
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -521,3 +523,57 @@ def test_processes_started_together_get_a_log_each(tmp_path: Path) -> None:
     assert all(p.returncode == 0 for p in procs), [o[1] for o in outs]
     paths = {Path(o[0].strip()) for o in outs}
     assert len(paths) == 4 and all(validate_log(p).ok for p in paths)
+
+
+def _sink_file(monkeypatch: pytest.MonkeyPatch, *, batch: bool, fast: bool) -> bytes:
+    """2,000 messages of 1-300 bytes on three channels through the sink, 4 KiB chunks."""
+    import io
+
+    from mcap.writer import Writer
+
+    from ucfas_mav.log import _mcap_sink
+
+    rng = np.random.default_rng(7)
+    n = 2000
+    channel_of = rng.integers(0, 3, n)
+    datas = [bytes(rng.integers(0, 256, int(k), dtype=np.uint8)) for k in rng.integers(1, 300, n)]
+    log_times = T0_NS + np.cumsum(rng.integers(0, 1000, n))
+    publish_times = log_times + rng.integers(0, 50, n)
+    with monkeypatch.context() as m:
+        if not fast:
+            m.setattr(_mcap_sink.metadata, "version", lambda name: "9.0.0")
+        _mcap_sink.fast_path_supported.cache_clear()
+        try:
+            stream = io.BytesIO()
+            w = Writer(stream, chunk_size=4096)
+            w.start()
+            sid = w.register_schema("s", "jsonschema", b"{}")
+            cids = [w.register_channel(f"/c{k}", "json", sid) for k in range(3)]
+            sink = _mcap_sink.MessageSink(w)
+            for cid in cids:
+                sink.channel(cid)
+            assert sink.fast == fast
+            channel_ids = np.array(cids)[channel_of]
+            if batch:
+                sink.add_batch(channel_ids, log_times, datas, publish_times)
+            else:
+                for message in zip(channel_ids.tolist(), log_times.tolist(), datas, publish_times.tolist()):
+                    sink.add(*message)
+            sink.sync()
+            w.finish()
+        finally:
+            _mcap_sink.fast_path_supported.cache_clear()
+    return stream.getvalue()
+
+
+def test_message_sink_batch_writes_the_file_its_loop_and_the_public_api_write(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from mcap.reader import make_reader
+
+    loop = _sink_file(monkeypatch, batch=False, fast=True)
+    assert _sink_file(monkeypatch, batch=True, fast=True) == loop
+    assert _sink_file(monkeypatch, batch=True, fast=False) == loop
+    reader = make_reader(io.BytesIO(loop))
+    assert sum(1 for _ in reader.iter_messages()) == 2000
+    assert len(list(reader.get_summary().chunk_indexes)) > 20  # the batch crossed many chunk ends

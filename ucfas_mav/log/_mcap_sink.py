@@ -21,8 +21,10 @@ import struct
 import sys
 from functools import lru_cache
 from importlib import metadata
+from itertools import chain
 from typing import Any
 
+import numpy as np
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import Writer
@@ -42,6 +44,8 @@ def fast_path_supported() -> bool:
 
 
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+_MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])  # the same, packed
 
 
 class _PackedMessageIndex(MessageIndex):
@@ -186,6 +190,56 @@ class MessageSink:
         if offset + 31 + len(data) > self.chunk_size:
             self.sync()
             self.finalize()
+
+    def add_batch(
+        self, channel_ids: np.ndarray, log_times: np.ndarray, datas: list[bytes], publish_times: np.ndarray
+    ) -> None:
+        """:meth:`add` of each message in turn, the records' headers and index entries built
+        with numpy a chunk at a time (a batch job's path: the same file as the loop)."""
+        n = len(datas)
+        if not self.fast:
+            for message in zip(channel_ids.tolist(), log_times.tolist(), datas, publish_times.tolist(),
+                               strict=True):
+                self.add(*message)
+            return
+        record_sizes = np.fromiter(map(len, datas), dtype=np.int64, count=n) + _MESSAGE_RECORD.size
+        start = 0
+        while start < n:
+            if not self.buf:
+                self.base = self.chunk.record_writer._buffer.tell()
+                self.dirty = True
+            ends = self.base + len(self.buf) + np.cumsum(record_sizes[start:])
+            over = np.flatnonzero(ends > self.chunk_size)  # add() closes the chunk after such a message
+            stop = start + int(over[0]) + 1 if len(over) else n
+            ends = ends[: stop - start]
+            offsets = ends - record_sizes[start:stop]
+            header = np.empty(stop - start, dtype=_MESSAGE_HEADER)
+            header["opcode"] = Opcode.MESSAGE
+            header["length"] = record_sizes[start:stop] - 9
+            header["channel"] = channel_ids[start:stop]
+            header["sequence"] = 0
+            header["log_time"] = log_times[start:stop]
+            header["publish_time"] = publish_times[start:stop]
+            head = header.tobytes()
+            size = _MESSAGE_RECORD.size
+            heads = [head[k : k + size] for k in range(0, len(head), size)]
+            self.buf += b"".join(chain.from_iterable(zip(heads, datas[start:stop], strict=True)))
+            cids = channel_ids[start:stop]
+            times = log_times[start:stop]
+            present, first = np.unique(cids, return_index=True)
+            for cid in present[np.argsort(first)].tolist():  # add()'s order of the index records
+                sel = cids == cid
+                pairs = np.empty((int(np.count_nonzero(sel)), 2), dtype=np.uint64)
+                pairs[:, 0] = times[sel]
+                pairs[:, 1] = offsets[sel]
+                index = self.pending.get(cid)
+                if index is None:
+                    index = self.pending[cid] = array.array("Q")
+                index.frombytes(pairs.tobytes())
+            if len(over):
+                self.sync()
+                self.finalize()
+            start = stop
 
     def sync(self) -> None:
         """Move the buffered messages into the Writer's open chunk."""

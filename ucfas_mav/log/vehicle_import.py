@@ -31,7 +31,7 @@ the project's logs: see :mod:`ucfas_mav.log.schemas`).
 from __future__ import annotations
 
 import array
-import base64
+import binascii
 import math
 import os
 import re
@@ -503,14 +503,30 @@ def _next_frame(buf: bytes, start: int) -> int:
     return min(candidates) - 8 if candidates else len(buf)
 
 
-def _raw_json(dir_s: str, header: tuple[int, ...], name: str, raw: bytes) -> bytes:
-    """A ``/mavlink/raw`` message (:data:`~ucfas_mav.log.schemas.RAW_FRAME_SCHEMA`)."""
-    _, msgid, sysid, compid, seq, length = header[:6]
-    b64 = base64.b64encode(raw).decode("ascii")
-    return (
-        f'{{"dir":"{dir_s}","msgid":{msgid},"name":"{name}","sysid":{sysid},'
-        f'"compid":{compid},"seq":{seq},"len":{length},"frame_b64":"{b64}"}}'
-    ).encode()
+def _raw_frames_json(
+    buf: bytes, u8: np.ndarray, starts: np.ndarray, spans: list[tuple[int, int]], msgid: np.ndarray,
+    sysid: np.ndarray, rx: np.ndarray, at: np.ndarray,
+) -> list[bytes]:
+    """The ``/mavlink/raw`` message (:data:`~ucfas_mav.log.schemas.RAW_FRAME_SCHEMA`) of each
+    whole frame: its header fields and its bytes in base64, the numbers a column at a time."""
+    b2a = binascii.b2a_base64
+    b64 = np.empty(len(spans), dtype=object)
+    b64[:] = [b2a(buf[s:e], newline=False) for s, e in spans]
+    out = np.empty(len(spans), dtype=object)
+    keys = (msgid << 9) | (sysid << 1) | rx
+    for key in np.unique(keys).tolist():
+        where = np.flatnonzero(keys == key)
+        mid, sid, direction = key >> 9, (key >> 1) & 0xFF, "rx" if key & 1 else "tx"
+        name = schemas.message_spec(mid).name
+        template = (
+            f'{{"dir":"{direction}","msgid":{mid},"name":"{name}","sysid":{sid},'
+            '"compid":%s,"seq":%s,"len":%s,"frame_b64":"%s"}'
+        ).encode()
+        at_w, starts_w = at[where], starts[where]
+        columns = (_json_tokens(u8[starts_w + 4 + 2 * at_w]), _json_tokens(u8[starts_w + 2 + 2 * at_w]),
+                   _json_tokens(u8[starts_w + 1]), b64[where].tolist())
+        out[where] = [template % row for row in zip(*columns, strict=True)]
+    return out.tolist()
 
 
 def _vehicle_system(buf: bytes) -> int | None:
@@ -556,57 +572,61 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
         good = np.arange(len(spans))
     starts = starts[good]
     v2 = u8[starts] == 0xFD
+    at = np.where(v2, 1, 0)  # the MAVLink 2 header is one byte longer before each field
     msgid = np.where(
         v2,
         u8[starts + 7].astype(np.int64) | (u8[starts + 8].astype(np.int64) << 8)
         | (u8[starts + 9].astype(np.int64) << 16),
         u8[starts + 5].astype(np.int64),
     )
+    sysid = u8[starts + 3 + 2 * at].astype(np.int64)
     # Every frame's decoded JSON: numeric messages a message type at a time, the others
     # (strings) one by one.
-    decoded: list[bytes | None] = [None] * len(starts)
+    decoded_array = np.full(len(starts), None, dtype=object)
     for mid in np.unique(msgid).tolist():
         where = np.flatnonzero(msgid == mid)
         batch = _decode_batch(u8, starts[where], int(mid))
         if batch is not None:
-            for i, data in zip(where.tolist(), batch, strict=True):
-                decoded[i] = data
+            decoded_array[where] = batch
+    decoded: list[bytes | None] = decoded_array.tolist()
+    rx = np.ones(len(msgid), dtype=bool) if vehicle is None else sysid == vehicle
+    span_list = [spans[i] for i in good.tolist()]
+    raws = _raw_frames_json(buf, u8, starts, span_list, msgid, sysid, rx, at)
+    stamp_ns = np.asarray(stamps, dtype=np.int64)[good] * 1000
+    log_ns = np.maximum.accumulate(stamp_ns) if len(stamp_ns) else stamp_ns  # a host clock step back: held
+    keep = np.ones(len(starts), dtype=bool)
+    for i in [i for i, data in enumerate(decoded) if data is None]:
+        try:
+            _, _, decoded[i] = schemas.frame_json(buf[span_list[i][0]:span_list[i][1]])
+        except schemas.FrameDecodeError:
+            keep[i] = False
+    if not keep.all():
+        skipped += int(np.count_nonzero(~keep))
+        kept = np.flatnonzero(keep).tolist()
+        decoded = [decoded[i] for i in kept]
+        raws = [raws[i] for i in kept]
+        msgid, rx, stamp_ns, log_ns = msgid[keep], rx[keep], stamp_ns[keep], log_ns[keep]
+    keys, first, key_of = np.unique(msgid * 2 + rx, return_index=True, return_inverse=True)
     out = _Out(out_path, "host", record)
-    records = 0
-    cids: dict[tuple[bool, int], int] = {}
-    add = out.sink.add
-    last_ns = 0
-    raw_cid = out.channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
     try:
-        for i, frame_index in enumerate(good.tolist()):
-            start, end = spans[frame_index]
-            raw = buf[start:end]
-            header = schemas.header_values(raw)
-            spec = schemas.message_spec(header[1])
-            data = decoded[i]
-            if data is None:
-                try:
-                    header, _, data = schemas.frame_json(raw)
-                except schemas.FrameDecodeError:
-                    skipped += 1
-                    continue
-            rx = vehicle is None or header[2] == vehicle
-            key = (rx, header[1])
-            cid = cids.get(key)
-            if cid is None:
-                topic = decoded_topic(Direction.RX if rx else Direction.TX, spec.name)
-                schema = schemas.message_schema(spec.name)
-                cid = cids[key] = out.channel(topic, f"mavlink.{spec.name}", schema)
-            t_ns = stamps[frame_index] * 1000
-            log_ns = t_ns if t_ns >= last_ns else last_ns  # a host clock step back: held
-            last_ns = log_ns
-            add(raw_cid, log_ns, _raw_json("rx" if rx else "tx", header, spec.name, raw), t_ns)
-            add(cid, log_ns, data, t_ns)
-            records += 1
+        raw_cid = out.channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
+        cid_of_key = np.zeros(len(keys), dtype=np.int64)
+        for k in np.argsort(first, kind="stable").tolist():  # channels in order of first appearance
+            name = schemas.message_spec(int(keys[k]) >> 1).name
+            topic = decoded_topic(Direction.RX if keys[k] & 1 else Direction.TX, name)
+            cid_of_key[k] = out.channel(topic, f"mavlink.{name}", schemas.message_schema(name))
+        n = len(msgid)
+        channel_ids = np.empty(2 * n, dtype=np.int64)
+        channel_ids[0::2] = raw_cid
+        channel_ids[1::2] = cid_of_key[key_of.reshape(-1)]
+        datas: list[bytes] = [None] * (2 * n)  # type: ignore[list-item]
+        datas[0::2] = raws
+        datas[1::2] = decoded
+        out.sink.add_batch(channel_ids, np.repeat(log_ns, 2), datas, np.repeat(stamp_ns, 2))
     except BaseException:
         out.abort()
         raise
-    return out, records, skipped
+    return out, n, skipped
 
 
 # --- DataFlash ------------------------------------------------------------------------
