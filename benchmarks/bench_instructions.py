@@ -10,6 +10,8 @@ repetitions, so start-up and imports cancel:
 * ``--subject controller``: ``UCFASController.compute`` calls on the same 512 (state,
   reference) pairs (a helix with a yaw wave and a small error; the plain law, no guard, no
   saturation); instructions per call.
+* ``--subject observer``: the same with the disturbance observer (``ucfas-dob``; each wrap
+  of the 512 pairs steps time back, so one call in 512 restarts the observer).
 * ``--subject analysis --log FILE.mcap``: whole ``analyze(FILE)`` runs (defaults 1 and 3);
   instructions per analysis and per log message. Compare versions on the same file (a
   log every version reads, e.g. one written by the oldest).
@@ -46,7 +48,11 @@ def ref(t):
         0.3 * math.sin(0.4 * t), 0.12 * math.cos(0.4 * t), -0.048 * math.sin(0.4 * t))
 
 n = int(sys.argv[1])
-ctrl = UCFASController(VehicleParams.paper())
+if sys.argv[2:] == ["observer"]:
+    from ucfas_mav.control.observer import DisturbanceObserver
+    ctrl = UCFASController(VehicleParams.paper(), observer=DisturbanceObserver())
+else:
+    ctrl = UCFASController(VehicleParams.paper())
 pairs = []
 for k in range(512):
     t = k * 0.004
@@ -77,7 +83,8 @@ print("messages", result.messages)
 """
 
 
-def count(calls: int, source: Path | None, workdir: Path, log: Path | None = None) -> tuple[int, str]:
+def count(calls: int, source: Path | None, workdir: Path, log: Path | None = None,
+          observer: bool = False) -> tuple[int, str]:
     """Instructions callgrind counts for a child that repeats its work ``calls`` times; its stdout."""
     child = workdir / "child.py"
     child.write_text(CHILD if log is None else CHILD_ANALYSIS)
@@ -87,7 +94,7 @@ def count(calls: int, source: Path | None, workdir: Path, log: Path | None = Non
         env["PYTHONPATH"] = str(source) + os.pathsep + env.get("PYTHONPATH", "")
     proc = subprocess.run(
         ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, str(child),
-         str(calls), *([str(log.resolve())] if log is not None else [])],
+         str(calls), *([str(log.resolve())] if log is not None else []), *(["observer"] if observer else [])],
         capture_output=True, text=True, env=env, cwd=workdir, check=False,
     )
     if proc.returncode != 0:
@@ -100,7 +107,7 @@ def count(calls: int, source: Path | None, workdir: Path, log: Path | None = Non
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--subject", choices=("controller", "analysis"), default="controller")
+    ap.add_argument("--subject", choices=("controller", "observer", "analysis"), default="controller")
     ap.add_argument("--log", type=Path, default=None, help="the log to analyse (--subject analysis)")
     ap.add_argument("--short", type=int, default=None,
                     help="repetitions in the first run (2000 calls; 1 analysis)")
@@ -118,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     if long_n <= short_n:
         ap.error("--long must exceed --short")
     with tempfile.TemporaryDirectory() as tmp:
-        short, _ = count(short_n, args.source, Path(tmp), args.log if analysis else None)
-        long, text = count(long_n, args.source, Path(tmp), args.log if analysis else None)
+        observer = args.subject == "observer"
+        short, _ = count(short_n, args.source, Path(tmp), args.log if analysis else None, observer)
+        long, text = count(long_n, args.source, Path(tmp), args.log if analysis else None, observer)
     per_rep = (long - short) / (long_n - short_n)
     source = str(args.source) if args.source else "this checkout"
     out: dict[str, object] = {"subject": args.subject, "short": [short_n, short], "long": [long_n, long],
@@ -133,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
               f"({messages:,} messages; {source})")
     else:
         out["instructions_per_call"] = per_rep
-        print(f"UC-FAS compute: {per_rep:,.0f} instructions per call ({source})")
+        what = "UC-FAS with the disturbance observer" if args.subject == "observer" else "UC-FAS"
+        print(f"{what} compute: {per_rep:,.0f} instructions per call ({source})")
     print(json.dumps(out))
     return 0
 

@@ -28,14 +28,14 @@ def test_continuous_gains_place_the_poles() -> None:
     assert np.allclose(np.sort(np.roots([1.0, k2, k1, k0]).real), [-7, -6, -5])
 
 
+@pytest.mark.parametrize("poles", [(-25.0, -28.0, -30.0), (-8.0 + 6.0j, -8.0 - 6.0j, -12.0)])
 @pytest.mark.parametrize("h", [0.001, 0.004, 0.0173, 0.05])
-def test_discrete_gains_place_exp_poles(h: float) -> None:
-    poles = (-25.0, -28.0, -30.0)
+def test_discrete_gains_place_exp_poles(h: float, poles: tuple) -> None:
     l1, l2, l3 = discrete_gains(poles, h)
     a = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     lc = np.outer([l1, l2, l3], [1.0, 0.0, 0.0])
-    eig = np.sort(np.linalg.eigvals((np.eye(3) - lc) @ a).real)
-    assert np.allclose(eig, np.sort(np.exp(np.array(poles) * h)), rtol=1e-9, atol=1e-12)
+    eig = np.sort_complex(np.linalg.eigvals((np.eye(3) - lc) @ a))
+    assert np.allclose(eig, np.sort_complex(np.exp(np.array(poles) * h)), rtol=1e-9, atol=1e-12)
 
 
 def test_config_round_trip_and_errors() -> None:
