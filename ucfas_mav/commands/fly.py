@@ -29,6 +29,7 @@ from typing import Any
 from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
 from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
+from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
@@ -636,7 +637,7 @@ def _session_metadata(meta: RunMetadata, res: Session, controller: Any) -> RunMe
     return dataclasses.replace(
         meta,
         output_mode=res.mode.value,
-        controller_class=f"{type(controller).__module__}:{type(controller).__qualname__}",
+        controller_class=class_spec(type(controller)),
         controller_config=controller.to_config(),
         vehicle_params=res.params.to_dict(),
         config_toml=res.config_text,
@@ -645,7 +646,7 @@ def _session_metadata(meta: RunMetadata, res: Session, controller: Any) -> RunMe
             "lockstep": str(res.setup.lockstep),
             "period_us": str(res.setup.period_us),
             "vehicle_parameters": json.dumps(res.setup.params),
-            "encoder": f"{type(res.encoder).__module__}:{type(res.encoder).__qualname__}",
+            "encoder": class_spec(type(res.encoder)),
         },
     )
 

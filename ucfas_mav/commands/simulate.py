@@ -31,6 +31,7 @@ from typing import Any
 from ucfas_mav.commands.trajectory_options import HELP as TRAJECTORY_OPTIONS_HELP
 from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.core import clock
+from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
@@ -331,7 +332,7 @@ def _open_recorder(
         rate_hz=args.rate,
         trajectory={"name": args.trajectory, **trajectory.describe()},
         seed=scenario.seed,
-        controller_class=f"{type(controller).__module__}:{type(controller).__qualname__}",
+        controller_class=class_spec(type(controller)),
         controller_config=controller.to_config(),
         vehicle_params=params.to_dict(),
         extra={

@@ -46,11 +46,11 @@ difference. After a restart, ``c`` moves again from the second step on.
 
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass
 from typing import Any
 
+from ucfas_mav.core.class_spec import class_spec, import_controller_class
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import Controller, ControlOutput, ReferenceSample, VehicleState
 
@@ -177,21 +177,6 @@ class ConsistentVelocityFilter:
         return (v[0] + c[0], v[1] + c[1], v[2] + c[2])
 
 
-def _import_controller_class(spec: str) -> type:
-    module_name, _, qualname = spec.partition(":")
-    if not module_name.startswith(_ALLOWED_MODULES) or not qualname:
-        raise StateFilterError(f"inner controller class {spec!r} is not a controller of ucfas_mav.control")
-    try:
-        obj: Any = importlib.import_module(module_name)
-        for part in qualname.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise StateFilterError(f"cannot import inner controller class {spec!r}: {exc}") from None
-    if not isinstance(obj, type) or not callable(getattr(obj, "from_config", None)):
-        raise StateFilterError(f"{spec!r} is not a controller class with from_config()")
-    return obj
-
-
 class VelocityFilteredController:
     """Any controller, fed the position-consistent velocity instead of the published one.
 
@@ -232,9 +217,8 @@ class VelocityFilteredController:
 
     def to_config(self) -> dict[str, Any]:
         """JSON-safe configuration: the filter's, the inner class and the inner configuration."""
-        cls = type(self.inner)
         return {"type": CONFIG_TYPE, "version": CONFIG_VERSION, "velocity_filter": self.config.to_dict(),
-                "inner_class": f"{cls.__module__}:{cls.__qualname__}",
+                "inner_class": class_spec(type(self.inner)),
                 "inner": self.inner.to_config()}  # type: ignore[attr-defined]
 
     @classmethod
@@ -247,7 +231,7 @@ class VelocityFilteredController:
         known = {"type", "version", "velocity_filter", "inner_class", "inner"}
         if set(config) != known:
             raise StateFilterError(f"{CONFIG_TYPE} config needs exactly the keys {', '.join(sorted(known))}")
-        inner_cls = _import_controller_class(str(config["inner_class"]))
+        inner_cls = import_controller_class(str(config["inner_class"]), _ALLOWED_MODULES, StateFilterError)
         try:
             inner = inner_cls.from_config(config["inner"])  # type: ignore[attr-defined]
         except UcfasError:

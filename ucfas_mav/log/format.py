@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ucfas_mav.core import frames
+from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.types import (
     Command,
     ControlOutput,
@@ -353,7 +354,7 @@ def step_to_dict(record: StepRecord) -> dict[str, Any]:
     if not isinstance(diag_json, dict):
         diag_json = {"value": diag_json}
     cls = type(diagnostics)
-    diag_type = None if isinstance(diagnostics, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+    diag_type = None if isinstance(diagnostics, Mapping) else class_spec(cls)
     return _step_dict(record, diag_json, diag_type)
 
 

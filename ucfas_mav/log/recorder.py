@@ -77,6 +77,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav.core import clock, frames
+from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import (
     FlightPhase,
@@ -722,7 +723,7 @@ class _Encoder:
                 # one compiled call per layout: the field names are a dataclass's identifiers
                 args = ", ".join(f"d.{name}" if n <= 0 else f"*d.{name}" for name, n in layout)
                 entry = (layout_id, eval(f"lambda d, _pack: _pack({args})"), packer)
-                text = json.dumps({"type": f"{cls.__module__}:{cls.__qualname__}", "fields": layout}).encode()
+                text = json.dumps({"type": class_spec(cls), "fields": layout}).encode()
                 self.queue.append(_REC.pack(_K_LAYOUT, 2 + len(text)) + struct.pack("<H", layout_id) + text)
             self.layouts[cls] = entry
             return entry
@@ -744,7 +745,7 @@ class _Encoder:
                     packed = None
             if packed is None:  # not a dataclass of numbers: JSON (slow path)
                 cls = type(diag)
-                type_name = None if isinstance(diag, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+                type_name = None if isinstance(diag, Mapping) else class_spec(cls)
                 packed = json.dumps({"type": type_name, "value": _jsonable(diag)}).encode()
                 diag_id = _DIAG_JSON
             tail = packed

@@ -20,7 +20,6 @@ recorded host timing divided by ``speed``.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import math
 import os
 import struct
@@ -29,6 +28,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ucfas_mav.core.class_spec import import_controller_class
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import FlightPhase, StepRecord
 from ucfas_mav.log.format import Direction, RunMetadata
@@ -182,23 +182,8 @@ def verify_steps(steps: Iterable[StepRecord], controller: Any) -> VerifyResult:
 
 
 def _import_class(spec: str) -> type:
-    module_name, _, qualname = spec.partition(":")
-    if not qualname:
-        raise ReplayError(f"controller class {spec!r} is not of the form 'module:QualName'")
-    if not module_name.startswith(ALLOWED_CONTROLLER_MODULES):
-        raise ReplayError(
-            f"controller class {spec!r} is outside {', '.join(ALLOWED_CONTROLLER_MODULES)}: "
-            "not imported from a log file (pass the controller to verify_log instead)"
-        )
-    try:
-        obj: Any = importlib.import_module(module_name)
-        for part in qualname.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise ReplayError(f"cannot import controller class {spec!r}: {exc}") from None
-    if not isinstance(obj, type) or not callable(getattr(obj, "from_config", None)):
-        raise ReplayError(f"{spec!r} is not a controller class with from_config()")
-    return obj
+    return import_controller_class(spec, ALLOWED_CONTROLLER_MODULES, ReplayError,
+                                   " from a log file (pass the controller to verify_log instead)")
 
 
 def controller_from_run(run: RunMetadata | None) -> Any:
