@@ -13,42 +13,18 @@ equals what was sent one period earlier.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from support.ports import free_udp_port
+from support.recorded_flight import recorded_flight
+from support.recorded_flight import run_cli as _run
 
-REPO = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)}
 PERIOD_MS = 4.0  # 250 Hz lockstep
-
-
-def _run(*args: str, cwd: Path, timeout: float = 240.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ucfas_mav", *args], cwd=cwd, env=ENV,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.mark.slow
 def test_vehicle_log_join_of_a_bundled_vehicle_flight(tmp_path: Path) -> None:
-    port = free_udp_port()
-    vehicle = subprocess.Popen(
-        [sys.executable, "-m", "sim_vehicle", "--bind-host", "127.0.0.1", "--bind-port", "0",
-         "--remote-port", str(port), "--quiet", "--lockstep", "--record", str(tmp_path / "vehicle")],
-        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        fly = _run("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output-mode", "rates-thrust",
-                   "--trajectory", "circle", "--duration", "2", "--logs", "bridge", "--json", cwd=tmp_path)
-    finally:
-        vehicle.terminate()
-        _, verr = vehicle.communicate(timeout=30)
-    assert fly.returncode == 0, fly.stderr
-    assert vehicle.returncode == 0, verr
-    (bridge,) = (tmp_path / "bridge").glob("*.mcap")
-    (record,) = (tmp_path / "vehicle").glob("*.mcap")
+    bridge, record = recorded_flight(tmp_path)
     export = _run("log", "export", str(record), "--tlog", "vehicle.tlog", cwd=tmp_path)
     assert export.returncode == 0, export.stderr
 

@@ -5,7 +5,8 @@ Both sides are put on one clock, the vehicle's time since boot, without estimati
 offset: SET_ATTITUDE_TARGET carries ``time_boot_ms`` of the state it answers (the bridge sets
 it, :mod:`ucfas_mav.mavlink.setpoints`), and the autopilot stamps what it logs on the same
 clock (PX4: ``hrt_absolute_time``, which its MAVLink streams send as ``time_boot_ms``,
-``src/modules/mavlink/streams/ATTITUDE_TARGET.hpp``; ArduPilot: ``TimeUS`` since boot).
+``src/modules/mavlink/streams/ATTITUDE_TARGET.hpp``; ArduPilot: DataFlash ``TimeUS`` is
+``AP_HAL::micros64()`` and MAVLink ``time_boot_ms`` is ``AP_HAL::millis()``, both since boot).
 
 For every setpoint the autopilot reports using (PX4 ``vehicle_rates_setpoint``, ArduCopter
 ``RATE`` ``RDes/PDes/YDes``, MAVLink ATTITUDE_TARGET), the join looks for the newest setpoint
@@ -20,6 +21,13 @@ the bridge sent, for a state measured at or before that time, that carries the s
   one median latency earlier (zero where the autopilot uses what it is sent; its clipping,
   filtering or substitution otherwise);
 * response [rad/s]: the autopilot's measured body rate minus the setpoint it was using then.
+
+Where the autopilot logs a rate target it derived from the setpoint rather than the setpoint
+itself (ArduCopter's ``RATE.RDes`` is the target after input shaping and attitude-error
+correction: it rarely equals a sent value to float32), few or none match. The delay is then
+estimated by a fit: the lag ``d`` (0 to :data:`MAX_FIT_LAG_S` in :data:`FIT_STEP_S` steps)
+minimising the RMS of used minus the sent setpoint in force at ``t - d`` over the overlap
+(:func:`fit_lag`); used minus sent is taken at that lag.
 """
 
 from __future__ import annotations
@@ -34,6 +42,11 @@ MATCH_RTOL = 1e-5
 MATCH_ATOL = 1e-6
 #: Oldest sent setpoint a used one can be [s] (older: unmatched).
 MAX_AGE_S = 1.0
+#: Largest delay the fit tries [s], and its step [s] (the logs stamp in ms or finer).
+MAX_FIT_LAG_S = 0.5
+FIT_STEP_S = 0.001
+#: Matched fraction of the used setpoints in the overlap below which the fitted lag is used.
+MIN_MATCHED_FRACTION = 0.5
 #: Clock resolution slack [s]: the logs stamp in ms (MAVLink) or us (ULog, DataFlash).
 _TIME_SLACK_S = 1e-7
 
@@ -82,6 +95,12 @@ class SetpointJoin:
             median latency earlier (N, 3) [rad/s] (NaN before the first sent one).
         error_thrust: the same for the normalised thrust (NaN where either is not logged).
         overlap_s: (first, last) vehicle time both series cover [s].
+        fit_lag_s: the lag minimising the RMS of used minus sent (:func:`fit_lag`) [s]
+            (NaN without an overlap).
+        fit_rms_radps: that RMS over the three axes [rad/s] (NaN without an overlap).
+        shift_source: what the errors are taken at: ``"matched"`` (the matches' median
+            latency) or ``"fit"`` (the fitted lag, when under :data:`MIN_MATCHED_FRACTION`
+            of the used setpoints match).
     """
 
     sent: SetpointSeries
@@ -91,6 +110,9 @@ class SetpointJoin:
     error_rates_frd_radps: np.ndarray
     error_thrust: np.ndarray
     overlap_s: tuple[float, float]
+    fit_lag_s: float = math.nan
+    fit_rms_radps: float = math.nan
+    shift_source: str = "matched"
 
     @property
     def in_overlap(self) -> np.ndarray:
@@ -139,6 +161,9 @@ class SetpointJoin:
             "error_rates_rms_radps": [stat(err[:, k], lambda x: np.sqrt(np.mean(x * x))) for k in range(3)],
             "error_rates_max_radps": [stat(np.abs(err[:, k]), np.max) for k in range(3)],
             "error_thrust_rms": stat(self.error_thrust[inside], lambda x: np.sqrt(np.mean(x * x))),
+            "fit_lag_ms": None if math.isnan(self.fit_lag_s) else round(self.fit_lag_s * 1e3, 6),
+            "fit_rms_radps": None if math.isnan(self.fit_rms_radps) else self.fit_rms_radps,
+            "error_at": self.shift_source,
         }
 
 
@@ -176,7 +201,14 @@ def join_setpoints(
         lat = latency[np.isfinite(latency) & (ut >= lo_s) & (ut <= hi_s)]
     else:
         lat = np.zeros(0)
-    shift = float(np.median(lat)) if lat.size else 0.0
+    lag, lag_rms = fit_lag(sent, used)
+    inside_n = int(np.count_nonzero((ut >= lo_s) & (ut <= hi_s))) if len(sent) and n else 0
+    if lat.size and lat.size >= MIN_MATCHED_FRACTION * inside_n:
+        shift, source = float(np.median(lat)), "matched"
+    elif math.isfinite(lag):
+        shift, source = lag, "fit"
+    else:
+        shift, source = (float(np.median(lat)) if lat.size else 0.0), "matched"
     k_force = np.searchsorted(st, used.time_s - shift + _TIME_SLACK_S, side="right") - 1
     has = k_force >= 0
     err = np.full((n, 3), np.nan)
@@ -187,7 +219,38 @@ def join_setpoints(
         overlap = (max(float(st[0]), float(ut[0])), min(float(st[-1]) + shift, float(ut[-1])))
     else:
         overlap = (math.nan, math.nan)
-    return SetpointJoin(sent, used, match, latency, err, err_th, overlap)
+    return SetpointJoin(sent, used, match, latency, err, err_th, overlap, lag, lag_rms, source)
+
+
+def fit_lag(
+    sent: SetpointSeries, used: SetpointSeries, *,
+    max_lag_s: float = MAX_FIT_LAG_S, step_s: float = FIT_STEP_S,
+) -> tuple[float, float]:
+    """The lag ``d`` >= 0 [s] minimising the RMS of used(t) minus the sent setpoint in force at
+    ``t - d`` (zero-order hold on the state times), over the used setpoints from the first
+    sent one plus ``max_lag_s`` to the last sent one (so every lag compares the same ones);
+    on a plateau of equal minima (lags within one sent period), its largest lag: the age of
+    the setpoint in force, as a match's latency; with that RMS over the axes [rad/s]. (NaN, NaN) when no
+    used setpoint falls there."""
+    st, ut = sent.time_s, used.time_s
+    if not len(sent) or not len(used):
+        return math.nan, math.nan
+    inside = (ut >= st[0] + max_lag_s) & (ut <= st[-1])
+    if not inside.any():
+        return math.nan, math.nan
+    t, u = ut[inside], used.rates_frd_radps[inside]
+    lags = np.arange(0.0, max_lag_s + 0.5 * step_s, step_s)
+    rms = np.empty(lags.size)
+    for i, d in enumerate(lags):
+        k = np.searchsorted(st, t - d + _TIME_SLACK_S, side="right") - 1
+        e = u - sent.rates_frd_radps[k]
+        rms[i] = math.sqrt(float(np.mean(e * e)))
+    low = rms <= rms.min() * (1.0 + 1e-9) + 1e-12
+    i = int(np.argmax(low))
+    while i + 1 < lags.size and low[i + 1]:
+        i += 1  # the end of the first minimum's plateau: the hold cannot tell lags within one
+        # sent period apart, and its end is the age of the setpoint in force (as a match's latency)
+    return round(float(lags[i]), 9), float(rms[i])
 
 
 def held(time_s: np.ndarray, values: np.ndarray, at_s: np.ndarray) -> np.ndarray:

@@ -9,10 +9,15 @@ Formats and what is read (field names from the autopilots' sources):
   ``msg/VehicleRatesSetpoint.msg``); ``vehicle_angular_velocity`` ``xyz`` [rad/s, FRD]
   (``msg/VehicleAngularVelocity.msg``); ``vehicle_local_position`` ``x/y/z`` [m, NED]
   (``msg/VehicleLocalPosition.msg``); ``timestamp`` [us since boot].
-* ArduPilot DataFlash (pymavlink ``DFReader``): ``RATE`` ``RDes/PDes/YDes`` (desired) and
-  ``R/P/Y`` (achieved) [deg/s] (``libraries/AC_AttitudeControl/LogStructure.h``), ``TimeUS``
-  [us since boot]; no normalised thrust setpoint is logged there (thrust NaN), no local
-  position read.
+* ArduPilot DataFlash (pymavlink ``DFReader``): ``RATE`` ``RDes/PDes/YDes``, the body-rate
+  target the rate PIDs are given after ArduCopter's input shaping and attitude-error
+  correction (``rate_bf_targets()``), and ``R/P/Y``, the gyro rates, [deg/s: FMTU unit ``k``;
+  ``rad/s`` if a log says ``E``], ``TimeUS`` the time of that gyro sample [us since boot]
+  (``libraries/AC_AttitudeControl/LogStructure.h``, ``AC_AttitudeControl_Logging.cpp``
+  ``Write_Rate``); ``CTUN`` ``ThI`` (the throttle the attitude controller is given: in Guided
+  with a thrust setpoint, that thrust) and ``ThO`` (the motors' throttle after filtering and
+  angle boost) [0..1], ``TimeUS`` (``ArduCopter/Log.cpp``). The RATE series carries no thrust
+  (NaN: CTUN is logged at another rate); no local position read.
 * MAVLink tlog (pymavlink) and MCAP (the bundled vehicle's ``sim-vehicle --record``, or a
   ``log import`` of any of the above): the autopilot's ATTITUDE_TARGET (``body_*_rate``
   [rad/s], ``thrust`` [0..1], ``time_boot_ms``), ATTITUDE (``roll/pitch/yawspeed``) and
@@ -23,7 +28,7 @@ Formats and what is read (field names from the autopilots' sources):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +59,10 @@ class VehicleLog:
         rates_frd_radps: measured body rates (K, 3) [rad/s], FRD.
         position_time_s: vehicle time of the local positions (P,) [s].
         position_ned_m: local position (P, 3) [m], NED.
+        throttle_time_s: vehicle time of the throttle samples (T,) [s] (DataFlash ``CTUN``;
+            empty for the other formats, whose used setpoints carry the thrust).
+        throttle_in: the throttle the attitude controller was given (T,) [0..1] (``CTUN.ThI``).
+        throttle_out: the motors' throttle (T,) [0..1] (``CTUN.ThO``).
     """
 
     path: Path
@@ -64,6 +73,9 @@ class VehicleLog:
     rates_frd_radps: np.ndarray
     position_time_s: np.ndarray
     position_ned_m: np.ndarray
+    throttle_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    throttle_in: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    throttle_out: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _arr(rows: list[tuple], width: int) -> np.ndarray:
@@ -76,7 +88,8 @@ def _sorted(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _build(
-    path: Path, fmt: str, source: str, used: np.ndarray, rates: np.ndarray, pos: np.ndarray
+    path: Path, fmt: str, source: str, used: np.ndarray, rates: np.ndarray, pos: np.ndarray,
+    throttle: np.ndarray | None = None,
 ) -> VehicleLog:
     if used.shape[0] == 0:
         raise VehicleLogReadError(
@@ -84,10 +97,14 @@ def _build(
         )
     rt, rv = _sorted(rates[:, 0], rates[:, 1:4])
     pt, pv = _sorted(pos[:, 0], pos[:, 1:4])
+    if throttle is None:
+        throttle = np.zeros((0, 3))
+    tt, tv = _sorted(throttle[:, 0], throttle[:, 1:3])
     return VehicleLog(
         path=path, format=fmt, used_source=source,
         used=SetpointSeries.of(used[:, 0], used[:, 1:4], used[:, 4]),
         rate_time_s=rt, rates_frd_radps=rv, position_time_s=pt, position_ned_m=pv,
+        throttle_time_s=tt, throttle_in=tv[:, 0], throttle_out=tv[:, 1],
     )
 
 
@@ -114,6 +131,25 @@ def _read_ulog(path: Path) -> VehicleLog:
     return _build(path, "ulog", "vehicle_rates_setpoint", used, rates, pos)
 
 
+#: DataFlash RATE fields: desired and measured body rates, roll/pitch/yaw.
+_RATE_DESIRED = ("RDes", "PDes", "YDes")
+_RATE_MEASURED = ("R", "P", "Y")
+
+
+def _rate_scale(units: list[str] | None, columns: list[str]) -> float:
+    """RATE's body rates to rad/s from the log's FMTU unit of ``RDes`` (deg/s unless ``rad/s``)."""
+    if units and "RDes" in columns and units[columns.index("RDes")] == "rad/s":
+        return 1.0
+    return _DEG
+
+
+def _dataflash_rows(get, scale: float) -> tuple[tuple, tuple]:
+    """One RATE message's used-setpoint row and measured-rate row (``get(field)``)."""
+    t = get("TimeUS") * 1e-6
+    used = (t, *(float(get(f)) * scale for f in _RATE_DESIRED), math.nan)
+    return used, (t, *(float(get(f)) * scale for f in _RATE_MEASURED))
+
+
 def _read_dataflash(path: Path) -> VehicleLog:
     from pymavlink import DFReader
 
@@ -123,17 +159,28 @@ def _read_dataflash(path: Path) -> VehicleLog:
         raise VehicleLogReadError(f"{path}: not a readable DataFlash log ({exc})") from None
     used: list[tuple] = []
     rates: list[tuple] = []
+    throttle: list[tuple] = []
+    scale: float | None = None
     while True:
         try:
-            m = reader.recv_match(type=["RATE"])
+            m = reader.recv_match(type=["RATE", "CTUN"])
         except (ValueError, IndexError, KeyError):
             break  # a cut tail: what came before is kept
         if m is None:
             break
-        t = m.TimeUS * 1e-6
-        used.append((t, m.RDes * _DEG, m.PDes * _DEG, m.YDes * _DEG, math.nan))
-        rates.append((t, m.R * _DEG, m.P * _DEG, m.Y * _DEG))
-    return _build(path, "dataflash", "RATE", _arr(used, 5), _arr(rates, 4), np.zeros((0, 4)))
+        try:
+            if m.get_type() == "CTUN":
+                throttle.append((m.TimeUS * 1e-6, float(m.ThI), float(m.ThO)))
+                continue
+            if scale is None:
+                scale = _rate_scale(m.fmt.units, m.fmt.columns)
+            u, r = _dataflash_rows(lambda f, m=m: getattr(m, f), scale)
+        except (AttributeError, TypeError, ValueError):
+            continue  # a message without the fields of the ArduCopter it is read as
+        used.append(u)
+        rates.append(r)
+    return _build(path, "dataflash", "RATE", _arr(used, 5), _arr(rates, 4), np.zeros((0, 4)),
+                  _arr(throttle, 3))
 
 
 def _mavlink_rows(kind: str, m: dict) -> tuple | None:
@@ -218,17 +265,21 @@ def _read_mcap(path: Path) -> VehicleLog:
             return _build(path, "mcap", "vehicle_rates_setpoint", used,
                           _arr(got["/px4/vehicle_angular_velocity"], 4),
                           _arr(got["/px4/vehicle_local_position"], 4))
-        if "/ardupilot/RATE" in topics:  # an imported DataFlash log
-            rows = []
-            for msg in log.iter_messages(["/ardupilot/RATE"]):
+        if "/ardupilot/RATE" in topics:  # an imported DataFlash log (RATE in deg/s, as ArduCopter logs it)
+            used, rates, throttle = [], [], []
+            for msg in log.iter_messages([t for t in ("/ardupilot/RATE", "/ardupilot/CTUN") if t in topics]):
                 m = msg.json()
                 try:
-                    rows.append((m["TimeUS"] * 1e-6, *(float(m[f]) * _DEG for f in ("RDes", "PDes", "YDes")),
-                                 math.nan, *(float(m[f]) * _DEG for f in ("R", "P", "Y"))))
+                    if msg.topic == "/ardupilot/CTUN":
+                        throttle.append((m["TimeUS"] * 1e-6, float(m["ThI"]), float(m["ThO"])))
+                        continue
+                    u, r = _dataflash_rows(m.__getitem__, _DEG)
                 except (KeyError, TypeError, ValueError):
                     continue
-            r = _arr(rows, 8)
-            return _build(path, "mcap", "RATE", r[:, :5], r[:, [0, 5, 6, 7]], np.zeros((0, 4)))
+                used.append(u)
+                rates.append(r)
+            return _build(path, "mcap", "RATE", _arr(used, 5), _arr(rates, 4), np.zeros((0, 4)),
+                          _arr(throttle, 3))
         if any(t.startswith("/ardupilot/") for t in topics):
             raise VehicleLogReadError(f"{path}: no body-rate setpoints the autopilot used (RATE) in this "
                                       "imported DataFlash log")
