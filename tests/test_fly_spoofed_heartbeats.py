@@ -25,6 +25,7 @@ import pytest
 from support.ports import PYTHON, REPO, free_tcp_port
 from support.vehicle_process import PX4_LAND, PX4_OFFBOARD, M, VehicleProcess
 
+from ucfas_mav.analysis.run import analyze
 from ucfas_mav.core.types import Direction
 from ucfas_mav.log.reader import open_log
 
@@ -226,6 +227,14 @@ def test_spoofed_heartbeats_do_not_end_the_flight(tmp_path: Path, transport: str
         )
     assert heard > 20 and c["heartbeats_out_of_sequence"] >= heard - 10, (heard, c)
     assert out["position_rms_m"] < 0.01
+    # The analysis shows what the bridge believed: armed in OFFBOARD from arming to landing,
+    # the spoofer's claims apart, every heard one of them refused.
+    a = analyze(out["log"])
+    assert a.heartbeat_verdicts and all(m.system_status != _SPOOF_STATUS for m in a.modes), a.modes
+    spoofed = [m for m in a.refused_modes if m.system_status == _SPOOF_STATUS]
+    assert sum(m.heartbeats for m in spoofed) == heard
+    armed = [m for m in a.modes if m.armed]
+    assert armed and all(m.custom_mode == PX4_OFFBOARD for m in armed), a.modes
 
 
 
@@ -268,3 +277,11 @@ def test_a_real_disarm_or_mode_change_ends_the_flight_at_the_vehicles_heartbeat(
     # after the hold (2.5 s), whatever the spoofer's heartbeats said in between.
     delay = _abort_delay_s(out["log"], said, shown, commanded[0])
     assert 0.0 <= delay < 0.5, delay
+    # The analysis shows the real change, not the spoofer's "still armed in OFFBOARD".
+    a = analyze(out["log"])
+    assert all(m.system_status != _SPOOF_STATUS for m in a.modes), a.modes
+    last_armed = max(i for i, m in enumerate(a.modes) if m.armed and m.custom_mode == PX4_OFFBOARD)
+    after = a.modes[last_armed + 1:]
+    assert after and any(shown({"base_mode": m.base_mode, "custom_mode": m.custom_mode}) for m in after)
+    spoofed = [m for m in a.refused_modes if m.system_status == _SPOOF_STATUS]
+    assert spoofed and all(m.armed and m.custom_mode == PX4_OFFBOARD for m in spoofed)
