@@ -267,3 +267,50 @@ def test_tlog_read_for_the_setpoint_join_matches_pymavlink(flight_tlog: Path) ->
     att, lpn = np.array(want["ATTITUDE"]), np.array(want["LOCAL_POSITION_NED"])
     assert np.array_equal(v.rate_time_s, att[:, 0]) and np.array_equal(v.rates_frd_radps, att[:, 1:])
     assert np.array_equal(v.position_ned_m, lpn[:, 1:])
+
+
+def test_tlog_frames_go_to_the_side_their_system_is_judged_by_its_heartbeats(tmp_path: Path) -> None:
+    # A tlog does not say which side sent a frame: each system is judged by its heartbeats.
+    def mav(sysid: int, compid: int = 1) -> M.MAVLink:
+        return M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+
+    frames = [
+        (mav(7), M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                             0, 0, 0, 3)),
+        (mav(7), M.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)),
+        (mav(7, 191), M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
+                                                  0, 0, 0, 3)),  # the vehicle's own companion computer
+        (mav(200, 190), M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)),
+        (mav(200, 190), M.MAVLink_command_long_message(7, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)),
+        (mav(255, 0), M.MAVLink_param_request_list_message(7, 1)),  # a ground station without heartbeat
+        (mav(51, 68), M.MAVLink_radio_status_message(120, 110, 90, 40, 41, 3, 2)),  # a SiK radio
+        (mav(42, 191), M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
+                                                   0, 0, 0, 3)),  # a companion with a system of its own
+        (mav(42, 191), M.MAVLink_named_value_float_message(1000, b"depth", 1.5)),
+        (mav(8), M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)),
+        (mav(8), M.MAVLink_attitude_message(1000, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0)),  # another vehicle
+    ]
+    path = tmp_path / "systems.tlog"
+    with path.open("wb") as f:
+        for i, (link, msg) in enumerate(frames):
+            f.write(struct.pack(">Q", 1_700_000_000_000_000 + 1000 * i) + msg.pack(link))
+    out = tmp_path / "systems.mcap"
+    report = import_log(path, out)
+    assert report.record_count == len(frames) and report.skipped_count == 0
+    with open_log(out) as log:
+        topics = {t for t in log.topics if t != "/mavlink/raw"}
+        records = [m.json() for m in log.iter_messages(["/mavlink/raw"])]
+        raw = [(r["dir"], r["sysid"], r["name"]) for r in records]
+        meta = log.metadata["import"]
+        attitude = [m.json()["roll"] for m in log.iter_messages(["/mavlink/rx/ATTITUDE"])]
+    assert topics == {
+        "/mavlink/rx/HEARTBEAT", "/mavlink/rx/ATTITUDE",  # system 7, both components
+        "/mavlink/tx/HEARTBEAT", "/mavlink/tx/COMMAND_LONG", "/mavlink/tx/PARAM_REQUEST_LIST",
+        "/mavlink/sys51/RADIO_STATUS", "/mavlink/sys42/HEARTBEAT", "/mavlink/sys42/NAMED_VALUE_FLOAT",
+        "/mavlink/sys8/HEARTBEAT", "/mavlink/sys8/ATTITUDE",
+    }
+    assert attitude == [pytest.approx(0.1)]  # the other vehicle's attitude is not the vehicle's
+    assert [d for d, sysid, _ in raw if sysid in (200, 255)] == ["tx"] * 3
+    assert {d for d, sysid, _ in raw if sysid not in (200, 255)} == {"rx"}
+    assert (meta["vehicle_system"], meta["gcs_systems"], meta["other_systems"]) == ("7", "200,255", "8,42,51")
+    assert validate_log(out).ok

@@ -142,12 +142,27 @@ def test_real_tlog_with_garbage_imports_as_pymavlink_reads_it(tmp_path: Path) ->
     assert body["skipped_count"] == bad > 300  # the file's garbage between frames, skipped as pymavlink does
     got = Counter()
     for topic, n in body["topic_counts"].items():
-        if topic.startswith(("/mavlink/rx/", "/mavlink/tx/")):
+        if topic.startswith(("/mavlink/rx/", "/mavlink/tx/", "/mavlink/sys")):
             got[topic.rsplit("/", 1)[1]] += n
     assert got == Counter(m.get_type() for m in ref)
     vehicle = {t.rsplit("/", 1)[1] for t in body["topic_counts"] if t.startswith("/mavlink/rx/")}
     assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW"} <= vehicle
+    # which side sent a frame, judged from the heartbeats: the vehicle (system 1) rx, the ground
+    # station (system 255, HEARTBEAT type GCS) tx, the SiK radio (system 51, no heartbeat) on
+    # its own topics, never tx
+    by_system = Counter((m.get_srcSystem(), m.get_type()) for m in ref)
+    sides = {t: n for t, n in body["topic_counts"].items() if t.startswith(("/mavlink/tx/", "/mavlink/sys"))}
+    assert sides == {"/mavlink/tx/HEARTBEAT": by_system[255, "HEARTBEAT"],
+                     "/mavlink/tx/REQUEST_DATA_STREAM": by_system[255, "REQUEST_DATA_STREAM"],
+                     "/mavlink/sys51/RADIO_STATUS": by_system[51, "RADIO_STATUS"],
+                     "/mavlink/sys51/RADIO": by_system[51, "RADIO"]}
+    assert by_system[51, "RADIO_STATUS"] > 300
+    assert "/mavlink/rx/RADIO_STATUS" not in body["topic_counts"]
     with open_log(out) as log:
+        meta = log.metadata["import"]
+        assert (meta["vehicle_system"], meta["gcs_systems"], meta["other_systems"]) == ("1", "255", "51")
+        raw = Counter((m.json()["dir"], m.json()["sysid"]) for m in log.iter_messages(["/mavlink/raw"]))
+        assert set(raw) == {("rx", 1), ("rx", 51), ("tx", 255)}  # every frame byte-exact, as received or sent
         _schemas_hold(log)
         att = [m for m in ref if m.get_type() == "ATTITUDE"]
         rows = [(m.log_time_ns, m.json()) for m in log.iter_messages("/mavlink/rx/ATTITUDE")]

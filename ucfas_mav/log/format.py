@@ -37,6 +37,7 @@ from ucfas_mav.log import schemas
 __all__ = [
     "BODY_FRAME",
     "CLOCK_METADATA",
+    "OTHER_SYSTEM_PREFIX",
     "PROFILE",
     "TOPIC_LOG",
     "TOPIC_PATH_FLOWN",
@@ -54,6 +55,7 @@ __all__ = [
     "decoded_topic",
     "limit_names",
     "log_time_clock",
+    "other_system_topic",
     "step_from_dict",
     "step_to_dict",
 ]
@@ -84,6 +86,17 @@ def log_time_clock(metadata: dict[str, dict[str, str]]) -> str:
 def decoded_topic(direction: Direction, message_name: str) -> str:
     """The topic of a decoded MAVLink message: ``/mavlink/rx/<NAME>`` or ``/mavlink/tx/<NAME>``."""
     return f"/mavlink/{direction.value}/{message_name}"
+
+
+#: Prefix of the decoded topics of a system that is neither the vehicle nor a ground station
+#: (``/mavlink/sys<ID>/<NAME>``: a telemetry radio in an imported tlog); its raw frames are
+#: on :data:`TOPIC_RAW` as received (``rx``).
+OTHER_SYSTEM_PREFIX = "/mavlink/sys"
+
+
+def other_system_topic(side: str, message_name: str) -> str:
+    """The decoded topic of another system's message: ``side`` is ``"sys<ID>"``."""
+    return f"/mavlink/{side}/{message_name}"
 BODY_FRAME = "base_link"
 
 

@@ -36,7 +36,14 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav.log import schemas
-from ucfas_mav.log.format import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
+from ucfas_mav.log.format import (
+    OTHER_SYSTEM_PREFIX,
+    PROFILE,
+    TOPIC_RAW,
+    TOPIC_STEP,
+    Direction,
+    step_from_dict,
+)
 from ucfas_mav.log.reader import LogError, LogFile, ScanReport, open_log, scan_records
 
 # --- info ---------------------------------------------------------------------------
@@ -468,10 +475,10 @@ def _check_messages(log: LogFile, report: ValidationReport) -> None:
                         _compare_decoded(key, *decoded_seen[key].popleft(), fields, report)
                     else:
                         pending[key].append(fields)
-            elif topic.startswith(("/mavlink/rx/", "/mavlink/tx/")):
+            elif topic.startswith(("/mavlink/rx/", "/mavlink/tx/", OTHER_SYSTEM_PREFIX)):
                 n_decoded += 1
                 _, _, d, name = topic.split("/")
-                key = (d, name)
+                key = ("rx" if d.startswith("sys") else d, name)  # another system's: received
                 if pending[key]:
                     _compare_decoded(key, message.log_time_ns, data, pending[key].popleft(), report)
                 else:

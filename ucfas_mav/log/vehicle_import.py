@@ -12,11 +12,17 @@ Topics:
 * tlog (8-byte big-endian host time [us since the Unix epoch] before each MAVLink frame,
   as pymavlink's ``mavlogfile`` writes it): the frames decoded with pymavlink's dialect by
   the project's codec (:mod:`ucfas_mav.log.schemas`) on the project's own decoded topics,
-  ``/mavlink/rx/<NAME>`` for the vehicle's frames (the system of the first autopilot
-  HEARTBEAT) and ``/mavlink/tx/<NAME>`` for the others (ground station, companion), each
-  frame byte-exact on ``/mavlink/raw`` too (so ``log validate`` cross-checks the decoding
-  against pymavlink and ``log export --tlog`` gives the frames back); frames with a bad CRC
-  are counted and skipped; log time = the tlog's host time (held where it steps back).
+  by the system that sent each frame (a tlog does not record which side sent it, so the
+  side is judged from the file's heartbeats, :func:`tlog_side`): ``/mavlink/rx/<NAME>`` for
+  the vehicle's frames (the system of the first autopilot HEARTBEAT), ``/mavlink/tx/<NAME>``
+  for a ground station's (HEARTBEAT type ``MAV_TYPE_GCS``, or system 255 without a
+  heartbeat), ``/mavlink/sys<ID>/<NAME>`` for any other system (a SiK telemetry radio,
+  system 51, with its RADIO_STATUS and RADIO; a companion computer or another vehicle
+  with a system id of its own); each frame byte-exact on ``/mavlink/raw`` too, ``tx`` for
+  the ground station's and ``rx`` for all others' (the recording host received them; so
+  ``log validate`` cross-checks the decoding against pymavlink and ``log export --tlog``
+  gives the frames back); frames with a bad CRC are counted and skipped; log time = the
+  tlog's host time (held where it steps back).
 * DataFlash (read by pymavlink's ``DFReader``): one topic per message type,
   ``/ardupilot/<TYPE>``, each message its fields as ``DFReader`` scales them; ``MSG`` text
   also on ``/foxglove/log``; log time = ``TimeUS`` [us since boot] (the previous one for
@@ -58,9 +64,12 @@ from ucfas_mav.log.format import (
     Direction,
     collect_versions,
     decoded_topic,
+    other_system_topic,
 )
 
-__all__ = ["FORMATS", "ImportReport", "VehicleLogError", "detect_format", "import_log", "tlog_frames"]
+__all__ = [
+    "FORMATS", "ImportReport", "VehicleLogError", "detect_format", "import_log", "tlog_frames", "tlog_side",
+]
 
 #: Formats by name, with the file suffixes that select them.
 FORMATS: dict[str, tuple[str, ...]] = {"ulog": (".ulg", ".ulog"), "tlog": (".tlog",), "dataflash": (".bin",)}
@@ -68,6 +77,9 @@ FORMATS: dict[str, tuple[str, ...]] = {"ulog": (".ulg", ".ulog"), "tlog": (".tlo
 _ULOG_MAGIC = b"ULog\x01\x12\x35"
 _DATAFLASH_HEAD = b"\xa3\x95"
 _MAV_AUTOPILOT_INVALID = 8  # MAV_AUTOPILOT enum, mavlink/message_definitions/v1.0/minimal.xml
+_MAV_TYPE_GCS = 6  # MAV_TYPE enum, minimal.xml
+#: The system id ground stations take by default (MAVProxy, Mission Planner, QGroundControl).
+_GCS_SYSTEM = 255
 _HEARTBEAT = 0
 
 
@@ -530,6 +542,37 @@ def _vehicle_system(buf: bytes) -> int | None:
     return None
 
 
+def tlog_side(sysid: int, vehicle: int | None, heartbeat_type: int | None) -> str:
+    """Where a tlog's frames from system ``sysid`` go: ``"tx"`` for a ground station
+    (its HEARTBEAT type is ``MAV_TYPE_GCS``, or it is system 255 and sends no heartbeat),
+    ``"rx"`` for the vehicle (``vehicle``, the system of the first autopilot HEARTBEAT; every
+    system that is not a ground station when there is none), else ``"sys<ID>"``: a system
+    of its own (a SiK radio injects RADIO_STATUS as system 51, ``'3'``; a companion computer,
+    another vehicle). ``heartbeat_type``: the ``type`` of the system's first HEARTBEAT, None
+    without one."""
+    if heartbeat_type == _MAV_TYPE_GCS or (heartbeat_type is None and sysid == _GCS_SYSTEM):
+        return "tx"
+    if vehicle is None or sysid == vehicle:
+        return "rx"
+    return f"sys{sysid}"
+
+
+def _tlog_sides(
+    sysid: np.ndarray, msgid: np.ndarray, frame: Callable[[int], bytes], vehicle: int | None
+) -> dict[int, str]:
+    """:func:`tlog_side` of every system with a checked frame (``sysid``, ``msgid`` per frame;
+    ``frame(i)`` the bytes of frame ``i``), from each system's first HEARTBEAT."""
+    hb = np.flatnonzero(msgid == _HEARTBEAT)
+    systems, first = np.unique(sysid[hb], return_index=True)
+    types: dict[int, int] = {}
+    for system, i in zip(systems.tolist(), hb[first].tolist(), strict=True):
+        try:
+            types[system] = int(schemas.decode_frame(frame(i)).fields["type"])
+        except (schemas.FrameDecodeError, KeyError, TypeError, ValueError):
+            continue
+    return {s: tlog_side(s, vehicle, types.get(s)) for s in np.unique(sysid).tolist()}
+
+
 def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
     buf = source.read_bytes()
     vehicle = _vehicle_system(buf)
@@ -571,9 +614,18 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
         if batch is not None:
             for i, data in zip(where.tolist(), batch, strict=True):
                 decoded[i] = data
+    sysid = np.where(v2, u8[starts + 5], u8[starts + 3]).astype(np.int64)
+
+    def frame(i: int) -> bytes:
+        start, end = spans[int(good[i])]
+        return buf[start:end]
+
+    sides = _tlog_sides(sysid, msgid, frame, vehicle)
+    record["gcs_systems"] = ",".join(str(k) for k, v in sides.items() if v == "tx")
+    record["other_systems"] = ",".join(str(k) for k, v in sides.items() if v.startswith("sys"))
     out = _Out(out_path, "host", record)
     records = 0
-    cids: dict[tuple[bool, int], int] = {}
+    cids: dict[tuple[int, int], tuple[int, str]] = {}
     add = out.sink.add
     last_ns = 0
     raw_cid = out.channel(TOPIC_RAW, "ucfas.MavlinkRawFrame", schemas.RAW_FRAME_SCHEMA)
@@ -590,17 +642,20 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
                 except schemas.FrameDecodeError:
                     skipped += 1
                     continue
-            rx = vehicle is None or header[2] == vehicle
-            key = (rx, header[1])
-            cid = cids.get(key)
-            if cid is None:
-                topic = decoded_topic(Direction.RX if rx else Direction.TX, spec.name)
+            key = (header[2], header[1])
+            entry = cids.get(key)
+            if entry is None:  # once per (system, message): which side, which topic
+                side = sides.get(header[2]) or tlog_side(header[2], vehicle, None)
+                topic = other_system_topic(side, spec.name) if side.startswith("sys") else decoded_topic(
+                    Direction(side), spec.name)
                 schema = schemas.message_schema(spec.name)
-                cid = cids[key] = out.channel(topic, f"mavlink.{spec.name}", schema)
+                entry = cids[key] = (out.channel(topic, f"mavlink.{spec.name}", schema),
+                                     "tx" if side == "tx" else "rx")
+            cid, dir_s = entry
             t_ns = stamps[frame_index] * 1000
             log_ns = t_ns if t_ns >= last_ns else last_ns  # a host clock step back: held
             last_ns = log_ns
-            add(raw_cid, log_ns, _raw_json("rx" if rx else "tx", header, spec.name, raw), t_ns)
+            add(raw_cid, log_ns, _raw_json(dir_s, header, spec.name, raw), t_ns)
             add(cid, log_ns, data, t_ns)
             records += 1
     except BaseException:
