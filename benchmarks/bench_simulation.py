@@ -16,7 +16,8 @@ import argparse
 import json
 import statistics
 import time
-from collections.abc import Callable
+
+from _timing import median_us_per_call
 
 from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.gains import UCFASGains
@@ -44,16 +45,6 @@ def _steps_per_s(seconds: float, runs: int, substeps: int = 1, scenario: Scenari
         if i:  # the first run warms up
             rates.append(result.steps / wall)
     return statistics.median(rates)
-
-
-def _us_per_call(fn: Callable[[int], None], n: int, runs: int) -> float:
-    fn(max(1, n // 10))
-    samples = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn(n)
-        samples.append((time.perf_counter() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 def main() -> int:
@@ -105,9 +96,9 @@ def main() -> int:
             c(state, ref)
 
     n = 20_000
-    rigid_us = _us_per_call(rigid, n, runs)
-    sample_us = _us_per_call(sample, n, runs)
-    compute_us = _us_per_call(compute, n, runs)
+    rigid_us = median_us_per_call(rigid, n, runs)
+    sample_us = median_us_per_call(sample, n, runs)
+    compute_us = median_us_per_call(compute, n, runs)
     result = {
         "benchmark": "simulation",
         "unit": "control steps per second (median)",

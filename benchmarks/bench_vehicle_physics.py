@@ -14,25 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
-import time
 from collections.abc import Callable
+
+from _timing import median_us_per_call
 
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.plant import Plant
 from ucfas_mav.control.px4_cascade import FlightController, PositionSetpoint
 
 BUDGET_STEP_US = 15.0
-
-
-def _time_us(fn: Callable[[int], None], n: int, runs: int) -> float:
-    fn(max(1, n // 10))  # warm-up
-    samples = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn(n)
-        samples.append((time.perf_counter() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 def _plant_stepper(profile: str, airborne: bool) -> Callable[[int], None]:
@@ -94,13 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     n, runs = args.steps, args.runs
     res = {
-        "plant_step_default_us": _time_us(_plant_stepper("default", True), n, runs),
-        "plant_step_realistic_us": _time_us(_plant_stepper("realistic", True), n, runs),
-        "plant_step_on_ground_us": _time_us(_plant_stepper("default", False), n, runs),
-        "step_and_measured_exact_us": _time_us(_measured("default"), n // 5, runs),
-        "step_and_measured_noisy_us": _time_us(_measured("realistic"), n // 5, runs),
-        "position_cascade_us": _time_us(_cascade("position"), n // 5, runs),
-        "rate_loop_us": _time_us(_cascade("rate"), n // 5, runs),
+        "plant_step_default_us": median_us_per_call(_plant_stepper("default", True), n, runs),
+        "plant_step_realistic_us": median_us_per_call(_plant_stepper("realistic", True), n, runs),
+        "plant_step_on_ground_us": median_us_per_call(_plant_stepper("default", False), n, runs),
+        "step_and_measured_exact_us": median_us_per_call(_measured("default"), n // 5, runs),
+        "step_and_measured_noisy_us": median_us_per_call(_measured("realistic"), n // 5, runs),
+        "position_cascade_us": median_us_per_call(_cascade("position"), n // 5, runs),
+        "rate_loop_us": median_us_per_call(_cascade("rate"), n // 5, runs),
     }
     worst = max(res["plant_step_default_us"], res["plant_step_realistic_us"])
     res["budget_step_us"] = BUDGET_STEP_US
