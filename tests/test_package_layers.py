@@ -119,3 +119,51 @@ def test_the_checker_finds_wrong_arrows(tmp_path: Path) -> None:
         "ucfas_mav.simulation imports sim_vehicle.config",
         "sim_vehicle.server imports ucfas_mav.control.ucfas",
     ])
+
+
+#: mcap's public modules (its documented reading and writing API and record types).
+MCAP_PUBLIC = ("mcap.reader", "mcap.writer", "mcap.records", "mcap.summary", "mcap.exceptions")
+#: The one module allowed mcap's internals (the recorder's fast message path).
+MCAP_INTERNALS_ALLOWED = "ucfas_mav/log/_mcap_sink.py"
+
+
+def _mcap_imports(root: Path = REPO) -> list[str]:
+    """Imports of mcap modules other than its public ones, outside the one module allowed them."""
+    bad = []
+    for path in sorted([*root.glob("ucfas_mav/**/*.py"), *root.glob("sim_vehicle/**/*.py")]):
+        rel = path.relative_to(root).as_posix()
+        if rel == MCAP_INTERNALS_ALLOWED:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] if node.module != "mcap" else [f"mcap.{a.name}" for a in node.names]
+            for name in names:
+                if _within(name, "mcap") and not any(_within(name, p) for p in MCAP_PUBLIC):
+                    bad.append(f"{rel}:{node.lineno}: imports {name}")
+    return bad
+
+
+def test_mcap_internals_only_in_the_sink() -> None:
+    """Record framing, opcodes and chunk parsing are ucfas_mav.log.scan's own; mcap's
+    internals (its stream reader, data streams, opcodes) stay in _mcap_sink."""
+    bad = _mcap_imports()
+    assert not bad, "mcap internals outside " + MCAP_INTERNALS_ALLOWED + ":\n" + "\n".join(bad)
+
+
+def test_the_mcap_checker_finds_internals(tmp_path: Path) -> None:
+    files = {
+        "ucfas_mav/log/reader.py": (
+            "from mcap.reader import SeekingReader\nfrom mcap.stream_reader import breakup_chunk\n"
+        ),
+        "ucfas_mav/log/tools.py": "import mcap.opcode\nfrom mcap import data_stream, records\n",
+        "ucfas_mav/log/_mcap_sink.py": "from mcap.opcode import Opcode\n",
+    }
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    assert sorted(b.split(": ", 1)[1] for b in _mcap_imports(tmp_path)) == [
+        "imports mcap.data_stream", "imports mcap.opcode", "imports mcap.stream_reader",
+    ]

@@ -2,8 +2,9 @@
 
 :func:`open_log` opens a finished file with mcap's seeking reader (summary and chunk
 indexes, chunk CRCs checked). A file without a valid footer (the recording process was
-killed, the disk filled up, the copy was cut short) is read by a streaming scan that
-keeps every complete, intact chunk and stops at the first incomplete record; what was
+killed, the disk filled up, the copy was cut short) is read by the walker of
+:mod:`ucfas_mav.log.scan`, which keeps every complete, intact chunk and stops at the
+first incomplete record (the rules are in that module's doc); what was
 lost is described in :attr:`LogFile.damage` (``ucfas-mav log recover`` writes a
 finished copy). Every problem a user can meet (missing, empty, not MCAP, truncated,
 corrupt) is a :class:`LogError` with a one-line message.
@@ -11,47 +12,38 @@ corrupt) is a :class:`LogError` with a one-line message.
 
 from __future__ import annotations
 
-import io
 import json
-import mmap
-import os
-import stat
 import struct
 import time
-import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import (
-    Attachment,
-    Channel,
-    Chunk,
-    Footer,
-    Header,
-    Message,
-    Metadata,
-    Schema,
-)
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.summary import Summary
 
-from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.types import StepRecord
 from ucfas_mav.log import schemas
 from ucfas_mav.log.format import TOPIC_RAW, TOPIC_STEP, Direction, RunMetadata, step_from_dict
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4
-
-
-class LogError(UcfasError):
-    """A log that cannot be read as asked (missing, empty, not MCAP, truncated, corrupt)."""
+from ucfas_mav.log.scan import (
+    CHUNK_ERRORS,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    ChunkData,
+    LogError,
+    McapFile,
+    ScanReport,
+    chunk_columns,
+    indexed_columns,
+    message_index,
+)
 
 
 @dataclass(frozen=True)
@@ -133,45 +125,6 @@ class DecodedMessage:
 
 
 @dataclass
-class ScanReport:
-    """What a streaming scan of a file found.
-
-    Attributes:
-        footer: a valid footer and trailing magic were reached.
-        bytes_total: file size [bytes].
-        bytes_read: bytes up to the end of the last complete record [bytes].
-        chunks: complete, intact chunks read.
-        corrupt_chunks: complete chunks whose data failed to decompress or its CRC check.
-        stop_reason: why the scan ended before a footer ("" when it reached one).
-        lost_start_ns, lost_end_ns: log-time span of a truncated chunk at the end, from
-            its header (0 when unknown).
-    """
-
-    footer: bool = False
-    bytes_total: int = 0
-    bytes_read: int = 0
-    chunks: int = 0
-    corrupt_chunks: int = 0
-    stop_reason: str = ""
-    lost_start_ns: int = 0
-    lost_end_ns: int = 0
-
-    @property
-    def bytes_lost(self) -> int:
-        return max(0, self.bytes_total - self.bytes_read)
-
-    def describe(self) -> str:
-        parts = []
-        if self.stop_reason:
-            parts.append(self.stop_reason)
-        if self.corrupt_chunks:
-            parts.append(f"{self.corrupt_chunks} corrupt chunk(s) skipped")
-        if self.bytes_lost and not self.footer:
-            parts.append(f"{self.bytes_lost} trailing bytes unreadable")
-        return "; ".join(parts)
-
-
-@dataclass
 class StepArrays:
     """All ``/ucfas/step`` records of a log as numpy arrays (N steps; vectors are (N, 3)).
 
@@ -223,197 +176,7 @@ class StepArrays:
         return int(self.step.shape[0])
 
 
-# --- streaming scan -----------------------------------------------------------------
-
-_SKIPPED_OPCODES = {
-    Opcode.MESSAGE_INDEX,
-    Opcode.CHUNK_INDEX,
-    Opcode.ATTACHMENT_INDEX,
-    Opcode.METADATA_INDEX,
-    Opcode.STATISTICS,
-    Opcode.SUMMARY_OFFSET,
-    Opcode.DATA_END,
-}
-
-
-def _read_magic(f: BinaryIO, path: Path) -> None:
-    head = f.read(len(MCAP_MAGIC))
-    if len(head) == 0:
-        raise LogError(f"{path}: empty file")
-    if head != MCAP_MAGIC:
-        if MCAP_MAGIC.startswith(head):
-            raise LogError(f"{path}: truncated: the file ends inside the MCAP magic ({len(head)} bytes)")
-        raise LogError(f"{path}: not an MCAP file (starts with {head[:8]!r})")
-
-
-def require_regular_file(path: Path) -> None:
-    """LogError unless ``path`` is a regular file: a FIFO, socket or device would block in
-    ``open()`` or never end, a directory cannot be read."""
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise LogError(f"{path}: is a directory, not a log file")
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "not a regular file"
-        raise LogError(f"{path}: is {kind}, not a log file (logs are read from regular files)")
-
-
-def scan_records(path: Path, report: ScanReport) -> Iterator[object]:
-    """Every readable record of ``path`` in file order, chunks broken up into their records.
-
-    Complete chunks whose data is corrupt are skipped and counted; the scan stops at the
-    first incomplete or malformed record (recorded in ``report``) or at the footer.
-
-    Raises:
-        LogError: the file is missing, not a regular file, empty or not MCAP.
-    """
-    require_regular_file(path)
-    try:
-        f = open(path, "rb")  # noqa: SIM115 - closed in finally (generator)
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise LogError(f"{path}: is a directory, not a log file") from None
-    except OSError as exc:
-        raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
-    try:
-        report.bytes_total = os.fstat(f.fileno()).st_size
-        _read_magic(f, path)
-        pos = len(MCAP_MAGIC)
-        report.bytes_read = pos
-        first = True
-        while True:
-            head = f.read(9)
-            if len(head) < 9:
-                report.stop_reason = (
-                    "the file ends without a footer (recording not finished)"
-                    if len(head) == 0
-                    else f"truncated record header at byte {pos}"
-                )
-                return
-            opcode, length = struct.unpack("<BQ", head)
-            if opcode == 0 or 0x10 <= opcode < 0x80:
-                report.stop_reason = f"corrupt record (opcode 0x{opcode:02x}) at byte {pos}"
-                return
-            if length > report.bytes_total - pos - 9:
-                if opcode == Opcode.CHUNK:
-                    partial = f.read(16)
-                    if len(partial) == 16:
-                        report.lost_start_ns, report.lost_end_ns = struct.unpack("<QQ", partial)
-                report.stop_reason = (
-                    f"truncated {Opcode(opcode).name.lower() if opcode < 0x10 else 'record'} at byte {pos} "
-                    f"({length} bytes announced, {report.bytes_total - pos - 9} present)"
-                )
-                return
-            body = f.read(length)
-            try:
-                record = _parse_record(opcode, body)
-            except Exception as exc:
-                if opcode == Opcode.CHUNK:
-                    report.corrupt_chunks += 1
-                    pos += 9 + length
-                    report.bytes_read = pos
-                    continue
-                report.stop_reason = f"corrupt {Opcode(opcode).name.lower()} record at byte {pos} ({exc})"
-                return
-            if first:
-                first = False
-                if not isinstance(record, Header):
-                    report.stop_reason = "corrupt file: no header record after the magic"
-                    return
-            pos += 9 + length
-            if isinstance(record, Footer):
-                tail = f.read(len(MCAP_MAGIC))
-                if tail != MCAP_MAGIC:
-                    report.bytes_read = pos
-                    report.stop_reason = "the footer is not followed by the closing magic"
-                    return
-                report.bytes_read = pos + len(MCAP_MAGIC)
-                report.footer = True
-                return
-            report.bytes_read = pos
-            if isinstance(record, list):
-                report.chunks += 1
-                yield from record
-            elif record is not None:
-                yield record
-    finally:
-        f.close()
-
-
-def _parse_record(opcode: int, body: bytes) -> object:
-    if opcode in _SKIPPED_OPCODES or opcode >= 0x80:
-        return None
-    stream = ReadDataStream(io.BytesIO(body))
-    if opcode == Opcode.CHUNK:
-        return breakup_chunk(Chunk.read(stream), validate_crc=True)
-    if opcode == Opcode.HEADER:
-        return Header.read(stream)
-    if opcode == Opcode.FOOTER:
-        return Footer.read(stream)
-    if opcode == Opcode.SCHEMA:
-        return Schema.read(stream)
-    if opcode == Opcode.CHANNEL:
-        return Channel.read(stream)
-    if opcode == Opcode.MESSAGE:
-        return Message.read(stream, len(body))
-    if opcode == Opcode.METADATA:
-        return Metadata.read(stream)
-    if opcode == Opcode.ATTACHMENT:
-        return Attachment.read(stream)
-    return None
-
-
-def _check_footer(path: Path) -> str:
-    """ "" if the file ends with a footer and the closing magic, else why not."""
-    size = path.stat().st_size
-    if size < len(MCAP_MAGIC) * 2 + _FOOTER_RECORD_SIZE:
-        return "the file is too short to hold a footer"
-    with open(path, "rb") as f:
-        f.seek(size - len(MCAP_MAGIC) - _FOOTER_RECORD_SIZE)
-        tail = f.read()
-    if tail[-len(MCAP_MAGIC) :] != MCAP_MAGIC:
-        return "the file ends without a footer (recording not finished, or the file was cut)"
-    if tail[0] != Opcode.FOOTER:
-        return "corrupt footer"
-    return ""
-
-
 # --- the columnar scan -----------------------------------------------------------------------
-
-_OP_CHANNEL = 0x04
-_OP_MESSAGE = 0x05
-_OP_CHUNK = 0x06
-_OP_MESSAGE_INDEX = 0x07
-_OP_METADATA = 0x0C
-_OP_DATA_END = 0x0F
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
-_REC = struct.Struct("<BQ")
-_CHUNK_HEAD = struct.Struct("<QQQI")
-
-
-def _read_str(buf: bytes | mmap.mmap, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    return bytes(buf[pos : pos + n]).decode("utf-8", "replace"), pos + n
-
-
-def _read_map(buf: bytes | mmap.mmap, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    end = pos + n
-    out: dict[str, str] = {}
-    while pos < end:
-        k, pos = _read_str(buf, pos)
-        v, pos = _read_str(buf, pos)
-        out[k] = v
-    return out, end
 
 
 class TopicScan:
@@ -424,7 +187,9 @@ class TopicScan:
     messages outside chunks) per wanted topic that had messages, with the messages' bytes
     in file order; ``publish_times`` [ns] (the host's send/receive times) is None unless
     ``wants_times(topic)``. Only wanted channels are touched, through each chunk's Message
-    Index records when they are intact (record by record otherwise).
+    Index records when they are intact (record by record otherwise). The file is walked
+    by :class:`ucfas_mav.log.scan.McapFile` (its damaged-file rules); the walk reads up to
+    the data section's end (DataEnd), and a corrupt record raises :class:`LogError`.
 
     Attributes (after :meth:`run`):
         topics: topic of every channel id seen.
@@ -459,17 +224,17 @@ class TopicScan:
         self._orphans: dict[int, tuple[list[int], list[bytes]]] = {}
         # messages outside chunks: cid -> (times, datas)
         self._loose: dict[int, tuple[list[int], list[bytes]]] = {}
-        # the last chunk read, waiting for its Message Index records: (data, start, end, index)
-        self._open: tuple[bytes, int, int, dict[int, np.ndarray]] | None = None
+        # the last chunk read, waiting for its Message Index records (None in the index
+        # once one of them is malformed: the chunk is then read record by record)
+        self._open: ChunkData | None = None
+        self._index: dict[int, np.ndarray] | None = None
 
     @property
     def counts(self) -> dict[int, int]:
         """Messages per channel id."""
         return {cid: n for cid, n in enumerate(self._counts) if n}
 
-    def _channel(self, buf: bytes | mmap.mmap, pos: int) -> None:
-        (cid,) = _U16.unpack_from(buf, pos)
-        topic, _ = _read_str(buf, pos + 4)
+    def _channel(self, cid: int, topic: str) -> None:
         self.topics[cid] = topic
         self._keep[cid] = self.wanted(topic)
 
@@ -477,129 +242,53 @@ class TopicScan:
         self.start_ns = t0 if self.start_ns is None else min(self.start_ns, t0)
         self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
 
-    def _chunk_records(self, data: bytes) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
-        """Messages of wanted (or not yet known) channels in one decompressed chunk."""
-        unpack_u64 = _U64.unpack_from
-        counts: dict[int, int] = {}
-        keep = self._keep
-        got: dict[int, tuple[list[int], list[bytes]]] = {}
-        n_msg = 0
-        pos = 0
-        end = len(data)
-        while pos < end:
-            op = data[pos]
-            (length,) = unpack_u64(data, pos + 1)
-            body = pos + 9
-            pos = body + length
-            if op == _OP_MESSAGE:
-                cid = data[body] | (data[body + 1] << 8)
-                counts[cid] = counts.get(cid, 0) + 1
-                n_msg += 1
-                k = keep.get(cid)
-                if k is False:
-                    continue
-                entry = got.get(cid)
-                if entry is None:
-                    entry = got[cid] = ([], [])
-                entry[0].append(unpack_u64(data, body + 14)[0])  # publish time: the host's
-                entry[1].append(data[body + 22 : pos])
-            elif op == _OP_CHANNEL:
-                self._channel(data, body)
-        if pos != end:
-            raise ValueError("a record overruns its chunk")
-        for cid, n in counts.items():
-            self._counts[cid] += n
-        return n_msg, got
-
-    def _chunk(self, buf: mmap.mmap, body: int) -> None:
-        """Decompress a chunk; its messages are taken when its Message Index records are read."""
-        self._finish_chunk()
+    def _message_index(self, mcap: McapFile, body: int, end: int) -> None:
+        if self._open is None or self._index is None:
+            return
         try:
-            t0, t1, usize, ucrc = _CHUNK_HEAD.unpack_from(buf, body)
-            comp, p = _read_str(buf, body + 28)
-            (clen,) = _U64.unpack_from(buf, p)
-            p += 8
-            raw = buf[p : p + clen]
-            if comp == "zstd":
-                import zstandard
-
-                data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
-            elif comp == "lz4":
-                import lz4.frame  # type: ignore[import-not-found]
-
-                data = lz4.frame.decompress(raw)
-            elif comp == "":
-                data = bytes(raw)
-            else:
-                raise ValueError(f"unknown compression {comp!r}")
-            if len(data) != usize or (ucrc and zlib.crc32(data) != ucrc):
-                raise ValueError("chunk size or CRC mismatch")
-        except Exception:  # a damaged chunk: count it, go on with the next
-            self.corrupt_chunks += 1
+            cid, entries = message_index(mcap.buf, body, end)
+        except (ValueError, struct.error):
+            self._index = None
             return
-        self._open = (data, t0, t1, {})
+        self._index[cid] = entries
 
-    def _message_index(self, buf: mmap.mmap, body: int) -> None:
-        if self._open is None:
-            return
-        (cid,) = _U16.unpack_from(buf, body)
-        (nbytes,) = _U32.unpack_from(buf, body + 2)
-        entries = np.frombuffer(buf, dtype="<u8", count=nbytes // 8, offset=body + 6).reshape(-1, 2)
-        self._open[3][cid] = entries.copy()
-
-    def _finish_chunk(self, trust_index: bool = True) -> None:
+    def _finish_chunk(self, mcap: McapFile, trust_index: bool = True) -> None:
         """Take the messages of the open chunk: through its Message Index records when every
         channel in it is known (only wanted channels are touched), else record by record."""
-        if self._open is None:
+        chunk, index = self._open, self._index
+        if chunk is None:
             return
-        data, t0, t1, index = self._open
-        self._open = None
+        self._open = self._index = None
         got = None
         if trust_index and index and all(cid in self._keep for cid in index):
             try:
-                n_msg, got = self._indexed_records(data, index)
-            except (ValueError, IndexError, struct.error):
+                n_msg, got = self._indexed_records(chunk.data, index)
+            except CHUNK_ERRORS:
                 got = None
         try:
             if got is None:
-                n_msg, got = self._chunk_records(data)
-        except (ValueError, IndexError, struct.error):
-            self.corrupt_chunks += 1
+                n_msg, counts, got = chunk_columns(chunk.data, self._keep, self._channel)
+                for cid, n in counts.items():
+                    self._counts[cid] += n
+        except CHUNK_ERRORS:
+            mcap.report.corrupt_chunks += 1
             return
         if n_msg:
             self.messages += n_msg
-            self._span(t0, t1)
+            self._span(chunk.start_ns, chunk.end_ns)
         self._deliver(got)
 
     def _indexed_records(
         self, data: bytes, index: dict[int, np.ndarray]
     ) -> tuple[int, dict[int, tuple[list[int], list[bytes]]]]:
-        unpack_u64 = _U64.unpack_from
         got: dict[int, tuple[list[int], list[bytes]]] = {}
         n_msg = 0
-        counts = dict.fromkeys(index, 0)
         for cid, entries in index.items():
-            counts[cid] = len(entries)
             n_msg += len(entries)
-            if not self._keep[cid] or not len(entries):
-                continue
-            if np.any(np.diff(entries[:, 1].astype(np.int64)) < 0):
-                entries = entries[np.argsort(entries[:, 1], kind="stable")]
-            datas = []
-            append = datas.append
-            lo, hi = cid & 0xFF, cid >> 8
-            offsets = entries[:, 1].tolist()
-            for off in offsets:
-                if data[off] != _OP_MESSAGE or data[off + 9] != lo or data[off + 10] != hi:
-                    raise ValueError("message index does not point at a message of its channel")
-                (length,) = unpack_u64(data, off + 1)
-                append(data[off + 31 : off + 9 + length])
-            # publish times (the host's; the index holds log times, the vehicle's in lockstep logs)
-            timed = self.wants_times(self.topics[cid])
-            times = [unpack_u64(data, off + 23)[0] for off in offsets] if timed else []
-            got[cid] = (times, datas)
-        for cid, n in counts.items():  # counted only once the whole chunk is taken
-            self._counts[cid] += n
+            if self._keep[cid] and len(entries):
+                got[cid] = indexed_columns(data, cid, entries, self.wants_times(self.topics[cid]))
+        for cid, entries in index.items():  # counted only once the whole chunk is taken
+            self._counts[cid] += len(entries)
         return n_msg, got
 
     def _deliver(self, got: dict[int, tuple[list[int], list[bytes]]]) -> None:
@@ -613,65 +302,25 @@ class TopicScan:
                 topic = self.topics[cid]
                 self.sink(topic, times if self.wants_times(topic) else None, datas)
 
-    def _top_message(self, buf: mmap.mmap, body: int, nxt: int) -> None:
-        (cid,) = _U16.unpack_from(buf, body)
-        (log_time,) = _U64.unpack_from(buf, body + 6)
-        (publish_time,) = _U64.unpack_from(buf, body + 14)
+    def _top_message(self, message: Message) -> None:
+        cid = message.channel_id
         self._counts[cid] += 1
         self.messages += 1
-        self._span(log_time, log_time)
+        self._span(message.log_time, message.log_time)
         if self._keep.get(cid) is not False:
             entry = self._loose.setdefault(cid, ([], []))
-            entry[0].append(publish_time)
-            entry[1].append(bytes(buf[body + 22 : nxt]))
+            entry[0].append(message.publish_time)
+            entry[1].append(message.data)
 
     def run(self, path: Path, progress: Callable[[float, int], None] | None = None) -> None:
-        """Scan the file; raises :class:`LogError` for a file that is not MCAP."""
-        size = path.stat().st_size
-        if size == 0:
-            raise LogError(f"{path}: empty file")
-        with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-            if size < len(MCAP_MAGIC) or buf[: len(MCAP_MAGIC)] != MCAP_MAGIC:
-                raise LogError(f"{path}: not an MCAP file (bad magic)")
-            pos = len(MCAP_MAGIC)
-            last = 0.0
-            while pos + 9 <= size:
-                op, length = _REC.unpack_from(buf, pos)
-                if not 0x01 <= op <= 0x10:
-                    raise LogError(f"{path}: corrupt MCAP (unknown record opcode {op:#x} at byte {pos})")
-                body = pos + 9
-                nxt = body + length
-                if nxt > size:
-                    self.truncated = True
-                    break
-                if op == _OP_MESSAGE_INDEX:
-                    self._message_index(buf, body)
-                    pos = nxt
-                    continue
-                self._finish_chunk()
-                if op == _OP_CHUNK:
-                    self._chunk(buf, body)
-                elif op == _OP_MESSAGE:
-                    self._top_message(buf, body, nxt)
-                elif op == _OP_CHANNEL:
-                    self._channel(buf, body)
-                elif op == _OP_METADATA:
-                    name, p = _read_str(buf, body)
-                    record, _ = _read_map(buf, p)  # several records of a name merge in file order
-                    self.metadata.setdefault(name, {}).update(record)
-                elif op == _OP_DATA_END:
-                    self.finished = True
-                    if self._orphans:  # the summary section may hold their Channel records
-                        self._summary_channels(buf, nxt, size)
-                    break
-                pos = nxt
-                if progress is not None:
-                    now = time.monotonic()
-                    if now - last > 0.1:
-                        last = now
-                        progress(pos / size, self.messages)
-            # a cut may have left the last chunk's index incomplete: read that chunk itself
-            self._finish_chunk(trust_index=not self.truncated)
+        """Scan the file; raises :class:`LogError` for a file that is not MCAP or corrupt."""
+        with McapFile(path) as mcap:
+            self._walk(mcap, progress)
+            report = mcap.report
+        self.truncated = report.truncated and not self.finished  # a cut summary loses no data
+        self.corrupt_chunks = report.corrupt_chunks
+        if report.corrupt and not self.finished:
+            raise LogError(f"{path}: corrupt MCAP ({report.stop_reason})")
         if self._loose:
             self._deliver(self._loose)
         if self._orphans:
@@ -680,14 +329,45 @@ class TopicScan:
         if progress is not None:
             progress(1.0, self.messages)
 
-    def _summary_channels(self, buf: mmap.mmap, pos: int, end: int) -> None:
-        while pos + 9 <= end:
-            op, length = _REC.unpack_from(buf, pos)
-            if pos + 9 + length > end:
-                break
-            if op == _OP_CHANNEL:
-                self._channel(buf, pos + 9)
-            pos += 9 + length
+    def _walk(self, mcap: McapFile, progress: Callable[[float, int], None] | None) -> None:
+        size = mcap.size
+        last = 0.0
+        for op, body, end in mcap.records():
+            if self.finished:  # the summary section, read for channels whose messages came first
+                if op == OP_CHANNEL:
+                    channel = mcap.parse(op, body, end)
+                    if not isinstance(channel, Channel):
+                        break
+                    self._channel(channel.id, channel.topic)
+                continue
+            if op == OP_MESSAGE_INDEX:
+                self._message_index(mcap, body, end)
+                continue
+            self._finish_chunk(mcap)
+            if op == OP_CHUNK:
+                self._open = mcap.chunk(body, end)
+                self._index = {}
+            elif op in (OP_MESSAGE, OP_CHANNEL, OP_METADATA):
+                record = mcap.parse(op, body, end)
+                if record is None:
+                    break
+                if isinstance(record, Message):
+                    self._top_message(record)
+                elif isinstance(record, Channel):
+                    self._channel(record.id, record.topic)
+                elif isinstance(record, Metadata):  # several records of a name merge in file order
+                    self.metadata.setdefault(record.name, {}).update(record.metadata)
+            elif op == OP_DATA_END:
+                self.finished = True
+                if not self._orphans:  # else the summary section may hold their Channel records
+                    break
+            if progress is not None:
+                now = time.monotonic()
+                if now - last > 0.1:
+                    last = now
+                    progress(end / size, self.messages)
+        # a cut may have left the last chunk's index incomplete: read that chunk itself
+        self._finish_chunk(mcap, trust_index=not mcap.report.truncated)
 
 
 def scan_topics(
@@ -706,13 +386,12 @@ def scan_topics(
         LogError: missing, not a regular file, empty, not MCAP, or unreadable.
     """
     p = Path(path)
-    require_regular_file(p)
     scan = TopicScan(wanted, wants_times or (lambda _topic: False), sink)
     try:
         scan.run(p, progress)
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    except ValueError as exc:  # mmap of a file emptied meanwhile, etc.
+    except ValueError as exc:
         raise LogError(f"{p}: unreadable: {exc}") from exc
     return scan
 
@@ -748,10 +427,8 @@ class LogFile:
         self._file: BinaryIO | None = None
         self._reader: SeekingReader | None = None
 
-        require_regular_file(path)
-        with open(path, "rb") as f:
-            _read_magic(f, path)
-        reason = _check_footer(path)
+        with McapFile(path) as mcap:  # LogError for missing, empty, not MCAP
+            reason = mcap.footer_problem()
         if not reason:
             try:
                 self._open_seeking()
@@ -802,26 +479,26 @@ class LogFile:
             self.attachments.append((record.name, record.media_type, bytes(record.data)))
 
     def _open_scanning(self) -> None:
-        report = ScanReport()
         counts: dict[int, int] = {}
         start = end = None
-        for record in scan_records(self.path, report):
-            if isinstance(record, Message):
-                counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                t = record.log_time
-                if start is None or t < start:
-                    start = t
-                if end is None or t > end:
-                    end = t
-            elif isinstance(record, Schema):
-                self._schemas[record.id] = record
-            elif isinstance(record, Channel):
-                self._channels[record.id] = record
-            elif isinstance(record, Metadata):  # several records of a name merge in file order
-                self.metadata.setdefault(record.name, {}).update(record.metadata)
-            elif isinstance(record, Attachment):
-                self.attachments.append((record.name, record.media_type, bytes(record.data)))
-        self.scan = report
+        with McapFile(self.path) as mcap:
+            for record in mcap.parsed():
+                if isinstance(record, Message):
+                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                    t = record.log_time
+                    if start is None or t < start:
+                        start = t
+                    if end is None or t > end:
+                        end = t
+                elif isinstance(record, Schema):
+                    self._schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    self._channels[record.id] = record
+                elif isinstance(record, Metadata):  # several records of a name merge in file order
+                    self.metadata.setdefault(record.name, {}).update(record.metadata)
+                elif isinstance(record, Attachment):
+                    self.attachments.append((record.name, record.media_type, bytes(record.data)))
+            self.scan = mcap.report
         self._counts = counts
         self._start_ns = start or 0
         self._end_ns = end or 0
@@ -884,23 +561,24 @@ class LogFile:
             return
         ids = None if wanted is None else {cid for cid, ch in self._channels.items() if ch.topic in wanted}
         channels = self._channels
-        for record in scan_records(self.path, ScanReport()):
-            if isinstance(record, Message):
-                if ids is not None and record.channel_id not in ids:
-                    continue
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    continue
-                yield LogMessage(
-                    channel.topic,
-                    record.channel_id,
-                    record.log_time,
-                    record.publish_time,
-                    record.sequence,
-                    record.data,
-                )
-            elif isinstance(record, Channel):
-                channels.setdefault(record.id, record)
+        with McapFile(self.path) as mcap:
+            for record in mcap.parsed():
+                if isinstance(record, Message):
+                    if ids is not None and record.channel_id not in ids:
+                        continue
+                    channel = channels.get(record.channel_id)
+                    if channel is None:
+                        continue
+                    yield LogMessage(
+                        channel.topic,
+                        record.channel_id,
+                        record.log_time,
+                        record.publish_time,
+                        record.sequence,
+                        record.data,
+                    )
+                elif isinstance(record, Channel):
+                    channels.setdefault(record.id, record)
 
     def _iter_seeking(self, wanted: set[str] | None) -> Iterator[LogMessage]:
         assert self._reader is not None

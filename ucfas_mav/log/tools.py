@@ -24,20 +24,26 @@ import errno
 import json
 import os
 import struct
-import zlib
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import zstandard
-from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from ucfas_mav.log import schemas
 from ucfas_mav.log.format import PROFILE, TOPIC_RAW, TOPIC_STEP, Direction, step_from_dict
-from ucfas_mav.log.reader import LogError, LogFile, ScanReport, open_log, scan_records
+from ucfas_mav.log.reader import LogError, LogFile, open_log
+from ucfas_mav.log.scan import (
+    MAX_CHUNK_BYTES,
+    OP_CHUNK,
+    OP_MESSAGE_INDEX,
+    McapFile,
+    ScanReport,
+    message_entries,
+    message_index,
+)
 
 # --- info ---------------------------------------------------------------------------
 
@@ -312,17 +318,18 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
         if not summary.chunk_indexes and summary.statistics is not None and summary.statistics.message_count:
             report.add("summary has no chunk indexes")
         for index in summary.chunk_indexes:
-            if index.uncompressed_size > _MAX_CHUNK_BYTES:
+            if index.uncompressed_size > MAX_CHUNK_BYTES:
                 report.add(
                     f"chunk at byte {index.chunk_start_offset}: its index claims {index.uncompressed_size} "
-                    f"bytes uncompressed (over {_MAX_CHUNK_BYTES >> 20} MiB)"
+                    f"bytes uncompressed (over {MAX_CHUNK_BYTES >> 20} MiB)"
                 )
             if not index.message_index_offsets:
                 report.add(f"chunk at byte {index.chunk_start_offset} has no message indexes")
-        problem = _summary_crc_problem(log.path)
-        if problem:
-            report.add(problem)
-        _check_message_indexes(log.path, summary.chunk_indexes, report)
+        with McapFile(log.path) as mcap:
+            problem = mcap.summary_crc_problem()
+            if problem:
+                report.add(problem)
+            _check_message_indexes(mcap, summary.chunk_indexes, report)
         names = {m.name for m in summary.metadata_indexes}
         if "run" not in names and "import" not in names:  # a flight's record, or an imported autopilot log's
             report.add("no 'run' metadata record in the metadata index")
@@ -345,97 +352,37 @@ def _check_structure(log: LogFile, report: ValidationReport) -> None:
             report.add(f"channel {ch.topic}: schema is not valid JSON ({exc})")
 
 
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
-#: Largest uncompressed chunk the validator inflates [bytes] (the recorder writes ~1 MiB chunks).
-_MAX_CHUNK_BYTES = 1 << 30
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC
-_MESSAGE_HEAD = struct.Struct("<HIQ")  # channel id, sequence, log time
-_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset in the uncompressed chunk records
-
-
-def _chunk_message_entries(f: Any, offset: int) -> dict[int, list[tuple[int, int]]] | None:
-    """(log time, record offset) of every message of the chunk at ``offset``, per channel
-    (None: compression this check does not read)."""
-    f.seek(offset)
-    opcode, length = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
-    if opcode != Opcode.CHUNK:
-        raise ValueError(f"no chunk record at byte {offset} (opcode 0x{opcode:02x})")
-    body = f.read(length)
-    _, _, size, _ = _CHUNK_HEAD.unpack_from(body)
-    if size > _MAX_CHUNK_BYTES:
-        raise ValueError(
-            f"the chunk claims {size} bytes uncompressed (over {_MAX_CHUNK_BYTES >> 20} MiB): not inflated"
-        )
-    pos = _CHUNK_HEAD.size
-    (n,) = struct.unpack_from("<I", body, pos)
-    compression = body[pos + 4 : pos + 4 + n].decode()
-    pos += 4 + n
-    (n,) = struct.unpack_from("<Q", body, pos)
-    data = body[pos + 8 : pos + 8 + n]
-    if compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    elif compression:
-        return None
-    if len(data) != size:
-        raise ValueError(f"the chunk claims {size} bytes uncompressed but holds {len(data)}")
-    entries: dict[int, list[tuple[int, int]]] = defaultdict(list)
-    pos = 0
-    while pos + _RECORD_HEAD.size <= len(data):
-        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-        if opcode == Opcode.MESSAGE:
-            channel, _, log_time = _MESSAGE_HEAD.unpack_from(data, pos + _RECORD_HEAD.size)
-            entries[channel].append((log_time, pos))
-        pos += _RECORD_HEAD.size + length
-    return entries
-
-
-def _check_message_indexes(path: Path, chunk_indexes: Any, report: ValidationReport) -> None:
+def _check_message_indexes(mcap: McapFile, chunk_indexes: Any, report: ValidationReport) -> None:
     """Every chunk's MessageIndex records list exactly its messages (log time, offset)."""
     checked = 0
-    with open(path, "rb") as f:
-        for ci in chunk_indexes:
-            where = f"chunk at byte {ci.chunk_start_offset}"
+    for ci in chunk_indexes:
+        where = f"chunk at byte {ci.chunk_start_offset}"
+        try:
+            op, body, end = mcap.record_at(ci.chunk_start_offset)
+            if op != OP_CHUNK:
+                raise ValueError(f"no chunk record at byte {ci.chunk_start_offset} (opcode 0x{op:02x})")
+            actual = message_entries(mcap.inflate(body, end).data)
+        except (ValueError, struct.error) as exc:
+            report.add(f"{where}: unreadable for the message-index check ({type(exc).__name__}: {exc})")
+            continue
+        unindexed = sorted(set(actual) - set(ci.message_index_offsets))
+        if unindexed:
+            report.add(f"{where}: messages of channels {unindexed} have no message index")
+        for channel, index_offset in ci.message_index_offsets.items():
             try:
-                actual = _chunk_message_entries(f, ci.chunk_start_offset)
-                if actual is None:
-                    continue
-                unindexed = sorted(set(actual) - set(ci.message_index_offsets))
-                if unindexed:
-                    report.add(f"{where}: messages of channels {unindexed} have no message index")
-                for channel, index_offset in ci.message_index_offsets.items():
-                    f.seek(index_offset)
-                    opcode, _ = _RECORD_HEAD.unpack(f.read(_RECORD_HEAD.size))
-                    channel_id, n = struct.unpack("<HI", f.read(6))
-                    if opcode != Opcode.MESSAGE_INDEX or channel_id != channel or n % _INDEX_ENTRY.size:
-                        report.add(
-                            f"{where}: no message index record of channel {channel} at byte {index_offset}"
-                        )
-                        continue
-                    raw = f.read(n)
-                    listed = sorted(_INDEX_ENTRY.iter_unpack(raw))
-                    if listed != sorted(actual.get(channel, [])):
-                        report.add(f"{where}: message index of channel {channel} does not match its messages")
-                    checked += 1
-            except (ValueError, struct.error, OSError, UnicodeDecodeError, zstandard.ZstdError) as exc:
-                report.add(f"{where}: unreadable for the message-index check ({type(exc).__name__}: {exc})")
+                op, body, end = mcap.record_at(index_offset)
+                if op != OP_MESSAGE_INDEX:
+                    raise ValueError(f"opcode 0x{op:02x}")
+                channel_id, entries = message_index(mcap.buf, body, end)
+            except (ValueError, struct.error):
+                channel_id, entries = -1, None
+            if entries is None or channel_id != channel:
+                report.add(f"{where}: no message index record of channel {channel} at byte {index_offset}")
+                continue
+            if sorted(map(tuple, entries.tolist())) != sorted(actual.get(channel, [])):
+                report.add(f"{where}: message index of channel {channel} does not match its messages")
+            checked += 1
     report.checked["message_indexes"] = checked
-
-
-def _summary_crc_problem(path: Path) -> str:
-    """ "" when the footer's summary CRC matches the summary section (or is 0: not written)."""
-    with open(path, "rb") as f:
-        f.seek(-(8 + 8 + 4 + 8), os.SEEK_END)
-        summary_start, summary_offset_start, crc = struct.unpack("<QQI", f.read(20))
-        if crc == 0 or summary_start == 0:
-            return ""
-        footer_start = f.seek(0, os.SEEK_END) - 8 - (1 + 8 + 8 + 8 + 4)
-        f.seek(summary_start)
-        data = f.read(footer_start - summary_start)
-    actual = zlib.crc32(data)
-    actual = zlib.crc32(
-        struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), actual
-    )
-    return "" if actual == crc else f"summary CRC mismatch (footer 0x{crc:08x}, summary 0x{actual:08x})"
 
 
 def _check_messages(log: LogFile, report: ValidationReport) -> None:
@@ -627,12 +574,9 @@ def recover_log(source: str | Path, output: str | Path, *, overwrite: bool = Fal
         raise LogError(f"{output}: the output must differ from the source")
     if output.exists() and not overwrite:
         raise LogError(f"{output}: exists (use --force to overwrite)")
-    scan = ScanReport()
-    records = scan_records(source, scan)
-    first = next(records, None)  # LogError for missing/empty/not MCAP happens here
+    mcap = McapFile(source)  # LogError for missing, empty, not MCAP
+    scan = mcap.report
     tmp = output.with_name(output.name + ".partial")
-    if not output.parent.is_dir():
-        raise LogError(f"{output}: the output directory {output.parent} does not exist or is not a directory")
     counts: dict[str, int] = defaultdict(int)
     first_ns = last_ns = 0
     n_meta = n_att = 0
@@ -642,6 +586,10 @@ def recover_log(source: str | Path, output: str | Path, *, overwrite: bool = Fal
     pending_channels: dict[int, Channel] = {}
     schema_records: dict[int, Schema] = {}
     try:
+        if not output.parent.is_dir():
+            raise LogError(
+                f"{output}: the output directory {output.parent} does not exist or is not a directory"
+            )
         with open(tmp, "wb") as stream:
             writer = Writer(stream, compression=CompressionType.ZSTD)
             writer.start(profile=PROFILE, library="ucfas-mav log recover")
@@ -691,9 +639,7 @@ def recover_log(source: str | Path, output: str | Path, *, overwrite: bool = Fal
                     )
                     n_att += 1
 
-            if first is not None:
-                handle(first)
-            for record in records:
+            for record in mcap.parsed():
                 handle(record)
             writer.add_metadata(
                 "recovery",
@@ -713,6 +659,7 @@ def recover_log(source: str | Path, output: str | Path, *, overwrite: bool = Fal
             raise LogError(f"{source}: nothing recoverable ({scan.describe() or 'no complete chunk'})")
         os.replace(tmp, output)
     finally:
+        mcap.close()
         if tmp.exists():
             tmp.unlink()
     return RecoverReport(
