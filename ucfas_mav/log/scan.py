@@ -380,17 +380,21 @@ class McapFile:
         self.path = path
         require_regular_file(path)
         try:
-            with open(path, "rb") as f:
-                self.size = os.fstat(f.fileno()).st_size
-                if self.size == 0:
-                    raise LogError(f"{path}: empty file")
-                self.buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            f = open(path, "rb")  # noqa: SIM115 - closed below
         except FileNotFoundError:
             raise LogError(f"{path}: no such file") from None
         except IsADirectoryError:
             raise LogError(f"{path}: is a directory, not a log file") from None
-        except (OSError, ValueError) as exc:  # ValueError: mmap of a file emptied meanwhile
-            raise LogError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+        except OSError as exc:
+            raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from None
+        with f:
+            self.size = os.fstat(f.fileno()).st_size
+            if self.size == 0:
+                raise LogError(f"{path}: empty file")
+            try:
+                self.buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except (OSError, ValueError) as exc:  # ValueError: a file emptied meanwhile
+                raise LogError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
         head = self.buf[: len(MCAP_MAGIC)]
         if head != MCAP_MAGIC:
             self.close()
