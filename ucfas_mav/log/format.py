@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ucfas_mav.core import frames
+from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.types import (
     Command,
     ControlOutput,
@@ -68,6 +69,10 @@ TOPIC_PATH_FLOWN = "/foxglove/path_flown"
 TOPIC_PATH_REFERENCE = "/foxglove/path_reference"
 TOPIC_LOG = "/foxglove/log"
 TOPIC_REJECTED = "/mavlink/rejected"
+#: The vehicle's HEARTBEATs the bridge believed (the heartbeat gate's verdicts): each names
+#: its frame by sequence number and publish time (= its receive time); a HEARTBEAT of the
+#: vehicle's ids without one here was refused. Absent from logs written before it existed.
+TOPIC_HEARTBEAT_BELIEVED = "/ucfas/heartbeat_believed"
 WORLD_FRAME = "enu"
 #: MCAP metadata record naming the clocks: ``{"log_time": "vehicle" | "host", "publish_time": "host"}``.
 #: Lockstep logs put log time on the vehicle's clock (anchored to the host's at the first state),
@@ -353,7 +358,7 @@ def step_to_dict(record: StepRecord) -> dict[str, Any]:
     if not isinstance(diag_json, dict):
         diag_json = {"value": diag_json}
     cls = type(diagnostics)
-    diag_type = None if isinstance(diagnostics, Mapping) else f"{cls.__module__}:{cls.__qualname__}"
+    diag_type = None if isinstance(diagnostics, Mapping) else class_spec(cls)
     return _step_dict(record, diag_json, diag_type)
 
 
