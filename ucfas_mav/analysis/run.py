@@ -1150,6 +1150,12 @@ def _lockstep(metadata: dict[str, str]) -> bool:
     return str(value).strip().lower() in ("true", "1", "yes")
 
 
+def _busiest_source(rows: np.ndarray) -> int:
+    """``sysid * 256 + compid`` of the source with the most heartbeat rows in ``rows``."""
+    keys, counts = np.unique(rows[:, 1] * 256 + rows[:, 2], return_counts=True)
+    return int(keys[np.argmax(counts)])
+
+
 def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | None, int | None, np.ndarray]:
     """Pick the vehicle among heartbeat sources: a real autopilot, not a GCS/companion.
 
@@ -1162,8 +1168,7 @@ def _vehicle_heartbeats(rows: list[tuple[int, ...]]) -> tuple[tuple[int, int] | 
     cand = arr[is_vehicle]
     if cand.size == 0:
         return None, None, np.zeros((0, 9), dtype=np.int64)
-    keys, counts = np.unique(cand[:, 1] * 256 + cand[:, 2], return_counts=True)
-    best = int(keys[np.argmax(counts)])
+    best = _busiest_source(cand)
     sel = cand[(cand[:, 1] * 256 + cand[:, 2]) == best]
     sel = sel[np.argsort(sel[:, 0], kind="stable")]
     autopilot = int(np.bincount(sel[:, 4]).argmax())
@@ -1178,17 +1183,16 @@ def _believed_heartbeats(
     one whose heartbeats were believed and the refused are the rest of its ids'; without
     (older logs, another recorder) every heartbeat of :func:`_vehicle_heartbeats`' choice
     counts and none is refused."""
-    vehicle, autopilot, hb = _vehicle_heartbeats(c.heartbeats)
     none = np.zeros((0, 9), dtype=np.int64)
     if c.believed is None or not c.heartbeats:
-        return vehicle, autopilot, hb, none
+        return (*_vehicle_heartbeats(c.heartbeats), none)
     arr = np.array(c.heartbeats, dtype=np.int64)
     ok = np.fromiter(((int(r[0]), int(r[8])) in c.believed for r in arr), dtype=bool, count=len(arr))
     if not ok.any():
+        vehicle, autopilot, _ = _vehicle_heartbeats(c.heartbeats)
         return vehicle, autopilot, none, none
+    best = _busiest_source(arr[ok])
     ids = arr[:, 1] * 256 + arr[:, 2]
-    keys, counts = np.unique(ids[ok], return_counts=True)
-    best = int(keys[np.argmax(counts)])
     order = np.argsort(arr[:, 0], kind="stable")
     arr, ok, ids = arr[order], ok[order], ids[order]
     mine = ids == best
