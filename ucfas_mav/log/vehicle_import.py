@@ -348,6 +348,23 @@ def _import_ulog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
 _TLOG_STAMP = struct.Struct(">Q")
 
 
+#: Offsets from the start byte of header fields in a MAVLink 1 and a MAVLink 2 frame (the
+#: latter has its incompat and compat flags before them).
+_SEQ_AT, _SYS_AT, _COMP_AT = (2, 4), (3, 5), (4, 6)
+
+
+def _header_field(u8: np.ndarray, starts: np.ndarray, v2: np.ndarray, at: tuple[int, int]) -> np.ndarray:
+    """A one-byte header field (``at``: its MAVLink 1 and 2 offsets) of each frame at ``starts``
+    (``v2``: which are MAVLink 2)."""
+    return u8[starts + np.where(v2, at[1], at[0])]
+
+
+def _msgids(u8: np.ndarray, starts: np.ndarray, v2: np.ndarray) -> np.ndarray:
+    """The message id of each frame at ``starts``: 24 bits at byte 7 of MAVLink 2, byte 5 of 1."""
+    b7, b8, b9 = (u8[starts + k].astype(np.int64) for k in (7, 8, 9))
+    return np.where(v2, b7 | (b8 << 8) | (b9 << 16), u8[starts + 5].astype(np.int64))
+
+
 def _crc_ok(u8: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Whether each whole frame at ``starts`` (offsets into ``u8``) has a right CRC: the
     MAVLink X.25 CRC (``mavlink/pymavlink/mavcrc.py``) over the bytes after the start byte and
@@ -359,8 +376,7 @@ def _crc_ok(u8: np.ndarray, starts: np.ndarray) -> np.ndarray:
         return ok
     v2 = u8[starts] == 0xFD
     mlen = u8[starts + 1].astype(np.int64)
-    b7, b8, b9 = (u8[starts + k].astype(np.int64) for k in (7, 8, 9))
-    msgid = np.where(v2, b7 | (b8 << 8) | (b9 << 16), u8[starts + 5].astype(np.int64))
+    msgid = _msgids(u8, starts, v2)
     covered = np.where(v2, 9, 5) + mlen  # bytes after the start byte up to the payload's end
     crc_at = starts + 1 + covered
     wire = u8[crc_at].astype(np.uint32) | (u8[crc_at + 1].astype(np.uint32) << 8)
@@ -437,9 +453,8 @@ def _decode_batch(u8: np.ndarray, starts: np.ndarray, msgid: int) -> list[bytes]
         if block.dtype.kind == "f":
             block = block.astype(np.float64)
         columns.append(_json_tokens(block))
-    seq_at, sys_at, comp_at = np.where(v2, 4, 2), np.where(v2, 5, 3), np.where(v2, 6, 4)
-    for at in (sys_at, comp_at, seq_at):
-        columns.append(_json_tokens(u8[starts + at]))
+    for at in (_SYS_AT, _COMP_AT, _SEQ_AT):
+        columns.append(_json_tokens(_header_field(u8, starts, v2, at)))
     return [template % row for row in zip(*columns, strict=True)]
 
 
@@ -517,7 +532,7 @@ def _next_frame(buf: bytes, start: int) -> int:
 
 def _raw_frames_json(
     buf: bytes, u8: np.ndarray, starts: np.ndarray, spans: list[tuple[int, int]], msgid: np.ndarray,
-    sysid: np.ndarray, rx: np.ndarray, at: np.ndarray,
+    sysid: np.ndarray, rx: np.ndarray, v2: np.ndarray,
 ) -> list[bytes]:
     """The ``/mavlink/raw`` message (:data:`~ucfas_mav.log.schemas.RAW_FRAME_SCHEMA`) of each
     whole frame: its header fields and its bytes in base64, the numbers a column at a time."""
@@ -534,8 +549,9 @@ def _raw_frames_json(
             f'{{"dir":"{direction}","msgid":{mid},"name":"{name}","sysid":{sid},'
             '"compid":%s,"seq":%s,"len":%s,"frame_b64":"%s"}'
         ).encode()
-        at_w, starts_w = at[where], starts[where]
-        columns = (_json_tokens(u8[starts_w + 4 + 2 * at_w]), _json_tokens(u8[starts_w + 2 + 2 * at_w]),
+        v2_w, starts_w = v2[where], starts[where]
+        columns = (_json_tokens(_header_field(u8, starts_w, v2_w, _COMP_AT)),
+                   _json_tokens(_header_field(u8, starts_w, v2_w, _SEQ_AT)),
                    _json_tokens(u8[starts_w + 1]), b64[where].tolist())
         out[where] = [template % row for row in zip(*columns, strict=True)]
     return out.tolist()
@@ -615,14 +631,8 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
         good = np.arange(len(spans))
     starts = starts[good]
     v2 = u8[starts] == 0xFD
-    at = np.where(v2, 1, 0)  # the MAVLink 2 header is one byte longer before each field
-    msgid = np.where(
-        v2,
-        u8[starts + 7].astype(np.int64) | (u8[starts + 8].astype(np.int64) << 8)
-        | (u8[starts + 9].astype(np.int64) << 16),
-        u8[starts + 5].astype(np.int64),
-    )
-    sysid = u8[starts + 3 + 2 * at].astype(np.int64)
+    msgid = _msgids(u8, starts, v2)
+    sysid = _header_field(u8, starts, v2, _SYS_AT).astype(np.int64)
     # Every frame's decoded JSON: numeric messages a message type at a time, the others
     # (strings) one by one.
     decoded_array = np.full(len(starts), None, dtype=object)
@@ -639,7 +649,7 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
     received = np.ones(256, dtype=bool)  # per system id: raw frames "rx" but a ground station's
     received[[k for k, v in sides.items() if v == "tx"]] = False
     rx = received[sysid]
-    raws = _raw_frames_json(buf, u8, starts, span_list, msgid, sysid, rx, at)
+    raws = _raw_frames_json(buf, u8, starts, span_list, msgid, sysid, rx, v2)
     stamp_ns = np.asarray(stamps, dtype=np.int64)[good] * 1000
     log_ns = np.maximum.accumulate(stamp_ns) if len(stamp_ns) else stamp_ns  # a host clock step back: held
     keep = np.ones(len(starts), dtype=bool)
