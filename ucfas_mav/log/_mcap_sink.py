@@ -203,16 +203,18 @@ class MessageSink:
                 self.add(*message)
             return
         record_sizes = np.fromiter(map(len, datas), dtype=np.int64, count=n) + _MESSAGE_RECORD.size
+        cum = np.cumsum(record_sizes)  # the records' ends, from the batch's first
         start = 0
         while start < n:
             if not self.buf:
                 self.base = self.chunk.record_writer._buffer.tell()
                 self.dirty = True
-            ends = self.base + len(self.buf) + np.cumsum(record_sizes[start:])
-            over = np.flatnonzero(ends > self.chunk_size)  # add() closes the chunk after such a message
-            stop = start + int(over[0]) + 1 if len(over) else n
-            ends = ends[: stop - start]
-            offsets = ends - record_sizes[start:stop]
+            # fill + cum[j]: where message j ends in the open chunk
+            fill = self.base + len(self.buf) - (int(cum[start - 1]) if start else 0)
+            # add() closes the chunk after the first message that ends past its size
+            closing = max(start, int(np.searchsorted(cum, self.chunk_size - fill, side="right")))
+            stop = closing + 1 if closing < n else n
+            offsets = fill + cum[start:stop] - record_sizes[start:stop]
             header = np.empty(stop - start, dtype=_MESSAGE_HEADER)
             header["opcode"] = Opcode.MESSAGE
             header["length"] = record_sizes[start:stop] - 9
@@ -236,7 +238,7 @@ class MessageSink:
                 if index is None:
                     index = self.pending[cid] = array.array("Q")
                 index.frombytes(pairs.tobytes())
-            if len(over):
+            if closing < n:
                 self.sync()
                 self.finalize()
             start = stop
