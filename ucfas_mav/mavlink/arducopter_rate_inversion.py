@@ -62,7 +62,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from ucfas_mav.core.types import Vec3
-from ucfas_mav.mavlink.rate_inversion import RateSetpointInverter, _Pair, lpf2p_coefficients
+from ucfas_mav.mavlink.rate_inversion import (
+    RateSetpointInverter,
+    _AxisLaw,
+    _check_rate_loop_values,
+    _Pair,
+)
 
 #: ArduCopter's rate-PID defaults (``AC_AttitudeControl_Multi.h``), per ATC_RAT_<axis>_<suffix>.
 ARDUCOPTER_DEFAULTS: dict[str, float] = {
@@ -130,12 +135,7 @@ class ArduCopterLoopModel:
     def __post_init__(self) -> None:
         vals = (*self.kp, *self.ki, *self.kd, *self.ff, *self.imax, *self.filt_t_hz, *self.filt_e_hz,
                 *self.filt_d_hz, self.gyro_cutoff_hz, self.loop_rate_hz, *self.torque_per_unit_nm)
-        if not all(math.isfinite(v) and v >= 0.0 for v in vals):
-            raise ValueError(f"rate-loop parameters must be finite and >= 0, got {vals}")
-        if not (self.loop_rate_hz > 0.0 and min(self.torque_per_unit_nm) > 0.0):
-            raise ValueError("rate-loop rate and torque scale must be > 0")
-        if min(k + f for k, f in zip(self.kp, self.ff, strict=True)) <= 0.0:
-            raise ValueError("each axis needs P or FF > 0: the setpoint would not reach the torque")
+        _check_rate_loop_values(vals, self.loop_rate_hz, self.torque_per_unit_nm, self.kp, self.ff)
 
     @classmethod
     def from_params(cls, params: Mapping[str, float], *, loop_rate_hz: float,
@@ -198,59 +198,38 @@ class ArduCopterSetpointInverter(RateSetpointInverter):
 
     def __init__(self, model: ArduCopterLoopModel, inertia_kgm2: Vec3,  # type: ignore[override]
                  rate_max_radps: Vec3) -> None:
-        self.model = model  # type: ignore[assignment]
-        self.inertia_kgm2 = inertia_kgm2
-        self.rate_max_radps = rate_max_radps
-        fs = model.loop_rate_hz
-        h = 1.0 / fs
-        self._h = h
-        self._g = lpf2p_coefficients(fs, model.gyro_cutoff_hz)
-        self._alphas = [(lowpass_alpha(h, model.filt_t_hz[a]), lowpass_alpha(h, model.filt_e_hz[a]),
-                         lowpass_alpha(h, model.filt_d_hz[a])) for a in range(3)]
-        self.reset()
+        super().__init__(model, inertia_kgm2, rate_max_radps)  # type: ignore[arg-type]
+
+    _GYRO_REST_BY_RECIPROCAL = True
 
     def _new_axis(self) -> _AcAxisState:  # type: ignore[override]
         return _AcAxisState()
 
-    def _run_axis(self, ax: int, st: _AcAxisState, w0: float, w_in: list[float] | None,  # type: ignore[override]
-                  s_c: float, s_d: float, s_guess: float, gyro_accel: float, n: int,
-                  landed: bool | list[bool], exact: bool,
-                  s_steps: list[float] | None = None) -> tuple[list[_Pair], list[_Pair]]:
-        """Torques [N m] and the rate trajectory (n + 1 samples), each as (c, d) = c + d s.
-
-        Same contract as :meth:`RateSetpointInverter._run_axis`.
-        """
+    def _axis_law(self, ax: int) -> _AxisLaw:
+        """``AC_PID::update_all`` plus FF on one axis: the target, error and derivative filters
+        (the first step after a reset takes the target and error as they are, D = 0), the
+        integrator (clamp; zero while landed), ``u = kp E + kd D + I + kff T``."""
         m: ArduCopterLoopModel = self.model  # type: ignore[assignment]
-        gb0, gb1, gb2, ga1, ga2 = self._g
-        at, ae, ad = self._alphas[ax]
-        kp, ki, kd, ff, imax = m.kp[ax], m.ki[ax], m.kd[ax], m.ff[ax], m.imax[ax]
-        sc = m.torque_per_unit_nm[ax]
         h = self._h
+        at, ae, ad = (lowpass_alpha(h, m.filt_t_hz[ax]), lowpass_alpha(h, m.filt_e_hz[ax]),
+                      lowpass_alpha(h, m.filt_d_hz[ax]))
+        kp, ki, kd, ff, imax = m.kp[ax], m.ki[ax], m.kd[ax], m.ff[ax], m.imax[ax]
         fs = m.loop_rate_hz
-        inv_j = 1.0 / self.inertia_kgm2[ax]
-        g1, g2 = (st.g_d1, 0.0), (st.g_d2, 0.0)
-        tgt, err, der, integ = (st.target, 0.0), (st.error, 0.0), (st.deriv, 0.0), (st.integ, 0.0)
-        fresh = st.fresh
-        w = (w0, 0.0)
-        torques: list[_Pair] = []
-        rates: list[_Pair] = [w]
-        for j in range(n):
-            if s_steps is not None:
-                s_c, s_d = s_steps[j], 0.0
-            if w_in is not None:
-                w = (w_in[j], 0.0)
-            if fresh:
-                den = 1.0 + ga1 + ga2
-                k = 1.0 / den if abs(den) > 1.1920929e-07 else 1.0
-                g1 = g2 = (w[0] * k, w[1] * k)
-            d0 = (w[0] - g1[0] * ga1 - g2[0] * ga2, w[1] - g1[1] * ga1 - g2[1] * ga2)
-            wf = (gb0 * d0[0] + gb1 * g1[0] + gb2 * g2[0], gb0 * d0[1] + gb1 * g1[1] + gb2 * g2[1])
-            g2, g1 = g1, d0
-            if fresh:
+        # State pairs (constant part, s coefficient), taken from the axis state by start().
+        tgt = err = der = integ = (0.0, 0.0)
+        s_guess = 0.0
+
+        def start(st: _AcAxisState, guess: float) -> None:
+            nonlocal tgt, err, der, integ, s_guess
+            tgt, err, der, integ = (st.target, 0.0), (st.error, 0.0), (st.deriv, 0.0), (st.integ, 0.0)
+            s_guess = guess
+
+        def step(w: _Pair, wf: _Pair, s_c: float, s_d: float, landed: bool, first: bool) -> _Pair:
+            nonlocal tgt, err, der, integ
+            if first:
                 tgt = (s_c, s_d)
                 err = (s_c - wf[0], s_d - wf[1])
                 der = (0.0, 0.0)
-                fresh = False
             else:
                 last = err
                 tgt = (tgt[0] + at * (s_c - tgt[0]), tgt[1] + at * (s_d - tgt[1]))
@@ -269,16 +248,11 @@ class ArduCopterSetpointInverter(RateSetpointInverter):
                 integ = (0.0, 0.0)
             u = (kp * err[0] + kd * der[0] + integ[0] + ff * tgt[0],
                  kp * err[1] + kd * der[1] + integ[1] + ff * tgt[1])
-            if landed[j] if isinstance(landed, list) else landed:
+            if landed:
                 integ = (0.0, 0.0)
-            tq = (sc * u[0], sc * u[1])
-            torques.append(tq)
-            if w_in is None:
-                w = (w[0] + h * (tq[0] * inv_j - gyro_accel), w[1] + h * tq[1] * inv_j)
-            else:
-                w = (w_in[j + 1], 0.0)
-            rates.append(w)
-        if exact:
-            st.g_d1, st.g_d2, st.target, st.error = g1[0], g2[0], tgt[0], err[0]
-            st.deriv, st.integ, st.fresh = der[0], integ[0], fresh
-        return torques, rates
+            return u
+
+        def store(st: _AcAxisState) -> None:
+            st.target, st.error, st.deriv, st.integ = tgt[0], err[0], der[0], integ[0]
+
+        return _AxisLaw(start, step, store)

@@ -75,8 +75,9 @@ each rotor weighted by its CT), not from CT's absolute value, which airframes ra
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -112,6 +113,57 @@ def lpf2p_coefficients(sample_hz: float, cutoff_hz: float) -> tuple[float, float
     c = 1.0 + k + ohm * ohm
     b0 = ohm * ohm / c
     return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - k + ohm * ohm) / c)
+
+
+class _AxisLaw(NamedTuple):
+    """An autopilot's rate PID on one axis in (c, d) arithmetic, run by
+    :meth:`RateSetpointInverter._run_axis` (one run at a time per axis).
+
+    ``start(st, s_guess)``: take the law's states from the axis state ``st``, and the setpoint
+    its integrator's clamp is evaluated at. ``step(w, w_f, s_c, s_d, landed, first)``: one
+    loop step from the raw and the filtered rate (``first``: the first step after a reset), the
+    law's output u. ``store(st)``: write the states reached back into ``st``.
+    """
+
+    start: Callable[[Any, float], None]
+    step: Callable[[_Pair, _Pair, float, float, bool, bool], _Pair]
+    store: Callable[[Any], None]
+
+
+def _lpf2p_rest(w: _Pair, a1: float, a2: float, *, by_reciprocal: bool = False) -> _Pair:
+    """The delays of a ``LowPassFilter2p`` (denominator a1, a2) at rest on the sample w [(c, d)].
+
+    ``w / (1 + a1 + a2)``, or w itself when the sum is within FLT_EPSILON of 0 (``reset``);
+    ``by_reciprocal``: as the product ``w * (1 / (1 + a1 + a2))`` (the ArduCopter model's form,
+    which can differ from the quotient in the last bit).
+    """
+    den = 1.0 + a1 + a2
+    if by_reciprocal:
+        k = 1.0 / den if abs(den) > _FLT_EPSILON else 1.0
+        return (w[0] * k, w[1] * k)
+    if abs(den) > _FLT_EPSILON:
+        return (w[0] / den, w[1] / den)
+    return w
+
+
+def _check_rate_loop_values(values: tuple[float, ...], loop_rate_hz: float, torque_per_unit_nm: Vec3,
+                           kp: Vec3, ff: Vec3) -> None:
+    """The checks every modelled rate loop's parameters pass.
+
+    Args:
+        values: every parameter, each finite and >= 0.
+        loop_rate_hz, torque_per_unit_nm: the loop rate [Hz] and the torque scale [N m], > 0.
+        kp, ff: P and FF gains per axis; P + FF > 0 on each.
+
+    Raises:
+        ValueError: the first check that fails.
+    """
+    if not all(math.isfinite(v) and v >= 0.0 for v in values):
+        raise ValueError(f"rate-loop parameters must be finite and >= 0, got {values}")
+    if not (loop_rate_hz > 0.0 and min(torque_per_unit_nm) > 0.0):
+        raise ValueError("rate-loop rate and torque scale must be > 0")
+    if min(k + f for k, f in zip(kp, ff, strict=True)) <= 0.0:
+        raise ValueError("each axis needs P or FF > 0: the setpoint would not reach the torque")
 
 
 def allocation_torque_per_unit(rotors: list[tuple[float, float, float, float]], newton_per_ct: float) -> Vec3:
@@ -157,12 +209,7 @@ class RateLoopModel:
     def __post_init__(self) -> None:
         vals = (*self.kp, *self.ki, *self.kd, *self.ff, *self.int_lim, self.gyro_cutoff_hz,
                 self.dgyro_cutoff_hz, self.yaw_tq_cutoff_hz, self.loop_rate_hz, *self.torque_per_unit_nm)
-        if not all(math.isfinite(v) and v >= 0.0 for v in vals):
-            raise ValueError(f"rate-loop parameters must be finite and >= 0, got {vals}")
-        if not (self.loop_rate_hz > 0.0 and min(self.torque_per_unit_nm) > 0.0):
-            raise ValueError("rate-loop rate and torque scale must be > 0")
-        if min(k + f for k, f in zip(self.kp, self.ff, strict=True)) <= 0.0:
-            raise ValueError("each axis needs P or FF > 0: the setpoint would not reach the torque")
+        _check_rate_loop_values(vals, self.loop_rate_hz, self.torque_per_unit_nm, self.kp, self.ff)
 
     @classmethod
     def from_px4_params(cls, params: Mapping[str, float], *, loop_rate_hz: float, weight_n: float,
@@ -244,16 +291,15 @@ class RateSetpointInverter:
         self.inertia_kgm2 = inertia_kgm2
         self.rate_max_radps = rate_max_radps
         fs = model.loop_rate_hz
+        self._h = 1.0 / fs
         self._g = lpf2p_coefficients(fs, model.gyro_cutoff_hz)
-        self._a = lpf2p_coefficients(fs, model.dgyro_cutoff_hz)
-        h = 1.0 / fs
-        self._h = h
-        yc = model.yaw_tq_cutoff_hz
-        self._yaw_alpha = h / (h + 1.0 / (2.0 * math.pi * yc)) if yc > _FLT_EPSILON else 1.0
+        self._laws = [self._axis_law(ax) for ax in range(3)]
         self.reset()
 
     #: Longest matching window tried [periods].
     MAX_HORIZON_PERIODS = 8
+    #: The gyro filter's start as ``w * (1 / den)`` (see :func:`_lpf2p_rest`).
+    _GYRO_REST_BY_RECIPROCAL = False
 
     def _new_axis(self) -> _AxisState:
         return _AxisState()
@@ -338,54 +384,89 @@ class RateSetpointInverter:
                   exact: bool, s_steps: list[float] | None = None) -> tuple[list[_Pair], list[_Pair]]:
         """Torques [N m] and the rate trajectory (n + 1 samples), each as (c, d).
 
+        Each loop step: the setpoint and the rate sample, the gyro low-pass (at rest on the
+        first sample after a reset), the autopilot's PID law (:meth:`_axis_law`), the torque of
+        its output, and the next rate: the rigid body's response or the next sample.
         ``w_in``: the rate samples to feed (exact re-run); None: integrate the rigid body.
         ``landed``: for the whole period, or per loop step. ``s_steps``: a numeric setpoint per
-        step (replaces ``s_c``, ``s_d``).
+        step (replaces ``s_c``, ``s_d``). ``s_guess``: the setpoint the integrator's clamp and
+        i-factor are evaluated at. ``exact``: write the states reached back into ``st`` (else
+        ``st`` is only read).
         """
-        m = self.model
         gb0, gb1, gb2, ga1, ga2 = self._g
-        ab0, ab1, ab2, aa1, aa2 = self._a
-        kp, ki, kd, ff, lim = m.kp[ax], m.ki[ax], m.kd[ax], m.ff[ax], m.int_lim[ax]
-        sc = m.torque_per_unit_nm[ax]
+        sc = self.model.torque_per_unit_nm[ax]
         h = self._h
-        fs = m.loop_rate_hz
         inv_j = 1.0 / self.inertia_kgm2[ax]
-        yaw = ax == 2
-        al = self._yaw_alpha
-        # State pairs (constant part, s coefficient).
-        g1, g2, a1, a2 = (st.g_d1, 0.0), (st.g_d2, 0.0), (st.a_d1, 0.0), (st.a_d2, 0.0)
-        prev = (st.prev, 0.0)
-        integ = (st.integ, 0.0)
-        y = (st.y, 0.0)
+        start, law, store = self._laws[ax]
+        start(st, s_guess)
+        steps_landed = landed if isinstance(landed, list) else [landed] * n
+        g1c, g2c, g1d, g2d = st.g_d1, st.g_d2, 0.0, 0.0
         fresh = st.fresh
         w = (w0, 0.0)
-        torques: list[tuple[float, float]] = []
-        rates: list[tuple[float, float]] = [w]
+        torques: list[_Pair] = []
+        rates: list[_Pair] = [w]
         for j in range(n):
             if s_steps is not None:
                 s_c, s_d = s_steps[j], 0.0
             if w_in is not None:
                 w = (w_in[j], 0.0)
             if fresh:
-                den = 1.0 + ga1 + ga2
-                z = w[0] / den if abs(den) > _FLT_EPSILON else w[0]
-                g1 = g2 = (z, w[1] / den if abs(den) > _FLT_EPSILON else w[1])
+                g1c, g1d = g2c, g2d = _lpf2p_rest(w, ga1, ga2, by_reciprocal=self._GYRO_REST_BY_RECIPROCAL)
+            wc, wd = w
+            d0c, d0d = wc - g1c * ga1 - g2c * ga2, wd - g1d * ga1 - g2d * ga2
+            wf = (gb0 * d0c + gb1 * g1c + gb2 * g2c, gb0 * d0d + gb1 * g1d + gb2 * g2d)
+            g2c, g2d, g1c, g1d = g1c, g1d, d0c, d0d
+            u = law(w, wf, s_c, s_d, steps_landed[j], fresh)
+            fresh = False
+            tq = (sc * u[0], sc * u[1])
+            torques.append(tq)
+            if w_in is None:
+                w = (wc + h * (tq[0] * inv_j - gyro_accel), wd + h * tq[1] * inv_j)
+            else:
+                w = (w_in[j + 1], 0.0)
+            rates.append(w)
+        if exact:
+            st.g_d1, st.g_d2, st.fresh = g1c, g2c, fresh
+            store(st)
+        return torques, rates
+
+    def _axis_law(self, ax: int) -> _AxisLaw:
+        """PX4's rate PID on one axis: the D-term low-pass of the raw rate's difference (at rest
+        on the first step), ``u = kp (s - w_f) + I - kd a_f + ff s``, the integrator (i-factor,
+        clamp; held while landed), the yaw output filter."""
+        m = self.model
+        ab0, ab1, ab2, aa1, aa2 = lpf2p_coefficients(m.loop_rate_hz, m.dgyro_cutoff_hz)
+        kp, ki, kd, ff, lim = m.kp[ax], m.ki[ax], m.kd[ax], m.ff[ax], m.int_lim[ax]
+        h = self._h
+        fs = m.loop_rate_hz
+        yaw = ax == 2
+        yc = m.yaw_tq_cutoff_hz
+        al = h / (h + 1.0 / (2.0 * math.pi * yc)) if yc > _FLT_EPSILON else 1.0
+        # State pairs (constant part, s coefficient), taken from the axis state by start().
+        a1 = a2 = prev = integ = y = (0.0, 0.0)
+        s_guess = 0.0
+
+        def start(st: _AxisState, guess: float) -> None:
+            nonlocal a1, a2, prev, integ, y, s_guess
+            a1, a2, prev = (st.a_d1, 0.0), (st.a_d2, 0.0), (st.prev, 0.0)
+            integ, y = (st.integ, 0.0), (st.y, 0.0)
+            s_guess = guess
+
+        def step(w: _Pair, wf: _Pair, s_c: float, s_d: float, landed: bool, first: bool) -> _Pair:
+            nonlocal a1, a2, prev, integ, y
+            if first:
                 a1 = a2 = (0.0, 0.0)  # the D-term filter starts at rest (PX4 reset(0))
                 raw_acc = (0.0, 0.0)
-                fresh = False
             else:
                 raw_acc = ((w[0] - prev[0]) * fs, (w[1] - prev[1]) * fs)
             prev = w
-            d0 = (w[0] - g1[0] * ga1 - g2[0] * ga2, w[1] - g1[1] * ga1 - g2[1] * ga2)
-            wf = (gb0 * d0[0] + gb1 * g1[0] + gb2 * g2[0], gb0 * d0[1] + gb1 * g1[1] + gb2 * g2[1])
-            g2, g1 = g1, d0
             e0 = (raw_acc[0] - a1[0] * aa1 - a2[0] * aa2, raw_acc[1] - a1[1] * aa1 - a2[1] * aa2)
             af = (ab0 * e0[0] + ab1 * a1[0] + ab2 * a2[0], ab0 * e0[1] + ab1 * a1[1] + ab2 * a2[1])
             a2, a1 = a1, e0
             err = (s_c - wf[0], s_d - wf[1])
             u = (kp * err[0] + integ[0] - kd * af[0] + ff * s_c,
                  kp * err[1] + integ[1] - kd * af[1] + ff * s_d)
-            if not (landed[j] if isinstance(landed, list) else landed) and ki > 0.0:
+            if not landed and ki > 0.0:
                 e_now = err[0] + err[1] * s_guess
                 f = e_now / _I_FACTOR_RADPS
                 f = max(0.0, 1.0 - f * f)
@@ -399,17 +480,12 @@ class RateSetpointInverter:
             if yaw:
                 y = (y[0] + al * (u[0] - y[0]), y[1] + al * (u[1] - y[1]))
                 u = y
-            tq = (sc * u[0], sc * u[1])
-            torques.append(tq)
-            if w_in is None:
-                w = (w[0] + h * (tq[0] * inv_j - gyro_accel), w[1] + h * tq[1] * inv_j)
-            else:
-                w = (w_in[j + 1], 0.0)
-            rates.append(w)
-        if exact:
-            st.g_d1, st.g_d2, st.a_d1, st.a_d2 = g1[0], g2[0], a1[0], a2[0]
-            st.prev, st.integ, st.y, st.fresh = prev[0], integ[0], y[0], fresh
-        return torques, rates
+            return u
+
+        def store(st: _AxisState) -> None:
+            st.a_d1, st.a_d2, st.prev, st.integ, st.y = a1[0], a2[0], prev[0], integ[0], y[0]
+
+        return _AxisLaw(start, step, store)
 
     def rates(self, rates_frd_radps: Vec3, torque_frd_nm: Vec3, period_s: float,
               landed: bool = False, time_s: float | None = None, delay_s: float = 0.0) -> Vec3:
@@ -439,19 +515,21 @@ class RateSetpointInverter:
         a = k_now + d_steps
         sp = []
         traj_axes = []
+        horizons = self.horizon_periods(n)
+        known = [self._setpoint_at(k_now + j) for j in range(d_steps)]
         for ax in range(3):
-            st = self._axes[ax].copy()
+            # The runs below only read the states, but the one over the delay moves them on.
+            st = self._axes[ax]
             w = rates_frd_radps[ax]
             traj = [w]
             if d_steps:
-                known = [self._setpoint_at(k_now + j)[ax] for j in range(d_steps)]
+                st = st.copy()
                 _, w_pre = self._run_axis(ax, st, w, None, 0.0, 0.0, 0.0, gyro[ax], d_steps, landed, True,
-                                          known)
+                                          [v[ax] for v in known])
                 w = w_pre[-1][0]
                 traj += [c for c, _ in w_pre[1:]]
-            nh = n * self.horizon_periods(n)[ax]
-            tq, _ = self._run_axis(ax, st.copy(), w, None, 0.0, 1.0, self._last_sp[ax], gyro[ax], nh, landed,
-                                   False)
+            nh = n * horizons[ax]
+            tq, _ = self._run_axis(ax, st, w, None, 0.0, 1.0, self._last_sp[ax], gyro[ax], nh, landed, False)
             a_mean = sum(t[0] for t in tq) / nh
             b_mean = sum(t[1] for t in tq) / nh
             lim = self.rate_max_radps[ax]
@@ -460,7 +538,7 @@ class RateSetpointInverter:
                 s = w
             s = -lim if s < -lim else (lim if s > lim else s)
             sp.append(s)
-            _, w_traj = self._run_axis(ax, st.copy(), w, None, s, 0.0, s, gyro[ax], n, landed, False)
+            _, w_traj = self._run_axis(ax, st, w, None, s, 0.0, s, gyro[ax], n, landed, False)
             traj += [c for c, _ in w_traj[1:]]
             traj_axes.append(traj)
         out: Vec3 = (sp[0], sp[1], sp[2])
