@@ -9,9 +9,14 @@ Public API (imported lazily, so ``import ucfas_mav.core.frames`` stays light)::
 from __future__ import annotations
 
 import importlib
+import logging
 from typing import Any
 
 __version__ = "0.1.0"
+
+# Library logging: the modules log to their own loggers under this one; only the command line
+# (or the application) attaches handlers (ucfas_mav.core.logs). Without any, nothing is printed.
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 _EXPORTS = {
     "VehicleState": "ucfas_mav.core.types",

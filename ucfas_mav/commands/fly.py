@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import signal
 import sys
@@ -31,6 +32,7 @@ from ucfas_mav.commands.trajectory_options import parse_trajectory_options
 from ucfas_mav.control.factory import CONTROLLER_CHOICES, ControllerChoiceError, make_controller
 from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.logs import AttachedHandler, GuardedHandler
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.flight.bridge import EXIT_HANDSHAKE, EXIT_INTERRUPTED, BridgeConfig, FlightResult
@@ -45,6 +47,8 @@ from ucfas_mav.mavlink.setpoints import OutputMode
 from ucfas_mav.mavlink.signing import SigningKeyError, load_signing_key
 from ucfas_mav.reference.plan import PlanOptions
 from ucfas_mav.reference.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
+
+_LOG = logging.getLogger(__name__)
 
 EXIT_USAGE = 2
 #: The bundled vehicle's lossy-link options ``fly`` passes through (name, metavar, help).
@@ -240,26 +244,27 @@ def register(subparsers: Any) -> None:
 # --- console --------------------------------------------------------------------------
 
 
-class _Console:
-    """Progress and warnings to stderr; everything to the recorder's log too."""
+class _ConsoleHandler(GuardedHandler):
+    """The package's log records on stderr: progress (INFO) indented, unless ``--quiet`` or
+    ``--json``; warnings as ``warning: ...`` unless ``--quiet``; errors not at all (the final
+    error line is printed once by run()). The recorder takes them all in through its own
+    handler (:meth:`FlightSession.record`)."""
 
     def __init__(self, quiet: bool, progress: bool) -> None:
+        super().__init__(logging.INFO)
         self.quiet = quiet
         self.progress = progress and not quiet
-        self.recorder: Recorder | None = None
 
-    def __call__(self, level: str, text: str) -> None:
+    def write(self, record: logging.LogRecord) -> None:
         _clear_progress()
-        if self.recorder is not None:
-            self.recorder.log(level, text)
-        if level in ("warning", "error"):
-            if level == "warning" and self.quiet:
-                return
-            if level == "error":
-                return  # the final error line is printed once by run()
-            print(f"warning: {text}", file=sys.stderr, flush=True)
+        level = record.levelno
+        if level >= logging.ERROR:
+            return
+        if level >= logging.WARNING:
+            if not self.quiet:
+                print(f"warning: {record.getMessage()}", file=sys.stderr, flush=True)
         elif self.progress:
-            print(f"  {text}", file=sys.stderr, flush=True)
+            print(f"  {record.getMessage()}", file=sys.stderr, flush=True)
 
 
 # --- run --------------------------------------------------------------------------------
@@ -397,11 +402,12 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     """With ``--json`` stdout carries the one JSON object only: anything else printed there
     (pymavlink prints connection retries and TCP resets) goes to stderr."""
-    if not args.json:
-        return _run_flight(args, sys.stdout)
-    json_out = sys.stdout
-    with contextlib.redirect_stdout(sys.stderr):
-        return _run_flight(args, json_out)
+    with AttachedHandler(_ConsoleHandler(args.quiet, progress=not args.json), logging.INFO):
+        if not args.json:
+            return _run_flight(args, sys.stdout)
+        json_out = sys.stdout
+        with contextlib.redirect_stdout(sys.stderr):
+            return _run_flight(args, json_out)
 
 
 def _fail(args: argparse.Namespace, code: int, message: str, json_out: Any, log: Path | None = None) -> int:
@@ -498,7 +504,6 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         key = load_signing_key(args.signing_key) if args.signing_key else None
     except (UsageError, ParamsError, LinkError, SigningKeyError) as exc:
         return _fail(args, EXIT_USAGE, str(exc), json_out)
-    console = _Console(args.quiet, progress=not args.json)
     fs: FlightSession | None = None
     recorder: Recorder | None = None
     result: FlightResult | None = None
@@ -511,7 +516,6 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             fs = open_session(
                 args.connect, signing_key=key, signing_key_file=args.signing_key, lockstep=not args.realtime,
                 vehicle_args=(("--profile", args.profile) if args.profile else ()) + _link_args(args),
-                log=console,
             )
             url = fs.url
             vehicle = fs.vehicle
@@ -526,15 +530,10 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                 if live is not None and not args.json:
                     print(f"live view: {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                           file=sys.stderr, flush=True)
-                fs.link.tap = recorder.frame
-                fs.autopilot.on_believed = recorder.heartbeat  # the gate's verdicts, for the analysis
-                console.recorder = recorder
+                fs.record(recorder)  # frames, the gate's verdicts on heartbeats, the log lines
             if vehicle is not None:
-                console(
-                    "info",
-                    f"bundled vehicle started (pid {vehicle.proc.pid}, "
-                    f"{'real time' if args.realtime else 'lockstep'})",
-                )
+                _LOG.info("bundled vehicle started (pid %s, %s)", vehicle.proc.pid,
+                          "real time" if args.realtime else "lockstep")
             stage = "waiting for the vehicle's heartbeat"
             ident = fs.identify(args.heartbeat_timeout)
             stage = "identifying the vehicle"
@@ -549,9 +548,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                     f"--autopilot {args.autopilot}, but the vehicle's heartbeat says "
                     f"{ident.flavor.value} (autopilot id {ident.heartbeat_autopilot})"
                 )
-            console(
-                "info", f"vehicle: {ident.name} (system {ident.system_id}, component {ident.component_id})"
-            )
+            _LOG.info("vehicle: %s (system %s, component %s)", ident.name, ident.system_id,
+                      ident.component_id)
             stage = "reading the vehicle's parameters"
             res = fs.configure(
                 rate_hz=args.rate,
@@ -571,7 +569,7 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
                          _kept_log(recorder, fs.link if fs is not None else None))
         stage = "checking the plan before takeoff"
         for note in res.notes:
-            console("warning", note)
+            _LOG.warning(note)
         try:
             controller = _make_controller(args, res.params)
         except UsageError as exc:
@@ -585,7 +583,8 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
         line, refusal = check_before_start(controller, res.params, FlightPlan(reference, start),
                                            strict=args.strict,
                                            note="" if vehicle is not None else f"assumed start {start}")
-        console("info" if refusal is None and line.startswith("pre-flight:") else "warning", line)
+        _LOG.log(logging.INFO if refusal is None and line.startswith("pre-flight:") else logging.WARNING,
+                 line)
         if recorder is not None:  # what the handshake taught: the model, the setpoints, the parameters
             recorder.update_metadata(_session_metadata(recorder.metadata, res, controller))
         if refusal is not None:
@@ -608,7 +607,6 @@ def _run_flight(args: argparse.Namespace, json_out: Any) -> int:
             reference,
             bridge_cfg,
             record_step=recorder.step if recorder is not None else None,
-            log=console,
             progress=_progress_line if sys.stderr.isatty() and not (args.quiet or args.json) else None,
         )
         if not (args.quiet or args.json):

@@ -38,11 +38,16 @@ Faults:
   land and disarm (a second Ctrl-C stops waiting); with PX4 / ArduPilot stop streaming
   and leave the vehicle to its offboard-loss failsafe (PX4: COM_OBL_RC_ACT after
   COM_OF_LOSS_T; ArduPilot: level and hold after GUID_TIMEOUT). Exit code 130.
+
+Progress and faults go to this module's logger (``logging``, the package logger
+:mod:`ucfas_mav.core.logs`); no log call is made on the per-step path but for warnings, whose
+text is formatted only when a handler takes them.
 """
 
 from __future__ import annotations
 
 import gc
+import logging
 import math
 import sys
 import time
@@ -96,6 +101,8 @@ from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
 from ucfas_mav.reference.trajectories import Trajectory, Transition
+
+_LOG = logging.getLogger(__name__)
 
 EXIT_OK = 0
 EXIT_HANDSHAKE = 1
@@ -325,7 +332,6 @@ class Bridge:
         reference: the trajectory to fly (plan: takeoff, this, hold, land).
         config: loop knobs.
         record_step: called with every :class:`StepRecord` (the recorder's ``step``).
-        log: ``log(level, text)`` for the run log (recorder and console).
         watchdog: returns a reason string when the vehicle is known dead (its process exited).
         progress: called about 4 times a second with (phase, plan time [s], plan length [s],
             position error [m]) for a progress display.
@@ -342,7 +348,6 @@ class Bridge:
         config: BridgeConfig | None = None,
         *,
         record_step: Callable[[StepRecord], None] | None = None,
-        log: Callable[[str, str], None] | None = None,
         watchdog: Callable[[], str | None] | None = None,
         progress: Callable[[FlightPhase, float, float, float], None] | None = None,
     ) -> None:
@@ -355,7 +360,6 @@ class Bridge:
         self.reference = reference
         self.config = config or BridgeConfig()
         self._record = record_step
-        self._log = log or (lambda level, text: None)
         self._watchdog = watchdog
         self._progress = progress
         self._next_progress = 0.0
@@ -563,10 +567,9 @@ class Bridge:
         now = state.time_s
         if self._plan_end_wait is None:
             self._plan_end_wait = now
-            self._log(
-                "warning",
-                f"plan ended but the vehicle is {self.plan.ground_down_m - state.position_ned_m[2]:.2f} m "
-                f"above the ground at {math.hypot(*state.velocity_ned_mps):.2f} m/s: not disarming",
+            _LOG.warning(
+                "plan ended but the vehicle is %.2f m above the ground at %.2f m/s: not disarming",
+                self.plan.ground_down_m - state.position_ned_m[2], math.hypot(*state.velocity_ned_mps),
             )
         elif now - self._plan_end_wait > self.config.envelope.landing_timeout_s:
             raise EnvelopeError(
@@ -680,11 +683,9 @@ class Bridge:
         )
         self.controller.reset()
         self._supervisor = FlightSupervisor(self.config.envelope, ground)
-        self._log(
-            "info",
-            f"takeoff from ({state.position_ned_m[0]:.2f}, {state.position_ned_m[1]:.2f}, "
-            f"{state.position_ned_m[2]:.2f}) m NED; plan {self.plan.duration_s:.1f} s "
-            f"(track {self.plan.track_start_s:.1f}-{self.plan.track_end_s:.1f} s)",
+        _LOG.info(
+            "takeoff from (%.2f, %.2f, %.2f) m NED; plan %.1f s (track %.1f-%.1f s)", *state.position_ned_m,
+            self.plan.duration_s, self.plan.track_start_s, self.plan.track_end_s,
         )
 
     def _fallback_step(self, now: float) -> None:
@@ -699,10 +700,8 @@ class Bridge:
             self._fallback = fb
             self._fallback_started = now
             self._next_fallback_send = now
-            self._log(
-                "warning",
-                f"vehicle state stale for {now - self._last_state_mono:.2f} s: hold-level fallback setpoints",
-            )
+            _LOG.warning("vehicle state stale for %.2f s: hold-level fallback setpoints",
+                         now - self._last_state_mono)
         if now < self._next_fallback_send:
             return
         self._next_fallback_send += self.period_s
@@ -755,7 +754,7 @@ class Bridge:
             state, rx_ns = ready
             self._last_stepped_ms = self._att.time_boot_ms
             if not state.is_finite():
-                self._log("warning", f"non-finite vehicle state at t = {state.time_s:.3f} s ignored")
+                _LOG.warning("non-finite vehicle state at t = %.3f s ignored", state.time_s)
                 return
             why = self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept)
             if why is not None:
@@ -806,11 +805,8 @@ class Bridge:
         """A state the plausibility check refused: counted, logged at most once a second."""
         if now >= self._next_reject_log:
             self._next_reject_log = now + 1.0
-            self._log(
-                "warning",
-                f"implausible vehicle state at t = {state.time_s:.3f} s rejected ({why.replace('_', ' ')}; "
-                f"{self._filter.rejected_total} rejected so far)",
-            )
+            _LOG.warning("implausible vehicle state at t = %.3f s rejected (%s; %s rejected so far)",
+                         state.time_s, why.replace("_", " "), self._filter.rejected_total)
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
@@ -823,9 +819,7 @@ class Bridge:
             self._last_stepped_ms = -1
 
     def _recover_from_stale(self, state: VehicleState, now: float) -> None:
-        self._log(
-            "warning", f"vehicle state back after {now - self._last_state_mono:.2f} s; rejoining the plan"
-        )
+        _LOG.warning("vehicle state back after %.2f s; rejoining the plan", now - self._last_state_mono)
         self._fallback = None
         self._rejoin(state)
 
@@ -926,21 +920,21 @@ class Bridge:
             code, message = EXIT_OK, "flight complete: landed and disarmed"
         except EnvelopeError as exc:
             reason = str(exc)
-            self._log("error", reason)
+            _LOG.error(reason)
             try:
                 action = self._safe_action()
             except KeyboardInterrupt:
                 action = "safe action interrupted"
-            self._log("warning", action)
+            _LOG.warning(action)
             code, message = EXIT_ABORTED, f"{exc}; {action}"
         except FlightAbortError as exc:
             code, message = exc.exit_code, str(exc)
             reason = message
-            self._log("error", message)
+            _LOG.error(message)
         except HandshakeError as exc:
             code, message = EXIT_HANDSHAKE, str(exc)
             reason = message
-            self._log("error", message)
+            _LOG.error(message)
             if self.flying:
                 code = EXIT_ABORTED
         except KeyboardInterrupt:
@@ -955,11 +949,8 @@ class Bridge:
     def _preflight(self) -> None:
         ap = self.ap
         self._armed_at_start = ap.status.armed
-        self._log(
-            "info",
-            f"streaming setpoints ({'lockstep' if self.lockstep else 'real time'}, "
-            f"{1e6 / self.period_us:g} Hz)",
-        )
+        _LOG.info("streaming setpoints (%s, %g Hz)", "lockstep" if self.lockstep else "real time",
+                  1e6 / self.period_us)
         ap.request_message(_ATTITUDE)
         self._last_send_mono = time.monotonic()
         start = time.monotonic()
@@ -984,11 +975,11 @@ class Bridge:
         self._loop(req.poll, req)
         res = req.result()
         name = ap.control_mode_name(guided_nogps=self.config.guided_nogps)
-        self._log("info", f"{name} accepted (attempts {res.attempts})")
+        _LOG.info("%s accepted (attempts %s)", name, res.attempts)
         req = ap.request_arm()
         self._loop(req.poll, req)
         req.result()
-        self._log("info", "armed")
+        _LOG.info("armed")
         if isinstance(self.encoder, RatesThrustEncoder):
             self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
         self.flying = True
@@ -1025,7 +1016,7 @@ class Bridge:
                 f"the vehicle fell back to {mode} {self.reengagements + 1} times (setpoints lost); giving up"
             )
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
-        self._log("warning", f"vehicle in failsafe {mode} (setpoints lost?): re-engaging {name}")
+        _LOG.warning("vehicle in failsafe %s (setpoints lost?): re-engaging %s", mode, name)
         self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
         self._reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
         self._pending = self._reengage
@@ -1041,7 +1032,7 @@ class Bridge:
         if self._last_state is not None:
             self._rejoin(self._last_state)
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
-        self._log("info", f"{name} re-engaged; rejoining the plan")
+        _LOG.info("%s re-engaged; rejoining the plan", name)
 
     def _check_tracking_flown(self) -> None:
         """A plan that reached its end without tracking is no success: fewer accepted TRACK
@@ -1062,7 +1053,7 @@ class Bridge:
 
     def _finish(self) -> None:
         """Touchdown done: idle setpoints and disarm (forced only if surely on the ground)."""
-        self._log("info", "touchdown: disarming")
+        _LOG.info("touchdown: disarming")
         req = self.ap.request_disarm(require_accepted=False)
         self._loop(req.poll, req)
         res = req.result()
@@ -1078,7 +1069,7 @@ class Bridge:
                 raise FlightAbortError(
                     "the vehicle refused to disarm and does not appear to be on the ground"
                 )
-            self._log("warning", "disarm refused on the ground: forcing")
+            _LOG.warning("disarm refused on the ground: forcing")
             req = self.ap.request_disarm(force=True)
             self._loop(req.poll, req)
             req.result()
@@ -1087,7 +1078,7 @@ class Bridge:
         seen = self.ap.request_armed_state(False)
         self._loop(seen.poll, seen)
         if not seen.result():
-            self._log("warning", "no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
+            _LOG.warning("no HEARTBEAT showing the vehicle disarmed within 1.5 s of the disarm ACK")
 
     def _safe_action(self) -> str:
         """After an envelope violation. The bundled vehicle: hold-level setpoints for
@@ -1177,7 +1168,7 @@ class Bridge:
         if not self.flying:
             return "interrupted before takeoff: stopped streaming (vehicle still disarmed)"
         if ident.bundled:
-            self._log("warning", "interrupted: commanding LAND")
+            _LOG.warning("interrupted: commanding LAND")
             try:
                 res = self.ap.complete(self.ap.request_land())
                 if res.accepted and self.config.land_wait_s > 0:
@@ -1202,7 +1193,7 @@ class Bridge:
         else:
             msg = "interrupted: stopped streaming setpoints; ArduPilot levels and holds after GUID_TIMEOUT"
         # the outcome of the flight: logged as its error line, which the command prints once
-        self._log("error", msg)
+        _LOG.error(msg)
         return msg
 
     def _result(self, code: int, message: str) -> FlightResult:

@@ -9,12 +9,14 @@ returns a :class:`FlightSession`, which waits for the heartbeat and identifies t
 from the bundled vehicle or from the user's TOML for a real autopilot, the output mode and its
 setpoint encoder, the message intervals at the control rate) and builds the bridge that flies
 it (:meth:`FlightSession.bridge`). ``ucfas-mav fly``, ``bench --mavlink`` and the tests all go
-through it.
+through it. :meth:`FlightSession.record` records the session: its frames, the heartbeats the
+autopilot believes, and the package's log lines (``logging``) until it closes.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import re
 import select
@@ -23,11 +25,11 @@ import signal
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.logs import AttachedHandler
 from ucfas_mav.core.params import ParamsError, VehicleParams
 from ucfas_mav.mavlink.arducopter_rate_inversion import (
     ARDUCOPTER_RATE_PARAMS,
@@ -44,6 +46,9 @@ from ucfas_mav.mavlink.rate_inversion import (
     RateSetpointInverter,
 )
 from ucfas_mav.mavlink.setpoints import OutputMode, RatesThrustEncoder, SetpointEncoder, ThrustTorqueEncoder
+
+if TYPE_CHECKING:
+    from ucfas_mav.log.recorder import Recorder
 
 BUNDLED_REQUIRED = ("UCF_THR_MAX", "UCF_TRQ_MAX_X", "UCF_TRQ_MAX_Y", "UCF_TRQ_MAX_Z", "SIM_LOCKSTEP")
 BUNDLED_MODEL = ("UCF_MASS", "UCF_IXX", "UCF_IYY", "UCF_IZZ", "UCF_GRAVITY")
@@ -467,8 +472,8 @@ class FlightSession:
     """One flight's link, the bundled vehicle's process (if started) and the autopilot.
 
     Made by :func:`open_session`; a context manager that closes the link and stops the
-    vehicle (:meth:`close`). In order: set ``link.tap`` (the recorder) if wanted, then
-    :meth:`identify`, :meth:`configure`, :meth:`bridge` and ``run()`` it.
+    vehicle (:meth:`close`). In order: :meth:`record` if wanted, then :meth:`identify`,
+    :meth:`configure`, :meth:`bridge` and ``run()`` it.
 
     Attributes:
         link: the open MAVLink connection.
@@ -478,14 +483,27 @@ class FlightSession:
         identity: set by :meth:`identify`; session: set by :meth:`configure`.
     """
 
-    def __init__(self, link: MavLink, vehicle: BundledVehicle | None, url: str,
-                 log: Callable[[str, str], None] | None = None) -> None:
+    def __init__(self, link: MavLink, vehicle: BundledVehicle | None, url: str) -> None:
         self.link = link
         self.vehicle = vehicle
         self.url = url
-        self.autopilot = Autopilot(link, log=log)
+        self.autopilot = Autopilot(link)
         self.identity: VehicleIdentity | None = None
         self.session: Session | None = None
+        self._log_records: AttachedHandler | None = None
+
+    def record(self, recorder: Recorder) -> None:
+        """Record the session into ``recorder`` from now on: every frame of the link (its tap),
+        the heartbeats the autopilot believes, and the package's log records at INFO and above
+        (a :class:`~ucfas_mav.log.recorder.RecorderLogHandler` on the package logger, removed
+        by :meth:`close`)."""
+        from ucfas_mav.log.recorder import RecorderLogHandler
+
+        self.link.tap = recorder.frame
+        self.autopilot.on_believed = recorder.heartbeat
+        if self._log_records is not None:
+            self._log_records.detach()
+        self._log_records = AttachedHandler(RecorderLogHandler(recorder), logging.INFO)
 
     def identify(self, heartbeat_timeout_s: float = 10.0) -> VehicleIdentity:
         """Wait for the vehicle's heartbeat (ending early if the bundled vehicle's process exits)
@@ -508,7 +526,7 @@ class FlightSession:
 
     def bridge(self, controller: Any, reference: Any, config: Any = None, **options: Any) -> Any:
         """The :class:`~ucfas_mav.flight.bridge.Bridge` that flies this session (``options``:
-        ``record_step``, ``log``, ``progress``; the bundled vehicle's process is its watchdog).
+        ``record_step``, ``progress``; the bundled vehicle's process is its watchdog).
         """
         from ucfas_mav.flight.bridge import Bridge
 
@@ -520,7 +538,10 @@ class FlightSession:
                       watchdog=watchdog, **options)
 
     def close(self) -> None:
-        """Close the link and stop the bundled vehicle (idempotent)."""
+        """Stop recording the log lines, close the link and stop the bundled vehicle (idempotent)."""
+        if self._log_records is not None:
+            self._log_records.detach()
+            self._log_records = None
         self.link.close()
         if self.vehicle is not None:
             self.vehicle.stop()
@@ -539,7 +560,6 @@ def open_session(
     signing_key_file: str | None = None,
     lockstep: bool = True,
     vehicle_args: tuple[str, ...] = (),
-    log: Callable[[str, str], None] | None = None,
 ) -> FlightSession:
     """Open a flight session: the link to ``connect``, or to the bundled vehicle started here.
 
@@ -552,14 +572,13 @@ def open_session(
         signing_key_file: the same key's file, passed to the bundled vehicle.
         lockstep: the bundled vehicle runs in lockstep (else in real time).
         vehicle_args: more ``sim_vehicle`` arguments (``--profile``, ``--config``, link options).
-        log: ``log(level, text)`` for the autopilot's progress and the vehicle's STATUSTEXTs.
 
     Raises:
         LinkError: the link cannot be opened or the vehicle cannot be started.
     """
     if connect:
         link = MavLink(connect, signing_key=signing_key)
-        return FlightSession(link, None, connect, log)
+        return FlightSession(link, None, connect)
     link = MavLink("udpin:127.0.0.1:0", signing_key=signing_key)
     try:
         vehicle = BundledVehicle(link.local_port or 0, lockstep=lockstep, signing_key_file=signing_key_file,
@@ -567,4 +586,4 @@ def open_session(
     except BaseException:
         link.close()
         raise
-    return FlightSession(link, vehicle, f"udpin:127.0.0.1:{link.local_port}", log)
+    return FlightSession(link, vehicle, f"udpin:127.0.0.1:{link.local_port}")

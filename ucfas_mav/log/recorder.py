@@ -62,6 +62,7 @@ import base64
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import os
 import re
@@ -82,6 +83,7 @@ from mcap.writer import CompressionType, Writer
 from ucfas_mav.core import clock, frames
 from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.logs import GuardedHandler
 from ucfas_mav.core.types import (
     FlightPhase,
     StepRecord,
@@ -1615,3 +1617,18 @@ class Recorder:
         finally:
             with contextlib.suppress(Exception):
                 self._stream.close()
+
+
+class RecorderLogHandler(GuardedHandler):
+    """The package's log records into a recorder's ``/foxglove/log``: each record's level
+    (Python's levels, mapped as :meth:`Recorder.log` maps them) and its message text, at
+    the host time it is handled; the record's logger name, file and line are not logged
+    (``name`` stays ``ucfas-mav``, as in every log). Attached for a flight session
+    (:meth:`ucfas_mav.flight.session.FlightSession.record`)."""
+
+    def __init__(self, recorder: Recorder, level: int = logging.NOTSET) -> None:
+        super().__init__(level)
+        self.recorder = recorder
+
+    def write(self, record: logging.LogRecord) -> None:
+        self.recorder.log(record.levelno, record.getMessage())

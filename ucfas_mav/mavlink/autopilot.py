@@ -22,11 +22,14 @@
 * Mode requests: PX4 OFFBOARD (DO_SET_MODE main 6), ArduPilot GUIDED (4) or
   GUIDED_NOGPS (20), arm / disarm (400), land (21), and the HEARTBEAT that confirms the
   armed state (:class:`HeartbeatRequest`).
+
+Progress, resends and the vehicle's STATUSTEXTs go to this module's logger (``logging``).
 """
 
 from __future__ import annotations
 
 import enum
+import logging
 import math
 import struct
 import time
@@ -42,6 +45,8 @@ from ucfas_mav.mavlink.codec import Message
 from ucfas_mav.mavlink.heartbeat_gate import HeartbeatGate, HeartbeatReport
 from ucfas_mav.mavlink.link import MavLink, mavlink
 from ucfas_mav.mavlink.modes import ARDUCOPTER_MODES, PX4_AUTO_SUB_MODES, PX4_MAIN_MODES
+
+_LOG = logging.getLogger(__name__)
 
 BUNDLED_VENDOR_ID = 0x5543
 BUNDLED_PRODUCT_ID = 0x4653
@@ -250,14 +255,14 @@ class CommandRequest:
                 )
                 return True
             self._confirmation = min(self._confirmation + 1, 255)
-            ap._log("warning",
-                    f"no COMMAND_ACK for '{self.what}', resending ({self.attempts}/{ap.max_attempts})")
+            _LOG.warning("no COMMAND_ACK for '%s', resending (%s/%s)", self.what, self.attempts,
+                         ap.max_attempts)
             self._send()
             return False
         temporary = ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         if temporary and self.temp_rejections < ap.max_temp_rejections:
             self.temp_rejections += 1
-            ap._log("info", f"'{self.what}' temporarily rejected, retrying in {self.temp_retry_s:g} s")
+            _LOG.info("'%s' temporarily rejected, retrying in %g s", self.what, self.temp_retry_s)
             self.attempts = 0
             self._retry_at = now + self.temp_retry_s
             return False
@@ -326,7 +331,6 @@ class Autopilot:
 
     Args:
         link: an open :class:`~ucfas_mav.mavlink.link.MavLink`.
-        log: ``log(level, text)`` for progress and warnings (e.g. the recorder's log).
         ack_timeout_s: wait for a COMMAND_ACK before resending [s].
         max_attempts: sends of one command without an ACK before giving up.
         max_temp_rejections: TEMPORARILY_REJECTED answers tolerated (0.5 s apart).
@@ -336,13 +340,11 @@ class Autopilot:
         self,
         link: MavLink,
         *,
-        log: Callable[[str, str], None] | None = None,
         ack_timeout_s: float = 1.0,
         max_attempts: int = 3,
         max_temp_rejections: int = 6,
     ) -> None:
         self.link = link
-        self._log = log or (lambda level, text: None)
         self.ack_timeout_s = ack_timeout_s
         self.max_attempts = max_attempts
         self.max_temp_rejections = max_temp_rejections
@@ -402,9 +404,8 @@ class Autopilot:
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
             text = text.rstrip("\x00")
             self.statustexts.append((time.monotonic(), msg.severity, text))
-            self._log(
-                "warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {text}"
-            )
+            _LOG.log(logging.WARNING if msg.severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO,
+                     "vehicle: %s", text)
 
     def _believe(self, hb: HeartbeatReport) -> None:
         """A heartbeat of the vehicle (the first, or one the gate believes): the status."""
