@@ -61,6 +61,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ucfas_mav.control._ucfas_terms import euler_rate_terms as _euler_rate_terms
+from ucfas_mav.control._ucfas_terms import heading_frame_terms as _heading_frame_terms
+from ucfas_mav.control._ucfas_terms import input_inversion as _input_inversion
+from ucfas_mav.control._ucfas_terms import tracking_errors as _tracking_errors
 from ucfas_mav.control.compensation import ActuatorModel, shift_reference
 from ucfas_mav.control.observer import DisturbanceObserver, discrete_gains
 from ucfas_mav.core.errors import UcfasError
@@ -69,7 +73,16 @@ from ucfas_mav.core.gains import GainDesignError, UCFASGains, gains_from_poles, 
 from ucfas_mav.core.kinematics import CONVENTIONS
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody
-from ucfas_mav.core.types import Command, ControlOutput, Limit, ReferenceSample, Vec2, Vec3, VehicleState
+from ucfas_mav.core.types import (
+    Command,
+    ControlOutput,
+    Limit,
+    ReferenceSample,
+    Vec2,
+    Vec3,
+    VehicleState,
+    control_output,
+)
 
 __all__ = [
     "ControllerConfigError",
@@ -704,34 +717,13 @@ class UCFASController:
         sp, cp = _sin(phi), _cos(phi)
         st, ct = _sin(th), _cos(th)
         ss, cs = _sin(psi), _cos(psi)
-        sec_t = 1.0 / ct
-        tt = st * sec_t
-        sec_p = 1.0 / cp
-        tp = sp * sec_p
-        # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi')
-        if printed:
-            phid = p + tt * (sp * q - cp * r)
-            thd = cp * q + sp * r
-            psid = (cp * r - sp * q) * sec_t
-            md1 = phid * tt * thd - thd * sec_t * psid
-            md2 = phid * ct * psid
-            md3 = -phid * thd * sec_t + thd * tt * psid
-        else:
-            phid = p + tt * (sp * q + cp * r)
-            thd = cp * q - sp * r
-            psid = (sp * q + cp * r) * sec_t
-            md1 = phid * tt * thd + thd * sec_t * psid
-            md2 = -phid * ct * psid
-            md3 = phid * thd * sec_t + thd * tt * psid
-        # ---- errors in the model frame
-        ex = px - rx
-        ey = ry - py
-        ez = rz - pz
-        exd = vx - rvx
-        eyd = rvy - vy
-        ezd = rvz - vz
-        epsi = (psi + ryaw + _PI) % _TWO_PI - _PI  # psi_m - psi*_m, psi*_m = -yaw_ned
-        epsid = psid + ryawd
+        # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi'); errors in the model frame
+        sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = _euler_rate_terms(
+            p, q, r, sp, cp, st, ct, printed
+        )
+        ex, ey, ez, exd, eyd, ezd, epsi, epsid = _tracking_errors(
+            px, py, pz, vx, vy, vz, psi, psid, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd
+        )
         # ---- integral action: update the integral states
         integ = self.integral
         if integ is not None:
@@ -821,29 +813,10 @@ class UCFASController:
             u1 = -(c0 * epsi + c1 * epsid) - ryawdd
         if not u0 > u0_floor:  # also catches NaN
             return self._fallback(state, Limit.GUARD_U0 if _isfinite(u0) else Limit.GUARD_NONFINITE)
-        # ---- translational terms in the heading frame.
-        # Every x/y pair of the model is (U cos(psi) + W sin(psi), U sin(psi) - W cos(psi)) with
-        # psi-free U, W: f = (tan(theta), tan(phi) sec(theta)), Gamma Phi' = (GU, GW),
-        # Phi'^T Hessian(f) Phi' = (QU, QW), and G_X = u0 R [[0, sec^2(theta)], [A, t_ps tan(theta)]]
-        # with R = [[c_psi, s_psi], [s_psi, -c_psi]] = R^-1 and A = sec^2(phi) sec(theta).
-        sec_t2 = sec_t * sec_t
-        big_a = sec_p * sec_p * sec_t
-        tps = tp * sec_t  # tan(phi) sec(theta)
-        a, b, c = phid, thd, psid
-        bb = b * b
-        g_u = sec_t2 * b + tps * c
-        g_w = big_a * a + tps * tt * b - tt * c
-        q_u = 2.0 * big_a * a * c + tt * (2.0 * (sec_t2 * bb + tps * b * c) - c * c)
-        q_w = (big_a * a * (2.0 * (tp * a + tt * b)) + tps * ((tt * tt + sec_t2) * bb - c * c)
-               - 2.0 * sec_t2 * b * c)
-        j_u = u0d * tt + u0 * g_u
-        j_w = u0d * tps + u0 * g_w
-        d_u = u0dd * tt + 2.0 * u0d * g_u + u0 * (q_u + tps * u1)
-        d_w = u0dd * tps + 2.0 * u0d * g_w + u0 * (q_w - tt * u1)
-        xdd = u0 * (tt * cs + tps * ss)
-        ydd = u0 * (tt * ss - tps * cs)
-        xddd = j_u * cs + j_w * ss
-        yddd = j_u * ss - j_w * cs
+        # ---- translational terms in the heading frame (_ucfas_terms.heading_frame_terms)
+        sec_t2, big_a, tps, d_u, d_w, xdd, ydd, xddd, yddd = _heading_frame_terms(
+            sec_t, tt, sec_p, tp, phid, thd, psid, u0, u0d, u0dd, u1, cs, ss
+        )
         if obs_on:
             xdd = xdd + dvx
             ydd = ydd - dvy
@@ -884,28 +857,11 @@ class UCFASController:
             fy += corr_y
         wx = rsx - fx
         wy = -rsy - fy
-        # ---- u2 = G_X^-1 (w - g_X), solved in the heading frame
-        w_u = wx * cs + wy * ss - d_u
-        w_w = wx * ss - wy * cs - d_w
-        u2b = w_u / (u0 * sec_t2)
-        u2a = (w_w / u0 - tps * tt * u2b) / big_a
-        det_gam = sec_t2 * big_a  # det [[gx1, gx2], [gy1, gy2]] = sec^2(phi) sec^3(theta)
-        # ---- inverse input transformation: tau = J (M^-1 (ubar - Mdot Lambda) - Lring)
-        w1 = u2a - md1
-        w2 = u2b - md2
-        w3 = u1 - md3
-        if printed:
-            acc1 = w1 + st * w3
-            acc2 = cp * w2 - sp * ct * w3
-            acc3 = sp * w2 + cp * ct * w3
-        else:
-            acc1 = w1 - st * w3
-            acc2 = cp * w2 + sp * ct * w3
-            acc3 = cp * ct * w3 - sp * w2
-        tau_x = jx * acc1 - (jy - jz) * q * r
-        tau_y = jy * acc2 - (jz - jx) * p * r
-        tau_z = jz * acc3 - (jx - jy) * p * q
-        thrust = mass * u0 / (cp * ct)
+        # ---- u2 = G_X^-1 (w - g_X), then tau = J (M^-1 (ubar - Mdot Lambda) - Lring) and T
+        u2a, u2b, det_gam, tau_x, tau_y, tau_z, thrust = _input_inversion(
+            wx, wy, cs, ss, d_u, d_w, u0, u1, sec_t2, big_a, tps, tt, md1, md2, md3,
+            sp, cp, st, ct, p, q, r, jx, jy, jz, mass, printed,
+        )
         # ---- back to FRD and saturate
         if obs_on:
             tfx = tau_x - jx * dwx
@@ -983,7 +939,7 @@ class UCFASController:
             u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
             (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i, dv3, d13, dw3,
         )
-        return ControlOutput(Command(tc, (cx, cy, cz)), _SAT_FLAGS[limits], diag)
+        return control_output(tc, (cx, cy, cz), _SAT_FLAGS[limits], diag)
 
     # --- known actuator lag and delay (compensation.py) --------------------------------
 
@@ -1063,7 +1019,7 @@ class UCFASController:
             cmd = (tc, clipped[0], clipped[1], clipped[2])
             if not _isfinite(sum(cmd)):
                 return self._fallback(state, Limit.GUARD_NONFINITE)
-            out = ControlOutput(Command(tc, (cmd[1], cmd[2], cmd[3])), _SAT_FLAGS[limits], diag)
+            out = control_output(tc, (cmd[1], cmd[2], cmd[3]), _SAT_FLAGS[limits], diag)
         elif guarded:
             self._torque_prev = None
         act.push(t, cmd)

@@ -147,6 +147,34 @@ class ControlOutput:
     diagnostics: object | None = field(default=None)
 
 
+_new_object = object.__new__
+_set_thrust = Command.__dict__["thrust_n"].__set__
+_set_torque = Command.__dict__["torque_frd_nm"].__set__
+_set_command = ControlOutput.__dict__["command"].__set__
+_set_limits = ControlOutput.__dict__["limits"].__set__
+_set_diagnostics = ControlOutput.__dict__["diagnostics"].__set__
+
+
+def control_output(
+    thrust_n: float, torque_frd_nm: Vec3, limits: Limit, diagnostics: object | None
+) -> ControlOutput:
+    """``ControlOutput(Command(thrust_n, torque_frd_nm), limits, diagnostics)``, at half the cost.
+
+    The same frozen objects (equal, hashed and printed alike, immutable), filled through their
+    slots instead of the dataclass ``__init__``, whose ``object.__setattr__`` per field is
+    about a sixth of a UC-FAS step (``benchmarks/bench_instructions.py``). No checks: for a
+    controller's hot path, with values it has already checked.
+    """
+    cmd = _new_object(Command)
+    _set_thrust(cmd, thrust_n)
+    _set_torque(cmd, torque_frd_nm)
+    out = _new_object(ControlOutput)
+    _set_command(out, cmd)
+    _set_limits(out, limits)
+    _set_diagnostics(out, diagnostics)
+    return out
+
+
 @runtime_checkable
 class Controller(Protocol):
     """What the bridge, the in-process simulation and the benchmark harness drive.

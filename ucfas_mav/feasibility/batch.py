@@ -1,8 +1,10 @@
 """Batched simulation: N vehicles flying one reference under the same UC-FAS law, advanced together.
 
-Vectorised numpy transcription of :meth:`ucfas_mav.control.ucfas.UCFASController.compute`
-(plain law, no integral action, both kinematics conventions, every guard and its
-fallback) and of the actuator chain of :func:`ucfas_mav.simulation.simulate` (clamp to the
+The plain law of :meth:`ucfas_mav.control.ucfas.UCFASController.compute` on arrays (no
+integral action; both kinematics conventions, every guard and its fallback): its closed-form
+terms are the controller's own functions (:mod:`ucfas_mav.control._ucfas_terms`) called on
+numpy arrays, the guards and saturation are their array forms; with a numpy transcription
+of the actuator chain of :func:`ucfas_mav.simulation.simulate` (clamp to the
 vehicle's limits, first-order motor lag, thrust and torque scales, linear drag toward the
 wind with the same seeded Gauss-Markov gusts), in the same operations in the same order; the
 RK4 step is :class:`ucfas_mav.core.rigid_body.RigidBody`'s own
@@ -23,6 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ucfas_mav.control._ucfas_terms import (
+    euler_rate_terms,
+    heading_frame_terms,
+    input_inversion,
+    tracking_errors,
+)
 from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.gains import UCFASGains
@@ -170,32 +178,13 @@ class BatchUCFAS:
         sp, cp = np.sin(phi), np.cos(phi)
         st, ct = np.sin(th), np.cos(th)
         ss, cs = np.sin(psi), np.cos(psi)
-        sec_t = 1.0 / ct
-        tt = st * sec_t
-        sec_p = 1.0 / cp
-        tp = sp * sec_p
-        if self.printed:
-            phid = p + tt * (sp * q - cp * r)
-            thd = cp * q + sp * r
-            psid = (cp * r - sp * q) * sec_t
-            md1 = phid * tt * thd - thd * sec_t * psid
-            md2 = phid * ct * psid
-            md3 = -phid * thd * sec_t + thd * tt * psid
-        else:
-            phid = p + tt * (sp * q + cp * r)
-            thd = cp * q - sp * r
-            psid = (sp * q + cp * r) * sec_t
-            md1 = phid * tt * thd + thd * sec_t * psid
-            md2 = -phid * ct * psid
-            md3 = phid * thd * sec_t + thd * tt * psid
-        ex = px - rx
-        ey = ry - py
-        ez = rz - pz
-        exd = vx - rvx
-        eyd = rvy - vy
-        ezd = rvz - vz
-        epsi = (psi + ryaw + _PI) % _TWO_PI - _PI
-        epsid = psid + ryawd
+        printed = self.printed
+        sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = euler_rate_terms(
+            p, q, r, sp, cp, st, ct, printed
+        )
+        ex, ey, ez, exd, eyd, ezd, epsi, epsid = tracking_errors(
+            px, py, pz, vx, vy, vz, psi, psid, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd
+        )
         a0, a1 = self.gains.z
         u0 = -(a0 * ez + a1 * ezd) + g - raz
         ezdd = u0 - g + raz
@@ -206,27 +195,9 @@ class BatchUCFAS:
         u1 = -(c0 * epsi + c1 * epsid) - ryawdd
         u0_bad = ~(u0 > self.u0_floor)
         guard = np.where((guard == 0) & u0_bad, np.where(np.isfinite(u0), _G_U0, _G_NF), guard)
-        sec_t2 = sec_t * sec_t
-        big_a = sec_p * sec_p * sec_t
-        tps = tp * sec_t
-        a, b, c = phid, thd, psid
-        bb = b * b
-        g_u = sec_t2 * b + tps * c
-        g_w = big_a * a + tps * tt * b - tt * c
-        q_u = 2.0 * big_a * a * c + tt * (2.0 * (sec_t2 * bb + tps * b * c) - c * c)
-        q_w = (
-            big_a * a * (2.0 * (tp * a + tt * b))
-            + tps * ((tt * tt + sec_t2) * bb - c * c)
-            - 2.0 * sec_t2 * b * c
+        sec_t2, big_a, tps, d_u, d_w, xdd, ydd, xddd, yddd = heading_frame_terms(
+            sec_t, tt, sec_p, tp, phid, thd, psid, u0, u0d, u0dd, u1, cs, ss
         )
-        j_u = u0d * tt + u0 * g_u
-        j_w = u0d * tps + u0 * g_w
-        d_u = u0dd * tt + 2.0 * u0d * g_u + u0 * (q_u + tps * u1)
-        d_w = u0dd * tps + 2.0 * u0d * g_w + u0 * (q_w - tt * u1)
-        xdd = u0 * (tt * cs + tps * ss)
-        ydd = u0 * (tt * ss - tps * cs)
-        xddd = j_u * cs + j_w * ss
-        yddd = j_u * ss - j_w * cs
         exdd = xdd - rax
         eydd = ydd + ray
         exddd = xddd - rjx
@@ -237,26 +208,10 @@ class BatchUCFAS:
         fy = e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd
         wx = rsx - fx
         wy = -rsy - fy
-        w_u = wx * cs + wy * ss - d_u
-        w_w = wx * ss - wy * cs - d_w
-        u2b = w_u / (u0 * sec_t2)
-        u2a = (w_w / u0 - tps * tt * u2b) / big_a
-        det_gam = sec_t2 * big_a
-        w1 = u2a - md1
-        w2 = u2b - md2
-        w3 = u1 - md3
-        if self.printed:
-            acc1 = w1 + st * w3
-            acc2 = cp * w2 - sp * ct * w3
-            acc3 = sp * w2 + cp * ct * w3
-        else:
-            acc1 = w1 - st * w3
-            acc2 = cp * w2 + sp * ct * w3
-            acc3 = cp * ct * w3 - sp * w2
-        tau_x = jx * acc1 - (jy - jz) * q * r
-        tau_y = jy * acc2 - (jz - jx) * p * r
-        tau_z = jz * acc3 - (jx - jy) * p * q
-        thrust = mass * u0 / (cp * ct)
+        u2a, u2b, det_gam, tau_x, tau_y, tau_z, thrust = input_inversion(
+            wx, wy, cs, ss, d_u, d_w, u0, u1, sec_t2, big_a, tps, tt, md1, md2, md3,
+            sp, cp, st, ct, p, q, r, jx, jy, jz, mass, printed,
+        )
         tfx = tau_x
         tfy = -tau_y
         tfz = -tau_z
