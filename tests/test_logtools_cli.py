@@ -26,11 +26,11 @@ from pymavlink import mavutil
 from support.flight_log import T0_NS, FlightLog, make_flight_log
 
 from ucfas_mav import cli
-from ucfas_mav.log import schemas
 from ucfas_mav.log.format import INCOMPLETE_OUTCOME, Direction, RunMetadata
 from ucfas_mav.log.reader import LogError, open_log
 from ucfas_mav.log.recorder import Recorder
 from ucfas_mav.log.tools import log_info, recover_log, validate_log
+from ucfas_mav.mavlink import codec
 
 REPO = Path(__file__).resolve().parent.parent
 mavlink = mavutil.mavlink
@@ -342,7 +342,7 @@ def test_export_csv_and_tlog(flight: FlightLog, tmp_path: Path, capsys: pytest.C
     )
     size = sum(8 + len(raw) for d, raw, _t in flight.frames if d is Direction.RX)
     assert (tmp_path / "rx.tlog").stat().st_size == size
-    assert schemas.frame_crc_ok(expected[0][1])
+    assert codec.frame_crc_ok(expected[0][1])
 
 
 def test_validate_checks_the_summary_crc(flight: FlightLog, tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from ucfas_mav.log import schemas
+from ucfas_mav.mavlink import codec
 
 mavlink = mavutil.mavlink
 
@@ -55,7 +56,7 @@ def test_decoder_equals_pymavlink_for_every_message() -> None:
         if msgid < 256:
             frames.append(_frame_v1(msgid, _payload(rng, msgid), 9))
         for raw in frames:
-            assert schemas.frame_crc_ok(raw)
+            assert codec.frame_crc_ok(raw)
             ours = schemas.decode_frame(raw)
             theirs = parser.decode(bytearray(raw))
             assert ours.name == theirs.get_type() == cls.msgname
@@ -65,7 +66,7 @@ def test_decoder_equals_pymavlink_for_every_message() -> None:
             validator.validate(fields)
             # the recorder's hot path: the same header, name and JSON bytes, never a null
             header, name, data = schemas.frame_json(raw)
-            assert schemas.FrameHeader(*header) == ours.header and name == ours.name
+            assert codec.FrameHeader(*header) == ours.header and name == ours.name
             assert data == schemas.dumps(ours.fields) and b"null" not in data
             assert json.loads(data) == fields
             checked += 1
@@ -75,15 +76,15 @@ def test_decoder_equals_pymavlink_for_every_message() -> None:
 def test_bad_frames() -> None:
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     raw = bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav))
-    assert schemas.frame_crc_ok(raw)
-    assert not schemas.frame_crc_ok(raw[:-1] + bytes([raw[-1] ^ 1]))
-    assert not schemas.frame_crc_ok(raw[:-1])
-    with pytest.raises(schemas.FrameDecodeError, match="does not match its header"):
+    assert codec.frame_crc_ok(raw)
+    assert not codec.frame_crc_ok(raw[:-1] + bytes([raw[-1] ^ 1]))
+    assert not codec.frame_crc_ok(raw[:-1])
+    with pytest.raises(codec.FrameDecodeError, match="does not match its header"):
         schemas.decode_frame(raw + b"\x00")
-    with pytest.raises(schemas.FrameDecodeError, match="start byte"):
+    with pytest.raises(codec.FrameDecodeError, match="start byte"):
         schemas.decode_frame(b"\x00" * 12)
     unknown = bytes([0xFD, 1, 0, 0, 0, 1, 1, 0xFF, 0xFF, 0x7F, 0, 0, 0])
-    with pytest.raises(schemas.FrameDecodeError, match="unknown MAVLink message id"):
+    with pytest.raises(codec.FrameDecodeError, match="unknown MAVLink message id"):
         schemas.decode_frame(unknown)
     # signed frames decode (the signature is not the recorder's business)
     signer = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -91,14 +92,14 @@ def test_bad_frames() -> None:
     signer.signing.sign_outgoing = True
     signed = bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(signer))
     assert len(signed) == len(raw) + 13
-    assert schemas.decode_frame(signed).header.signed and schemas.frame_crc_ok(signed)
+    assert schemas.decode_frame(signed).header.signed and codec.frame_crc_ok(signed)
 
 
 def test_generated_schemas_are_valid_and_carry_the_definition() -> None:
     jsonschema = pytest.importorskip("jsonschema")
     # the generator is uniform: a sample of messages covers every field kind (the metaschema
     # check is slow); every message's decoded random payload is validated in the test above
-    names = list(schemas.message_names())
+    names = list(codec.message_names())
     assert len(names) == len(mavlink.mavlink_map)
     for name in [
         *names[::10],
@@ -155,7 +156,7 @@ def test_raw_frame_json_is_compact_json_in_the_documented_key_order() -> None:
 
     mav = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
     raw = bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
-    header = schemas.parse_header(raw)
+    header = codec.parse_header(raw)
     import base64
 
     expected = {

@@ -113,6 +113,7 @@ from ucfas_mav.log.format import (
     _step_tree,
     step_to_dict,
 )
+from ucfas_mav.mavlink import codec
 from ucfas_mav.mavlink.codec import mavlink as _dialect
 
 #: pymavlink's message for bytes its parser rejected (the bridge and the vehicle share the dialect).
@@ -239,7 +240,7 @@ def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
 
-def raw_frame_json(dir_s: str, header: schemas.FrameHeader | None, name: str, raw: bytes) -> bytes:
+def raw_frame_json(dir_s: str, header: codec.FrameHeader | None, name: str, raw: bytes) -> bytes:
     """The ``/mavlink/raw`` message: compact JSON, keys in the documented order (the same
     bytes ``json.dumps(..., separators=(",", ":"))`` gives, built directly: 3x faster)."""
     if header is None:
@@ -418,11 +419,11 @@ class _WriterCore:
     def frame(self, dir_s: str, raw: bytes, t_ns: int) -> None:
         try:
             header, name, data = schemas.frame_json(raw)
-        except schemas.FrameDecodeError:
+        except codec.FrameDecodeError:
             self.undecodable += 1
             try:
-                header = schemas.header_values(raw)
-            except schemas.FrameDecodeError:
+                header = codec.header_values(raw)
+            except codec.FrameDecodeError:
                 header = (0, 0, 0, 0, 0, 0, False, 0)
             name, data = "", None
         _version, msgid, sysid, compid, seq, length = header[:6]
@@ -518,7 +519,7 @@ class _WriterCore:
             self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
 
     def rejected(self, dir_s: str, data: bytes, t_ns: int, reason: str) -> None:
-        msgid, sysid, compid, seq = schemas.header_ids(data)
+        msgid, sysid, compid, seq = codec.header_ids(data)
         message = {
             "dir": dir_s,
             "reason": reason,

@@ -6,7 +6,7 @@
   :func:`decode_frame` turns one raw frame (MAVLink 1 or 2, signed or not) into its
   header and a JSON-ready field dict, with the same values pymavlink's own
   ``MAVLink.decode`` gives (verified for every message type by the tests);
-  :func:`frame_crc_ok` (the codec's) checks the CRC.
+  :func:`ucfas_mav.mavlink.codec.frame_crc_ok` checks the CRC.
 * JSON conventions (all topics): ``char[N]`` arrays are strings (cut at the first NUL,
   ASCII with replacement, exactly as pymavlink); ``uint8_t[N]`` and every other array are
   arrays of numbers; 64-bit integers are exact JSON integers; floats are written with
@@ -39,15 +39,8 @@ from ucfas_mav.mavlink.codec import (
     FrameDecodeError,
     FrameHeader,
     HeaderValues,
-    MessageSpec,
-    frame_crc_ok,
-    header_ids,
-    header_values,
-    mavlink,
-    message_names,
     message_spec,
     message_spec_by_name,
-    parse_header,
     unpack_frame,
 )
 
@@ -234,7 +227,7 @@ class DecodedFrame:
 
 
 def decode_frame(raw: bytes) -> DecodedFrame:
-    """Decode one whole frame (no CRC or signature check: see :func:`frame_crc_ok`).
+    """Decode one whole frame (no CRC or signature check: see :func:`ucfas_mav.mavlink.codec.frame_crc_ok`).
 
     Raises:
         FrameDecodeError: not one whole frame, or a message id unknown to the dialect.
@@ -495,20 +488,3 @@ def schema_bytes(schema: dict[str, Any]) -> bytes:
     """Schema serialized for an MCAP Schema record."""
     return json.dumps(schema, separators=(",", ":"), sort_keys=False).encode()
 
-
-__all__ = [
-    # the codec's definitions, the vocabulary of the log's MAVLink topics
-    "FieldSpec",
-    "FrameDecodeError",
-    "FrameHeader",
-    "HeaderValues",
-    "MessageSpec",
-    "frame_crc_ok",
-    "header_ids",
-    "header_values",
-    "mavlink",
-    "message_names",
-    "message_spec",
-    "message_spec_by_name",
-    "parse_header",
-]

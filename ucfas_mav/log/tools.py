@@ -51,6 +51,7 @@ from ucfas_mav.log.scan import (
     message_entries,
     message_index,
 )
+from ucfas_mav.mavlink import codec
 
 # --- info ---------------------------------------------------------------------------
 
@@ -292,7 +293,7 @@ class ValidationReport:
 
 
 def _pymavlink_parser() -> Any:
-    mav = schemas.mavlink.MAVLink(None)
+    mav = codec.mavlink.MAVLink(None)
     mav.robust_parsing = False
     return mav
 
@@ -480,12 +481,12 @@ def _check_raw_frame(
     except Exception as exc:
         report.add(f"{TOPIC_RAW} at {t_ns}: pymavlink rejects the frame ({exc})")
         return None
-    if msg.get_type() == "UNKNOWN" or schemas.message_spec(msg.get_msgId()) is None:
+    if msg.get_type() == "UNKNOWN" or codec.message_spec(msg.get_msgId()) is None:
         # A well-formed frame of an id the dialect lacks (another dialect's, or a hostile
         # sender's): valid as recorded raw under its own header id, with no decoded message.
         try:
-            header_id = schemas.header_values(raw)[1]
-        except schemas.FrameDecodeError as exc:
+            header_id = codec.header_values(raw)[1]
+        except codec.FrameDecodeError as exc:
             report.add(f"{TOPIC_RAW} at {t_ns}: malformed frame ({exc})")
             return None
         if data.get("msgid") != header_id or data.get("name"):
@@ -697,7 +698,7 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
 
 
 def _message_columns(name: str) -> list[str]:
-    spec = schemas.message_spec_by_name(name)
+    spec = codec.message_spec_by_name(name)
     if spec is None:
         return []
     columns = []

@@ -66,6 +66,7 @@ from ucfas_mav.log.format import (
     decoded_topic,
     other_system_topic,
 )
+from ucfas_mav.mavlink import codec
 
 __all__ = [
     "FORMATS", "ImportReport", "VehicleLogError", "detect_format", "import_log", "tlog_frames", "tlog_side",
@@ -383,7 +384,7 @@ def _crc_ok(u8: np.ndarray, starts: np.ndarray) -> np.ndarray:
     extra = np.zeros(n, dtype=np.uint32)
     known = np.zeros(n, dtype=bool)
     for mid in np.unique(msgid).tolist():
-        spec = schemas.message_spec(int(mid))
+        spec = codec.message_spec(int(mid))
         if spec is not None:
             sel = msgid == mid
             extra[sel] = spec.crc_extra
@@ -411,7 +412,7 @@ def _numeric_layout(msgid: int) -> tuple[np.dtype, bytes, tuple[tuple[int, int, 
     """For a message without strings: the numpy dtype of its (zero-padded) payload, one
     entry per element of the unpacked tuple, the JSON template of its fields (``%s`` each,
     then ``_sysid``, ``_compid``, ``_seq``) and its layout; None for a message with strings."""
-    spec = schemas.message_spec(msgid)
+    spec = codec.message_spec(msgid)
     if spec is None or spec.has_string:
         return None
     formats: list[str] = []
@@ -501,7 +502,7 @@ def _checked_frames(buf: bytes) -> tuple[list[int], list[tuple[int, int]], int]:
     n = len(buf)
     pos = 0
     unpack = _TLOG_STAMP.unpack_from
-    crc_ok = schemas.frame_crc_ok  # one frame at a time: numpy's per-call cost is ~1 ms
+    crc_ok = codec.frame_crc_ok  # one frame at a time: numpy's per-call cost is ~1 ms
     while pos + 8 + 8 <= n:
         magic = buf[pos + 8]
         end = -1
@@ -544,7 +545,7 @@ def _raw_frames_json(
     for key in np.unique(keys).tolist():
         where = np.flatnonzero(keys == key)
         mid, sid, direction = key >> 9, (key >> 1) & 0xFF, "rx" if key & 1 else "tx"
-        name = schemas.message_spec(mid).name
+        name = codec.message_spec(mid).name
         template = (
             f'{{"dir":"{direction}","msgid":{mid},"name":"{name}","sysid":{sid},'
             '"compid":%s,"seq":%s,"len":%s,"frame_b64":"%s"}'
@@ -560,14 +561,14 @@ def _raw_frames_json(
 def _vehicle_system(buf: bytes) -> int | None:
     """The system id of the first autopilot HEARTBEAT (not a GCS or companion's)."""
     for stamp, start, end in _tlog_frames(buf):
-        if stamp < 0 or schemas.header_values(buf[start:end])[1] != _HEARTBEAT:
+        if stamp < 0 or codec.header_values(buf[start:end])[1] != _HEARTBEAT:
             continue
         raw = buf[start:end]
-        if not schemas.frame_crc_ok(raw):
+        if not codec.frame_crc_ok(raw):
             continue
         try:
             fields = schemas.decode_frame(raw).fields
-        except schemas.FrameDecodeError:
+        except codec.FrameDecodeError:
             continue
         if fields.get("autopilot") != _MAV_AUTOPILOT_INVALID:
             return int(fields["_sysid"])
@@ -600,7 +601,7 @@ def _tlog_sides(
     for system, i in zip(systems.tolist(), hb[first].tolist(), strict=True):
         try:
             types[system] = int(schemas.decode_frame(frame(i)).fields["type"])
-        except (schemas.FrameDecodeError, KeyError, TypeError, ValueError):
+        except (codec.FrameDecodeError, KeyError, TypeError, ValueError):
             continue
     return {s: tlog_side(s, vehicle, types.get(s)) for s in np.unique(sysid).tolist()}
 
@@ -656,7 +657,7 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
     for i in [i for i, data in enumerate(decoded) if data is None]:
         try:
             _, _, decoded[i] = schemas.frame_json(buf[span_list[i][0]:span_list[i][1]])
-        except schemas.FrameDecodeError:
+        except codec.FrameDecodeError:
             keep[i] = False
     if not keep.all():
         skipped += int(np.count_nonzero(~keep))
@@ -671,7 +672,7 @@ def _import_tlog(source: Path, out_path: Path) -> tuple[_Out, int, int]:
         cid_of_key = np.zeros(len(keys), dtype=np.int64)
         for k in np.argsort(first, kind="stable").tolist():  # channels in order of first appearance
             mid, system = divmod(int(keys[k]), 256)  # once per (message, system): its side's topic
-            name = schemas.message_spec(mid).name
+            name = codec.message_spec(mid).name
             side = sides[system]
             topic = other_system_topic(side, name) if side.startswith("sys") else decoded_topic(
                 Direction(side), name)
