@@ -35,7 +35,6 @@ above the paper's 0.5 N m limit, yaw ample for its yaw wave (J_z psi'' is ~1e-3 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -43,11 +42,7 @@ import tomli_w
 
 from ucfas_mav.core.aerodynamics import AeroCoefficients, QuadXGeometry
 from ucfas_mav.core.errors import UcfasError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from ucfas_mav.core.toml_file import read_toml
 
 Vec3 = tuple[float, float, float]
 
@@ -341,18 +336,7 @@ class VehicleConfig:
     def load_toml(cls, path: str | Path) -> VehicleConfig:
         """Read a configuration from TOML (top level or a ``[vehicle]`` table)."""
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError as exc:
-            raise ConfigError(f"no such vehicle config file: {p}") from exc
-        except IsADirectoryError as exc:
-            raise ConfigError(f"{p} is a directory, not a vehicle config file") from exc
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"{p}: not a text file") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
-        if "vehicle" in data and isinstance(data["vehicle"], dict):
-            data = data["vehicle"]
+        data = read_toml(p, ConfigError, "vehicle config file", table="vehicle")
         try:
             return cls.from_dict(data)
         except ConfigError as exc:

@@ -35,6 +35,7 @@ from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.jsonsafe import strict_json
 from ucfas_mav.core.metrics import DEFAULT_SETTLE_S, TrackingMetrics
+from ucfas_mav.core.toml_file import read_toml
 
 DEFAULT_OUT = Path("logs") / "sim"
 
@@ -46,10 +47,6 @@ _DESCRIPTION = (
     "prints a summary (or one JSON object). Exit status 1 if the flight diverged, 2 for bad input."
 )
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 
 class _UserError(UcfasError):
@@ -169,16 +166,7 @@ def _scenario(args: argparse.Namespace) -> Any:
 
     fields: dict[str, Any] = {}
     if args.scenario is not None:
-        try:
-            data = tomllib.loads(args.scenario.read_text())
-        except UnicodeDecodeError:
-            raise _UserError(f"cannot read scenario {args.scenario}: not a UTF-8 text file") from None
-        except OSError as exc:
-            raise _UserError(f"cannot read scenario {args.scenario}: {exc.strerror or exc}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise _UserError(f"{args.scenario}: not valid TOML: {exc}") from None
-        if isinstance(data.get("scenario"), dict):
-            data = data["scenario"]
+        data = read_toml(args.scenario, _UserError, "scenario file", table="scenario")
         known = set(Scenario.__dataclass_fields__)
         unknown = sorted(set(data) - known)
         if unknown:

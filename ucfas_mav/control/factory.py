@@ -41,19 +41,14 @@ configuration, which the flight log records.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.gains import GainDesignError, UCFASGains
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.toml_file import read_toml
 from ucfas_mav.core.types import Controller
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
 
 __all__ = ["CONTROLLER_CHOICES", "ControllerChoiceError", "make_controller", "parse_poles"]
 
@@ -115,14 +110,7 @@ def _real(key: str, poles: tuple[complex, ...]) -> tuple[float, ...]:
 
 
 def _load_toml(path: str | Path) -> dict[str, Any]:
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ControllerChoiceError(f"no such gains file: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ControllerChoiceError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ControllerChoiceError(f"{path}: not valid TOML: {exc}") from None
+    return read_toml(path, ControllerChoiceError, "gains file")
 
 
 def _ucfas_gains(poles: dict[str, tuple[complex, ...]] | None, table: dict[str, Any] | None) -> UCFASGains:

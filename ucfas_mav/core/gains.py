@@ -23,7 +23,6 @@ poles (any set closed under complex conjugation, repeated poles included).
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -34,11 +33,7 @@ import tomli_w
 from numpy.typing import ArrayLike
 
 from ucfas_mav.core.errors import UcfasError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from ucfas_mav.core.toml_file import read_toml
 
 __all__ = [
     "GainDesign",
@@ -403,16 +398,7 @@ class UCFASGains:
     @classmethod
     def load_toml(cls, path: str | Path) -> UCFASGains:
         """Read gains from TOML (top level, or a ``[gains]`` table); errors are :class:`GainDesignError`."""
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError as exc:
-            raise GainDesignError(f"no such gains file: {path}") from exc
-        except (OSError, UnicodeDecodeError) as exc:
-            raise GainDesignError(f"{path}: cannot read: {exc}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise GainDesignError(f"{path}: not valid TOML: {exc}") from exc
-        if isinstance(data.get("gains"), dict):
-            data = data["gains"]
+        data = read_toml(path, GainDesignError, "gains file", table="gains")
         try:
             return cls.from_dict(data)
         except GainDesignError as exc:

@@ -17,20 +17,14 @@ Parameters load from and save to TOML::
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import tomli_w
 
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.toml_file import read_toml
 from ucfas_mav.core.types import Vec3, vec3
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
-
 
 #: Fields that may be absent (default 0: no compensation).
 _OPTIONAL = ("motor_time_constant_s", "command_latency_s", "arm_length_m", "yaw_moment_ratio_m")
@@ -179,18 +173,4 @@ class VehicleParams:
     @classmethod
     def load_toml(cls, path: str | Path) -> VehicleParams:
         """Read parameters from a TOML file (top level, or a ``[vehicle]`` table)."""
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError as exc:
-            raise ParamsError(f"no such parameter file: {path}") from exc
-        except IsADirectoryError as exc:
-            raise ParamsError(f"{path} is a directory, not a parameter file") from exc
-        except UnicodeDecodeError as exc:
-            raise ParamsError(f"{path}: not a UTF-8 text file") from exc
-        except OSError as exc:
-            raise ParamsError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ParamsError(f"{path}: not valid TOML: {exc}") from exc
-        if "vehicle" in data and isinstance(data["vehicle"], dict):
-            data = data["vehicle"]
-        return cls.from_dict(data)
+        return cls.from_dict(read_toml(path, ParamsError, "parameter file", table="vehicle"))

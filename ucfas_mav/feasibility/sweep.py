@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -46,12 +45,8 @@ import numpy as np
 from ucfas_mav.core.errors import UcfasError
 from ucfas_mav.core.gains import UCFASGains
 from ucfas_mav.core.params import VehicleParams
+from ucfas_mav.core.toml_file import read_toml
 from ucfas_mav.simulation import Scenario
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
 
 __all__ = [
     "BUNDLED_VEHICLE",
@@ -259,13 +254,7 @@ def spec_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> SweepS
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec TOML file."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"no such sweep spec: {p}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{p}: not valid TOML: {exc}") from None
-    return spec_from_dict(data, p.parent)
+    return spec_from_dict(read_toml(p, SweepError, "sweep spec"), p.parent)
 
 
 def _trajectory(spec: SweepSpec) -> Any:
