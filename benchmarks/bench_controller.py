@@ -22,30 +22,26 @@ import time
 
 from ucfas_mav.control.observer import DisturbanceObserver
 from ucfas_mav.control.ucfas import IntegralAction, UCFASController
-from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.reference.trajectories import Helix
 
 FLOOR_US = 20.0
 OBSERVER_FLOOR_US = 25.0
 
 
-def helix(t: float) -> ReferenceSample:
-    """Radius 1 m, 0.5 rad/s, climbing 0.1 m/s (NED), yaw 0.3 sin(0.4 t)."""
-    w = 0.5
-    c, s = math.cos(w * t), math.sin(w * t)
-    return ReferenceSample(
-        t,
-        (c, s, -1.5 - 0.1 * t),
-        (-w * s, w * c, -0.1),
-        (-w * w * c, -w * w * s, 0.0),
-        (w**3 * s, -(w**3) * c, 0.0),
-        (w**4 * c, w**4 * s, 0.0),
-        0.3 * math.sin(0.4 * t),
-        0.12 * math.cos(0.4 * t),
-        -0.048 * math.sin(0.4 * t),
-    )
+#: Radius 1 m, 0.5 rad/s, climbing 0.1 m/s (NED), yaw 0.3 sin(0.4 t).
+HELIX = Helix(
+    center_ned_m=(0.0, 0.0, -1.5),
+    radius_m=1.0,
+    angular_rate_radps=0.5,
+    climb_rate_mps=0.1,
+    yaw_amplitude_rad=0.3,
+    yaw_frequency_hz=0.4 / (2.0 * math.pi),
+    duration_s=1e6,
+)
 
 
 def flight(n: int) -> list[tuple[VehicleState, ReferenceSample]]:
@@ -64,14 +60,8 @@ def flight(n: int) -> list[tuple[VehicleState, ReferenceSample]]:
     pairs = []
     for k in range(n):
         st = rb.state
-        s = VehicleState(
-            k * dt,
-            st.position_ned_m,
-            st.velocity_ned_mps,
-            quat_to_euler_zyx(st.quat_frd_to_ned),
-            st.rates_frd_radps,
-        )
-        r = helix(k * dt)
+        s = st.vehicle_state(k * dt)
+        r = HELIX.sample(k * dt)
         out = ctrl.compute(s, r)
         if out.limits != Limit.NONE:
             raise SystemExit(f"bench flight left the unsaturated domain at step {k}: {out.limits!r}")

@@ -10,7 +10,6 @@ import pytest
 from support.closed_loop import closed_loop_jacobian
 
 from ucfas_mav.control.cascade import CascadeController, eigenvalues, gains_from_poles, matched_gains
-from ucfas_mav.core.frames import quat_to_euler_zyx
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
@@ -135,9 +134,7 @@ def _fly(ctl, params_plant: VehicleParams, seconds: float, rate_hz: float = 250.
     for k in range(int(seconds * rate_hz)):
         t = k * dt
         s = rb.state
-        st = VehicleState(
-            t, s.position_ned_m, s.velocity_ned_mps, quat_to_euler_zyx(s.quat_frd_to_ned), s.rates_frd_radps
-        )
+        st = s.vehicle_state(t)
         ref = _spiral_ref(t)
         out = ctl.compute(st, ref)
         rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)

@@ -138,7 +138,6 @@ def test_commanded_attitude_singularities_raise() -> None:
 
 def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> None:
     """Along the flown closed loop (with tracking errors), W_c and W_c' are d/dt of R_c."""
-    from ucfas_mav.core.frames import quat_to_euler_zyx
     from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 
     ctl = GeometricController(PARAMS)
@@ -167,13 +166,7 @@ def test_closed_loop_commanded_rates_are_derivatives_of_commanded_attitude() -> 
     rot, rates, rates_dot = [], [], []
     for k in range(600):
         st = rb.state
-        vs = VehicleState(
-            k * dt,
-            st.position_ned_m,
-            st.velocity_ned_mps,
-            quat_to_euler_zyx(st.quat_frd_to_ned),
-            st.rates_frd_radps,
-        )
+        vs = st.vehicle_state(k * dt)
         out = ctl.compute(vs, ref(k * dt))
         assert out.limits == Limit.NONE
         d = out.diagnostics

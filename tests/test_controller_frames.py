@@ -33,13 +33,7 @@ def _fly(ctrl: UCFASController, state: VehicleState, ref: ReferenceSample, secon
     )
     for k in range(round(seconds / dt)):
         st = rb.state
-        s = VehicleState(
-            k * dt,
-            st.position_ned_m,
-            st.velocity_ned_mps,
-            quat_to_euler_zyx(st.quat_frd_to_ned),
-            st.rates_frd_radps,
-        )
+        s = st.vehicle_state(k * dt)
         out = ctrl.compute(s, dataclasses.replace(ref, time_s=k * dt))
         rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)
     return rb.state

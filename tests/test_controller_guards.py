@@ -96,13 +96,7 @@ def test_u0_guard_recovers_by_descending() -> None:
     dt, guarded = 0.004, 0
     for k in range(1500):
         st = rb.state
-        s = VehicleState(
-            k * dt,
-            st.position_ned_m,
-            st.velocity_ned_mps,
-            quat_to_euler_zyx(st.quat_frd_to_ned),
-            st.rates_frd_radps,
-        )
+        s = st.vehicle_state(k * dt)
         out = ctrl.compute(s, REF)
         guarded += bool(out.limits & Limit.GUARD_U0)
         rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm)

@@ -11,11 +11,12 @@ import pytest
 import scipy.linalg
 
 from ucfas_mav.control.ucfas import IntegralAction, UCFASController
-from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.frames import euler_zyx_to_quat
 from ucfas_mav.core.gains import GainDesignError, UCFASGains, companion_matrix, polynomial_roots
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.rigid_body import RigidBody, RigidBodyState
 from ucfas_mav.core.types import Limit, ReferenceSample, VehicleState
+from ucfas_mav.reference.trajectories import Helix
 
 P = VehicleParams.paper()  # controller: m = 0.625 kg
 PLANT_MASS = 0.6875  # +10 %
@@ -34,13 +35,7 @@ def _fly(ctrl: UCFASController, ref, seconds: float, dt: float, mass: float, sta
     for k in range(round(seconds / dt) + 1):
         t = k * dt
         st = rb.state
-        s = VehicleState(
-            t,
-            st.position_ned_m,
-            st.velocity_ned_mps,
-            quat_to_euler_zyx(st.quat_frd_to_ned),
-            st.rates_frd_radps,
-        )
+        s = st.vehicle_state(t)
         r = ref(t)
         out = ctrl.compute(s, r)
         log.append((t, s, r, out))
@@ -112,18 +107,10 @@ def test_augmented_closed_loop_is_the_designed_linear_system() -> None:
     integ = IntegralAction.from_poles(z=[-3, -4, -5], yaw=[-3, -4, -5], x=[-3, -4, -5, -6, -7], **big)
     ctrl = UCFASController(P, integral=integ)
 
-    def helix(t: float) -> ReferenceSample:
-        w = 0.5
-        c, sn = math.cos(w * t), math.sin(w * t)
-        return ReferenceSample(
-            t,
-            (c, sn, -2.0 - 0.1 * t),
-            (-w * sn, w * c, -0.1),
-            (-w * w * c, -w * w * sn, 0.0),
-            (w**3 * sn, -(w**3) * c, 0.0),
-            (w**4 * c, w**4 * sn, 0.0),
-        )
-
+    helix = Helix(
+        center_ned_m=(0.0, 0.0, -2.0), radius_m=1.0, angular_rate_radps=0.5, climb_rate_mps=0.1,
+        duration_s=100.0,
+    ).sample
     log = _fly(ctrl, helix, 2.0, 5e-4, P.mass_kg, start=(1.2, 0.2, -1.7))
     e0 = _aug_errors(*log[0][:3], log[0][3].diagnostics)
     assert e0["z"][0] == 0.0 and abs(e0["z"][1]) > 0.2
@@ -259,13 +246,7 @@ def test_integral_removes_the_steady_error_of_a_constant_force() -> None:
         dt = 0.004
         for k in range(round(15.0 / dt)):
             st = rb.state
-            s = VehicleState(
-                k * dt,
-                st.position_ned_m,
-                st.velocity_ned_mps,
-                quat_to_euler_zyx(st.quat_frd_to_ned),
-                st.rates_frd_radps,
-            )
+            s = st.vehicle_state(k * dt)
             out = ctrl.compute(s, REF)
             assert out.limits == Limit.NONE
             rb.step(dt, out.command.thrust_n, out.command.torque_frd_nm, force)

@@ -22,6 +22,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from ucfas_mav.core.frames import quat_to_euler_zyx
+from ucfas_mav.core.types import VehicleState
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -35,6 +38,16 @@ class RigidBodyState:
     velocity_ned_mps: Vec3
     quat_frd_to_ned: Quat
     rates_frd_radps: Vec3
+
+    def vehicle_state(self, time_s: float) -> VehicleState:
+        """This state as a controller takes it at ``time_s`` [s]: the attitude as Z-Y-X Euler angles [rad]."""
+        return VehicleState(
+            time_s,
+            self.position_ned_m,
+            self.velocity_ned_mps,
+            quat_to_euler_zyx(self.quat_frd_to_ned),
+            self.rates_frd_radps,
+        )
 
 
 class RigidBody:
