@@ -62,6 +62,7 @@ import base64
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import os
 import re
@@ -82,6 +83,7 @@ from mcap.writer import CompressionType, Writer
 from ucfas_mav.core import clock, frames
 from ucfas_mav.core.class_spec import class_spec
 from ucfas_mav.core.errors import UcfasError
+from ucfas_mav.core.logs import GuardedHandler
 from ucfas_mav.core.types import (
     FlightPhase,
     StepRecord,
@@ -113,6 +115,7 @@ from ucfas_mav.log.format import (
     _step_tree,
     step_to_dict,
 )
+from ucfas_mav.mavlink import codec
 from ucfas_mav.mavlink.codec import mavlink as _dialect
 
 #: pymavlink's message for bytes its parser rejected (the bridge and the vehicle share the dialect).
@@ -239,7 +242,7 @@ def _pose_json(position_ned_m: Any, euler_rad: Any) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
 
-def raw_frame_json(dir_s: str, header: schemas.FrameHeader | None, name: str, raw: bytes) -> bytes:
+def raw_frame_json(dir_s: str, header: codec.FrameHeader | None, name: str, raw: bytes) -> bytes:
     """The ``/mavlink/raw`` message: compact JSON, keys in the documented order (the same
     bytes ``json.dumps(..., separators=(",", ":"))`` gives, built directly: 3x faster)."""
     if header is None:
@@ -418,11 +421,11 @@ class _WriterCore:
     def frame(self, dir_s: str, raw: bytes, t_ns: int) -> None:
         try:
             header, name, data = schemas.frame_json(raw)
-        except schemas.FrameDecodeError:
+        except codec.FrameDecodeError:
             self.undecodable += 1
             try:
-                header = schemas.header_values(raw)
-            except schemas.FrameDecodeError:
+                header = codec.header_values(raw)
+            except codec.FrameDecodeError:
                 header = (0, 0, 0, 0, 0, 0, False, 0)
             name, data = "", None
         _version, msgid, sysid, compid, seq, length = header[:6]
@@ -518,7 +521,7 @@ class _WriterCore:
             self._add_fixed(topic, "foxglove.PosesInFrame", schemas.FOXGLOVE_POSES_IN_FRAME, t_ns, message)
 
     def rejected(self, dir_s: str, data: bytes, t_ns: int, reason: str) -> None:
-        msgid, sysid, compid, seq = schemas.header_ids(data)
+        msgid, sysid, compid, seq = codec.header_ids(data)
         message = {
             "dir": dir_s,
             "reason": reason,
@@ -1615,3 +1618,18 @@ class Recorder:
         finally:
             with contextlib.suppress(Exception):
                 self._stream.close()
+
+
+class RecorderLogHandler(GuardedHandler):
+    """The package's log records into a recorder's ``/foxglove/log``: each record's level
+    (Python's levels, mapped as :meth:`Recorder.log` maps them) and its message text, at
+    the host time it is handled; the record's logger name, file and line are not logged
+    (``name`` stays ``ucfas-mav``, as in every log). Attached for a flight session
+    (:meth:`ucfas_mav.flight.session.FlightSession.record`)."""
+
+    def __init__(self, recorder: Recorder, level: int = logging.NOTSET) -> None:
+        super().__init__(level)
+        self.recorder = recorder
+
+    def write(self, record: logging.LogRecord) -> None:
+        self.recorder.log(record.levelno, record.getMessage())
