@@ -56,6 +56,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ucfas_mav.core.frames import quat_multiply, quat_rotate, wrap_pi
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
@@ -128,15 +130,6 @@ def quat_log(q: Quat) -> Vec3:
     return (k * x, k * y, k * z)
 
 
-def _qmul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
 def _qnorm(q: Quat) -> Quat:
     w, x, y, z = q
     n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
@@ -150,15 +143,6 @@ def _rot(q: Quat) -> np.ndarray:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])
-
-
-def _rotate(q: Quat, v: Vec3) -> Vec3:
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -179,10 +163,6 @@ def yaw_of(q: Quat) -> float:
     """Z-Y-X yaw of a quaternion rotating FRD into NED [rad]."""
     w, x, y, z = q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class ErrorStateEkf:
@@ -263,7 +243,7 @@ class ErrorStateEkf:
         dax, day, daz = (delta_angle_frd_rad[i] - bg[i] * dt_s for i in range(3))
         dvb = tuple(delta_velocity_frd_mps[i] - ba[i] * dt_s for i in range(3))
         q = self.quat_frd_to_ned
-        dvn = _rotate(q, dvb)  # type: ignore[arg-type]
+        dvn = quat_rotate(q, dvb)  # type: ignore[arg-type]
         gdt = self.gravity_mps2 * dt_s
         px, py, pz = self.position_ned_m
         vx, vy, vz = self.velocity_ned_mps
@@ -271,7 +251,7 @@ class ErrorStateEkf:
         self.position_ned_m = (px + 0.5 * (vx + nvx) * dt_s, py + 0.5 * (vy + nvy) * dt_s,
                                pz + 0.5 * (vz + nvz) * dt_s)
         self.velocity_ned_mps = (nvx, nvy, nvz)
-        self.quat_frd_to_ned = _qnorm(_qmul(q, quat_exp(dax, day, daz)))
+        self.quat_frd_to_ned = _qnorm(quat_multiply(q, quat_exp(dax, day, daz)))
 
     def predict(self, delta_angle_frd_rad: Vec3, delta_velocity_frd_mps: Vec3, dt_s: float) -> None:
         """One filter period: covariance F P F^T + Q (F at the start state), then the nominal state."""
@@ -302,7 +282,7 @@ class ErrorStateEkf:
         vx, vy, vz = self.velocity_ned_mps
         self.position_ned_m = (px + dx[0], py + dx[1], pz + dx[2])
         self.velocity_ned_mps = (vx + dx[3], vy + dx[4], vz + dx[5])
-        self.quat_frd_to_ned = _qnorm(_qmul(self.quat_frd_to_ned, quat_exp(dx[6], dx[7], dx[8])))
+        self.quat_frd_to_ned = _qnorm(quat_multiply(self.quat_frd_to_ned, quat_exp(dx[6], dx[7], dx[8])))
         lg = pr.gyro_bias_limit_radps
         bg = self.gyro_bias_frd_radps
         self.gyro_bias_frd_radps = tuple(max(-lg, min(lg, bg[i] + dx[9 + i])) for i in range(3))  # type: ignore[assignment]
@@ -337,8 +317,8 @@ class ErrorStateEkf:
     def fuse_yaw(self, yaw_rad: float, var_rad2: float = 0.0) -> bool:
         """Fuse one external-vision yaw [rad] (variance floored at EKF2_EVA_NOISE^2)."""
         r = max(float(var_rad2), self.params.vision_yaw_noise_rad ** 2)
-        return self._fuse_scalar(self.yaw_jacobian(), _wrap(float(yaw_rad) - yaw_of(self.quat_frd_to_ned)), r,
-                                 self.params.vision_position_gate_sd)
+        innovation = wrap_pi(float(yaw_rad) - yaw_of(self.quat_frd_to_ned))
+        return self._fuse_scalar(self.yaw_jacobian(), innovation, r, self.params.vision_position_gate_sd)
 
 
 class OutputPredictor:
@@ -363,7 +343,7 @@ class OutputPredictor:
              gravity_mps2: float) -> None:
         """Propagate by one IMU sample (bias-corrected rates [rad/s] and specific force [m/s^2])."""
         q = self.quat_frd_to_ned
-        ax, ay, az = _rotate(q, specific_force_frd_mps2)
+        ax, ay, az = quat_rotate(q, specific_force_frd_mps2)
         vx, vy, vz = self.velocity_ned_mps
         nvx, nvy, nvz = vx + ax * dt_s, vy + ay * dt_s, vz + (az + gravity_mps2) * dt_s
         px, py, pz = self.position_ned_m
@@ -371,4 +351,4 @@ class OutputPredictor:
                                pz + 0.5 * (vz + nvz) * dt_s)
         self.velocity_ned_mps = (nvx, nvy, nvz)
         r = rates_frd_radps
-        self.quat_frd_to_ned = _qnorm(_qmul(q, quat_exp(r[0] * dt_s, r[1] * dt_s, r[2] * dt_s)))
+        self.quat_frd_to_ned = _qnorm(quat_multiply(q, quat_exp(r[0] * dt_s, r[1] * dt_s, r[2] * dt_s)))

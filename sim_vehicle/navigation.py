@@ -45,13 +45,11 @@ from sim_vehicle.estimator import (
     Ekf2Params,
     ErrorStateEkf,
     OutputPredictor,
-    _qmul,
-    _rotate,
     quat_exp,
     quat_log,
 )
 from sim_vehicle.sensors import PlantState
-from ucfas_mav.core.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from ucfas_mav.core.frames import euler_zyx_to_quat, quat_multiply, quat_rotate, quat_to_euler_zyx
 
 Vec3 = tuple[float, float, float]
 
@@ -209,10 +207,10 @@ class Navigation:
         q1, v1 = truth.quat_frd_to_ned, truth.velocity_ned_mps
         self._prev_q, self._prev_v = q1, v1
         inv = 1.0 / self.physics_dt_s
-        rx, ry, rz = quat_log(_qmul((q0[0], -q0[1], -q0[2], -q0[3]), q1))
-        qm = _qmul(q0, quat_exp(0.5 * rx, 0.5 * ry, 0.5 * rz))
+        rx, ry, rz = quat_log(quat_multiply((q0[0], -q0[1], -q0[2], -q0[3]), q1))
+        qm = quat_multiply(q0, quat_exp(0.5 * rx, 0.5 * ry, 0.5 * rz))
         a_ned = ((v1[0] - v0[0]) * inv, (v1[1] - v0[1]) * inv, (v1[2] - v0[2]) * inv - self.gravity_mps2)
-        f = _rotate((qm[0], -qm[1], -qm[2], -qm[3]), a_ned)
+        f = quat_rotate((qm[0], -qm[1], -qm[2], -qm[3]), a_ned)
         return (rx * inv, ry * inv, rz * inv), f
 
     def step(self, truth: PlantState) -> None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ucfas_mav.core.frames import wrap_pi
 from ucfas_mav.core.params import VehicleParams
 from ucfas_mav.core.types import VehicleState
 
@@ -84,10 +85,6 @@ LOCKSTEP_SLACK_PERIODS = 4
 REASONS = ("time_backwards", "time_ahead", "position_jump", "velocity_jump", "attitude_jump", "rate_jump")
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def continuity_failure(
     prev: VehicleState, new: VehicleState, limits: PlausibilityLimits, dt_s: float
 ) -> str | None:
@@ -119,7 +116,7 @@ def continuity_failure(
         k = 1.0 + 2.0 / math.cos(pitch)
         bound = k * (w_max * dt + 0.5 * alpha_max * dt * dt) + limits.attitude_tol_rad
         for k in range(3):
-            if abs(_wrap(new.euler_rad[k] - prev.euler_rad[k])) > bound:
+            if abs(wrap_pi(new.euler_rad[k] - prev.euler_rad[k])) > bound:
                 return "attitude_jump"
     return None
 
