@@ -8,12 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ucfas_mav.control._ucfas_terms import (
-    euler_rate_terms,
-    heading_frame_terms,
-    input_inversion,
-    tracking_errors,
-)
+from ucfas_mav.control._ucfas_terms import heading_frame_terms, input_inversion, model_frame_terms
 from ucfas_mav.core import kinematics as kin
 
 CONVENTIONS = (("zyx", False), ("as-printed", True))
@@ -32,7 +27,9 @@ def _cases(n: int, seed: int) -> np.ndarray:
 def _chain(phi, th, psi, p, q, r, u0, u0d, u0dd, u1, wx, wy, printed, trig):
     sin, cos = trig
     sp, cp, st, ct, ss, cs = sin(phi), cos(phi), sin(th), cos(th), sin(psi), cos(psi)
-    sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = euler_rate_terms(p, q, r, sp, cp, st, ct, printed)
+    sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = model_frame_terms(
+        p, q, r, sp, cp, st, ct, printed, *([0.0] * 15)
+    )[:10]
     sec_t2, big_a, tps, d_u, d_w, xdd, ydd, xddd, yddd = heading_frame_terms(
         sec_t, tt, sec_p, tp, phid, thd, psid, u0, u0d, u0dd, u1, cs, ss
     )
@@ -82,16 +79,21 @@ def test_terms_equal_the_kinematics_closed_forms(convention: str, printed: bool)
         assert thrust == pytest.approx(kin.thrust_from_u0(u0, phi, th, 1.2), rel=1e-13)
 
 
+def _errors(*args: float) -> tuple:
+    """model_frame_terms' tracking errors for (px, py, pz, vx, vy, vz, psi_m, rx, ..., ryaw, ryawd)."""
+    return model_frame_terms(0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, False, *args)[10:]
+
+
 def test_tracking_errors_in_the_model_frame() -> None:
     """y and z change sign (NED -> z up), the yaw error is psi_m + yaw*_ned wrapped to [-pi, pi)."""
-    ex, ey, ez, exd, eyd, ezd, epsi, epsid = tracking_errors(
-        1.0, 2.0, -3.0, 0.1, 0.2, -0.3, -3.0, 0.5, 0.5, 1.0, -1.0, 0.0, 0.1, 0.0, 3.5, -0.25
+    ex, ey, ez, exd, eyd, ezd, epsi, epsid = _errors(
+        1.0, 2.0, -3.0, 0.1, 0.2, -0.3, -3.0, 0.5, 1.0, -1.0, 0.0, 0.1, 0.0, 3.5, -0.25
     )
     assert (ex, ey, ez, exd, eyd, ezd) == (0.5, -1.0, 2.0, 0.1, -0.1, 0.3)
     # model yaw -3.0 is NED yaw 3.0; reference NED yaw 3.5: error -0.5 rad, wrapped
     assert epsi == pytest.approx(-3.0 + 3.5, abs=1e-15)
     assert -math.pi <= epsi < math.pi
-    assert epsid == 0.25
+    assert epsid == -0.25  # psi_m' = 0 here (level, no rates)
 
 
 @pytest.mark.parametrize(("convention", "printed"), CONVENTIONS)
@@ -100,11 +102,13 @@ def test_floats_and_arrays_give_the_same_bits(convention: str, printed: bool) ->
     cases = _cases(500, 11)
     cols = [cases[:, k] for k in range(12)]
     arrays = _chain(*cols, printed, (np.sin, np.cos))
-    err = tracking_errors(*[cases[:, k % 12] * (k + 1) for k in range(16)])
+    err = model_frame_terms(*cols[3:6], *cols[:2], *cols[2:3], cols[1], printed,
+                            *[cases[:, k % 12] * (k + 1) for k in range(15)])
     for i, row in enumerate(cases):
         vals = [float(v) for v in row]
         # np.sin/np.cos on floats: the same libm as on arrays, so only the terms are compared
         floats = _chain(*vals, printed, (lambda x: float(np.sin(x)), lambda x: float(np.cos(x))))
         assert [float(a[i]) for a in arrays] == list(floats)
-        e = tracking_errors(*[float(row[k % 12]) * (k + 1) for k in range(16)])
+        e = model_frame_terms(*vals[3:6], *vals[:2], vals[2], vals[1], printed,
+                              *[float(row[k % 12]) * (k + 1) for k in range(15)])
         assert [float(a[i]) for a in err] == list(e)

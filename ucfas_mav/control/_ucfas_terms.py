@@ -24,19 +24,29 @@ _TWO_PI = 2.0 * math.pi
 _F = Any
 
 
-def euler_rate_terms(
-    p: _F, q: _F, r: _F, sp: _F, cp: _F, st: _F, ct: _F, printed: bool
-) -> tuple[_F, _F, _F, _F, _F, _F, _F, _F, _F, _F]:
-    """Euler rates ``Phi' = M Lambda`` and ``Mdot Lambda`` from body rates and attitude trig.
+def model_frame_terms(
+    p: _F, q: _F, r: _F, sp: _F, cp: _F, st: _F, ct: _F, printed: bool,
+    px: _F, py: _F, pz: _F, vx: _F, vy: _F, vz: _F, psi: _F,
+    rx: _F, ry: _F, rz: _F, rvx: _F, rvy: _F, rvz: _F, ryaw: _F, ryawd: _F,
+) -> tuple[_F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F]:
+    """Euler rates ``Phi' = M Lambda``, ``Mdot Lambda`` and the tracking errors, in the model frame.
+
+    (One function, not two: on the controller's hot path every call costs about 1 % of a step.)
 
     Args:
         p, q, r: model-frame body rates [rad/s].
         sp, cp, st, ct: sin and cos of roll and pitch (model frame).
         printed: the paper's kinematics as printed (``kinematics="as-printed"``) instead of
             the Z-Y-X one.
+        px, py, pz, vx, vy, vz: NED position [m] and velocity [m/s].
+        psi: model-frame yaw [rad] (``psi_m = -yaw_ned``).
+        rx, ry, rz, rvx, rvy, rvz: NED reference position [m] and velocity [m/s].
+        ryaw, ryawd: NED reference yaw [rad] and yaw rate [rad/s].
 
     Returns:
-        ``(sec_t, tan_t, sec_p, tan_p, phi', theta', psi', (Mdot Lambda)_1..3)``.
+        ``(sec_t, tan_t, sec_p, tan_p, phi', theta', psi', (Mdot Lambda)_1..3, ex, ey, ez, ex',
+        ey', ez', e_psi, e_psi')``: ``y`` and ``z`` errors change sign to the model frame,
+        ``e_psi`` is wrapped to [-pi, pi).
     """
     sec_t = 1.0 / ct
     tt = st * sec_t
@@ -56,24 +66,6 @@ def euler_rate_terms(
         md1 = phid * tt * thd + thd * sec_t * psid
         md2 = -phid * ct * psid
         md3 = phid * thd * sec_t + thd * tt * psid
-    return sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3
-
-
-def tracking_errors(
-    px: _F, py: _F, pz: _F, vx: _F, vy: _F, vz: _F, psi: _F, psid: _F,
-    rx: _F, ry: _F, rz: _F, rvx: _F, rvy: _F, rvz: _F, ryaw: _F, ryawd: _F,
-) -> tuple[_F, _F, _F, _F, _F, _F, _F, _F]:
-    """Model-frame errors from the NED state and reference (``y`` and ``z`` change sign).
-
-    Args:
-        px, py, pz, vx, vy, vz: NED position [m] and velocity [m/s].
-        psi, psid: model-frame yaw [rad] and its rate [rad/s] (``psi_m = -yaw_ned``).
-        rx, ry, rz, rvx, rvy, rvz: NED reference position [m] and velocity [m/s].
-        ryaw, ryawd: NED reference yaw [rad] and yaw rate [rad/s].
-
-    Returns:
-        ``(ex, ey, ez, ex', ey', ez', e_psi, e_psi')``, ``e_psi`` wrapped to [-pi, pi).
-    """
     ex = px - rx
     ey = ry - py
     ez = rz - pz
@@ -82,7 +74,7 @@ def tracking_errors(
     ezd = rvz - vz
     epsi = (psi + ryaw + _PI) % _TWO_PI - _PI  # psi_m - psi*_m, psi*_m = -yaw_ned
     epsid = psid + ryawd
-    return ex, ey, ez, exd, eyd, ezd, epsi, epsid
+    return sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3, ex, ey, ez, exd, eyd, ezd, epsi, epsid
 
 
 def heading_frame_terms(
@@ -98,7 +90,7 @@ def heading_frame_terms(
     ``A = sec^2(phi) sec(theta)``.
 
     Args:
-        sec_t, tt, sec_p, tp, phid, thd, psid: from :func:`euler_rate_terms`.
+        sec_t, tt, sec_p, tp, phid, thd, psid: from :func:`model_frame_terms`.
         u0, u0d, u0dd: the vertical virtual input [m/s^2] and its derivatives.
         u1: the yaw virtual input [rad/s^2].
         cs, ss: cos and sin of the model-frame yaw.
@@ -142,11 +134,11 @@ def input_inversion(
         wx, wy: the commanded horizontal snap terms [m/s^4] (model frame).
         cs, ss, d_u, d_w, sec_t2, big_a, tps: from :func:`heading_frame_terms`.
         u0, u1: the vertical [m/s^2] and yaw [rad/s^2] virtual inputs.
-        tt, md1, md2, md3: from :func:`euler_rate_terms`.
+        tt, md1, md2, md3: from :func:`model_frame_terms`.
         sp, cp, st, ct: sin and cos of roll and pitch.
         p, q, r: model-frame body rates [rad/s].
         jx, jy, jz: principal inertia [kg m^2]; mass [kg].
-        printed: as :func:`euler_rate_terms`.
+        printed: as :func:`model_frame_terms`.
 
     Returns:
         ``(u2_1, u2_2, det Gamma, tau_x, tau_y, tau_z, thrust)``: roll and pitch virtual

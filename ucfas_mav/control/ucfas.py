@@ -61,10 +61,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ucfas_mav.control._ucfas_terms import euler_rate_terms as _euler_rate_terms
 from ucfas_mav.control._ucfas_terms import heading_frame_terms as _heading_frame_terms
 from ucfas_mav.control._ucfas_terms import input_inversion as _input_inversion
-from ucfas_mav.control._ucfas_terms import tracking_errors as _tracking_errors
+from ucfas_mav.control._ucfas_terms import model_frame_terms as _model_frame_terms
 from ucfas_mav.control.compensation import ActuatorModel, shift_reference
 from ucfas_mav.control.observer import DisturbanceObserver, discrete_gains
 from ucfas_mav.core.errors import UcfasError
@@ -718,11 +717,10 @@ class UCFASController:
         st, ct = _sin(th), _cos(th)
         ss, cs = _sin(psi), _cos(psi)
         # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi'); errors in the model frame
-        sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = _euler_rate_terms(
-            p, q, r, sp, cp, st, ct, printed
-        )
-        ex, ey, ez, exd, eyd, ezd, epsi, epsid = _tracking_errors(
-            px, py, pz, vx, vy, vz, psi, psid, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd
+        (sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3,
+         ex, ey, ez, exd, eyd, ezd, epsi, epsid) = _model_frame_terms(
+            p, q, r, sp, cp, st, ct, printed,
+            px, py, pz, vx, vy, vz, psi, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd,
         )
         # ---- integral action: update the integral states
         integ = self.integral

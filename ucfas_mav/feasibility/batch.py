@@ -26,10 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ucfas_mav.control._ucfas_terms import (
-    euler_rate_terms,
     heading_frame_terms,
     input_inversion,
-    tracking_errors,
+    model_frame_terms,
 )
 from ucfas_mav.control.ucfas import UCFASController
 from ucfas_mav.core.frames import euler_zyx_to_quat
@@ -179,11 +178,10 @@ class BatchUCFAS:
         st, ct = np.sin(th), np.cos(th)
         ss, cs = np.sin(psi), np.cos(psi)
         printed = self.printed
-        sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3 = euler_rate_terms(
-            p, q, r, sp, cp, st, ct, printed
-        )
-        ex, ey, ez, exd, eyd, ezd, epsi, epsid = tracking_errors(
-            px, py, pz, vx, vy, vz, psi, psid, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd
+        (sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3,
+         ex, ey, ez, exd, eyd, ezd, epsi, epsid) = model_frame_terms(
+            p, q, r, sp, cp, st, ct, printed,
+            px, py, pz, vx, vy, vz, psi, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd,
         )
         a0, a1 = self.gains.z
         u0 = -(a0 * ez + a1 * ezd) + g - raz
