@@ -101,6 +101,22 @@ def test_thrust_torque_normalization_exact_and_clamped() -> None:
     assert parsed.controls[3] == pytest.approx(0.5) and parsed.time_usec == 4000
 
 
+def test_idle_setpoints_ask_for_nothing_even_from_a_rotating_vehicle() -> None:
+    """Before the control mode and after touchdown: zero thrust and no rotation, in both modes."""
+    spinning = dataclasses.replace(_state((0.5, -0.4, 1.2), (0.1, 0.05, 0.3)), time_s=2.5)
+    rates = RatesThrustEncoder(M, G, J, 0.42, 0.004)
+    sp = rates.idle_setpoint(spinning)
+    assert sp.rates_frd_radps == (0.0, 0.0, 0.0) and sp.thrust == 0.0 and sp.time_boot_ms == 2500
+    # the same setpoint as the idle command from rest; the measured rates would keep the spin
+    assert rates.setpoint(spinning, Command(0.0, (0.0, 0.0, 0.0))).rates_frd_radps != (0.0, 0.0, 0.0)
+    torque = ThrustTorqueEncoder(12.25, (0.5, 0.4, 0.1), M * G)
+    tsp = torque.idle_setpoint(spinning)
+    assert tsp.controls == (0.0,) * 8 and tsp.time_us == 2_500_000
+    torque.reset_rate_loop()  # no rate loop to reset: a no-op, like the deadbeat rates encoder's
+    rates.reset_rate_loop()
+    assert rates.counters.sent == 2 and torque.counters.sent == 1
+
+
 def test_hold_level_levels_a_tilted_spinning_vehicle() -> None:
     """The fallback's own commands, applied to the rigid body, level it and stop the rotation."""
     dt = 0.004

@@ -73,7 +73,6 @@ from ucfas_mav.core.rt import set_fifo_priority
 from ucfas_mav.core.types import (
     SATURATION_MASK,
     ZERO3,
-    Command,
     Controller,
     ControlOutput,
     FlightPhase,
@@ -98,7 +97,7 @@ from ucfas_mav.mavlink.autopilot import (
     VehicleStatus,
 )
 from ucfas_mav.mavlink.link import MavLink, mavlink
-from ucfas_mav.mavlink.setpoints import HoldLevel, RatesThrustEncoder, SetpointEncoder
+from ucfas_mav.mavlink.setpoints import IDLE_COMMAND, HoldLevel, SetpointEncoder
 from ucfas_mav.reference.plan import FlightPlan, PlanOptions, recovery_transition, retimed
 from ucfas_mav.reference.trajectories import Trajectory, Transition
 
@@ -113,7 +112,7 @@ _ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 _LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 #: Interval between the bridge's TIMESYNC requests [s].
 TIMESYNC_INTERVAL_S = 1.0
-_IDLE = ControlOutput(Command(0.0, ZERO3))
+_IDLE = ControlOutput(IDLE_COMMAND)
 _PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 
 
@@ -603,13 +602,7 @@ class Bridge:
             ref = ReferenceSample(state.time_s, state.position_ned_m, yaw_rad=state.euler_rad[2])
             out = _IDLE
         t1 = time.perf_counter()
-        if out is _IDLE and isinstance(self.encoder, RatesThrustEncoder):
-            idle_state = VehicleState(
-                state.time_s, state.position_ned_m, state.velocity_ned_mps, state.euler_rad, ZERO3
-            )
-            sp = self.encoder.setpoint(idle_state, out.command)
-        else:
-            sp = self.encoder.setpoint(state, out.command)
+        sp = self.encoder.idle_setpoint(state) if out is _IDLE else self.encoder.setpoint(state, out.command)
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
         self._last_setpoint = sp
         self._last_send_mono = time.monotonic()
@@ -980,8 +973,7 @@ class Bridge:
         self._loop(req.poll, req)
         req.result()
         _LOG.info("armed")
-        if isinstance(self.encoder, RatesThrustEncoder):
-            self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
+        self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
         self.flying = True
         self._mode_ok_after = time.monotonic() + 0.5
 

@@ -32,7 +32,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from ucfas_mav.core.types import Command, Vec3, VehicleState
+from ucfas_mav.core.types import ZERO3, Command, Vec3, VehicleState
 from ucfas_mav.mavlink.rate_inversion import RateSetpointInverter
 
 #: SET_ATTITUDE_TARGET type_mask: ignore the attitude quaternion, use body rates + thrust.
@@ -78,6 +78,10 @@ class RatesSetpoint:
 
 
 Setpoint = ActuatorSetpoint | RatesSetpoint
+
+
+#: Zero thrust, zero torque: what is streamed before the control mode is on and after touchdown.
+IDLE_COMMAND = Command(0.0, ZERO3)
 
 
 def _time_us(state: VehicleState) -> int:
@@ -156,6 +160,13 @@ class ThrustTorqueEncoder:
         if clamped:
             self.counters.clamped += 1
         return ActuatorSetpoint(_time_us(state), tuple(controls))  # type: ignore[arg-type]
+
+    def idle_setpoint(self, state: VehicleState) -> ActuatorSetpoint:
+        """Zero thrust and torque (:data:`IDLE_COMMAND`) answering ``state``."""
+        return self.setpoint(state, IDLE_COMMAND)
+
+    def reset_rate_loop(self) -> None:
+        """Nothing to reset: no autopilot rate loop lies between this setpoint and the motors."""
 
 
 @dataclass(slots=True)
@@ -238,6 +249,16 @@ class RatesThrustEncoder:
         if clamped:
             self.counters.clamped += 1
         return RatesSetpoint((_time_us(state) // 1000) & 0xFFFFFFFF, rates, thrust)
+
+    def idle_setpoint(self, state: VehicleState) -> RatesSetpoint:
+        """Zero thrust and zero body rates: the setpoint of :data:`IDLE_COMMAND` from rest.
+
+        (Not from the measured rates: one period ahead of them under zero torque is the
+        rotation the vehicle has, which an idle setpoint must not ask to keep.)
+        """
+        s = state
+        rest = VehicleState(s.time_s, s.position_ned_m, s.velocity_ned_mps, s.euler_rad, ZERO3)
+        return self.setpoint(rest, IDLE_COMMAND)
 
 
 SetpointEncoder = ThrustTorqueEncoder | RatesThrustEncoder
