@@ -580,6 +580,8 @@ class UCFASController:
             self._g, self._m, self._jx, self._jy, self._jz, self._tmin, self._tmax, self._qx, self._qy,
             self._qz, self.u0_floor_mps2, lim, self._printed,
         )
+        if not self._compensated:
+            self.compute = self._compute  # type: ignore[method-assign]
 
     def __repr__(self) -> str:
         return (
@@ -603,7 +605,12 @@ class UCFASController:
             self._h_comp = 0.004
 
     def compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
-        """Thrust [N] and FRD torques [N m] for ``state`` tracking ``reference``; never raises."""
+        """Thrust [N] and FRD torques [N m] for ``state`` tracking ``reference``; never raises.
+
+        Without lag or delay compensation each instance's ``compute`` is bound to the law
+        itself in ``__init__`` (one Python call less per step, about 1 % of it); this method
+        is what the class offers and what a compensated controller runs.
+        """
         try:
             if self._compensated:
                 return self._compute_compensated(state, reference)
@@ -668,276 +675,281 @@ class UCFASController:
     # --- the control law ----------------------------------------------------------------
 
     def _compute(self, state: VehicleState, reference: ReferenceSample) -> ControlOutput:
-        # ---- unpack (NED/FRD) and check finiteness of every input number
-        t = state.time_s
-        px, py, pz = state.position_ned_m
-        vx, vy, vz = state.velocity_ned_mps
-        phi, th, psi = state.euler_rad
-        p, q, r = state.rates_frd_radps
-        rx, ry, rz = reference.position_ned_m
-        rvx, rvy, rvz = reference.velocity_ned_mps
-        rax, ray, raz = reference.acceleration_ned_mps2
-        rjx, rjy, rjz = reference.jerk_ned_mps3
-        rsx, rsy, rsz = reference.snap_ned_mps4
-        ryaw, ryawd, ryawdd = reference.yaw_rad, reference.yaw_rate_radps, reference.yaw_accel_radps2
-        # One sum: NaN or +-inf anywhere makes it non-finite (so does overflow of ~1e308 values).
-        if not _isfinite(
-            t + px + py + pz + vx + vy + vz + phi + th + psi + p + q + r
-            + rx + ry + rz + rvx + rvy + rvz + rax + ray + raz + rjx + rjy + rjz + rsx + rsy + rsz
-            + ryaw + ryawd + ryawdd + reference.time_s
-        ):
-            return self._fallback(state, Limit.GUARD_NONFINITE)
-        g, mass, jx, jy, jz, tmin, tmax, qmx, qmy, qmz, u0_floor, lim, printed = self._k
-        # ---- to the model frame (z up): y, z, theta, psi, q, r change sign
-        phi = (phi + _PI) % _TWO_PI - _PI
-        th = (-th + _PI) % _TWO_PI - _PI
-        if phi > lim or phi < -lim or th > lim or th < -lim:
-            return self._fallback(state, Limit.GUARD_ATTITUDE)
-        # ---- disturbance observer: posterior at t (observer.py); committed only with a finite command
-        obs_on = self.observer is not None
-        if obs_on:
-            ost = self._ost
-            inj = self._obs_inject
-            if inj is not None:
-                dvx, dvy, dvz, d1x, d1y, d1z, dwx, dwy, dwz = inj
-                oy = od = od1 = None
-            else:
-                oy, od, od1 = _observer_update(ost, self._obs_k, t, vx, vy, vz, p, q, r)
-                dvx, dvy, dvz, dwx, dwy, dwz = od
-                d1x, d1y, d1z = od1[0], od1[1], od1[2]
-            pf, qf, rf = p, q, r
-            # model frame: z up
-            dzm = -dvz
-            d1zm = -d1z
-        # (without an observer its terms are skipped, not added as zeros: the plain law's cost)
-        psi = -psi
-        q = -q
-        r = -r
-        sp, cp = _sin(phi), _cos(phi)
-        st, ct = _sin(th), _cos(th)
-        ss, cs = _sin(psi), _cos(psi)
-        # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi'); errors in the model frame
-        (sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3,
-         ex, ey, ez, exd, eyd, ezd, epsi, epsid) = _model_frame_terms(
-            p, q, r, sp, cp, st, ct, printed,
-            px, py, pz, vx, vy, vz, psi, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd,
-        )
-        # ---- integral action: update the integral states
-        integ = self.integral
-        if integ is not None:
-            # Nothing persistent changes before the command is known to be finite (commit below).
-            ist = self._ist
-            tp_ = ist.t_prev
-            if tp_ is None:
-                dt = 0.0
-            else:
-                dt = t - tp_
-                if dt < 0.0:
-                    dt = 0.0
-                elif dt > integ.max_dt_s:
-                    dt = integ.max_dt_s
-            bp = integ.engage_position_m
-            by = integ.engage_yaw_rad
-            engaged = (
-                not ist.freeze and -bp <= ex <= bp and -bp <= ey <= bp and -bp <= ez <= bp
-                and -by <= epsi <= by
-            )
-            xiz, xipsi, xix, xiy = ist.xi
-            if dt > 0.0 and engaged:
-                ep = ist.e_prev
-                h = 0.5 * dt
-                xiz += h * (ep[0] + ez)
-                xipsi += h * (ep[1] + epsi)
-                xix += h * (ep[2] + ex)
-                xiy += h * (ep[3] + ey)
-            else:
-                dt = 0.0
-            cm = self._c_max
-            ch = ist.c_held
-            b0, b1, b2 = integ.z
-            a0, a1 = self._kz
-            # z loop: correction corr_z to the plain law (see IntegralAction: band, hold, back-calculation)
-            dz = (b1 - a0) * ez + (b2 - a1) * ezd
-            linear = engaged
-            if engaged:
-                corr_z = b0 * xiz + dz
-                if corr_z > cm[0] or corr_z < -cm[0]:
-                    corr_z = cm[0] if corr_z > 0.0 else -cm[0]
-                    xiz = (corr_z - dz) / b0
-                    linear = False
-            else:
-                corr_z = ch[0]
-                xiz = (corr_z - dz) / b0
-            if linear:  # 3rd order in xi_z
-                u0 = -(b0 * xiz + b1 * ez + b2 * ezd) + g - raz
-                ezdd = u0 - g + raz
-                u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) - rjz
-                ezddd = u0d + rjz
-                u0dd = -(b0 * ezd + b1 * ezdd + b2 * ezddd) - rsz
-            else:  # the plain law plus the constant correction
-                u0 = -(a0 * ez + a1 * ezd + corr_z) + g - raz
-                ezdd = u0 - g + raz
-                u0d = -(a0 * ezd + a1 * ezdd) - rjz
-                ezddd = u0d + rjz
-                u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
-            c0, c1, c2 = integ.yaw
-            k0, k1 = self._kpsi
-            dpsi = (c1 - k0) * epsi + (c2 - k1) * epsid
-            if engaged:
-                corr_psi = c0 * xipsi + dpsi
-                if corr_psi > cm[1] or corr_psi < -cm[1]:
-                    corr_psi = cm[1] if corr_psi > 0.0 else -cm[1]
-                    xipsi = (corr_psi - dpsi) / c0
-            else:
-                corr_psi = ch[1]
-                xipsi = (corr_psi - dpsi) / c0
-            u1 = -(k0 * epsi + k1 * epsid + corr_psi) - ryawdd
-        else:
-            dt = 0.0
-            xiz = xipsi = xix = xiy = 0.0
-            a0, a1 = self._kz
+        # The law itself: never raises (the instance's compute() is this function when there is no
+        # compensation, see __init__), so everything is inside one try.
+        try:
+            # ---- unpack (NED/FRD) and check finiteness of every input number
+            t = state.time_s
+            px, py, pz = state.position_ned_m
+            vx, vy, vz = state.velocity_ned_mps
+            phi, th, psi = state.euler_rad
+            p, q, r = state.rates_frd_radps
+            rx, ry, rz = reference.position_ned_m
+            rvx, rvy, rvz = reference.velocity_ned_mps
+            rax, ray, raz = reference.acceleration_ned_mps2
+            rjx, rjy, rjz = reference.jerk_ned_mps3
+            rsx, rsy, rsz = reference.snap_ned_mps4
+            ryaw, ryawd, ryawdd = reference.yaw_rad, reference.yaw_rate_radps, reference.yaw_accel_radps2
+            # One sum: NaN or +-inf anywhere makes it non-finite (so does overflow of ~1e308 values).
+            if not _isfinite(
+                t + px + py + pz + vx + vy + vz + phi + th + psi + p + q + r
+                + rx + ry + rz + rvx + rvy + rvz + rax + ray + raz + rjx + rjy + rjz + rsx + rsy + rsz
+                + ryaw + ryawd + ryawdd + reference.time_s
+            ):
+                return self._fallback(state, Limit.GUARD_NONFINITE)
+            g, mass, jx, jy, jz, tmin, tmax, qmx, qmy, qmz, u0_floor, lim, printed = self._k
+            # ---- to the model frame (z up): y, z, theta, psi, q, r change sign
+            phi = (phi + _PI) % _TWO_PI - _PI
+            th = (-th + _PI) % _TWO_PI - _PI
+            if phi > lim or phi < -lim or th > lim or th < -lim:
+                return self._fallback(state, Limit.GUARD_ATTITUDE)
+            # ---- disturbance observer: posterior at t (observer.py); committed only with a finite command
+            obs_on = self.observer is not None
             if obs_on:
-                u0 = -(a0 * ez + a1 * ezd) + g - raz - dzm
-                ezdd = u0 - g + raz + dzm
-                u0d = -(a0 * ezd + a1 * ezdd) - rjz - d1zm
-                ezddd = u0d + rjz + d1zm
+                ost = self._ost
+                inj = self._obs_inject
+                if inj is not None:
+                    dvx, dvy, dvz, d1x, d1y, d1z, dwx, dwy, dwz = inj
+                    oy = od = od1 = None
+                else:
+                    oy, od, od1 = _observer_update(ost, self._obs_k, t, vx, vy, vz, p, q, r)
+                    dvx, dvy, dvz, dwx, dwy, dwz = od
+                    d1x, d1y, d1z = od1[0], od1[1], od1[2]
+                pf, qf, rf = p, q, r
+                # model frame: z up
+                dzm = -dvz
+                d1zm = -d1z
+            # (without an observer its terms are skipped, not added as zeros: the plain law's cost)
+            psi = -psi
+            q = -q
+            r = -r
+            sp, cp = _sin(phi), _cos(phi)
+            st, ct = _sin(th), _cos(th)
+            ss, cs = _sin(psi), _cos(psi)
+            # ---- Euler rates Phi' = M Lambda, and Mdot Lambda (= Mdot M^-1 Phi'); errors in the model frame
+            (sec_t, tt, sec_p, tp, phid, thd, psid, md1, md2, md3,
+             ex, ey, ez, exd, eyd, ezd, epsi, epsid) = _model_frame_terms(
+                p, q, r, sp, cp, st, ct, printed,
+                px, py, pz, vx, vy, vz, psi, rx, ry, rz, rvx, rvy, rvz, ryaw, ryawd,
+            )
+            # ---- integral action: update the integral states
+            integ = self.integral
+            if integ is not None:
+                # Nothing persistent changes before the command is known to be finite (commit below).
+                ist = self._ist
+                tp_ = ist.t_prev
+                if tp_ is None:
+                    dt = 0.0
+                else:
+                    dt = t - tp_
+                    if dt < 0.0:
+                        dt = 0.0
+                    elif dt > integ.max_dt_s:
+                        dt = integ.max_dt_s
+                bp = integ.engage_position_m
+                by = integ.engage_yaw_rad
+                engaged = (
+                    not ist.freeze and -bp <= ex <= bp and -bp <= ey <= bp and -bp <= ez <= bp
+                    and -by <= epsi <= by
+                )
+                xiz, xipsi, xix, xiy = ist.xi
+                if dt > 0.0 and engaged:
+                    ep = ist.e_prev
+                    h = 0.5 * dt
+                    xiz += h * (ep[0] + ez)
+                    xipsi += h * (ep[1] + epsi)
+                    xix += h * (ep[2] + ex)
+                    xiy += h * (ep[3] + ey)
+                else:
+                    dt = 0.0
+                cm = self._c_max
+                ch = ist.c_held
+                b0, b1, b2 = integ.z
+                a0, a1 = self._kz
+                # z loop: correction corr_z to the plain law (IntegralAction: band, hold, back-calculation)
+                dz = (b1 - a0) * ez + (b2 - a1) * ezd
+                linear = engaged
+                if engaged:
+                    corr_z = b0 * xiz + dz
+                    if corr_z > cm[0] or corr_z < -cm[0]:
+                        corr_z = cm[0] if corr_z > 0.0 else -cm[0]
+                        xiz = (corr_z - dz) / b0
+                        linear = False
+                else:
+                    corr_z = ch[0]
+                    xiz = (corr_z - dz) / b0
+                if linear:  # 3rd order in xi_z
+                    u0 = -(b0 * xiz + b1 * ez + b2 * ezd) + g - raz
+                    ezdd = u0 - g + raz
+                    u0d = -(b0 * ez + b1 * ezd + b2 * ezdd) - rjz
+                    ezddd = u0d + rjz
+                    u0dd = -(b0 * ezd + b1 * ezdd + b2 * ezddd) - rsz
+                else:  # the plain law plus the constant correction
+                    u0 = -(a0 * ez + a1 * ezd + corr_z) + g - raz
+                    ezdd = u0 - g + raz
+                    u0d = -(a0 * ezd + a1 * ezdd) - rjz
+                    ezddd = u0d + rjz
+                    u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
+                c0, c1, c2 = integ.yaw
+                k0, k1 = self._kpsi
+                dpsi = (c1 - k0) * epsi + (c2 - k1) * epsid
+                if engaged:
+                    corr_psi = c0 * xipsi + dpsi
+                    if corr_psi > cm[1] or corr_psi < -cm[1]:
+                        corr_psi = cm[1] if corr_psi > 0.0 else -cm[1]
+                        xipsi = (corr_psi - dpsi) / c0
+                else:
+                    corr_psi = ch[1]
+                    xipsi = (corr_psi - dpsi) / c0
+                u1 = -(k0 * epsi + k1 * epsid + corr_psi) - ryawdd
             else:
-                u0 = -(a0 * ez + a1 * ezd) + g - raz
-                ezdd = u0 - g + raz
-                u0d = -(a0 * ezd + a1 * ezdd) - rjz
-                ezddd = u0d + rjz
-            u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
-            c0, c1 = self._kpsi
-            u1 = -(c0 * epsi + c1 * epsid) - ryawdd
-        if not u0 > u0_floor:  # also catches NaN
-            return self._fallback(state, Limit.GUARD_U0 if _isfinite(u0) else Limit.GUARD_NONFINITE)
-        # ---- translational terms in the heading frame (_ucfas_terms.heading_frame_terms)
-        sec_t2, big_a, tps, d_u, d_w, xdd, ydd, xddd, yddd = _heading_frame_terms(
-            sec_t, tt, sec_p, tp, phid, thd, psid, u0, u0d, u0dd, u1, cs, ss
-        )
-        if obs_on:
-            xdd = xdd + dvx
-            ydd = ydd - dvy
-            xddd = xddd + d1x
-            yddd = yddd - d1y
-        exdd = xdd - rax
-        eydd = ydd + ray
-        exddd = xddd - rjx
-        eyddd = yddd + rjy
-        d0, d1, d2, d3 = self._kx
-        e0, e1, e2, e3 = self._ky
-        fx = d0 * ex + d1 * exd + d2 * exdd + d3 * exddd
-        fy = e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd
-        if integ is not None:  # corrections to the plain law, clipped to the band (back-calculated xi)
-            f0, f1, f2, f3, f4 = integ.x
-            dx = (f1 - d0) * ex + (f2 - d1) * exd + (f3 - d2) * exdd + (f4 - d3) * exddd
-            m = cm[2]
-            if engaged:
-                corr_x = f0 * xix + dx
-                if corr_x > m or corr_x < -m:
-                    corr_x = m if corr_x > 0.0 else -m
+                dt = 0.0
+                xiz = xipsi = xix = xiy = 0.0
+                a0, a1 = self._kz
+                if obs_on:
+                    u0 = -(a0 * ez + a1 * ezd) + g - raz - dzm
+                    ezdd = u0 - g + raz + dzm
+                    u0d = -(a0 * ezd + a1 * ezdd) - rjz - d1zm
+                    ezddd = u0d + rjz + d1zm
+                else:
+                    u0 = -(a0 * ez + a1 * ezd) + g - raz
+                    ezdd = u0 - g + raz
+                    u0d = -(a0 * ezd + a1 * ezdd) - rjz
+                    ezddd = u0d + rjz
+                u0dd = -(a0 * ezdd + a1 * ezddd) - rsz
+                c0, c1 = self._kpsi
+                u1 = -(c0 * epsi + c1 * epsid) - ryawdd
+            if not u0 > u0_floor:  # also catches NaN
+                return self._fallback(state, Limit.GUARD_U0 if _isfinite(u0) else Limit.GUARD_NONFINITE)
+            # ---- translational terms in the heading frame (_ucfas_terms.heading_frame_terms)
+            sec_t2, big_a, tps, d_u, d_w, xdd, ydd, xddd, yddd = _heading_frame_terms(
+                sec_t, tt, sec_p, tp, phid, thd, psid, u0, u0d, u0dd, u1, cs, ss
+            )
+            if obs_on:
+                xdd = xdd + dvx
+                ydd = ydd - dvy
+                xddd = xddd + d1x
+                yddd = yddd - d1y
+            exdd = xdd - rax
+            eydd = ydd + ray
+            exddd = xddd - rjx
+            eyddd = yddd + rjy
+            d0, d1, d2, d3 = self._kx
+            e0, e1, e2, e3 = self._ky
+            fx = d0 * ex + d1 * exd + d2 * exdd + d3 * exddd
+            fy = e0 * ey + e1 * eyd + e2 * eydd + e3 * eyddd
+            if integ is not None:  # corrections to the plain law, clipped to the band (back-calculated xi)
+                f0, f1, f2, f3, f4 = integ.x
+                dx = (f1 - d0) * ex + (f2 - d1) * exd + (f3 - d2) * exdd + (f4 - d3) * exddd
+                m = cm[2]
+                if engaged:
+                    corr_x = f0 * xix + dx
+                    if corr_x > m or corr_x < -m:
+                        corr_x = m if corr_x > 0.0 else -m
+                        xix = (corr_x - dx) / f0
+                else:
+                    corr_x = ch[2]
                     xix = (corr_x - dx) / f0
-            else:
-                corr_x = ch[2]
-                xix = (corr_x - dx) / f0
-            f0, f1, f2, f3, f4 = integ.y
-            dy = (f1 - e0) * ey + (f2 - e1) * eyd + (f3 - e2) * eydd + (f4 - e3) * eyddd
-            m = cm[3]
-            if engaged:
-                corr_y = f0 * xiy + dy
-                if corr_y > m or corr_y < -m:
-                    corr_y = m if corr_y > 0.0 else -m
+                f0, f1, f2, f3, f4 = integ.y
+                dy = (f1 - e0) * ey + (f2 - e1) * eyd + (f3 - e2) * eydd + (f4 - e3) * eyddd
+                m = cm[3]
+                if engaged:
+                    corr_y = f0 * xiy + dy
+                    if corr_y > m or corr_y < -m:
+                        corr_y = m if corr_y > 0.0 else -m
+                        xiy = (corr_y - dy) / f0
+                else:
+                    corr_y = ch[3]
                     xiy = (corr_y - dy) / f0
+                fx += corr_x
+                fy += corr_y
+            wx = rsx - fx
+            wy = -rsy - fy
+            # ---- u2 = G_X^-1 (w - g_X), then tau = J (M^-1 (ubar - Mdot Lambda) - Lring) and T
+            u2a, u2b, det_gam, tau_x, tau_y, tau_z, thrust = _input_inversion(
+                wx, wy, cs, ss, d_u, d_w, u0, u1, sec_t2, big_a, tps, tt, md1, md2, md3,
+                sp, cp, st, ct, p, q, r, jx, jy, jz, mass, printed,
+            )
+            # ---- back to FRD and saturate
+            if obs_on:
+                tfx = tau_x - jx * dwx
+                tfy = -tau_y - jy * dwy
+                tfz = -tau_z - jz * dwz
             else:
-                corr_y = ch[3]
-                xiy = (corr_y - dy) / f0
-            fx += corr_x
-            fy += corr_y
-        wx = rsx - fx
-        wy = -rsy - fy
-        # ---- u2 = G_X^-1 (w - g_X), then tau = J (M^-1 (ubar - Mdot Lambda) - Lring) and T
-        u2a, u2b, det_gam, tau_x, tau_y, tau_z, thrust = _input_inversion(
-            wx, wy, cs, ss, d_u, d_w, u0, u1, sec_t2, big_a, tps, tt, md1, md2, md3,
-            sp, cp, st, ct, p, q, r, jx, jy, jz, mass, printed,
-        )
-        # ---- back to FRD and saturate
-        if obs_on:
-            tfx = tau_x - jx * dwx
-            tfy = -tau_y - jy * dwy
-            tfz = -tau_z - jz * dwz
-        else:
-            tfx = tau_x
-            tfy = -tau_y
-            tfz = -tau_z
-        det_gx = u0 * u0 * det_gam
-        if not _isfinite(
-            thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd
-            + xiz + xipsi + xix + xiy
-        ):
-            return self._fallback(state, Limit.GUARD_NONFINITE)
-        limits = 0
-        tc = thrust
-        if tc > tmax:
-            tc = tmax
-            limits |= _T_HI
-        elif tc < tmin:
-            tc = tmin
-            limits |= _T_LO
-        cx, cy, cz = tfx, tfy, tfz
-        qm = qmx
-        if cx > qm:
-            cx = qm
-            limits |= _Q_X
-        elif cx < -qm:
-            cx = -qm
-            limits |= _Q_X
-        qm = qmy
-        if cy > qm:
-            cy = qm
-            limits |= _Q_Y
-        elif cy < -qm:
-            cy = -qm
-            limits |= _Q_Y
-        qm = qmz
-        if cz > qm:
-            cz = qm
-            limits |= _Q_Z
-        elif cz < -qm:
-            cz = -qm
-            limits |= _Q_Z
-        if obs_on and inj is None:  # commit the observer: posterior and the interval's model accelerations
-            _observer_commit(ost, t, oy, od, od1, sp, cp, -st, ct, -ss, cs, pf, qf, rf, tc, cx, cy, cz,
-                             limits != 0, self._obs_m)
-        if integ is not None:  # commit the integral state
-            ist.t_prev = t
-            ist.freeze = limits != 0
-            ist.engaged = engaged
-            ep = ist.e_prev
-            ep[0] = ez
-            ep[1] = epsi
-            ep[2] = ex
-            ep[3] = ey
-            xi = ist.xi
-            xi[0] = xiz
-            xi[1] = xipsi
-            xi[2] = xix
-            xi[3] = xiy
-            ch[0] = corr_z
-            ch[1] = corr_psi
-            ch[2] = corr_x
-            ch[3] = corr_y
-            engaged_i = 1 if engaged else 0
-        else:
-            engaged_i = 0
-        if obs_on:
-            dv3, d13, dw3 = (dvx, dvy, dvz), (d1x, d1y, d1z), (dwx, dwy, dwz)
-        else:
-            dv3 = d13 = dw3 = _ZERO3
-        diag = UCFASDiagnostics(
-            u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
-            (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i, dv3, d13, dw3,
-        )
-        return control_output(tc, (cx, cy, cz), _SAT_FLAGS[limits], diag)
+                tfx = tau_x
+                tfy = -tau_y
+                tfz = -tau_z
+            det_gx = u0 * u0 * det_gam
+            if not _isfinite(
+                thrust + tfx + tfy + tfz + u0d + u0dd + u1 + u2a + u2b + det_gx + xddd + yddd
+                + xiz + xipsi + xix + xiy
+            ):
+                return self._fallback(state, Limit.GUARD_NONFINITE)
+            limits = 0
+            tc = thrust
+            if tc > tmax:
+                tc = tmax
+                limits |= _T_HI
+            elif tc < tmin:
+                tc = tmin
+                limits |= _T_LO
+            cx, cy, cz = tfx, tfy, tfz
+            qm = qmx
+            if cx > qm:
+                cx = qm
+                limits |= _Q_X
+            elif cx < -qm:
+                cx = -qm
+                limits |= _Q_X
+            qm = qmy
+            if cy > qm:
+                cy = qm
+                limits |= _Q_Y
+            elif cy < -qm:
+                cy = -qm
+                limits |= _Q_Y
+            qm = qmz
+            if cz > qm:
+                cz = qm
+                limits |= _Q_Z
+            elif cz < -qm:
+                cz = -qm
+                limits |= _Q_Z
+            if obs_on and inj is None:  # commit the observer: posterior, the interval's model accelerations
+                _observer_commit(ost, t, oy, od, od1, sp, cp, -st, ct, -ss, cs, pf, qf, rf, tc, cx, cy, cz,
+                                 limits != 0, self._obs_m)
+            if integ is not None:  # commit the integral state
+                ist.t_prev = t
+                ist.freeze = limits != 0
+                ist.engaged = engaged
+                ep = ist.e_prev
+                ep[0] = ez
+                ep[1] = epsi
+                ep[2] = ex
+                ep[3] = ey
+                xi = ist.xi
+                xi[0] = xiz
+                xi[1] = xipsi
+                xi[2] = xix
+                xi[3] = xiy
+                ch[0] = corr_z
+                ch[1] = corr_psi
+                ch[2] = corr_x
+                ch[3] = corr_y
+                engaged_i = 1 if engaged else 0
+            else:
+                engaged_i = 0
+            if obs_on:
+                dv3, d13, dw3 = (dvx, dvy, dvz), (d1x, d1y, d1z), (dwx, dwy, dwz)
+            else:
+                dv3 = d13 = dw3 = _ZERO3
+            diag = UCFASDiagnostics(
+                u0, u0d, u0dd, u1, (u2a, u2b), det_gx, thrust, (tfx, tfy, tfz),
+                (xdd, ydd), (xddd, yddd), xiz, xipsi, (xix, xiy), dt, engaged_i, dv3, d13, dw3,
+            )
+            return control_output(tc, (cx, cy, cz), _SAT_FLAGS[limits], diag)
+        except Exception:  # compute() must never raise: bounded fallback instead
+            return self._fallback_safe(state, Limit.GUARD_NONFINITE)
 
     # --- known actuator lag and delay (compensation.py) --------------------------------
 
