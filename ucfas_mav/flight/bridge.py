@@ -318,6 +318,212 @@ _TRUTH_PENDING = 256
 _TRUTH_MAX_GAP_S = 0.05
 
 
+class _PlanProgress:
+    """The plan flown and where the flight is in it.
+
+    Attributes:
+        plan: the flight plan, made at the first armed step (None before).
+        t_arm_s: the vehicle time of that step [s] (plan time 0; None before).
+        armed_at_start: the vehicle was armed before the bridge armed it (in the air: the
+            ground is the local origin's altitude, not the takeoff point).
+        override: a recovery transition rejoining the plan: (start, end) in plan time [s] and
+            the transition; None when the plan itself is flown.
+        done: the plan's end was reached on the ground.
+        end_wait_s: the vehicle time [s] at which the plan ended with the vehicle not yet on
+            the ground (None: not waiting).
+        supervisor: the flight envelope's checks, from the first armed step.
+    """
+
+    __slots__ = ("armed_at_start", "done", "end_wait_s", "override", "plan", "supervisor", "t_arm_s")
+
+    def __init__(self) -> None:
+        self.plan: FlightPlan | None = None
+        self.t_arm_s: float | None = None
+        self.armed_at_start = False
+        self.override: tuple[float, float, Transition] | None = None
+        self.done = False
+        self.end_wait_s: float | None = None
+        self.supervisor: FlightSupervisor | None = None
+
+
+class _Telemetry:
+    """The state group being assembled from ATTITUDE and LOCAL_POSITION_NED.
+
+    Attributes:
+        att, lpn: the newest ATTITUDE and LOCAL_POSITION_NED of the vehicle (codec records), or None.
+        att_ns, lpn_ns: their receive times on the host clock [ns].
+        paired: the vehicle sends the two with the same ``time_boot_ms`` (always so in lockstep;
+            in real time once one matching pair was seen), so an ATTITUDE waits for its partner.
+        last_stepped_ms: ``time_boot_ms`` of the ATTITUDE last answered [ms] (-1: none, or
+            answer the next one even if it repeats).
+        prev_att_ms: the newest ATTITUDE ``time_boot_ms`` seen [ms] (-1: none), for the state gaps.
+    """
+
+    __slots__ = ("att", "att_ns", "last_stepped_ms", "lpn", "lpn_ns", "paired", "prev_att_ms")
+
+    def __init__(self, lockstep: bool) -> None:
+        self.att: Any = None
+        self.lpn: Any = None
+        self.att_ns = 0
+        self.lpn_ns = 0
+        self.paired = lockstep
+        self.last_stepped_ms = -1
+        self.prev_att_ms = -1
+
+
+class _LastExchange:
+    """The last state accepted and the last setpoint sent.
+
+    Attributes:
+        state: the last state that passed the checks (None before the first).
+        state_mono: when it was taken in, on ``time.monotonic()`` [s] (the bridge's start
+            before any): its age starts the fallback.
+        send_mono: when a setpoint or a re-poll last went out, on ``time.monotonic()`` [s].
+        setpoint: the last setpoint sent (None before the first).
+        sent_since_accept: setpoints sent since a state was last accepted (the plausibility
+            check widens its bounds by them).
+        next_reject_log: ``time.monotonic()`` [s] before which a rejected state is not logged.
+    """
+
+    __slots__ = ("next_reject_log", "send_mono", "sent_since_accept", "setpoint", "state", "state_mono")
+
+    def __init__(self) -> None:
+        self.state: VehicleState | None = None
+        self.state_mono = time.monotonic()
+        self.send_mono = time.monotonic()
+        self.setpoint: Any = None
+        self.sent_since_accept = 0
+        self.next_reject_log = 0.0
+
+
+class _Fallback:
+    """The hold-level fallback while the state is stale.
+
+    Attributes:
+        hold: the dead-reckoned levelling under way, or None when the state is fresh.
+        started_mono: when it began, on ``time.monotonic()`` [s].
+        next_send_mono: when its next setpoint is due, on ``time.monotonic()`` [s] (one period apart).
+    """
+
+    __slots__ = ("hold", "next_send_mono", "started_mono")
+
+    def __init__(self) -> None:
+        self.hold: HoldLevel | None = None
+        self.started_mono = 0.0
+        self.next_send_mono = 0.0
+
+
+class _ModeWatch:
+    """The vehicle's arming and control mode as its believed heartbeats show them in flight.
+
+    Attributes:
+        ok_after: ``time.monotonic()`` [s] before which a heartbeat's mode is not judged (the
+            mode request settling; inf before arming and while re-engaging).
+        lost: the name of the mode the vehicle left the control mode for, until handled.
+        lost_custom: that heartbeat's ``custom_mode``.
+        disarmed_in_flight: a heartbeat showed the vehicle disarmed while flying.
+        reengage: the control-mode request after a failsafe hold, while under way.
+    """
+
+    __slots__ = ("disarmed_in_flight", "lost", "lost_custom", "ok_after", "reengage")
+
+    def __init__(self) -> None:
+        self.ok_after = math.inf
+        self.lost: str | None = None
+        self.lost_custom = 0
+        self.disarmed_in_flight = False
+        self.reengage: CommandRequest | None = None
+
+
+class _FlightStats:
+    """The flight's counts and distributions, for :class:`FlightResult`.
+
+    Attributes:
+        steps: setpoints sent (all phases); flight_steps: those sent while flying.
+        latency, compute: state-received-to-setpoint-sent and controller times [s] (flight steps).
+        track: the tracking metrics over the TRACK phase.
+        missed_periods, superseded_states, state_gaps, fallback_steps, reengagements: as in
+            :class:`FlightResult`.
+        wall_start, wall_end: the loop's start and end on ``time.monotonic()`` [s] (end: None
+            while it runs).
+    """
+
+    __slots__ = (
+        "compute", "fallback_steps", "flight_steps", "latency", "missed_periods", "reengagements",
+        "state_gaps", "steps", "superseded_states", "track", "wall_end", "wall_start",
+    )
+
+    def __init__(self, settle_s: float) -> None:
+        self.steps = 0
+        self.flight_steps = 0
+        self.latency = _timing_distribution()
+        self.compute = _timing_distribution()
+        self.track = StreamingTrackingMetrics(settle_s)
+        self.missed_periods = 0
+        self.superseded_states = 0
+        self.state_gaps = 0
+        self.fallback_steps = 0
+        self.reengagements = 0
+        self.wall_start = time.monotonic()
+        self.wall_end: float | None = None
+
+
+class _SetpointIntervals:
+    """The intervals between setpoints (:meth:`Bridge._note_sent`).
+
+    Attributes:
+        gap: the longest interval while armed, on the host clock (its ``gap_s`` [s]).
+        max_gap_s: that interval [s]; max_gap_phase: the phase of the setpoint that ended it.
+        setpoint_gaps: control periods without a setpoint between consecutive flight setpoints.
+        prev_sent_ns: the previous setpoint's send time on the host clock [ns] (0: none).
+        prev_step_time_s: the vehicle time of the state it answered [s] (None: a fallback setpoint).
+        prev_sent_flying: it was sent while flying.
+    """
+
+    __slots__ = ("gap", "max_gap_phase", "max_gap_s", "prev_sent_flying", "prev_sent_ns", "prev_step_time_s",
+                 "setpoint_gaps")
+
+    def __init__(self) -> None:
+        self.gap = LongestSetpointGap()
+        self.max_gap_s = 0.0
+        self.max_gap_phase = ""
+        self.setpoint_gaps = 0
+        self.prev_sent_ns = 0
+        self.prev_step_time_s: float | None = None
+        self.prev_sent_flying = False
+
+
+class _TimeSync:
+    """The link round trip measured with TIMESYNC (:meth:`Bridge._send_timesync`).
+
+    Attributes:
+        next_mono: when the next request is due, on ``time.monotonic()`` [s].
+        pending: the ``ts1`` [ns, host clock] of requests not answered yet (at most 16, oldest first).
+        rtt_s: the round trips [s] (10 us bins up to 2 s).
+    """
+
+    __slots__ = ("next_mono", "pending", "rtt_s")
+
+    def __init__(self) -> None:
+        self.next_mono = 0.0
+        self.pending: dict[int, None] = {}
+        self.rtt_s = StreamingDistribution(1e-5, 200_000)
+
+    def request(self, now_mono: float, ts1_ns: int) -> None:
+        """A request with ``ts1`` = ``ts1_ns`` goes out now; the next one is due an interval later."""
+        self.next_mono = now_mono + TIMESYNC_INTERVAL_S
+        if len(self.pending) >= 16:  # unanswered: forget the oldest
+            del self.pending[next(iter(self.pending))]
+        self.pending[ts1_ns] = None
+
+    def answer(self, ts1_ns: int, rx_ns: int) -> None:
+        """An answer echoing ``ts1_ns``, received at ``rx_ns`` (host clock): a round trip if
+        it answers a pending request (each counted once)."""
+        if ts1_ns in self.pending:
+            del self.pending[ts1_ns]
+            self.rtt_s.add((rx_ns - ts1_ns) * 1e-9)
+
+
 
 
 class Bridge:
@@ -371,75 +577,82 @@ class Bridge:
         self.stale_s = cfg.stale_s if cfg.stale_s is not None else (2.5 if self.lockstep else 0.1)
         self._ts = autopilot.target_system
         self._tc = autopilot.target_component
-        # telemetry assembly
-        self._att: Any = None
-        self._lpn: Any = None
-        self._att_ns = 0
-        self._lpn_ns = 0
-        self._paired = self.lockstep
-        self._last_stepped_ms = -1
-        self._last_state: VehicleState | None = None
-        self._last_state_mono = time.monotonic()
-        self._last_send_mono = time.monotonic()
-        self._last_setpoint: Any = None
+        self._tel = _Telemetry(self.lockstep)  # the state group being assembled
+        self._last = _LastExchange()  # the last state accepted, the last setpoint sent
+        self._fb = _Fallback()  # hold-level while the state is stale
+        self._mode = _ModeWatch()  # arming and control mode in flight, the re-engagement
+        self._stats = _FlightStats(self.config.settle_s)  # counts and distributions for the result
+        self._sent = _SetpointIntervals()  # the intervals between setpoints
+        self._timesync = _TimeSync()  # the link round trip
         # flight state
         self.phase = FlightPhase.PREFLIGHT
         self.flying = False
-        self.plan: FlightPlan | None = None
-        self._t_arm: float | None = None
-        self._override: tuple[float, float, Transition] | None = None
-        self._fallback: HoldLevel | None = None
-        self._fallback_started = 0.0
-        self._next_fallback_send = 0.0
-        self._mode_ok_after = math.inf
-        self._mode_lost: str | None = None
-        self._disarmed_in_flight = False
+        self._prog = _PlanProgress()  # the plan flown: its start, the recovery under way, its end
+        self._aborting = False
         #: the command to the autopilot under way, advanced by the receive loop (:meth:`_loop`)
         self._pending: CommandRequest | HeartbeatRequest | None = None
-        self._reengage: CommandRequest | None = None
-        self._plan_done = False
-        # statistics
-        self.steps = 0
-        self._flight_steps = 0
-        self._latency = _timing_distribution()
-        self._compute = _timing_distribution()
-        self._track = StreamingTrackingMetrics(self.config.settle_s)
-        self.max_setpoint_gap_s = 0.0
-        self.max_setpoint_gap_phase = ""
-        self._gap = LongestSetpointGap()
-        self.missed_periods = 0
-        self.superseded_states = 0
-        self.setpoint_gaps = 0
-        self._prev_sent_ns = 0
-        self._prev_step_time_s: float | None = None
-        self._prev_sent_flying = False
-        self.state_gaps = 0
-        self.fallback_steps = 0
-        self.reengagements = 0
-        self._armed_at_start = False
-        self._wall_start = time.monotonic()
-        self._wall_end: float | None = None
-        self._prev_att_ms = -1
         # telemetry plausibility and flight supervision
         self._filter = TelemetryFilter(
             PlausibilityLimits.for_vehicle(params), lockstep=self.lockstep, period_s=self.period_s
         )
-        self._sent_since_accept = 0
-        self._next_reject_log = 0.0
-        self._supervisor: FlightSupervisor | None = None
-        self._plan_end_wait: float | None = None
-        self._aborting = False
         # Ground truth (ODOMETRY from the bundled vehicle only): for the metrics, never shown
         # to the controller.
         self._truth: _TruthPairing | None = _TruthPairing() if setup.identity.bundled else None
-        # link round trip (TIMESYNC)
-        self._timesync_next = 0.0
-        self._timesync_pending: dict[int, None] = {}
-        self._rtt = StreamingDistribution(1e-5, 200_000)  # 10 us bins up to 2 s
         # The vehicle's armed state and mode as the autopilot's heartbeat gate believes them
         # (not the last heartbeat that arrived: on an unsigned link that can be anyone's).
         self.ap.on_heartbeat = self._on_heartbeat
-        self._mode_lost_custom = 0
+
+    @property
+    def plan(self) -> FlightPlan | None:
+        """The flight plan, made at the first armed step (None before)."""
+        return self._prog.plan
+
+    # -- the flight's counts so far (read-only; the result carries them at the end) --------
+
+    @property
+    def steps(self) -> int:
+        """Setpoints sent so far (all phases)."""
+        return self._stats.steps
+
+    @property
+    def missed_periods(self) -> int:
+        """States that waited over half a period unanswered until a newer one came."""
+        return self._stats.missed_periods
+
+    @property
+    def superseded_states(self) -> int:
+        """States that arrived in one burst with a newer one."""
+        return self._stats.superseded_states
+
+    @property
+    def state_gaps(self) -> int:
+        """Periods missing between consecutive states from the vehicle."""
+        return self._stats.state_gaps
+
+    @property
+    def fallback_steps(self) -> int:
+        """Hold-level fallback setpoints sent."""
+        return self._stats.fallback_steps
+
+    @property
+    def reengagements(self) -> int:
+        """Re-entries into the control mode after a failsafe."""
+        return self._stats.reengagements
+
+    @property
+    def setpoint_gaps(self) -> int:
+        """Control periods without a setpoint between consecutive flight setpoints."""
+        return self._sent.setpoint_gaps
+
+    @property
+    def max_setpoint_gap_s(self) -> float:
+        """The longest interval between setpoints while armed, on the host clock [s]."""
+        return self._sent.max_gap_s
+
+    @property
+    def max_setpoint_gap_phase(self) -> str:
+        """The phase of the setpoint that ended :attr:`max_setpoint_gap_s`."""
+        return self._sent.max_gap_phase
 
     # -- telemetry ---------------------------------------------------------------------
 
@@ -452,64 +665,65 @@ class Bridge:
 
     def _ingest(self, msgs: list[Any]) -> None:
         ts, tc = self._ts, self._tc
+        tel, stats = self._tel, self._stats
         for m in msgs:
             mtype = m.msgname
             if mtype == "ATTITUDE":
                 if m.sysid != ts or m.compid != tc:
                     continue
-                prev = self._att
+                prev = tel.att
                 if (
                     prev is not None
                     and self.flying
-                    and prev.time_boot_ms != self._last_stepped_ms
+                    and prev.time_boot_ms != tel.last_stepped_ms
                     and m.time_boot_ms != prev.time_boot_ms
                 ):
-                    if m.rx_ns - self._att_ns > self._half_period_ns:
+                    if m.rx_ns - tel.att_ns > self._half_period_ns:
                         # waited over half a period unanswered until a newer one came
-                        self.missed_periods += 1
+                        stats.missed_periods += 1
                     else:  # in one burst with a newer one: the vehicle's batching
-                        self.superseded_states += 1
+                        stats.superseded_states += 1
                 t_ms = m.time_boot_ms
-                if self.flying and self._prev_att_ms >= 0 and t_ms > self._prev_att_ms:
-                    gap = round((t_ms - self._prev_att_ms) * 1000 / self.period_us) - 1
+                if self.flying and tel.prev_att_ms >= 0 and t_ms > tel.prev_att_ms:
+                    gap = round((t_ms - tel.prev_att_ms) * 1000 / self.period_us) - 1
                     if gap > 0:
-                        self.state_gaps += gap
-                if t_ms > self._prev_att_ms:
-                    self._prev_att_ms = t_ms
-                self._att = m
-                self._att_ns = m.rx_ns
+                        stats.state_gaps += gap
+                if t_ms > tel.prev_att_ms:
+                    tel.prev_att_ms = t_ms
+                tel.att = m
+                tel.att_ns = m.rx_ns
             elif mtype == "TIMESYNC":
-                if m.tc1 != 0 and m.sysid == ts and m.ts1 in self._timesync_pending:
-                    del self._timesync_pending[m.ts1]
-                    self._rtt.add((m.rx_ns - m.ts1) * 1e-9)
+                if m.tc1 != 0 and m.sysid == ts:
+                    self._timesync.answer(m.ts1, m.rx_ns)
             elif mtype == "LOCAL_POSITION_NED":
                 if m.sysid != ts or m.compid != tc:
                     continue
-                self._lpn = m
-                self._lpn_ns = m.rx_ns
-                if self._att is not None and m.time_boot_ms == self._att.time_boot_ms:
-                    self._paired = True
+                tel.lpn = m
+                tel.lpn_ns = m.rx_ns
+                if tel.att is not None and m.time_boot_ms == tel.att.time_boot_ms:
+                    tel.paired = True
             elif mtype == "ODOMETRY" and self._truth is not None:
                 if m.sysid != ts or m.compid != tc or m.frame_id != _LOCAL_NED:
                     continue
                 self._truth.truth(m.time_usec * 1e-6, (m.x, m.y, m.z))
-                self._truth.resolve(self._track)
+                self._truth.resolve(stats.track)
 
     def _ready_state(self, now_ns: int) -> tuple[VehicleState, int] | None:
         """The state to answer now (and its receive time), or None to keep waiting."""
-        att, lpn = self._att, self._lpn
+        tel = self._tel
+        att, lpn = tel.att, tel.lpn
         if att is None or lpn is None:
             return None
         t_ms = att.time_boot_ms
-        if t_ms == self._last_stepped_ms:
+        if t_ms == tel.last_stepped_ms:
             return None
         if lpn.time_boot_ms != t_ms:
             if self.lockstep:
                 return None
             # Real time: the matching LOCAL_POSITION_NED usually follows at once.
-            if self._paired and now_ns - self._att_ns < 0.33 * self.period_s * 1e9:
+            if tel.paired and now_ns - tel.att_ns < 0.33 * self.period_s * 1e9:
                 return None
-        rx_ns = max(self._att_ns, self._lpn_ns)
+        rx_ns = max(tel.att_ns, tel.lpn_ns)
         state = VehicleState(
             self._state_time_s(t_ms),
             (lpn.x, lpn.y, lpn.z),
@@ -524,54 +738,56 @@ class Bridge:
     def _on_heartbeat(self, hb: VehicleStatus) -> None:
         """The autopilot's status after a heartbeat its gate believes
         (:class:`~ucfas_mav.mavlink.heartbeat_gate.HeartbeatGate`)."""
-        if not self.flying or self._plan_done or self._aborting:
+        if not self.flying or self._prog.done or self._aborting:
             return
-        if time.monotonic() < self._mode_ok_after:
+        if time.monotonic() < self._mode.ok_after:
             return
         if not hb.armed:
-            self._disarmed_in_flight = True
+            self._mode.disarmed_in_flight = True
         elif not self.ap.in_control_mode(hb.custom_mode):
-            self._mode_lost = self.ap.mode_name(hb.custom_mode)
-            self._mode_lost_custom = hb.custom_mode
+            self._mode.lost = self.ap.mode_name(hb.custom_mode)
+            self._mode.lost_custom = hb.custom_mode
 
     # -- one control step -----------------------------------------------------------------
 
     def _reference(self, t_vehicle_s: float) -> tuple[FlightPhase, ReferenceSample]:
-        assert self.plan is not None and self._t_arm is not None
-        tau = t_vehicle_s - self._t_arm
+        prog = self._prog
+        plan, t_arm = prog.plan, prog.t_arm_s
+        assert plan is not None and t_arm is not None
+        tau = t_vehicle_s - t_arm
         if self.lockstep:
             # Plan time as a whole number of periods: the same flight whatever the step at
             # which arming was acknowledged (bit-identical runs in lockstep).
             k = round(tau / self.period_s)
             if abs(k * self.period_s - tau) < 1e-7:
                 tau = k * self.period_us * 1e-6
-        phase, ref = self.plan.sample(tau, self._t_arm)
-        ov = self._override
+        phase, ref = plan.sample(tau, t_arm)
+        ov = prog.override
         if ov is not None:
             if tau < ov[1]:
                 ref = retimed(ov[2].sample(tau - ov[0]), t_vehicle_s)
                 phase = FlightPhase.RECOVER
             else:
-                self._override = None
-        if tau >= self.plan.duration_s:
-            self._plan_done = True
+                prog.override = None
+        if tau >= plan.duration_s:
+            prog.done = True
         return phase, ref
 
     def _plan_end_reached(self, state: VehicleState) -> bool:
         """At the plan's end: done only on a consistent on-ground state (never because the
         vehicle's clock says so); until then the touchdown reference is flown on, and past
         ``landing_timeout_s`` the flight is abandoned."""
-        assert self.plan is not None
-        if on_ground(state, self.plan.ground_down_m):
+        assert self._prog.plan is not None
+        if on_ground(state, self._prog.plan.ground_down_m):
             return True
         now = state.time_s
-        if self._plan_end_wait is None:
-            self._plan_end_wait = now
+        if self._prog.end_wait_s is None:
+            self._prog.end_wait_s = now
             _LOG.warning(
                 "plan ended but the vehicle is %.2f m above the ground at %.2f m/s: not disarming",
-                self.plan.ground_down_m - state.position_ned_m[2], math.hypot(*state.velocity_ned_mps),
+                self._prog.plan.ground_down_m - state.position_ned_m[2], math.hypot(*state.velocity_ned_mps),
             )
-        elif now - self._plan_end_wait > self.config.envelope.landing_timeout_s:
+        elif now - self._prog.end_wait_s > self.config.envelope.landing_timeout_s:
             raise EnvelopeError(
                 f"flight supervision: no on-ground state within {self.config.envelope.landing_timeout_s:g} s "
                 "of the plan's end"
@@ -582,20 +798,21 @@ class Bridge:
         t0_ns = clock.host_time_ns()
         t0 = time.perf_counter()
         if self.flying:
-            if self._t_arm is None:
+            prog = self._prog
+            if prog.t_arm_s is None:
                 self._start_plan(state)
             phase, ref = self._reference(state.time_s)
-            if self._plan_done and not self._plan_end_reached(state):
-                self._plan_done = False  # the plan holds its touchdown point past its end
-            if self._plan_done:
+            if prog.done and not self._plan_end_reached(state):
+                prog.done = False  # the plan holds its touchdown point past its end
+            if prog.done:
                 phase, out = FlightPhase.LAND, _IDLE
             else:
-                sup = self._supervisor
+                sup = prog.supervisor
                 if sup is not None:
                     why = sup.check(phase, state, ref)
                     if why is not None:
                         raise EnvelopeError(
-                            f"flight supervision: {why} at plan time {state.time_s - self._t_arm:.2f} s"
+                            f"flight supervision: {why} at plan time {state.time_s - prog.t_arm_s:.2f} s"
                         )
                 out = self.controller.compute(state, ref)
         else:
@@ -611,18 +828,19 @@ class Bridge:
         else:
             sp = self.encoder.setpoint(state, out.command)
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
-        self._last_setpoint = sp
-        self._last_send_mono = time.monotonic()
+        last, stats = self._last, self._stats
+        last.setpoint = sp
+        last.send_mono = time.monotonic()
         self.phase = phase
-        rec = StepRecord(self.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
-        self.steps += 1
+        rec = StepRecord(stats.steps, phase, state, ref, out, rx_ns, sent_ns, t1 - t0, (t0_ns - rx_ns) * 1e-9)
+        stats.steps += 1
         self._note_sent(sent_ns, phase, state.time_s)
         if self.flying:
-            self._flight_steps += 1
-            self._latency.add((sent_ns - rx_ns) * 1e-9)
-            self._compute.add(t1 - t0)
+            stats.flight_steps += 1
+            stats.latency.add((sent_ns - rx_ns) * 1e-9)
+            stats.compute.add(t1 - t0)
             if phase is FlightPhase.TRACK:
-                self._track.add(
+                stats.track.add(
                     state.time_s,
                     state.position_ned_m,
                     ref.position_ned_m,
@@ -634,12 +852,12 @@ class Bridge:
                 )
                 if self._truth is not None:
                     self._truth.pending.append((state.time_s, ref.position_ned_m))
-                    self._truth.resolve(self._track)
-            if self._progress is not None and self._last_send_mono >= self._next_progress:
-                self._next_progress = self._last_send_mono + 0.25
+                    self._truth.resolve(stats.track)
+            if self._progress is not None and last.send_mono >= self._next_progress:
+                self._next_progress = last.send_mono + 0.25
                 err = math.dist(state.position_ned_m, ref.position_ned_m)
-                assert self.plan is not None and self._t_arm is not None
-                self._progress(phase, state.time_s - self._t_arm, self.plan.duration_s, err)
+                assert self._prog.plan is not None and self._prog.t_arm_s is not None
+                self._progress(phase, state.time_s - self._prog.t_arm_s, self._prog.plan.duration_s, err)
         if self._record is not None:
             self._record(rec)
 
@@ -651,30 +869,32 @@ class Bridge:
         time, the vehicle's, the states' times, in lockstep), as ``ucfas-mav analyze``
         counts them from the log. ``state_time_s``: vehicle time of the state a step
         answers (None for a fallback setpoint)."""
-        prev = self._prev_sent_ns
-        self._prev_sent_ns = sent_ns
-        prev_t, self._prev_step_time_s = self._prev_step_time_s, state_time_s
-        prev_flying, self._prev_sent_flying = self._prev_sent_flying, self.flying
-        self._sent_since_accept += 1
-        if self._gap.add(sent_ns, self.flying):
-            self.max_setpoint_gap_s = self._gap.gap_s
-            self.max_setpoint_gap_phase = phase.value
-        if not self.flying or not prev:
+        iv = self._sent
+        flying = self.flying
+        prev = iv.prev_sent_ns
+        iv.prev_sent_ns = sent_ns
+        prev_t, iv.prev_step_time_s = iv.prev_step_time_s, state_time_s
+        prev_flying, iv.prev_sent_flying = iv.prev_sent_flying, flying
+        self._last.sent_since_accept += 1
+        if iv.gap.add(sent_ns, flying):
+            iv.max_gap_s = iv.gap.gap_s
+            iv.max_gap_phase = phase.value
+        if not flying or not prev:
             return
         interval_s = (sent_ns - prev) * 1e-9
         if not prev_flying:  # the first flight setpoint: the analysis starts its intervals there
             return
         if not self.lockstep:
-            self.setpoint_gaps += setpoint_gap_periods(interval_s, self.period_s)
+            iv.setpoint_gaps += setpoint_gap_periods(interval_s, self.period_s)
         elif state_time_s is not None and prev_t is not None:
-            self.setpoint_gaps += setpoint_gap_periods(state_time_s - prev_t, self.period_s)
+            iv.setpoint_gaps += setpoint_gap_periods(state_time_s - prev_t, self.period_s)
 
     def _start_plan(self, state: VehicleState) -> None:
-        self._t_arm = state.time_s
+        self._prog.t_arm_s = state.time_s
         # On the ground when armed by us: land where we took off; already armed (in the
         # air): the local origin's altitude, where PX4 and ArduPilot put home.
-        ground = 0.0 if self._armed_at_start else state.position_ned_m[2]
-        self.plan = FlightPlan(
+        ground = 0.0 if self._prog.armed_at_start else state.position_ned_m[2]
+        self._prog.plan = FlightPlan(
             self.reference,
             state.position_ned_m,
             state.euler_rad[2],
@@ -682,42 +902,42 @@ class Bridge:
             options=self.config.plan,
         )
         self.controller.reset()
-        self._supervisor = FlightSupervisor(self.config.envelope, ground)
+        self._prog.supervisor = FlightSupervisor(self.config.envelope, ground)
         _LOG.info(
             "takeoff from (%.2f, %.2f, %.2f) m NED; plan %.1f s (track %.1f-%.1f s)", *state.position_ned_m,
-            self.plan.duration_s, self.plan.track_start_s, self.plan.track_end_s,
+            self._prog.plan.duration_s, self._prog.plan.track_start_s, self._prog.plan.track_end_s,
         )
 
     def _fallback_step(self, now: float) -> None:
         """One hold-level setpoint while the state is stale."""
-        if self._fallback is None:
-            last = self._last_state
+        if self._fb.hold is None:
+            last = self._last.state
             p = self.params
             fb = HoldLevel(
                 p.mass_kg, p.gravity_mps2, p.inertia_kgm2, p.thrust_max_n, p.torque_max_nm, self.period_s
             )
             fb.start(last if last is not None else VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
-            self._fallback = fb
-            self._fallback_started = now
-            self._next_fallback_send = now
+            self._fb.hold = fb
+            self._fb.started_mono = now
+            self._fb.next_send_mono = now
             _LOG.warning("vehicle state stale for %.2f s: hold-level fallback setpoints",
-                         now - self._last_state_mono)
-        if now < self._next_fallback_send:
+                         now - self._last.state_mono)
+        if now < self._fb.next_send_mono:
             return
-        self._next_fallback_send += self.period_s
-        if self._next_fallback_send < now:
-            self._next_fallback_send = now + self.period_s
+        self._fb.next_send_mono += self.period_s
+        if self._fb.next_send_mono < now:
+            self._fb.next_send_mono = now + self.period_s
         t0_ns = clock.host_time_ns()
-        pseudo, cmd = self._fallback.step()
+        pseudo, cmd = self._fb.hold.step()
         out = ControlOutput(cmd, Limit.NONE)
         sp = self.encoder.setpoint(pseudo, cmd)
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
         self._note_sent(sent_ns, FlightPhase.FALLBACK)
-        self._last_setpoint = sp
-        self.fallback_steps += 1
+        self._last.setpoint = sp
+        self._stats.fallback_steps += 1
         ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
         rec = StepRecord(
-            self.steps,
+            self._stats.steps,
             FlightPhase.FALLBACK,
             pseudo,
             ref,
@@ -725,9 +945,9 @@ class Bridge:
             t0_ns,
             sent_ns,
             0.0,
-            now - self._last_state_mono,
+            now - self._last.state_mono,
         )
-        self.steps += 1
+        self._stats.steps += 1
         self.phase = FlightPhase.FALLBACK
         if self._record is not None:
             self._record(rec)
@@ -748,41 +968,43 @@ class Bridge:
         now_ns = clock.host_time_ns()
         ready = self._ready_state(now_ns)
         now = time.monotonic()
-        if now >= self._timesync_next:
+        if now >= self._timesync.next_mono:
             self._send_timesync(now)
+        exchange = self._last
         if ready is not None:
             state, rx_ns = ready
-            self._last_stepped_ms = self._att.time_boot_ms
+            tel = self._tel
+            tel.last_stepped_ms = tel.att.time_boot_ms
             if not state.is_finite():
                 _LOG.warning("non-finite vehicle state at t = %.3f s ignored", state.time_s)
                 return
-            why = self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept)
+            why = self._filter.check(state, rx_ns * 1e-9, exchange.sent_since_accept)
             if why is not None:
                 self._rejected(state, why, now)
                 return
-            self._sent_since_accept = 0
-            last = self._last_state
+            exchange.sent_since_accept = 0
+            last = exchange.state
             if last is None or state.time_s != last.time_s:  # a re-delivered state is not fresh
-                if self._fallback is not None:
+                if self._fb.hold is not None:
                     self._recover_from_stale(state, now)
-                self._last_state = state
-                self._last_state_mono = now
-            elif self._fallback is not None:
+                exchange.state = state
+                exchange.state_mono = now
+            elif self._fb.hold is not None:
                 return
             self._step(state, rx_ns)
             return
-        age = now - self._last_state_mono
+        age = now - exchange.state_mono
         if (
             self.lockstep
             and age > self.config.repoll_s
-            and now - self._last_send_mono > self.config.repoll_s
+            and now - exchange.send_mono > self.config.repoll_s
         ):
             self._repoll()
         if age > self.config.repoll_s and self._watchdog is not None:
             reason = self._watchdog()
             if reason:
                 raise FlightAbortError(reason)
-        if self.flying and not self._plan_done and age > self.stale_s:
+        if self.flying and not self._prog.done and age > self.stale_s:
             if age > self.stale_s + self.config.stale_abort_s:
                 limit = self.stale_s + self.config.stale_abort_s
                 raise FlightAbortError(
@@ -794,45 +1016,42 @@ class Bridge:
         """TIMESYNC request (tc1 = 0, ts1 = host wall time [ns]): PX4 answers with tc1 its clock
         [ns] and ts1 echoed (``src/modules/mavlink/mavlink_timesync.cpp``), ArduPilot likewise,
         the bundled vehicle too; the round trip is receive time minus ts1 on the host clock."""
-        self._timesync_next = now + TIMESYNC_INTERVAL_S
-        if len(self._timesync_pending) >= 16:  # unanswered: forget the oldest
-            del self._timesync_pending[next(iter(self._timesync_pending))]
         ts1 = clock.host_time_ns()
-        self._timesync_pending[ts1] = None
+        self._timesync.request(now, ts1)
         self.link.send(self.link.mav.timesync_encode(0, ts1))
 
     def _rejected(self, state: VehicleState, why: str, now: float) -> None:
         """A state the plausibility check refused: counted, logged at most once a second."""
-        if now >= self._next_reject_log:
-            self._next_reject_log = now + 1.0
+        if now >= self._last.next_reject_log:
+            self._last.next_reject_log = now + 1.0
             _LOG.warning("implausible vehicle state at t = %.3f s rejected (%s; %s rejected so far)",
                          state.time_s, why.replace("_", " "), self._filter.rejected_total)
 
     def _repoll(self) -> None:
         """Lockstep: ask for the state group again; re-send the last setpoint if it was lost."""
-        self._last_send_mono = time.monotonic()
+        self._last.send_mono = time.monotonic()
         self.ap.request_message(_ATTITUDE)
-        self._att = None  # the answer re-delivers the pair
-        if self._last_setpoint is not None:
+        self._tel.att = None  # the answer re-delivers the pair
+        if self._last.setpoint is not None:
             # If the vehicle still sits at the state we answered, it will send that state
             # again: forget that we answered it so the step is recomputed and re-sent.
-            self._last_stepped_ms = -1
+            self._tel.last_stepped_ms = -1
 
     def _recover_from_stale(self, state: VehicleState, now: float) -> None:
-        _LOG.warning("vehicle state back after %.2f s; rejoining the plan", now - self._last_state_mono)
-        self._fallback = None
+        _LOG.warning("vehicle state back after %.2f s; rejoining the plan", now - self._last.state_mono)
+        self._fb.hold = None
         self._rejoin(state)
 
     def _rejoin(self, state: VehicleState) -> None:
-        if self.plan is None or self._t_arm is None or self._plan_done:
+        if self._prog.plan is None or self._prog.t_arm_s is None or self._prog.done:
             return
-        tau = state.time_s - self._t_arm
+        tau = state.time_s - self._prog.t_arm_s
         end = tau + self.config.recovery_s
-        _, target = self.plan.sample(end)
+        _, target = self._prog.plan.sample(end)
         trans = recovery_transition(
             state.position_ned_m, state.velocity_ned_mps, state.euler_rad[2], target, self.config.recovery_s
         )
-        self._override = (tau, end, trans)
+        self._prog.override = (tau, end, trans)
         self.controller.reset()
 
     # -- the flight -------------------------------------------------------------------
@@ -869,15 +1088,15 @@ class Bridge:
                 self._pending = None
 
     def _timeout(self) -> float:
-        if self._fallback is not None:
-            return max(0.0, min(self._next_fallback_send - time.monotonic(), self.period_s))
+        if self._fb.hold is not None:
+            return max(0.0, min(self._fb.next_send_mono - time.monotonic(), self.period_s))
         if (
             not self.lockstep
-            and self._paired
-            and self._att is not None
-            and self._att.time_boot_ms != self._last_stepped_ms
+            and self._tel.paired
+            and self._tel.att is not None
+            and self._tel.att.time_boot_ms != self._tel.last_stepped_ms
         ):
-            return max(0.0, 0.33 * self.period_s - (clock.host_time_ns() - self._att_ns) * 1e-9)
+            return max(0.0, 0.33 * self.period_s - (clock.host_time_ns() - self._tel.att_ns) * 1e-9)
         return 0.02
 
     def run(self) -> FlightResult:
@@ -910,7 +1129,7 @@ class Bridge:
             blas.restore_original_limits()
 
     def _run(self) -> FlightResult:
-        self._wall_start = time.monotonic()
+        self._stats.wall_start = time.monotonic()
         reason = ""
         try:
             self._preflight()
@@ -938,30 +1157,30 @@ class Bridge:
             if self.flying:
                 code = EXIT_ABORTED
         except KeyboardInterrupt:
-            self._wall_end = time.monotonic()
+            self._stats.wall_end = time.monotonic()
             code, message = EXIT_INTERRUPTED, self._interrupted()
-        if self._wall_end is None:
-            self._wall_end = time.monotonic()
+        if self._stats.wall_end is None:
+            self._stats.wall_end = time.monotonic()
         result = self._result(code, message)
         result.abort_reason = reason
         return result
 
     def _preflight(self) -> None:
         ap = self.ap
-        self._armed_at_start = ap.status.armed
+        self._prog.armed_at_start = ap.status.armed
         _LOG.info("streaming setpoints (%s, %g Hz)", "lockstep" if self.lockstep else "real time",
                   1e6 / self.period_us)
         ap.request_message(_ATTITUDE)
-        self._last_send_mono = time.monotonic()
+        self._last.send_mono = time.monotonic()
         start = time.monotonic()
         first_t: list[float] = []
 
         def streamed() -> bool:
-            if self._last_state is None:
+            if self._last.state is None:
                 return False
             if not first_t:
-                first_t.append(self._last_state.time_s)
-            return self._last_state.time_s - first_t[0] >= self.config.preflight_s
+                first_t.append(self._last.state.time_s)
+            return self._last.state.time_s - first_t[0] >= self.config.preflight_s
 
         def streaming() -> bool:
             if streamed():
@@ -983,54 +1202,55 @@ class Bridge:
         if isinstance(self.encoder, RatesThrustEncoder):
             self.encoder.reset_rate_loop()  # the autopilot's loop starts now (integrator cleared)
         self.flying = True
-        self._mode_ok_after = time.monotonic() + 0.5
+        self._mode.ok_after = time.monotonic() + 0.5
 
     def _fly(self) -> None:
         self._loop(self._flight_done)
 
     def _flight_done(self) -> bool:
         """Between batches of the flight: disarm and mode checks, the re-engagement under way."""
-        if self._disarmed_in_flight:
+        if self._mode.disarmed_in_flight:
             raise FlightAbortError(
                 "the vehicle was disarmed in flight (by its pilot or a failsafe); flight abandoned"
             )
-        if self._reengage is not None:
-            if self._reengage.poll():
+        if self._mode.reengage is not None:
+            if self._mode.reengage.poll():
                 self._reengaged()
-        elif self._mode_lost is not None:
+        elif self._mode.lost is not None:
             self._handle_mode_lost()
-        return self._plan_done and self._reengage is None
+        return self._prog.done and self._mode.reengage is None
 
     def _handle_mode_lost(self) -> None:
-        mode = self._mode_lost
-        self._mode_lost = None
+        mode = self._mode.lost
+        self._mode.lost = None
         ident = self.setup.identity
-        failsafe_hold = ident.flavor is Flavor.PX4 and self._mode_lost_custom == _PX4_AUTO_LOITER
+        failsafe_hold = ident.flavor is Flavor.PX4 and self._mode.lost_custom == _PX4_AUTO_LOITER
         if not failsafe_hold:
             raise FlightAbortError(
                 f"the vehicle left {'OFFBOARD' if ident.flavor is Flavor.PX4 else 'GUIDED'} "
                 f"for {mode}: control handed back to the vehicle, bridge stopped"
             )
-        if self.reengagements >= self.config.reengage_limit:
+        if self._stats.reengagements >= self.config.reengage_limit:
             raise FlightAbortError(
-                f"the vehicle fell back to {mode} {self.reengagements + 1} times (setpoints lost); giving up"
+                f"the vehicle fell back to {mode} {self._stats.reengagements + 1} times (setpoints lost); "
+                "giving up"
             )
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         _LOG.warning("vehicle in failsafe %s (setpoints lost?): re-engaging %s", mode, name)
-        self._mode_ok_after = math.inf  # heartbeats during the request still show the failsafe
-        self._reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
-        self._pending = self._reengage
+        self._mode.ok_after = math.inf  # heartbeats during the request still show the failsafe
+        self._mode.reengage = self.ap.request_control_mode(guided_nogps=self.config.guided_nogps)
+        self._pending = self._mode.reengage
 
     def _reengaged(self) -> None:
         """The re-engagement request is done: back in the control mode (or its refusal raised)."""
-        req, self._reengage, self._pending = self._reengage, None, None
+        req, self._mode.reengage, self._pending = self._mode.reengage, None, None
         assert req is not None
         req.result()
-        self.reengagements += 1
-        self._mode_lost = None
-        self._mode_ok_after = time.monotonic() + 0.5
-        if self._last_state is not None:
-            self._rejoin(self._last_state)
+        self._stats.reengagements += 1
+        self._mode.lost = None
+        self._mode.ok_after = time.monotonic() + 0.5
+        if self._last.state is not None:
+            self._rejoin(self._last.state)
         name = self.ap.control_mode_name(guided_nogps=self.config.guided_nogps)
         _LOG.info("%s re-engaged; rejoining the plan", name)
 
@@ -1039,12 +1259,12 @@ class Bridge:
         samples than half the track's duration at :data:`MIN_TRACK_SAMPLE_RATE_HZ` (or the
         control rate, if lower) means the states were rejected or stale through it (the
         vehicle diverged and the bridge flew recovery transitions), so the run ends with exit 3."""
-        plan = self.plan
+        plan = self._prog.plan
         if plan is None:
             return
         track_s = plan.track_end_s - plan.track_start_s
         needed = int(0.5 * track_s * min(self.config.rate_hz, MIN_TRACK_SAMPLE_RATE_HZ))
-        got = self._track.samples
+        got = self._stats.track.samples
         if got < needed:
             raise FlightAbortError(
                 f"flight incomplete: {got} tracking samples accepted over the {track_s:.1f} s "
@@ -1058,11 +1278,11 @@ class Bridge:
         self._loop(req.poll, req)
         res = req.result()
         if not res.accepted:
-            s = self._last_state
+            s = self._last.state
             on_ground = (
                 s is not None
-                and self.plan is not None
-                and abs(s.position_ned_m[2] - self.plan.ground_down_m) < 0.15
+                and self._prog.plan is not None
+                and abs(s.position_ned_m[2] - self._prog.plan.ground_down_m) < 0.15
                 and math.hypot(*s.velocity_ned_mps) < 0.3
             )
             if not on_ground:
@@ -1098,8 +1318,8 @@ class Bridge:
         hold = HoldLevel(
             p.mass_kg, p.gravity_mps2, p.inertia_kgm2, p.thrust_max_n, p.torque_max_nm, self.period_s
         )
-        hold.start(self._last_state or VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
-        seen = [self._last_state]
+        hold.start(self._last.state or VehicleState(0.0, ZERO3, ZERO3, ZERO3, ZERO3))
+        seen = [self._last.state]
 
         def level(msgs: list[Any]) -> None:
             if msgs:
@@ -1107,16 +1327,16 @@ class Bridge:
             ready = self._ready_state(clock.host_time_ns())
             if ready is not None:
                 state, rx_ns = ready
-                self._last_stepped_ms = self._att.time_boot_ms
+                self._tel.last_stepped_ms = self._tel.att.time_boot_ms
                 if (
                     state.is_finite()
-                    and self._filter.check(state, rx_ns * 1e-9, self._sent_since_accept) is None
+                    and self._filter.check(state, rx_ns * 1e-9, self._last.sent_since_accept) is None
                 ):
-                    self._sent_since_accept = 0
-                    self._last_state = state
-            if self._last_state is not seen[0]:
-                seen[0] = self._last_state
-                hold.start(self._last_state)
+                    self._last.sent_since_accept = 0
+                    self._last.state = state
+            if self._last.state is not seen[0]:
+                seen[0] = self._last.state
+                hold.start(self._last.state)
             self._send_hold(hold)
 
         deadline = time.monotonic() + self.config.safe_hold_s
@@ -1145,12 +1365,12 @@ class Bridge:
         sp = self.encoder.setpoint(pseudo, cmd)
         sent_ns = self.link.send_setpoint(sp, self._ts, self._tc)
         self._note_sent(sent_ns, FlightPhase.FALLBACK)
-        self.fallback_steps += 1
+        self._stats.fallback_steps += 1
         if self._record is not None:
             ref = ReferenceSample(pseudo.time_s, pseudo.position_ned_m, yaw_rad=pseudo.euler_rad[2])
             self._record(
                 StepRecord(
-                    self.steps,
+                    self._stats.steps,
                     FlightPhase.FALLBACK,
                     pseudo,
                     ref,
@@ -1161,7 +1381,7 @@ class Bridge:
                     0.0,
                 )
             )
-        self.steps += 1
+        self._stats.steps += 1
 
     def _interrupted(self) -> str:
         ident = self.setup.identity
@@ -1198,31 +1418,31 @@ class Bridge:
 
     def _result(self, code: int, message: str) -> FlightResult:
         if self._truth is not None:
-            self._truth.resolve(self._track)
-        metrics = self._track.result()
+            self._truth.resolve(self._stats.track)
+        metrics = self._stats.track.result()
         flight_time = 0.0
-        if self._t_arm is not None and self._last_state is not None:
-            flight_time = self._last_state.time_s - self._t_arm
+        if self._prog.t_arm_s is not None and self._last.state is not None:
+            flight_time = self._last.state.time_s - self._prog.t_arm_s
         c = self.link.counters
         enc = self.encoder.counters
         return FlightResult(
             exit_code=code,
             message=message,
-            steps=self.steps,
+            steps=self._stats.steps,
             metrics=metrics,
-            latency_s=self._latency,
-            compute_s=self._compute,
-            link_rtt_s=self._rtt,
-            max_setpoint_gap_s=self.max_setpoint_gap_s,
-            max_setpoint_gap_phase=self.max_setpoint_gap_phase,
-            missed_periods=self.missed_periods,
-            state_gaps=self.state_gaps,
-            superseded_states=self.superseded_states,
-            setpoint_gaps=self.setpoint_gaps,
-            fallback_steps=self.fallback_steps,
-            reengagements=self.reengagements,
+            latency_s=self._stats.latency,
+            compute_s=self._stats.compute,
+            link_rtt_s=self._timesync.rtt_s,
+            max_setpoint_gap_s=self._sent.max_gap_s,
+            max_setpoint_gap_phase=self._sent.max_gap_phase,
+            missed_periods=self._stats.missed_periods,
+            state_gaps=self._stats.state_gaps,
+            superseded_states=self._stats.superseded_states,
+            setpoint_gaps=self._sent.setpoint_gaps,
+            fallback_steps=self._stats.fallback_steps,
+            reengagements=self._stats.reengagements,
             flight_time_s=flight_time,
-            loop_wall_s=(self._wall_end or time.monotonic()) - self._wall_start,
+            loop_wall_s=(self._stats.wall_end or time.monotonic()) - self._stats.wall_start,
             counters={
                 "rx_frames": c.rx_frames,
                 "tx_frames": c.tx_frames,
