@@ -60,11 +60,18 @@ def _fly_session(path: Path, extra: logging.Handler | None = None) -> Any:
             bridge = fs.bridge(UCFASController(s.params), make_trajectory("hover", duration_s=1.0),
                                BridgeConfig(rate_hz=50.0), record_step=rec.step)
             if extra is None:
-                return bridge.run()
-            with AttachedHandler(extra):
-                return bridge.run()
+                flight = bridge.run()
+            else:
+                with AttachedHandler(extra):
+                    flight = bridge.run()
     finally:
         rec.close()
+    # the bridge's counts, read while it flies, are the result's
+    for name in ("steps", "missed_periods", "superseded_states", "state_gaps", "setpoint_gaps",
+                 "fallback_steps", "reengagements", "max_setpoint_gap_s", "max_setpoint_gap_phase"):
+        assert getattr(bridge, name) == getattr(flight, name), name
+    assert bridge.plan is not None and bridge.steps > 0
+    return flight
 
 
 def test_a_session_records_the_same_lines_as_before_and_detaches(tmp_path: Path) -> None:
