@@ -5,7 +5,9 @@ instruction count of the same interpreter doing the same work does not (callgrin
 instructions, not time: it repeats whatever else the machine is doing). The script runs a
 child Python under ``valgrind --tool=callgrind`` twice, once with ``--short`` and once with
 ``--long`` repetitions, and reports the difference divided by the difference in
-repetitions, so start-up and imports cancel:
+repetitions, so start-up and imports cancel. The children run with ``PYTHONHASHSEED=0``
+(unless set); counts still move by about 1 % from run to run here, so compare medians of a
+few runs:
 
 * ``--subject controller``: ``UCFASController.compute`` calls on the same 512 (state,
   reference) pairs (a helix with a yaw wave and a small error; the plain law, no guard, no
@@ -147,6 +149,7 @@ def count(calls: int, source: Path | None, workdir: Path, log: Path | None = Non
     extra = [] if rates is None else [rates[0], repr(rates[1])]
     out = workdir / f"callgrind.{calls}.out"
     env = dict(os.environ)
+    env.setdefault("PYTHONHASHSEED", "0")  # the same dict and set layouts in every child
     if source is not None:
         env["PYTHONPATH"] = str(source) + os.pathsep + env.get("PYTHONPATH", "")
     proc = subprocess.run(
