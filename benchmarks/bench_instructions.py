@@ -6,7 +6,7 @@ instructions, not time: it repeats whatever else the machine is doing). The scri
 child Python under ``valgrind --tool=callgrind`` twice, once with ``--short`` and once with
 ``--long`` repetitions, and reports the difference divided by the difference in
 repetitions, so start-up and imports cancel. The children run with ``PYTHONHASHSEED=0``
-(unless set); counts still move by about 1 % from run to run here, so compare medians of a
+(unless set); counts still move by 1 to 3 % from run to run here, so compare medians of a
 few runs:
 
 * ``--subject controller``: ``UCFASController.compute`` calls on the same 512 (state,
