@@ -19,7 +19,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["class_spec", "import_controller_class"]
+__all__ = ["MOVED_MODULES", "class_spec", "import_controller_class"]
+
+#: Where the controllers of the flat package layout (logs written before the package had
+#: layers name them so) live now: an old log's spec is read through this map.
+MOVED_MODULES: dict[str, str] = {
+    "ucfas_mav.controller": "ucfas_mav.control.ucfas",
+    "ucfas_mav.baselines.cascade": "ucfas_mav.control.cascade",
+    "ucfas_mav.baselines.geometric": "ucfas_mav.control.geometric",
+}
 
 
 def class_spec(cls: type) -> str:
@@ -31,7 +39,8 @@ def import_controller_class(
     spec: str, allowed: tuple[str, ...], error: type[Exception], refusal: str = ""
 ) -> type:
     """The controller class ``spec`` names: a class with ``from_config``, from a module whose
-    name starts with one of ``allowed``.
+    name starts with one of ``allowed`` (a module of the flat layout: its new name,
+    :data:`MOVED_MODULES`).
 
     Raises:
         error: (the caller's exception type) a malformed spec, a module outside ``allowed``
@@ -41,6 +50,7 @@ def import_controller_class(
     module_name, _, qualname = spec.partition(":")
     if not module_name or not qualname:
         raise error(f"controller class {spec!r} is not of the form 'module:QualName'")
+    module_name = MOVED_MODULES.get(module_name, module_name)
     if not module_name.startswith(allowed):
         raise error(f"controller class {spec!r} is outside {', '.join(allowed)}: not imported{refusal}")
     try:
