@@ -85,7 +85,7 @@ def test_records_added_after_opening_merge_in_file_order(tmp_path: Path, writer:
 
 
 def test_a_log_with_one_run_record_reads_as_before() -> None:
-    (old,) = DATA.glob("*.mcap")
+    old = DATA / "fly_lockstep_hover_host_log_time.mcap"
     assert len(_run_records(old)) == 1
     with open_log(old) as log:
         run = log.run
