@@ -9,7 +9,8 @@ velocities [m/s], accelerations [m/s^2] and their derivatives, torques [N m], th
 
 Private: the arguments are positional and unchecked; the callers have checked finiteness
 and the attitude domain. Derivations in the controller's module docstring and
-tests/test_ucfas_terms.py (each term against sympy or finite differences).
+tests/test_ucfas_terms.py (each term against :mod:`ucfas_mav.core.kinematics`, whose closed forms are
+checked against sympy and finite differences).
 """
 
 from __future__ import annotations
